@@ -1,0 +1,189 @@
+"""Camera models: intrinsic matrices, projection through the full model, undistortion.
+
+The solvers work on an ideal pinhole with each camera's own K (skew allowed); observations
+are undistorted once into that ideal image (``ideal_observations``), and every reported
+error is computed through the full camera model (``project``).
+
+Models: ``PINHOLE_SKEW`` (fx, fy, cx, cy, skew; VGG cameras, which COLMAP cannot hold),
+``SIMPLE_RADIAL`` and ``RADIAL`` in vectorized numpy (Newton steps for the undistortion;
+Bundler and BAL cameras are ``RADIAL``), every other COLMAP model through pycolmap's own
+camera code, one call per camera.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: parameters of the models implemented here in numpy
+NUMPY_MODELS = {
+    "SIMPLE_PINHOLE": ("f", "cx", "cy"),
+    "PINHOLE": ("fx", "fy", "cx", "cy"),
+    "PINHOLE_SKEW": ("fx", "fy", "cx", "cy", "skew"),
+    "SIMPLE_RADIAL": ("f", "cx", "cy", "k"),
+    "RADIAL": ("f", "cx", "cy", "k1", "k2"),
+}
+
+
+def _pycolmap_camera(model: str, params: np.ndarray, width: int, height: int):
+    import pycolmap
+
+    return pycolmap.Camera(model=model, width=max(int(width), 1), height=max(int(height), 1),
+                           params=np.asarray(params, dtype=np.float64))
+
+
+def intrinsic_matrix(model: str, params: np.ndarray) -> np.ndarray:
+    """(3, 3) upper-triangular K of one camera (distortion left out)."""
+    p = np.asarray(params, dtype=np.float64)
+    if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE",
+                 "RADIAL_FISHEYE", "SIMPLE_DIVISION"):
+        fx = fy = p[0]
+        cx, cy, s = p[1], p[2], 0.0
+    elif model == "PINHOLE_SKEW":
+        fx, fy, cx, cy, s = p[:5]
+    else:  # every other COLMAP model starts with fx, fy, cx, cy
+        fx, fy, cx, cy = p[:4]
+        s = 0.0
+    return np.array([[fx, s, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def intrinsic_matrices(scene) -> np.ndarray:
+    """(C, 3, 3) K of every camera of a scene."""
+    if scene.num_cameras == 0:
+        return np.zeros((0, 3, 3))
+    return np.stack([intrinsic_matrix(m, p) for m, p in zip(scene.cam_model, scene.cam_params)])
+
+
+def _radial_coeffs(model: str, p: np.ndarray) -> tuple[float, float]:
+    if model == "SIMPLE_RADIAL":
+        return float(p[3]), 0.0
+    if model == "RADIAL":
+        return float(p[3]), float(p[4])
+    return 0.0, 0.0
+
+
+def _group_by_camera(cam_of_row: np.ndarray):
+    """Yield (camera index, row indices) for each camera present; rows stay in order."""
+    order = np.argsort(cam_of_row, kind="stable")
+    cams, starts = np.unique(cam_of_row[order], return_index=True)
+    bounds = np.append(starts, order.size)
+    for c, a, b in zip(cams, bounds[:-1], bounds[1:]):
+        yield int(c), order[a:b]
+
+
+def _numpy_project(cam_idx: np.ndarray, models: list[str], params: list[np.ndarray],
+                   xn: np.ndarray) -> np.ndarray:
+    """Pixels from normalized coordinates ``xn`` (M, 2) for rows of numpy-model cameras."""
+    # one row per camera: fx, fy, cx, cy, skew, k1, k2
+    table = np.zeros((len(models), 7))
+    for c, (m, p) in enumerate(zip(models, params)):
+        if m in NUMPY_MODELS:
+            K = intrinsic_matrix(m, p)
+            table[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], *_radial_coeffs(m, p))
+    fx, fy, cx, cy, s, k1, k2 = table[cam_idx].T
+    r2 = np.einsum("ij,ij->i", xn, xn)
+    xd = xn * (1.0 + r2 * (k1 + k2 * r2))[:, None]
+    return np.stack([fx * xd[:, 0] + s * xd[:, 1] + cx, fy * xd[:, 1] + cy], axis=1)
+
+
+def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project world points through the full camera model of the given images.
+
+    Args:
+        scene: the Scene (cameras and poses).
+        xyz: (M, 3) world points.
+        image: (M,) image index of each row.
+    Returns:
+        (M, 2) pixels and (M,) depths (z in the camera frame; <= 0 means behind).
+    """
+    R = scene.img_R[image]
+    Xc = np.einsum("mij,mj->mi", R, xyz) + scene.img_t[image]
+    depth = Xc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xn = Xc[:, :2] / depth[:, None]
+    cam = scene.img_camera[image]
+    out = np.full((xyz.shape[0], 2), np.nan)
+    is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
+    rows_np = is_np[cam]
+    if rows_np.any():
+        out[rows_np] = _numpy_project(cam[rows_np], scene.cam_model, scene.cam_params, xn[rows_np])
+    if not rows_np.all():
+        other = np.flatnonzero(~rows_np)
+        for c, sel in _group_by_camera(cam[other]):
+            rows = other[sel]
+            pc = _pycolmap_camera(scene.cam_model[c], scene.cam_params[c],
+                                  scene.cam_width[c], scene.cam_height[c])
+            ok = np.isfinite(xn[rows]).all(axis=1)
+            if ok.any():
+                h = np.concatenate([xn[rows[ok]], np.ones((int(ok.sum()), 1))], axis=1)
+                out[rows[ok]] = np.asarray(pc.img_from_cam(h), dtype=np.float64)[:, :2]
+    return out, depth
+
+
+def _undistort_radial(xd: np.ndarray, k1: np.ndarray, k2: np.ndarray,
+                      iterations: int = 20) -> np.ndarray:
+    """Invert ``x_d = x_u (1 + k1 r_u^2 + k2 r_u^4)`` by Newton steps on the radius.
+
+    Rows whose radius lies beyond the maximum of the distortion polynomial (where its
+    derivative turns negative) cannot be undistorted and come back as NaN.
+    """
+    rd = np.hypot(xd[:, 0], xd[:, 1])
+    ru = rd.copy()
+    for _ in range(iterations):
+        r2 = ru * ru
+        f = ru * (1.0 + k1 * r2 + k2 * r2 * r2) - rd
+        df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
+        step = np.where(df > 0, f / np.where(df > 0, df, 1.0), 0.0)
+        ru = ru - step
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(ru, 1.0)):
+            break
+    r2 = ru * ru
+    resid = np.abs(ru * (1.0 + k1 * r2 + k2 * r2 * r2) - rd)
+    df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
+    bad = (df <= 0) | (resid > 1e-10 * np.maximum(rd, 1.0)) | (ru < 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(rd > 0, ru / rd, 1.0)
+    out = xd * scale[:, None]
+    out[bad] = np.nan
+    return out
+
+
+def normalized_observations(scene) -> np.ndarray:
+    """(M, 2) undistorted normalized coordinates ``(x/z, y/z)`` of every observation.
+
+    NaN marks an observation that cannot be undistorted (beyond the model's range).
+    """
+    cam = scene.obs_camera
+    xy = scene.obs_xy
+    out = np.full(xy.shape, np.nan)
+    is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
+    rows_np = np.flatnonzero(is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
+    if rows_np.size:
+        Kinv = np.linalg.inv(intrinsic_matrices(scene))
+        k = np.array([_radial_coeffs(m, p) for m, p in zip(scene.cam_model, scene.cam_params)])
+        c = cam[rows_np]
+        h = np.concatenate([xy[rows_np], np.ones((rows_np.size, 1))], axis=1)
+        xd = np.einsum("mij,mj->mi", Kinv[c], h)[:, :2]
+        needs = (k[c] != 0).any(axis=1)
+        xu = xd.copy()
+        if needs.any():
+            xu[needs] = _undistort_radial(xd[needs], k[c[needs], 0], k[c[needs], 1])
+        out[rows_np] = xu
+    other = np.flatnonzero(~is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
+    for c, sel in _group_by_camera(cam[other]) if other.size else ():
+        rows = other[sel]
+        pc = _pycolmap_camera(scene.cam_model[c], scene.cam_params[c],
+                              scene.cam_width[c], scene.cam_height[c])
+        out[rows] = np.asarray(pc.cam_from_img(xy[rows]), dtype=np.float64)
+    return out
+
+
+def ideal_observations(scene) -> np.ndarray:
+    """(M, 2) observations moved into the ideal pinhole image of their camera: ``K x_n``.
+
+    These are what the solvers fit; NaN rows cannot be undistorted.
+    """
+    xn = normalized_observations(scene)
+    K = intrinsic_matrices(scene)[scene.obs_camera]
+    u = K[:, 0, 0] * xn[:, 0] + K[:, 0, 1] * xn[:, 1] + K[:, 0, 2]
+    v = K[:, 1, 1] * xn[:, 1] + K[:, 1, 2]
+    return np.stack([u, v], axis=1)

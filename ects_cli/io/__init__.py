@@ -1,0 +1,1 @@
+"""Readers and writers: files <-> Scene. The only place that touches model files."""

@@ -1,0 +1,181 @@
+"""The one in-memory scene: plain numpy arrays, used by everything past the I/O edge.
+
+Conventions (the same for every input format; readers convert once, writers convert back):
+
+* World-to-camera pose per image: ``X_cam = R @ X_world + t``; the camera looks down +z.
+* Pixels in COLMAP's convention: origin at the top-left corner of the image, x right,
+  y down, the centre of the top-left pixel at (0.5, 0.5).
+* Cameras are described by a model name and its parameter vector (see ``ects_cli.camera``):
+  any COLMAP model name, or ``PINHOLE_SKEW`` (fx, fy, cx, cy, skew) for VGG cameras that
+  COLMAP cannot hold.
+* Observations are stored in CSR form by track: the observations of track ``p`` are
+  ``obs_*[track_offsets[p]:track_offsets[p + 1]]``. A track may see one image twice.
+* Original ids are kept (camera ids, image ids, point ids, keypoint indices) so that a writer
+  can reproduce the input's numbering.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Scene:
+    """A sparse reconstruction as arrays.
+
+    Shapes: C cameras, I registered images, P points (tracks), M observations,
+    K keypoints (all 2-D features of all images, including those in no track).
+    """
+
+    # --- cameras (C) ---
+    cam_model: list[str]
+    """Model name per camera: a COLMAP model name or ``PINHOLE_SKEW``."""
+    cam_params: list[np.ndarray]
+    """Parameter vector per camera, in that model's order (float64)."""
+    cam_width: np.ndarray
+    """(C,) int64 image width in pixels (0 where unknown)."""
+    cam_height: np.ndarray
+    """(C,) int64 image height in pixels (0 where unknown)."""
+    cam_ids: np.ndarray
+    """(C,) int64 original camera ids."""
+
+    # --- registered images (I) ---
+    img_camera: np.ndarray
+    """(I,) int64 index into the cameras."""
+    img_R: np.ndarray
+    """(I, 3, 3) float64 world-to-camera rotations (det +1)."""
+    img_t: np.ndarray
+    """(I, 3) float64 world-to-camera translations."""
+    img_names: list[str]
+    """Image file names."""
+    img_ids: np.ndarray
+    """(I,) int64 original image ids (COLMAP image_id, Bundler camera index, VGG view index)."""
+
+    # --- observations (M), CSR by track ---
+    obs_image: np.ndarray
+    """(M,) int64 index into the registered images."""
+    obs_xy: np.ndarray
+    """(M, 2) float64 observed pixel position (COLMAP convention, distorted)."""
+    obs_keypoint: np.ndarray
+    """(M,) int64 index of the observation among its image's keypoints (COLMAP point2D_idx,
+    Bundler key index, VGG corner index); -1 where the format has none."""
+    track_offsets: np.ndarray
+    """(P + 1,) int64 CSR offsets of each track's observations."""
+
+    # --- points (P) ---
+    points_xyz: np.ndarray
+    """(P, 3) float64 3-D points in world coordinates."""
+    points_rgb: np.ndarray
+    """(P, 3) uint8 colours."""
+    point_ids: np.ndarray
+    """(P,) int64 original point ids."""
+
+    # --- all keypoints per image (K), for lossless COLMAP / VGG writing ---
+    kp_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """(K, 2) float64 every keypoint of every image (COLMAP points2D, VGG corners)."""
+    kp_offsets: np.ndarray | None = None
+    """(I + 1,) int64 CSR offsets of each image's keypoints, or None when the format keeps
+    only the observed ones (Bundler, BAL)."""
+
+    meta: dict[str, Any] = field(default_factory=dict)
+    """Format-specific facts a writer needs: ``format``, ``path``, ``world_reflection``
+    (VGG), ``bundler_num_cameras``, counts of skipped items, ..."""
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def num_cameras(self) -> int:
+        return len(self.cam_model)
+
+    @property
+    def num_images(self) -> int:
+        return int(self.img_camera.shape[0])
+
+    @property
+    def num_points(self) -> int:
+        return int(self.points_xyz.shape[0])
+
+    @property
+    def num_observations(self) -> int:
+        return int(self.obs_image.shape[0])
+
+    @property
+    def track_lengths(self) -> np.ndarray:
+        """(P,) number of observations per track."""
+        return np.diff(self.track_offsets)
+
+    @property
+    def obs_track(self) -> np.ndarray:
+        """(M,) index of the track each observation belongs to."""
+        return np.repeat(np.arange(self.num_points, dtype=np.int64), self.track_lengths)
+
+    @property
+    def obs_camera(self) -> np.ndarray:
+        """(M,) index of the camera of each observation."""
+        return self.img_camera[self.obs_image]
+
+    def projection_matrices(self) -> np.ndarray:
+        """(I, 3, 4) ideal pinhole projection matrices ``K [R | t]`` (distortion left out)."""
+        from .camera import intrinsic_matrices
+
+        K = intrinsic_matrices(self)[self.img_camera]
+        Rt = np.concatenate([self.img_R, self.img_t[:, :, None]], axis=2)
+        return K @ Rt
+
+    def camera_centers(self) -> np.ndarray:
+        """(I, 3) camera centres in world coordinates, ``-R^T t``."""
+        return -np.einsum("nji,nj->ni", self.img_R, self.img_t)
+
+    def copy(self) -> "Scene":
+        """A deep copy (arrays and meta)."""
+        return copy.deepcopy(self)
+
+    def with_points(self, xyz: np.ndarray) -> "Scene":
+        """A copy of this scene with the 3-D points replaced (observations unchanged)."""
+        out = self.copy()
+        out.points_xyz = np.ascontiguousarray(xyz, dtype=np.float64).reshape(-1, 3)
+        return out
+
+    def subset_tracks(self, keep: np.ndarray) -> "Scene":
+        """A copy keeping only the tracks where ``keep`` (bool (P,) or index array) holds."""
+        keep_idx = np.flatnonzero(keep) if np.asarray(keep).dtype == bool else np.asarray(keep)
+        lengths = self.track_lengths[keep_idx]
+        starts = self.track_offsets[keep_idx]
+        obs = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+        obs = obs + np.arange(int(lengths.sum()))
+        out = self.copy()
+        out.obs_image = self.obs_image[obs]
+        out.obs_xy = self.obs_xy[obs]
+        out.obs_keypoint = self.obs_keypoint[obs]
+        out.track_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        out.points_xyz = self.points_xyz[keep_idx]
+        out.points_rgb = self.points_rgb[keep_idx]
+        out.point_ids = self.point_ids[keep_idx]
+        return out
+
+    def validate(self) -> None:
+        """Check shapes and index ranges; raise ``ModelError`` on inconsistency."""
+        from .errors import ModelError
+
+        src = self.meta.get("path")
+        C, I, P, M = self.num_cameras, self.num_images, self.num_points, self.num_observations
+        if len(self.cam_params) != C or self.cam_width.shape != (C,) or self.cam_ids.shape != (C,):
+            raise ModelError(src, "camera arrays disagree in length")
+        if self.img_R.shape != (I, 3, 3) or self.img_t.shape != (I, 3) or len(self.img_names) != I:
+            raise ModelError(src, "image arrays disagree in length")
+        if I and (self.img_camera.min() < 0 or self.img_camera.max() >= C):
+            raise ModelError(src, "an image refers to a camera that does not exist")
+        if self.track_offsets.shape != (P + 1,) or self.track_offsets[-1] != M:
+            raise ModelError(src, "track offsets disagree with the number of observations")
+        if M and (self.obs_image.min() < 0 or self.obs_image.max() >= I):
+            raise ModelError(src, "an observation refers to an image that does not exist")
+        for name, arr in (("3-D point", self.points_xyz), ("observation", self.obs_xy),
+                          ("rotation", self.img_R), ("translation", self.img_t)):
+            if not np.all(np.isfinite(arr)):
+                raise ModelError(src, f"a {name} is NaN or infinite")
+        for params in self.cam_params:
+            if not np.all(np.isfinite(params)):
+                raise ModelError(src, "a camera parameter is NaN or infinite")
