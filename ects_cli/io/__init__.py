@@ -1,1 +1,111 @@
-"""Readers and writers: files <-> Scene. The only place that touches model files."""
+"""Readers and writers: files <-> Scene. The only place that touches model files.
+
+Each format module offers ``read(path, **options) -> Scene`` and
+``write(scene, folder, **options) -> None`` (``folder`` exists and is empty; the caller
+makes the write atomic). ``load_model`` detects the format; ``save_model`` writes into a
+temporary folder and moves it into place.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import ModelError
+from ..scene import Scene
+from .atomic import atomic_output_dir
+
+INPUT_FORMATS = ("colmap", "bundler", "vgg", "bal")
+OUTPUT_FORMATS = ("colmap", "colmap-text", "bundler", "vgg", "ply")
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """Name the format of a model path: 'colmap', 'bundler', 'vgg' or 'bal'."""
+    p = Path(path)
+    if not p.exists():
+        raise ModelError(path, "no such file or folder")
+    if p.is_file():
+        name = p.name.lower()
+        if name.endswith(".out"):
+            return "bundler"
+        if name.endswith(".txt"):
+            with open(p, "rb") as fh:
+                head = fh.read(64)
+            if head.startswith(b"# Bundle file"):
+                return "bundler"
+            return "bal"
+        if name.endswith(".xy") or name.endswith(".mat"):
+            return "vgg"
+        raise ModelError(path, "unknown model format (expected a COLMAP folder, a Bundler "
+                               ".out, a VGG folder or a BAL .txt); use --input-format")
+    names = {q.name for q in p.iterdir()}
+    if {"cameras.bin", "images.bin", "points3D.bin"} <= names or \
+            {"cameras.txt", "images.txt", "points3D.txt"} <= names:
+        return "colmap"
+    for sub in ("sparse/0", "sparse"):
+        q = p / sub
+        if q.is_dir() and ({"cameras.bin", "cameras.txt"} & {x.name for x in q.iterdir()}):
+            return "colmap"
+    if any(n.endswith(".out") for n in names):
+        return "bundler"
+    if "viff.xy" in names or (p / "2D").is_dir() or any(n.endswith(".nview-corners") for n in names):
+        return "vgg"
+    if any(n.endswith(".P") for n in names):
+        return "vgg"
+    raise ModelError(path, "unknown model format (no COLMAP, Bundler, VGG or BAL files found); "
+                           "use --input-format")
+
+
+def load_model(path: str | os.PathLike, input_format: str | None = None, **options) -> Scene:
+    """Read a model into a Scene; the format is detected unless ``input_format`` is given."""
+    fmt = input_format or detect_format(path)
+    if not Path(path).exists():
+        raise ModelError(path, "no such file or folder")
+    if fmt == "colmap":
+        from . import colmap as mod
+    elif fmt == "bundler":
+        from . import bundler as mod
+    elif fmt == "vgg":
+        from . import vgg as mod
+    elif fmt == "bal":
+        from . import bal as mod
+    else:
+        raise ModelError(path, f"unknown input format {fmt!r} (one of {', '.join(INPUT_FORMATS)})")
+    scene = mod.read(path, **options)
+    scene.validate()
+    return scene
+
+
+def write_model(scene: Scene, folder: str | os.PathLike, fmt: str, **options) -> None:
+    """Write a Scene into an existing folder in the given output format (not atomic)."""
+    folder = Path(folder)
+    if fmt in ("colmap", "colmap-text"):
+        from . import colmap
+        colmap.write(scene, folder, binary=(fmt == "colmap"), **options)
+    elif fmt == "bundler":
+        from . import bundler
+        bundler.write(scene, folder, **options)
+    elif fmt == "vgg":
+        from . import vgg
+        vgg.write(scene, folder, **options)
+    elif fmt == "ply":
+        from . import ply
+        ply.write(scene, folder / "points.ply")
+    else:
+        raise ModelError(folder, f"unknown output format {fmt!r} (one of {', '.join(OUTPUT_FORMATS)})")
+
+
+def default_output_format(scene: Scene) -> str:
+    """The output format of the input's family: VGG stays VGG, Bundler/BAL become Bundler."""
+    src = scene.meta.get("format", "colmap")
+    return {"colmap": "colmap", "bundler": "bundler", "bal": "bundler", "vgg": "vgg"}.get(src, "colmap")
+
+
+def save_model(scene: Scene, out: str | os.PathLike, fmt: str | None = None,
+               overwrite: bool = False, **options) -> Path:
+    """Write a Scene to a new folder ``out`` atomically; returns the folder."""
+    fmt = fmt or default_output_format(scene)
+    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
+    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
+        write_model(scene, tmp, fmt, **options)
+    return Path(out)
