@@ -1,0 +1,133 @@
+"""Many small problems of the paper's form (P0), held and evaluated together.
+
+Each problem q has unknowns x_q in R^n and terms i (views / observations) in the CSR range
+``offsets[q]:offsets[q+1]``. Term i has two residuals (the paper's Eq. (1)-(2))
+
+    r_ij(x) = (A[i, j] @ x + a[i, j]) / (B[i] @ x + b[i]),   j = 1, 2,
+
+with the depth ``B[i] @ x + b[i] > 0``, and ``f_i = r_i1^2 + r_i2^2``. The L2 objective of a
+problem is ``sum_i f_i`` (P0), the L-infinity objective ``max_i f_i``.
+
+Triangulation (n = 3), resection (n = 11) and the per-camera step of known-rotation SfM
+(n = 3) all build this structure; the solvers in ``ects_cli.solvers`` know nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class QuotientProblems:
+    """Q independent quotient-of-affine problems with M terms in all.
+
+    Attributes:
+        A: (M, 2, n) numerator linear parts a_ij.
+        a: (M, 2) numerator constants ã_ij.
+        B: (M, n) denominator (depth) linear parts b_i.
+        b: (M,) denominator constants b̃_i.
+        offsets: (Q + 1,) int64 CSR offsets of each problem's terms (every problem has >= 1).
+    """
+
+    A: np.ndarray
+    a: np.ndarray
+    B: np.ndarray
+    b: np.ndarray
+    offsets: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.A = np.ascontiguousarray(self.A, dtype=np.float64)
+        self.a = np.ascontiguousarray(self.a, dtype=np.float64)
+        self.B = np.ascontiguousarray(self.B, dtype=np.float64)
+        self.b = np.ascontiguousarray(self.b, dtype=np.float64)
+        self.offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
+        M, two, n = self.A.shape
+        if two != 2 or self.a.shape != (M, 2) or self.B.shape != (M, n) or self.b.shape != (M,):
+            raise ValueError("QuotientProblems: inconsistent shapes")
+        if self.offsets[0] != 0 or self.offsets[-1] != M or np.any(np.diff(self.offsets) < 1):
+            raise ValueError("QuotientProblems: offsets must be CSR with >= 1 term per problem")
+
+    @property
+    def n(self) -> int:
+        """Number of unknowns of each problem."""
+        return int(self.A.shape[2])
+
+    @property
+    def num_problems(self) -> int:
+        return int(self.offsets.shape[0] - 1)
+
+    @property
+    def num_terms(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def term_problem(self) -> np.ndarray:
+        """(M,) problem index of each term."""
+        return np.repeat(np.arange(self.num_problems), np.diff(self.offsets))
+
+    def subset(self, problems: np.ndarray) -> "QuotientProblems":
+        """The problems at the given indices (in that order), as a new structure."""
+        problems = np.asarray(problems, dtype=np.int64)
+        lengths = np.diff(self.offsets)[problems]
+        new_off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        rows = np.repeat(self.offsets[problems] - new_off[:-1], lengths) + np.arange(new_off[-1])
+        return QuotientProblems(self.A[rows], self.a[rows], self.B[rows], self.b[rows], new_off)
+
+    # ------------------------------------------------------------ evaluation (numpy reference)
+    def expand(self, x: np.ndarray) -> np.ndarray:
+        """(M, n) the unknowns of each term's problem, from x (Q, n)."""
+        return x[self.term_problem]
+
+    def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals r (M, 2) and depths (M,) at x (Q, n)."""
+        xe = self.expand(x)
+        num = np.einsum("mjk,mk->mj", self.A, xe) + self.a
+        depth = np.einsum("mk,mk->m", self.B, xe) + self.b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return num / depth[:, None], depth
+
+    def term_costs(self, x: np.ndarray) -> np.ndarray:
+        """(M,) f_i = squared reprojection error of each term; inf where depth <= 0."""
+        r, depth = self.residuals(x)
+        f = np.einsum("mj,mj->m", r, r)
+        return np.where(depth > 0, f, np.inf)
+
+    def l2_cost(self, x: np.ndarray) -> np.ndarray:
+        """(Q,) E(x) = sum_i f_i per problem (the paper's (P0))."""
+        return np.add.reduceat(self.term_costs(x), self.offsets[:-1])
+
+    def linf_cost(self, x: np.ndarray) -> np.ndarray:
+        """(Q,) max_i f_i per problem (the L-infinity objective, squared)."""
+        return np.maximum.reduceat(self.term_costs(x), self.offsets[:-1])
+
+    def term_gradients(self, x: np.ndarray) -> np.ndarray:
+        """(M, n) gradient of each f_i with respect to its problem's x."""
+        xe = self.expand(x)
+        num = np.einsum("mjk,mk->mj", self.A, xe) + self.a
+        depth = np.einsum("mk,mk->m", self.B, xe) + self.b
+        r = num / depth[:, None]
+        # d r_j / dx = (A_j - r_j B) / depth
+        J = (self.A - r[:, :, None] * self.B[:, None, :]) / depth[:, None, None]
+        return 2.0 * np.einsum("mj,mjk->mk", r, J)
+
+    def l2_gradient(self, x: np.ndarray) -> np.ndarray:
+        """(Q, n) gradient of E per problem."""
+        return np.add.reduceat(self.term_gradients(x), self.offsets[:-1], axis=0)
+
+
+def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
+    """Build triangulation problems (n = 3) from per-observation cameras (Eq. (2)).
+
+    Args:
+        P: (M, 3, 4) ideal pinhole projection matrix of each observation's image.
+        uv: (M, 2) observation in that ideal image (pixels).
+        offsets: (Q + 1,) CSR offsets of each track's observations.
+    Returns:
+        Problems whose residuals are reprojection errors in pixels.
+    """
+    p3 = P[:, 2, :]
+    A = P[:, :2, :3] - uv[:, :, None] * p3[:, None, :3]
+    a = P[:, :2, 3] - uv * p3[:, None, 3]
+    return QuotientProblems(A, a, p3[:, :3].copy(), p3[:, 3].copy(), offsets)

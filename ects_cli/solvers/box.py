@@ -1,0 +1,263 @@
+"""The diversification box Omega (section 3.1): 2n exact LPs per problem, batched.
+
+With delta^2 = E(x0), every term of the L2 optimum satisfies |r_ij| <= delta (Eq. (3)-(5));
+multiplied by the positive depth these are the 4N linear inequalities of Eq. (6), to which
+we add depth >= 0 (implied by them, kept for clarity). Omega is the bounding box of that
+polytope: min and max of each coordinate, 2n LPs per problem.
+
+HiGHS takes about a millisecond per tiny LP (6 s for the Dinosaur's 4983 tracks), so the
+hot path uses an exact primal active-set simplex of its own, compiled with numba and run
+in parallel over problems. It starts at x0, which is feasible by construction (each
+|r_ij(x0)| <= sqrt(f_i(x0)) <= delta), moves to a vertex along the projected objective, and
+pivots with Bland's rule (no cycling on the degenerate vertices at the camera apexes).
+HiGHS is its check in the tests (``bounding_box_highs``).
+
+A direction in which the polytope is unbounded (near-zero baseline: the view cones do not
+close) gets the fallback ``x0 -/+ fallback_radius`` on that side, and is flagged.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..problems import QuotientProblems
+
+#: status codes per problem (bit flags)
+BOX_OK = 0
+BOX_UNBOUNDED = 1
+BOX_INFEASIBLE_START = 2
+BOX_ITERATION_LIMIT = 4
+
+
+@nb.njit(cache=True)
+def polytope_rows(A, a, B, b, delta):
+    """Rows G x <= h of Eq. (6) plus depth >= 0 for one problem's terms; rows normalised."""
+    N = A.shape[0]
+    n = A.shape[2]
+    G = np.empty((5 * N, n))
+    h = np.empty(5 * N)
+    r = 0
+    for i in range(N):
+        for j in range(2):
+            for s in (1.0, -1.0):
+                # s (A x + a) - delta (B x + b) <= 0
+                for k in range(n):
+                    G[r, k] = s * A[i, j, k] - delta * B[i, k]
+                h[r] = -(s * a[i, j] - delta * b[i])
+                r += 1
+        for k in range(n):
+            G[r, k] = -B[i, k]
+        h[r] = b[i]
+        r += 1
+    for r in range(5 * N):
+        nrm = 0.0
+        for k in range(n):
+            nrm += G[r, k] * G[r, k]
+        nrm = np.sqrt(nrm)
+        if nrm > 0:
+            for k in range(n):
+                G[r, k] /= nrm
+            h[r] /= nrm
+    return G, h
+
+
+@nb.njit(cache=True)
+def lp_minimize(G, h, c, x0, tol):
+    """min c.x s.t. G x <= h from a feasible x0: exact primal active-set simplex.
+
+    Returns (x, status) with status 0 optimal, 1 unbounded, 4 iteration limit.
+    """
+    m, n = G.shape
+    x = x0.copy()
+    active = np.full(n, -1, dtype=np.int64)
+    na = 0
+    max_iter = 4 * m + 20 * n + 50
+    for _ in range(max_iter):
+        # -- a descent direction d keeping the active constraints tight --
+        if na < n:
+            d = -c.copy()
+            if na > 0:
+                N = np.empty((na, n))
+                for p in range(na):
+                    N[p] = G[active[p]]
+                lam = np.linalg.solve(N @ N.T, -(N @ c))
+                d = -c - N.T @ lam
+                if np.sqrt(np.sum(d * d)) <= tol * np.sqrt(np.sum(c * c)):
+                    # c lies in the span of the active normals: optimal unless a multiplier
+                    # is negative; then drop it (Bland: smallest row index) and go on
+                    q = -1
+                    for p in range(na):
+                        if lam[p] < -tol and (q < 0 or active[p] < active[q]):
+                            q = p
+                    if q < 0:
+                        return x, 0
+                    active[q] = active[na - 1]
+                    active[na - 1] = -1
+                    na -= 1
+                    continue
+        else:
+            N = np.empty((n, n))
+            for p in range(n):
+                N[p] = G[active[p]]
+            lam = np.linalg.solve(N.T, -c)
+            q = -1
+            for p in range(n):
+                if lam[p] < -tol and (q < 0 or active[p] < active[q]):
+                    q = p
+            if q < 0:
+                return x, 0
+            e = np.zeros(n)
+            e[q] = -1.0
+            d = np.linalg.solve(N, e)  # leaves row q, keeps the others tight
+            active[q] = active[n - 1]
+            active[n - 1] = -1
+            na = n - 1
+        # -- ratio test (Bland: smallest row index among ties) --
+        best_t = np.inf
+        enter = -1
+        for i in range(m):
+            is_active = False
+            for p in range(na):
+                if active[p] == i:
+                    is_active = True
+                    break
+            if is_active:
+                continue
+            gd = 0.0
+            gx = 0.0
+            for k in range(n):
+                gd += G[i, k] * d[k]
+                gx += G[i, k] * x[k]
+            if gd > tol:
+                t = (h[i] - gx) / gd
+                if t < 0.0:
+                    t = 0.0
+                if t < best_t * (1.0 - 1e-12) - 1e-300:
+                    best_t = t
+                    enter = i
+        if enter < 0:
+            return x, 1
+        for k in range(n):
+            x[k] += best_t * d[k]
+        active[na] = enter
+        na += 1
+    return x, 4
+
+
+@nb.njit(cache=True, parallel=True)
+def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
+    Q = offsets.shape[0] - 1
+    n = A.shape[2]
+    lo = np.empty((Q, n))
+    hi = np.empty((Q, n))
+    status = np.zeros(Q, dtype=np.int64)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
+        xs = x0[q].copy()
+        # the start must be feasible; allow rounding at the scale of the constraint values
+        worst = 0.0
+        for i in range(G.shape[0]):
+            v = 0.0
+            for k in range(n):
+                v += G[i, k] * xs[k]
+            v -= h[i]
+            if v > worst:
+                worst = v
+        if worst > 1e-7 * (1.0 + np.abs(xs).max()):
+            status[q] |= 2
+            for k in range(n):
+                lo[q, k] = xs[k] - fallback_radius[q]
+                hi[q, k] = xs[k] + fallback_radius[q]
+            continue
+        for k in range(n):
+            for sgn in (1.0, -1.0):
+                c = np.zeros(n)
+                c[k] = sgn
+                xo, st = lp_minimize(G, h, c, xs, tol)
+                if st == 0:
+                    v = xo[k]
+                else:
+                    status[q] |= (1 if st == 1 else 4)
+                    v = xs[k] - sgn * fallback_radius[q]
+                if sgn > 0:
+                    lo[q, k] = min(v, xs[k])
+                else:
+                    hi[q, k] = max(v, xs[k])
+    return lo, hi, status
+
+
+def diversification_delta(prob: QuotientProblems, x0: np.ndarray) -> np.ndarray:
+    """(Q,) delta = sqrt(E(x0)) (Eq. (3)), widened by a hair so rounding cannot cut the optimum."""
+    E0 = prob.l2_cost(x0)
+    return np.sqrt(E0) * (1.0 + 1e-9) + 1e-12
+
+
+def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.ndarray,
+                   delta: np.ndarray | None = None, tol: float = 1e-10
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The box Omega of every problem: exact LPs from the feasible start x0.
+
+    Args:
+        prob: the problems (Q of them, n unknowns).
+        x0: (Q, n) the linear estimate (feasible for the Eq. (6) polytope when its depths > 0).
+        fallback_radius: (Q,) half-width used on an unbounded side (and for an infeasible start).
+        delta: (Q,) the pixel bound; default ``diversification_delta(prob, x0)``.
+    Returns:
+        lo (Q, n), hi (Q, n), status (Q,) bit flags BOX_UNBOUNDED | BOX_INFEASIBLE_START |
+        BOX_ITERATION_LIMIT (0 = exact).
+    """
+    if delta is None:
+        delta = diversification_delta(prob, x0)
+    return _boxes_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                         np.ascontiguousarray(x0, dtype=np.float64),
+                         np.ascontiguousarray(delta, dtype=np.float64),
+                         np.ascontiguousarray(fallback_radius, dtype=np.float64), tol)
+
+
+def bounding_box_highs(prob: QuotientProblems, q: int, delta: float) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Omega of one problem by HiGHS (the reference the tests check the simplex against).
+
+    Returns lo (n,), hi (n,), bounded (bool).
+    """
+    import highspy
+
+    s, e = prob.offsets[q], prob.offsets[q + 1]
+    G, h = polytope_rows(prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e], float(delta))
+    n = prob.n
+    lo = np.empty(n)
+    hi = np.empty(n)
+    bounded = True
+    for k in range(n):
+        for sgn in (1.0, -1.0):
+            hs = highspy.Highs()
+            hs.setOptionValue("output_flag", False)
+            lp = highspy.HighsLp()
+            lp.num_col_ = n
+            lp.num_row_ = G.shape[0]
+            cost = np.zeros(n)
+            cost[k] = sgn
+            lp.col_cost_ = cost
+            lp.col_lower_ = np.full(n, -highspy.kHighsInf)
+            lp.col_upper_ = np.full(n, highspy.kHighsInf)
+            lp.row_lower_ = np.full(G.shape[0], -highspy.kHighsInf)
+            lp.row_upper_ = h
+            Gcsc = G.T.copy()  # column-wise
+            lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+            lp.a_matrix_.start_ = np.arange(0, G.shape[0] * n + 1, G.shape[0])
+            lp.a_matrix_.index_ = np.tile(np.arange(G.shape[0]), n)
+            lp.a_matrix_.value_ = Gcsc.ravel()
+            hs.passModel(lp)
+            hs.run()
+            status = hs.getModelStatus()
+            if status != highspy.HighsModelStatus.kOptimal:
+                bounded = False
+                v = np.inf * -sgn
+            else:
+                v = hs.getSolution().col_value[k]
+            if sgn > 0:
+                lo[k] = v
+            else:
+                hi[k] = v
+    return lo, hi, bounded

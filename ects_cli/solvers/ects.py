@@ -1,0 +1,268 @@
+"""Enhanced Continuous Tabu Search, intensification phase (sections 3.2-4), batched.
+
+Every problem runs its own tabu search inside its box Omega, in parallel over problems
+(numba ``prange``); a problem leaves the loop as soon as it meets the termination rule,
+so converged problems cost nothing further. The choices the paper leaves open are the
+fields of ``EctsOptions``; docs/method.md justifies each against the paper's equations.
+
+One iteration k (the paper's Steps 3-7):
+  Step 4  candidates around the current point x_k: ``num_gaussian`` draws
+          z^j ~ N(x_k^j, (sigma * w_j)^2), w_j the half-width of Omega along j (sigma is
+          relative to Omega: the paper's sigma_0 = 1 has no unit), and candidates along
+          -grad f_i(x_k) of the ``num_worst`` worst views (and along -grad E for the L2
+          objective) at the step lengths sigma * |w| * {1, 1/4, 1/16} scaled by a random
+          factor in (0.5, 1.5); candidates outside Omega or within ``tabu_radius`` of a
+          point of the tabu list are rejected.
+  Step 5  y = the candidate of least objective (max_i f_i for ``linf``, the paper's
+          choice; sum_i f_i for ``l2``, what RMS measures).
+  Step 6  if obj(y) <= obj(x*): x* = x_{k+1} = y; elif obj(y) <= obj(x_k) or y is not tabu:
+          x_{k+1} = y (always true here, tabu candidates were rejected in Step 4); the new
+          point enters the tabu list (a ring of ``tabu_size``).
+  sigma   sigma <- max(d * sigma, sigma_min) every iteration (the paper's schedule), and
+          sigma <- stall_shrink * sigma after an iteration that does not improve x*
+          (Chelouah & Siarry's neighbourhood reduction); after ``restart_after`` stalls in
+          a row the search returns to x*.
+  Step 3  stop when x* has not improved by more than ``epsilon`` (relative) for
+          ``window`` iterations in a row, or after ``max_iterations``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..problems import QuotientProblems
+from .kernels import costs, rng_normal, rng_seed, rng_uniform, term_cost_and_gradient
+
+
+@dataclass
+class EctsOptions:
+    """Parameters of the intensification; defaults are documented in docs/method.md."""
+
+    objective: str = "l2"
+    """'l2' selects candidates by sum_i f_i, 'linf' by max_i f_i (the paper's Step 5)."""
+    max_iterations: int = 200
+    """K of Step 3: hard cap on iterations per problem."""
+    window: int = 12
+    """Step 3's epsilon rule over a window: stop after this many non-improving iterations."""
+    epsilon: float = 1e-12
+    """Relative improvement of obj(x*) below which an iteration counts as non-improving."""
+    sigma0: float = 0.25
+    """Initial sigma, relative to Omega's half-width per coordinate (paper: sigma_0 = 1)."""
+    decay: float = 0.998
+    """The paper's d in [0.997, 0.999]: sigma <- d * sigma every iteration."""
+    sigma_min: float = 1e-4
+    """The paper's floor on sigma (relative to Omega)."""
+    stall_shrink: float = 0.5
+    """Extra factor on sigma after a non-improving iteration (1.0 = the paper's schedule alone)."""
+    restart_after: int = 4
+    """Return to x* after this many non-improving iterations in a row."""
+    num_gaussian: int = 8
+    """Gaussian candidates per iteration (Step 4)."""
+    num_worst: int = 2
+    """Views whose -grad f_i give guided candidates (Step 4, Lemma 1)."""
+    tabu_size: int = 10
+    """Length L of the tabu list."""
+    tabu_radius: float = 1e-9
+    """S1 of the appendix: a candidate within this distance (relative to Omega) of a tabu
+    point is tabu."""
+
+    def __post_init__(self) -> None:
+        if self.objective not in ("l2", "linf"):
+            raise ValueError("objective must be 'l2' or 'linf'")
+        if not 0.0 < self.decay <= 1.0:
+            raise ValueError("decay must be in (0, 1]")
+
+
+@dataclass
+class EctsResult:
+    """Per-problem outcome of the intensification."""
+
+    x: np.ndarray
+    """(Q, n) x*, the best point found."""
+    l2: np.ndarray
+    """(Q,) E(x*) = sum_i f_i."""
+    linf: np.ndarray
+    """(Q,) max_i f_i(x*)."""
+    iterations: np.ndarray
+    """(Q,) iterations run."""
+    evaluations: np.ndarray
+    """(Q,) candidate evaluations."""
+
+
+_LADDER = (1.0, 0.25, 0.0625)
+
+
+@nb.njit(cache=True)
+def _push_candidate(z, x, lo, hi, half, tabu, ntabu, tabu_radius, n):
+    """True if z is inside Omega and not tabu."""
+    for k in range(n):
+        if z[k] < lo[k] or z[k] > hi[k]:
+            return False
+    for t in range(ntabu):
+        dist = 0.0
+        for k in range(n):
+            v = (z[k] - tabu[t, k]) / half[k]
+            dist += v * v
+        if dist < tabu_radius * tabu_radius:
+            return False
+    return True
+
+
+@nb.njit(cache=True, parallel=True)
+def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
+                 max_iter, window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after,
+                 num_gauss, num_worst, tabu_size, tabu_radius):
+    Q = offsets.shape[0] - 1
+    n = A.shape[2]
+    xbest = x0.copy()
+    out_l2 = np.empty(Q)
+    out_linf = np.empty(Q)
+    iters = np.zeros(Q, dtype=np.int64)
+    evals = np.zeros(Q, dtype=np.int64)
+    ladder = np.array(_LADDER)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        Aq, aq, Bq, bq = A[s:e], a[s:e], B[s:e], b[s:e]
+        N = e - s
+        st = rng_seed(seed, problem_ids[q])
+        loq, hiq = lo[q], hi[q]
+        half = np.empty(n)
+        for k in range(n):
+            half[k] = 0.5 * (hiq[k] - loq[k])
+            if not half[k] > 0.0:
+                half[k] = 1e-12 * (1.0 + abs(x0[q, k]))
+        x = x0[q].copy()
+        best = x.copy()
+        l2, li = costs(Aq, aq, Bq, bq, x)
+        cur = li if use_linf else l2
+        fbest = cur
+        tabu = np.empty((tabu_size, n))
+        ntabu = 0
+        tpos = 0
+        sigma = sigma0
+        stall = 0
+        z = np.empty(n)
+        y = np.empty(n)
+        g = np.empty(n)
+        gsum = np.empty(n)
+        fview = np.empty(N)
+        grads = np.empty((N, n))
+        it = 0
+        ne = 0
+        while it < max_iter and stall < window and np.isfinite(fbest):
+            it += 1
+            fy = np.inf
+            # -- Step 4: Gaussian candidates --
+            for c in range(num_gauss):
+                for k in range(n):
+                    z[k] = x[k] + sigma * half[k] * rng_normal(st)
+                if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
+                    cl2, cli = costs(Aq, aq, Bq, bq, z)
+                    ne += 1
+                    fz = cli if use_linf else cl2
+                    if fz < fy:
+                        fy = fz
+                        y[:] = z
+            # -- Step 4: candidates along -grad f_i of the worst views (Lemma 1) --
+            for k in range(n):
+                gsum[k] = 0.0
+            for i in range(N):
+                fview[i] = term_cost_and_gradient(Aq, aq, Bq, bq, x, i, g)
+                for k in range(n):
+                    grads[i, k] = g[k]
+                    gsum[k] += g[k]
+            ndir = min(num_worst, N) + (0 if use_linf else 1)
+            for dsel in range(ndir):
+                if dsel < min(num_worst, N):
+                    # the dsel-th worst view (selection without sorting: N is small)
+                    worst = -1
+                    for i in range(N):
+                        if fview[i] >= 0.0 and (worst < 0 or fview[i] > fview[worst]):
+                            worst = i
+                    if worst < 0:
+                        continue
+                    fview[worst] = -1.0 - fview[worst]  # mark as used
+                    for k in range(n):
+                        g[k] = grads[worst, k]
+                else:
+                    for k in range(n):
+                        g[k] = gsum[k]
+                gn = 0.0
+                for k in range(n):
+                    gn += (g[k] * half[k]) ** 2
+                gn = np.sqrt(gn)
+                if not gn > 0.0:
+                    continue
+                for li_ in range(ladder.shape[0]):
+                    step = sigma * ladder[li_] * (0.5 + rng_uniform(st))
+                    for k in range(n):
+                        # steepest descent in coordinates scaled by Omega's half-widths
+                        z[k] = x[k] - step * half[k] * (g[k] * half[k]) / gn
+                    if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
+                        cl2, cli = costs(Aq, aq, Bq, bq, z)
+                        ne += 1
+                        fz = cli if use_linf else cl2
+                        if fz < fy:
+                            fy = fz
+                            y[:] = z
+            # -- Steps 5-6: move to the best candidate, keep the best point --
+            improved = False
+            if fy < np.inf:
+                if fy <= fbest:
+                    if fbest - fy > eps * fbest:
+                        improved = True
+                    fbest = fy
+                    best[:] = y
+                x[:] = y
+                cur = fy
+                tabu[tpos, :] = x
+                tpos = (tpos + 1) % tabu_size
+                if ntabu < tabu_size:
+                    ntabu += 1
+            sigma = max(sigma * decay, sigma_min)
+            if improved:
+                stall = 0
+            else:
+                stall += 1
+                sigma = max(sigma * stall_shrink, sigma_min)
+                if stall % restart_after == 0:
+                    x[:] = best
+                    cur = fbest
+        xbest[q] = best
+        l2, li = costs(Aq, aq, Bq, bq, best)
+        out_l2[q] = l2
+        out_linf[q] = li
+        iters[q] = it
+        evals[q] = ne
+    return xbest, out_l2, out_linf, iters, evals
+
+
+def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   options: EctsOptions, seed: int = 0,
+                   problem_ids: np.ndarray | None = None) -> EctsResult:
+    """Run the tabu search of every problem inside its box.
+
+    Args:
+        prob: Q problems of n unknowns.
+        x0: (Q, n) start points (Step 1; inside [lo, hi]).
+        lo, hi: (Q, n) the box Omega of each problem (section 3.1).
+        options: the search parameters.
+        seed: the run's seed; with ``problem_ids`` it fixes every random draw.
+        problem_ids: (Q,) global ids of the problems (default 0..Q-1), so that a problem's
+            result does not depend on which chunk or worker solved it.
+    """
+    if problem_ids is None:
+        problem_ids = np.arange(prob.num_problems, dtype=np.int64)
+    o = options
+    x, l2, linf, it, ne = _ects_kernel(
+        prob.A, prob.a, prob.B, prob.b, prob.offsets,
+        np.ascontiguousarray(np.clip(x0, lo, hi), dtype=np.float64),
+        np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
+        np.ascontiguousarray(problem_ids, dtype=np.int64), np.int64(seed),
+        o.objective == "linf", o.max_iterations, o.window, o.epsilon, o.sigma0, o.decay,
+        o.sigma_min, o.stall_shrink, o.restart_after, o.num_gaussian, o.num_worst,
+        o.tabu_size, o.tabu_radius)
+    return EctsResult(x, l2, linf, it, ne)

@@ -1,0 +1,123 @@
+"""Compiled per-problem primitives shared by the ECTS and local-polish kernels.
+
+Everything here works on one problem's slice of the (P0) arrays and is called from
+``numba.prange`` loops over problems. The random generator is splitmix64, seeded from
+(seed, global problem id), so a problem's draws do not depend on how problems are chunked
+over workers or threads.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+
+
+@nb.njit(cache=True, inline="always")
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    return z ^ (z >> _S31)
+
+
+@nb.njit(cache=True)
+def rng_seed(seed, problem_id):
+    """A one-element uint64 state for problem ``problem_id`` of a run seeded with ``seed``."""
+    st = np.empty(1, dtype=np.uint64)
+    st[0] = _mix(np.uint64(seed) * _GOLDEN + _mix(np.uint64(problem_id) + _GOLDEN))
+    return st
+
+
+@nb.njit(cache=True, inline="always")
+def rng_uniform(st):
+    """A uniform draw in [0, 1) (53 bits), advancing the state."""
+    st[0] = st[0] + _GOLDEN
+    return float(_mix(st[0]) >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@nb.njit(cache=True, inline="always")
+def rng_normal(st):
+    """A standard normal draw (Box-Muller, one of the pair)."""
+    u1 = rng_uniform(st)
+    u2 = rng_uniform(st)
+    if u1 < 1e-300:
+        u1 = 1e-300
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+@nb.njit(cache=True)
+def costs(A, a, B, b, x):
+    """(L2, L-infinity) objective of one problem at x: sum and max of f_i; inf if behind."""
+    N = A.shape[0]
+    n = A.shape[2]
+    s = 0.0
+    mx = 0.0
+    for i in range(N):
+        d = b[i]
+        for k in range(n):
+            d += B[i, k] * x[k]
+        if not d > 0.0:
+            return np.inf, np.inf
+        f = 0.0
+        for j in range(2):
+            v = a[i, j]
+            for k in range(n):
+                v += A[i, j, k] * x[k]
+            v /= d
+            f += v * v
+        s += f
+        if f > mx:
+            mx = f
+    return s, mx
+
+
+@nb.njit(cache=True)
+def term_cost_and_gradient(A, a, B, b, x, i, grad):
+    """f_i at x and its gradient (written into ``grad``); f_i = inf if behind."""
+    n = A.shape[2]
+    d = b[i]
+    for k in range(n):
+        d += B[i, k] * x[k]
+    for k in range(n):
+        grad[k] = 0.0
+    if not d > 0.0:
+        return np.inf
+    f = 0.0
+    for j in range(2):
+        v = a[i, j]
+        for k in range(n):
+            v += A[i, j, k] * x[k]
+        r = v / d
+        f += r * r
+        for k in range(n):
+            grad[k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / d
+    return f
+
+
+@nb.njit(cache=True)
+def residual_jacobian(A, a, B, b, x, r, J):
+    """Residuals r (2N,) and Jacobian J (2N, n) at x; returns False if a depth is <= 0."""
+    N = A.shape[0]
+    n = A.shape[2]
+    for i in range(N):
+        d = b[i]
+        for k in range(n):
+            d += B[i, k] * x[k]
+        if not d > 0.0:
+            return False
+        for j in range(2):
+            v = a[i, j]
+            for k in range(n):
+                v += A[i, j, k] * x[k]
+            rij = v / d
+            r[2 * i + j] = rij
+            for k in range(n):
+                J[2 * i + j, k] = (A[i, j, k] - rij * B[i, k]) / d
+    return True
