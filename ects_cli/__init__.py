@@ -1,8 +1,17 @@
-"""ects: re-estimate sparse multi-view models with Enhanced Continuous Tabu Search."""
+"""ects: re-estimate sparse multi-view models with Enhanced Continuous Tabu Search.
 
+    >>> from ects_cli import triangulate_model
+    >>> result = triangulate_model("sample_data/vgg_model_house")   # doctest: +SKIP
+    >>> result.report["methods"]["ects"]["rms_px"]                   # doctest: +SKIP
+"""
+
+from .api import convert_model, model_info
 from .errors import ModelError
+from .io import load_model, save_model
 from .scene import Scene
+from .tasks.triangulate import TriangulateOptions, TriangulationResult, triangulate_model
 
 __version__ = "0.1.0"
 
-__all__ = ["ModelError", "Scene", "__version__"]
+__all__ = ["ModelError", "Scene", "TriangulateOptions", "TriangulationResult", "convert_model",
+           "load_model", "model_info", "save_model", "triangulate_model", "__version__"]

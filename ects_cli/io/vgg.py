@@ -117,7 +117,7 @@ def _parse_nview(path: Path, nviews: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, nviews), dtype=np.int64), numbers
     flat = ["-1" if tok == "*" else tok for row in rows for tok in row]
     # integers only: a float such as '3.0' or 'nan' is not a corner index
-    ok = np.array([tok.isdigit() or tok == "-1" for tok in flat]).reshape(len(rows), nviews)
+    ok = np.array([(tok.isascii() and tok.isdigit()) or tok == "-1" for tok in flat]).reshape(len(rows), nviews)
     if not ok.all():
         r, c = np.argwhere(~ok)[0]
         raise ModelError(path, f"view {c}: {rows[r][c]!r} is not a corner index "
@@ -353,10 +353,6 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     kp_xy = np.concatenate(corners, axis=0) if nv else np.zeros((0, 2))
 
     idx, lines = _parse_nview(nview_path, nv)
-    if np.any(idx < -1):
-        r, c = np.argwhere(idx < -1)[0]
-        raise ModelError(nview_path, f"view {c}: negative corner index {idx[r, c]}",
-                         int(lines[r]))
     over = idx >= counts[None, :]
     if over.any():
         r, c = np.argwhere(over)[0]
@@ -531,10 +527,11 @@ def _one_per_view(scene: Scene, folder: Path) -> None:
                                  "observation per view (drop or split such tracks first)")
 
 
-def _view_table(scene: Scene, values: np.ndarray, fill) -> np.ndarray:
-    """(P, I) table with ``values`` (M,) at each observation's (track, image), else fill."""
-    table = np.full((scene.num_points, scene.num_images), fill, dtype=values.dtype)
-    table[scene.obs_track, scene.obs_image] = values
+def _view_table(scene: Scene, cells: list[str], fill: str) -> np.ndarray:
+    """(P, I) object table of strings: ``cells`` (M,) at each observation's (track, image),
+    ``fill`` elsewhere."""
+    table = np.full((scene.num_points, scene.num_images), fill, dtype=object)
+    table[scene.obs_track, scene.obs_image] = np.asarray(cells, dtype=object)
     return table
 
 
@@ -574,9 +571,12 @@ def _write_house(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarray) 
     ids = scene.img_ids
     if not (vgg and np.unique(ids).size == ids.size and np.all(ids >= 0)):
         ids = np.arange(scene.num_images)
-    d2, d3 = folder / "2D", folder / "3D"
-    d2.mkdir()
-    d3.mkdir()
+    if vgg and scene.meta.get("flat"):
+        d2 = d3 = folder                       # the input was a flat folder: keep it flat
+    else:
+        d2, d3 = folder / "2D", folder / "3D"
+        d2.mkdir()
+        d3.mkdir()
 
     # Corners: all keypoints when the observations index them exactly, else the
     # observations themselves (each image's in track order).
@@ -605,11 +605,9 @@ def _write_house(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarray) 
                      [f"{_fmt_px(x)} {_fmt_px(y)}" for x, y in kp_file[a:b]])
         _write_lines(d3 / f"{name}.P", [" ".join(_fmt(v) for v in row) for row in P[i]])
 
-    table = _view_table(scene, corner.astype(np.int64), -1)
-    cells = np.where(table >= 0, table.astype(str), "*")
     # the VGG file's look: each entry left-aligned in 5 characters
-    _write_lines(d2 / f"{stem}.nview-corners",
-                 ["".join(c.ljust(4) + " " for c in row) for row in cells])
+    cells = _view_table(scene, [f"{int(k):<4} " for k in corner], "*    ")
+    _write_lines(d2 / f"{stem}.nview-corners", ["".join(row) for row in cells])
     _write_lines(d3 / f"{stem}.p3d", [" ".join(_fmt(v) for v in row) for row in X_file])
 
 
@@ -620,15 +618,14 @@ def _write_dinosaur(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarra
     if np.any((xy[:, 0] == -1.0) & (xy[:, 1] == -1.0)):
         raise ModelError(folder, "an observation lies at (-1, -1), which viff.xy reads as "
                                  "'not seen'")
-    tx = _view_table(scene, xy[:, 0], np.nan)
-    ty = _view_table(scene, xy[:, 1], np.nan)
+    # The original's look: '%.4f' where it holds the value (else a longer exact form),
+    # '-1.0000' for missing, a tab after every field, no newline after the last row.
+    tx = _view_table(scene, [_fmt_px(v, "%.4f") + "\t" for v in xy[:, 0]], "-1.0000\t")
+    ty = _view_table(scene, [_fmt_px(v, "%.4f") + "\t" for v in xy[:, 1]], "-1.0000\t")
     cells = np.empty((scene.num_points, 2 * scene.num_images), dtype=object)
     cells[:, 0::2], cells[:, 1::2] = tx, ty
-    # the original's '%.4f' where it holds the value, else a longer exact form; missing as
-    # the original's '-1.0000'
-    lines = ["\t".join("-1.0000" if v != v else _fmt_px(v, "%.4f") for v in row)
-             for row in cells]
-    _write_lines(folder / "viff.xy", lines)
+    lines = ["".join(row) for row in cells]
+    (folder / "viff.xy").write_text("\n".join(lines), encoding="utf-8")
 
     cell = np.empty((1, scene.num_images), dtype=object)
     for i in range(scene.num_images):

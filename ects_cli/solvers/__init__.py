@@ -1,0 +1,31 @@
+"""Solvers over batched (P0) problems; they know nothing of files or scenes."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def warm_up() -> float:
+    """Load (or, after an install, compile) every compiled kernel on a tiny problem.
+
+    Returns the seconds it took, which the reports give apart from solve times: numba
+    caches the machine code on disk, so only the first run after an install compiles.
+    """
+    from ..problems import triangulation_problems
+    from .box import bounding_boxes
+    from .ects import EctsOptions, ects_intensify
+    from .local import polish_l2
+
+    t = time.perf_counter()
+    P = np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                  [[1.0, 0, 0, -1], [0, 1, 0, 0], [0, 0, 1, 0]]])
+    uv = np.array([[0.1, 0.1], [-0.2, 0.1]])
+    prob = triangulation_problems(P, uv, np.array([0, 2]))
+    x0 = np.array([[0.1, 0.1, 1.0]])
+    lo, hi, _ = bounding_boxes(prob, x0, np.array([10.0]))
+    for objective in ("l2", "linf"):
+        ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))
+    polish_l2(prob, x0, lo, hi, max_iterations=2)
+    return time.perf_counter() - t

@@ -45,9 +45,9 @@ class EctsOptions:
     """'l2' selects candidates by sum_i f_i, 'linf' by max_i f_i (the paper's Step 5)."""
     max_iterations: int = 200
     """K of Step 3: hard cap on iterations per problem."""
-    window: int = 12
+    window: int = 8
     """Step 3's epsilon rule over a window: stop after this many non-improving iterations."""
-    epsilon: float = 1e-12
+    epsilon: float = 1e-9
     """Relative improvement of obj(x*) below which an iteration counts as non-improving."""
     sigma0: float = 0.25
     """Initial sigma, relative to Omega's half-width per coordinate (paper: sigma_0 = 1)."""

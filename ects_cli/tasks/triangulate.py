@@ -1,0 +1,475 @@
+"""Re-triangulate every track of a scene: Scene -> (P0) problems -> solvers -> points.
+
+``triangulate_tracks`` is the solver pipeline on arrays (no files); ``triangulate_model``
+adds reading, writing and the report record, and is what the CLI calls.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..camera import ideal_observations
+from ..problems import QuotientProblems, triangulation_problems
+from ..scene import Scene
+from ..solvers.box import BOX_INFEASIBLE_START, BOX_ITERATION_LIMIT, BOX_UNBOUNDED, bounding_boxes
+from ..solvers.ects import EctsOptions, ects_intensify
+from ..solvers.linear import linear_solve
+from ..solvers.local import polish_l2
+
+#: why a track kept its stored point (or was dropped); index = code in TrackSolution.reason
+FAILURE_REASONS = ("ok", "one_view", "undistortion", "degenerate", "behind_camera")
+#: why a solved track was removed by a filter
+FILTER_REASONS = ("reprojection_error", "low_angle")
+
+ProgressFn = Callable[[str, int, int], None]
+
+
+@dataclass
+class TriangulateOptions:
+    """Options of ``ects triangulate``; every field is a CLI option of the same name."""
+
+    method: str = "ects"
+    """'ects' (the paper's method) or 'dlt' (the linear method alone)."""
+    objective: str = "l2"
+    """'l2' (sum of squared errors, what RMS measures) or 'linf' (max error, Step 5)."""
+    polish: bool = True
+    """Finish ECTS with Levenberg-Marquardt inside Omega (L2 objective only)."""
+    seed: int = 0
+    """Seed of every random draw."""
+    workers: int | None = None
+    """Parallel workers for the compiled kernels (None = all cores)."""
+    chunk_tracks: int = 200_000
+    """Tracks per chunk (progress granularity and peak memory; results do not depend on it)."""
+    max_reproj_error: float | None = None
+    """Remove tracks whose largest reprojection error exceeds this (pixels)."""
+    min_angle: float | None = None
+    """Remove tracks whose largest triangulation angle is below this (degrees)."""
+    drop_failed: bool = False
+    """Drop tracks that cannot be triangulated instead of keeping their stored point."""
+    ects: EctsOptions = field(default_factory=EctsOptions)
+    """Parameters of the tabu search (docs/method.md)."""
+    bisect_solver: str = "socp"
+    """Bisect-I feasibility test when compared: 'socp' (Kahl's, the default) or 'lp'."""
+    bisect_tol: float = 1e-3
+    """Bisect-I tolerance on gamma, in pixels."""
+
+    def __post_init__(self) -> None:
+        if self.method not in ("ects", "dlt"):
+            raise ValueError("method must be 'ects' or 'dlt'")
+        if self.objective not in ("l2", "linf"):
+            raise ValueError("objective must be 'l2' or 'linf'")
+        self.ects.objective = self.objective
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class TrackSolution:
+    """What the solver pipeline produced for every track (P of them)."""
+
+    xyz: np.ndarray
+    """(P, 3) the new points (the stored point where the track failed)."""
+    reason: np.ndarray
+    """(P,) int8 index into FAILURE_REASONS (0 = solved)."""
+    box_status: np.ndarray
+    """(P,) box flags (BOX_UNBOUNDED, ...) of the solved tracks, 0 elsewhere."""
+    iterations: np.ndarray
+    """(P,) ECTS iterations per track."""
+    timings: dict[str, float]
+    """Seconds per stage: undistort, linear, box, ects, polish."""
+
+    @property
+    def solved(self) -> np.ndarray:
+        return self.reason == 0
+
+    def failure_counts(self) -> dict[str, int]:
+        counts = np.bincount(self.reason, minlength=len(FAILURE_REASONS))
+        return {FAILURE_REASONS[i]: int(c) for i, c in enumerate(counts) if i > 0 and c > 0}
+
+    def box_counts(self) -> dict[str, int]:
+        return {"unbounded_fallback": int(np.sum(self.box_status & BOX_UNBOUNDED > 0)),
+                "infeasible_start_fallback": int(np.sum(self.box_status & BOX_INFEASIBLE_START > 0)),
+                "iteration_limit": int(np.sum(self.box_status & BOX_ITERATION_LIMIT > 0))}
+
+
+@contextlib.contextmanager
+def _numba_threads(workers: int | None):
+    import numba
+
+    old = numba.get_num_threads()
+    n = workers or numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
+def _track_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray, tracks: np.ndarray
+                    ) -> QuotientProblems:
+    """Problems of the given tracks from per-observation P and uv (valid rows only)."""
+    rows = _subset_rows(np.arange(P.shape[0]), offsets, tracks)
+    lengths = offsets[tracks + 1] - offsets[tracks]
+    return triangulation_problems(P[rows], uv[rows],
+                                  np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64))
+
+
+def _fallback_radius(prob: QuotientProblems, x0: np.ndarray, centers: np.ndarray) -> np.ndarray:
+    """Half-width used where the Eq. (6) polytope is unbounded: 10x the largest distance
+    from x0 to a camera of the track (the point cannot be resolved beyond that anyway)."""
+    d = np.linalg.norm(centers - prob.expand(x0), axis=1)
+    return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
+
+
+def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
+                       progress: ProgressFn | None = None) -> TrackSolution:
+    """Triangulate every track of ``scene`` with the chosen method; pure arrays in and out.
+
+    Args:
+        scene: cameras, poses and observations (its points are the fallback for failures).
+        options: method, objective, seed, ...
+        progress: called as ``progress(stage, done, total)`` (tracks) between chunks.
+    """
+    o = options or TriangulateOptions()
+    timings = {k: 0.0 for k in ("undistort", "linear", "box", "ects", "polish")}
+    P_tracks = scene.num_points
+    t = time.perf_counter()
+    uv = ideal_observations(scene)
+    valid_obs = np.isfinite(uv).all(axis=1)
+    timings["undistort"] = time.perf_counter() - t
+
+    reason = np.zeros(P_tracks, dtype=np.int8)
+    lengths = scene.track_lengths
+    n_valid = np.add.reduceat(valid_obs.astype(np.int64), scene.track_offsets[:-1]) \
+        if scene.num_observations else np.zeros(P_tracks, dtype=np.int64)
+    n_valid[lengths == 0] = 0
+    reason[(lengths < 2)] = FAILURE_REASONS.index("one_view")
+    reason[(lengths >= 2) & (n_valid < 2)] = FAILURE_REASONS.index("undistortion")
+
+    # the problems hold only the observations that could be undistorted
+    obs_keep = np.flatnonzero(valid_obs)
+    new_off = np.concatenate([[0], np.cumsum(n_valid)]).astype(np.int64)
+    Pm = scene.projection_matrices()[scene.obs_image[obs_keep]]
+    uvk = uv[obs_keep]
+    centers_img = scene.camera_centers()
+    centers = centers_img[scene.obs_image[obs_keep]]
+
+    xyz = scene.points_xyz.copy()
+    box_status = np.zeros(P_tracks, dtype=np.int64)
+    iterations = np.zeros(P_tracks, dtype=np.int64)
+    todo = np.flatnonzero(reason == 0)
+    chunk = max(1, int(o.chunk_tracks))
+    with _numba_threads(o.workers):
+        for c0 in range(0, todo.size, chunk):
+            ids = todo[c0:c0 + chunk]
+            if progress:
+                progress("triangulate", c0, todo.size)
+            prob = _track_problems(Pm, uvk, new_off, ids)
+            t = time.perf_counter()
+            x0, ok = linear_solve(prob)
+            _, depth0 = prob.residuals(x0)
+            front = np.minimum.reduceat(depth0, prob.offsets[:-1]) > 0
+            # a linear point behind a camera: start from the stored point if it is in front
+            stored = scene.points_xyz[ids]
+            _, depth_s = prob.residuals(stored)
+            stored_ok = (np.minimum.reduceat(depth_s, prob.offsets[:-1]) > 0) & \
+                np.isfinite(stored).all(axis=1)
+            use_stored = ~(ok & front) & stored_ok
+            x0 = np.where(use_stored[:, None], stored, x0)
+            bad = ~(ok & front) & ~stored_ok
+            timings["linear"] += time.perf_counter() - t
+            reason[ids[bad & ~ok]] = FAILURE_REASONS.index("degenerate")
+            reason[ids[bad & ok]] = FAILURE_REASONS.index("behind_camera")
+            good = np.flatnonzero(~bad)
+            if good.size == 0:
+                continue
+            prob = prob.subset(good)
+            x0 = x0[good]
+            gids = ids[good]
+            if o.method == "dlt":
+                x = x0
+            else:
+                t = time.perf_counter()
+                cen_g = _subset_rows(centers, new_off, gids)
+                lo, hi, bst = bounding_boxes(prob, x0, _fallback_radius(prob, x0, cen_g))
+                timings["box"] += time.perf_counter() - t
+                box_status[gids] = bst
+                t = time.perf_counter()
+                res = ects_intensify(prob, x0, lo, hi, o.ects, seed=o.seed, problem_ids=gids)
+                timings["ects"] += time.perf_counter() - t
+                iterations[gids] = res.iterations
+                x = res.x
+                if o.polish and o.objective == "l2":
+                    t = time.perf_counter()
+                    x, _, _ = polish_l2(prob, x, lo, hi)
+                    timings["polish"] += time.perf_counter() - t
+            _, depth = prob.residuals(x)
+            in_front = np.minimum.reduceat(depth, prob.offsets[:-1]) > 0
+            reason[gids[~in_front]] = FAILURE_REASONS.index("behind_camera")
+            xyz[gids[in_front]] = x[in_front]
+    if progress:
+        progress("triangulate", todo.size, todo.size)
+    return TrackSolution(xyz=xyz, reason=reason, box_status=box_status, iterations=iterations,
+                         timings=timings)
+
+
+def _subset_rows(rows: np.ndarray, offsets: np.ndarray, tracks: np.ndarray) -> np.ndarray:
+    """Rows of the given tracks (CSR ``offsets``), concatenated in track order."""
+    lengths = offsets[tracks + 1] - offsets[tracks]
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    idx = np.repeat(offsets[tracks] - starts, lengths) + np.arange(int(lengths.sum()))
+    return rows[idx]
+
+
+def triangulation_angles(scene: Scene, xyz: np.ndarray) -> np.ndarray:
+    """(P,) largest angle in degrees between two rays of each track (0 for < 2 views)."""
+    centers = scene.camera_centers()[scene.obs_image]
+    track = scene.obs_track
+    rays = xyz[track] - centers
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
+    off = scene.track_offsets
+    lengths = np.diff(off)
+    pos = np.arange(scene.num_observations) - np.repeat(off[:-1], lengths)
+    partners = np.repeat(lengths, lengths) - 1 - pos  # pairs (m, m + 1 .. end of track)
+    first = np.repeat(np.arange(scene.num_observations), partners)
+    starts = np.concatenate([[0], np.cumsum(partners)[:-1]])
+    second = first + 1 + (np.arange(first.size) - np.repeat(starts, partners))
+    cosang = np.clip(np.einsum("ij,ij->i", rays[first], rays[second]), -1.0, 1.0)
+    ang = np.zeros(scene.num_points)
+    if first.size:
+        np.maximum.at(ang, track[first], np.degrees(np.arccos(cosang)))
+    return ang
+
+
+# ----------------------------------------------------------------------------- the task
+
+@dataclass
+class MethodRun:
+    """One method's points over the same tracks, with how long it took."""
+
+    name: str
+    xyz: np.ndarray
+    """(P, 3) the method's points (stored point where it failed)."""
+    solved: np.ndarray
+    """(P,) bool: the method produced this track's point."""
+    time_s: float
+    failed: dict[str, int] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class TriangulationResult:
+    """The one record every report of ``ects triangulate`` is built from."""
+
+    scene: Scene
+    """The refined scene that was (or would be) written."""
+    report: dict[str, Any]
+    """The report.json content."""
+    runs: dict[str, MethodRun]
+    """Every method's raw output, keyed by method name; ``report['primary']`` is written."""
+    output: Path | None = None
+
+
+def apply_filters(scene: Scene, xyz: np.ndarray, solved: np.ndarray,
+                  max_reproj_error: float | None, min_angle: float | None
+                  ) -> tuple[np.ndarray, dict[str, int]]:
+    """Tracks removed by the filters (bool (P,)) and the count per reason.
+
+    Only solved tracks are filtered; the reprojection filter uses the full camera model.
+    """
+    from ..metrics import observation_errors
+
+    removed = np.zeros(scene.num_points, dtype=bool)
+    counts: dict[str, int] = {}
+    if max_reproj_error is not None and scene.num_observations:
+        err, depth = observation_errors(scene, xyz)
+        err = np.where(depth > 0, err, np.inf)
+        worst = np.maximum.reduceat(err, scene.track_offsets[:-1])
+        worst[scene.track_lengths == 0] = 0.0
+        r = solved & (worst > max_reproj_error)
+        counts["reprojection_error"] = int(r.sum())
+        removed |= r
+    if min_angle is not None:
+        ang = triangulation_angles(scene, xyz)
+        r = solved & ~removed & (ang < min_angle)
+        counts["low_angle"] = int(r.sum())
+        removed |= r
+    return removed, counts
+
+
+def method_entry(scene: Scene, run: MethodRun, options: TriangulateOptions) -> tuple[dict, np.ndarray]:
+    """The report entry of one method and its kept-track mask (same rules for every method)."""
+    from ..metrics import reprojection_stats
+
+    removed, filtered = apply_filters(scene, run.xyz, run.solved, options.max_reproj_error,
+                                      options.min_angle)
+    keep = ~removed & (run.solved | (not options.drop_failed))
+    st = reprojection_stats(scene, run.xyz, np.flatnonzero(keep))
+    entry = {
+        "rms_px": st.rms_px, "mean_px": st.mean_px, "max_px": st.max_px,
+        "median_px": st.median_px, "mean_track_rms_px": st.mean_track_rms_px,
+        "linf_px": {"mean": st.linf_mean_px, "max": st.linf_max_px},
+        "time_s": run.time_s, "num_points": st.num_points,
+        "num_observations": st.num_observations, "num_behind": st.num_behind,
+        "num_solved": int(run.solved.sum()), "failed": run.failed, "filtered": filtered,
+    }
+    entry.update(run.extra)
+    return entry, keep
+
+
+def run_ects(scene: Scene, options: TriangulateOptions, progress: ProgressFn | None = None
+             ) -> tuple[MethodRun, TrackSolution]:
+    """Run the ECTS (or DLT) pipeline as a MethodRun."""
+    t = time.perf_counter()
+    sol = triangulate_tracks(scene, options, progress)
+    elapsed = time.perf_counter() - t
+    extra = {"stage_time_s": sol.timings, "box": sol.box_counts(),
+             "mean_iterations": float(sol.iterations[sol.solved].mean()) if sol.solved.any() else 0.0}
+    return MethodRun(options.method, sol.xyz, sol.solved, elapsed, sol.failure_counts(), extra), sol
+
+
+def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None = None,
+                      options: TriangulateOptions | None = None, output_format: str | None = None,
+                      overwrite: bool = False, input_format: str | None = None,
+                      compare: tuple[str, ...] = (), compare_sample: int | None = None,
+                      write_model_files: bool = True,
+                      progress: ProgressFn | None = None) -> TriangulationResult:
+    """Re-triangulate a model and (if ``out``) write the refined model and its report.
+
+    Args:
+        model: a model path (any input format) or a Scene.
+        out: output folder (refused if it exists, unless ``overwrite``); None writes nothing.
+        options: TriangulateOptions.
+        output_format: 'colmap', 'colmap-text', 'bundler' or 'vgg' (default: input's family).
+        compare: other methods to run on the same tracks ('bisect', 'colmap', 'dlt').
+        compare_sample: run the comparison on a seeded subset of this many tracks.
+        write_model_files: False writes only the report (``ects compare``).
+        progress: ``progress(stage, done, total)``.
+    Returns:
+        The TriangulationResult record.
+    """
+    from ..io import load_model
+    from ..solvers import warm_up
+
+    o = options or TriangulateOptions()
+    t_start = time.perf_counter()
+    if isinstance(model, Scene):
+        scene = model
+    else:
+        scene = load_model(model, input_format)
+    t_read = time.perf_counter() - t_start
+    if out is not None:
+        from ..io.atomic import check_output_dir
+        check_output_dir(out, overwrite, (scene.meta["path"],) if scene.meta.get("path") else ())
+    compile_s = warm_up()
+    primary, sol = run_ects(scene, o, progress)
+    runs = {primary.name: primary}
+    comparison_scene = scene
+    sample_note = None
+    if compare:
+        from .compare import run_baselines
+        sample_idx = None
+        if compare_sample is not None and compare_sample < scene.num_points:
+            rng = np.random.default_rng(o.seed)
+            sample_idx = np.sort(rng.choice(scene.num_points, size=compare_sample, replace=False))
+            sample_note = {"num_tracks": int(compare_sample), "seed": o.seed,
+                           "of": scene.num_points}
+        runs.update(run_baselines(scene, o, compare, sample_idx, primary, progress))
+        if sample_idx is not None:
+            comparison_scene = scene.subset_tracks(sample_idx)
+    entries = {}
+    keep_primary = None
+    for name, run in runs.items():
+        if name == primary.name:
+            entry, keep_primary = method_entry(scene, run, o)
+        else:
+            entry, _ = method_entry(comparison_scene, run, o)
+        entries[name] = entry
+    if sample_note is not None:
+        sub = scene.subset_tracks(np.asarray(sample_idx))
+        sub_run = MethodRun(primary.name, primary.xyz[sample_idx], primary.solved[sample_idx],
+                            primary.time_s * len(sample_idx) / max(scene.num_points, 1))
+        entries[primary.name]["on_sample"], _ = method_entry(sub, sub_run, o)
+    refined = scene.with_points(primary.xyz).subset_tracks(keep_primary)
+    report: dict[str, Any] = {
+        "task": "triangulate",
+        "input": str(scene.meta.get("path", "<scene>")),
+        "input_format": scene.meta.get("format"),
+        "num_images": scene.num_images,
+        "num_points": refined.num_points,
+        "num_observations": refined.num_observations,
+        "num_input_points": scene.num_points,
+        "primary": primary.name,
+        "methods": entries,
+        "options": _jsonable(o.as_dict()),
+        "failed": primary.failed,
+        "filtered": entries[primary.name]["filtered"],
+        "dropped_failed": bool(o.drop_failed),
+        "timings": {"read_s": t_read, "compile_s": compile_s},
+    }
+    if sample_note is not None:
+        report["compare_sample"] = sample_note
+    if "bisect" in entries and entries[primary.name]["time_s"] > 0:
+        ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
+        report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
+    result = TriangulationResult(refined, report, runs)
+    if out is not None:
+        result.output = write_triangulation(result, out, output_format, overwrite,
+                                            write_model_files)
+    report["timings"]["total_s"] = time.perf_counter() - t_start
+    if result.output is not None:
+        # the final total includes writing; rewrite the small JSON file with it
+        _write_json(result.output / "report.json", report)
+    return result
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    import json
+
+    with open(path, "w") as fh:
+        json.dump(_jsonable(obj), fh, indent=2, allow_nan=True)
+        fh.write("\n")
+
+
+def write_triangulation(result: TriangulationResult, out: str | os.PathLike,
+                        output_format: str | None, overwrite: bool,
+                        write_model_files: bool = True) -> Path:
+    """Write model, points.ply, report.json (and the rendered reports) atomically."""
+    from ..io import default_output_format, write_model
+    from ..io.atomic import atomic_output_dir
+    from ..io.ply import write as write_ply
+
+    scene = result.scene
+    fmt = output_format or default_output_format(scene)
+    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
+    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
+        if write_model_files:
+            write_model(scene, tmp, fmt)
+            write_ply(scene, tmp / "points.ply")
+            result.report["output_format"] = fmt
+        _write_json(tmp / "report.json", result.report)
+        try:
+            from ..report.render import render_reports
+        except ImportError:
+            render_reports = None
+        if render_reports is not None:
+            render_reports(result, tmp)
+    return Path(out)
