@@ -28,9 +28,10 @@ Conversions to the Scene conventions, undone by ``write``:
 
 Every view gets its own ``PINHOLE_SKEW`` camera (fx, fy, cx, cy, skew) from the RQ
 decomposition ``P = lambda K [R | t]`` (positive focal lengths, det R = +1, K[2, 2] = 1).
-Image sizes are not in the files: Model House images are 768x576 (the VGG images
-``house.00N.pgm``; every corner lies inside), Dinosaur images 720x576 (the PPM header quoted
-in PROVENANCE.md; note that 271 of the 16432 viff.xy observations have y > 576).
+Image sizes are not in the files: Model House images (stem ``house``) are 768x576 (the VGG
+images ``house.00N.pgm``; every corner lies inside), Dinosaur images 720x576 (the PPM header
+quoted in PROVENANCE.md; note that 271 of the 16432 viff.xy observations have y > 576, up to
+641). Other sequences in the house layout (Merton College, Wadham, ...) get 0 x 0 (unknown).
 """
 
 from __future__ import annotations
@@ -117,7 +118,8 @@ def _parse_nview(path: Path, nviews: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, nviews), dtype=np.int64), numbers
     flat = ["-1" if tok == "*" else tok for row in rows for tok in row]
     # integers only: a float such as '3.0' or 'nan' is not a corner index
-    ok = np.array([(tok.isascii() and tok.isdigit()) or tok == "-1" for tok in flat]).reshape(len(rows), nviews)
+    ok = np.array([(tok.isascii() and tok.isdigit()) or tok == "-1" for tok in flat])
+    ok = ok.reshape(len(rows), nviews)
     if not ok.all():
         r, c = np.argwhere(~ok)[0]
         raise ModelError(path, f"view {c}: {rows[r][c]!r} is not a corner index "
@@ -159,8 +161,8 @@ def _dlt_points(P: np.ndarray, obs_image: np.ndarray, obs_xy: np.ndarray,
         track_offsets: (T + 1,) CSR offsets of the tracks.
     Returns:
         (T, 3) points (the smallest right singular vector of each stacked 2n x 4 system,
-        dehomogenised). Tracks with fewer than 2 observations are under-determined; their
-        point is whatever the SVD returns (finite where possible).
+        dehomogenised). Tracks with fewer than 2 observations are under-determined: their
+        point is whatever the SVD returns, or (0, 0, 0) where that lies at infinity.
     """
     T = track_offsets.shape[0] - 1
     out = np.zeros((T, 3))
@@ -197,6 +199,8 @@ def _dlt_points(P: np.ndarray, obs_image: np.ndarray, obs_xy: np.ndarray,
     Xh = Xh @ T3.T
     with np.errstate(divide="ignore", invalid="ignore"):
         out = Xh[:, :3] / Xh[:, 3:]
+    # a point at infinity (or an under-determined track) has no Euclidean position: 0, 0, 0
+    out[~np.isfinite(out).all(axis=1)] = 0.0
     return out
 
 
@@ -336,10 +340,14 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     p_files = _numbered(d3, stem, ".P")
     if not p_files:
         raise ModelError(d3, f"no {stem}.NNN.P files")
-    for n in sorted(set(p_files) - set(corner_files)):
+    no_corners = sorted(set(p_files) - set(corner_files))
+    if no_corners:
+        n = no_corners[0]
         raise ModelError(d2 / f"{stem}.{n:03d}.corners",
                          f"file not found (view {n} has {p_files[n].name})")
-    for n in sorted(set(corner_files) - set(p_files)):
+    no_P = sorted(set(corner_files) - set(p_files))
+    if no_P:
+        n = no_P[0]
         raise ModelError(d3 / f"{stem}.{n:03d}.P",
                          f"file not found (view {n} has {corner_files[n].name})")
     views = sorted(p_files)
@@ -376,7 +384,8 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     }
     names = [p_files[n].name[: -len(".P")] for n in views]
     return _build_scene(Ps, [p_files[n] for n in views], view, obs_xy, kp, offsets, points,
-                        kp_xy, kp_offsets, HOUSE_IMAGE_SIZE, names, np.array(views), meta,
+                        kp_xy, kp_offsets, HOUSE_IMAGE_SIZE if stem == "house" else (0, 0),
+                        names, np.array(views), meta,
                         nview_path)
 
 

@@ -274,7 +274,14 @@ class TriangulationResult:
     report: dict[str, Any]
     """The report.json content."""
     runs: dict[str, MethodRun]
-    """Every method's raw output, keyed by method name; ``report['primary']`` is written."""
+    """Every method's raw output, keyed by method name; ``report['primary']`` is written.
+    The primary run covers every input track; the others cover ``comparison_scene``."""
+    input_scene: Scene | None = None
+    """The scene as read (before re-triangulation)."""
+    comparison_scene: Scene | None = None
+    """The tracks the baselines ran on (the input, or its ``--compare-sample`` subset)."""
+    comparison_tracks: np.ndarray | None = None
+    """Indices of those tracks in the input (None = all)."""
     output: Path | None = None
 
 
@@ -374,17 +381,16 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     runs = {primary.name: primary}
     comparison_scene = scene
     sample_note = None
+    sample_idx = None
     if compare:
         from .compare import run_baselines
-        sample_idx = None
         if compare_sample is not None and compare_sample < scene.num_points:
             rng = np.random.default_rng(o.seed)
             sample_idx = np.sort(rng.choice(scene.num_points, size=compare_sample, replace=False))
             sample_note = {"num_tracks": int(compare_sample), "seed": o.seed,
                            "of": scene.num_points}
-        runs.update(run_baselines(scene, o, compare, sample_idx, primary, progress))
-        if sample_idx is not None:
             comparison_scene = scene.subset_tracks(sample_idx)
+        runs.update(run_baselines(comparison_scene, o, compare, primary, progress))
     entries = {}
     keep_primary = None
     for name, run in runs.items():
@@ -394,10 +400,10 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
             entry, _ = method_entry(comparison_scene, run, o)
         entries[name] = entry
     if sample_note is not None:
-        sub = scene.subset_tracks(np.asarray(sample_idx))
-        sub_run = MethodRun(primary.name, primary.xyz[sample_idx], primary.solved[sample_idx],
-                            primary.time_s * len(sample_idx) / max(scene.num_points, 1))
-        entries[primary.name]["on_sample"], _ = method_entry(sub, sub_run, o)
+        # the primary method timed again on exactly the sampled tracks, for the speedup
+        sub_run, _ = run_ects(comparison_scene, o)
+        runs[primary.name + "_on_sample"] = sub_run
+        entries[primary.name]["on_sample"], _ = method_entry(comparison_scene, sub_run, o)
     refined = scene.with_points(primary.xyz).subset_tracks(keep_primary)
     report: dict[str, Any] = {
         "task": "triangulate",
@@ -420,7 +426,9 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
         ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
-    result = TriangulationResult(refined, report, runs)
+    result = TriangulationResult(refined, report, runs, input_scene=scene,
+                                 comparison_scene=comparison_scene,
+                                 comparison_tracks=sample_idx if compare else None)
     if out is not None:
         result.output = write_triangulation(result, out, output_format, overwrite,
                                             write_model_files)
