@@ -34,7 +34,7 @@ def detect_format(path: str | os.PathLike) -> str:
             if head.startswith(b"# Bundle file"):
                 return "bundler"
             return "bal"
-        if name.endswith(".xy") or name.endswith(".mat"):
+        if name.endswith((".xy", ".mat", ".nview-corners")):
             return "vgg"
         raise ModelError(path, "unknown model format (expected a COLMAP folder, a Bundler "
                                ".out, a VGG folder or a BAL .txt); use --input-format")

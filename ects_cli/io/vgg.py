@@ -26,6 +26,11 @@ Conversions to the Scene conventions, undone by ``write``:
   applied to the whole world (``X_scene = S X_file``, ``P_scene = P S``) so that every
   rotation has det +1. Cameras that disagree in handedness are refused.
 
+``meta`` keys: ``format`` ("vgg"), ``layout`` ("house" | "dinosaur"), ``path``, ``file_stem``
+("house", "viff"), ``world_reflection`` ([1, 1, +-1]), ``p_scale`` (signed scale lambda of
+each file P), ``points_source`` ("file" | "dlt"); house only: ``flat`` (no 2D/3D folders),
+``view_digits`` (zero padding of NNN); dinosaur only: ``projection_source`` (the P file read).
+
 Every view gets its own ``PINHOLE_SKEW`` camera (fx, fy, cx, cy, skew) from the RQ
 decomposition ``P = lambda K [R | t]`` (positive focal lengths, det R = +1, K[2, 2] = 1).
 Image sizes are not in the files: Model House images (stem ``house``) are 768x576 (the VGG

@@ -1,0 +1,484 @@
+"""Bundler v0.3 ``bundle.out`` (+ ``list.txt``) <-> Scene.
+
+Bundler conventions: ``P = R X + t``, ``p = -P / P_z`` (the camera looks down -z),
+pixel ``(x_b, y_b) = f (1 + k1 |p|^2 + k2 |p|^4) p`` with the origin at the image centre
+and y up. The reader converts once into the Scene convention (camera looks down +z,
+top-left origin, y down)::
+
+    R_s = D R,  t_s = D t  with D = diag(1, -1, -1)
+    camera RADIAL (f, cx, cy, k1, k2),  u = x_b + cx,  v = cy - y_b
+
+and the writer converts back exactly. Cameras with f = 0 are unregistered: they are not
+images, and observations that refer to them are dropped (both counted in ``meta``).
+
+Parsing works on the whole number stream at once (numpy), so that a file of a million
+observations reads in about a second; only the walk over the variable-length point blocks
+is a Python loop, of integer arithmetic, one iteration per point.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ModelError
+from ..scene import Scene
+
+_D = np.array([1.0, -1.0, -1.0])
+_WS = np.zeros(256, dtype=bool)
+_WS[[9, 10, 11, 12, 13, 32]] = True
+
+
+# ---------------------------------------------------------------- number stream
+class NumberStream:
+    """All whitespace-separated numbers of a text body, with line numbers on demand.
+
+    ``values`` is (T,) float64. ``line_of(i)`` gives the 1-based file line of number i
+    (computed only when an error is reported).
+    """
+
+    def __init__(self, path: str | os.PathLike, body: bytes, first_line: int = 1) -> None:
+        self.path = path
+        self.body = body
+        self.first_line = first_line
+        self._starts: np.ndarray | None = None
+        self.values = self._parse()
+
+    def _token_starts(self) -> np.ndarray:
+        if self._starts is None:
+            ws = _WS[np.frombuffer(self.body, dtype=np.uint8)]
+            start = ~ws
+            start[1:] &= ws[:-1]
+            self._starts = np.flatnonzero(start)
+        return self._starts
+
+    def _parse(self) -> np.ndarray:
+        body = self.body
+        try:
+            vals = np.fromstring(body, sep=" ")  # C parser; ~0.5 s for 6.7M numbers
+        except ValueError:
+            vals = None
+        # fromstring has quirks (a blank body gives [-1]); an exact token count keeps it honest
+        if vals is None or vals.size != self._token_starts().size:
+            vals = self._parse_slow()
+        return vals
+
+    def _parse_slow(self) -> np.ndarray:
+        tokens = self.body.split()
+        out = np.empty(len(tokens))
+        for i, tok in enumerate(tokens):
+            try:
+                out[i] = float(tok)
+            except ValueError:
+                shown = tok.decode("utf-8", "replace")
+                self.fail(i, f"expected a number, got {shown!r}")
+        return out
+
+    @property
+    def size(self) -> int:
+        return int(self.values.size)
+
+    def line_of(self, i: int) -> int:
+        """1-based line number in the file of number ``i`` (or of the end of the file)."""
+        starts = self._token_starts()
+        pos = int(starts[i]) if i < starts.size else len(self.body)
+        return self.first_line + self.body.count(b"\n", 0, pos)
+
+    def fail(self, i: int, problem: str) -> None:
+        """Raise ModelError at the line of number ``i``."""
+        raise ModelError(self.path, problem, line=self.line_of(i))
+
+    def check_finite(self) -> None:
+        """Raise at the first NaN or infinite number."""
+        bad = ~np.isfinite(self.values)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            self.fail(i, f"NaN or infinite value ({self.values[i]!r})")
+
+    def check_integers(self, idx: np.ndarray, what: str, lo: int | None = None,
+                       hi: int | None = None) -> np.ndarray:
+        """The numbers at ``idx`` as int64; raise where one is not an integer in [lo, hi)."""
+        v = self.values[idx]
+        bad = v != np.floor(v)
+        if lo is not None:
+            bad |= v < lo
+        if hi is not None:
+            bad |= v >= hi
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            rng = ""
+            if lo is not None and hi is not None:
+                rng = f" in 0..{hi - 1}" if lo == 0 else f" in {lo}..{hi - 1}"
+            elif lo is not None:
+                rng = f" >= {lo}"
+            self.fail(int(idx[j]), f"{what} must be an integer{rng}, got {v[j]!r}")
+        return v.astype(np.int64)
+
+
+def read_body(path: Path) -> tuple[bytes, int, str]:
+    """File bytes after leading ``#`` comment lines, the line number where they start,
+    and the first comment line (e.g. ``# Bundle file v0.3``)."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ModelError(path, f"cannot read: {exc.strerror or exc}") from exc
+    pos, line, header = 0, 1, ""
+    while data.startswith(b"#", pos):
+        end = data.find(b"\n", pos)
+        end = len(data) if end < 0 else end + 1
+        if not header:
+            header = data[pos:end].decode("utf-8", "replace").strip()
+        pos, line = end, line + 1
+    return data[pos:], line, header
+
+
+# ---------------------------------------------------------------- shared conversions
+def centred_sizes(obs_cam: np.ndarray, xy_b: np.ndarray, num: int) -> tuple[np.ndarray, np.ndarray]:
+    """(num,) widths and heights from the centred convention, per camera:
+    ``w = 2 ceil(max|x_b| + 1)``, ``h = 2 ceil(max|y_b| + 1)`` over its observations
+    (cameras without observations get the largest size of all)."""
+    mx = np.zeros(num)
+    my = np.zeros(num)
+    seen = np.zeros(num, dtype=bool)
+    if obs_cam.size:
+        np.maximum.at(mx, obs_cam, np.abs(xy_b[:, 0]))
+        np.maximum.at(my, obs_cam, np.abs(xy_b[:, 1]))
+        seen[obs_cam] = True
+        mx[~seen], my[~seen] = mx.max(), my.max()
+    w = 2 * np.ceil(mx + 1.0).astype(np.int64)
+    h = 2 * np.ceil(my + 1.0).astype(np.int64)
+    return w, h
+
+
+def bundler_to_scene_pose(R_b: np.ndarray, t_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3, 3), (N, 3) Bundler poses -> Scene poses (flip the camera's y and z axes)."""
+    return R_b * _D[None, :, None], t_b * _D[None, :]
+
+
+def csr_from_rows(track_of_obs: np.ndarray, num_tracks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stable order grouping observations by track, and the (P + 1,) CSR offsets."""
+    order = np.argsort(track_of_obs, kind="stable")
+    counts = np.bincount(track_of_obs, minlength=num_tracks)
+    return order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+
+def image_size_of(path: Path) -> tuple[int, int] | None:
+    """(width, height) of an image file, or None when it cannot be read."""
+    try:
+        from PIL import Image  # reads the header only
+    except ImportError:
+        Image = None
+    try:
+        if Image is not None:
+            with Image.open(path) as im:
+                return int(im.size[0]), int(im.size[1])
+        import matplotlib.image as mpimg
+
+        a = mpimg.imread(str(path))
+        return int(a.shape[1]), int(a.shape[0])
+    except Exception:  # unreadable or unknown image type: fall back to the centred size
+        return None
+
+
+def build_scene(path: str | os.PathLike, *, f: np.ndarray, k: np.ndarray, R_b: np.ndarray,
+                t_b: np.ndarray, points: np.ndarray, rgb: np.ndarray, obs_cam: np.ndarray,
+                obs_key: np.ndarray, obs_xy_b: np.ndarray, track_offsets: np.ndarray,
+                names: list[str], fmt: str, image_size: tuple[int, int] | None,
+                image_files: list[Path | None] | None) -> Scene:
+    """A Scene from Bundler-convention arrays (C file cameras, P points, M observations).
+
+    f (C,), k (C, 2), R_b (C, 3, 3), t_b (C, 3), points (P, 3), rgb (P, 3), obs_* (M,)
+    with obs_xy_b (M, 2) centred, y up; observations grouped by track per ``track_offsets``.
+    Cameras with f == 0 are skipped and their observations dropped.
+    """
+    C = f.shape[0]
+    reg = f != 0
+    img_ids = np.flatnonzero(reg).astype(np.int64)
+    index = np.full(C, -1, dtype=np.int64)
+    index[img_ids] = np.arange(img_ids.size)
+
+    keep = reg[obs_cam] if obs_cam.size else np.zeros(0, dtype=bool)
+    dropped = int((~keep).sum())
+    P = points.shape[0]
+    lengths = np.diff(track_offsets)
+    if dropped:
+        track_of = np.repeat(np.arange(P), lengths)
+        lengths = np.bincount(track_of[keep], minlength=P)
+        track_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        obs_cam, obs_key, obs_xy_b = obs_cam[keep], obs_key[keep], obs_xy_b[keep]
+    obs_image = index[obs_cam]
+
+    I = img_ids.size
+    source = "centred"
+    if image_size is not None:
+        w = np.full(I, int(image_size[0]), dtype=np.int64)
+        h = np.full(I, int(image_size[1]), dtype=np.int64)
+        source = "option"
+    else:
+        sizes = None
+        if image_files is not None:
+            sizes = [image_size_of(image_files[c]) if image_files[c] is not None else None
+                     for c in img_ids.tolist()]
+        if sizes is not None and I and all(s is not None for s in sizes):
+            w = np.array([s[0] for s in sizes], dtype=np.int64)
+            h = np.array([s[1] for s in sizes], dtype=np.int64)
+            source = "images"
+        else:
+            w, h = centred_sizes(obs_image, obs_xy_b, I)
+    cx, cy = w / 2.0, h / 2.0
+
+    fr, kr = f[img_ids], k[img_ids]
+    params = [np.array([fr[i], cx[i], cy[i], kr[i, 0], kr[i, 1]]) for i in range(I)]
+    R_s, t_s = bundler_to_scene_pose(R_b[img_ids], t_b[img_ids])
+    obs_xy = np.empty_like(obs_xy_b)
+    obs_xy[:, 0] = obs_xy_b[:, 0] + cx[obs_image]
+    obs_xy[:, 1] = cy[obs_image] - obs_xy_b[:, 1]
+
+    meta: dict[str, Any] = {
+        "format": fmt,
+        "path": str(path),
+        "bundler_num_cameras": int(C),
+        "num_unregistered_images": int(C - I),
+        "num_dropped_observations": dropped,
+        "bundler_image_size_source": source,
+    }
+    unreg = np.flatnonzero(~reg).tolist()
+    if unreg:
+        meta["bundler_unregistered_names"] = {int(c): names[c] for c in unreg}
+    return Scene(
+        cam_model=["RADIAL"] * I, cam_params=params, cam_width=w, cam_height=h,
+        cam_ids=img_ids.copy(), img_camera=np.arange(I, dtype=np.int64), img_R=R_s, img_t=t_s,
+        img_names=[names[c] for c in img_ids.tolist()], img_ids=img_ids,
+        obs_image=obs_image, obs_xy=obs_xy, obs_keypoint=obs_key.astype(np.int64),
+        track_offsets=track_offsets.astype(np.int64), points_xyz=points.astype(np.float64),
+        points_rgb=np.clip(np.rint(rgb), 0, 255).astype(np.uint8),
+        point_ids=np.arange(P, dtype=np.int64), kp_offsets=None, meta=meta,
+    )
+
+
+# ---------------------------------------------------------------- reading
+def find_bundle_file(path: str | os.PathLike) -> Path:
+    """The ``.out`` file: ``path`` itself, or the one ``.out`` in the folder ``path``."""
+    p = Path(path)
+    if not p.exists():
+        raise ModelError(path, "no such file or folder")
+    if p.is_file():
+        return p
+    outs = sorted(q for q in p.iterdir() if q.suffix.lower() == ".out" and q.is_file())
+    if not outs and (p / "bundle").is_dir():  # Bundler's own layout: <project>/bundle/bundle.out
+        outs = sorted(q for q in (p / "bundle").iterdir() if q.suffix.lower() == ".out")
+    if len(outs) > 1:
+        named = [q for q in outs if q.name == "bundle.out"]
+        if len(named) != 1:
+            raise ModelError(p, "several .out files here (" + ", ".join(q.name for q in outs)
+                                + "); name the one to read")
+        outs = named
+    if not outs:
+        raise ModelError(p, "no Bundler .out file in this folder")
+    return outs[0]
+
+
+def _read_list(bundle: Path, num: int) -> tuple[list[str], list[Path | None] | None, str]:
+    """Image names from list.txt (next to the .out, or one folder up as Bundler lays it out)."""
+    for lst in (bundle.parent / "list.txt", bundle.parent.parent / "list.txt"):
+        if lst.is_file():
+            break
+    else:
+        return [f"{c:04d}.jpg" for c in range(num)], None, "generated"
+    with open(lst, encoding="utf-8", errors="replace") as fh:
+        names = [ln.split()[0] for ln in fh if ln.strip()]
+    if len(names) != num:
+        raise ModelError(lst, f"has {len(names)} image names but {bundle.name} has {num} cameras")
+    files = [(lst.parent / n) if (lst.parent / n).is_file() else None for n in names]
+    return names, files, str(lst)
+
+
+def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
+         **options: Any) -> Scene:
+    """Read a Bundler v0.3 file (or a folder holding one ``.out``) into a Scene.
+
+    ``image_size=(w, h)`` sets every image's size; otherwise sizes come from the image
+    files named in ``list.txt`` when all can be read, else from the centred convention.
+    Returns a Scene of I registered cameras (one camera per image, ``RADIAL``), P points
+    (duplicates kept as separate tracks), M observations (``obs_keypoint`` = key index).
+    """
+    bundle = find_bundle_file(path)
+    body, first_line, header = read_body(bundle)
+    ns = NumberStream(bundle, body, first_line)
+    v, T = ns.values, ns.size
+    if T < 2:
+        raise ModelError(bundle, "missing the '<num_cameras> <num_points>' line", line=first_line)
+    C, P = ns.check_integers(np.array([0, 1]), "the number of cameras / points", lo=0).tolist()
+    need = 2 + 15 * C + 7 * P
+    # refuse before allocating anything of the claimed size
+    if need > T:
+        raise ModelError(bundle, f"header claims {C} cameras and {P} points, which needs at least "
+                                 f"{need} numbers, but the file holds only {T} (truncated, or a "
+                                 "wrong header)", line=first_line)
+    ns.check_finite()
+    cams = v[2:2 + 15 * C].reshape(C, 15)
+    f, k = cams[:, 0].copy(), cams[:, 1:3].copy()
+    R_b, t_b = cams[:, 3:12].reshape(C, 3, 3).copy(), cams[:, 12:15].copy()
+
+    # walk the point blocks: X(3) rgb(3) n, n x (cam key x y); only integer arithmetic here
+    starts = np.empty(P, dtype=np.int64)
+    pos = 2 + 15 * C
+    try:
+        for p in range(P):
+            if pos + 7 > T:
+                ns.fail(T, f"file ends inside point {p} of {P} (truncated)")
+            starts[p] = pos
+            n = int(v[pos + 6])
+            pos += 7 + 4 * n
+            if pos > T:
+                ns.fail(int(pos - 4 * n - 1), f"point {p} lists {n} views, which runs past the end "
+                                              "of the file (truncated)")
+    except (ValueError, OverflowError):
+        ns.fail(int(pos + 6), "the view count is not a number")
+    lengths = ns.check_integers(starts + 6, "the number of views", lo=0)
+    if pos != T:
+        ns.fail(pos, f"{T - pos} unexpected numbers after the last point")
+
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    M = int(offsets[-1])
+    ob = np.repeat(starts + 7 - 4 * offsets[:-1], lengths) + 4 * np.arange(M, dtype=np.int64)
+    obs_cam = ns.check_integers(ob, "a camera index", lo=0, hi=C)
+    obs_key = ns.check_integers(ob + 1, "a key index")
+    xy_b = np.stack([v[ob + 2], v[ob + 3]], axis=1)
+    pts = v[starts[:, None] + np.arange(3)]
+    rgb = v[starts[:, None] + np.arange(3, 6)]
+
+    names, files, names_src = _read_list(bundle, C)
+    scene = build_scene(bundle, f=f, k=k, R_b=R_b, t_b=t_b, points=pts, rgb=rgb,
+                        obs_cam=obs_cam, obs_key=obs_key, obs_xy_b=xy_b, track_offsets=offsets,
+                        names=names, fmt="bundler", image_size=image_size, image_files=files)
+    scene.meta["path"] = str(path)
+    scene.meta["bundler_file"] = str(bundle)
+    scene.meta["bundler_header"] = header
+    scene.meta["bundler_names_source"] = names_src
+    return scene
+
+
+# ---------------------------------------------------------------- writing
+def _bundler_intrinsics(scene: Scene, folder: Path) -> np.ndarray:
+    """(C, 5) f, cx, cy, k1, k2 per camera; ModelError for models Bundler cannot hold."""
+    out = np.zeros((scene.num_cameras, 5))
+    for c, (m, p) in enumerate(zip(scene.cam_model, scene.cam_params)):
+        p = np.asarray(p, dtype=np.float64)
+        if m == "RADIAL":
+            out[c] = p[:5]
+        elif m == "SIMPLE_RADIAL":
+            out[c] = (p[0], p[1], p[2], p[3], 0.0)
+        elif m == "SIMPLE_PINHOLE":
+            out[c] = (p[0], p[1], p[2], 0.0, 0.0)
+        elif m in ("PINHOLE", "PINHOLE_SKEW") and p[0] == p[1] and (m == "PINHOLE" or p[4] == 0):
+            out[c] = (p[0], p[2], p[3], 0.0, 0.0)
+        else:
+            raise ModelError(folder, f"camera {scene.cam_ids[c]} has model {m} with parameters "
+                                     f"{p.tolist()}, which cannot be written to Bundler (needs "
+                                     "RADIAL, SIMPLE_RADIAL, SIMPLE_PINHOLE or PINHOLE with fx == fy)")
+    return out
+
+
+def _bundler_indices(scene: Scene) -> tuple[np.ndarray, int]:
+    """Camera index of each image in the file and the number of cameras to write.
+
+    Original ids are kept (missing indices become f = 0 cameras) unless they are negative,
+    repeated, or so sparse that padding would dwarf the model; then images are renumbered.
+    """
+    I = scene.num_images
+    ids = np.asarray(scene.img_ids, dtype=np.int64)
+    n_meta = int(scene.meta.get("bundler_num_cameras", 0) or 0)
+    if I == 0:
+        return ids, n_meta
+    n = max(n_meta, int(ids.max()) + 1)
+    if ids.min() >= 0 and np.unique(ids).size == I and (n_meta >= n or n - I <= 10 * I + 1000):
+        return ids, n
+    warnings.warn("image ids cannot serve as Bundler camera indices; cameras renumbered 0..I-1",
+                  stacklevel=3)
+    return np.arange(I, dtype=np.int64), I
+
+
+def _fmt(values: np.ndarray) -> str:
+    """Space-separated shortest round-trip reprs (exact, like '%.17g' but shorter)."""
+    return " ".join(map(repr, np.asarray(values, dtype=np.float64).ravel().tolist()))
+
+
+def write(scene: Scene, folder: str | os.PathLike, list_txt: bool = True, **options: Any) -> None:
+    """Write ``bundle.out`` (and ``list.txt`` with the image names) into ``folder``.
+
+    Poses, intrinsics and pixels are converted back to Bundler's convention exactly
+    (``x_b = u - cx``, ``y_b = cy - v``); floats are written with repr precision.
+    """
+    folder = Path(folder)
+    K = _bundler_intrinsics(scene, folder)
+    idx, N = _bundler_indices(scene)
+    I, P = scene.num_images, scene.num_points
+
+    R_b = scene.img_R * _D[None, :, None]
+    t_b = scene.img_t * _D[None, :]
+    cam_block = np.zeros((N, 15))
+    Kc = K[scene.img_camera]
+    cam_block[idx, 0:3] = Kc[:, [0, 3, 4]]
+    cam_block[idx, 3:12] = R_b.reshape(I, 9)
+    cam_block[idx, 12:15] = t_b
+
+    lines = ["# Bundle file v0.3", f"{N} {P}"]
+    for row in cam_block.tolist():
+        lines.append(" ".join(map(repr, row[0:3])))
+        lines.append(" ".join(map(repr, row[3:6])))
+        lines.append(" ".join(map(repr, row[6:9])))
+        lines.append(" ".join(map(repr, row[9:12])))
+        lines.append(" ".join(map(repr, row[12:15])))
+
+    oi = scene.obs_image
+    xb = scene.obs_xy[:, 0] - Kc[oi, 1]
+    yb = Kc[oi, 2] - scene.obs_xy[:, 1]
+    keys = _keys(scene)
+    obs = [f"{c} {kk} {x!r} {y!r}" for c, kk, x, y in
+           zip(idx[oi].tolist(), keys.tolist(), xb.tolist(), yb.tolist())]
+    offs = scene.track_offsets.tolist()
+    xyz = scene.points_xyz.tolist()
+    rgb = np.asarray(scene.points_rgb).astype(np.int64).tolist()
+    for p in range(P):
+        a, b = offs[p], offs[p + 1]
+        x = xyz[p]
+        lines.append(f"{x[0]!r} {x[1]!r} {x[2]!r}")
+        lines.append(f"{rgb[p][0]} {rgb[p][1]} {rgb[p][2]}")
+        lines.append(" ".join([str(b - a)] + obs[a:b]))
+    (folder / "bundle.out").write_text("\n".join(lines) + "\n")
+
+    if list_txt:
+        names = [""] * N
+        unreg = scene.meta.get("bundler_unregistered_names") or {}
+        for c in range(N):
+            names[c] = str(unreg.get(c, unreg.get(str(c), f"unregistered_{c:04d}.jpg")))
+        for i, c in enumerate(idx.tolist()):
+            names[c] = scene.img_names[i]
+        (folder / "list.txt").write_text("".join(n + "\n" for n in names))
+
+
+def _keys(scene: Scene) -> np.ndarray:
+    """(M,) key index per observation; -1 (no index in the source) becomes a new index past
+    the largest key of that image, so keys stay unique within an image."""
+    keys = np.asarray(scene.obs_keypoint, dtype=np.int64).copy()
+    missing = np.flatnonzero(keys < 0)
+    if missing.size:
+        I = scene.num_images
+        top = np.full(I, -1, dtype=np.int64)
+        have = keys >= 0
+        np.maximum.at(top, scene.obs_image[have], keys[have])
+        order = missing[np.argsort(scene.obs_image[missing], kind="stable")]
+        img = scene.obs_image[order]
+        first = np.searchsorted(img, np.arange(I))
+        keys[order] = top[img] + 1 + (np.arange(order.size) - first[img])
+    return keys
+
+
+__all__ = ["read", "write", "find_bundle_file", "NumberStream"]
+_ = math  # noqa: F401  (kept for ceil in future size rules)
