@@ -18,7 +18,6 @@ is a Python loop, of integer arithmetic, one iteration per point.
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from pathlib import Path
@@ -49,12 +48,16 @@ class NumberStream:
         self._starts: np.ndarray | None = None
         self.values = self._parse()
 
+    def _start_mask(self) -> np.ndarray:
+        """(len(body),) bool: True where a token starts."""
+        ws = _WS[np.frombuffer(self.body, dtype=np.uint8)]
+        start = ~ws
+        start[1:] &= ws[:-1]
+        return start
+
     def _token_starts(self) -> np.ndarray:
         if self._starts is None:
-            ws = _WS[np.frombuffer(self.body, dtype=np.uint8)]
-            start = ~ws
-            start[1:] &= ws[:-1]
-            self._starts = np.flatnonzero(start)
+            self._starts = np.flatnonzero(self._start_mask())
         return self._starts
 
     def _parse(self) -> np.ndarray:
@@ -64,7 +67,7 @@ class NumberStream:
         except ValueError:
             vals = None
         # fromstring has quirks (a blank body gives [-1]); an exact token count keeps it honest
-        if vals is None or vals.size != self._token_starts().size:
+        if vals is None or vals.size != np.count_nonzero(self._start_mask()):
             vals = self._parse_slow()
         return vals
 
@@ -160,6 +163,34 @@ def bundler_to_scene_pose(R_b: np.ndarray, t_b: np.ndarray) -> tuple[np.ndarray,
     return R_b * _D[None, :, None], t_b * _D[None, :]
 
 
+def nearest_rotations(path: str | os.PathLike, R: np.ndarray,
+                      ids: np.ndarray) -> tuple[np.ndarray, float]:
+    """(N, 3, 3) nearest rotations (polar factor) of printed rotation matrices, and the
+    largest entry change.
+
+    Files print R to ~10 digits, so R^T R = I only to ~1e-11; the Scene (and COLMAP's
+    quaternions) need exact rotations, and snapping once here keeps every later
+    conversion lossless. Matrices far from a rotation are refused.
+    """
+    if R.shape[0] == 0:
+        return R.copy(), 0.0
+    U, _, Vt = np.linalg.svd(R)
+    Q = U @ Vt
+    det = np.linalg.det(Q)
+    change = np.abs(Q - R).max(axis=(1, 2))
+    bad = (det < 0) | (change > 1e-3)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ModelError(path, f"camera {int(ids[j])}: the rotation matrix is not a rotation "
+                               f"(det {np.linalg.det(R[j]):.6g}, {change[j]:.3g} from the "
+                               "nearest rotation)")
+    # leave matrices that are rotations to machine precision bit-identical (exact round trips)
+    keep = change <= 2e-15
+    Q[keep] = R[keep]
+    change[keep] = 0.0
+    return Q, float(change.max())
+
+
 def csr_from_rows(track_of_obs: np.ndarray, num_tracks: int) -> tuple[np.ndarray, np.ndarray]:
     """Stable order grouping observations by track, and the (P + 1,) CSR offsets."""
     order = np.argsort(track_of_obs, kind="stable")
@@ -235,6 +266,7 @@ def build_scene(path: str | os.PathLike, *, f: np.ndarray, k: np.ndarray, R_b: n
     fr, kr = f[img_ids], k[img_ids]
     params = [np.array([fr[i], cx[i], cy[i], kr[i, 0], kr[i, 1]]) for i in range(I)]
     R_s, t_s = bundler_to_scene_pose(R_b[img_ids], t_b[img_ids])
+    R_s, change = nearest_rotations(path, R_s, img_ids)
     obs_xy = np.empty_like(obs_xy_b)
     obs_xy[:, 0] = obs_xy_b[:, 0] + cx[obs_image]
     obs_xy[:, 1] = cy[obs_image] - obs_xy_b[:, 1]
@@ -246,6 +278,7 @@ def build_scene(path: str | os.PathLike, *, f: np.ndarray, k: np.ndarray, R_b: n
         "num_unregistered_images": int(C - I),
         "num_dropped_observations": dropped,
         "bundler_image_size_source": source,
+        "rotation_orthonormalization_change": change,
     }
     unreg = np.flatnonzero(~reg).tolist()
     if unreg:
@@ -326,21 +359,23 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     R_b, t_b = cams[:, 3:12].reshape(C, 3, 3).copy(), cams[:, 12:15].copy()
 
     # walk the point blocks: X(3) rgb(3) n, n x (cam key x y); only integer arithmetic here
-    starts = np.empty(P, dtype=np.int64)
+    starts_l: list[int] = []
+    append = starts_l.append
     pos = 2 + 15 * C
-    try:
-        for p in range(P):
-            if pos + 7 > T:
-                ns.fail(T, f"file ends inside point {p} of {P} (truncated)")
-            starts[p] = pos
-            n = int(v[pos + 6])
-            pos += 7 + 4 * n
-            if pos > T:
-                ns.fail(int(pos - 4 * n - 1), f"point {p} lists {n} views, which runs past the end "
-                                              "of the file (truncated)")
-    except (ValueError, OverflowError):
-        ns.fail(int(pos + 6), "the view count is not a number")
-    lengths = ns.check_integers(starts + 6, "the number of views", lo=0)
+    for p in range(P):
+        if pos + 7 > T:
+            ns.fail(T, f"file ends inside point {p} of {P} (truncated)")
+        append(pos)
+        nf = v[pos + 6]
+        n = int(nf) if nf >= 0 else -1  # finite: checked above
+        if n != nf:
+            ns.fail(pos + 6, f"the number of views of point {p} must be an integer >= 0, got {nf!r}")
+        pos += 7 + 4 * n
+        if pos > T:
+            ns.fail(pos - 4 * n - 1, f"point {p} lists {n} views, which runs past the end of "
+                                     "the file (truncated)")
+    starts = np.array(starts_l, dtype=np.int64)
+    lengths = v[starts + 6].astype(np.int64)
     if pos != T:
         ns.fail(pos, f"{T - pos} unexpected numbers after the last point")
 
@@ -402,11 +437,6 @@ def _bundler_indices(scene: Scene) -> tuple[np.ndarray, int]:
     warnings.warn("image ids cannot serve as Bundler camera indices; cameras renumbered 0..I-1",
                   stacklevel=3)
     return np.arange(I, dtype=np.int64), I
-
-
-def _fmt(values: np.ndarray) -> str:
-    """Space-separated shortest round-trip reprs (exact, like '%.17g' but shorter)."""
-    return " ".join(map(repr, np.asarray(values, dtype=np.float64).ravel().tolist()))
 
 
 def write(scene: Scene, folder: str | os.PathLike, list_txt: bool = True, **options: Any) -> None:
@@ -481,4 +511,3 @@ def _keys(scene: Scene) -> np.ndarray:
 
 
 __all__ = ["read", "write", "find_bundle_file", "NumberStream"]
-_ = math  # noqa: F401  (kept for ceil in future size rules)

@@ -1,0 +1,156 @@
+"""ECTS triangulation: optimality against a multi-start reference, determinism, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLE_DATA, shared_path
+from optimality import multistart_reference
+
+from ects_cli import TriangulateOptions, load_model, triangulate_model
+from ects_cli.camera import ideal_observations
+from ects_cli.problems import triangulation_problems
+from ects_cli.solvers.linear import linear_solve
+from ects_cli.synthetic import paper_scene
+from ects_cli.tasks.triangulate import triangulate_tracks
+
+BASELINES = Path(__file__).with_name("baselines") / "triangulate_rms.json"
+
+
+def _l2_costs(scene, xyz):
+    prob = triangulation_problems(scene.projection_matrices()[scene.obs_image],
+                                  ideal_observations(scene), scene.track_offsets)
+    return prob.l2_cost(xyz), prob
+
+
+def _optimality_fraction(scene, options=None):
+    sol = triangulate_tracks(scene, options or TriangulateOptions())
+    cost, prob = _l2_costs(scene, sol.xyz)
+    x_lin, _ = linear_solve(prob)
+    ref = multistart_reference(scene, x_lin)
+    ok = sol.solved & (cost <= ref * (1 + 1e-9) + 1e-18)
+    return ok.sum() / sol.solved.sum(), cost, ref, sol
+
+
+@pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur", "bundler_balbianello"])
+def test_l2_optimal_against_multistart_on_real_scenes(name):
+    scene = load_model(shared_path(name))
+    frac, cost, ref, sol = _optimality_fraction(scene)
+    assert sol.solved.all()
+    assert frac >= 0.999, f"{name}: only {frac:.5f} of tracks reach the multi-start optimum"
+
+
+def test_l2_optimal_on_synthetic():
+    scene, _ = paper_scene(num_points=1500, num_views=12, noise=0.01, seed=3, views_per_point=5)
+    frac, *_ = _optimality_fraction(scene)
+    assert frac >= 0.999
+
+
+def test_noise_free_synthetic_recovers_truth():
+    scene, truth = paper_scene(num_points=500, num_views=8, noise=0.0, seed=5)
+    sol = triangulate_tracks(scene)
+    assert np.allclose(sol.xyz, truth.points_xyz, atol=1e-9)
+
+
+@pytest.mark.parametrize("name,paper", [("vgg_model_house", 0.3741), ("vgg_dinosaur", 0.4060)])
+def test_mean_track_rms_at_most_paper(name, paper):
+    res = triangulate_model(shared_path(name))
+    e = res.report["methods"]["ects"]
+    assert e["mean_track_rms_px"] <= paper
+    # the other statistic is reported too, and named apart
+    assert e["rms_px"] > e["mean_track_rms_px"]
+
+
+def test_same_seed_same_points_and_workers_do_not_matter():
+    scene, _ = paper_scene(num_points=800, num_views=10, noise=0.01, seed=7, views_per_point=4)
+    a = triangulate_tracks(scene, TriangulateOptions(seed=11, workers=1))
+    b = triangulate_tracks(scene, TriangulateOptions(seed=11, workers=2))
+    c = triangulate_tracks(scene, TriangulateOptions(seed=11, workers=2, chunk_tracks=97))
+    assert np.array_equal(a.xyz, b.xyz) and np.array_equal(a.xyz, c.xyz)
+
+
+def test_seed_changes_the_draws_not_the_optimum():
+    scene, _ = paper_scene(num_points=300, num_views=6, noise=0.01, seed=2, views_per_point=3)
+    o1 = TriangulateOptions(seed=1, polish=False)
+    o2 = TriangulateOptions(seed=2, polish=False)
+    a = triangulate_tracks(scene, o1).xyz
+    b = triangulate_tracks(scene, o2).xyz
+    assert not np.array_equal(a, b)
+    pa = triangulate_tracks(scene, TriangulateOptions(seed=1)).xyz
+    pb = triangulate_tracks(scene, TriangulateOptions(seed=2)).xyz
+    ca, _ = _l2_costs(scene, pa)
+    cb, _ = _l2_costs(scene, pb)
+    assert np.allclose(ca, cb, rtol=1e-9, atol=1e-18)
+
+
+def test_one_view_tracks_are_kept_or_dropped_and_counted(tmp_path):
+    scene, _ = paper_scene(num_points=50, num_views=4, noise=0.01, seed=1)
+    # cut track 0 down to one observation
+    keep = np.ones(scene.num_observations, dtype=bool)
+    keep[1:4] = False
+    scene.obs_image = scene.obs_image[keep]
+    scene.obs_xy = scene.obs_xy[keep]
+    scene.obs_keypoint = scene.obs_keypoint[keep]
+    scene.track_offsets = np.concatenate([[0], np.cumsum(np.r_[1, np.full(49, 4)])])
+    res = triangulate_model(scene)
+    assert res.report["failed"] == {"one_view": 1}
+    assert res.report["num_points"] == 50
+    assert np.array_equal(res.scene.points_xyz[0], scene.points_xyz[0])
+    res = triangulate_model(scene, options=TriangulateOptions(drop_failed=True))
+    assert res.report["num_points"] == 49
+
+
+def test_filters_remove_and_count():
+    scene, _ = paper_scene(num_points=200, num_views=6, noise=0.01, seed=4, views_per_point=3)
+    scene.obs_xy[0] += 5.0  # one gross outlier
+    res = triangulate_model(scene, options=TriangulateOptions(max_reproj_error=0.5, min_angle=1.0))
+    f = res.report["filtered"]
+    assert f["reprojection_error"] >= 1
+    assert "low_angle" in f
+    assert res.report["num_points"] == 200 - f["reprojection_error"] - f["low_angle"]
+
+
+def _run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args],
+                          capture_output=True, text=True)
+
+
+def test_cli_same_seed_gives_byte_identical_output(tmp_path):
+    src = SAMPLE_DATA / "vgg_model_house"
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"o{k}"
+        r = _run_cli("triangulate", str(src), "-o", str(out), "--seed", "5", "--quiet")
+        assert r.returncode == 0, r.stderr
+        outs.append(out)
+    files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file())
+    assert files
+    for rel in files:
+        if rel.name.startswith("report"):
+            continue  # carries timings
+        assert (outs[0] / rel).read_bytes() == (outs[1] / rel).read_bytes(), rel
+
+
+def _sample_scenes():
+    return sorted(p.name for p in SAMPLE_DATA.iterdir() if p.is_dir())
+
+
+@pytest.mark.parametrize("name", _sample_scenes())
+def test_cli_regression_against_committed_rms(name, tmp_path):
+    """CI regression: RMS of every sample scene must not exceed its committed baseline."""
+    baselines = json.loads(BASELINES.read_text())
+    out = tmp_path / "out"
+    r = _run_cli("triangulate", str(SAMPLE_DATA / name), "-o", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    report = json.loads((out / "report.json").read_text())
+    e = report["methods"]["ects"]
+    base = baselines[name]
+    for key in ("rms_px", "mean_track_rms_px"):
+        assert e[key] <= base[key] * (1 + 1e-6), f"{name} {key}: {e[key]} > baseline {base[key]}"
+    assert (out / "points.ply").exists()
