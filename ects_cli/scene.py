@@ -172,6 +172,12 @@ class Scene:
             raise ModelError(src, "track offsets disagree with the number of observations")
         if M and (self.obs_image.min() < 0 or self.obs_image.max() >= I):
             raise ModelError(src, "an observation refers to an image that does not exist")
+        if self.kp_offsets is not None:
+            if self.kp_offsets.shape != (I + 1,) or self.kp_offsets[-1] != self.kp_xy.shape[0]:
+                raise ModelError(src, "keypoint offsets disagree with the keypoints")
+            counts = np.diff(self.kp_offsets)[self.obs_image]
+            if M and np.any(self.obs_keypoint >= counts):
+                raise ModelError(src, "an observation refers to a keypoint its image does not have")
         for name, arr in (("3-D point", self.points_xyz), ("observation", self.obs_xy),
                           ("rotation", self.img_R), ("translation", self.img_t)):
             if not np.all(np.isfinite(arr)):

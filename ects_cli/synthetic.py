@@ -93,9 +93,14 @@ def paper_scene(num_points: int = 1000, num_views: int = 10, noise: float = 0.01
 
 
 def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float = 1.0,
-                 seed: int = 0) -> tuple[Scene, SyntheticTruth]:
-    """A COLMAP-like scene from ``pycolmap.synthesize_dataset`` (pixels, SIMPLE_RADIAL-free
-    pinhole cameras on a sphere), with Gaussian pixel noise of ``noise_px``."""
+                 seed: int = 0, track_length: int | None = None) -> tuple[Scene, SyntheticTruth]:
+    """A COLMAP-like scene from ``pycolmap.synthesize_dataset`` (SIMPLE_RADIAL cameras on a
+    sphere looking at the origin), with Gaussian pixel noise of ``noise_px`` added here.
+
+    ``track_length`` (if given) limits how many images see each point.
+    """
+    import tempfile
+
     import pycolmap
 
     from .io import colmap as colmap_io
@@ -105,16 +110,19 @@ def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float =
     opts.num_cameras_per_rig = 1
     opts.num_frames_per_rig = 1
     opts.num_points3D = num_points
-    opts.point2D_stddev = 0.0
-    opts.camera_model_id = pycolmap.CameraModelId.PINHOLE
-    opts.camera_params = []
+    if track_length is not None:
+        opts.track_length = track_length
     pycolmap.set_random_seed(seed)
     rec = pycolmap.synthesize_dataset(opts)
-    scene = colmap_io.scene_from_reconstruction(rec, path=None)
+    with tempfile.TemporaryDirectory() as tmp:
+        rec.write(tmp)
+        scene = colmap_io.read(tmp)
     rng = np.random.default_rng(seed)
     clean = scene.obs_xy.copy()
     scene.obs_xy = clean + rng.normal(scale=noise_px, size=clean.shape)
-    scene.meta.update({"format": "colmap", "generator": "pycolmap.synthesize_dataset",
-                       "seed": seed, "noise_px": noise_px})
+    scene.meta.pop("colmap_model_dir", None)
+    scene.meta.update({"format": "colmap", "path": None,
+                       "generator": "pycolmap.synthesize_dataset", "seed": seed,
+                       "noise_px": noise_px})
     return scene, SyntheticTruth(scene.points_xyz.copy(), clean, scene.img_R.copy(),
                                  scene.img_t.copy())

@@ -4,7 +4,7 @@
 Cameras sit on a ring of radius 10 around a cloud of points near the origin and look at
 it; every point is projected with the Bundler model (P = R X + t, p = -P/P_z, radial
 k1, k2) into the cameras where it lands inside a 1600x1200 image in front of the camera,
-plus 0.5 px noise. Track lengths are 2..8 (mean about 4).
+plus 0.5 px noise. Track lengths are 2..8 (mean about 5).
 
     python scripts/make_large_bundler.py --observations 1000000 --seed 0 -o /tmp/large/bundle.out
 """
@@ -41,7 +41,7 @@ def make(observations: int, seed: int = 0) -> str:
     k1 = rng.normal(0, 0.02, num_cams)
     k2 = rng.normal(0, 0.002, num_cams)
 
-    num_pts = int(observations / 4.0)
+    num_pts = int(observations / 5.0)  # mean track length is 5
     X = rng.uniform(-3, 3, (num_pts, 3))
     # each point is seen by 2..8 cameras near a random azimuth (so views overlap realistically)
     lengths = rng.integers(2, 9, num_pts)

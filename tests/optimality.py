@@ -39,6 +39,7 @@ def _pair_midpoints(C: np.ndarray, D: np.ndarray, offsets: np.ndarray):
     return mid[ok], track[ok]
 
 
+@np.errstate(divide="ignore", invalid="ignore", over="ignore")
 def _costs(P, uv, X, offsets, obs_start):
     """Per-start L2 cost; inf if any depth <= 0. P/uv per observation, X per start."""
     Xh = np.concatenate([X, np.ones((X.shape[0], 1))], axis=1)
@@ -50,6 +51,7 @@ def _costs(P, uv, X, offsets, obs_start):
     return np.add.reduceat(f, offsets[:-1])
 
 
+@np.errstate(divide="ignore", invalid="ignore", over="ignore")
 def _lm(P, uv, X, offsets, iterations=100):
     """Plain LM from many starts at once (each start = one copy of its track)."""
     lengths = np.diff(offsets)
@@ -65,6 +67,10 @@ def _lm(P, uv, X, offsets, iterations=100):
         H = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), offsets[:-1], axis=0)
         g = np.add.reduceat(np.einsum("mjk,mj->mk", J, r), offsets[:-1], axis=0)
         Hd = H + lam[:, None, None] * (np.eye(3) * np.einsum("qkk->qk", H)[:, :, None] + 1e-12 * np.eye(3))
+        # starts behind a camera (infinite cost) stay where they are and count as failed
+        bad = ~np.isfinite(f) | ~np.isfinite(Hd).all(axis=(1, 2)) | ~np.isfinite(g).all(axis=1)
+        Hd[bad] = np.eye(3)
+        g[bad] = 0.0
         dx = np.linalg.solve(Hd, -g[..., None])[..., 0]
         fz = _costs(P, uv, X + dx, offsets, owner)
         ok = fz <= f

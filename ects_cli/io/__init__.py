@@ -46,12 +46,16 @@ def detect_format(path: str | os.PathLike) -> str:
         q = p / sub
         if q.is_dir() and ({"cameras.bin", "cameras.txt"} & {x.name for x in q.iterdir()}):
             return "colmap"
-    if any(n.endswith(".out") for n in names):
+    if any(n.endswith(".out") for n in names) or \
+            ((p / "bundle").is_dir() and any(q.suffix == ".out" for q in (p / "bundle").iterdir())):
         return "bundler"
     if "viff.xy" in names or (p / "2D").is_dir() or any(n.endswith(".nview-corners") for n in names):
         return "vgg"
     if any(n.endswith(".P") for n in names):
         return "vgg"
+    txt = [n for n in names if n.endswith(".txt")]
+    if len(txt) == 1:
+        return detect_format(p / txt[0])
     raise ModelError(path, "unknown model format (no COLMAP, Bundler, VGG or BAL files found); "
                            "use --input-format")
 

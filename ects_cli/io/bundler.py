@@ -101,7 +101,7 @@ class NumberStream:
         bad = ~np.isfinite(self.values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            self.fail(i, f"NaN or infinite value ({self.values[i]!r})")
+            self.fail(i, f"NaN or infinite value ({float(self.values[i])})")
 
     def check_integers(self, idx: np.ndarray, what: str, lo: int | None = None,
                        hi: int | None = None) -> np.ndarray:
@@ -119,7 +119,7 @@ class NumberStream:
                 rng = f" in 0..{hi - 1}" if lo == 0 else f" in {lo}..{hi - 1}"
             elif lo is not None:
                 rng = f" >= {lo}"
-            self.fail(int(idx[j]), f"{what} must be an integer{rng}, got {v[j]!r}")
+            self.fail(int(idx[j]), f"{what} must be an integer{rng}, got {float(v[j]):.17g}")
         return v.astype(np.int64)
 
 
@@ -369,7 +369,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
         nf = v[pos + 6]
         n = int(nf) if nf >= 0 else -1  # finite: checked above
         if n != nf:
-            ns.fail(pos + 6, f"the number of views of point {p} must be an integer >= 0, got {nf!r}")
+            ns.fail(pos + 6, f"the number of views of point {p} must be an integer >= 0, got {float(nf):.17g}")
         pos += 7 + 4 * n
         if pos > T:
             ns.fail(pos - 4 * n - 1, f"point {p} lists {n} views, which runs past the end of "

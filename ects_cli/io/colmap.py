@@ -161,9 +161,9 @@ def _diagnose_text(folder: Path) -> ModelError | None:
             return False
 
     def is_float(s: str) -> bool:
+        # COLMAP's stream parser refuses nan / inf too
         try:
-            float(s)
-            return True
+            return math.isfinite(float(s))
         except ValueError:
             return False
 
@@ -187,7 +187,7 @@ def _diagnose_text(folder: Path) -> ModelError | None:
                 return bad(path, no, f"unknown camera model {tok[1]!r}")
             for s in tok[4:]:
                 if not is_float(s):
-                    return bad(path, no, f"camera parameter {s!r} is not a number")
+                    return bad(path, no, f"camera parameter {s!r} is not a finite number")
             if len(tok) - 4 != names[tok[1]]:
                 return bad(path, no, f"{tok[1]} takes {names[tok[1]]} parameters, got {len(tok) - 4}")
 
@@ -207,7 +207,7 @@ def _diagnose_text(folder: Path) -> ModelError | None:
             return bad(path, no, f"image id / camera id {tok[0]!r} / {tok[8]!r} is not an integer")
         for s in tok[1:8]:
             if not is_float(s):
-                return bad(path, no, f"pose value {s!r} is not a number")
+                return bad(path, no, f"pose value {s!r} is not a finite number")
         if no >= len(lines):
             return bad(path, no, "missing the POINTS2D line of the last image")
         tok = lines[no].split()
@@ -216,7 +216,7 @@ def _diagnose_text(folder: Path) -> ModelError | None:
             return bad(path, no, f"POINTS2D line has {len(tok)} values, not a multiple of 3")
         for j, s in enumerate(tok):
             if not (is_int(s) if j % 3 == 2 else is_float(s)):
-                return bad(path, no, f"POINTS2D value {s!r} is not a number")
+                return bad(path, no, f"POINTS2D value {s!r} is not a finite number")
 
     path = folder / "points3D.txt"
     with open(path, encoding="utf-8", errors="replace") as fh:
@@ -230,7 +230,7 @@ def _diagnose_text(folder: Path) -> ModelError | None:
             for j, s in enumerate(tok):
                 ok = is_float(s) if j in (1, 2, 3, 7) else is_int(s)
                 if not ok:
-                    return bad(path, no, f"value {s!r} is not a number")
+                    return bad(path, no, f"value {s!r} is not a finite number")
     return None
 
 
@@ -356,9 +356,9 @@ def read(path: str | os.PathLike, **options: Any) -> Scene:
         "binary": binary,
         "colmap_model_dir": str(folder),
         "num_unregistered_images": int(rec.num_images() - I),
+        # track elements on images that are not registered (COLMAP itself never writes any)
+        "num_dropped_observations": dropped,
     }
-    if dropped:
-        meta["num_dropped_observations"] = dropped
     return Scene(
         cam_model=cam_model, cam_params=cam_params, cam_width=cam_w, cam_height=cam_h,
         cam_ids=cam_ids, img_camera=img_camera, img_R=img_R, img_t=img_t, img_names=names,
@@ -493,6 +493,7 @@ def write(scene: Scene, folder: str | os.PathLike, binary: bool = True, **option
         raise
     except (ValueError, RuntimeError, TypeError) as exc:
         raise ModelError(folder, f"cannot build a COLMAP model from this scene: {exc}") from exc
+    rec.update_point_3d_errors()  # so that the files carry real ERROR values, as COLMAP's do
     if binary:
         rec.write(str(folder))
     else:

@@ -10,8 +10,9 @@ One iteration k (the paper's Steps 3-7):
           z^j ~ N(x_k^j, (sigma * w_j)^2), w_j the half-width of Omega along j (sigma is
           relative to Omega: the paper's sigma_0 = 1 has no unit), and candidates along
           -grad f_i(x_k) of the ``num_worst`` worst views (and along -grad E for the L2
-          objective) at the step lengths sigma * |w| * {1, 1/4, 1/16} scaled by a random
-          factor in (0.5, 1.5); candidates outside Omega or within ``tabu_radius`` of a
+          objective) at the step lengths sigma * {1, 1/4, 1/16} * (0.5 + u), u uniform in
+          [0, 1), measured in half-widths of Omega (steepest descent in coordinates scaled
+          by w); candidates outside Omega or within ``tabu_radius`` of a
           point of the tabu list are rejected.
   Step 5  y = the candidate of least objective (max_i f_i for ``linf``, the paper's
           choice; sum_i f_i for ``l2``, what RMS measures).
@@ -23,7 +24,8 @@ One iteration k (the paper's Steps 3-7):
           (Chelouah & Siarry's neighbourhood reduction); after ``restart_after`` stalls in
           a row the search returns to x*.
   Step 3  stop when x* has not improved by more than ``epsilon`` (relative) for
-          ``window`` iterations in a row, or after ``max_iterations``.
+          ``window`` iterations in a row, or after ``max_iterations``. A start behind a
+          camera (infinite cost) runs no iteration and is returned as it is.
 """
 
 from __future__ import annotations
@@ -70,10 +72,22 @@ class EctsOptions:
     point is tabu."""
 
     def __post_init__(self) -> None:
-        if self.objective not in ("l2", "linf"):
-            raise ValueError("objective must be 'l2' or 'linf'")
-        if not 0.0 < self.decay <= 1.0:
-            raise ValueError("decay must be in (0, 1]")
+        # the compiled kernel does not check bounds: bad values must never reach it
+        checks = [
+            (self.objective in ("l2", "linf"), "objective must be 'l2' or 'linf'"),
+            (0.0 < self.decay <= 1.0, "decay must be in (0, 1]"),
+            (self.tabu_size >= 1, "tabu_size must be >= 1"),
+            (self.restart_after >= 1, "restart_after must be >= 1"),
+            (self.window >= 1, "window must be >= 1"),
+            (self.max_iterations >= 0, "max_iterations must be >= 0"),
+            (self.num_gaussian >= 0 and self.num_worst >= 0, "candidate counts must be >= 0"),
+            (self.sigma0 > 0 and self.sigma_min >= 0, "sigma0 must be > 0 and sigma_min >= 0"),
+            (0.0 < self.stall_shrink <= 1.0, "stall_shrink must be in (0, 1]"),
+            (self.tabu_radius >= 0 and self.epsilon >= 0, "tabu_radius and epsilon must be >= 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
 
 
 @dataclass
@@ -137,8 +151,7 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
         x = x0[q].copy()
         best = x.copy()
         l2, li = costs(Aq, aq, Bq, bq, x)
-        cur = li if use_linf else l2
-        fbest = cur
+        fbest = li if use_linf else l2
         tabu = np.empty((tabu_size, n))
         ntabu = 0
         tpos = 0
@@ -217,7 +230,6 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                     fbest = fy
                     best[:] = y
                 x[:] = y
-                cur = fy
                 tabu[tpos, :] = x
                 tpos = (tpos + 1) % tabu_size
                 if ntabu < tabu_size:
@@ -230,7 +242,6 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                 sigma = max(sigma * stall_shrink, sigma_min)
                 if stall % restart_after == 0:
                     x[:] = best
-                    cur = fbest
         xbest[q] = best
         l2, li = costs(Aq, aq, Bq, bq, best)
         out_l2[q] = l2
@@ -256,6 +267,13 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
     """
     if problem_ids is None:
         problem_ids = np.arange(prob.num_problems, dtype=np.int64)
+    Q, n = prob.num_problems, prob.n
+    for name, arr in (("x0", x0), ("lo", lo), ("hi", hi)):
+        if np.shape(arr) != (Q, n):
+            raise ValueError(f"{name} must have shape ({Q}, {n})")
+    if np.shape(problem_ids) != (Q,):
+        raise ValueError(f"problem_ids must have shape ({Q},)")
+    options.__post_init__()
     o = options
     x, l2, linf, it, ne = _ects_kernel(
         prob.A, prob.a, prob.B, prob.b, prob.offsets,

@@ -32,12 +32,15 @@ def solve_small_systems(H: np.ndarray, g: np.ndarray, ridge: float = 1e-12) -> t
     condition number.
     """
     n = H.shape[1]
+    finite = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
+    H = np.where(finite[:, None, None], H, np.eye(n))
+    g = np.where(finite[:, None], g, 0.0)
     scale = np.trace(H, axis1=1, axis2=2) / n
     scale = np.where(scale > 0, scale, 1.0)
     Hr = H + (ridge * scale)[:, None, None] * np.eye(n)
     x = np.linalg.solve(Hr, g[..., None])[..., 0]
     ev = np.linalg.eigvalsh(Hr)
-    ok = (ev[:, 0] > 1e-14 * ev[:, -1]) & np.isfinite(x).all(axis=1)
+    ok = finite & (ev[:, 0] > 1e-14 * ev[:, -1]) & np.isfinite(x).all(axis=1)
     return x, ok
 
 

@@ -1,0 +1,188 @@
+"""Benchmark: ECTS triangulation beside pycolmap's per-track loop, in one process run.
+
+For each scene (the shared real scenes, and pycolmap-synthesized scenes of about 5k, 50k
+and 500k observations) it times, medians of ``--repeats`` runs:
+  * ``ects_solve_s``   ECTS from the Scene's arrays to the points (undistortion, linear
+                       start, box LPs, tabu search, polish);
+  * ``pycolmap_s``     pycolmap's ``estimate_triangulation`` called per track on the same
+                       tracks (what a COLMAP user's per-track loop costs; single-threaded,
+                       no nonlinear refinement);
+  * ``end_to_end_s``   ``ects triangulate`` as a user runs it, in a fresh process: read,
+                       solve, write the model, points.ply and the reports; with its peak RSS.
+and the RMS of each. Writes docs/bench_triangulate.json and docs/bench_triangulate.md.
+
+    python scripts/bench_triangulate.py            # everything (several minutes)
+    python scripts/bench_triangulate.py --quick    # small scenes only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "data"
+
+
+def _pycolmap_loop(scene) -> tuple[float, np.ndarray, np.ndarray]:
+    """pycolmap.estimate_triangulation per track; returns (seconds, xyz, solved)."""
+    import pycolmap
+
+    from ects_cli.camera import intrinsic_matrix
+
+    cams = []
+    for m, p, w, h in zip(scene.cam_model, scene.cam_params, scene.cam_width, scene.cam_height):
+        if m == "PINHOLE_SKEW":  # pycolmap cannot hold skew: drop it (the baseline's limit)
+            K = intrinsic_matrix(m, p)
+            cams.append(pycolmap.Camera(model="PINHOLE", width=int(max(w, 1)), height=int(max(h, 1)),
+                                        params=[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]))
+        else:
+            cams.append(pycolmap.Camera(model=m, width=int(max(w, 1)), height=int(max(h, 1)),
+                                        params=np.asarray(p)))
+    poses = [pycolmap.Rigid3d(pycolmap.Rotation3d(R), t) for R, t in zip(scene.img_R, scene.img_t)]
+    img_cam = [cams[c] for c in scene.img_camera]
+    opts = pycolmap.EstimateTriangulationOptions()
+    xyz = scene.points_xyz.copy()
+    solved = np.zeros(scene.num_points, dtype=bool)
+    off = scene.track_offsets
+    obs_img = scene.obs_image.tolist()
+    xy = scene.obs_xy
+    t0 = time.perf_counter()
+    for p in range(scene.num_points):
+        s, e = off[p], off[p + 1]
+        if e - s < 2:
+            continue
+        ims = obs_img[s:e]
+        try:
+            r = pycolmap.estimate_triangulation(xy[s:e], [poses[i] for i in ims],
+                                                [img_cam[i] for i in ims], opts)
+        except Exception:  # noqa: BLE001 - pycolmap raises on degenerate tracks
+            r = None
+        if r is not None:
+            xyz[p] = r["xyz"]
+            solved[p] = True
+    return time.perf_counter() - t0, xyz, solved
+
+
+def _scenes(quick: bool):
+    from ects_cli.io import load_model
+    from ects_cli.synthetic import colmap_scene
+
+    for name in ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "colmap_video_sfm"):
+        p = SHARED / name
+        if p.exists():
+            yield name, (lambda p=p: load_model(p)), None
+    sizes = [("synthetic_5k", 10, 500), ("synthetic_50k", 20, 2500)]
+    if not quick:
+        sizes.append(("synthetic_500k", 50, 10000))
+    for name, ni, npts in sizes:
+        yield name, (lambda ni=ni, npts=npts: colmap_scene(ni, npts, 1.0, seed=0)[0]), (ni, npts)
+
+
+def _end_to_end(scene, tmp: Path, repeats: int) -> tuple[float, float]:
+    """Median wall time and peak RSS (MiB) of `ects triangulate` in a fresh process."""
+    from ects_cli.io import save_model
+
+    model = tmp / "model"
+    if not model.exists():
+        save_model(scene, model, "colmap" if scene.meta.get("format") in ("colmap", None, "synthetic")
+                   else None)
+    times, rss = [], []
+    for k in range(repeats):
+        out = tmp / f"out{k}"
+        code = ("import resource, sys, time; t=time.perf_counter(); "
+                "from ects_cli.cli import main; "
+                "sys.argv=['ects','triangulate',sys.argv[1],'-o',sys.argv[2],'--quiet']\n"
+                "try:\n    main()\nexcept SystemExit:\n    pass\n"
+                "print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+        r = subprocess.run([sys.executable, "-c", code, str(model), str(out)],
+                           capture_output=True, text=True, check=True)
+        t, kb = r.stdout.split()[-2:]
+        times.append(float(t))
+        rss.append(float(kb) / 1024.0)
+        shutil.rmtree(out)
+    return float(np.median(times)), float(max(rss))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(REPO / "docs"))
+    args = ap.parse_args()
+
+    import numba
+
+    from ects_cli.metrics import reprojection_stats
+    from ects_cli.solvers import warm_up
+    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks
+
+    compile_s = warm_up()
+    rows = []
+    for name, make, _ in _scenes(args.quick):
+        scene = make()
+        ects_t, py_t = [], []
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            sol = triangulate_tracks(scene, TriangulateOptions())
+            ects_t.append(time.perf_counter() - t)
+            dt, py_xyz, py_ok = _pycolmap_loop(scene)
+            py_t.append(dt)
+        both = np.flatnonzero(sol.solved & py_ok)
+        st_e = reprojection_stats(scene, sol.xyz, both)
+        st_p = reprojection_stats(scene, py_xyz, both)
+        with tempfile.TemporaryDirectory() as tmp:
+            e2e, rss = _end_to_end(scene, Path(tmp), args.repeats)
+        row = {
+            "scene": name, "num_points": scene.num_points, "num_observations": scene.num_observations,
+            "ects_solve_s": float(np.median(ects_t)), "ects_solve_runs_s": ects_t,
+            "pycolmap_s": float(np.median(py_t)), "pycolmap_runs_s": py_t,
+            "ratio_ects_over_pycolmap": float(np.median(ects_t) / np.median(py_t)),
+            "end_to_end_s": e2e, "end_to_end_peak_rss_mib": rss,
+            "compared_tracks": int(both.size),
+            "ects_rms_px": st_e.rms_px, "pycolmap_rms_px": st_p.rms_px,
+            "ects_mean_track_rms_px": st_e.mean_track_rms_px,
+            "pycolmap_mean_track_rms_px": st_p.mean_track_rms_px,
+            "stage_time_s": sol.timings,
+        }
+        rows.append(row)
+        print(json.dumps({k: v for k, v in row.items() if not k.endswith("runs_s")}), flush=True)
+    meta = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "python": platform.python_version(),
+            "numba_threads": numba.get_num_threads(), "repeats": args.repeats,
+            "kernel_compile_or_load_s": compile_s, "date": time.strftime("%Y-%m-%d"),
+            "command": "python scripts/bench_triangulate.py" + (" --quick" if args.quick else "")}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_triangulate.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+    lines = [
+        "# Triangulation benchmark", "",
+        f"Written by `{meta['command']}` on {meta['date']} ({meta['machine']}, Python {meta['python']},"
+        f" numba threads {meta['numba_threads']}); medians of {args.repeats} runs in one process.",
+        "ECTS solve = from the Scene's arrays to the points; pycolmap = `estimate_triangulation` per"
+        " track (one core, no refinement); end to end = `ects triangulate` in a fresh process (read,"
+        " solve, write model + PLY + reports), with its peak RSS. RMS over the tracks both solved.",
+        f"Kernel load (or compile after an install): {compile_s:.2f} s, not in the solve times.", "",
+        "| scene | points | observations | ECTS solve s | pycolmap loop s | ratio | end to end s | peak RSS MiB | ECTS RMS px | pycolmap RMS px | ECTS track-RMS px | pycolmap track-RMS px |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | {r['ects_solve_s']:.3f} | "
+                     f"{r['pycolmap_s']:.3f} | {r['ratio_ects_over_pycolmap']:.2f} | {r['end_to_end_s']:.2f} | "
+                     f"{r['end_to_end_peak_rss_mib']:.0f} | {r['ects_rms_px']:.4f} | {r['pycolmap_rms_px']:.4f} | "
+                     f"{r['ects_mean_track_rms_px']:.4f} | {r['pycolmap_mean_track_rms_px']:.4f} |")
+    (out / "bench_triangulate.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

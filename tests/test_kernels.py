@@ -1,0 +1,268 @@
+"""The compiled kernels against their readable numpy references, and their determinism.
+
+numba kernels (ects_cli/solvers/kernels.py, ects.py, box.py, local.py) against
+ects_reference.py, HiGHS and polish_l2_numpy; results independent of chunking and of the
+number of numba threads. Fast: synthetic scenes of a few hundred tracks.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from ects_cli.camera import ideal_observations
+from ects_cli.problems import QuotientProblems, triangulation_problems
+from ects_cli.solvers import kernels
+from ects_cli.solvers.box import BOX_OK, bounding_box_highs, bounding_boxes, diversification_delta
+from ects_cli.solvers.ects import EctsOptions, ects_intensify
+from ects_cli.solvers.ects_reference import _Streams, ects_intensify_numpy, rng_stream_numpy
+from ects_cli.solvers.linear import linear_solve
+from ects_cli.solvers.local import polish_l2, polish_l2_numpy
+from ects_cli.synthetic import paper_scene
+
+
+# ------------------------------------------------------------------------------ fixtures
+def _problems(scene) -> QuotientProblems:
+    return triangulation_problems(scene.projection_matrices()[scene.obs_image],
+                                  ideal_observations(scene), scene.track_offsets)
+
+
+def _mixed_lengths(prob: QuotientProblems, seed: int) -> QuotientProblems:
+    """Each track keeps a random 2..N of its views (a random subset), so lengths differ."""
+    rng = np.random.default_rng(seed)
+    keep_rows, lengths = [], []
+    for q in range(prob.num_problems):
+        s, e = prob.offsets[q], prob.offsets[q + 1]
+        m = int(rng.integers(2, e - s + 1))
+        keep_rows.append(np.sort(rng.permutation(np.arange(s, e))[:m]))
+        lengths.append(m)
+    rows = np.concatenate(keep_rows)
+    off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows], off)
+
+
+def _setup(prob: QuotientProblems):
+    """x0 (linear), the box Omega, only the problems whose box is exact."""
+    x0, ok = linear_solve(prob)
+    lo, hi, status = bounding_boxes(prob, x0, np.full(prob.num_problems, 100.0))
+    good = ok & (status == BOX_OK) & np.isfinite(prob.l2_cost(x0))
+    assert good.mean() > 0.95
+    keep = np.nonzero(good)[0]
+    return prob.subset(keep), x0[keep], lo[keep], hi[keep]
+
+
+@pytest.fixture(scope="module")
+def full_views():
+    """200 tracks seen by all 10 views."""
+    scene, _ = paper_scene(num_points=200, num_views=10, noise=0.01, seed=11)
+    return _setup(_problems(scene))
+
+
+@pytest.fixture(scope="module")
+def mixed_views():
+    """300 tracks of 2 to 12 views (random subsets), plus 150 tracks of exactly 3."""
+    scene, _ = paper_scene(num_points=300, num_views=12, noise=0.01, seed=12)
+    mixed = _mixed_lengths(_problems(scene), seed=12)
+    scene3, _ = paper_scene(num_points=150, num_views=12, noise=0.01, seed=13, views_per_point=3)
+    p3 = _problems(scene3)
+    off = np.concatenate([mixed.offsets, mixed.offsets[-1] + p3.offsets[1:]])
+    prob = QuotientProblems(np.concatenate([mixed.A, p3.A]), np.concatenate([mixed.a, p3.a]),
+                            np.concatenate([mixed.B, p3.B]), np.concatenate([mixed.b, p3.b]), off)
+    assert len(np.unique(np.diff(prob.offsets))) >= 8
+    return _setup(prob)
+
+
+# ---------------------------------------------------------------------------- (a) the RNG
+@numba.njit(cache=True)
+def _numba_stream(seed, problem_ids, count):
+    out = np.empty((problem_ids.shape[0], count))
+    for q in range(problem_ids.shape[0]):
+        st = kernels.rng_seed(seed, problem_ids[q])
+        for c in range(count):
+            out[q, c] = kernels.rng_uniform(st)
+    return out
+
+
+@numba.njit(cache=True)
+def _numba_normals(seed, problem_ids, count):
+    out = np.empty((problem_ids.shape[0], count))
+    for q in range(problem_ids.shape[0]):
+        st = kernels.rng_seed(seed, problem_ids[q])
+        for c in range(count):
+            out[q, c] = kernels.rng_normal(st)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 12345, -7, 2**62 + 3])
+def test_rng_stream_bit_for_bit(seed):
+    ids = np.array([0, 1, 2, 3, 17, 4096, 10**9, 2**40 + 5, 2**63 - 1], dtype=np.int64)
+    a = _numba_stream(np.int64(seed), ids, 64)
+    b = rng_stream_numpy(seed, ids, 64)
+    assert a.dtype == b.dtype == np.float64
+    np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
+    assert np.all((b >= 0.0) & (b < 1.0))
+    # streams of different problems are different
+    assert len({tuple(r) for r in b[:, :4]}) == ids.size
+
+
+def test_rng_normal_bit_for_bit():
+    ids = np.arange(300, dtype=np.int64)
+    a = _numba_normals(np.int64(5), ids, 40)
+    st = _Streams(5, ids)
+    b = np.concatenate([st.normals(15), st.normals(1), st.normals(24)], axis=1)
+    np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
+    assert abs(b.mean()) < 0.05 and abs(b.std() - 1.0) < 0.05
+
+
+def test_rng_independent_of_chunk():
+    ids = np.arange(50, dtype=np.int64)
+    whole = rng_stream_numpy(3, ids, 10)
+    np.testing.assert_array_equal(whole[20:], rng_stream_numpy(3, ids[20:], 10))
+
+
+# ------------------------------------------------------------ (b) ECTS kernel vs reference
+def _compare_ects(setup, objective, seed, **opts):
+    prob, x0, lo, hi = setup
+    o = EctsOptions(objective=objective, **opts)
+    ids = np.arange(prob.num_problems, dtype=np.int64) * 3 + 1000  # non-trivial global ids
+    kern = ects_intensify(prob, x0, lo, hi, o, seed=seed, problem_ids=ids)
+    ref = ects_intensify_numpy(prob, x0, lo, hi, o, seed=seed, problem_ids=ids)
+    width = np.maximum(hi - lo, 1e-300)
+    dx = np.max(np.abs(kern.x - ref.x) / width, axis=1)
+    same = dx <= 1e-9
+    assert same.mean() >= 0.99, f"{objective}: x* agrees on only {same.mean():.4f}"
+    for name in ("l2", "linf"):
+        k, r = getattr(kern, name)[same], getattr(ref, name)[same]
+        np.testing.assert_allclose(k, r, rtol=1e-12, atol=0.0, err_msg=name)
+    np.testing.assert_array_equal(kern.iterations[same], ref.iterations[same])
+    np.testing.assert_array_equal(kern.evaluations[same], ref.evaluations[same])
+    # the search does something, and stays in the box
+    assert np.all(kern.x >= lo) and np.all(kern.x <= hi)
+    obj0 = prob.linf_cost(x0) if objective == "linf" else prob.l2_cost(x0)
+    assert np.all(getattr(kern, objective) <= obj0 * (1 + 1e-12))  # x* never worse than x0
+    assert np.mean(getattr(kern, objective) < obj0) > 0.5
+    assert kern.iterations.min() >= o.window
+    return kern, ref
+
+
+@pytest.mark.parametrize("objective", ["l2", "linf"])
+def test_ects_kernel_equals_reference_full_tracks(full_views, objective):
+    _compare_ects(full_views, objective, seed=7)
+
+
+@pytest.mark.parametrize("objective", ["l2", "linf"])
+def test_ects_kernel_equals_reference_mixed_tracks(mixed_views, objective):
+    _compare_ects(mixed_views, objective, seed=8)
+
+
+def test_ects_kernel_equals_reference_other_options(mixed_views):
+    """Options that exercise other branches: a short tabu ring with a wide radius (rejections),
+    one worst view, frequent restarts, the iteration cap."""
+    kern, _ = _compare_ects(mixed_views, "l2", seed=9, tabu_size=3, tabu_radius=0.05,
+                            num_worst=1, num_gaussian=5, restart_after=2, window=12,
+                            max_iterations=20, stall_shrink=0.8)
+    assert kern.iterations.max() == 20
+
+
+def test_ects_reference_on_edge_cases():
+    """A one-term problem (no second-worst view), a zero-width box side, and a noise-free
+    problem started at its exact solution (zero gradients: the kernel skips those directions
+    and their draws; the evaluation count sees the difference) in a box tight for sigma."""
+    I0 = [[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]
+    Ix = [[1.0, 0, 0, -1], [0, 1, 0, 0], [0, 0, 1, 0]]
+    P = np.array([I0, Ix, I0, I0, Ix])
+    uv = np.array([[0.1, 0.1], [-0.2, 0.1], [0.3, -0.1], [0.1, 0.1], [-0.9, 0.1]])
+    prob = triangulation_problems(P, uv, np.array([0, 2, 3, 5]))
+    x0 = np.array([[0.1, 0.1, 1.0], [0.2, 0.0, 2.0], [0.1, 0.1, 1.0]])
+    lo = np.array([[-1.0, -1.0, 0.5], [0.0, 0.0, 2.0], [0.09, 0.09, 0.99]])
+    hi = np.array([[1.0, 1.0, 3.0], [1.0, 1.0, 2.0], [0.11, 0.11, 1.01]])
+    assert prob.l2_cost(x0)[2] == 0.0
+    for objective in ("l2", "linf"):
+        o = EctsOptions(objective=objective, max_iterations=40, sigma0=1.0)
+        k = ects_intensify(prob, x0, lo, hi, o, seed=1)
+        r = ects_intensify_numpy(prob, x0, lo, hi, o, seed=1)
+        np.testing.assert_array_equal(k.x, r.x)
+        np.testing.assert_array_equal(k.l2, r.l2)
+        np.testing.assert_array_equal(k.linf, r.linf)
+        np.testing.assert_array_equal(k.iterations, r.iterations)
+        np.testing.assert_array_equal(k.evaluations, r.evaluations)
+        assert k.x[1, 2] == 2.0
+        np.testing.assert_array_equal(k.x[2], x0[2])
+        assert 0 < k.evaluations[2] < k.iterations[2] * 14  # some candidates fall outside
+
+
+# --------------------------------------------------------------- (c) the box against HiGHS
+def test_box_equals_highs_and_contains_l2_optimum(mixed_views):
+    prob, x0, lo, hi = mixed_views
+    sel = np.arange(0, prob.num_problems, 2)[:200]
+    delta = diversification_delta(prob, x0)
+    width = hi - lo
+    assert np.all(width > 0)
+    for q in sel:
+        hlo, hhi, bounded = bounding_box_highs(prob, int(q), float(delta[q]))
+        assert bounded
+        assert np.all(np.abs(lo[q] - hlo) <= 1e-7 * width[q]), (q, lo[q], hlo)
+        assert np.all(np.abs(hi[q] - hhi) <= 1e-7 * width[q]), (q, hi[q], hhi)
+    # any point with E <= E(x0) lies in the polytope, so a local L2 optimum reached from x0
+    # (unconstrained LM) is inside the box
+    xp, fp, _ = polish_l2(prob, x0)
+    assert np.all(fp <= prob.l2_cost(x0) * (1 + 1e-12))
+    tol = 1e-9 * width
+    assert np.all((xp >= lo - tol) & (xp <= hi + tol))
+    assert np.all((x0 >= lo) & (x0 <= hi))
+
+
+# ------------------------------------------------------------- (d) LM against its reference
+def test_polish_l2_equals_numpy_reference(mixed_views):
+    prob, x0, lo, hi = mixed_views
+    xk, fk, _ = polish_l2(prob, x0)
+    xr, fr = polish_l2_numpy(prob, x0)
+    np.testing.assert_allclose(fk, fr, rtol=1e-9, atol=0.0)
+    np.testing.assert_allclose(fk, prob.l2_cost(xk), rtol=1e-12, atol=0.0)
+    assert np.all(fk <= prob.l2_cost(x0))
+    # inside the box the constraint does not bind at the optimum
+    xb, fb, _ = polish_l2(prob, x0, lo, hi)
+    np.testing.assert_allclose(fb, fr, rtol=1e-9, atol=0.0)
+
+
+# --------------------------------------------------------------- (e), (f) determinism
+@pytest.mark.parametrize("objective", ["l2", "linf"])
+def test_ects_independent_of_chunking(mixed_views, objective):
+    prob, x0, lo, hi = mixed_views
+    o = EctsOptions(objective=objective)
+    Q = prob.num_problems
+    ids = np.arange(Q, dtype=np.int64)
+    whole = ects_intensify(prob, x0, lo, hi, o, seed=4, problem_ids=ids)
+    cut = Q // 2
+    parts = [np.arange(cut), np.arange(cut, Q)]
+    for part in parts:
+        r = ects_intensify(prob.subset(part), x0[part], lo[part], hi[part], o, seed=4,
+                           problem_ids=ids[part])
+        np.testing.assert_array_equal(r.x, whole.x[part])
+        np.testing.assert_array_equal(r.iterations, whole.iterations[part])
+    # the default ids are 0..Q-1
+    np.testing.assert_array_equal(ects_intensify(prob, x0, lo, hi, o, seed=4).x, whole.x)
+    # and a different seed gives a different search
+    other = ects_intensify(prob, x0, lo, hi, o, seed=5, problem_ids=ids)
+    assert np.mean(np.all(other.x == whole.x, axis=1)) < 0.5
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
+def test_kernels_independent_of_thread_count(mixed_views):
+    prob, x0, lo, hi = mixed_views
+    old = numba.get_num_threads()
+    results = []
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            e2 = ects_intensify(prob, x0, lo, hi, EctsOptions(objective="l2"), seed=2)
+            ei = ects_intensify(prob, x0, lo, hi, EctsOptions(objective="linf"), seed=2)
+            box = bounding_boxes(prob, x0, np.full(prob.num_problems, 100.0))
+            lm = polish_l2(prob, e2.x, lo, hi)
+            results.append((e2.x, e2.evaluations, ei.x, box[0], box[1], lm[0]))
+    finally:
+        numba.set_num_threads(old)
+    assert numba.get_num_threads() == old
+    for a, b in zip(*results):
+        np.testing.assert_array_equal(a, b)
