@@ -161,7 +161,7 @@ def test_ects_kernel_equals_reference_other_options(mixed_views):
     one worst view, frequent restarts, the iteration cap."""
     kern, _ = _compare_ects(mixed_views, "l2", seed=9, tabu_size=3, tabu_radius=0.05,
                             num_worst=1, num_gaussian=5, restart_after=2, window=12,
-                            max_iterations=20, stall_shrink=0.8)
+                            max_iterations=20, stall_shrink=0.8, newton_candidates=False)
     assert kern.iterations.max() == 20
 
 
@@ -243,9 +243,12 @@ def test_ects_independent_of_chunking(mixed_views, objective):
         np.testing.assert_array_equal(r.iterations, whole.iterations[part])
     # the default ids are 0..Q-1
     np.testing.assert_array_equal(ects_intensify(prob, x0, lo, hi, o, seed=4).x, whole.x)
-    # and a different seed gives a different search
-    other = ects_intensify(prob, x0, lo, hi, o, seed=5, problem_ids=ids)
-    assert np.mean(np.all(other.x == whole.x, axis=1)) < 0.5
+    # and a different seed gives a different search (without the Gauss-Newton candidates,
+    # which take both searches to the same converged point bit for bit)
+    o_random = EctsOptions(objective=objective, newton_candidates=False)
+    a = ects_intensify(prob, x0, lo, hi, o_random, seed=4, problem_ids=ids)
+    other = ects_intensify(prob, x0, lo, hi, o_random, seed=5, problem_ids=ids)
+    assert np.mean(np.all(other.x == a.x, axis=1)) < 0.5
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")

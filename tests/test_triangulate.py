@@ -132,8 +132,8 @@ def test_cli_same_seed_gives_byte_identical_output(tmp_path):
     files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file())
     assert files
     for rel in files:
-        if rel.name.startswith("report"):
-            continue  # carries timings
+        if rel.name.startswith("report") or rel.suffix == ".png":
+            continue  # the report and its plots carry timings
         assert (outs[0] / rel).read_bytes() == (outs[1] / rel).read_bytes(), rel
 
 

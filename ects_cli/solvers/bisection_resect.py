@@ -25,7 +25,7 @@ changing the set. Unknowns are scaled per coordinate (x = D_q z) for the same re
 Upper bounds never rely on the solver's word: the point it returns is evaluated, and its
 true L-infinity error is a bound that is achieved. Lower bounds come from the solver's
 infeasibility verdict (s_q > 0). Problems leave the batch once
-``hi - lo <= tol * hi``.
+``hi - lo <= tol * hi`` (or ``hi <= abs_tol``).
 
 The solver is clarabel (interior point, sparse). For resection (n = 11) one call holds
 every image of a scene: 3 cone rows and one depth row per observation.
@@ -143,7 +143,7 @@ def _settings(max_iter: int = 100):
 
 def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
                 min_depth: float = 1e-6, max_steps: int = 60,
-                x_scale: np.ndarray | None = None) -> BisectionResult:
+                x_scale: np.ndarray | None = None, abs_tol: float = 1e-9) -> BisectionResult:
     """L-infinity optimum of every problem by Kahl's bisection, one SOCP per step for all.
 
     Args:
@@ -151,7 +151,9 @@ def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
             homography, 3 for a translation or a point).
         x_start: (Q, n) a point in front of every term (the linear estimate): its L-infinity
             error is the first upper bracket, and it sets the unknowns' scale.
-        tol: stop a problem when ``hi - lo <= tol * hi`` (relative width of the bracket).
+        tol: stop a problem when ``hi - lo <= tol * hi`` (relative width of the bracket)
+            or ``hi <= abs_tol`` (noise-free data: the optimum is 0 and no relative width
+            is ever reached).
         min_depth: depths must be >= ``min_depth`` times the mean depth of the start
             (Kahl's strict "in front"; a relative value keeps it unit-free).
         max_steps: bisection steps at most.
@@ -184,9 +186,13 @@ def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
                                  / np.diff(prob.offsets)), 1e-300)
     settings = _settings()
     calls = 0
-    active = np.flatnonzero(np.isfinite(hi) & (hi > 0))
+    active = np.flatnonzero(np.isfinite(hi) & (hi > abs_tol))
+
+    def still_open(idx: np.ndarray) -> np.ndarray:
+        return idx[((hi[idx] - lo[idx]) > tol * hi[idx]) & (hi[idx] > abs_tol)]
+
     for _ in range(max_steps):
-        active = active[(hi[active] - lo[active]) > tol * hi[active]]
+        active = still_open(active)
         if active.size == 0:
             break
         gamma = 0.5 * (lo[active] + hi[active])
@@ -217,6 +223,6 @@ def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
         hi[active] = np.minimum(new_hi, np.where(better, err, np.inf))
         lo[active] = np.where(feasible, lo[active], gamma)
         lower[active] = lo[active]
-    left = active[(hi[active] - lo[active]) > tol * hi[active]] if active.size else active
+    left = still_open(active) if active.size else active
     status[left] |= BISECT_ITERATION_LIMIT
     return BisectionResult(x_best, _linf_error(prob, x_best), lower, steps, status, calls)

@@ -63,57 +63,121 @@ def polytope_rows(A, a, B, b, delta):
 
 
 @nb.njit(cache=True)
-def lp_minimize(G, h, c, x0, tol):
+def _solve_small(M, r, k):
+    """Solve M[:k, :k] z = r[:k] in place (Gaussian elimination, partial pivoting).
+
+    M and r are overwritten; the solution is left in r[:k]. False if M is singular.
+    """
+    for col in range(k):
+        piv = col
+        best = abs(M[col, col])
+        for row in range(col + 1, k):
+            if abs(M[row, col]) > best:
+                best = abs(M[row, col])
+                piv = row
+        if not best > 1e-300:
+            return False
+        if piv != col:
+            for j in range(k):
+                tmp = M[col, j]
+                M[col, j] = M[piv, j]
+                M[piv, j] = tmp
+            tmp = r[col]
+            r[col] = r[piv]
+            r[piv] = tmp
+        for row in range(col + 1, k):
+            fac = M[row, col] / M[col, col]
+            if fac != 0.0:
+                for j in range(col, k):
+                    M[row, j] -= fac * M[col, j]
+                r[row] -= fac * r[col]
+    for col in range(k - 1, -1, -1):
+        acc = r[col]
+        for j in range(col + 1, k):
+            acc -= M[col, j] * r[j]
+        r[col] = acc / M[col, col]
+    return True
+
+
+@nb.njit(cache=True)
+def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     """min c.x s.t. G x <= h from a feasible x0: exact primal active-set simplex.
 
-    Returns (x, status) with status 0 optimal, 1 unbounded, 4 iteration limit.
+    ``x`` (n,) receives the answer; ``active`` (n,) int, ``W`` (n, n), ``r`` (n,), ``d`` (n,)
+    are work buffers (no allocation in the loop: this runs 6 times per track).
+    Returns the status: 0 optimal, 1 unbounded, 4 iteration limit.
     """
     m, n = G.shape
-    x = x0.copy()
-    active = np.full(n, -1, dtype=np.int64)
+    for k in range(n):
+        x[k] = x0[k]
+        active[k] = -1
     na = 0
+    cn = 0.0
+    for k in range(n):
+        cn += c[k] * c[k]
+    cn = np.sqrt(cn)
     max_iter = 4 * m + 20 * n + 50
     for _ in range(max_iter):
-        # -- a descent direction d keeping the active constraints tight --
         if na < n:
-            d = -c.copy()
-            if na > 0:
-                N = np.empty((na, n))
+            # d = -c projected onto the null space of the active normals N:
+            # (N N^T) lam = -N c, d = -c - N^T lam
+            for p in range(na):
+                for q in range(na):
+                    acc = 0.0
+                    for k in range(n):
+                        acc += G[active[p], k] * G[active[q], k]
+                    W[p, q] = acc
+                acc = 0.0
+                for k in range(n):
+                    acc += G[active[p], k] * c[k]
+                r[p] = -acc
+            if na > 0 and not _solve_small(W, r, na):
+                return 4
+            dn = 0.0
+            for k in range(n):
+                acc = -c[k]
                 for p in range(na):
-                    N[p] = G[active[p]]
-                lam = np.linalg.solve(N @ N.T, -(N @ c))
-                d = -c - N.T @ lam
-                if np.sqrt(np.sum(d * d)) <= tol * np.sqrt(np.sum(c * c)):
-                    # c lies in the span of the active normals: optimal unless a multiplier
-                    # is negative; then drop it (Bland: smallest row index) and go on
-                    q = -1
-                    for p in range(na):
-                        if lam[p] < -tol and (q < 0 or active[p] < active[q]):
-                            q = p
-                    if q < 0:
-                        return x, 0
-                    active[q] = active[na - 1]
-                    active[na - 1] = -1
-                    na -= 1
-                    continue
+                    acc -= G[active[p], k] * r[p]
+                d[k] = acc
+                dn += acc * acc
+            if na > 0 and np.sqrt(dn) <= tol * cn:
+                # c is in the span of the active normals: optimal unless a multiplier is
+                # negative; then drop it (Bland: smallest row index) and go on
+                qsel = -1
+                for p in range(na):
+                    if r[p] < -tol and (qsel < 0 or active[p] < active[qsel]):
+                        qsel = p
+                if qsel < 0:
+                    return 0
+                active[qsel] = active[na - 1]
+                active[na - 1] = -1
+                na -= 1
+                continue
         else:
-            N = np.empty((n, n))
+            # at a vertex: multipliers from N^T lam = -c
             for p in range(n):
-                N[p] = G[active[p]]
-            lam = np.linalg.solve(N.T, -c)
-            q = -1
+                for k in range(n):
+                    W[k, p] = G[active[p], k]
+                r[p] = -c[p]
+            if not _solve_small(W, r, n):
+                return 4
+            qsel = -1
             for p in range(n):
-                if lam[p] < -tol and (q < 0 or active[p] < active[q]):
-                    q = p
-            if q < 0:
-                return x, 0
-            e = np.zeros(n)
-            e[q] = -1.0
-            d = np.linalg.solve(N, e)  # leaves row q, keeps the others tight
-            active[q] = active[n - 1]
+                if r[p] < -tol and (qsel < 0 or active[p] < active[qsel]):
+                    qsel = p
+            if qsel < 0:
+                return 0
+            # leave row qsel, keep the others tight: N d = -e_qsel
+            for p in range(n):
+                for k in range(n):
+                    W[p, k] = G[active[p], k]
+                d[p] = -1.0 if p == qsel else 0.0
+            if not _solve_small(W, d, n):
+                return 4
+            active[qsel] = active[n - 1]
             active[n - 1] = -1
             na = n - 1
-        # -- ratio test (Bland: smallest row index among ties) --
+        # ratio test (Bland: smallest row index among ties)
         best_t = np.inf
         enter = -1
         for i in range(m):
@@ -137,12 +201,12 @@ def lp_minimize(G, h, c, x0, tol):
                     best_t = t
                     enter = i
         if enter < 0:
-            return x, 1
+            return 1
         for k in range(n):
             x[k] += best_t * d[k]
         active[na] = enter
         na += 1
-    return x, 4
+    return 4
 
 
 @nb.njit(cache=True, parallel=True)
@@ -171,11 +235,17 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
                 lo[q, k] = xs[k] - fallback_radius[q]
                 hi[q, k] = xs[k] + fallback_radius[q]
             continue
+        xo = np.empty(n)
+        active = np.empty(n, dtype=np.int64)
+        W = np.empty((n, n))
+        r = np.empty(n)
+        d = np.empty(n)
+        c = np.zeros(n)
         for k in range(n):
             for sgn in (1.0, -1.0):
-                c = np.zeros(n)
+                c[:] = 0.0
                 c[k] = sgn
-                xo, st = lp_minimize(G, h, c, xs, tol)
+                st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
                 if st == 0:
                     v = xo[k]
                 else:

@@ -36,7 +36,8 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import costs, rng_normal, rng_seed, rng_uniform, term_cost_and_gradient
+from .kernels import (costs, gauss_newton_step, rng_normal, rng_seed, rng_uniform,
+                      term_cost_and_gradient)
 
 
 @dataclass
@@ -47,9 +48,9 @@ class EctsOptions:
     """'l2' selects candidates by sum_i f_i, 'linf' by max_i f_i (the paper's Step 5)."""
     max_iterations: int = 200
     """K of Step 3: hard cap on iterations per problem."""
-    window: int = 8
+    window: int = 4
     """Step 3's epsilon rule over a window: stop after this many non-improving iterations."""
-    epsilon: float = 1e-9
+    epsilon: float = 1e-6
     """Relative improvement of obj(x*) below which an iteration counts as non-improving."""
     sigma0: float = 0.25
     """Initial sigma, relative to Omega's half-width per coordinate (paper: sigma_0 = 1)."""
@@ -65,6 +66,8 @@ class EctsOptions:
     """Gaussian candidates per iteration (Step 4)."""
     num_worst: int = 2
     """Views whose -grad f_i give guided candidates (Step 4, Lemma 1)."""
+    newton_candidates: bool = True
+    """L2 objective: add the Gauss-Newton step of E (and half of it) as guided candidates."""
     tabu_size: int = 10
     """Length L of the tabu list."""
     tabu_radius: float = 1e-9
@@ -128,7 +131,7 @@ def _push_candidate(z, x, lo, hi, half, tabu, ntabu, tabu_radius, n):
 @nb.njit(cache=True, parallel=True)
 def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                  max_iter, window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after,
-                 num_gauss, num_worst, tabu_size, tabu_radius):
+                 num_gauss, num_worst, tabu_size, tabu_radius, newton):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
     xbest = x0.copy()
@@ -163,6 +166,9 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
         gsum = np.empty(n)
         fview = np.empty(N)
         grads = np.empty((N, n))
+        Hgn = np.empty((n, n))
+        ggn = np.empty(n)
+        dgn = np.empty(n)
         it = 0
         ne = 0
         while it < max_iter and stall < window and np.isfinite(fbest):
@@ -220,6 +226,17 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                         fz = cli if use_linf else cl2
                         if fz < fy:
                             fy = fz
+                            y[:] = z
+            # -- Step 4: the Gauss-Newton step of E, a guided direction (L2 only) --
+            if newton and not use_linf and gauss_newton_step(Aq, aq, Bq, bq, x, Hgn, ggn, dgn):
+                for frac in (1.0, 0.5):
+                    for k in range(n):
+                        z[k] = x[k] + frac * dgn[k]
+                    if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
+                        cl2, cli = costs(Aq, aq, Bq, bq, z)
+                        ne += 1
+                        if cl2 < fy:
+                            fy = cl2
                             y[:] = z
             # -- Steps 5-6: move to the best candidate, keep the best point --
             improved = False
@@ -282,5 +299,5 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
         np.ascontiguousarray(problem_ids, dtype=np.int64), np.int64(seed),
         o.objective == "linf", o.max_iterations, o.window, o.epsilon, o.sigma0, o.decay,
         o.sigma_min, o.stall_shrink, o.restart_after, o.num_gaussian, o.num_worst,
-        o.tabu_size, o.tabu_radius)
+        o.tabu_size, o.tabu_radius, bool(o.newton_candidates))
     return EctsResult(x, l2, linf, it, ne)

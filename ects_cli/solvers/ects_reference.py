@@ -173,6 +173,58 @@ class _Terms:
         return fview, grads
 
 
+    def gauss_newton_steps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Gauss-Newton step of E at x (Q, n) per problem and whether it exists
+        (``kernels.gauss_newton_step``: same sums, same Cholesky, same ridge)."""
+        Q, n = x.shape
+        H = np.zeros((Q, n, n))
+        g = np.zeros((Q, n))
+        behind = np.zeros(Q, dtype=bool)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for i in range(self.valid.shape[1]):
+                ok = self.valid[:, i]
+                v, d = self._numerators_depth(i, x[:, None, :])
+                d = d[:, 0]
+                behind |= ok & ~(d > 0.0)
+                for j in range(2):
+                    r = v[j][:, 0] / d
+                    jrow = (self.A[:, i, j, :] - r[:, None] * self.B[:, i, :]) / d[:, None]
+                    g = np.where(ok[:, None], g + jrow * r[:, None], g)
+                    H = np.where(ok[:, None, None], H + jrow[:, :, None] * jrow[:, None, :], H)
+            tr = np.zeros(Q)
+            for k in range(n):
+                tr = tr + H[:, k, k]
+            for k in range(n):
+                H[:, k, k] = H[:, k, k] + 1e-12 * tr / n
+            g = -g
+            # the kernel's hand-written Cholesky, vectorized over problems
+            L = np.zeros((Q, n, n))
+            pd = ~behind
+            for i in range(n):
+                for j in range(i + 1):
+                    s = H[:, i, j].copy()
+                    for k in range(j):
+                        s = s - L[:, i, k] * L[:, j, k]
+                    if i == j:
+                        pd &= s > 0.0
+                        L[:, i, i] = np.sqrt(np.where(s > 0.0, s, 1.0))
+                    else:
+                        L[:, i, j] = s / L[:, j, j]
+            y = np.zeros((Q, n))
+            for i in range(n):
+                s = g[:, i].copy()
+                for k in range(i):
+                    s = s - L[:, i, k] * y[:, k]
+                y[:, i] = s / L[:, i, i]
+            out = np.zeros((Q, n))
+            for i in range(n - 1, -1, -1):
+                s = y[:, i].copy()
+                for k in range(i + 1, n):
+                    s = s - L[:, k, i] * out[:, k]
+                out[:, i] = s / L[:, i, i]
+        return pd, out
+
+
 # ---------------------------------------------------------------------------- the search
 def _sum_squares_scaled(g: np.ndarray, half: np.ndarray) -> np.ndarray:
     """|g * half| per problem, summed coordinate by coordinate (the kernel's gn)."""
@@ -282,6 +334,11 @@ def ects_intensify_numpy(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray,
                     z = x - step[:, None] * half * (g * half) / gn[:, None]
                     cands.append(z)
                     exists.append(live)
+        if o.newton_candidates and not use_linf:
+            ok_gn, dgn = terms.gauss_newton_steps(x)
+            for frac in (1.0, 0.5):
+                cands.append(x + frac * dgn)
+                exists.append(ok_gn)
         Z = np.stack(cands, axis=1) if cands else np.zeros((Qa, 0, n))         # (Qa, C, n)
         made = np.stack(exists, axis=1) if exists else np.zeros((Qa, 0), bool)  # (Qa, C)
 

@@ -102,6 +102,46 @@ def term_cost_and_gradient(A, a, B, b, x, i, grad):
 
 
 @nb.njit(cache=True)
+def gauss_newton_step(A, a, B, b, x, H, g, step):
+    """The Gauss-Newton step of E = sum_i f_i at x into ``step``; False if it does not exist.
+
+    H (n, n) and g (n,) are work buffers: H = J^T J + 1e-12 tr(H)/n I, g = J^T r, summed view
+    by view (the order the numpy reference reproduces).
+    """
+    N = A.shape[0]
+    n = A.shape[2]
+    for k in range(n):
+        g[k] = 0.0
+        for l in range(n):
+            H[k, l] = 0.0
+    jrow = np.empty(n)
+    for i in range(N):
+        d = b[i]
+        for k in range(n):
+            d += B[i, k] * x[k]
+        if not d > 0.0:
+            return False
+        for j in range(2):
+            v = a[i, j]
+            for k in range(n):
+                v += A[i, j, k] * x[k]
+            r = v / d
+            for k in range(n):
+                jrow[k] = (A[i, j, k] - r * B[i, k]) / d
+            for k in range(n):
+                g[k] += jrow[k] * r
+                for l in range(n):
+                    H[k, l] += jrow[k] * jrow[l]
+    tr = 0.0
+    for k in range(n):
+        tr += H[k, k]
+    for k in range(n):
+        H[k, k] += 1e-12 * tr / n
+        g[k] = -g[k]
+    return cholesky_solve(H, g, step)
+
+
+@nb.njit(cache=True)
 def residual_jacobian(A, a, B, b, x, r, J):
     """Residuals r (2N,) and Jacobian J (2N, n) at x; returns False if a depth is <= 0."""
     N = A.shape[0]
@@ -120,4 +160,34 @@ def residual_jacobian(A, a, B, b, x, r, J):
             r[2 * i + j] = rij
             for k in range(n):
                 J[2 * i + j, k] = (A[i, j, k] - rij * B[i, k]) / d
+    return True
+
+
+@nb.njit(cache=True)
+def cholesky_solve(H, g, out):
+    """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
+    n = H.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = g[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
     return True

@@ -12,37 +12,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import costs, residual_jacobian
-
-
-@nb.njit(cache=True)
-def _cholesky_solve(H, g, out):
-    """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
-    n = H.shape[0]
-    L = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            s = H[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return False
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
-    y = np.empty(n)
-    for i in range(n):
-        s = g[i]
-        for k in range(i):
-            s -= L[i, k] * y[k]
-        y[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
-    return True
+from .kernels import cholesky_solve, costs, residual_jacobian
 
 
 @nb.njit(cache=True)
@@ -68,7 +38,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
             Hd = H.copy()
             for k in range(n):
                 Hd[k, k] += lam * (H[k, k] + 1e-300)
-            if not _cholesky_solve(Hd, -g, dx):
+            if not cholesky_solve(Hd, -g, dx):
                 lam *= 10.0
                 continue
             inside = True
