@@ -269,3 +269,15 @@ def test_kernels_independent_of_thread_count(mixed_views):
     assert numba.get_num_threads() == old
     for a, b in zip(*results):
         np.testing.assert_array_equal(a, b)
+
+
+def test_linear_kernel_equals_numpy_reference(mixed_views):
+    from ects_cli.solvers.linear import linear_solve, linear_solve_numpy
+
+    prob = mixed_views[0]
+    for reweight in (0, 2):
+        x, ok = linear_solve(prob, reweight)
+        xr, okr = linear_solve_numpy(prob, reweight)
+        assert np.array_equal(ok, okr)
+        close = np.all(np.abs(x - xr) <= 1e-9 * (1 + np.abs(xr)), axis=1)
+        assert close.mean() >= 0.99

@@ -5,14 +5,122 @@ affine ``A_ij x + ã_ij``; minimising the sum of their squares is the DLT (for t
 the inhomogeneous DLT with X_4 = 1). That weights every view by its depth squared, so we
 re-weight by 1 / depth from the previous solution (iteratively re-weighted linear least
 squares, Hartley & Sturm's "iterative linear" method): still linear, far closer to the
-geometric optimum, and what ``x0`` of Step 1 starts from.
+geometric optimum, and what x0 of Step 1 starts from. A pass is kept only if it lowers E.
+
+``linear_solve`` is compiled (parallel over problems); ``linear_solve_numpy`` is the
+readable reference the tests compare it with.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from .kernels import cholesky_solve, costs
+
+#: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
+#: is degenerate (a point at infinity, a zero baseline)
+DEGENERATE_RATIO = 1e-14
+#: the 1/depth weights are capped at 1 / (this x the problem's largest depth)
+MIN_DEPTH_FRACTION = 1e-6
+
+
+@nb.njit(cache=True)
+def _weighted_solve(A, a, w, H, g, x):
+    """x = argmin sum_i w_i^2 |A_i x + a_i|^2 for one problem; False if degenerate."""
+    N, _, n = A.shape
+    for k in range(n):
+        g[k] = 0.0
+        for l in range(n):
+            H[k, l] = 0.0
+    for i in range(N):
+        w2 = w[i] * w[i]
+        for j in range(2):
+            for k in range(n):
+                g[k] -= w2 * A[i, j, k] * a[i, j]
+                for l in range(n):
+                    H[k, l] += w2 * A[i, j, k] * A[i, j, l]
+    tr = 0.0
+    hmax = 0.0
+    for k in range(n):
+        tr += H[k, k]
+        hmax = max(hmax, H[k, k])
+    for k in range(n):
+        H[k, k] += 1e-12 * tr / n
+    Hc = H.copy()
+    if not cholesky_solve(H, g, x):
+        return False
+    # smallest pivot of the factorisation, recomputed cheaply: det ratio bound via diagonal
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = Hc[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(max(s, 0.0))
+            else:
+                L[i, j] = s / L[j, j] if L[j, j] > 0 else 0.0
+    pmin = np.inf
+    for k in range(n):
+        pmin = min(pmin, L[k, k] * L[k, k])
+    for k in range(n):
+        if not np.isfinite(x[k]):
+            return False
+    return pmin > DEGENERATE_RATIO * hmax
+
+
+@nb.njit(cache=True, parallel=True)
+def _linear_kernel(A, a, B, b, offsets, reweight):
+    Q = offsets.shape[0] - 1
+    n = A.shape[2]
+    X = np.zeros((Q, n))
+    ok = np.zeros(Q, dtype=np.bool_)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        Aq, aq, Bq, bq = A[s:e], a[s:e], B[s:e], b[s:e]
+        N = e - s
+        H = np.empty((n, n))
+        g = np.empty(n)
+        x = np.empty(n)
+        w = np.ones(N)
+        if not _weighted_solve(Aq, aq, w, H, g, x):
+            X[q] = x
+            continue
+        ok[q] = True
+        f, _m = costs(Aq, aq, Bq, bq, x)
+        xn = np.empty(n)
+        for _ in range(reweight):
+            dmax = 0.0
+            for i in range(N):
+                d = bq[i]
+                for k in range(n):
+                    d += Bq[i, k] * x[k]
+                w[i] = abs(d)
+                dmax = max(dmax, w[i])
+            for i in range(N):
+                w[i] = 1.0 / max(w[i], MIN_DEPTH_FRACTION * dmax, 1e-300)
+            if not _weighted_solve(Aq, aq, w, H, g, xn):
+                break
+            fn, _m = costs(Aq, aq, Bq, bq, xn)
+            if fn <= f:
+                x[:] = xn
+                f = fn
+        X[q] = x
+    return X, ok
+
+
+def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The linear (DLT) estimate of every problem, batched (compiled).
+
+    Args:
+        prob: the problems.
+        reweight: number of 1/depth re-weighting passes after the plain DLT (0 = plain DLT).
+    Returns:
+        x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
+    """
+    return _linear_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, int(reweight))
 
 
 def _normal_equations(prob: QuotientProblems, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -24,44 +132,36 @@ def _normal_equations(prob: QuotientProblems, w: np.ndarray) -> tuple[np.ndarray
     return H, g
 
 
-def solve_small_systems(H: np.ndarray, g: np.ndarray, ridge: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
-    """Solve H x = g for many small symmetric systems; flag the singular ones.
+def solve_small_systems(H: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve H x = g for many small symmetric systems; flag the degenerate ones.
 
-    Returns (x (Q, n), ok (Q,) bool). A relative ridge keeps nearly singular systems
-    (a point at infinity, a zero baseline) from blowing up; they are flagged by their
-    condition number.
+    Returns (x (Q, n), ok (Q,) bool), with the same ridge and degeneracy rule as the
+    compiled kernel.
     """
     n = H.shape[1]
     finite = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
     H = np.where(finite[:, None, None], H, np.eye(n))
     g = np.where(finite[:, None], g, 0.0)
-    scale = np.trace(H, axis1=1, axis2=2) / n
-    scale = np.where(scale > 0, scale, 1.0)
-    Hr = H + (ridge * scale)[:, None, None] * np.eye(n)
+    hmax = np.einsum("qkk->qk", H).max(axis=1)
+    Hr = H + (1e-12 * np.trace(H, axis1=1, axis2=2) / n)[:, None, None] * np.eye(n)
     x = np.linalg.solve(Hr, g[..., None])[..., 0]
     ev = np.linalg.eigvalsh(Hr)
-    ok = finite & (ev[:, 0] > 1e-14 * ev[:, -1]) & np.isfinite(x).all(axis=1)
+    # the smallest Cholesky pivot^2 lies between the extreme eigenvalues; the eigenvalue
+    # rule is the readable form of the same degeneracy test
+    ok = finite & (ev[:, 0] > DEGENERATE_RATIO * hmax) & np.isfinite(x).all(axis=1)
     return x, ok
 
 
-def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """The linear (DLT) estimate of every problem, batched.
-
-    Args:
-        prob: the problems.
-        reweight: number of 1/depth re-weighting passes after the plain DLT (0 = plain DLT).
-    Returns:
-        x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
-    """
+def linear_solve_numpy(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The readable numpy reference of ``linear_solve``."""
     w = np.ones(prob.num_terms)
     H, g = _normal_equations(prob, w)
     x, ok = solve_small_systems(H, -g)
     for _ in range(reweight):
         _, depth = prob.residuals(x)
-        # keep the re-weighting bounded: a view at nearly zero depth must not dominate
         d = np.abs(depth)
-        dmed = np.maximum(np.median(d) if d.size else 1.0, 1e-300)
-        w = 1.0 / np.clip(d, 1e-6 * dmed, None)
+        dmax = np.maximum.reduceat(d, prob.offsets[:-1])[prob.term_problem]
+        w = 1.0 / np.maximum(np.maximum(d, MIN_DEPTH_FRACTION * dmax), 1e-300)
         H, g = _normal_equations(prob, w)
         x_new, ok_new = solve_small_systems(H, -g)
         better = ok_new & (prob.l2_cost(x_new) <= prob.l2_cost(x))
