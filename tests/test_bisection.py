@@ -89,7 +89,7 @@ def test_lp_gamma_is_the_component_norm():
 @pytest.mark.parametrize("solver", ["socp", "lp"])
 def test_batching_is_exact(solver):
     """One program for many tracks decides exactly as one program per track."""
-    s = paper_scene(num_points=60, num_views=6, noise=0.01, seed=3)
+    s, _ = paper_scene(num_points=60, num_views=6, noise=0.01, seed=3)
     prep = prepare_tracks(s)
     x0 = prep.start.xyz[prep.tracks]
     one = bisect_linf(prep.prob, x0, BisectionOptions(solver=solver, tol=1e-5, chunk_tracks=1))
@@ -103,7 +103,7 @@ def test_batching_is_exact(solver):
 def test_synthetic_gamma_against_dense_scan():
     """On a tiny problem the optimum is checked by brute force: no point of a fine grid
     around the answer does better than gamma - tol."""
-    s = paper_scene(num_points=3, num_views=5, noise=0.01, seed=7)
+    s, _ = paper_scene(num_points=3, num_views=5, noise=0.01, seed=7)
     prep = prepare_tracks(s)
     res = bisect_linf(prep.prob, prep.start.xyz[prep.tracks], BisectionOptions(tol=1e-6))
     for q in range(prep.prob.num_problems):
@@ -133,7 +133,6 @@ def _linf_match(name: str) -> float:
     return float(np.mean(np.abs(le - res.gamma) <= TOL))
 
 
-@pytest.mark.slow
 @pytest.mark.xfail(reason="measured: ECTS --objective linf reaches Bisect-I's gamma within "
                           "1e-3 px on 53-58 % (Model House), ~69 % (Dinosaur), ~85 % "
                           "(Balbianello) of tracks, not 99 %: the random search stalls at the "

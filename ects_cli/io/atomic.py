@@ -37,6 +37,9 @@ def atomic_output_dir(out: str | os.PathLike, overwrite: bool = False,
     out_p = check_output_dir(out, overwrite, inputs)
     out_p.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_p.name}.tmp-", dir=out_p.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the result is an ordinary folder
     try:
         yield tmp
     except BaseException:

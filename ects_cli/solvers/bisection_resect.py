@@ -130,6 +130,30 @@ def _socp_batch(prob: QuotientProblems, gamma: np.ndarray, D: np.ndarray, w: np.
     return x, s, ok
 
 
+def _socp_chunked(prob: QuotientProblems, gamma: np.ndarray, D: np.ndarray, w: np.ndarray,
+                  eps: np.ndarray, settings, max_terms: int
+                  ) -> tuple[np.ndarray, np.ndarray, bool, int]:
+    """``_socp_batch`` over consecutive groups of problems of at most ``max_terms`` terms."""
+    lengths = np.diff(prob.offsets)
+    group = np.cumsum(lengths) // max(int(max_terms), 1)
+    if group[-1] == group[0]:
+        x, s, ok = _socp_batch(prob, gamma, D, w, eps, settings)
+        return x, s, ok, 1
+    x = np.empty((prob.num_problems, prob.n))
+    s = np.empty(prob.num_problems)
+    ok_all = True
+    calls = 0
+    for g in np.unique(group):
+        idx = np.flatnonzero(group == g)
+        xg, sg, okg = _socp_batch(prob.subset(idx), gamma[idx], D[idx], w[idx], eps[idx],
+                                  settings)
+        calls += 1
+        x[idx] = xg
+        s[idx] = sg
+        ok_all &= okg
+    return x, s, ok_all, calls
+
+
 def _settings(max_iter: int = 100):
     """Clarabel's default tolerances (1e-8): only the sign of each s_q is used, and every
     upper bound is re-evaluated exactly, so tighter ones buy nothing but iterations."""
@@ -143,7 +167,8 @@ def _settings(max_iter: int = 100):
 
 def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
                 min_depth: float = 1e-6, max_steps: int = 60,
-                x_scale: np.ndarray | None = None, abs_tol: float = 1e-9) -> BisectionResult:
+                x_scale: np.ndarray | None = None, abs_tol: float = 1e-9,
+                max_terms: int = 100_000) -> BisectionResult:
     """L-infinity optimum of every problem by Kahl's bisection, one SOCP per step for all.
 
     Args:
@@ -158,6 +183,8 @@ def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
             (Kahl's strict "in front"; a relative value keeps it unit-free).
         max_steps: bisection steps at most.
         x_scale: (Q, n) typical magnitude of each unknown (default from ``x_start``).
+        max_terms: terms per conic program at most: a larger batch is split into several
+            programs per step (exact all the same: the problems are independent).
     Returns:
         A BisectionResult; problems whose start is behind keep ``x_start`` and get
         BISECT_NO_START.
@@ -197,8 +224,9 @@ def bisect_linf(prob: QuotientProblems, x_start: np.ndarray, tol: float = 1e-4,
             break
         gamma = 0.5 * (lo[active] + hi[active])
         sub = prob.subset(active)
-        x, s, ok = _socp_batch(sub, gamma, D[active], w[active], eps[active], settings)
-        calls += 1
+        x, s, ok, n_calls = _socp_chunked(sub, gamma, D[active], w[active], eps[active],
+                                          settings, max_terms)
+        calls += n_calls
         if not ok:
             # the batch failed as a whole: retry problem by problem so that one bad
             # problem cannot stall the others

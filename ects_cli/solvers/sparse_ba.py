@@ -420,7 +420,10 @@ def scipy_bundle_adjust(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarra
                         gtol: float = 1e-12, max_nfev: int = 500) -> LocalResult:
     """Bundle adjustment over translations and points with ``scipy.optimize.least_squares``.
 
-    Method 'trf' with a sparse Jacobian and the LSMR trust-region solver, ``x_scale='jac'``.
+    Method 'trf' with a sparse Jacobian and the LSMR trust-region solver, ``x_scale='jac'``,
+    LSMR's tolerances tightened to 1e-12 so that each trust-region step is an accurate
+    Gauss-Newton step (with scipy's defaults the Dinosaur took 500 evaluations, 28 s, and
+    had not converged; with these, 5 evaluations).
     The residuals are the ideal-pinhole pixel residuals of ``sys_`` (rotations and
     intrinsics held). ``jac='analytic'`` passes the exact sparse Jacobian; ``'2-point'``
     lets scipy difference it with ``jac_sparsity`` (column grouping). The gauge's four
@@ -466,14 +469,16 @@ def scipy_bundle_adjust(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarra
         return sp.csr_matrix((vals, (pat_r, pat_c)), shape=(2 * M, n))
 
     x0 = np.concatenate([t_base.ravel()[free], np.asarray(X0, dtype=np.float64).ravel()])
+    lsmr_tol = {"atol": 1e-12, "btol": 1e-12}
     if jac == "analytic":
         res = least_squares(fun, x0, jac=jac_fn, method="trf", tr_solver="lsmr", x_scale="jac",
-                            ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev)
+                            ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
+                            tr_options=lsmr_tol)
     elif jac == "2-point":
         sparsity = sp.csr_matrix((np.ones(pat_r.size), (pat_r, pat_c)), shape=(2 * M, n))
         res = least_squares(fun, x0, jac="2-point", jac_sparsity=sparsity, method="trf",
                             tr_solver="lsmr", x_scale="jac", ftol=ftol, xtol=xtol, gtol=gtol,
-                            max_nfev=max_nfev)
+                            max_nfev=max_nfev, tr_options=lsmr_tol)
     else:
         raise ValueError("jac must be 'analytic' or '2-point'")
     t, X = unpack(res.x)
