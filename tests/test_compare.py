@@ -1,0 +1,175 @@
+"""Baselines side by side: Bisect-I, COLMAP, DLT on the same tracks, and the report keys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+
+from ects_cli import TriangulateOptions, load_model, triangulate_model
+from ects_cli.camera import intrinsic_matrix
+from ects_cli.synthetic import colmap_scene
+from ects_cli.tasks.compare import (_pycolmap_cameras, colmap_observations, prepare_tracks,
+                                    run_baselines)
+from ects_cli.tasks.triangulate import method_entry, run_ects
+
+SCENES = ["vgg_model_house", "vgg_dinosaur", "bundler_balbianello"]
+METRIC_KEYS = {"rms_px", "mean_px", "max_px", "median_px", "mean_track_rms_px", "linf_px",
+               "time_s", "num_points", "num_observations", "num_behind", "num_solved",
+               "failed", "filtered"}
+
+
+@pytest.fixture(scope="module", params=SCENES)
+def compared(request):
+    """(name, scene, runs, entries) with ECTS (l2) and every baseline on a real scene."""
+    s = load_model(shared_path(request.param))
+    o = TriangulateOptions()
+    primary, _ = run_ects(s, o)
+    runs = {"ects": primary, **run_baselines(s, o, ("bisect", "colmap", "dlt"), primary)}
+    entries = {k: method_entry(s, r, o)[0] for k, r in runs.items()}
+    return request.param, s, runs, entries
+
+
+def test_every_method_covers_every_track(compared):
+    _, s, runs, entries = compared
+    assert set(runs) == {"ects", "bisect", "colmap", "dlt"}
+    for name, r in runs.items():
+        assert r.xyz.shape == (s.num_points, 3) and np.isfinite(r.xyz).all(), name
+        assert r.solved.shape == (s.num_points,) and r.solved.all(), name
+        assert r.time_s > 0, name
+        assert METRIC_KEYS <= set(entries[name]), name
+        assert set(entries[name]["linf_px"]) == {"mean", "max"}
+        assert entries[name]["num_behind"] == 0, name
+
+
+def test_ects_l2_rms_at_most_bisect(compared):
+    """ECTS (L2) has an RMS at most Bisect-I's, both statistics."""
+    name, _, _, e = compared
+    for key in ("rms_px", "mean_track_rms_px"):
+        assert e["ects"][key] <= e["bisect"][key] + 1e-6, (name, key)
+
+
+def test_ects_l2_rms_at_most_colmap(compared, request):
+    """ECTS (L2) has an RMS at most the COLMAP baseline's (through the full camera model)."""
+    name, _, _, e = compared
+    if name == "bundler_balbianello":
+        request.applymarker(pytest.mark.xfail(
+            reason="measured: COLMAP 0.4232594 vs ECTS 0.4232770 px (rms), 0.2002631 vs "
+                   "0.2002817 (track-RMS). ECTS minimises the error in the undistorted ideal "
+                   "image; pycolmap's BA the error in the distorted image, which the report "
+                   "measures. In the ideal image ECTS <= COLMAP on every track "
+                   "(test_ects_l2_optimal_in_its_own_image).", strict=True))
+    for key in ("rms_px", "mean_track_rms_px"):
+        assert e["ects"][key] <= e["colmap"][key] + 1e-6, (name, key)
+
+
+def test_ects_l2_optimal_in_its_own_image(compared):
+    """In the ideal pinhole image that the (P0) problems measure, ECTS's sum of squared
+    errors is at most every baseline's on every track."""
+    _, s, runs, _ = compared
+    prep = prepare_tracks(s)
+    e = prep.prob.l2_cost(runs["ects"].xyz[prep.tracks])
+    for name in ("bisect", "colmap", "dlt"):
+        other = prep.prob.l2_cost(runs[name].xyz[prep.tracks])
+        assert np.all(e <= other * (1 + 1e-9) + 1e-12), name
+
+
+def test_bisect_has_the_smallest_linf(compared):
+    """Bisect-I minimises each track's largest error: its L-infinity beats ECTS (L2)'s."""
+    name, _, runs, e = compared
+    assert e["bisect"]["linf_px"]["mean"] <= e["ects"]["linf_px"]["mean"] + 1e-3, name
+    assert e["bisect"]["linf_px"]["mean"] <= e["colmap"]["linf_px"]["mean"] + 1e-3, name
+
+
+def test_skewed_cameras_give_pycolmap_the_same_rays():
+    """PINHOLE_SKEW: the observation mapped for pycolmap's PINHOLE is the same ray."""
+    s = load_model(shared_path("vgg_model_house"))
+    cams, skew, notes = _pycolmap_cameras(s)
+    assert np.any(skew != 0) and notes
+    xy = colmap_observations(s, skew)
+    K = np.stack([intrinsic_matrix(m, p) for m, p in zip(s.cam_model, s.cam_params)])
+    cam = s.obs_camera
+    h = np.concatenate([s.obs_xy, np.ones((s.num_observations, 1))], axis=1)
+    ray_true = np.einsum("mij,mj->mi", np.linalg.inv(K)[cam], h)[:, :2]
+    ray_colmap = np.vstack([np.asarray(cams[c].cam_from_img(xy[m:m + 1]))
+                            for m, c in enumerate(cam[:200])])
+    np.testing.assert_allclose(ray_colmap, ray_true[:200], atol=1e-12)
+
+
+def test_colmap_baseline_on_a_colmap_scene():
+    """On a pycolmap-synthesised scene (SIMPLE_RADIAL) the COLMAP baseline reaches the
+    L2 optimum of its own image as ECTS does (the distorted image is the measured one)."""
+    s, _ = colmap_scene(num_images=10, num_points=300, noise_px=0.5, seed=2)
+    o = TriangulateOptions()
+    primary, _ = run_ects(s, o)
+    runs = run_baselines(s, o, ("colmap", "dlt"), primary)
+    ec = method_entry(s, runs["colmap"], o)[0]
+    ee = method_entry(s, primary, o)[0]
+    assert runs["colmap"].solved.sum() >= 0.95 * s.num_points
+    assert abs(ec["rms_px"] - ee["rms_px"]) < 1e-3 * ee["rms_px"]
+
+
+def test_primary_name_is_not_run_twice():
+    s = load_model(shared_path("bundler_balbianello"))
+    o = TriangulateOptions(method="dlt")
+    primary, _ = run_ects(s, o)
+    assert run_baselines(s, o, ("dlt",), primary) == {}
+    with pytest.raises(ValueError):
+        run_baselines(s, o, ("nope",), primary)
+
+
+def test_filters_apply_to_every_method_and_are_counted():
+    """--max-reproj-error and --min-angle: the same rule per method, counts per reason."""
+    s = load_model(shared_path("vgg_dinosaur"))
+    o = TriangulateOptions(max_reproj_error=2.0, min_angle=2.0)
+    res = triangulate_model(s, None, o, compare=("bisect", "colmap", "dlt"),
+                            compare_sample=800)
+    for name, e in res.report["methods"].items():
+        f = e["filtered"]
+        assert set(f) == {"reprojection_error", "low_angle"}, name
+        assert f["reprojection_error"] > 0, name
+        assert e["num_points"] == e["num_solved"] - sum(f.values()), name
+        assert e["linf_px"]["max"] <= 2.0 + 1e-9, name
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_cli_triangulate_compare(tmp_path):
+    out = tmp_path / "house"
+    p = _cli("triangulate", str(shared_path("vgg_model_house")), "-o", str(out),
+             "--compare", "bisect,colmap", "-q")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert set(rep["methods"]) == {"ects", "bisect", "colmap"}
+    keys = set(rep["methods"]["ects"]) & METRIC_KEYS
+    for name in ("bisect", "colmap"):
+        assert keys <= set(rep["methods"][name])
+    assert rep["speedup_vs_bisect"] == pytest.approx(
+        rep["methods"]["bisect"]["time_s"] / rep["methods"]["ects"]["time_s"])
+    assert (out / "report.html").exists() and (out / "report.md").exists()
+    assert any(out.glob("*.ply"))
+
+
+def test_cli_compare_writes_only_the_report_and_sample_is_stated(tmp_path):
+    out = tmp_path / "dino"
+    p = _cli("compare", str(shared_path("vgg_dinosaur")), "-o", str(out),
+             "--compare-sample", "400", "--bisect-solver", "lp", "--json", "-q")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(p.stdout)  # stdout is the JSON alone: no solver banner leaks into it
+    assert rep["compare_sample"] == {"num_tracks": 400, "seed": 0, "of": 4983}
+    assert rep["methods"]["bisect"]["num_points"] == 400
+    assert rep["methods"]["bisect"]["solver"] == "lp"
+    assert "on_sample" in rep["methods"]["ects"]
+    assert rep["speedup_vs_bisect"] == pytest.approx(
+        rep["methods"]["bisect"]["time_s"] / rep["methods"]["ects"]["on_sample"]["time_s"])
+    files = {f.name for f in out.iterdir()}
+    assert "report.json" in files and "report.html" in files
+    assert not any(n.endswith(".ply") or n.endswith(".bin") or n.endswith(".txt") for n in files)
