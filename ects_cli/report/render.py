@@ -157,9 +157,12 @@ def plot_histograms(errors: list[MethodErrors], title: str = "") -> bytes:
     vals = [e.track_rms[np.isfinite(e.track_rms) & (e.track_rms > 0)] for e in errors]
     allv = np.concatenate([v for v in vals if v.size]) if any(v.size for v in vals) else np.zeros(0)
     if allv.size:
-        lo = max(float(allv.min()), 1e-6)
+        # a few near-exact two-view tracks would stretch the axis by decades: points below
+        # 1/1000 of the median go into the first bin
+        lo = max(float(allv.min()), float(np.median(allv)) * 1e-3, 1e-12)
         hi = max(float(allv.max()), lo * 10)
         bins = np.logspace(math.log10(lo), math.log10(hi), 60)
+        vals = [np.clip(v, lo, None) for v in vals]
         styles = ("-", "--", ":", "-.")
         for k, (e, v) in enumerate(zip(errors, vals)):
             if v.size:
@@ -168,7 +171,7 @@ def plot_histograms(errors: list[MethodErrors], title: str = "") -> bytes:
                         linestyle=styles[k % len(styles)], color=_colour(e.name, k),
                         label=f"{e.name} (median {np.median(v):.3f} px, n={v.size})")
         ax.set_xscale("log")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)
     else:
         ax.text(0.5, 0.5, "no finite errors", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("per-point error: RMS of the track's reprojection errors (px, log scale)")

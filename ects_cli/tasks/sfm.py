@@ -572,6 +572,51 @@ def center_errors(C: np.ndarray, C_ref: np.ndarray) -> dict[str, float]:
             "max_rel": float(e.max() / ext), "extent": ext, "scale": s}
 
 
+# ============================================================================ synthetic
+def synthesized_scene(num_images: int = 100, num_points: int = 5000, track_length: int = 8,
+                      noise_px: float = 1.0, seed: int = 0):
+    """A COLMAP-like scene from ``pycolmap.synthesize_dataset`` with known truth.
+
+    PINHOLE cameras (f = 1280 px, 1024 x 768) on a sphere of radius 5 around points in
+    [-1, 1]^3, each point seen by ``track_length`` random images, Gaussian pixel noise of
+    ``noise_px`` (numpy, seeded). The reconstruction goes through a temporary COLMAP folder
+    and ``ects_cli.io.load_model`` (the project's reader is the only pycolmap -> Scene path).
+
+    Returns (Scene, SyntheticTruth) with the noise-free observations and poses.
+    """
+    import tempfile
+
+    import pycolmap
+
+    from ..io import load_model
+    from ..synthetic import SyntheticTruth
+
+    opts = pycolmap.SyntheticDatasetOptions()
+    opts.num_rigs = int(num_images)
+    opts.num_cameras_per_rig = 1
+    opts.num_frames_per_rig = 1
+    opts.num_points3D = int(num_points)
+    opts.track_length = int(track_length)
+    opts.num_points2D_without_point3D = 0
+    opts.camera_model_id = pycolmap.CameraModelId.PINHOLE
+    opts.camera_params = [1280.0, 1280.0, 512.0, 384.0]
+    pycolmap.set_random_seed(int(seed))
+    rec = pycolmap.synthesize_dataset(opts)
+    with tempfile.TemporaryDirectory(prefix="ects-synth-") as tmp:
+        rec.write(tmp)
+        scene = load_model(tmp, "colmap")
+    clean = scene.obs_xy.copy()
+    rng = np.random.default_rng(seed)
+    scene.obs_xy = clean + rng.normal(scale=noise_px, size=clean.shape)
+    scene.meta = dict(scene.meta)
+    scene.meta.update({"format": "colmap", "path": None,
+                       "generator": "pycolmap.synthesize_dataset", "seed": seed,
+                       "noise_px": noise_px, "track_length": track_length})
+    scene.meta.pop("path")
+    return scene, SyntheticTruth(scene.points_xyz.copy(), clean, scene.img_R.copy(),
+                                 scene.img_t.copy())
+
+
 # ============================================================================ the task
 @dataclass
 class SfmSolution:

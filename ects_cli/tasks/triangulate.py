@@ -45,7 +45,7 @@ class TriangulateOptions:
     """Seed of every random draw."""
     workers: int | None = None
     """Parallel workers for the compiled kernels (None = all cores)."""
-    chunk_tracks: int = 200_000
+    chunk_tracks: int = 50_000
     """Tracks per chunk (progress granularity and peak memory; results do not depend on it)."""
     max_reproj_error: float | None = None
     """Remove tracks whose largest reprojection error exceeds this (pixels)."""
