@@ -138,7 +138,8 @@ def _triangulate_options(**kw):
                               polish=kw["polish"], seed=kw["seed"], workers=kw["workers"],
                               max_reproj_error=kw["max_reproj_error"],
                               min_angle=kw["min_angle"], drop_failed=kw["drop_failed"], ects=ects,
-                              bisect_solver=kw["bisect_solver"], bisect_tol=kw["bisect_tol"])
+                              bisect_solver=kw["bisect_solver"], bisect_tol=kw["bisect_tol"],
+                              dask=kw["dask_address"])
 
 
 def _triangulate_common(f):
@@ -152,6 +153,9 @@ def _triangulate_common(f):
                      help="Finish with Levenberg-Marquardt inside Omega (l2 only)."),
         click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw."),
         click.option("--workers", type=int, default=None, help="Parallel workers (default: all cores)."),
+        click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+                     help="Send chunks of tracks to a Dask scheduler (tcp://host:8786), or "
+                          "'local' for a local cluster of --workers processes."),
         click.option("--max-reproj-error", type=float, default=None,
                      help="Remove tracks whose largest error exceeds PX pixels."),
         click.option("--min-angle", type=float, default=None,

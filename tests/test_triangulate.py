@@ -154,3 +154,23 @@ def test_cli_regression_against_committed_rms(name, tmp_path):
     for key in ("rms_px", "mean_track_rms_px"):
         assert e[key] <= base[key] * (1 + 1e-6), f"{name} {key}: {e[key]} > baseline {base[key]}"
     assert (out / "points.ply").exists()
+
+
+def test_dask_local_cluster_gives_the_same_points():
+    scene, _ = paper_scene(num_points=600, num_views=8, noise=0.01, seed=9, views_per_point=4)
+    local = triangulate_tracks(scene, TriangulateOptions(seed=3))
+    from ects_cli.tasks.distributed import triangulate_tracks_dask
+
+    dist = triangulate_tracks_dask(scene, TriangulateOptions(seed=3, dask="local", workers=2,
+                                                             chunk_tracks=150))
+    assert np.array_equal(local.xyz, dist.xyz)
+    assert np.array_equal(local.reason, dist.reason)
+
+
+def test_compare_sample_uses_global_track_ids():
+    scene, _ = paper_scene(num_points=300, num_views=6, noise=0.01, seed=1, views_per_point=3)
+    idx = np.arange(0, 300, 7)
+    whole = triangulate_tracks(scene, TriangulateOptions(polish=False))
+    part = triangulate_tracks(scene.subset_tracks(idx), TriangulateOptions(polish=False),
+                              track_ids=idx)
+    assert np.array_equal(whole.xyz[idx], part.xyz)

@@ -27,8 +27,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..problems import QuotientProblems
@@ -130,8 +130,9 @@ class KnownRotationSystem:
         """Numerators (M, 2) and depths (M,) at t (I, 3), X (P, 3)."""
         ti = t[self.image]
         Xp = X[self.track]
-        num = np.einsum("mjk,mk->mj", self.AX, Xp) + np.einsum("mjk,mk->mj", self.At, ti)
-        depth = np.einsum("mk,mk->m", self.BX, Xp) + np.einsum("mk,mk->m", self.Bt, ti)
+        # matmul on stacks of tiny matrices is several times faster than einsum here
+        num = (self.AX @ Xp[:, :, None])[:, :, 0] + (self.At @ ti[:, :, None])[:, :, 0]
+        depth = np.sum(self.BX * Xp, axis=1) + np.sum(self.Bt * ti, axis=1)
         return num, depth
 
     def residuals(self, t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -330,11 +331,13 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     for it in range(1, max_iterations + 1):
         if need_jac:
             r, depth, JX, Jt = _jacobians(sys_, t, X)
-            V = np.add.reduceat(np.einsum("mja,mjb->mab", JX, JX), off[:-1], axis=0)
-            gX = np.add.reduceat(np.einsum("mja,mj->ma", JX, r), off[:-1], axis=0)
-            U = (ind @ np.einsum("mja,mjb->mab", Jt, Jt).reshape(-1, 9)).reshape(I, 3, 3)
-            gt = ind @ np.einsum("mja,mj->ma", Jt, r)
-            Wm = np.einsum("mja,mjb->mab", Jt, JX)            # (M, 3, 3) block (image, point)
+            JXT = JX.transpose(0, 2, 1)
+            JtT = Jt.transpose(0, 2, 1)
+            V = np.add.reduceat(JXT @ JX, off[:-1], axis=0)
+            gX = np.add.reduceat((JXT @ r[:, :, None])[:, :, 0], off[:-1], axis=0)
+            U = (ind @ (JtT @ Jt).reshape(-1, 9)).reshape(I, 3, 3)
+            gt = ind @ (JtT @ r[:, :, None])[:, :, 0]
+            Wm = JtT @ JX                                     # (M, 3, 3) block (image, point)
             g_all = np.concatenate([gt.ravel()[free], gX.ravel()])
             if np.abs(g_all).max(initial=0.0) <= gtol * (1.0 + E):
                 status = "gtol"
@@ -344,17 +347,17 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
         dU = np.einsum("ikk->ik", U)
         Vd = V + lam * (dV[:, :, None] * np.eye(3)) + 1e-300 * np.eye(3)
         Vinv = np.linalg.inv(Vd)
-        Y = np.einsum("mab,mbc->mac", Wm, Vinv[trk])          # W_m V_p^-1
+        Y = Wm @ Vinv[trk]                                    # W_m V_p^-1
         Wsp = sp.csr_matrix((Wm.ravel(), (W_rows, W_cols)), shape=(3 * I, 3 * P))
         Ysp = sp.csr_matrix((Y.ravel(), (W_rows, W_cols)), shape=(3 * I, 3 * P))
         S = _block_diag_dense(U + lam * (dU[:, :, None] * np.eye(3))) - (Ysp @ Wsp.T).toarray()
         rhs = -gt.ravel() + Ysp @ gX.ravel()
         dt = np.zeros(3 * I)
         Sf = S[np.ix_(free, free)]
-        try:
-            dt[free] = sla.cho_solve(sla.cho_factor(Sf, check_finite=False), rhs[free],
-                                     check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
+        sol, ok = _dense_cholesky_solve(np.ascontiguousarray(Sf), np.ascontiguousarray(rhs[free]))
+        if ok:
+            dt[free] = sol
+        else:
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
@@ -362,8 +365,8 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 break
             continue
         dtm = dt.reshape(I, 3)
-        WTdt = np.add.reduceat(np.einsum("mab,ma->mb", Wm, dtm[img]), off[:-1], axis=0)
-        dX = -np.einsum("pab,pb->pa", Vinv, gX + WTdt)
+        WTdt = np.add.reduceat((dtm[img][:, None, :] @ Wm)[:, 0, :], off[:-1], axis=0)
+        dX = -(Vinv @ (gX + WTdt)[:, :, None])[:, :, 0]
         t_new = t + dtm
         X_new = X + dX
         E_new = cost_at(t_new, X_new)
@@ -401,6 +404,44 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 status = "no_progress"
                 break
     return LocalResult(t, X, E, it, evals, time.perf_counter() - t_start, status, history)
+
+
+@nb.njit(cache=True)
+def _dense_cholesky_solve(S: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Solve S x = g (S symmetric positive definite, n x n) by a compiled Cholesky.
+
+    Single-threaded on purpose: on this 2-core machine OpenBLAS's threaded potrf took
+    0.3-0.7 s for n = 296 whenever another process held a core (spin-waiting threads),
+    against about 5 ms here; the reduced camera system is small (3 I unknowns).
+    """
+    n = S.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = S[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return np.zeros(n), False
+        L[j, j] = np.sqrt(s)
+        inv = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            v = S[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v * inv
+    y = np.empty(n)
+    for i in range(n):
+        v = g[i]
+        for k in range(i):
+            v -= L[i, k] * y[k]
+        y[i] = v / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        v = y[i]
+        for k in range(i + 1, n):
+            v -= L[k, i] * x[k]
+        x[i] = v / L[i, i]
+    return x, True
 
 
 def _block_diag_dense(blocks: np.ndarray) -> np.ndarray:

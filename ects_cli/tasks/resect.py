@@ -746,7 +746,13 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         x0 = x0[good]
         nq = Normalisation(nq.c[good], nq.s[good], nq.m[good], nq.sigma[good], nq.E[good],
                            nq.flatness[good], nq.thinness[good])
-        x, info = _solve_quotient(prob, x0, method, o, ids_g, _fallback_radius_x(x0), timings,
+        # Bisect-I has no L-infinity problem for an unknown rotation (calibrated resection
+        # is not quasi-convex): in pose mode it takes the linear method's rotation and
+        # solves Kahl's known-rotation problem for t (stage 3). The projective L-infinity
+        # camera is a poor source of R: with outliers its other constraints hold with a
+        # slack of the largest error, and its nearest pose is far off (Dinosaur: 39 deg).
+        stage1 = "dlt" if (kind == "pose" and method == "bisect") else method
+        x, info = _solve_quotient(prob, x0, stage1, o, ids_g, _fallback_radius_x(x0), timings,
                                   route_name)
         front = _in_front(prob, x)
         x = np.where(front[:, None], x, x0)  # a method that fails keeps its start

@@ -59,6 +59,9 @@ class TriangulateOptions:
     """Bisect-I feasibility test when compared: 'socp' (Kahl's, the default) or 'lp'."""
     bisect_tol: float = 1e-3
     """Bisect-I tolerance on gamma, in pixels."""
+    dask: str | None = None
+    """Dask scheduler address ('tcp://host:8786'), or 'local' for a LocalCluster of
+    ``workers`` processes; None solves in this process."""
 
     def __post_init__(self) -> None:
         if self.method not in ("ects", "dlt"):
@@ -130,15 +133,21 @@ def _fallback_radius(prob: QuotientProblems, x0: np.ndarray, centers: np.ndarray
 
 
 def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
-                       progress: ProgressFn | None = None) -> TrackSolution:
+                       progress: ProgressFn | None = None,
+                       track_ids: np.ndarray | None = None) -> TrackSolution:
     """Triangulate every track of ``scene`` with the chosen method; pure arrays in and out.
 
     Args:
         scene: cameras, poses and observations (its points are the fallback for failures).
         options: method, objective, seed, ...
         progress: called as ``progress(stage, done, total)`` (tracks) between chunks.
+        track_ids: (P,) global id of each track, which seeds its random draws (default
+            0..P-1); a chunk of a larger scene passes its tracks' ids in that scene, so that
+            the chunk's result equals the whole run's.
     """
     o = options or TriangulateOptions()
+    seed_ids = np.arange(scene.num_points, dtype=np.int64) if track_ids is None \
+        else np.asarray(track_ids, dtype=np.int64)
     timings = {k: 0.0 for k in ("undistort", "linear", "box", "ects", "polish")}
     P_tracks = scene.num_points
     t = time.perf_counter()
@@ -203,7 +212,8 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                 timings["box"] += time.perf_counter() - t
                 box_status[gids] = bst
                 t = time.perf_counter()
-                res = ects_intensify(prob, x0, lo, hi, o.ects, seed=o.seed, problem_ids=gids)
+                res = ects_intensify(prob, x0, lo, hi, o.ects, seed=o.seed,
+                                     problem_ids=seed_ids[gids])
                 timings["ects"] += time.perf_counter() - t
                 iterations[gids] = res.iterations
                 x = res.x
@@ -332,11 +342,15 @@ def method_entry(scene: Scene, run: MethodRun, options: TriangulateOptions) -> t
     return entry, keep
 
 
-def run_ects(scene: Scene, options: TriangulateOptions, progress: ProgressFn | None = None
-             ) -> tuple[MethodRun, TrackSolution]:
-    """Run the ECTS (or DLT) pipeline as a MethodRun."""
+def run_ects(scene: Scene, options: TriangulateOptions, progress: ProgressFn | None = None,
+             track_ids: np.ndarray | None = None) -> tuple[MethodRun, TrackSolution]:
+    """Run the ECTS (or DLT) pipeline as a MethodRun (on Dask when ``options.dask`` is set)."""
     t = time.perf_counter()
-    sol = triangulate_tracks(scene, options, progress)
+    if options.dask:
+        from .distributed import triangulate_tracks_dask
+        sol = triangulate_tracks_dask(scene, options, progress, track_ids)
+    else:
+        sol = triangulate_tracks(scene, options, progress, track_ids)
     elapsed = time.perf_counter() - t
     extra = {"stage_time_s": sol.timings, "box": sol.box_counts(),
              "mean_iterations": float(sol.iterations[sol.solved].mean()) if sol.solved.any() else 0.0}
@@ -401,7 +415,7 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         entries[name] = entry
     if sample_note is not None:
         # the primary method timed again on exactly the sampled tracks, for the speedup
-        sub_run, _ = run_ects(comparison_scene, o)
+        sub_run, _ = run_ects(comparison_scene, o, track_ids=sample_idx)
         runs[primary.name + "_on_sample"] = sub_run
         entries[primary.name]["on_sample"], _ = method_entry(comparison_scene, sub_run, o)
     refined = scene.with_points(primary.xyz).subset_tracks(keep_primary)
