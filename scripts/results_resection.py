@@ -59,7 +59,8 @@ def _machine() -> dict:
             "python": platform.python_version(), "numpy": np.__version__,
             "numba": numba.__version__, "numba_threads": numba.get_num_threads(),
             "clarabel": getattr(clarabel, "__version__", "?"),
-            "pycolmap": getattr(pycolmap, "__version__", "?")}
+            "pycolmap": getattr(pycolmap, "__version__", "?"),
+            "load_average_at_start": list(os.getloadavg())}
 
 
 def _retime(scene, method: str, options, first: float, repeats: int) -> tuple[float, list[float]]:
@@ -138,6 +139,10 @@ def synthetic_sizes(sizes: list[int], views: int, noise: float, seed: int, repea
     return out
 
 
+def _load(v: list[float]) -> str:
+    return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"
+
+
 def _f(v: float, d: int = 4) -> str:
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"
 
@@ -151,7 +156,15 @@ def markdown(results: dict, command: str) -> str:
          f"clarabel {m['clarabel']}, pycolmap {m['pycolmap']}. Times are medians of "
          f"{results['repeats']} runs for methods under {FAST_S:.0f} s (one run otherwise), "
          "from the Scene's arrays to the cameras (problem building included; reading, "
-         "kernel compilation and writing excluded); ±40 % on this machine.", "",
+         "kernel compilation and writing excluded); ±40 % on this machine. Load average "
+         f"(1, 5, 15 min) at the start {_load(m['load_average_at_start'])}, at the end "
+         f"{_load(m['load_average_at_end'])}: other work shared the 2 cores when these are "
+         "above ~0.5.", "",
+         "Pose mode: ECTS = projective ECTS -> nearest pose -> ECTS over t (n = 3) -> LM over "
+         "(R, t); Bisect-I = the linear method's rotation, then Kahl's known-rotation "
+         "L∞ bisection for t (there is no Bisect-I for an unknown rotation); COLMAP = "
+         "pycolmap's LO-RANSAC absolute pose + refinement; dlt = nearest pose of the DLT "
+         "camera + linear t. See docs/method-resection.md.", "",
          "Statistics (pixels, through each camera's model): **RMS** = sqrt of the mean squared "
          "error over all observations; **image-RMS** = mean over images of each image's own "
          "RMS (the per-camera analogue of the paper's per-track statistic). Pose error = mean "
@@ -252,6 +265,7 @@ def main(argv: list[str] | None = None) -> None:
     if not args.quick:
         results["synthetic"] = synthetic_sizes(sorted(PAPER_TABLE2), args.views, 0.01, 0,
                                                args.repeats)
+    results["machine"]["load_average_at_end"] = list(os.getloadavg())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     from ects_cli.tasks.triangulate import _jsonable
