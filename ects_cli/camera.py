@@ -187,3 +187,29 @@ def ideal_observations(scene) -> np.ndarray:
     u = K[:, 0, 0] * xn[:, 0] + K[:, 0, 1] * xn[:, 1] + K[:, 0, 2]
     v = K[:, 1, 1] * xn[:, 1] + K[:, 1, 2]
     return np.stack([u, v], axis=1)
+
+
+#: COLMAP models whose projection the compiled full-model polish reproduces exactly
+POLISH_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "PINHOLE_SKEW", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+
+
+def projection_table(scene) -> tuple[np.ndarray, np.ndarray]:
+    """Per camera (fx, fy, cx, cy, skew, k1, k2, p1, p2) for the models in POLISH_MODELS.
+
+    Returns the (C, 9) table and a (C,) bool: True where the camera has distortion and its
+    model is one the compiled polish can project (OPENCV = radial k1, k2 + tangential p1, p2).
+    """
+    C = scene.num_cameras
+    table = np.zeros((C, 9))
+    distorted = np.zeros(C, dtype=bool)
+    for c, (m, p) in enumerate(zip(scene.cam_model, scene.cam_params)):
+        if m not in POLISH_MODELS:
+            continue
+        K = intrinsic_matrix(m, p)
+        k1, k2 = _radial_coeffs(m, p)
+        p1 = p2 = 0.0
+        if m == "OPENCV":
+            k1, k2, p1, p2 = (float(v) for v in p[4:8])
+        table[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], k1, k2, p1, p2)
+        distorted[c] = any(v != 0.0 for v in (k1, k2, p1, p2))
+    return table, distorted

@@ -83,7 +83,8 @@ def _row(entry: dict) -> dict:
             "num_images": entry["num_images"],
             "rotation_err_deg_mean": pe["rotation_deg"]["mean"],
             "rotation_err_deg_max": pe["rotation_deg"]["max"],
-            "center_err_mean": pe["center"]["mean"], "center_err_rel_mean": pe["center_rel"]["mean"],
+            "center_err_mean": pe["center"]["mean"],
+            "center_err_rel_mean": pe["center_rel"]["mean"],
             "failed": entry["failed"]}
 
 
@@ -212,12 +213,14 @@ def markdown(results: dict, command: str) -> str:
         for kind, block in d["camera"].items():
             L += [f"### camera = {kind} ({11 if kind == 'projective' else 6} unknowns per "
                   "image)", "",
-                  "| method | RMS px | image-RMS px | mean px | L∞ mean px | L∞ max px | time s | "
+                  "| method | RMS px | image-RMS px | mean px | L∞ mean px | L∞ max px | "
+                  "time s | "
                   "rotation err ° | centre err (rel.) | solved |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
             for name, r in block["methods"].items():
                 L.append(f"| {name} | {_f(r['rms_px'])} | {_f(r['mean_image_rms_px'])} | "
-                         f"{_f(r['mean_px'])} | {_f(r['linf_mean_px'])} | {_f(r['linf_max_px'], 3)} "
+                         f"{_f(r['mean_px'])} | {_f(r['linf_mean_px'])} | "
+                         f"{_f(r['linf_max_px'], 3)} "
                          f"| {_f(r['time_s'], 3)} | {r['rotation_err_deg_mean']:.3g} | "
                          f"{r['center_err_rel_mean']:.3g} | {r['num_solved']}/{r['num_images']} |")
             L.append("")
@@ -225,8 +228,10 @@ def markdown(results: dict, command: str) -> str:
         L += ["## The paper's Table 2 setting (synthetic, projective)", "",
               f"Section 5.1 scenes (`ects_cli.synthetic.paper_scene`): points in [-1, 1]^3, "
               "views on a sphere of radius 4–6 looking at the cube, image points normalised "
-              "to [-1, 1], Gaussian noise σ = 0.01; every view sees all N points; times for "
-              "all views together (ours) and the paper's per problem.", "",
+              "to [-1, 1], Gaussian noise σ = 0.01 on each coordinate; every view sees all N "
+              "points. Our times are for all views together (one batch); the paper does not "
+              "say how many cameras its timings cover. RMS in normalised image units (the "
+              "noise alone gives sqrt(2) σ = 0.0141).", "",
               "| points | views | time Bisect-I (s) | time ECTS (s) | speedup | RMS Bisect-I | "
               "RMS ECTS | paper Bisect-I (s) | paper ECTS (s) | paper speedup |",
               "|---|---|---|---|---|---|---|---|---|---|"]

@@ -110,6 +110,8 @@ def measure_scene(path: Path, repeats: int, sample: int | None) -> dict:
             "median_excess_px": float(np.median(d)), "p99_excess_px": float(np.quantile(d, 0.99)),
             "max_excess_px": float(d.max()),
             "below_bisect_minus_tol": int(np.sum(d < -tol - 1e-9))}
+    linf["fraction_after_local_polish"] = _after_local_polish(prep, sol.xyz[prep.tracks],
+                                                             res.gamma, d, tol)
     t_b = methods["bisect_socp"]["time_s_median"]
     return {
         "scene": path.name, "label": LABELS.get(path.name, path.name),
@@ -122,6 +124,39 @@ def measure_scene(path: Path, repeats: int, sample: int | None) -> dict:
         "linf_match": linf,
         "paper": PAPER_TABLE3.get(path.name),
     }
+
+
+def _after_local_polish(prep, x_ects: np.ndarray, gamma: np.ndarray, d: np.ndarray,
+                        tol: float) -> float:
+    """Diagnostic, not product code: the fraction within tol once each missed track is
+    finished by a local minimax solve from ECTS's point (scipy SLSQP on the epigraph
+    min t s.t. f_i(x) <= t^2, in coordinates whitened by the residual Jacobian there).
+    L-infinity is quasi-convex, so a local method that converges reaches the optimum;
+    this shows whether ECTS's misses are a convergence problem of its random search."""
+    from scipy.optimize import minimize
+
+    from ects_cli.solvers.bisection import _whitening
+
+    bad = np.flatnonzero(np.abs(d) > tol)
+    if bad.size == 0:
+        return 1.0
+    S, _ = _whitening(prep.prob.subset(bad), x_ects[bad])
+    fixed = 0
+    for k, q in enumerate(bad):
+        sub = prep.prob.subset(np.array([q]))
+        x0, Sq = x_ects[q], S[k]
+        g0 = float(linf_error(sub, x0[None])[0])
+
+        def cost(z, sub=sub, x0=x0, Sq=Sq):
+            return sub.term_costs((x0 + Sq @ z[:3])[None])
+
+        r = minimize(lambda z: z[3], np.array([0.0, 0.0, 0.0, 1.0]), method="SLSQP",
+                     constraints=[{"type": "ineq",
+                                   "fun": lambda z, c=cost, g=g0: z[3] ** 2 - c(z) / g ** 2}],
+                     options={"maxiter": 200, "ftol": 1e-14})
+        g1 = float(linf_error(sub, (x0 + Sq @ r.x[:3])[None])[0])
+        fixed += abs(g1 - gamma[q]) <= tol
+    return float(1.0 - (bad.size - fixed) / d.size)
 
 
 def machine() -> dict:
@@ -162,8 +197,10 @@ def render_md(results: list[dict], info: dict, command: str, repeats: int) -> st
          f"{info['machine']['python']}; numpy {info['machine']['numpy']}, clarabel "
          f"{info['machine']['clarabel']}, highspy {info['machine']['highspy']}, numba "
          f"{info['machine']['numba']}, pycolmap {info['machine']['pycolmap']}. "
-         "The machine was shared with other work while this ran: timings are medians of "
-         f"{repeats} runs and can move by ±40 %.", "",
+         "The machine was shared with other work while this ran (1-minute load average "
+         f"{info['load_average_before_after'][0]} before, {info['load_average_before_after'][1]}"
+         f" after, on {info['machine']['cores']} cores): timings are medians of {repeats} runs "
+         "and can move by ±40 %.", "",
          "Every time covers the same scope for every method: from the scene in memory to the "
          "points (undistortion, building the problems, the linear start, the solve); reading "
          "the model and loading the compiled kernels are outside. ECTS runs on all cores "
@@ -205,12 +242,19 @@ def render_md(results: list[dict], info: dict, command: str, repeats: int) -> st
           "1e-3 px), both on the (P0) problems (the ideal pinhole image). The goal is 99 % within "
           "the tolerance.", "",
           "| scene | tracks | within 1e-3 px | within 1e-2 px | median excess px | p99 excess "
-          "px | max excess px |", "|---|---:|---:|---:|---:|---:|---:|"]
+          "px | max excess px | within 1e-3 px after a local polish* |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
         x = r["linf_match"]
         L.append(f"| {r['label']} | {x['tracks']} | {100 * x['fraction_within_tol']:.1f} % | "
                  f"{100 * x['fraction_within_10tol']:.1f} % | {x['median_excess_px']:.2e} | "
-                 f"{x['p99_excess_px']:.2e} | {x['max_excess_px']:.2e} |")
+                 f"{x['p99_excess_px']:.2e} | {x['max_excess_px']:.2e} | "
+                 f"{100 * x['fraction_after_local_polish']:.1f} % |")
+    L += ["", "\\* A diagnostic, not the product: each missed track finished by scipy's SLSQP "
+          "on min t s.t. f_i(x) <= t^2 from ECTS's own point, in coordinates whitened by the "
+          "residual Jacobian. ECTS's misses are its random search stalling at the kinks of "
+          "max_i f_i (several views share the maximum there), not local minima: L-infinity is "
+          "quasi-convex, and a local minimax step from the same point reaches Bisect-I's gamma."]
     L += ["", "## Reading these figures", "",
           "- The paper's speedups (130-260×) compare MATLAB ECTS with a per-track SeDuMi "
           "Bisect-I. Ours compare compiled, batched ECTS with a batched Bisect-I that puts a "
@@ -239,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     samples = {k: int(v) for k, v in (s.split("=") for s in args.sample)}
     warm_up()
+    load_before = os.getloadavg()
     results = []
     for name in [s for s in args.scenes.split(",") if s]:
         path = Path(args.data) / name
@@ -247,7 +292,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"{name} ...", file=sys.stderr, flush=True)
         results.append(measure_scene(path, args.repeats, samples.get(name)))
-    info = {"date": _dt.date.today().isoformat(), "machine": machine()}
+    info = {"date": _dt.date.today().isoformat(), "machine": machine(),
+            "load_average_before_after": [round(load_before[0], 2),
+                                          round(os.getloadavg()[0], 2)]}
     command = "python scripts/results_triangulation.py " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     out = Path(args.out)

@@ -80,8 +80,57 @@ def _lm(P, uv, X, offsets, iterations=100):
     return X, f
 
 
-def multistart_reference(scene: Scene, x_linear: np.ndarray) -> np.ndarray:
-    """(P,) the best converged L2 cost over all starts of each track (pixels^2)."""
+def _full_costs(scene, obs, image, X, offsets):
+    """Per-start cost through the full camera model (ects_cli.camera.project, numpy)."""
+    from ects_cli.camera import project
+
+    owner = np.repeat(np.arange(X.shape[0]), np.diff(offsets))
+    uv, depth = project(scene, X[owner], image)
+    e = np.sum((uv - obs) ** 2, axis=1)
+    e = np.where(depth > 0, e, np.inf)
+    return np.add.reduceat(e, offsets[:-1])
+
+
+@np.errstate(divide="ignore", invalid="ignore", over="ignore")
+def _lm_full(scene, obs, image, X, offsets, iterations=30):
+    """LM on the full-model cost with central finite-difference Jacobians."""
+    from ects_cli.camera import project
+
+    owner = np.repeat(np.arange(X.shape[0]), np.diff(offsets))
+    lam = np.full(X.shape[0], 1e-3)
+    f = _full_costs(scene, obs, image, X, offsets)
+    for _ in range(iterations):
+        uv, _ = project(scene, X[owner], image)
+        r = uv - obs
+        h = 1e-6 * (1.0 + np.abs(X))
+        J = np.empty(r.shape + (3,))
+        for k in range(3):
+            dX = np.zeros_like(X)
+            dX[:, k] = h[:, k]
+            up, _ = project(scene, (X + dX)[owner], image)
+            dn, _ = project(scene, (X - dX)[owner], image)
+            J[:, :, k] = (up - dn) / (2.0 * h[owner, k][:, None])
+        H = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), offsets[:-1], axis=0)
+        g = np.add.reduceat(np.einsum("mjk,mj->mk", J, r), offsets[:-1], axis=0)
+        Hd = H + lam[:, None, None] * (np.eye(3) * np.einsum("qkk->qk", H)[:, :, None] + 1e-12 * np.eye(3))
+        bad = ~np.isfinite(f) | ~np.isfinite(Hd).all(axis=(1, 2)) | ~np.isfinite(g).all(axis=1)
+        Hd[bad] = np.eye(3)
+        g[bad] = 0.0
+        dx = np.linalg.solve(Hd, -g[..., None])[..., 0]
+        fz = _full_costs(scene, obs, image, X + dx, offsets)
+        ok = fz <= f
+        X = np.where(ok[:, None], X + dx, X)
+        f = np.where(ok, fz, f)
+        lam = np.where(ok, lam * 0.3, lam * 10.0)
+    return X, f
+
+
+def multistart_reference(scene: Scene, x_linear: np.ndarray, full_model: bool = False) -> np.ndarray:
+    """(P,) the best converged L2 cost over all starts of each track (pixels^2).
+
+    With ``full_model`` every start, once converged in the ideal image, is refined on the
+    error through the full camera model (distortion), and that cost is returned.
+    """
     P_img = scene.projection_matrices()
     P = P_img[scene.obs_image]
     uv = ideal_observations(scene)
@@ -104,6 +153,8 @@ def multistart_reference(scene: Scene, x_linear: np.ndarray) -> np.ndarray:
         sl = slice(c0, min(c0 + chunk, starts.shape[0]))
         so = s_off[sl.start:sl.stop + 1] - s_off[sl.start]
         rr = rows[s_off[sl.start]:s_off[sl.stop]]
-        _, f = _lm(P[rr], uv[rr], starts[sl].copy(), so)
+        Xs, f = _lm(P[rr], uv[rr], starts[sl].copy(), so)
+        if full_model:
+            Xs, f = _lm_full(scene, scene.obs_xy[rr], scene.obs_image[rr], Xs, so)
         np.minimum.at(best, start_track[sl], f)
     return best

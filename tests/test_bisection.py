@@ -134,10 +134,11 @@ def _linf_match(name: str) -> float:
 
 
 @pytest.mark.xfail(reason="measured: ECTS --objective linf reaches Bisect-I's gamma within "
-                          "1e-3 px on 53-58 % (Model House), ~69 % (Dinosaur), ~85 % "
-                          "(Balbianello) of tracks, not 99 %: the random search stalls at the "
-                          "kinks of max_i f_i (see the report; fix belongs in solvers/ects.py)",
-                   strict=False)
+                          "1e-3 px on ~53 % (Model House), ~65 % (Dinosaur), ~83 % "
+                          "(Balbianello) of tracks, not 99 %: its random search stalls at the "
+                          "kinks of max_i f_i; a local minimax polish from the same point "
+                          "reaches >= 99.5 % (docs/results-triangulation.md). The fix belongs "
+                          "in the ECTS pipeline, not here.", strict=False)
 @pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur", "bundler_balbianello"])
 def test_ects_linf_reaches_bisect_gamma(name):
     assert _linf_match(name) >= 0.99

@@ -54,29 +54,40 @@ def test_ects_l2_rms_at_most_bisect(compared):
         assert e["ects"][key] <= e["bisect"][key] + 1e-6, (name, key)
 
 
-def test_ects_l2_rms_at_most_colmap(compared, request):
-    """ECTS (L2) has an RMS at most the COLMAP baseline's (through the full camera model)."""
+def test_ects_l2_rms_at_most_colmap(compared):
+    """ECTS (L2) has an RMS at most the COLMAP baseline's (through the full camera model:
+    on distorted cameras ECTS's last polish is on the distorted image, as COLMAP's BA)."""
     name, _, _, e = compared
-    if name == "bundler_balbianello":
-        request.applymarker(pytest.mark.xfail(
-            reason="measured: COLMAP 0.4232594 vs ECTS 0.4232770 px (rms), 0.2002631 vs "
-                   "0.2002817 (track-RMS). ECTS minimises the error in the undistorted ideal "
-                   "image; pycolmap's BA the error in the distorted image, which the report "
-                   "measures. In the ideal image ECTS <= COLMAP on every track "
-                   "(test_ects_l2_optimal_in_its_own_image).", strict=True))
     for key in ("rms_px", "mean_track_rms_px"):
         assert e["ects"][key] <= e["colmap"][key] + 1e-6, (name, key)
 
 
 def test_ects_l2_optimal_in_its_own_image(compared):
-    """In the ideal pinhole image that the (P0) problems measure, ECTS's sum of squared
-    errors is at most every baseline's on every track."""
-    _, s, runs, _ = compared
+    """Where no camera distorts (VGG), the ideal pinhole image of the (P0) problems is the
+    measured one: there ECTS's sum of squared errors is at most every baseline's on every
+    track. (Distorted cameras: ECTS finishes on the distorted image, see above.)"""
+    name, s, runs, _ = compared
+    if any(m not in ("PINHOLE", "PINHOLE_SKEW", "SIMPLE_PINHOLE") for m in s.cam_model):
+        pytest.skip("distorted cameras: the per-track check is the full-model one")
     prep = prepare_tracks(s)
     e = prep.prob.l2_cost(runs["ects"].xyz[prep.tracks])
-    for name in ("bisect", "colmap", "dlt"):
-        other = prep.prob.l2_cost(runs[name].xyz[prep.tracks])
-        assert np.all(e <= other * (1 + 1e-9) + 1e-12), name
+    for other_name in ("bisect", "colmap", "dlt"):
+        other = prep.prob.l2_cost(runs[other_name].xyz[prep.tracks])
+        assert np.all(e <= other * (1 + 1e-9) + 1e-12), (name, other_name)
+
+
+def test_ects_l2_per_track_at_most_colmap_through_the_camera(compared):
+    """Per track, through the full camera model, ECTS's sum of squared errors is at most
+    COLMAP's (the statistic COLMAP's BA minimises) up to rounding."""
+    from ects_cli.metrics import observation_errors
+
+    name, s, runs, _ = compared
+    sums = {}
+    for k in ("ects", "colmap"):
+        err, _ = observation_errors(s, runs[k].xyz)
+        sums[k] = np.add.reduceat(err * err, s.track_offsets[:-1])
+    worse = sums["ects"] > sums["colmap"] * (1 + 1e-6) + 1e-9
+    assert worse.sum() == 0, (name, int(worse.sum()), np.flatnonzero(worse)[:10])
 
 
 def test_bisect_has_the_smallest_linf(compared):

@@ -29,11 +29,23 @@ def _l2_costs(scene, xyz):
     return prob.l2_cost(xyz), prob
 
 
+def _full_model_costs(scene, xyz):
+    from ects_cli.metrics import observation_errors, track_rms
+
+    err, _ = observation_errors(scene, xyz)
+    return track_rms(err, scene.track_offsets) ** 2 * scene.track_lengths
+
+
 def _optimality_fraction(scene, options=None):
+    """Fraction of tracks at the multi-start optimum of the cost the report measures
+    (through the full camera model; for distortion-free cameras that is the (P0) cost)."""
     sol = triangulate_tracks(scene, options or TriangulateOptions())
-    cost, prob = _l2_costs(scene, sol.xyz)
+    _, prob = _l2_costs(scene, sol.xyz)
     x_lin, _ = linear_solve(prob)
-    ref = multistart_reference(scene, x_lin)
+    distorted = any(m not in ("PINHOLE", "SIMPLE_PINHOLE", "PINHOLE_SKEW") for m in scene.cam_model)
+    ref = multistart_reference(scene, x_lin, full_model=distorted)
+    # distortion-free: compare the (P0) cost itself, computed the same way on both sides
+    cost = _full_model_costs(scene, sol.xyz) if distorted else prob.l2_cost(sol.xyz)
     ok = sol.solved & (cost <= ref * (1 + 1e-9) + 1e-18)
     return ok.sum() / sol.solved.sum(), cost, ref, sol
 

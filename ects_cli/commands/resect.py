@@ -99,9 +99,11 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
         return
     if not quiet:
         print_resection_table(report, out_console)
+    from rich.markup import escape
+
     for item in report["failed_images"]:
-        console.print(f"[yellow]{item['reason']}:[/] {item['message']}", highlight=False,
-                      soft_wrap=True)
+        console.print(f"[yellow]{escape(item['reason'])}:[/] {escape(item['message'])}",
+                      highlight=False, soft_wrap=True)
     if report["num_failed"] and not quiet:
         console.print(f"kept the input camera of {report['num_failed']} image(s): "
                       f"{report['failed']}")

@@ -13,8 +13,9 @@ The interval starts at ``[0, L(x0)]`` with x0 the linear (DLT) point, and shrink
 own L-infinity error replaces the midpoint as the upper end (it is a feasible point, so
 the bound is exact; the feasibility problem's solution is usually well inside the set).
 
-Batched, exactly: all active tracks go into ONE conic program per bisection step, each with
-its own gamma_q and a phase-1 slack s_q >= 0 added to the right-hand side of its terms,
+Batched, exactly: the tracks are taken in chunks (``chunk_tracks``), and all active tracks
+of a chunk go into ONE conic program per bisection step, each with its own gamma_q and a
+phase-1 slack s_q >= 0 added to the right-hand side of its terms,
 
     minimise sum_q s_q   s.t.   ||A_i x_q + a_i|| <= gamma_q (B_i x_q + b_i) + s_q d0_i,
 
@@ -22,7 +23,10 @@ which is separable: the optimum is the sum of the per-track optima, and s_q = 0 
 track q is feasible at gamma_q. Each track's unknowns are recentred and whitened
 (x = x0 + S_q y, S_q = (J^T J)^-1/2 of the residual Jacobian at x0) and each term divided by
 its depth d0_i at x0, so every track's data are O(1) in pixels and the solver's absolute
-tolerances mean the same for all tracks.
+tolerances mean the same for all tracks. Chunks rather than one program for everything:
+an interior-point method needs more iterations, and more time per iteration and track, as
+the program grows (measured on the Dinosaur: ~70-130 us per track and step at 20-400 tracks,
+~220 us at all 4983), while the Python work per step is a few vectorised numpy calls.
 
 Solver reuse: clarabel (an interior-point method, which cannot be warm-started) keeps one
 solver object while the active set is unchanged in size and updates only the gamma-dependent
@@ -432,11 +436,11 @@ def bisect_linf(prob: QuotientProblems, x0: np.ndarray, options: BisectionOption
         c1 = min(c0 + chunk, todo.size)
         stats["chunks"] += 1
         solves += _bisect_chunk(sc_all.slice(c0, c1), lo, hi, steps, status, y[c0:c1], o, stats)
-    moved = np.any(y != 0.0, axis=1)
     x[todo] = x0[todo] + np.einsum("qij,qj->qi", S, y)
-    # the reported gamma is the found point's own error, evaluated on the original data
-    hi[todo[moved]] = linf_error(prob.subset(todo[moved]), x[todo[moved]], o.solver) \
-        if moved.any() else hi[todo[moved]]
+    # the reported gamma is the output point's own error on the original data, so it is
+    # always achieved (it can exceed the interval's upper end only where the solver said
+    # "feasible" yet its point missed: counted in stats["inexact_feasible"])
+    hi[todo] = linf_error(sub, x[todo], o.solver)
     return BisectionResult(x, hi, lo, steps, status, solves, stats)
 
 

@@ -133,3 +133,142 @@ def polish_l2_numpy(prob: QuotientProblems, x0: np.ndarray, max_iterations: int 
         f = np.where(ok, fz, f)
         lam = np.where(ok, np.maximum(lam * 0.1, 1e-12), lam * 10.0)
     return x, f
+
+
+# ------------------------------------------------------------------ polish through the camera model
+
+@nb.njit(cache=True)
+def _project_full(R, t, cam, X, uv, J):
+    """Pixel of X through (R, t, fx fy cx cy skew k1 k2 p1 p2) into uv, d uv / d X into J.
+
+    COLMAP's OPENCV projection (RADIAL: p = 0; SIMPLE_RADIAL: k2 = p = 0). False if behind.
+    """
+    Xc0 = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + t[0]
+    Xc1 = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + t[1]
+    z = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + t[2]
+    if not z > 0.0:
+        return False
+    fx, fy, cx, cy, s, k1, k2, p1, p2 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7], cam[8]
+    x = Xc0 / z
+    y = Xc1 / z
+    r2 = x * x + y * y
+    radial = k1 * r2 + k2 * r2 * r2
+    dr = 2.0 * (k1 + 2.0 * k2 * r2)  # d radial / d x = dr * x
+    xd = x + x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y + y * radial + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
+    uv[0] = fx * xd + s * yd + cx
+    uv[1] = fy * yd + cy
+    j11 = 1.0 + radial + x * dr * x + 2.0 * p1 * y + 6.0 * p2 * x
+    j12 = x * dr * y + 2.0 * p1 * x + 2.0 * p2 * y
+    j21 = y * dr * x + 2.0 * p2 * y + 2.0 * p1 * x
+    j22 = 1.0 + radial + y * dr * y + 2.0 * p2 * x + 6.0 * p1 * y
+    a11 = fx * j11 + s * j21
+    a12 = fx * j12 + s * j22
+    a21 = fy * j21
+    a22 = fy * j22
+    # d(x, y)/d Xc = [[1/z, 0, -x/z], [0, 1/z, -y/z]], d Xc / d X = R
+    for k in range(3):
+        dx = (R[0, k] - x * R[2, k]) / z
+        dy = (R[1, k] - y * R[2, k]) / z
+        J[0, k] = a11 * dx + a12 * dy
+        J[1, k] = a21 * dx + a22 * dy
+    return True
+
+
+@nb.njit(cache=True)
+def _full_cost(R, t, cam, xy, X, s, e, uv, J):
+    f = 0.0
+    for m in range(s, e):
+        if not _project_full(R[m], t[m], cam[m], X, uv, J):
+            return np.inf
+        du = uv[0] - xy[m, 0]
+        dv = uv[1] - xy[m, 1]
+        f += du * du + dv * dv
+    return f
+
+
+@nb.njit(cache=True, parallel=True)
+def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
+    Q = offsets.shape[0] - 1
+    X = X0.copy()
+    fout = np.empty(Q)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        uv = np.empty(2)
+        J = np.empty((2, 3))
+        H = np.empty((3, 3))
+        Hd = np.empty((3, 3))
+        g = np.empty(3)
+        dx = np.empty(3)
+        x = X0[q].copy()
+        z = np.empty(3)
+        f = _full_cost(R, t, cam, xy, x, s, e, uv, J)
+        lam = 1e-3
+        df = 0.0
+        f_old = f
+        for _ in range(max_iter):
+            if not np.isfinite(f):
+                break
+            for a in range(3):
+                g[a] = 0.0
+                for b in range(3):
+                    H[a, b] = 0.0
+            for m in range(s, e):
+                _project_full(R[m], t[m], cam[m], x, uv, J)
+                r0 = uv[0] - xy[m, 0]
+                r1 = uv[1] - xy[m, 1]
+                for a in range(3):
+                    g[a] -= J[0, a] * r0 + J[1, a] * r1
+                    for b in range(3):
+                        H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
+            accepted = False
+            for _try in range(30):
+                for a in range(3):
+                    for b in range(3):
+                        Hd[a, b] = H[a, b]
+                    Hd[a, a] += lam * (H[a, a] + 1e-300)
+                if cholesky_solve(Hd, g, dx):
+                    for a in range(3):
+                        z[a] = x[a] + dx[a]
+                    fz = _full_cost(R, t, cam, xy, z, s, e, uv, J)
+                    if fz <= f:
+                        df = f - fz
+                        f_old = f
+                        x[:] = z
+                        f = fz
+                        lam = max(lam * 0.1, 1e-12)
+                        accepted = True
+                        break
+                lam *= 10.0
+                if lam > 1e16:
+                    break
+            if not accepted or df <= ftol * f_old:
+                break
+        X[q] = x
+        fout[q] = f
+    return X, fout
+
+
+def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xy: np.ndarray,
+                      offsets: np.ndarray, x0: np.ndarray, max_iterations: int = 50,
+                      ftol: float = 1e-15) -> tuple[np.ndarray, np.ndarray]:
+    """LM on the reprojection error through the full camera model (distortion included).
+
+    The (P0) problems fit the undistorted ideal image; what the report measures is the
+    distorted one. This last polish minimises exactly what is reported.
+
+    Args:
+        R (M, 3, 3), t (M, 3): world-to-camera pose of each observation's image.
+        cam (M, 9): fx, fy, cx, cy, skew, k1, k2, p1, p2 of each observation's camera.
+        xy (M, 2): observed pixels (distorted).
+        offsets (Q + 1,): CSR offsets of each track.
+        x0 (Q, 3): start points.
+    Returns:
+        points (Q, 3) and their sum of squared errors (Q,).
+    """
+    return _full_lm_kernel(np.ascontiguousarray(R, dtype=np.float64),
+                           np.ascontiguousarray(t, dtype=np.float64),
+                           np.ascontiguousarray(cam, dtype=np.float64),
+                           np.ascontiguousarray(xy, dtype=np.float64),
+                           np.ascontiguousarray(offsets, dtype=np.int64),
+                           np.ascontiguousarray(x0, dtype=np.float64), max_iterations, ftol)

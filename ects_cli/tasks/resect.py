@@ -179,6 +179,11 @@ class Normalisation:
     thinness: np.ndarray
     """(Q,) sqrt(middle / largest eigenvalue) (0 = collinear)."""
 
+    def subset(self, sel: np.ndarray) -> "Normalisation":
+        """The transforms of the selected images (bool mask or indices)."""
+        return Normalisation(self.c[sel], self.s[sel], self.m[sel], self.sigma[sel],
+                             self.E[sel], self.flatness[sel], self.thinness[sel])
+
     @property
     def T_inv(self) -> np.ndarray:
         """(Q, 3, 3) maps normalised image points back to pixels."""
@@ -290,6 +295,22 @@ def planar_problems(xyz: np.ndarray, uv: np.ndarray, offsets: np.ndarray,
     B = np.zeros((M, 8))
     B[:, 6:8] = xi
     return QuotientProblems(A, a, B, np.ones(M), offsets)
+
+
+def x_from_pose_planar(R: np.ndarray, t: np.ndarray, K: np.ndarray, norm: Normalisation
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The 8 homography unknowns of known poses (the inverse of ``pose_from_homography``).
+
+    H_hat ~ T K [s R e1, s R e2, R c + t]; ok False where the centroid is at depth 0.
+    """
+    G = np.stack([norm.s[:, None] * np.einsum("qij,qj->qi", R, norm.E[:, :, 0]),
+                  norm.s[:, None] * np.einsum("qij,qj->qi", R, norm.E[:, :, 1]),
+                  np.einsum("qij,qj->qi", R, norm.c) + t], axis=2)
+    Hh = np.linalg.inv(norm.T_inv) @ K @ G
+    d = Hh[:, 2, 2]
+    ok = np.abs(d) > 1e-12 * np.abs(Hh).reshape(-1, 9).max(axis=1)
+    Hh = Hh / np.where(ok, d, 1.0)[:, None, None]
+    return Hh.reshape(-1, 9)[:, :8], ok
 
 
 def translation_problems(R: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray,
@@ -628,10 +649,6 @@ def _solve_quotient(prob: QuotientProblems, x0: np.ndarray, method: str, o: Rese
     raise ValueError(f"unknown method {method!r}")
 
 
-def _input_P(scene: Scene) -> np.ndarray:
-    return scene.projection_matrices()
-
-
 def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | None = None,
                    obs: ImageObservations | None = None) -> CameraSolution:
     """Estimate every registered camera of ``scene`` from its 3-D points with one method.
@@ -696,15 +713,14 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
     P_solved = np.zeros((I, 3, 4))
     info_all: dict[str, Any] = {}
     K_all = K_in
-    P_all_in = _input_P(scene) if I else np.zeros((0, 3, 4))
+    P_all_in = scene.projection_matrices() if I else np.zeros((0, 3, 4))
     for route_name, sel_mask in (("projective", ~planar), ("planar", planar)):
         keep = (reason[cand] == 0) & sel_mask
         if not keep.any():
             continue
         ids = cand[keep]
         sub_rows, sub_off = _sub_rows(off, np.flatnonzero(keep))
-        nq = Normalisation(norm.c[keep], norm.s[keep], norm.m[keep], norm.sigma[keep],
-                           norm.E[keep], norm.flatness[keep], norm.thinness[keep])
+        nq = norm.subset(keep)
         t = time.perf_counter()
         if route_name == "projective":
             prob = projective_problems(xyz[sub_rows], uv[sub_rows], sub_off, nq)
@@ -713,14 +729,17 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         x0, ok = linear_solve(prob)
         front = ok & _in_front(prob, x0)
         # Step 1's start: the linear camera; where it puts points behind, the input camera
-        # (projective route) if that one sees them all in front
+        # if that one sees them all in front
         if route_name == "projective":
             x_in, ok_in = x_from_projective(P_all_in[ids], nq)
-            use_in = ~front & ok_in & _in_front(prob, x_in)
-            x0 = np.where(use_in[:, None], x_in, x0)
-            front = front | use_in
-            if use_in.any():
-                info_all["start_from_input"] = info_all.get("start_from_input", 0) + int(use_in.sum())
+        else:
+            x_in, ok_in = x_from_pose_planar(scene.img_R[ids], scene.img_t[ids], K_all[ids], nq)
+        use_in = ~front & ok_in & _in_front(prob, x_in)
+        x0 = np.where(use_in[:, None], x_in, x0)
+        front = front | use_in
+        if use_in.any():
+            info_all["start_from_input"] = (info_all.get("start_from_input", 0)
+                                            + int(use_in.sum()))
         timings["linear"] = timings.get("linear", 0.0) + time.perf_counter() - t
         fail(ids[~ok], "degenerate",
              lambda i: "the linear system is singular (points in a degenerate configuration)")
@@ -744,8 +763,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         prob = prob.subset(np.flatnonzero(good))
         ids_g = ids[good]
         x0 = x0[good]
-        nq = Normalisation(nq.c[good], nq.s[good], nq.m[good], nq.sigma[good], nq.E[good],
-                           nq.flatness[good], nq.thinness[good])
+        nq = nq.subset(good)
         # Bisect-I has no L-infinity problem for an unknown rotation (calibrated resection
         # is not quasi-convex): in pose mode it takes the linear method's rotation and
         # solves Kahl's known-rotation problem for t (stage 3). The projective L-infinity

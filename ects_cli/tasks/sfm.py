@@ -241,19 +241,30 @@ def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0) -> Linea
     homogeneous; its plain least-squares solution under a norm constraint can put many
     points behind cameras on real data (docs/method-sfm.md). We solve instead
 
-        min_x  sum_mj w_m^2 (N_mj x)^2   s.t.  D_m x >= 1  for every observation m,
+        min_x  sum_mj w_m^2 (N_mj x)^2 + 1e-8 mean_m(D_m x)   s.t.  D_m x >= 1  for all m,
 
-    with clarabel (interior point, sparse): the depth constraints keep every point in
-    front and fix the scale (the nearest observations sit at depth 1). ``reweight``
-    further passes use w_m = 1 / depth_m of the previous pass, which turns the algebraic
-    error into (nearly) the pixel error, as in Hartley & Sturm's iterative linear method.
+    with clarabel (interior point, sparse), w_m = 1 / focal length: the depth constraints
+    keep every point in front and fix the scale (the nearest observations sit at depth 1).
+    ``reweight`` further passes use w_m / depth_m of the previous pass, which turns the
+    algebraic error into (nearly) the pixel error, as in Hartley & Sturm's iterative
+    linear method.
     """
     import clarabel
 
     t0 = time.perf_counter()
     N1, N2, D = sys_.linear_rows(0)
     M, n = D.shape
-    w = np.ones(M)
+    # rows in units of the normalised image (divided by the focal length: c_m1[0] = fx,
+    # c_m2[1] = fy), so that the QP's objective is O(depth^2 * angle^2) whatever the pixels
+    f = np.sqrt(np.abs(sys_.At[:, 0, 0] * sys_.At[:, 1, 1]))
+    f = np.where(f > 0, f, 1.0)
+    w0 = 1.0 / f
+    w = w0.copy()
+    # A tiny cost on the mean depth makes the minimiser unique: without it, noise-free data
+    # has a whole ray of optimal solutions (every scale with depths >= 1 gives E = 0) and the
+    # interior-point iterates drift along it without converging. It only presses the scale
+    # down onto the depth >= 1 constraints, which the quadratic term does anyway.
+    q = 1e-8 * np.asarray(D.sum(axis=0)).ravel() / M
     x = None
     status = "unsolved"
     iters = 0
@@ -266,8 +277,7 @@ def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0) -> Linea
         N1w, N2w = Wd @ N1, Wd @ N2
         # the factor 2: clarabel minimises 1/2 x^T P x
         Pm = sp.triu(2.0 * (N1w.T @ N1w + N2w.T @ N2w)).tocsc()
-        solver = clarabel.DefaultSolver(Pm, np.zeros(n), A, b, [clarabel.NonnegativeConeT(M)],
-                                        settings)
+        solver = clarabel.DefaultSolver(Pm, q, A, b, [clarabel.NonnegativeConeT(M)], settings)
         sol = solver.solve()
         status = str(sol.status)
         iters += int(sol.iterations)
@@ -275,8 +285,8 @@ def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0) -> Linea
             break
         x = np.array(sol.x)
         d = D @ x
-        w = 1.0 / np.maximum(d, 1e-12)
-        w *= M / w.sum()      # keep the objective's scale (only the relative weights matter)
+        w = w0 / np.maximum(d, 1e-12)
+        w *= w0.sum() / w.sum()   # keep the objective's scale (only relative weights matter)
     if x is None:
         raise ModelError(None, f"the linear known-rotation system has no solution with every "
                                f"point in front (QP status {status})")
@@ -641,6 +651,8 @@ class SfmResult:
     runs: dict[str, SfmSolution]
     problem: SfmProblem
     input_scene: Scene
+    start: SfmSolution | None = None
+    """The start every method began from (the linear solution, or the input model)."""
     output: Path | None = None
 
 
@@ -662,7 +674,9 @@ def _problem_scene(scene: Scene, prob: SfmProblem, t: np.ndarray, X: np.ndarray)
 def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.ndarray
                  ) -> dict[str, Any]:
     """The report entry of one method: reprojection statistics through the full camera
-    model, the L2 objective in the ideal image, centre errors after alignment."""
+    model; in the ideal pinhole image the L2 objective (``l2_cost``) and the largest
+    coordinate error (``linf_coord_px``, what Bisect-II's LP minimises); centre errors
+    after alignment."""
     from ..metrics import reprojection_stats
 
     ps = _problem_scene(scene, prob, run.t, run.X)
@@ -672,6 +686,7 @@ def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.nda
         "median_px": st.median_px, "mean_track_rms_px": st.mean_track_rms_px,
         "linf_px": {"mean": st.linf_mean_px, "max": st.linf_max_px},
         "time_s": run.time_s, "l2_cost": prob.system.cost(run.t, run.X),
+        "linf_coord_px": prob.system.linf_coordinate(run.t, run.X),
         "num_behind": st.num_behind,
         "center_err": center_errors(prob.system.camera_centers(run.t), C_ref),
     }
@@ -682,11 +697,11 @@ def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.nda
 def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
                         compare: tuple[str, ...] = ("bisect", "ba"),
                         progress: ProgressFn | None = None
-                        ) -> tuple[SfmProblem, dict[str, SfmSolution], dict[str, Any]]:
+                        ) -> tuple[SfmProblem, dict[str, SfmSolution], dict[str, Any], SfmSolution]:
     """The solver pipeline on a Scene: problem, start, ECTS and the chosen baselines.
 
     Returns the problem, the runs by method name (problem image order, gauge: problem
-    image 0 at the origin) and facts about the start (``init``).
+    image 0 at the origin), facts about the start (``init``) and the start itself.
     """
     from .triangulate import _numba_threads
 
@@ -744,7 +759,8 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
             "lp_time_s": res.lp_time_s, "uncertified_steps": res.uncertified,
             "lp_size": {"variables": res.num_variables, "rows": res.num_rows},
             "steps": [asdict(s) for s in res.steps]})
-    return prob, runs, init
+    start = SfmSolution("start", t0, X0, float(init["time_s"]))
+    return prob, runs, init, start
 
 
 def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str) -> Scene:
@@ -807,8 +823,8 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene, out: str | os.Pa
     if out is not None:
         from ..io.atomic import check_output_dir
         check_output_dir(out, overwrite, (scene.meta["path"],) if scene.meta.get("path") else ())
-    compile_s = warm_up()
-    prob, runs, init = sfm_known_rotations(scene, o, compare, progress)
+    compile_s = warm_up() + _warm_up_sfm()
+    prob, runs, init, start = sfm_known_rotations(scene, o, compare, progress)
     C_ref = scene.camera_centers()[prob.images]
     entries = {name: method_entry(scene, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}
@@ -849,13 +865,22 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene, out: str | os.Pa
     }
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
-    result = SfmResult(refined, report, runs, prob, scene)
+    result = SfmResult(refined, report, runs, prob, scene, start)
     if out is not None:
         result.output = write_sfm(result, out, output_format, overwrite)
     report["timings"]["total_s"] = time.perf_counter() - t_start
     if result.output is not None:
         _write_json(result.output / "report.json", report)
     return result
+
+
+def _warm_up_sfm() -> float:
+    """Load (or compile) this task's own compiled kernel before anything is timed."""
+    from ..solvers.sparse_ba import _dense_cholesky_solve
+
+    t = time.perf_counter()
+    _dense_cholesky_solve(np.eye(2), np.ones(2))
+    return time.perf_counter() - t
 
 
 def _jsonable(obj: Any) -> Any:

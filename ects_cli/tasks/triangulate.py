@@ -15,13 +15,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..camera import ideal_observations
+from ..camera import ideal_observations, projection_table
 from ..problems import QuotientProblems, triangulation_problems
 from ..scene import Scene
 from ..solvers.box import BOX_INFEASIBLE_START, BOX_ITERATION_LIMIT, BOX_UNBOUNDED, bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
 from ..solvers.linear import linear_solve
-from ..solvers.local import polish_l2
+from ..solvers.local import polish_full_model, polish_l2
 
 #: why a track kept its stored point (or was dropped); index = code in TrackSolution.reason
 FAILURE_REASONS = ("ok", "one_view", "undistortion", "degenerate", "behind_camera")
@@ -40,7 +40,8 @@ class TriangulateOptions:
     objective: str = "l2"
     """'l2' (sum of squared errors, what RMS measures) or 'linf' (max error, Step 5)."""
     polish: bool = True
-    """Finish ECTS with Levenberg-Marquardt inside Omega (L2 objective only)."""
+    """Finish ECTS with Levenberg-Marquardt inside Omega (L2 objective only), then, for
+    distorted cameras, on the error through the full camera model (what is reported)."""
     seed: int = 0
     """Seed of every random draw."""
     workers: int | None = None
@@ -171,6 +172,11 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     centers_img = scene.camera_centers()
     centers = centers_img[scene.obs_image[obs_keep]]
 
+    cam_table, cam_distorted = projection_table(scene)
+    obs_cam = scene.img_camera[scene.obs_image[obs_keep]]
+    # tracks with a distorted observation get the final polish through the camera model
+    full_obs = cam_distorted[obs_cam]
+
     xyz = scene.points_xyz.copy()
     box_status = np.zeros(P_tracks, dtype=np.int64)
     iterations = np.zeros(P_tracks, dtype=np.int64)
@@ -220,6 +226,8 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                 if o.polish and o.objective == "l2":
                     t = time.perf_counter()
                     x, _, _ = polish_l2(prob, x, lo, hi)
+                    x = _polish_through_camera(scene, x, gids, new_off, obs_keep, obs_cam,
+                                               full_obs, cam_table)
                     timings["polish"] += time.perf_counter() - t
             _, depth = prob.residuals(x)
             in_front = np.minimum.reduceat(depth, prob.offsets[:-1]) > 0
@@ -229,6 +237,29 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
         progress("triangulate", todo.size, todo.size)
     return TrackSolution(xyz=xyz, reason=reason, box_status=box_status, iterations=iterations,
                          timings=timings)
+
+
+def _polish_through_camera(scene: Scene, x: np.ndarray, gids: np.ndarray, offsets: np.ndarray,
+                           obs_keep: np.ndarray, obs_cam: np.ndarray, full_obs: np.ndarray,
+                           cam_table: np.ndarray) -> np.ndarray:
+    """The last polish, on the distorted image, for tracks with a distorted observation."""
+    lengths = offsets[gids + 1] - offsets[gids]
+    any_full = np.add.reduceat(full_obs[_subset_rows(np.arange(full_obs.size), offsets, gids)]
+                               .astype(np.int64), np.concatenate([[0], np.cumsum(lengths)[:-1]])) > 0 \
+        if gids.size else np.zeros(0, dtype=bool)
+    sel = np.flatnonzero(any_full)
+    if sel.size == 0:
+        return x
+    rows = _subset_rows(np.arange(obs_keep.size), offsets, gids[sel])
+    obs = obs_keep[rows]
+    img = scene.obs_image[obs]
+    sel_len = lengths[sel]
+    off = np.concatenate([[0], np.cumsum(sel_len)]).astype(np.int64)
+    xp, _ = polish_full_model(scene.img_R[img], scene.img_t[img], cam_table[obs_cam[rows]],
+                              scene.obs_xy[obs], off, x[sel])
+    out = x.copy()
+    out[sel] = xp
+    return out
 
 
 def _subset_rows(rows: np.ndarray, offsets: np.ndarray, tracks: np.ndarray) -> np.ndarray:

@@ -1,0 +1,262 @@
+"""Known-rotation SfM: exact recovery, ECTS against BA, Bisect-II, bad input, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLE_DATA, shared_path
+
+from ects_cli import ModelError, load_model
+from ects_cli.solvers.bisection_sfm import bisect_known_rotations
+from ects_cli.solvers.sparse_ba import schur_lm, scipy_bundle_adjust
+from ects_cli.synthetic import paper_scene
+from ects_cli.tasks.sfm import (SfmOptions, align_centers, center_errors, linear_initialization,
+                                prepare_problem, sfm_known_rotations_model, synthesized_scene)
+
+
+def _keep_observations(scene, keep: np.ndarray):
+    """A copy of ``scene`` with only the observations where ``keep`` holds (CSR kept)."""
+    track = scene.obs_track
+    lengths = np.bincount(track[keep], minlength=scene.num_points)
+    return replace(scene.copy(), obs_image=scene.obs_image[keep], obs_xy=scene.obs_xy[keep],
+                   obs_keypoint=scene.obs_keypoint[keep],
+                   track_offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64))
+
+
+def _small_noisy(noise=0.01, seed=3):
+    scene, truth = paper_scene(num_points=200, num_views=8, noise=noise, seed=seed,
+                               views_per_point=4)
+    return scene, truth
+
+
+# ----------------------------------------------------------------------- exact recovery
+@pytest.mark.parametrize("make", ["paper", "pycolmap"])
+def test_noise_free_every_method_recovers_translations(make):
+    if make == "paper":      # normalised image coordinates (focal length ~ 1)
+        scene, _ = paper_scene(num_points=150, num_views=8, noise=0.0, seed=1, views_per_point=4)
+        unit = 1.0
+    else:                    # pixels, focal length 1280
+        scene, _ = synthesized_scene(num_images=12, num_points=300, track_length=4, noise_px=0.0,
+                                     seed=2)
+        unit = 1280.0
+    # the input model is the truth; the linear start discards its translations and points
+    res = sfm_known_rotations_model(scene, None, SfmOptions(bisect_tol=1e-12),
+                                    compare=("bisect", "ba"))
+    for name in ("ects", "bisect", "ba"):
+        ce = res.report["methods"][name]["center_err"]
+        assert ce["max_rel"] <= 1e-6, (name, ce)
+        assert res.report["methods"][name]["rms_px"] <= 1e-9 * unit
+    assert res.report["methods"]["bisect"]["num_steps"] >= 3      # the LPs did run
+
+
+def test_bisect_without_a_start_recovers_noise_free_translations():
+    """Bisect-II from nothing but an upper bound: the LPs themselves find the solution."""
+    scene, _ = paper_scene(num_points=80, num_views=6, noise=0.0, seed=4, views_per_point=3)
+    prob = prepare_problem(scene)
+    for solver in ("highs", "clarabel"):
+        res = bisect_known_rotations(prob.system, gamma_hi=0.05, tol=1e-10, rtol=1e-9,
+                                     solver=solver)
+        assert res.status == "converged", (solver, res.status)
+        assert len(res.steps) >= 3
+        ce = center_errors(prob.system.camera_centers(res.t), scene.camera_centers())
+        assert ce["max_rel"] <= 1e-6, (solver, ce)
+
+
+def test_bisect_brackets_the_linf_optimum_on_noisy_data():
+    scene, _ = _small_noisy()
+    prob = prepare_problem(scene)
+    lin = linear_initialization(prob.system)
+    hs = bisect_known_rotations(prob.system, lin.t, lin.X, tol=1e-6, rtol=0.0, solver="highs")
+    cl = bisect_known_rotations(prob.system, lin.t, lin.X, tol=1e-6, rtol=0.0, solver="clarabel")
+    assert hs.lower <= hs.gamma <= hs.lower + 2e-6
+    # two solvers, one optimum
+    assert abs(hs.gamma - cl.gamma) <= 1e-5
+    # the L-infinity optimum is no worse (in L-infinity) than the linear start
+    assert hs.gamma <= prob.system.linf_coordinate(lin.t, lin.X)
+
+
+# ----------------------------------------------------------------------- ECTS against BA
+@pytest.mark.parametrize("make,ba", [("paper", "pycolmap"), ("paper", "scipy"),
+                                     ("pycolmap", "pycolmap")])
+def test_noisy_ects_cost_at_most_ba(make, ba):
+    if make == "paper":
+        scene, _ = _small_noisy()
+    else:
+        scene, _ = synthesized_scene(num_images=15, num_points=400, track_length=5, noise_px=1.0,
+                                     seed=5)
+    res = sfm_known_rotations_model(scene, None, SfmOptions(ba=ba), compare=("ba",))
+    m = res.report["methods"]
+    assert m["ba"]["backend"] == ba
+    assert m["ects"]["l2_cost"] <= m["ba"]["l2_cost"] * (1 + 1e-9) + 1e-15
+    assert m["ects"]["num_behind"] == 0
+    # both are L2 optima of the same problem: the same camera centres
+    Ce = res.problem.system.camera_centers(res.runs["ects"].t)
+    Cb = res.problem.system.camera_centers(res.runs["ba"].t)
+    assert center_errors(Ce, Cb)["max_rel"] <= 1e-5
+
+
+def test_schur_lm_and_scipy_ba_reach_the_same_minimum():
+    scene, _ = _small_noisy(seed=8)
+    sys_ = prepare_problem(scene).system
+    lin = linear_initialization(sys_)
+    g = sys_.default_gauge(lin.t)
+    a = schur_lm(sys_, lin.t, lin.X, g)
+    b = scipy_bundle_adjust(sys_, lin.t, lin.X, g)
+    assert a.status in ("ftol", "xtol", "gtol")
+    assert abs(a.cost - b.cost) <= 1e-8 * a.cost
+    # the gauge's coordinates are held
+    assert np.all(a.t[0] == 0) and a.t[g.scale_image, g.scale_axis] == lin.t[g.scale_image, g.scale_axis]
+
+
+def test_init_input_and_linear_agree_and_seed_is_deterministic():
+    scene, _ = _small_noisy(seed=11)
+    a = sfm_known_rotations_model(scene, None, SfmOptions(seed=3), compare=())
+    b = sfm_known_rotations_model(scene, None, SfmOptions(seed=3), compare=())
+    c = sfm_known_rotations_model(scene, None, SfmOptions(init="input"), compare=())
+    assert np.array_equal(a.runs["ects"].t, b.runs["ects"].t)
+    assert np.array_equal(a.runs["ects"].X, b.runs["ects"].X)
+    assert c.report["init"]["kind"] == "input"
+    ea, ec = a.report["methods"]["ects"], c.report["methods"]["ects"]
+    assert abs(ea["l2_cost"] - ec["l2_cost"]) <= 1e-9 * ea["l2_cost"]
+
+
+def test_linear_initialization_puts_every_point_in_front():
+    scene, _ = _small_noisy(noise=0.02, seed=12)
+    sys_ = prepare_problem(scene).system
+    lin = linear_initialization(sys_, reweight=1)
+    _, depth = sys_.residuals(lin.t, lin.X)
+    assert depth.min() >= 1.0 - 1e-6
+    assert np.all(lin.t[0] == 0)
+
+
+def test_align_centers_recovers_a_similarity():
+    rng = np.random.default_rng(0)
+    C = rng.normal(size=(10, 3))
+    s, tau = align_centers(C, 2.5 * C + np.array([1.0, -2.0, 3.0]))
+    assert abs(s - 2.5) < 1e-12 and np.allclose(tau, [1.0, -2.0, 3.0])
+    ce = center_errors(C, 2.5 * C + 1.0)
+    assert ce["max"] < 1e-12 and ce["extent"] > 0
+
+
+# ----------------------------------------------------------------------- bad input
+def test_fewer_than_two_images_is_refused():
+    scene, _ = paper_scene(num_points=50, num_views=2, noise=0.0, seed=1)
+    one = _keep_observations(scene, scene.obs_image == 0)
+    one = replace(one, img_camera=one.img_camera[:1], img_R=one.img_R[:1], img_t=one.img_t[:1],
+                  img_names=one.img_names[:1], img_ids=one.img_ids[:1])
+    with pytest.raises(ModelError, match="at least 2 registered images"):
+        prepare_problem(one)
+
+
+def test_camera_without_observations_is_refused_or_left_unchanged():
+    scene, _ = _small_noisy(seed=13)
+    lonely = _keep_observations(scene, scene.obs_image != 5)
+    with pytest.raises(ModelError, match="no usable observations"):
+        sfm_known_rotations_model(lonely, None, SfmOptions(), compare=())
+    res = sfm_known_rotations_model(lonely, None, SfmOptions(largest_component=True), compare=())
+    assert res.report["not_reestimated_images"] == [scene.img_names[5]]
+    assert res.report["num_images"] == 7
+    # written unchanged: the image keeps its input pose (output frame = input's)
+    assert np.array_equal(res.scene.img_t[5], scene.img_t[5])
+
+
+def test_camera_with_one_observation_is_refused():
+    scene, _ = _small_noisy(seed=14)
+    rows = np.flatnonzero(scene.obs_image == 2)
+    keep = scene.obs_image != 2
+    keep[rows[0]] = True
+    with pytest.raises(ModelError, match="1 usable observation"):
+        prepare_problem(_keep_observations(scene, keep))
+
+
+def test_disconnected_view_graph_is_refused_or_reduced_to_its_largest_component():
+    scene, _ = paper_scene(num_points=300, num_views=9, noise=0.01, seed=6, views_per_point=9)
+    track = scene.obs_track
+    img = scene.obs_image
+    # even tracks live on images 0-5, odd tracks on images 6-8: two components
+    keep = np.where(track % 2 == 0, img < 6, img >= 6)
+    split = _keep_observations(scene, keep)
+    with pytest.raises(ModelError, match="disconnected: 2 components of 6, 3 images"):
+        prepare_problem(split)
+    res = sfm_known_rotations_model(split, None, SfmOptions(largest_component=True), compare=("ba",))
+    assert res.report["num_images"] == 6 and res.report["num_components"] == 2
+    assert res.report["dropped_tracks"]["other_component"] == 150
+    assert res.report["methods"]["ects"]["center_err"]["max_rel"] < 0.05
+
+
+def test_tracks_with_one_view_are_left_out():
+    scene, _ = _small_noisy(seed=15)
+    first = scene.track_offsets[:-1]
+    keep = np.ones(scene.num_observations, dtype=bool)
+    # track 0 keeps one observation only
+    keep[first[0] + 1:scene.track_offsets[1]] = False
+    res = sfm_known_rotations_model(_keep_observations(scene, keep), None, SfmOptions(), compare=())
+    assert res.report["dropped_tracks"]["fewer_than_2_views"] == 1
+    assert res.scene.num_points == scene.num_points - 1
+
+
+# ----------------------------------------------------------------------- the CLI
+def _run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
+                          text=True, cwd=cwd)
+
+
+def test_cli_writes_model_and_report(tmp_path):
+    out = tmp_path / "house_sfm"
+    p = _run_cli("sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(out),
+                 "--compare", "ba", "--json", "--quiet")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(p.stdout)
+    assert rep["task"] == "sfm_known_rotations"
+    assert set(rep["methods"]) == {"ects", "ba"}
+    for e in rep["methods"].values():
+        for k in ("rms_px", "mean_px", "max_px", "time_s"):
+            assert np.isfinite(e[k])
+        assert {"mean", "max", "mean_rel", "max_rel"} <= set(e["center_err"])
+    assert rep["methods"]["ba"]["backend"] == "scipy"      # VGG cameras are skewed
+    assert rep["num_unknowns"] == 3 * 9 + 3 * 672
+    on_disk = json.loads((out / "report.json").read_text())
+    assert on_disk["methods"]["ects"]["rms_px"] == rep["methods"]["ects"]["rms_px"]
+    # the written model reloads and reproduces ECTS's reprojection error
+    from ects_cli.metrics import reprojection_stats
+
+    again = load_model(out)
+    assert abs(reprojection_stats(again).rms_px - rep["methods"]["ects"]["rms_px"]) < 1e-6
+    assert np.allclose(again.img_R, load_model(SAMPLE_DATA / "vgg_model_house").img_R, atol=1e-9)
+
+
+def test_cli_needs_the_mode_and_reports_bad_input_in_one_line(tmp_path):
+    p = _run_cli("sfm", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(tmp_path / "x"))
+    assert p.returncode == 2 and "--known-rotations" in p.stderr
+    p = _run_cli("sfm", "--known-rotations", str(tmp_path / "missing"), "-o", str(tmp_path / "y"))
+    assert p.returncode == 2 and "error:" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------- real scenes (slow)
+@pytest.mark.slow
+def test_dinosaur_ects_matches_or_beats_ba():
+    scene = load_model(shared_path("vgg_dinosaur"))
+    res = sfm_known_rotations_model(scene, None, SfmOptions(), compare=("ba",))
+    m = res.report["methods"]
+    assert res.report["num_unknowns"] == 15054 and res.report["num_observations"] == 16432
+    assert m["ects"]["rms_px"] <= m["ba"]["rms_px"] + 1e-3
+    assert m["ects"]["num_behind"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello"])
+def test_real_scenes_three_methods(name):
+    scene = load_model(shared_path(name))
+    res = sfm_known_rotations_model(scene, None, SfmOptions(), compare=("bisect", "ba"))
+    m = res.report["methods"]
+    assert m["ects"]["rms_px"] <= m["ba"]["rms_px"] + 1e-3
+    assert m["bisect"]["status"] == "converged"
+    # Bisect-II minimises the largest error: no method beats it there (LP norm: coordinates)
+    assert m["bisect"]["gamma_px"] <= res.problem.system.linf_coordinate(
+        res.runs["ects"].t, res.runs["ects"].X) + 1e-2
