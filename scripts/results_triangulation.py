@@ -235,8 +235,8 @@ def render_md(results: list[dict], info: dict, command: str, repeats: int) -> st
         for k, label in names.items():
             e = r["methods"][k]
             paper = {"ects": p.get("rms_ects"), "bisect_socp": p.get("rms_bisect")}.get(k)
-            L.append(f"| {r['label']} | {label} | {e['mean_track_rms_px']:.4f} | {_f(paper)} | "
-                     f"{e['rms_px']:.4f} | {e['linf_px']['mean']:.4f} | {e['linf_px']['max']:.3f} |")
+            L.append(f"| {r['label']} | {label} | {e['mean_track_rms_px']:.5f} | {_f(paper)} | "
+                     f"{e['rms_px']:.5f} | {e['linf_px']['mean']:.4f} | {e['linf_px']['max']:.3f} |")
     L += ["", "## ECTS with `--objective linf` against Bisect-I's gamma", "",
           "Per track, sqrt(max_i f_i) of ECTS's point against Bisect-I's gamma (SOCP, tolerance "
           "1e-3 px), both on the (P0) problems (the ideal pinhole image). The goal is 99 % within "
@@ -252,20 +252,34 @@ def render_md(results: list[dict], info: dict, command: str, repeats: int) -> st
                  f"{100 * x['fraction_after_local_polish']:.1f} % |")
     L += ["", "\\* A diagnostic, not the product: each missed track finished by scipy's SLSQP "
           "on min t s.t. f_i(x) <= t^2 from ECTS's own point, in coordinates whitened by the "
-          "residual Jacobian. ECTS's misses are its random search stalling at the kinks of "
-          "max_i f_i (several views share the maximum there), not local minima: L-infinity is "
-          "quasi-convex, and a local minimax step from the same point reaches Bisect-I's gamma."]
-    L += ["", "## Reading these figures", "",
-          "- The paper's speedups (130-260×) compare MATLAB ECTS with a per-track SeDuMi "
-          "Bisect-I. Ours compare compiled, batched ECTS with a batched Bisect-I that puts a "
-          "chunk of tracks into one clarabel program per step and reuses the solver between "
-          "steps; both are far faster than the paper's, and the ratio between them is what it "
-          "is here.",
-          "- Our Bisect-I track-RMS reproduces the paper's Bisect-I within 0.001 px, and ECTS's "
-          "the paper's ECTS, on the two scenes the paper shares with us.",
-          "- Balbianello has radial distortion: ECTS minimises the error in the undistorted "
-          "image, COLMAP's bundle adjuster the error in the distorted image that the table "
-          "measures, so COLMAP can be a few 1e-5 px lower there.", ""]
+          "residual Jacobian there. L-infinity is quasi-convex (no local minima), so where this "
+          "closes the gap, ECTS's misses are its random search stalling at the kinks of "
+          "max_i f_i (several views share the maximum there), not a wrong basin."]
+    L += ["", "## Reading these figures", ""]
+    for r in results:
+        m, p = r["methods"], r["paper"]
+        if p:
+            L.append(f"- {r['label']}: our Bisect-I (SOCP) track-RMS "
+                     f"{m['bisect_socp']['mean_track_rms_px']:.4f} against the paper's "
+                     f"{p['rms_bisect']:.4f}; our ECTS {m['ects']['mean_track_rms_px']:.4f} "
+                     f"against {p['rms_ects']:.4f}. Both our methods are far faster than the "
+                     f"paper's MATLAB ones (Bisect-I {p['time_bisect_s'] / m['bisect_socp']['time_s_median']:.0f}×, "
+                     f"ECTS {p['time_ects_s'] / m['ects']['time_s_median']:.0f}×), so the ratio "
+                     f"between them is {r['speedup_socp']:.1f}× here, not {p['speedup']:.0f}×.")
+        d_trms = m["ects"]["mean_track_rms_px"] - m["colmap"]["mean_track_rms_px"]
+        d_rms = m["ects"]["rms_px"] - m["colmap"]["rms_px"]
+        rel = "yes" if max(d_trms, d_rms) <= 1e-6 else "no"
+        L.append(f"- {r['label']}: ECTS (l2) minus COLMAP: track-RMS {d_trms:+.2e} px, RMS "
+                 f"{d_rms:+.2e} px (ECTS <= COLMAP + 1e-6 px: {rel}); ECTS minus Bisect-I "
+                 f"track-RMS {m['ects']['mean_track_rms_px'] - m['bisect_socp']['mean_track_rms_px']:+.4f} px.")
+    L += ["- Bisect-I (and ECTS with `--objective linf`) minimise the largest error in the "
+          "undistorted ideal image; the table measures through the full camera model. With "
+          "strong distortion (COLMAP video SfM: SIMPLE_RADIAL near the edge of its range) "
+          "the two differ, which is why Bisect-I's L∞ there can exceed ECTS (l2)'s.",
+          "- The paper's Bisect-I was per track in MATLAB with SeDuMi; ours batches a chunk of "
+          "tracks into one clarabel program per bisection step, keeps the solver object and "
+          "updates only the gamma-dependent data between steps, and takes the found point's "
+          "own error as the new upper end. ECTS here is compiled and batched too."]
     for r in results:
         if r["sample"]:
             L.append(f"- {r['label']}: {r['sample']}.")

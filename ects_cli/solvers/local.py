@@ -12,7 +12,8 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import cholesky_solve, costs, residual_jacobian
+from .box import lp_minimize
+from .kernels import cholesky_solve, costs, residual_jacobian, term_cost_and_gradient
 
 
 @nb.njit(cache=True)
@@ -272,3 +273,134 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xy: np.ndar
                            np.ascontiguousarray(xy, dtype=np.float64),
                            np.ascontiguousarray(offsets, dtype=np.int64),
                            np.ascontiguousarray(x0, dtype=np.float64), max_iterations, ftol)
+
+
+# ------------------------------------------------------------------ L-infinity polish
+
+@nb.njit(cache=True)
+def _slp_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, tol_px):
+    """Minimise max_i sqrt(f_i) by sequential LP with a trust region (one problem).
+
+    Each step solves exactly (our simplex) min t s.t. e_i + grad e_i . d <= t, |d_k| <= D_k,
+    from the feasible start (d = 0, t = max e_i); the step is kept if the true maximum drops,
+    else the trust region halves. The L-infinity objective is quasi-convex, so this local
+    method ends at the global minimum; it handles the kinks where several views are active,
+    which random candidates approach only slowly.
+    """
+    N = Aq.shape[0]
+    n = Aq.shape[2]
+    m = N + 2 * n
+    G = np.zeros((m, n + 1))
+    h = np.zeros(m)
+    c = np.zeros(n + 1)
+    c[n] = 1.0
+    v0 = np.zeros(n + 1)
+    v = np.empty(n + 1)
+    active = np.empty(n + 1, dtype=np.int64)
+    W = np.empty((n + 1, n + 1))
+    rbuf = np.empty(n + 1)
+    dbuf = np.empty(n + 1)
+    g = np.empty(n)
+    e = np.empty(N)
+    grads = np.empty((N, n))
+    z = np.empty(n)
+    D = np.empty(n)
+    for k in range(n):
+        D[k] = 0.25 * (hi[k] - lo[k]) + 1e-12 * (1.0 + abs(x[k]))
+    _l2, fmax = costs(Aq, aq, Bq, bq, x)
+    if not np.isfinite(fmax):
+        return x, fmax, 0
+    emax = np.sqrt(fmax)
+    it = 0
+    for it in range(1, max_iter + 1):
+        for i in range(N):
+            f = term_cost_and_gradient(Aq, aq, Bq, bq, x, i, g)
+            e[i] = np.sqrt(f)
+            for k in range(n):
+                grads[i, k] = g[k] / (2.0 * e[i]) if e[i] > 0 else 0.0
+        # rows: grad e_i . d - t <= -e_i ; d_k <= D_k ; -d_k <= D_k (normalised)
+        for i in range(N):
+            nrm = 1.0
+            for k in range(n):
+                nrm += grads[i, k] * grads[i, k]
+            nrm = np.sqrt(nrm)
+            for k in range(n):
+                G[i, k] = grads[i, k] / nrm
+            G[i, n] = -1.0 / nrm
+            h[i] = -e[i] / nrm
+        for k in range(n):
+            for s_ in range(2):
+                row = N + 2 * k + s_
+                for j in range(n + 1):
+                    G[row, j] = 0.0
+                G[row, k] = 1.0 if s_ == 0 else -1.0
+                h[row] = D[k]
+        for k in range(n):
+            v0[k] = 0.0
+        v0[n] = emax
+        st = lp_minimize(G, h, c, v0, 1e-12, v, active, W, rbuf, dbuf)
+        if st != 0:
+            break
+        predicted = emax - v[n]
+        if predicted <= 0.25 * tol_px:
+            break
+        inside = True
+        for k in range(n):
+            z[k] = x[k] + v[k]
+            if z[k] < lo[k] or z[k] > hi[k]:
+                inside = False
+        fz = np.inf
+        if inside:
+            _l2, fz = costs(Aq, aq, Bq, bq, z)
+        if inside and np.isfinite(fz) and np.sqrt(fz) < emax:
+            actual = emax - np.sqrt(fz)
+            x = z.copy()
+            emax = np.sqrt(fz)
+            if actual > 0.75 * predicted:
+                for k in range(n):
+                    D[k] *= 2.0
+        else:
+            for k in range(n):
+                D[k] *= 0.5
+        dmax = 0.0
+        for k in range(n):
+            dmax = max(dmax, D[k] / (hi[k] - lo[k] + 1e-300))
+        if dmax < 1e-14:
+            break
+    return x, emax * emax, it
+
+
+@nb.njit(cache=True, parallel=True)
+def _slp_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, tol_px):
+    Q = offsets.shape[0] - 1
+    x = x0.copy()
+    f = np.empty(Q)
+    iters = np.zeros(Q, dtype=np.int64)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        xq, fq, it = _slp_one(A[s:e], a[s:e], B[s:e], b[s:e], x0[q].copy(), lo[q], hi[q],
+                              max_iter, tol_px)
+        x[q] = xq
+        f[q] = fq
+        iters[q] = it
+    return x, f, iters
+
+
+def polish_linf(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                max_iterations: int = 100, tol_px: float = 1e-6
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local minimax polish of every problem inside [lo, hi] (sequential exact LPs).
+
+    Args:
+        prob: Q problems (residuals in pixels).
+        x0: (Q, n) start points (ECTS's x*).
+        lo, hi: (Q, n) the boxes.
+        max_iterations: LP steps per problem.
+        tol_px: stop when an LP predicts less than a quarter of this decrease (pixels).
+    Returns:
+        x (Q, n), max_i f_i(x) (Q,), iterations (Q,).
+    """
+    return _slp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                       np.ascontiguousarray(x0, dtype=np.float64),
+                       np.ascontiguousarray(lo, dtype=np.float64),
+                       np.ascontiguousarray(hi, dtype=np.float64), max_iterations, tol_px)

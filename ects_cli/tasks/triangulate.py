@@ -21,7 +21,7 @@ from ..scene import Scene
 from ..solvers.box import BOX_INFEASIBLE_START, BOX_ITERATION_LIMIT, BOX_UNBOUNDED, bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
 from ..solvers.linear import linear_solve
-from ..solvers.local import polish_full_model, polish_l2
+from ..solvers.local import polish_full_model, polish_l2, polish_linf
 
 #: why a track kept its stored point (or was dropped); index = code in TrackSolution.reason
 FAILURE_REASONS = ("ok", "one_view", "undistortion", "degenerate", "behind_camera")
@@ -40,8 +40,9 @@ class TriangulateOptions:
     objective: str = "l2"
     """'l2' (sum of squared errors, what RMS measures) or 'linf' (max error, Step 5)."""
     polish: bool = True
-    """Finish ECTS with Levenberg-Marquardt inside Omega (L2 objective only), then, for
-    distorted cameras, on the error through the full camera model (what is reported)."""
+    """Finish ECTS with a local polish inside Omega: for L2, Levenberg-Marquardt, then (for
+    distorted cameras) LM on the error through the full camera model, what is reported;
+    for L-infinity, sequential exact LPs (minimax)."""
     seed: int = 0
     """Seed of every random draw."""
     workers: int | None = None
@@ -223,11 +224,14 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                 timings["ects"] += time.perf_counter() - t
                 iterations[gids] = res.iterations
                 x = res.x
-                if o.polish and o.objective == "l2":
+                if o.polish:
                     t = time.perf_counter()
-                    x, _, _ = polish_l2(prob, x, lo, hi)
-                    x = _polish_through_camera(scene, x, gids, new_off, obs_keep, obs_cam,
-                                               full_obs, cam_table)
+                    if o.objective == "l2":
+                        x, _, _ = polish_l2(prob, x, lo, hi)
+                        x = _polish_through_camera(scene, x, gids, new_off, obs_keep, obs_cam,
+                                                   full_obs, cam_table)
+                    else:
+                        x, _, _ = polish_linf(prob, x, lo, hi)
                     timings["polish"] += time.perf_counter() - t
             _, depth = prob.residuals(x)
             in_front = np.minimum.reduceat(depth, prob.offsets[:-1]) > 0
