@@ -542,7 +542,9 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
     A different path from ``bisect_linf``: the raw (P0) data of one track in its own
     coordinates, no slack, no whitening, each term only divided by the norm of its depth row
     (a positive factor, which changes nothing), and the solver's own verdict: clarabel's
-    infeasibility certificate for 'socp', scipy's ``linprog`` (HiGHS) status for 'lp'.
+    infeasibility certificate for 'socp' (where it ends without one, on a weakly infeasible
+    set, the sign of a single-slack program's optimum), scipy's ``linprog`` (HiGHS) status
+    for 'lp'.
     """
     s, e = int(prob.offsets[q]), int(prob.offsets[q + 1])
     A, a, B, b = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e]
@@ -584,4 +586,22 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
         return True
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         return False
-    raise RuntimeError(f"clarabel: {status}")
+    # a weakly infeasible set (tiny margin, elongated cones) can end without a certificate:
+    # then the same cones with one slack, min s s.t. ||A x + a|| <= gamma (B x + b) + s,
+    # s >= -1, which is always feasible; the sign of s* decides (rows are normalised, so
+    # s is in pixels times a depth of order one)
+    Ac2 = np.zeros((3 * N + 1, n + 1))
+    Ac2[:3 * N, :n] = Ac
+    Ac2[0:3 * N:3, n] = -1.0
+    Ac2[3 * N, n] = -1.0
+    bc2 = np.append(bc, 1.0)
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-10
+    P2 = sp.csc_matrix((n + 1, n + 1))
+    q2 = np.zeros(n + 1)
+    q2[n] = 1.0
+    sol = clarabel.DefaultSolver(P2, q2, sp.csc_matrix(Ac2), bc2,
+                                 [clarabel.SecondOrderConeT(3)] * N +
+                                 [clarabel.NonnegativeConeT(1)], st).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise RuntimeError(f"clarabel: {status}, then {sol.status} for the slack form")
+    return bool(sol.x[n] <= 1e-9)

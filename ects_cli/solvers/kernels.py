@@ -164,10 +164,15 @@ def residual_jacobian(A, a, B, b, x, r, J):
 
 
 @nb.njit(cache=True)
-def cholesky_solve(H, g, out):
-    """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
+def cholesky_pivot_solve(H, g, out):
+    """Solve H out = g for a small SPD H by Cholesky.
+
+    Returns the smallest squared pivot (L_kk^2) of the factorisation, or -1.0 if H is not
+    positive definite (``out`` is then left as it was).
+    """
     n = H.shape[0]
     L = np.zeros((n, n))
+    pmin = np.inf
     for i in range(n):
         for j in range(i + 1):
             s = H[i, j]
@@ -175,8 +180,9 @@ def cholesky_solve(H, g, out):
                 s -= L[i, k] * L[j, k]
             if i == j:
                 if not s > 0.0:
-                    return False
+                    return -1.0
                 L[i, i] = np.sqrt(s)
+                pmin = min(pmin, s)
             else:
                 L[i, j] = s / L[j, j]
     y = np.empty(n)
@@ -190,4 +196,10 @@ def cholesky_solve(H, g, out):
         for k in range(i + 1, n):
             s -= L[k, i] * out[k]
         out[i] = s / L[i, i]
-    return True
+    return pmin
+
+
+@nb.njit(cache=True)
+def cholesky_solve(H, g, out):
+    """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
+    return cholesky_pivot_solve(H, g, out) >= 0.0

@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import cholesky_solve, costs
+from .kernels import cholesky_pivot_solve, costs
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -48,23 +48,9 @@ def _weighted_solve(A, a, w, H, g, x):
         hmax = max(hmax, H[k, k])
     for k in range(n):
         H[k, k] += 1e-12 * tr / n
-    Hc = H.copy()
-    if not cholesky_solve(H, g, x):
+    pmin = cholesky_pivot_solve(H, g, x)
+    if pmin < 0.0:
         return False
-    # smallest pivot of the factorisation, recomputed cheaply: det ratio bound via diagonal
-    L = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            s = Hc[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                L[i, i] = np.sqrt(max(s, 0.0))
-            else:
-                L[i, j] = s / L[j, j] if L[j, j] > 0 else 0.0
-    pmin = np.inf
-    for k in range(n):
-        pmin = min(pmin, L[k, k] * L[k, k])
     for k in range(n):
         if not np.isfinite(x[k]):
             return False
