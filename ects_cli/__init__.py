@@ -9,9 +9,11 @@ from .api import convert_model, model_info
 from .errors import ModelError
 from .io import load_model, save_model
 from .scene import Scene
+from .tasks.resect import ResectionResult, ResectOptions, resect_model
 from .tasks.triangulate import TriangulateOptions, TriangulationResult, triangulate_model
 
 __version__ = "0.1.0"
 
-__all__ = ["ModelError", "Scene", "TriangulateOptions", "TriangulationResult", "convert_model",
-           "load_model", "model_info", "save_model", "triangulate_model", "__version__"]
+__all__ = ["ModelError", "ResectOptions", "ResectionResult", "Scene", "TriangulateOptions",
+           "TriangulationResult", "convert_model", "load_model", "model_info", "resect_model",
+           "save_model", "triangulate_model", "__version__"]

@@ -17,8 +17,9 @@ from ects_cli.tasks.compare import bisect_tracks, prepare_tracks
 from ects_cli.tasks.triangulate import triangulate_tracks
 
 TOL = 1e-3
-#: Dinosaur: a seeded subset of its 4983 tracks keeps the suite fast; the others are whole
-SUBSET = {"vgg_dinosaur": 300}
+#: seeded subsets keep the suite fast (Model House and Balbianello are whole); the video
+#: scene has near-degenerate tracks (points almost on a camera plane, tiny baselines)
+SUBSET = {"vgg_dinosaur": 300, "colmap_video_sfm": 400}
 
 
 def _scene(name: str):
@@ -29,7 +30,8 @@ def _scene(name: str):
     return s
 
 
-@pytest.fixture(scope="module", params=["vgg_model_house", "vgg_dinosaur", "bundler_balbianello"])
+@pytest.fixture(scope="module", params=["vgg_model_house", "vgg_dinosaur", "bundler_balbianello",
+                                        "colmap_video_sfm"])
 def bisected(request):
     """(name, prepared tracks, Bisect-I SOCP result) per real scene."""
     s = _scene(request.param)
@@ -133,12 +135,8 @@ def _linf_match(name: str) -> float:
     return float(np.mean(np.abs(le - res.gamma) <= TOL))
 
 
-@pytest.mark.xfail(reason="measured: ECTS --objective linf reaches Bisect-I's gamma within "
-                          "1e-3 px on ~53 % (Model House), ~65 % (Dinosaur), ~83 % "
-                          "(Balbianello) of tracks, not 99 %: its random search stalls at the "
-                          "kinks of max_i f_i; a local minimax polish from the same point "
-                          "reaches >= 99.5 % (docs/results-triangulation.md). The fix belongs "
-                          "in the ECTS pipeline, not here.", strict=False)
 @pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur", "bundler_balbianello"])
 def test_ects_linf_reaches_bisect_gamma(name):
+    """ECTS with --objective linf reaches Bisect-I's gamma within its tolerance on at least
+    99 % of tracks (sqrt(max_i f_i) of the (P0) problems, in px)."""
     assert _linf_match(name) >= 0.99

@@ -281,3 +281,19 @@ def test_linear_kernel_equals_numpy_reference(mixed_views):
         assert np.array_equal(ok, okr)
         close = np.all(np.abs(x - xr) <= 1e-9 * (1 + np.abs(xr)), axis=1)
         assert close.mean() >= 0.99
+
+
+def test_box_on_a_zero_baseline_track_is_flagged_not_raised():
+    """Two identical views (zero baseline): the polytope is an unbounded cone and the active
+    set becomes singular; the simplex must report it, and the box falls back."""
+    from ects_cli.problems import triangulation_problems
+    from ects_cli.solvers.box import BOX_UNBOUNDED
+
+    P = np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]] * 3)
+    uv = np.array([[0.1, 0.2], [0.1, 0.2], [0.1000001, 0.2]])
+    prob = triangulation_problems(P, uv, np.array([0, 3]))
+    x0 = np.array([[0.1, 0.2, 1.0]])
+    lo, hi, st = bounding_boxes(prob, x0, np.array([7.0]))
+    assert st[0] & BOX_UNBOUNDED
+    assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+    assert np.all(lo <= x0) and np.all(x0 <= hi)

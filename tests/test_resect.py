@@ -406,32 +406,6 @@ def test_dinosaur_ects_rms_at_most_bisect(shared):
         assert e["rms_px"] <= b["rms_px"] and e["mean_image_rms_px"] <= b["mean_image_rms_px"]
 
 
-def test_box_failure_falls_back_per_image(monkeypatch):
-    """A raising box kernel (singular active set) costs only the failing image its box."""
-    from ects_cli.solvers.box import BOX_UNBOUNDED
-    from ects_cli.tasks import resect as rs
-
-    scene, _ = paper_scene(num_points=15, num_views=4, noise=0.01, seed=6)
-    obs = image_observations(scene)
-    norm = normalisation(obs.xyz, obs.uv, obs.offsets)
-    prob = projective_problems(obs.xyz, obs.uv, obs.offsets, norm)
-    x0, _ = x_from_projective(scene.projection_matrices(), norm)
-    real = rs.bounding_boxes
-    bad = prob.A[obs.offsets[2]].copy()
-
-    def flaky(p, x, r, *a, **k):
-        if any(np.array_equal(p.A[s], bad) for s in p.offsets[:-1]):
-            raise SystemError("singular")
-        return real(p, x, r, *a, **k)
-
-    monkeypatch.setattr(rs, "bounding_boxes", flaky)
-    lo, hi, st = rs._safe_boxes(prob, x0, np.full(4, 5.0))
-    lo_ok, hi_ok, _ = real(prob, x0, np.full(4, 5.0))
-    assert st[2] == BOX_UNBOUNDED and np.allclose(hi[2] - lo[2], 10.0)
-    np.testing.assert_allclose(lo[[0, 1, 3]], lo_ok[[0, 1, 3]])
-    np.testing.assert_allclose(hi[[0, 1, 3]], hi_ok[[0, 1, 3]])
-
-
 def test_planar_unknowns_round_trip():
     from ects_cli.tasks.resect import planar_problems, pose_from_homography, x_from_pose_planar
 

@@ -539,17 +539,28 @@ def _solve_one_by_one(sc: _Scaled, gamma: np.ndarray, which: np.ndarray, o: Bise
 def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "socp") -> bool:
     """Is track q feasible at gamma? An independent single-track test for the tests.
 
-    A different path from ``bisect_linf``: the raw (P0) data of one track in its own
-    coordinates, no slack, no whitening, each term only divided by the norm of its depth row
-    (a positive factor, which changes nothing), and the solver's own verdict: clarabel's
-    infeasibility certificate for 'socp' (where it ends without one, on a weakly infeasible
-    set, the sign of a single-slack program's optimum), scipy's ``linprog`` (HiGHS) status
-    for 'lp'.
+    A different path from ``bisect_linf``: one track's (P0) data, no batching, no phase-1
+    slack, no whitening; only recentred at its own plain DLT point and each term divided by
+    its depth there (a positive factor, which changes nothing); and the solver's own
+    verdict: clarabel's infeasibility certificate for 'socp' (where it ends without one, on
+    a weakly infeasible set, the sign of a single-slack program's optimum), scipy's
+    ``linprog`` (HiGHS dual simplex, then IPM) status for 'lp'.
     """
     s, e = int(prob.offsets[q]), int(prob.offsets[q + 1])
     A, a, B, b = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e]
     N, n = B.shape
-    w = 1.0 / np.linalg.norm(np.concatenate([B, b[:, None]], axis=1), axis=1)
+    # Conditioning without changing the set: recentre at the track's own plain DLT point
+    # (least squares on the numerators, computed here) and divide each term by its depth
+    # there, so that the solver's absolute tolerances are pixels. Without it a point close
+    # to a camera plane (depth 1e-4) turns 1e-8 of slack into a millipixel.
+    xr = np.linalg.lstsq(A.reshape(2 * N, n), -a.reshape(2 * N), rcond=None)[0]
+    dr = B @ xr + b
+    if np.all(dr > 0):
+        w = 1.0 / dr
+        a = a + A @ xr
+        b = dr
+    else:  # no usable reference: rows of unit depth norm
+        w = 1.0 / np.linalg.norm(np.concatenate([B, b[:, None]], axis=1), axis=1)
     A, a, B, b = A * w[:, None, None], a * w[:, None], B * w[:, None], b * w
     if solver == "lp":
         from scipy.optimize import linprog
@@ -560,7 +571,8 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
         h = np.concatenate([gamma * b - a[:, 0], gamma * b + a[:, 0],
                             gamma * b - a[:, 1], gamma * b + a[:, 1]])
         for method in ("highs-ds", "highs-ipm"):  # simplex first; IPM where it stalls
-            res = linprog(np.zeros(n), A_ub=G, b_ub=h, bounds=[(None, None)] * n, method=method)
+            res = linprog(np.zeros(n), A_ub=G, b_ub=h, bounds=[(None, None)] * n, method=method,
+                          options={"primal_feasibility_tolerance": 1e-10})
             if res.status == 0:
                 return True
             if res.status == 2:

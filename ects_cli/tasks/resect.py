@@ -588,30 +588,6 @@ def _in_front(prob: QuotientProblems, x: np.ndarray) -> np.ndarray:
     return (np.minimum.reduceat(depth, prob.offsets[:-1]) > 0) & np.isfinite(x).all(axis=1)
 
 
-def _safe_boxes(prob: QuotientProblems, x0: np.ndarray, radius: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``bounding_boxes``, guarded: the compiled simplex can raise on a singular active set
-    (nearly parallel rows, seen on unbounded polytopes); then the problems are boxed one by
-    one and a failing one gets the fallback box x0 +/- radius (flagged as unbounded)."""
-    from ..solvers.box import BOX_UNBOUNDED
-
-    try:
-        return bounding_boxes(prob, x0, radius)
-    except Exception:  # noqa: BLE001 - numba re-raises numpy's LinAlgError as SystemError
-        Q, n = x0.shape
-        lo = x0 - radius[:, None]
-        hi = x0 + radius[:, None]
-        st = np.full(Q, BOX_UNBOUNDED, dtype=np.int64)
-        for q in range(Q):  # the failure path only
-            try:
-                l1, h1, s1 = bounding_boxes(prob.subset(np.array([q])), x0[q:q + 1],
-                                            radius[q:q + 1])
-                lo[q], hi[q], st[q] = l1[0], h1[0], s1[0]
-            except Exception:  # noqa: BLE001
-                pass
-        return lo, hi, st
-
-
 def _solve_quotient(prob: QuotientProblems, x0: np.ndarray, method: str, o: ResectOptions,
                     ids: np.ndarray, radius: np.ndarray, timings: dict[str, float],
                     stage: str, scale: np.ndarray | None = None
@@ -626,7 +602,7 @@ def _solve_quotient(prob: QuotientProblems, x0: np.ndarray, method: str, o: Rese
         return x0, info
     t = time.perf_counter()
     if method == "ects":
-        lo, hi, bst = _safe_boxes(prob, x0, radius)
+        lo, hi, bst = bounding_boxes(prob, x0, radius)
         timings[f"{stage}_box"] = timings.get(f"{stage}_box", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         res = ects_intensify(prob, x0, lo, hi, o.ects, seed=o.seed, problem_ids=ids)
