@@ -5,6 +5,13 @@
     >>> result.report["methods"]["ects"]["rms_px"]                   # doctest: +SKIP
 """
 
+import os as _os
+
+# numba's OpenMP threads spin after each parallel region by default; on a shared machine that
+# steals the core the main thread needs between kernels (measured: Model House 4x slower
+# with 2 threads than 1 under load). Passive waiting costs nothing when the machine is idle.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from .api import convert_model, model_info
 from .errors import ModelError
 from .io import load_model, save_model

@@ -147,6 +147,15 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
         times.append(er.time_s)
     methods["ects"]["time_runs_s"] = times
     methods["ects"]["time_s"] = float(np.median(times))
+    # and on one thread: on this shared 2-core machine a second busy process makes the
+    # 2-thread kernels wait for the slower thread
+    from ects_cli.tasks.triangulate import _numba_threads
+
+    one = []
+    with _numba_threads(1):
+        for _ in range(2):
+            one.append(ects_known_rotations(prob.system, start.t, start.X, opts).time_s)
+    methods["ects"]["time_1thread_s"] = float(min(one))
     methods["ects"]["time_with_init_s"] = methods["ects"]["time_s"] + rep["init"]["time_s"]
     # Bisect-II with clarabel: the LP (same problem as HiGHS's) and the SOCP variant
     variants = [("bisect_clarabel", "linf")]
@@ -286,7 +295,8 @@ def write_markdown(path: Path, results: dict, machine: dict, command: str) -> No
                 notes.append(f"γ = {e['gamma_px']:.4f} px ({e['norm']}), {e['num_steps']} "
                              f"steps, {e['status']}")
             if name == "ects":
-                notes.append("runs: " + ", ".join(f"{t:.2f}" for t in e["time_runs_s"]) + " s")
+                notes.append("runs: " + ", ".join(f"{t:.2f}" for t in e["time_runs_s"])
+                             + f" s; 1 thread: {e['time_1thread_s']:.2f} s")
             label = LABELS.get(name, name)
             tm = fmt_s(e["time_s"]) if "time_s" in e else "–"
             L.append(f"| {label} | {e['rms_px']:.4f} | {e['mean_track_rms_px']:.4f} | "
@@ -334,7 +344,8 @@ def coord_linf(e: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--out", default=str(REPO / "docs"))
     ap.add_argument("--repeats", type=int, default=3)

@@ -23,6 +23,7 @@ import os
 import platform
 import shlex
 import statistics
+import time
 import sys
 from pathlib import Path
 
@@ -77,12 +78,22 @@ def measure_scene(path: Path, repeats: int, sample: int | None) -> dict:
     o_inf = TriangulateOptions(objective="linf")
     times: dict[str, list[float]] = {k: [] for k in ("ects", "ects_1thread", "bisect_socp",
                                                       "bisect_lp", "colmap", "dlt", "ects_linf")}
+    # CPU seconds of the single-threaded runs: on a shared machine they show what the wall
+    # time would be without contention (Bisect-I and 1-thread ECTS use one core)
+    cpu: dict[str, list[float]] = {"ects_1thread": [], "bisect_socp": [], "bisect_lp": []}
     first: dict = {}
     for rep in range(repeats):
         ects, _ = run_ects(scene, o)
-        base = run_baselines(scene, o, ("bisect", "colmap", "dlt"), ects)
+        c = time.process_time()
+        bis = run_bisect(scene, o)
+        cpu["bisect_socp"].append(time.process_time() - c)
+        base = {"bisect": bis, **run_baselines(scene, o, ("colmap", "dlt"), ects)}
+        c = time.process_time()
         ects1, _ = run_ects(scene, o1)
+        cpu["ects_1thread"].append(time.process_time() - c)
+        c = time.process_time()
         lp = run_bisect(scene, o_lp)
+        cpu["bisect_lp"].append(time.process_time() - c)
         einf, _ = run_ects(scene, o_inf)
         for k, r in (("ects", ects), ("ects_1thread", ects1), ("bisect_socp", base["bisect"]),
                      ("bisect_lp", lp), ("colmap", base["colmap"]), ("dlt", base["dlt"]),
@@ -96,6 +107,8 @@ def measure_scene(path: Path, repeats: int, sample: int | None) -> dict:
     for k in methods:
         methods[k]["time_s_median"] = _median(times[k])
         methods[k]["time_s_runs"] = times[k]
+        if k in cpu:
+            methods[k]["cpu_s_min"] = min(cpu[k])
     methods["bisect_socp"]["mean_steps"] = first["bisect_socp"].extra["mean_steps"]
     methods["bisect_lp"]["mean_steps"] = first["bisect_lp"].extra["mean_steps"]
     # ECTS (linf) against Bisect-I's gamma, both as sqrt(max_i f_i) of the (P0) problems
@@ -120,6 +133,8 @@ def measure_scene(path: Path, repeats: int, sample: int | None) -> dict:
         "methods": methods,
         "speedup_socp": t_b / methods["ects"]["time_s_median"],
         "speedup_socp_1thread": t_b / methods["ects_1thread"]["time_s_median"],
+        "speedup_socp_1thread_cpu": methods["bisect_socp"]["cpu_s_min"] /
+        methods["ects_1thread"]["cpu_s_min"],
         "speedup_lp": methods["bisect_lp"]["time_s_median"] / methods["ects"]["time_s_median"],
         "linf_match": linf,
         "paper": PAPER_TABLE3.get(path.name),
@@ -210,19 +225,23 @@ def render_md(results: list[dict], info: dict, command: str, repeats: int) -> st
          "points-only bundle adjustment (Ceres, all cores).", "",
          "## Time and speedup (seconds; the paper's Table 3 beside ours)", "",
          "| scene | tracks | Bisect-I SOCP | Bisect-I LP | ECTS | ECTS 1 thread | speedup "
-         "(SOCP / ECTS) | speedup 1 thread | COLMAP | paper Bisect-I | paper ECTS | paper "
-         "speedup |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "(SOCP / ECTS) | speedup 1 thread | speedup 1 thread, CPU s† | COLMAP | paper "
+         "Bisect-I | paper ECTS | paper speedup |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
         m, p = r["methods"], r["paper"] or {}
         L.append(f"| {r['label']} | {r['num_tracks']}{' (sample)' if r['sample'] else ''} | "
                  f"{m['bisect_socp']['time_s_median']:.3f} | {m['bisect_lp']['time_s_median']:.3f}"
                  f" | {m['ects']['time_s_median']:.3f} | {m['ects_1thread']['time_s_median']:.3f}"
                  f" | {r['speedup_socp']:.1f}× | {r['speedup_socp_1thread']:.1f}× | "
+                 f"{r['speedup_socp_1thread_cpu']:.1f}× ({m['bisect_socp']['cpu_s_min']:.3f} / "
+                 f"{m['ects_1thread']['cpu_s_min']:.3f}) | "
                  f"{m['colmap']['time_s_median']:.3f} | {_f(p.get('time_bisect_s'), 1)} | "
                  f"{_f(p.get('time_ects_s'), 2)} | "
                  f"{_f(p.get('speedup'), 1)}{'×' if p.get('speedup') else ''} |")
-    L += ["", "## Accuracy (pixels, through the full camera model)", "",
+    L += ["", "† Both single-threaded: the least process CPU time of the runs, which contention "
+          "from other work on the machine does not inflate.",
+          "", "## Accuracy (pixels, through the full camera model)", "",
           "track-RMS = mean over tracks of each track's RMS, the statistic the paper's tables "
           "call RMS (see ../shared/docs/paper-notes.md); RMS = over all observations; L∞ = each "
           "track's largest error, mean and max over tracks.", "",

@@ -111,7 +111,8 @@ def test_schur_lm_and_scipy_ba_reach_the_same_minimum():
     assert a.status in ("ftol", "xtol", "gtol")
     assert abs(a.cost - b.cost) <= 1e-8 * a.cost
     # the gauge's coordinates are held
-    assert np.all(a.t[0] == 0) and a.t[g.scale_image, g.scale_axis] == lin.t[g.scale_image, g.scale_axis]
+    held = (g.scale_image, g.scale_axis)
+    assert np.all(a.t[0] == 0) and a.t[held] == lin.t[held]
 
 
 def test_init_input_and_linear_agree_and_seed_is_deterministic():
@@ -184,7 +185,8 @@ def test_disconnected_view_graph_is_refused_or_reduced_to_its_largest_component(
     split = _keep_observations(scene, keep)
     with pytest.raises(ModelError, match="disconnected: 2 components of 6, 3 images"):
         prepare_problem(split)
-    res = sfm_known_rotations_model(split, None, SfmOptions(largest_component=True), compare=("ba",))
+    res = sfm_known_rotations_model(split, None, SfmOptions(largest_component=True),
+                                    compare=("ba",))
     assert res.report["num_images"] == 6 and res.report["num_components"] == 2
     assert res.report["dropped_tracks"]["other_component"] == 150
     assert res.report["methods"]["ects"]["center_err"]["max_rel"] < 0.05
@@ -260,3 +262,21 @@ def test_real_scenes_three_methods(name):
     # Bisect-II minimises the largest error: no method beats it there (LP norm: coordinates)
     assert m["bisect"]["gamma_px"] <= res.problem.system.linf_coordinate(
         res.runs["ects"].t, res.runs["ects"].X) + 1e-2
+
+
+def test_output_frames():
+    scene, _ = _small_noisy(seed=16)
+    a = sfm_known_rotations_model(scene, None, SfmOptions(output_frame="input"), compare=())
+    g = sfm_known_rotations_model(scene, None, SfmOptions(output_frame="gauge"), compare=())
+    # 'input': the written centres overlay the input's; 'gauge': first centre at the origin,
+    # mean distance 1 to it
+    assert center_errors(a.scene.camera_centers(), scene.camera_centers())["scale"] == \
+        pytest.approx(1.0, rel=1e-9)
+    C = g.scene.camera_centers()
+    assert np.allclose(C[0], 0.0, atol=1e-12)
+    assert np.mean(np.linalg.norm(C - C[0], axis=1)) == pytest.approx(1.0, rel=1e-12)
+    # the frame changes no residual
+    from ects_cli.metrics import reprojection_stats
+
+    assert reprojection_stats(a.scene).rms_px == pytest.approx(reprojection_stats(g.scene).rms_px,
+                                                               rel=1e-9)

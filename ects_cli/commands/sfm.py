@@ -17,22 +17,24 @@ def print_sfm_table(report: dict, console) -> None:
     t = Table(title=f"sfm --known-rotations: {report['input']}  ({report['num_images']} images, "
                     f"{report['num_points']} points, {report['num_unknowns']} unknowns, "
                     f"{report['num_observations']} observations)")
-    for col in ("method", "RMS px", "mean px", "max px", "track-RMS px", "time s",
-                "centre err mean", "centre err max", "max / extent"):
+    for col in ("method", "RMS px", "track-RMS px", "max px", "time s", "centre err mean",
+                "centre err max", "max / extent"):
         t.add_column(col, justify="left" if col == "method" else "right")
     rows = [(n, e) for n, e in report["methods"].items()] + [("input", report["input_model"])]
     for name, e in rows:
         ce = e["center_err"]
-        label = _NAMES.get(name, name)
-        if name == "ba":
-            label += f" ({e.get('backend', '')})"
-        if name == "bisect":
-            label += f" ({e.get('solver', '')})"
-        t.add_row(label, f"{e['rms_px']:.4f}", f"{e['mean_px']:.4f}", f"{e['max_px']:.3f}",
-                  f"{e['mean_track_rms_px']:.4f}",
-                  f"{e['time_s']:.3f}" if "time_s" in e else "-",
-                  f"{ce['mean']:.4g}", f"{ce['max']:.4g}", f"{ce['max_rel']:.2e}")
+        t.add_row(_NAMES.get(name, name), f"{e['rms_px']:.4f}", f"{e['mean_track_rms_px']:.4f}",
+                  f"{e['max_px']:.3f}", f"{e['time_s']:.3f}" if "time_s" in e else "-",
+                  f"{ce['mean']:.3g}", f"{ce['max']:.3g}", f"{ce['max_rel']:.2e}")
     console.print(t)
+    m = report["methods"]
+    if "ba" in m:
+        console.print(f"BA: {m['ba']['backend']}" + (f" ({m['ba']['note']})" if m["ba"].get("note")
+                                                     else ""))
+    if "bisect" in m:
+        b = m["bisect"]
+        console.print(f"Bisect-II: {b['solver']}, {b['norm']} norm, gamma = {b['gamma_px']:.4f} px "
+                      f"after {b['num_steps']} LPs ({b['status']})")
     init = report["init"]
     console.print(f"start: {init['kind']} ({init.get('method', 'the input model')}, "
                   f"{init['time_s']:.3f} s, RMS {init['rms_ideal_px']:.4f} px); ECTS time "

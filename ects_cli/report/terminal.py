@@ -15,20 +15,19 @@ def method_rows(report: dict) -> list[tuple[str, dict]]:
 
 
 def print_triangulation_table(report: dict, console: Console) -> None:
-    """Print per-method RMS, mean, max, L-infinity, time and speedup."""
+    """Print the report.md table (per-method RMS, mean, max, L-infinity, time, speedup)."""
+    from .render import TABLE_COLUMNS, table_rows
+
     t = Table(title=f"{report['task']}: {report['input']}  "
                     f"({report['num_points']} points, {report['num_observations']} observations)")
-    for col in ("method", "RMS px", "mean px", "max px", "track-RMS px", "L∞ mean px",
-                "L∞ max px", "time s", "points"):
-        t.add_column(col, justify="right" if col != "method" else "left")
-    bisect_t = report["methods"].get("bisect", {}).get("time_s")
-    for name, e in method_rows(report):
-        t.add_row(name, f"{e['rms_px']:.4f}", f"{e['mean_px']:.4f}", f"{e['max_px']:.3f}",
-                  f"{e['mean_track_rms_px']:.4f}", f"{e['linf_px']['mean']:.4f}",
-                  f"{e['linf_px']['max']:.3f}", f"{e['time_s']:.3f}", str(e["num_points"]))
+    for col in TABLE_COLUMNS:
+        t.add_column(col, justify="left" if col == "method" else "right")
+    for row in table_rows(report):
+        t.add_row(*row)
     console.print(t)
-    if bisect_t and "speedup_vs_bisect" in report:
-        console.print(f"speedup vs Bisect-I: {report['speedup_vs_bisect']:.1f}x")
+    if "compare_sample" in report:
+        cs = report["compare_sample"]
+        console.print(f"baselines ran on a seeded sample of {cs['num_tracks']} of {cs['of']} tracks")
     if report.get("failed"):
         console.print(f"kept unchanged (failed): {report['failed']}")
     if any(report.get("filtered", {}).values()):

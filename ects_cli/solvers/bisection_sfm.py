@@ -173,7 +173,8 @@ def _clarabel_feasibility(N1, N2, D, gamma: float, norm: str, opts: dict
 
     M, n = D.shape
     if norm == "linf":
-        G = sp.vstack([N1 - gamma * D, -N1 - gamma * D, N2 - gamma * D, -N2 - gamma * D, -D]).tocsc()
+        G = sp.vstack([N1 - gamma * D, -N1 - gamma * D, N2 - gamma * D, -N2 - gamma * D,
+                       -D]).tocsc()
         h = np.concatenate([np.zeros(4 * M), -np.ones(M)])
         cones = [clarabel.NonnegativeConeT(5 * M)]
     else:
@@ -295,6 +296,8 @@ def bisect_known_rotations(sys_: KnownRotationSystem, t_start: np.ndarray | None
             if st == "unknown":
                 uncertified += 1
             hi = min(hi, best_gamma)
+    if progress:
+        progress("bisect", len(steps), len(steps))
     if best_x is None:
         t = np.zeros((sys_.num_images, 3))
         X = np.zeros((sys_.num_points, 3))

@@ -189,7 +189,8 @@ class KnownRotationSystem:
         b = np.einsum("mk,mk->m", self.Bt, ti)
         return QuotientProblems(self.AX, a, self.BX, b, self.track_offsets)
 
-    def camera_problems(self, X: np.ndarray, images: np.ndarray) -> tuple[QuotientProblems, np.ndarray]:
+    def camera_problems(self, X: np.ndarray, images: np.ndarray
+                        ) -> tuple[QuotientProblems, np.ndarray]:
         """Per-camera (P0) problems given the points (n = 3, the translation), for ``images``.
 
         Returns the problems and the observation rows they hold (CSR by image, in the order
@@ -210,7 +211,8 @@ class KnownRotationSystem:
         """Images whose translation is an unknown (all but the fixed one)."""
         return np.array([i for i in range(self.num_images) if i != fixed_image], dtype=np.int64)
 
-    def linear_rows(self, fixed_image: int = 0) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+    def linear_rows(self, fixed_image: int = 0
+                    ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
         """The numerators and depths as sparse linear maps of the free unknowns.
 
         Unknown vector layout: ``[t_j for the free images j (3 each), X_0, ..., X_{P-1}]``
@@ -322,7 +324,8 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     E = cost_at(t, X)
     history = [E]
     if not np.isfinite(E):
-        return LocalResult(t, X, E, 0, 1, time.perf_counter() - t_start, "infeasible_start", history)
+        return LocalResult(t, X, E, 0, 1, time.perf_counter() - t_start, "infeasible_start",
+                           history)
     lam, nu = 1e-4, 2.0
     status = "max_iterations"
     it = 0
@@ -506,7 +509,8 @@ def scipy_bundle_adjust(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarra
     def jac_fn(x):
         tt, XX = unpack(x)
         _, _, JX, Jt = _jacobians(sys_, tt, XX)
-        vals = np.concatenate([JX.reshape(2 * M, 3).ravel(), Jt.reshape(2 * M, 3).ravel()[keepT.ravel()]])
+        vals = np.concatenate([JX.reshape(2 * M, 3).ravel(),
+                               Jt.reshape(2 * M, 3).ravel()[keepT.ravel()]])
         return sp.csr_matrix((vals, (pat_r, pat_c)), shape=(2 * M, n))
 
     x0 = np.concatenate([t_base.ravel()[free], np.asarray(X0, dtype=np.float64).ravel()])

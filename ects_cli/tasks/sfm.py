@@ -37,7 +37,7 @@ import scipy.sparse as sp
 from ..camera import ideal_observations, intrinsic_matrices
 from ..errors import ModelError
 from ..scene import Scene
-from ..solvers.box import BOX_INFEASIBLE_START, BOX_UNBOUNDED, bounding_boxes
+from ..solvers.box import bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
 from ..solvers.local import polish_l2
 from ..solvers.sparse_ba import Gauge, KnownRotationSystem, schur_lm, scipy_bundle_adjust
@@ -148,7 +148,8 @@ class SfmProblem:
 
 def _image_label(scene: Scene, i: int) -> str:
     name = scene.img_names[i] if i < len(scene.img_names) else ""
-    return f"image {name!r} (id {int(scene.img_ids[i])})" if name else f"image id {int(scene.img_ids[i])}"
+    iid = int(scene.img_ids[i])
+    return f"image {name!r} (id {iid})" if name else f"image id {iid}"
 
 
 def prepare_problem(scene: Scene, largest_component: bool = False) -> SfmProblem:
@@ -206,7 +207,8 @@ def prepare_problem(scene: Scene, largest_component: bool = False) -> SfmProblem
         raise ModelError(src, f"{_image_label(scene, int(few[0]))} has "
                               f"{int(obs_per_image[few[0]])} usable observation(s): its "
                               "translation is undetermined (at least 2 are needed)")
-    track_in = usable & np.isin(np.arange(P), np.unique(track_of[ko][in_problem[scene.obs_image[ko]]]))
+    seen_in_problem = np.unique(track_of[ko][in_problem[scene.obs_image[ko]]])
+    track_in = usable & np.isin(np.arange(P), seen_in_problem)
     dropped["other_component"] = int(np.sum(usable & ~track_in))
     obs = np.flatnonzero(keep_obs & track_in[track_of])
     tracks = np.flatnonzero(track_in)
@@ -219,7 +221,8 @@ def prepare_problem(scene: Scene, largest_component: bool = False) -> SfmProblem
                                              remap[scene.obs_image[obs]], offsets)
     return SfmProblem(system=system, images=images, tracks=tracks, obs=obs, dropped_tracks=dropped,
                       other_images=np.flatnonzero(~in_problem),
-                      other_tracks=np.flatnonzero(usable & ~track_in), num_components=int(comps.size))
+                      other_tracks=np.flatnonzero(usable & ~track_in),
+                      num_components=int(comps.size))
 
 
 # ============================================================================ linear start
@@ -446,6 +449,8 @@ class BaRun:
     """'pycolmap' or 'scipy'."""
     status: str
     note: str = ""
+    iterations: int = -1
+    """Solver iterations (Ceres iterations, or scipy Jacobian evaluations); -1 unknown."""
 
 
 def pycolmap_capable(scene: Scene, prob: SfmProblem) -> bool:
@@ -527,7 +532,13 @@ def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: n
     X = np.stack([np.asarray(rec.point3D(p + 1).xyz, dtype=np.float64)
                   for p in range(sys_.num_points)]) if sys_.num_points else np.zeros((0, 3))
     status = str(getattr(summary, "termination_type", "")).split(".")[-1].lower() or "done"
-    return BaRun(t=t, X=X, time_s=solve, setup_s=setup, backend="pycolmap", status=status)
+    try:
+        cs = summary.ceres_summary
+        iters = int(cs.num_successful_steps) + int(cs.num_unsuccessful_steps)
+    except AttributeError:
+        iters = -1
+    return BaRun(t=t, X=X, time_s=solve, setup_s=setup, backend="pycolmap", status=status,
+                 iterations=iters)
 
 
 def bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray,
@@ -544,7 +555,7 @@ def bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray
     res = scipy_bundle_adjust(prob.system, t0, X0, gauge)
     note = "" if capable else "pycolmap's camera models cannot hold a skewed pinhole"
     return BaRun(t=res.t, X=res.X, time_s=time.perf_counter() - ts, setup_s=0.0,
-                 backend="scipy", status=res.status, note=note)
+                 backend="scipy", status=res.status, note=note, iterations=res.iterations)
 
 
 # ============================================================================ comparison
@@ -740,7 +751,8 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         if progress:
             progress("ba", 0, 1)
         ba = bundle_adjust(scene, prob, t0, X0, o.ba)
-        extra = {"backend": ba.backend, "status": ba.status, "setup_s": ba.setup_s}
+        extra = {"backend": ba.backend, "status": ba.status, "setup_s": ba.setup_s,
+                 "iterations": ba.iterations}
         if ba.note:
             extra["note"] = ba.note
         runs["ba"] = SfmSolution("ba", ba.t, ba.X, ba.time_s, extra)
@@ -795,7 +807,8 @@ def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str) 
     return out
 
 
-def sfm_known_rotations_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None = None,
+def sfm_known_rotations_model(model: str | os.PathLike | Scene,
+                              out: str | os.PathLike | None = None,
                               options: SfmOptions | None = None,
                               compare: tuple[str, ...] = ("bisect", "ba"),
                               output_format: str | None = None, overwrite: bool = False,
