@@ -165,7 +165,7 @@ def markdown(results: dict, command: str) -> str:
          "(R, t); Bisect-I = the linear method's rotation, then Kahl's known-rotation "
          "L∞ bisection for t (there is no Bisect-I for an unknown rotation); COLMAP = "
          "pycolmap's LO-RANSAC absolute pose + refinement; dlt = nearest pose of the DLT "
-         "camera + linear t. See docs/method-resection.md.", "",
+         "camera + linear t. See docs/method.md, section 8.", "",
          "Statistics (pixels, through each camera's model): **RMS** = sqrt of the mean squared "
          "error over all observations; **image-RMS** = mean over images of each image's own "
          "RMS (the per-camera analogue of the paper's per-track statistic). Pose error = mean "

@@ -2,7 +2,7 @@
 
 Scene -> (P0) problems -> solvers -> cameras -> Scene, every image at once.
 
-Two camera kinds (docs/method-resection.md):
+Two camera kinds (docs/method.md, section 8):
 
 * ``projective``: the 3x4 matrix P, 11 unknowns. Per image the 3-D points are moved to
   their centroid and scaled to unit RMS, the ideal pixels likewise; in those coordinates
