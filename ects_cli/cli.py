@@ -22,9 +22,9 @@ _E = EctsOptions()  # defaults shown by --help come from the options dataclass
 
 
 def _print_json(obj: Any) -> None:
-    from .tasks.triangulate import _jsonable
+    from .report.jsonio import jsonable
 
-    click.echo(json.dumps(_jsonable(obj), indent=2, allow_nan=True))
+    click.echo(json.dumps(jsonable(obj), indent=2, allow_nan=True))
 
 
 class _Progress:

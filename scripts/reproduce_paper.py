@@ -590,7 +590,9 @@ def render_md(res: dict) -> str:
           f"{t1['rows'][0]['points']} points in the cube, each seen by all N views, noise σ = "
           f"{t1['rows'][0]['noise']}, scene seed = seed + N. Times in seconds; RMS in "
           "normalised units (the paper gives no RMS in Table 1; its Figure 1 plots them "
-          "without printed values).", "",
+          "without printed values)."
+          + (f" (--quick: {t1['rows'][0]['points']} points; the paper's cells are for 1000.)"
+             if quick else ""), "",
           "| views | observations | Bisect-I time | ECTS time | speedup | RMS Bisect-I | RMS "
           "ECTS | track-RMS Bisect-I | track-RMS ECTS | RMS of the true points |",
           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -864,7 +866,7 @@ def disagreements(res: dict) -> list[str]:
     n_cmp = len([r for r in list(t3.values()) + list(t4.values()) + t1 + t2 if r.get("paper")])
     L.append(f"- **Our speedups are smaller than the paper's in {len(smaller)} of the {n_cmp} "
              "rows of Tables 1–4 that the paper has.** "
-             "The paper's Bisect-I took 100–20,000 s per scene in MATLAB with SeDuMi, one "
+             "The paper's Bisect-I took 4–19,721 s per row in MATLAB with SeDuMi, one "
              "point (or camera) at a time; ours batches many problems into one clarabel "
              "program per bisection step and finishes in seconds, and our ECTS is compiled and "
              "batched as well, so the ratio between the two is set by two fast "
@@ -920,7 +922,8 @@ def disagreements(res: dict) -> list[str]:
              "better search: ECTS minimises the sum of squared errors, which RMS measures, "
              "Bisect-I the largest error. On the synthetic triangulations ECTS's RMS is at or "
              f"below that of the true points in {len(below_truth)}/{n_tri} runs (the L2 "
-             "optimum must be, so this also checks that ECTS found it), Bisect-I's above it in "
+             "optimum must be: a run above it would show that ECTS missed the optimum), "
+             "Bisect-I's above it in "
              f"{len(bis_above)}/{n_tri}; measured by the mean over points of each point's "
              f"largest error, Bisect-I is at or below ECTS in {len(linf_b)}/"
              f"{n_tri + len(t3)} triangulation runs (Tables 1, 3 and Figure 3).")
@@ -1020,6 +1023,74 @@ def disagreements(res: dict) -> list[str]:
                  "Wadham, Library and Oxford are not available here, and Dinkel-II and Gugat "
                  "are not implemented.")
     return L
+
+
+# ----------------------------------------------------------------------------- CI check
+
+#: the parts every results JSON must hold
+REQUIRED_PARTS = ("table1", "table2", "table3", "table4", "table5", "figure3", "figure4")
+#: subtrees that are not our measurements
+_NOT_MEASURED = ("paper", "settings", "machine")
+
+
+def _row_id(item: Any, i: int) -> str:
+    if isinstance(item, dict):
+        for k in ("key", "views", "points", "noise"):
+            if k in item:
+                return f"{k}={item[k]}"
+    return str(i)
+
+
+def rms_figures(res: dict) -> dict[str, float]:
+    """Every RMS figure of a results JSON, keyed by a path such as
+    ``table1/rows[views=10]/ects/rms_px`` (rows are named by what they vary, so a changed
+    configuration shows up as a missing path rather than a silent mismatch)."""
+    out: dict[str, float] = {}
+
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k in _NOT_MEASURED:
+                    continue
+                p = f"{path}/{k}" if path else k
+                if "rms" in k and isinstance(v, (int, float)) and not isinstance(v, bool):
+                    out[p] = float(v)
+                else:
+                    walk(v, p)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{path}[{_row_id(v, i)}]")
+
+    for part in REQUIRED_PARTS:
+        if part in res:
+            walk(res[part], part)
+    return out
+
+
+def check_against_reference(new: dict, ref: dict, rel_tol: float = 1e-6,
+                            abs_tol: float = 1e-12) -> list[str]:
+    """Problems with ``new`` against the committed ``ref``: a missing part, table or row, a
+    failed SfM run, or an RMS figure worse (larger) than the reference by more than
+    ``rel_tol`` relative (plus ``abs_tol``). Lower RMS figures pass."""
+    problems = [f"missing part {p}" for p in REQUIRED_PARTS if not new.get(p, {}).get("rows")]
+    if new.get("table5", {}).get("unavailable"):
+        problems.append(f"table5 unavailable: {new['table5']['unavailable']}")
+    problems += [f"table5 {r['key']} failed: {r['error']}"
+                 for r in new.get("table5", {}).get("rows", []) if "error" in r]
+    a, b = rms_figures(new), rms_figures(ref)
+    if not b:
+        problems.append("the reference holds no RMS figure")
+    for path, v_ref in b.items():
+        if path not in a:
+            problems.append(f"{path}: missing (reference {v_ref:.9g})")
+            continue
+        v = a[path]
+        if not np.isfinite(v_ref):
+            continue
+        if not np.isfinite(v) or v > v_ref * (1 + rel_tol) + abs_tol:
+            problems.append(f"{path}: {v:.9g} worse than the reference {v_ref:.9g} "
+                            f"(relative {(v - v_ref) / v_ref:+.2e}, tolerance {rel_tol:g})")
+    return problems
 
 
 # ----------------------------------------------------------------------------- main
@@ -1123,7 +1194,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def write_outputs(res: dict, out: Path, json_too: bool, json_only: bool = False) -> None:
-    from ects_cli.tasks.triangulate import _jsonable
+    from ects_cli.report.jsonio import jsonable
 
     out.mkdir(parents=True, exist_ok=True)
     quick = res["quick"]
@@ -1133,7 +1204,7 @@ def write_outputs(res: dict, out: Path, json_too: bool, json_only: bool = False)
         res["figure_dir_rel"] = "figures-quick" if quick else "figures"
         res["figures"] = make_figures(res, out / res["figure_dir_rel"])
     if json_too:
-        (out / res["json_name"]).write_text(json.dumps(_jsonable(res), indent=1,
+        (out / res["json_name"]).write_text(json.dumps(jsonable(res), indent=1,
                                                        allow_nan=True) + "\n")
     if not json_only and all(k in res for k in ("table1", "table2", "table3", "table4",
                                                  "table5", "figure3", "figure4")):

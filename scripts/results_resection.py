@@ -226,7 +226,7 @@ def markdown(results: dict, command: str) -> str:
             L.append("")
     if results.get("synthetic"):
         L += ["## The paper's Table 2 setting (synthetic, projective)", "",
-              f"Section 5.1 scenes (`ects_cli.synthetic.paper_scene`): points in [-1, 1]^3, "
+              "Section 5.1 scenes (`ects_cli.synthetic.paper_scene`): points in [-1, 1]^3, "
               "views on a sphere of radius 4–6 looking at the cube, image points normalised "
               "to [-1, 1], Gaussian noise σ = 0.01 on each coordinate; every view sees all N "
               "points. Our times are for all views together (one batch); the paper does not "
@@ -273,9 +273,9 @@ def main(argv: list[str] | None = None) -> None:
     results["machine"]["load_average_at_end"] = list(os.getloadavg())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    from ects_cli.tasks.triangulate import _jsonable
+    from ects_cli.report.jsonio import jsonable
 
-    out.with_suffix(".json").write_text(json.dumps(_jsonable(results), indent=2) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(jsonable(results), indent=2) + "\n")
     out.with_suffix(".md").write_text(markdown(results, command))
     print(f"wrote {out.with_suffix('.md')} and {out.with_suffix('.json')}", file=sys.stderr)
 

@@ -36,7 +36,7 @@ from ects_cli.io import load_model  # noqa: E402
 from ects_cli.solvers.bisection_sfm import bisect_known_rotations  # noqa: E402
 from ects_cli.tasks.sfm import (SfmOptions, SfmSolution, ects_known_rotations,  # noqa: E402
                                 method_entry, sfm_known_rotations_model, synthesized_scene)
-from ects_cli.tasks.triangulate import _jsonable  # noqa: E402
+from ects_cli.report.jsonio import jsonable  # noqa: E402
 
 #: the paper's Table 5 (seconds) and the RMS figures of its text (pixels)
 PAPER_TABLE5 = {
@@ -111,9 +111,9 @@ def machine_info() -> dict:
                 break
     except OSError:
         pass
-    from ects_cli.solvers.bisection_sfm import _quiet_highs
+    from ects_cli.solvers.bisection import quiet_highs
 
-    hv = getattr(_quiet_highs(), "version", lambda: "?")
+    hv = getattr(quiet_highs(), "version", lambda: "?")
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
             "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
             "pycolmap": pycolmap.__version__, "highs": hv() if callable(hv) else str(hv),
@@ -149,10 +149,10 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
     methods["ects"]["time_s"] = float(np.median(times))
     # and on one thread: on this shared 2-core machine a second busy process makes the
     # 2-thread kernels wait for the slower thread
-    from ects_cli.tasks.triangulate import _numba_threads
+    from ects_cli.solvers import numba_threads
 
     one = []
-    with _numba_threads(1):
+    with numba_threads(1):
         for _ in range(2):
             one.append(ects_known_rotations(prob.system, start.t, start.X, opts).time_s)
     methods["ects"]["time_1thread_s"] = float(min(one))
@@ -210,7 +210,7 @@ def write_markdown(path: Path, results: dict, machine: dict, command: str) -> No
              "several times from the same start and the median is given.")
     L.append("")
     L.append("Rotations and intrinsics come from the input model; all translations and points "
-             "are unknowns (the first camera at the origin, the scale fixed; docs/method-sfm.md). "
+             "are unknowns (the first camera at the origin, the scale fixed; docs/method.md, section 9). "
              "Every method starts from the same linear solution (a sparse QP with every depth "
              ">= 1; its time is listed apart and is not in the methods' times). `RMS` = "
              "sqrt(mean over observations of the squared error), `track-RMS` = mean over tracks "
@@ -367,7 +367,7 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = "/work/venv/bin/python scripts/results_sfm.py " + " ".join(sys.argv[1:])
-    (out / "results-sfm.json").write_text(json.dumps(_jsonable(
+    (out / "results-sfm.json").write_text(json.dumps(jsonable(
         {"machine": machine, "command": command.strip(), "paper_table5": PAPER_TABLE5,
          "scenes": results}), indent=2, allow_nan=True) + "\n")
     write_markdown(out / "results-sfm.md", results, machine, command.strip())

@@ -2,9 +2,25 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
+from typing import Iterator
 
 import numpy as np
+
+
+@contextlib.contextmanager
+def numba_threads(workers: int | None) -> Iterator[None]:
+    """Run the compiled kernels inside on ``workers`` threads (None = all), then restore."""
+    import numba
+
+    old = numba.get_num_threads()
+    n = workers or numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 def warm_up() -> float:

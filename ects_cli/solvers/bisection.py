@@ -449,7 +449,6 @@ def _bisect_chunk(sc: _Scaled, lo: np.ndarray, hi: np.ndarray, steps: np.ndarray
     """Bisect the tracks of ``sc`` (global ids ``sc.tracks``); updates lo/hi/steps/status in
     place and writes the point (in y) of each track's last feasible step into ``y_out``.
     Returns the number of batched solves."""
-    Qc = sc.tracks.size
     g_ids = sc.tracks
     active = hi[g_ids] - lo[g_ids] > o.tol
     held: np.ndarray | None = None   # local positions of the tracks in the current program

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .bisection import quiet_highs
 from .sparse_ba import KnownRotationSystem
 
 
@@ -94,36 +95,6 @@ def _gamma_of(sys_: KnownRotationSystem, N1, N2, D, x: np.ndarray, norm: str) ->
     return float(np.sqrt(r1 * r1 + r2 * r2).max())
 
 
-_BANNER_DONE = False
-
-
-def _quiet_highs():
-    """A ``highspy.Highs`` with output off. HiGHS prints its banner to the C-level stdout
-    at the first construction in a process, before any option can be set; that one is made
-    with file descriptor 1 pointed at /dev/null so that ``--json`` output stays clean."""
-    import os
-    import sys
-
-    import highspy
-
-    global _BANNER_DONE
-    if _BANNER_DONE:
-        h = highspy.Highs()
-    else:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            with open(os.devnull, "w") as null:
-                os.dup2(null.fileno(), 1)
-                h = highspy.Highs()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-        _BANNER_DONE = True
-    h.setOptionValue("output_flag", False)
-    return h
-
-
 def _highs_feasibility(N1, N2, D, gamma: float, opts: dict) -> tuple[str, np.ndarray | None, int]:
     """Solve the LP at gamma with HiGHS IPM (crossover off); returns (status, x, iterations)."""
     import highspy
@@ -132,7 +103,7 @@ def _highs_feasibility(N1, N2, D, gamma: float, opts: dict) -> tuple[str, np.nda
     M = D.shape[0]
     n = D.shape[1]
     h = np.concatenate([np.zeros(4 * M), -np.ones(M)])
-    hs = _quiet_highs()
+    hs = quiet_highs()
     hs.setOptionValue("solver", "ipm")
     hs.setOptionValue("run_crossover", "off")
     for k, v in opts.items():

@@ -47,7 +47,8 @@ from ..solvers.box import bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
 from ..solvers.linear import linear_solve
 from ..solvers.local import polish_l2
-from .triangulate import _jsonable, _numba_threads, _write_json
+from ..report.jsonio import jsonable, write_json
+from ..solvers import numba_threads
 
 #: why an image kept its input camera; index = code in CameraSolution.reason
 FAILURE_REASONS = ("ok", "too_few_points", "coplanar", "degenerate", "behind_camera",
@@ -1079,7 +1080,7 @@ def run_method(scene: Scene, method: str, options: ResectOptions,
     if method == "colmap":
         sol = colmap_cameras(scene, options, obs)
     else:
-        with _numba_threads(options.workers):
+        with numba_threads(options.workers):
             sol = resect_cameras(scene, method, options, obs)
     return MethodRun(method, sol, time.perf_counter() - t)
 
@@ -1164,7 +1165,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
                     "status": FAILURE_REASONS[primary.reason[i]] if primary.reason[i] else
                     ("ok" if primary.written[i] else "mirror_not_written")}
                    for i in range(scene.num_images)],
-        "options": _jsonable(o.as_dict()),
+        "options": jsonable(o.as_dict()),
         "timings": {"read_s": t_read, "compile_s": compile_s},
     }
     if "bisect" in entries and entries[o.method]["time_s"] > 0:
@@ -1174,7 +1175,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
         result.output = write_resection(result, out, output_format, overwrite)
     report["timings"]["total_s"] = time.perf_counter() - t_start
     if result.output is not None:
-        _write_json(result.output / "report.json", report)
+        write_json(result.output / "report.json", report)
     return result
 
 
@@ -1190,5 +1191,5 @@ def write_resection(result: ResectionResult, out: str | os.PathLike, output_form
     with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
         write_model(scene, tmp, fmt)
         result.report["output_format"] = fmt
-        _write_json(tmp / "report.json", result.report)
+        write_json(tmp / "report.json", result.report)
     return Path(out)

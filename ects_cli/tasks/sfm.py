@@ -5,7 +5,7 @@ Rotations and intrinsics come from the input model; every camera translation and
 ``sfm_known_rotations_model`` adds reading, the baselines, the report record and writing,
 and is what ``ects sfm --known-rotations`` calls.
 
-Pipeline (docs/method-sfm.md gives the reasons):
+Pipeline (docs/method.md, section 9 gives the reasons):
 
 1. ``prepare_problem``: usable observations (undistorted into each camera's ideal
    pinhole), tracks with >= 2 views in >= 2 images, the view graph's connected
@@ -242,7 +242,7 @@ def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0) -> Linea
 
     The linear system ``c_mj . (R_i X_p + t_i) = 0`` (2 rows per observation, t_0 = 0) is
     homogeneous; its plain least-squares solution under a norm constraint can put many
-    points behind cameras on real data (docs/method-sfm.md). We solve instead
+    points behind cameras on real data (docs/method.md, section 9). We solve instead
 
         min_x  sum_mj w_m^2 (N_mj x)^2 + 1e-8 mean_m(D_m x)   s.t.  D_m x >= 1  for all m,
 
@@ -363,7 +363,7 @@ def _camera_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, option
 def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray,
                          options: SfmOptions | None = None,
                          progress: ProgressFn | None = None) -> EctsSfmRun:
-    """ECTS for the joint known-rotation problem (docs/method-sfm.md).
+    """ECTS for the joint known-rotation problem (docs/method.md, section 9).
 
     A cycle is ``rounds`` (first cycle) or ``check_rounds`` (later cycles) block rounds,
     each a batched per-track ECTS (n = 3, cameras held) then a batched per-camera ECTS
@@ -714,7 +714,7 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
     Returns the problem, the runs by method name (problem image order, gauge: problem
     image 0 at the origin), facts about the start (``init``) and the start itself.
     """
-    from .triangulate import _numba_threads
+    from ..solvers import numba_threads
 
     o = options or SfmOptions()
     for c in compare:
@@ -742,7 +742,7 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
     if progress:
         progress("linear", 1, 1)
     runs: dict[str, SfmSolution] = {}
-    with _numba_threads(o.workers):
+    with numba_threads(o.workers):
         er = ects_known_rotations(sys_, t0, X0, o, progress)
     runs["ects"] = SfmSolution("ects", er.t, er.X, er.time_s, {
         "stage_time_s": er.stages, "history": er.history, "polish_status": er.polish_status,
@@ -872,7 +872,7 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
         "dropped_tracks": prob.dropped_tracks,
         "num_components": prob.num_components,
         "not_reestimated_images": [scene.img_names[i] for i in prob.other_images],
-        "options": _jsonable(o.as_dict()),
+        "options": jsonable(o.as_dict()),
         "compare": list(compare),
         "timings": {"read_s": t_read, "compile_s": compile_s},
     }
@@ -883,7 +883,7 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
         result.output = write_sfm(result, out, output_format, overwrite)
     report["timings"]["total_s"] = time.perf_counter() - t_start
     if result.output is not None:
-        _write_json(result.output / "report.json", report)
+        write_json(result.output / "report.json", report)
     return result
 
 
@@ -896,14 +896,14 @@ def _warm_up_sfm() -> float:
     return time.perf_counter() - t
 
 
-def _jsonable(obj: Any) -> Any:
-    from .triangulate import _jsonable as j
+def jsonable(obj: Any) -> Any:
+    from ..report.jsonio import jsonable as j
 
     return j(obj)
 
 
-def _write_json(path: Path, obj: dict) -> None:
-    from .triangulate import _write_json as w
+def write_json(path: Path, obj: dict) -> None:
+    from ..report.jsonio import write_json as w
 
     w(path, obj)
 
@@ -922,5 +922,5 @@ def write_sfm(result: SfmResult, out: str | os.PathLike, output_format: str | No
         write_model(scene, tmp, fmt)
         write_ply(scene, tmp / "points.ply")
         result.report["output_format"] = fmt
-        _write_json(tmp / "report.json", result.report)
+        write_json(tmp / "report.json", result.report)
     return Path(out)

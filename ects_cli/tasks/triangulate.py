@@ -6,7 +6,6 @@ adds reading, writing and the report record, and is what the CLI calls.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -21,6 +20,8 @@ from ..scene import Scene
 from ..solvers.box import BOX_INFEASIBLE_START, BOX_ITERATION_LIMIT, BOX_UNBOUNDED, bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
 from ..solvers.linear import linear_solve
+from ..report.jsonio import jsonable, write_json
+from ..solvers import numba_threads
 from ..solvers.local import polish_full_model, polish_l2, polish_linf
 
 #: why a track kept its stored point (or was dropped); index = code in TrackSolution.reason
@@ -105,19 +106,6 @@ class TrackSolution:
                 "iteration_limit": int(np.sum(self.box_status & BOX_ITERATION_LIMIT > 0))}
 
 
-@contextlib.contextmanager
-def _numba_threads(workers: int | None):
-    import numba
-
-    old = numba.get_num_threads()
-    n = workers or numba.config.NUMBA_NUM_THREADS
-    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
-
-
 def _track_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray, tracks: np.ndarray
                     ) -> QuotientProblems:
     """Problems of the given tracks from per-observation P and uv (valid rows only)."""
@@ -183,7 +171,7 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     iterations = np.zeros(P_tracks, dtype=np.int64)
     todo = np.flatnonzero(reason == 0)
     chunk = max(1, int(o.chunk_tracks))
-    with _numba_threads(o.workers):
+    with numba_threads(o.workers):
         for c0 in range(0, todo.size, chunk):
             ids = todo[c0:c0 + chunk]
             if progress:
@@ -464,7 +452,7 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         "num_input_points": scene.num_points,
         "primary": primary.name,
         "methods": entries,
-        "options": _jsonable(o.as_dict()),
+        "options": jsonable(o.as_dict()),
         "failed": primary.failed,
         "filtered": entries[primary.name]["filtered"],
         "dropped_failed": bool(o.drop_failed),
@@ -484,26 +472,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     report["timings"]["total_s"] = time.perf_counter() - t_start
     if result.output is not None:
         # the final total includes writing; rewrite the small JSON file with it
-        _write_json(result.output / "report.json", report)
+        write_json(result.output / "report.json", report)
     return result
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def _write_json(path: Path, obj: dict) -> None:
-    import json
-
-    with open(path, "w") as fh:
-        json.dump(_jsonable(obj), fh, indent=2, allow_nan=True)
-        fh.write("\n")
 
 
 def write_triangulation(result: TriangulationResult, out: str | os.PathLike,
@@ -522,7 +492,7 @@ def write_triangulation(result: TriangulationResult, out: str | os.PathLike,
             write_model(scene, tmp, fmt)
             write_ply(scene, tmp / "points.ply")
             result.report["output_format"] = fmt
-        _write_json(tmp / "report.json", result.report)
+        write_json(tmp / "report.json", result.report)
         try:
             from ..report.render import render_reports
         except ImportError:

@@ -1,0 +1,83 @@
+"""The paper's reproduction (``scripts/reproduce_paper.py --quick``) against its committed
+reference, ``docs/results-quick.json``.
+
+The test runs the quick reproduction (about 1-2 minutes here, within 5) in a subprocess and
+fails when
+
+* a part is missing: Tables 1-5 and the noise sweeps of Figures 3 and 4 must all have rows,
+  and the known-rotation SfM rows (Table 5) must not have failed;
+* any RMS figure in the JSON (both statistics, every method, every row) is worse — larger —
+  than the committed value by more than ``REL_TOL`` relative.
+
+Why 1e-6 relative: every figure is deterministic for the seed (each random draw of ECTS is
+seeded per problem; Bisect-I, the box LPs and the linear start are deterministic solvers),
+so on one machine the quick run reproduces the reference bit for bit. What can differ
+between machines is the last few bits of LAPACK/BLAS results and of multithreaded
+reductions (Ceres in the SfM baseline), which move an RMS by ~1e-12 relative; a real
+regression (a worse local minimum, a changed default) moves the 3rd or 4th significant digit.
+1e-6 is far from both. Lower RMS figures pass: refresh the reference when they improve
+(``python scripts/reproduce_paper.py --quick --out docs --json-only``).
+
+Times are not checked (benchmarks in scripts/, never timed asserts in tests).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "scripts" / "reproduce_paper.py"
+REFERENCE = REPO / "docs" / "results-quick.json"
+REL_TOL = 1e-6
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_quick_reproduction_matches_the_committed_rms_figures(tmp_path):
+    out = tmp_path / "quick"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    new = json.loads((out / "results-quick.json").read_text())
+    ref = json.loads(REFERENCE.read_text())
+    mod = _module()
+    # every table and figure is there
+    for part in mod.REQUIRED_PARTS:
+        assert new.get(part, {}).get("rows"), f"{part} has no rows"
+    assert (out / "results-quick.md").exists()
+    for name in new["figures"].values():
+        assert (out / new["figure_dir_rel"] / name).stat().st_size > 0
+    # the reference is a quick run of the same configuration
+    assert ref["quick"] and ref["seed"] == new["seed"] == 0
+    assert ref["settings"] == new["settings"], "quick settings changed: refresh the reference"
+    problems = mod.check_against_reference(new, ref, rel_tol=REL_TOL)
+    assert not problems, "\n".join(problems)
+    assert len(mod.rms_figures(new)) >= len(mod.rms_figures(ref)) > 50
+
+
+def test_check_against_reference_flags_a_worse_rms_and_a_missing_row():
+    mod = _module()
+    ref = json.loads(REFERENCE.read_text())
+    assert mod.check_against_reference(ref, ref) == []
+    worse = json.loads(json.dumps(ref))
+    worse["table3"]["rows"][0]["ects"]["mean_track_rms_px"] *= 1 + 1e-5
+    probs = mod.check_against_reference(worse, ref)
+    assert len(probs) == 1 and "table3/rows[key=model_house]/ects/mean_track_rms_px" in probs[0]
+    better = json.loads(json.dumps(ref))
+    better["table1"]["rows"][0]["ects"]["rms_px"] *= 1 - 1e-3
+    assert mod.check_against_reference(better, ref) == []
+    missing = json.loads(json.dumps(ref))
+    missing["table2"]["rows"].pop()
+    assert any("missing" in p for p in mod.check_against_reference(missing, ref))
