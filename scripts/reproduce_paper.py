@@ -335,6 +335,18 @@ def _resection_methods(block: dict) -> dict:
     return {name: {k: r[k] for k in keep if k in r} for name, r in block.items()}
 
 
+def resection_truth(points: int, views: int, noise: float, scene_seed: int) -> dict:
+    """Errors of the true cameras on ``synthetic_sizes``'s scene (it builds
+    ``paper_scene(points, views, noise, seed + points)``; the scene's cameras are the truth)."""
+    from ects_cli.synthetic import paper_scene
+    from ects_cli.tasks.resect import image_errors
+
+    scene, _ = paper_scene(num_points=points, num_views=views, noise=noise, seed=scene_seed)
+    err, _, rms_img, _ = image_errors(scene)
+    return {"rms_px": float(np.sqrt(np.mean(err ** 2))),
+            "mean_image_rms_px": float(np.nanmean(rms_img))}
+
+
 def table2(cfg: dict, seed: int, repeats: int) -> dict:
     import results_resection as rr
 
@@ -345,6 +357,7 @@ def table2(cfg: dict, seed: int, repeats: int) -> dict:
         rows.append({"points": int(n), "views": d["views"], "noise": d["noise"],
                      "scene_seed": seed + int(n), "ects": m["ects"], "bisect": m["bisect"],
                      "speedup": m["bisect"]["time_s"] / max(m["ects"]["time_s"], 1e-12),
+                     "truth": resection_truth(int(n), d["views"], d["noise"], seed + int(n)),
                      "paper": dict(zip(("time_bisect", "time_ects", "speedup"),
                                        PAPER_TABLE2[int(n)])) if int(n) in PAPER_TABLE2
                      else None})
@@ -361,7 +374,9 @@ def figure4(cfg: dict, seed: int) -> dict:
         m = _resection_methods(d["methods"])
         rows.append({"noise": s, "points": cfg["points"], "views": cfg["views"],
                      "scene_seed": seed + cfg["points"], "ects": m["ects"],
-                     "bisect": m["bisect"]})
+                     "bisect": m["bisect"],
+                     "truth": resection_truth(cfg["points"], cfg["views"], s,
+                                              seed + cfg["points"])})
     return {"settings": cfg, "rows": rows}
 
 
@@ -454,28 +469,40 @@ def make_figures(res: dict, fig_dir: Path) -> dict[str, str]:
     fig_dir.mkdir(parents=True, exist_ok=True)
     out = {}
 
-    def plot(key, fname, rows, x_of, xlabel, title, stat2, stat2_label, note="", logx=False):
-        fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+    def plot(key, fname, rows, x_of, xlabel, title, stat2, stat2_label, note="", logx=False,
+             truth_label="true points", per_sigma=False):
         xs = [x_of(r) for r in rows]
-        for meth, color, label in (("bisect", "tab:red", "Bisect-I"),
-                                   ("ects", "tab:blue", "ECTS")):
-            ax.plot(xs, [r[meth]["rms_px"] for r in rows], "o-", color=color,
-                    label=f"{label}: RMS over observations")
-            ax.plot(xs, [r[meth][stat2] for r in rows], "s--", color=color, alpha=0.6,
-                    label=f"{label}: {stat2_label}")
-        if all("truth" in r for r in rows):
-            ax.plot(xs, [r["truth"]["rms_px"] for r in rows], ":", color="gray",
-                    label="true points: RMS")
-        if logx:
-            ax.set_xscale("log")
-            ax.set_xticks(xs)
-            ax.set_xticklabels([str(x) for x in xs])
-            ax.minorticks_off()
-        ax.set_xlabel(xlabel)
+        if per_sigma:
+            fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+        else:
+            fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+        panels = [(ax, 1.0)] + ([(ax2, None)] if per_sigma else [])
+        for a, _scale in panels:
+            div = (lambda r: r["noise"]) if _scale is None else (lambda r: 1.0)
+            for meth, color, label in (("bisect", "tab:red", "Bisect-I"),
+                                       ("ects", "tab:blue", "ECTS")):
+                a.plot(xs, [r[meth]["rms_px"] / div(r) for r in rows], "o-", color=color,
+                       label=f"{label}: RMS over observations")
+                a.plot(xs, [r[meth][stat2] / div(r) for r in rows], "s--", color=color,
+                       alpha=0.6, label=f"{label}: {stat2_label}")
+            if all("truth" in r for r in rows):
+                a.plot(xs, [r["truth"]["rms_px"] / div(r) for r in rows], ":", color="gray",
+                       label=f"{truth_label}: RMS")
+            if logx:
+                a.set_xscale("log")
+                a.set_xticks(xs)
+                a.set_xticklabels([str(x) for x in xs])
+                a.minorticks_off()
+            a.set_xlabel(xlabel)
+            a.grid(alpha=0.3)
         ax.set_ylabel("RMS error (normalised image units)")
         ax.set_title(title, fontsize=10)
-        ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+        if per_sigma:
+            ax2.set_ylabel("RMS error / σ")
+            ax2.set_title("the same, divided by the noise level σ (√2 = noise alone)",
+                          fontsize=10)
+            ax2.axhline(np.sqrt(2.0), color="lightgray", lw=0.8)
         if note:
             fig.text(0.01, 0.01, note, fontsize=6.5, color="dimgray")
         fig.tight_layout(rect=(0, 0.03 if note else 0, 1, 1))
@@ -493,15 +520,17 @@ def make_figures(res: dict, fig_dir: Path) -> dict[str, str]:
     t2 = res["table2"]["rows"]
     plot("figure2", "figure2_resection_rms_vs_points.png", t2, lambda r: r["points"],
          "number of points", f"Figure 2: resection (projective), {t2[0]['views']} views, noise "
-         f"{t2[0]['noise']}", "mean_image_rms_px", "mean per-image RMS", logx=True)
+         f"{t2[0]['noise']}", "mean_image_rms_px", "mean per-image RMS", logx=True,
+         truth_label="true cameras")
     f3 = res["figure3"]["rows"]
     plot("figure3", "figure3_triangulation_rms_vs_noise.png", f3, lambda r: r["noise"],
          "noise standard deviation", f"Figure 3: triangulation, {f3[0]['points']} points, "
-         f"{f3[0]['views']} views", "mean_track_rms_px", "mean per-track RMS")
+         f"{f3[0]['views']} views", "mean_track_rms_px", "mean per-track RMS", per_sigma=True)
     f4 = res["figure4"]["rows"]
     plot("figure4", "figure4_resection_rms_vs_noise.png", f4, lambda r: r["noise"],
          "noise standard deviation", f"Figure 4: resection (projective), {f4[0]['points']} "
-         f"points, {f4[0]['views']} views", "mean_image_rms_px", "mean per-image RMS")
+         f"points, {f4[0]['views']} views", "mean_image_rms_px", "mean per-image RMS",
+         truth_label="true cameras", per_sigma=True)
     return out
 
 
@@ -626,7 +655,8 @@ def render_md(res: dict) -> str:
           "seed + N (`scripts/results_resection.py`'s `synthetic_sizes`). Our times cover all "
           "views in one batch; the paper does not say how many cameras its timings cover.",
           "", "| points | Bisect-I time | ECTS time | speedup | RMS Bisect-I | RMS ECTS | "
-          "image-RMS Bisect-I | image-RMS ECTS |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+          "image-RMS Bisect-I | image-RMS ECTS | RMS of the true cameras |",
+          "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in t2["rows"]:
         p = r["paper"] or {}
         L.append(f"| {r['points']} | {_cell(_t(r['bisect']['time_s']), _t(p.get('time_bisect')))} | "
@@ -634,7 +664,7 @@ def render_md(res: dict) -> str:
                  f"{_cell(_x(r['speedup']), _x(p.get('speedup')))} | "
                  f"{_f(r['bisect']['rms_px'], 5)} | {_f(r['ects']['rms_px'], 5)} | "
                  f"{_f(r['bisect']['mean_image_rms_px'], 5)} | "
-                 f"{_f(r['ects']['mean_image_rms_px'], 5)} |")
+                 f"{_f(r['ects']['mean_image_rms_px'], 5)} | {_f(r['truth']['rms_px'], 5)} |")
     L.append("")
 
     # ---- Table 3
@@ -798,8 +828,9 @@ def render_md(res: dict) -> str:
     L += ["## Figures 1 to 4", "",
           "The paper prints its figures without values; its text says that ECTS's errors are "
           "smaller than Bisect-I's at every size and every noise level. Ours: solid = RMS over "
-          "observations, dashed = mean per-track (per-image) RMS; dotted gray = the true "
-          "points' RMS (triangulation).", ""]
+          "observations, dashed = mean per-track (per-image) RMS; dotted gray = the RMS of "
+          "the true points (cameras) the scene was made from; Figures 3 and 4 also plot the "
+          "RMS divided by σ.", ""]
     caps = {"figure1": "Figure 1: triangulation RMS against the number of views (Table 1's runs)",
             "figure2": "Figure 2: resection RMS against the number of points (Table 2's runs)",
             "figure3": "Figure 3: triangulation RMS against the noise level",
@@ -819,7 +850,9 @@ def render_md(res: dict) -> str:
               f"| {'track' if key == 'figure3' else 'image'}-RMS Bisect-I | "
               + " | ".join(_f(r["bisect"][stat2], 5) for r in rows) + " |",
               f"| {'track' if key == 'figure3' else 'image'}-RMS ECTS | "
-              + " | ".join(_f(r["ects"][stat2], 5) for r in rows) + " |", ""]
+              + " | ".join(_f(r["ects"][stat2], 5) for r in rows) + " |",
+              f"| RMS of the true {'points' if key == 'figure3' else 'cameras'} | "
+              + " | ".join(_f(r["truth"]["rms_px"], 5) for r in rows) + " |", ""]
 
     # ---- disagreements
     L += ["## Where we agree and where we disagree with the paper", ""]
@@ -913,18 +946,20 @@ def disagreements(res: dict) -> list[str]:
     L.append("- **RMS: ECTS below Bisect-I, as the paper says** (Figures 1–4, Tables 3 and 4), "
              "in both statistics: " + ", ".join(parts) + " rows"
              + (" — everywhere." if not excs else "; exceptions: " + ", ".join(excs) + "."))
-    below_truth = [r for r in t1 + f3 if r["ects"]["rms_px"] <= r["truth"]["rms_px"]]
-    bis_above = [r for r in t1 + f3 if r["bisect"]["rms_px"] > r["truth"]["rms_px"]]
+    syn = t1 + f3 + t2 + f4
+    below_truth = [r for r in syn if r["ects"]["rms_px"] <= r["truth"]["rms_px"]]
+    bis_above = [r for r in syn if r["bisect"]["rms_px"] > r["truth"]["rms_px"]]
     linf_b = [r for r in t1 + f3 + list(t3.values())
               if r["bisect"]["linf_mean_px"] <= r["ects"]["linf_mean_px"]]
     n_tri = len(t1) + len(f3)
+    n_syn = len(syn)
     L.append("  That ordering is what the two objectives guarantee rather than a sign of a "
              "better search: ECTS minimises the sum of squared errors, which RMS measures, "
-             "Bisect-I the largest error. On the synthetic triangulations ECTS's RMS is at or "
-             f"below that of the true points in {len(below_truth)}/{n_tri} runs (the L2 "
-             "optimum must be: a run above it would show that ECTS missed the optimum), "
-             "Bisect-I's above it in "
-             f"{len(bis_above)}/{n_tri}; measured by the mean over points of each point's "
+             "Bisect-I the largest error. On the synthetic scenes (Tables 1, 2, Figures 3, 4) "
+             "ECTS's RMS is at or below that of the true points or cameras in "
+             f"{len(below_truth)}/{n_syn} runs (the L2 optimum must be: a run above it would "
+             "show that ECTS missed the optimum), Bisect-I's above it in "
+             f"{len(bis_above)}/{n_syn}; measured by the mean over points of each point's "
              f"largest error, Bisect-I is at or below ECTS in {len(linf_b)}/"
              f"{n_tri + len(t3)} triangulation runs (Tables 1, 3 and Figure 3).")
     mh, di = t3.get("model_house"), t3.get("dinosaur")
