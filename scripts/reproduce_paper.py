@@ -459,6 +459,13 @@ def table5(cfg: dict, data: Path, repeats: int) -> dict:
 
 # ----------------------------------------------------------------------------- figures
 
+#: the figure files (under ``figures/``, ``figures-quick/`` for --quick)
+FIGURE_FILES = {"figure1": "figure1_triangulation_rms_vs_views.png",
+                "figure2": "figure2_resection_rms_vs_points.png",
+                "figure3": "figure3_triangulation_rms_vs_noise.png",
+                "figure4": "figure4_resection_rms_vs_noise.png"}
+
+
 def make_figures(res: dict, fig_dir: Path) -> dict[str, str]:
     """PNG figures 1-4 from the JSON record alone; returns {figure: file name}."""
     import matplotlib
@@ -512,22 +519,22 @@ def make_figures(res: dict, fig_dir: Path) -> dict[str, str]:
 
     t1 = res["table1"]["rows"]
     sub = [r["views"] for r in t1 if "subset" in r]
-    plot("figure1", "figure1_triangulation_rms_vs_views.png", t1, lambda r: r["views"],
+    plot("figure1", FIGURE_FILES["figure1"], t1, lambda r: r["views"],
          "number of views", f"Figure 1: triangulation, {t1[0]['points']} points, noise "
          f"{t1[0]['noise']}", "mean_track_rms_px", "mean per-track RMS",
          note=(f"views {', '.join(map(str, sub))}: both methods over Bisect-I's seeded subset "
                f"of {t1[-1]['subset']['num_tracks']} points" if sub else ""), logx=True)
     t2 = res["table2"]["rows"]
-    plot("figure2", "figure2_resection_rms_vs_points.png", t2, lambda r: r["points"],
+    plot("figure2", FIGURE_FILES["figure2"], t2, lambda r: r["points"],
          "number of points", f"Figure 2: resection (projective), {t2[0]['views']} views, noise "
          f"{t2[0]['noise']}", "mean_image_rms_px", "mean per-image RMS", logx=True,
          truth_label="true cameras")
     f3 = res["figure3"]["rows"]
-    plot("figure3", "figure3_triangulation_rms_vs_noise.png", f3, lambda r: r["noise"],
+    plot("figure3", FIGURE_FILES["figure3"], f3, lambda r: r["noise"],
          "noise standard deviation", f"Figure 3: triangulation, {f3[0]['points']} points, "
          f"{f3[0]['views']} views", "mean_track_rms_px", "mean per-track RMS", per_sigma=True)
     f4 = res["figure4"]["rows"]
-    plot("figure4", "figure4_resection_rms_vs_noise.png", f4, lambda r: r["noise"],
+    plot("figure4", FIGURE_FILES["figure4"], f4, lambda r: r["noise"],
          "noise standard deviation", f"Figure 4: resection (projective), {f4[0]['points']} "
          f"points, {f4[0]['views']} views", "mean_image_rms_px", "mean per-image RMS",
          truth_label="true cameras", per_sigma=True)
@@ -561,7 +568,16 @@ def _x(v) -> str:
     return "–" if v is None else f"{v:.1f}×"
 
 
+def paper_tables(res: dict) -> dict[int, dict]:
+    """The paper's Tables 1-5 as the run recorded them in its JSON (integer keys restored)."""
+    pt = res["paper_tables"]
+    return {1: {int(k): tuple(v) for k, v in pt["table1"].items()},
+            2: {int(k): tuple(v) for k, v in pt["table2"].items()},
+            3: pt["table3"], 4: pt["table4"], 5: pt["table5"]}
+
+
 def render_md(res: dict) -> str:
+    PT = paper_tables(res)
     m = res["machine"]
     quick = res["quick"]
     L: list[str] = []
@@ -599,7 +615,7 @@ def render_md(res: dict) -> str:
           "- Two RMS statistics, named apart: **RMS** = sqrt(mean over observations of the "
           "squared error); **track-RMS** = mean over tracks of each track's own RMS "
           "(**image-RMS** for resection: mean over images). The paper's real-data tables "
-          "match track-RMS (../shared/docs/paper-notes.md, docs/method.md §7). On the "
+          "match track-RMS (../shared/docs/paper-notes.md, [method.md](method.md) §7). On the "
           "synthetic scenes every track has the same length, so the two nearly coincide.",
           "- Synthetic scenes: `ects_cli.synthetic.paper_scene` (section 5.1: points in "
           "[-1, 1]³, views on a sphere of radius 4–6 looking at the cube, image points "
@@ -677,7 +693,7 @@ def render_md(res: dict) -> str:
           "RMS ECTS | Bisect-I time (s) | ECTS time (s) | speedup |",
           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for key in ("model_house", "wadham", "dinosaur", "notre_dame"):
-        p = PAPER_TABLE3[key]
+        p = PT[3][key]
         r = by3.get(key)
         if r is None:
             why = "not available here" if key == "wadham" else "not run"
@@ -714,13 +730,14 @@ def render_md(res: dict) -> str:
     t4 = res["table4"]
     by4 = {r["key"]: r for r in t4["rows"]}
     L += ["## Table 4: resection on real data", "",
-          "Projective camera (11 unknowns per image; `ects resect --camera projective`), every "
+          "Projective camera (11 unknowns per image; `ects resect --camera projective`, "
+          "[method.md](method.md) §8), every "
           "image of the model from its 3-D points, RMS in pixels through the solved camera.",
           "", "| dataset | images | points | RMS Bisect-I | RMS ECTS | image-RMS Bisect-I | "
           "image-RMS ECTS | Bisect-I time (s) | ECTS time (s) | speedup |",
           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for key in ("model_house", "wadham", "library", "oxford", "dinosaur"):
-        p = PAPER_TABLE4.get(key)
+        p = PT[4].get(key)
         r = by4.get(key)
         if r is None:
             L.append(f"| {p['label']} (not available here) | ({p['images']}) | ({p['points']}) | "
@@ -739,7 +756,7 @@ def render_md(res: dict) -> str:
                  f"{_cell(_x(r['speedup']), _x(p.get('speedup')))} |")
     L += ["", "The paper's RMS cells are placed under our RMS over observations; no statistic "
           "of ours reproduces them (see the last section). The input model's own cameras: "
-          + "; ".join(f"{PAPER_TABLE4.get(r['key'], {}).get('label', 'Dinosaur')} RMS "
+          + "; ".join(f"{PT[4].get(r['key'], {}).get('label', 'Dinosaur')} RMS "
                       f"{_f(r['input_cameras']['rms_px'])} px, image-RMS "
                       f"{_f(r['input_cameras']['mean_image_rms_px'])} px"
                       for r in t4["rows"]) + ".", ""]
@@ -751,23 +768,26 @@ def render_md(res: dict) -> str:
         L += [f"**Not run: the SfM API could not be used** ({t5['unavailable']}).", ""]
     else:
         by5 = {r["key"]: r for r in t5["rows"]}
+        backends = sorted({str(r["methods"]["ba"].get("backend")) for r in t5["rows"]
+                           if "methods" in r and "ba" in r["methods"]})
         L += ["Rotations and intrinsics from the input model; every translation and point is "
-              "an unknown (`ects sfm --known-rotations`, docs/method-sfm.md); every method "
+              "an unknown (`ects sfm --known-rotations`, [method.md](method.md) §9); every method "
               "starts from the same linear solution (a QP with every depth ≥ 1, timed apart; "
               "the column 'ECTS + start' adds it). Bisect-II = Kahl's known-rotation L∞ "
               "bisection (`ects_cli.solvers.bisection_sfm`): with the L2-norm error of each "
               "observation (an SOCP per step, clarabel) — the paper's Table 5 is 'for L2 norm "
               "reprojection error', so its Bisect-II figure stands beside this one — and with "
               "the per-coordinate error (an LP per step; HiGHS interior point, or clarabel where "
-              "HiGHS was not run). BA = bundle adjustment of translations and points (scipy "
-              "for the Dinosaur's skewed VGG cameras, which pycolmap cannot hold). Dinkel-II "
+              "HiGHS was not run). BA = bundle adjustment of translations and points, here by "
+              f"{' and '.join(backends) or '–'} (pycolmap cannot hold the skew of the "
+              "Dinosaur's VGG cameras, so `ects` uses its scipy bundle adjuster there). Dinkel-II "
               "and Gugat are not implemented here. Times in seconds (ECTS: median of "
               f"{res['repeats']} runs; the others one run).", "",
               "| dataset | images | points | unknowns | observations | Bisect-II SOCP | "
               "Bisect-II LP | Dinkel-II | Gugat | ECTS | ECTS + start | BA |",
               "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for key in ("dinosaur_partial", "oxford", "dinosaur_full"):
-            p = PAPER_TABLE5[key]
+            p = PT[5][key]
             r = by5.get(key)
             if r is None or "error" in r:
                 why = ("not available here" if key == "oxford" else
@@ -798,7 +818,7 @@ def render_md(res: dict) -> str:
               "| RMS Bisect-II SOCP | RMS Bisect-II LP | RMS of the input model |",
               "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for key in ("dinosaur_partial", "dinosaur_full"):
-            p = PAPER_TABLE5[key]
+            p = PT[5][key]
             r = by5.get(key)
             if r is None or "error" in r:
                 continue
@@ -883,6 +903,7 @@ def _monotone(v: list[float]) -> str:
 
 def disagreements(res: dict) -> list[str]:
     """The page's last section: every statement computed from the JSON record."""
+    PT = paper_tables(res)
     L = []
     t1, t2 = res["table1"]["rows"], res["table2"]["rows"]
     t3 = {r["key"]: r for r in res["table3"]["rows"]}
@@ -912,7 +933,7 @@ def disagreements(res: dict) -> list[str]:
     same_trend = _monotone(sp1) == "falls"
     L.append(f"- **Table 1's trend is {'reproduced' if same_trend else 'not reproduced'}.** "
              "The paper's speedup falls with the number of views ("
-             + ", ".join(f"{v} views: {x[2]:.1f}×" for v, x in PAPER_TABLE1.items())
+             + ", ".join(f"{v} views: {x[2]:.1f}×" for v, x in PT[1].items())
              + ") because, it says, ECTS needs more iterations with more views. Ours "
              f"{_monotone(sp1)} ({trend(t1, 'views')}); our mean ECTS iterations per point "
              "stay flat (" + ", ".join(f"{r['views']} views: "
@@ -921,9 +942,9 @@ def disagreements(res: dict) -> list[str]:
              + "; the Gauss-Newton candidates converge in a few iterations at any size), while "
              "each Bisect-I program grows with the number of cones (one per observation).")
     sp2 = [r["speedup"] for r in t2]
-    L.append(f"- Table 2 (resection): the paper's speedup {_monotone([x[2] for x in PAPER_TABLE2.values()])}"
+    L.append(f"- Table 2 (resection): the paper's speedup {_monotone([x[2] for x in PT[2].values()])}"
              " with the number of points (" + ", ".join(f"{n}: {x[2]:.1f}×"
-                                                     for n, x in PAPER_TABLE2.items())
+                                                     for n, x in PT[2].items())
              + f"); ours {_monotone(sp2)} ({trend(t2, 'points')}).")
     if t4:
         L.append("- Table 4 speedups: " + "; ".join(
@@ -1194,6 +1215,9 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine_info(), "seed": args.seed, "repeats": args.repeats,
         "quick": bool(args.quick), "data": data_label, "compile_s": compile_s,
         "settings": cfg, "wall_s": {},
+        "paper_tables": {"table1": PAPER_TABLE1, "table2": PAPER_TABLE2,
+                         "table3": PAPER_TABLE3, "table4": PAPER_TABLE4,
+                         "table5": PAPER_TABLE5},
         "quick_reduced": (
             f"Table 1 with {cfg['table1']['points']} points and views "
             f"{', '.join(map(str, cfg['table1']['views']))} (full: 1000 points, 10–1000 views); "
@@ -1235,14 +1259,16 @@ def write_outputs(res: dict, out: Path, json_too: bool, json_only: bool = False)
     quick = res["quick"]
     res["json_name"] = "results-quick.json" if quick else "results.json"
     md_name = "results-quick.md" if quick else "results.md"
-    if not json_only and all(k in res for k in ("table1", "table2", "figure3", "figure4")):
+    figs = not json_only and all(k in res for k in ("table1", "table2", "figure3", "figure4"))
+    if figs:
         res["figure_dir_rel"] = "figures-quick" if quick else "figures"
-        res["figures"] = make_figures(res, out / res["figure_dir_rel"])
-    if json_too:
+        res["figures"] = dict(FIGURE_FILES)
+    if json_too:  # first: a failing plot or page must not lose the measurements
         (out / res["json_name"]).write_text(json.dumps(jsonable(res), indent=1,
                                                        allow_nan=True) + "\n")
-    if not json_only and all(k in res for k in ("table1", "table2", "table3", "table4",
-                                                 "table5", "figure3", "figure4")):
+    if figs:
+        make_figures(res, out / res["figure_dir_rel"])
+    if not json_only and all(k in res for k in REQUIRED_PARTS):
         (out / md_name).write_text(render_md(res))
 
 

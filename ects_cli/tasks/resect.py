@@ -1182,14 +1182,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
 def write_resection(result: ResectionResult, out: str | os.PathLike, output_format: str | None,
                     overwrite: bool) -> Path:
     """Write the model with the new cameras and report.json atomically."""
-    from ..io import default_output_format, write_model
-    from ..io.atomic import atomic_output_dir
+    from ..io.outputs import write_task_outputs
 
-    scene = result.scene
-    fmt = output_format or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
-        write_model(scene, tmp, fmt)
-        result.report["output_format"] = fmt
-        write_json(tmp / "report.json", result.report)
-    return Path(out)
+    return write_task_outputs(result.scene, out, result.report, output_format, overwrite,
+                              ply=False)

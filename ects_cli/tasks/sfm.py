@@ -36,6 +36,7 @@ import scipy.sparse as sp
 
 from ..camera import ideal_observations, intrinsic_matrices
 from ..errors import ModelError
+from ..report.jsonio import jsonable, write_json
 from ..scene import Scene
 from ..solvers.box import bounding_boxes
 from ..solvers.ects import EctsOptions, ects_intensify
@@ -896,31 +897,9 @@ def _warm_up_sfm() -> float:
     return time.perf_counter() - t
 
 
-def jsonable(obj: Any) -> Any:
-    from ..report.jsonio import jsonable as j
-
-    return j(obj)
-
-
-def write_json(path: Path, obj: dict) -> None:
-    from ..report.jsonio import write_json as w
-
-    w(path, obj)
-
-
 def write_sfm(result: SfmResult, out: str | os.PathLike, output_format: str | None,
               overwrite: bool) -> Path:
     """Write the model, points.ply and report.json into ``out`` atomically."""
-    from ..io import default_output_format, write_model
-    from ..io.atomic import atomic_output_dir
-    from ..io.ply import write as write_ply
+    from ..io.outputs import write_task_outputs
 
-    scene = result.scene
-    fmt = output_format or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
-        write_model(scene, tmp, fmt)
-        write_ply(scene, tmp / "points.ply")
-        result.report["output_format"] = fmt
-        write_json(tmp / "report.json", result.report)
-    return Path(out)
+    return write_task_outputs(result.scene, out, result.report, output_format, overwrite)

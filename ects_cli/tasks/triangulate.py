@@ -479,24 +479,10 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
 def write_triangulation(result: TriangulationResult, out: str | os.PathLike,
                         output_format: str | None, overwrite: bool,
                         write_model_files: bool = True) -> Path:
-    """Write model, points.ply, report.json (and the rendered reports) atomically."""
-    from ..io import default_output_format, write_model
-    from ..io.atomic import atomic_output_dir
-    from ..io.ply import write as write_ply
+    """Write model, points.ply, report.json and the rendered reports atomically."""
+    from ..io.outputs import write_task_outputs
+    from ..report.render import render_reports
 
-    scene = result.scene
-    fmt = output_format or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
-        if write_model_files:
-            write_model(scene, tmp, fmt)
-            write_ply(scene, tmp / "points.ply")
-            result.report["output_format"] = fmt
-        write_json(tmp / "report.json", result.report)
-        try:
-            from ..report.render import render_reports
-        except ImportError:
-            render_reports = None
-        if render_reports is not None:
-            render_reports(result, tmp)
-    return Path(out)
+    return write_task_outputs(result.scene, out, result.report, output_format, overwrite,
+                              model_files=write_model_files,
+                              extra=lambda tmp: render_reports(result, tmp))
