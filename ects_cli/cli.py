@@ -133,7 +133,8 @@ def _triangulate_options(**kw):
     ects = EctsOptions(objective=kw["objective"], max_iterations=kw["max_iterations"],
                        window=kw["window"], epsilon=kw["epsilon"], sigma0=kw["sigma0"],
                        decay=kw["decay"],
-                       num_gaussian=kw["num_candidates"], tabu_size=kw["tabu_size"])
+                       num_gaussian=kw["num_candidates"], tabu_size=kw["tabu_size"],
+                       newton_candidates=kw["newton_candidates"])
     return TriangulateOptions(method=kw["method"], objective=kw["objective"],
                               polish=kw["polish"], seed=kw["seed"], workers=kw["workers"],
                               max_reproj_error=kw["max_reproj_error"],
@@ -182,6 +183,9 @@ def _triangulate_common(f):
                      help="Gaussian candidates per iteration (Step 4)."),
         click.option("--tabu-size", type=int, default=_E.tabu_size, show_default=True,
                      help="Tabu list length L."),
+        click.option("--newton-candidates/--no-newton-candidates", default=_E.newton_candidates,
+                     show_default=True,
+                     help="L2: add the Gauss-Newton step of E to the guided candidates."),
         click.option("--overwrite", is_flag=True, help="Replace OUT if it exists."),
         click.option("--json", "as_json", is_flag=True, help="Print report.json to stdout."),
         click.option("--quiet", "-q", is_flag=True, help="No progress bar, no table."),
