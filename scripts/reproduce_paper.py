@@ -88,7 +88,10 @@ PAPER_TABLE3 = {
                  "speedup": 261.5},
     "notre_dame": {"label": "Notre Dame", "images": 212, "points": 27000, "rms_bisect": 0.5739,
                    "rms_ects": 0.5488, "time_bisect": 19721.1946, "time_ects": 150.6106,
-                   "speedup": 130.9},
+                   "speedup": 130.9,
+                   # section 5.2-A's text: the whole sequence and the pool the tracks came from
+                   "images_total": 595, "tracks_total": 277877, "observations_total": 1_000_000,
+                   "tracks_pool": 160147},
 }
 #: Table 4: resection on real data (RMS px, seconds)
 PAPER_TABLE4 = {
@@ -189,7 +192,7 @@ def data_dir(arg: str | None) -> tuple[Path, str]:
               REPO / "sample_data"]
     for c in cands:
         if all((c / d).exists() for d in SCENE_DIRS.values()):
-            return c, str(c)
+            return c, os.path.relpath(c.resolve(), REPO)
     raise SystemExit("no data folder with vgg_model_house and vgg_dinosaur (tried "
                      + ", ".join(map(str, cands)) + ")")
 
@@ -303,13 +306,15 @@ def table3(cfg: dict, data: Path, seed: int, tol_synthetic: float, repeats: int,
         t0 = time.perf_counter()
         if key == "notre_dame":
             n = cfg["nd_tracks"]
-            scene, truth = paper_scene(num_points=n, num_views=212, noise=0.01, seed=seed + 212,
-                                       views_per_point=nd_views_per_track)
+            nd_views, nd_noise = PAPER_TABLE3["notre_dame"]["images"], 0.01
+            scene, truth = paper_scene(num_points=n, num_views=nd_views, noise=nd_noise,
+                                       seed=seed + nd_views, views_per_point=nd_views_per_track)
             o = TriangulateOptions(seed=seed, bisect_tol=tol_synthetic)
             row = triangulation_row(scene, o, repeats, None, truth.points_xyz)
-            row["source"] = (f"paper_scene({n} points, 212 views, noise "
-                             f"0.01, seed {seed + 212}, views_per_point={nd_views_per_track})")
+            row["source"] = (f"paper_scene({n} points, {nd_views} views, noise {nd_noise}, seed "
+                             f"{seed + nd_views}, views_per_point={nd_views_per_track})")
             row["units"] = "normalised image units"
+            row["noise"] = nd_noise
         else:
             path = data / SCENE_DIRS[key]
             scene = load_model(path)
@@ -323,7 +328,8 @@ def table3(cfg: dict, data: Path, seed: int, tol_synthetic: float, repeats: int,
             f" / {row['bisect']['mean_track_rms_px']:.4f}")
         rows.append(row)
     return {"settings": dict(cfg, nd_views_per_track=nd_views_per_track),
-            "bisect_tol_px": 1e-3, "bisect_tol_synthetic": tol_synthetic, "rows": rows}
+            "bisect_tol_px": TriangulateOptions().bisect_tol,
+            "bisect_tol_synthetic": tol_synthetic, "rows": rows}
 
 
 # ----------------------------------------------------------------------------- resection
@@ -410,7 +416,7 @@ def table4(cfg: dict, data: Path, seed: int, repeats: int) -> dict:
         log(f"table 4: {key}: ECTS {methods['ects']['time_s']:.3f} s RMS "
             f"{methods['ects']['rms_px']:.4f}; Bisect-I {methods['bisect']['time_s']:.3f} s RMS "
             f"{methods['bisect']['rms_px']:.4f}")
-    return {"settings": cfg, "rows": rows}
+    return {"settings": cfg, "bisect_rel_tol": ResectOptions().bisect_tol, "rows": rows}
 
 
 # ----------------------------------------------------------------------------- SfM
@@ -622,8 +628,10 @@ def render_md(res: dict) -> str:
           "normalised to [-1, 1], Gaussian noise of standard deviation σ on each coordinate); "
           "their errors are in normalised image units (noise alone gives √2 σ), and Bisect-I's "
           f"tolerance there is {res['table1']['bisect_tol']:g} normalised units (the pixel "
-          "default 1e-3 would be a tenth of the noise). On real data Bisect-I's tolerance "
-          "is 1e-3 px (SOCP feasibility test, Kahl's).",
+          f"default {res['table3']['bisect_tol_px']:g} would be a tenth of the noise). On real "
+          f"data Bisect-I's tolerance is {res['table3']['bisect_tol_px']:g} px (SOCP feasibility "
+          "test, Kahl's); in resection Bisect-I stops when its bracket is narrower than "
+          f"{res['table4']['bisect_rel_tol']:g} of its upper end (`ResectOptions.bisect_tol`).",
           "- More detail on each task (COLMAP baselines, one-thread ECTS, pose resection, "
           "L∞ checks): [results-triangulation.md](results-triangulation.md), "
           "[results-resection.md](results-resection.md), [results-sfm.md](results-sfm.md).",
@@ -636,7 +644,8 @@ def render_md(res: dict) -> str:
           f"{t1['rows'][0]['noise']}, scene seed = seed + N. Times in seconds; RMS in "
           "normalised units (the paper gives no RMS in Table 1; its Figure 1 plots them "
           "without printed values)."
-          + (f" (--quick: {t1['rows'][0]['points']} points; the paper's cells are for 1000.)"
+          + (f" (--quick: {t1['rows'][0]['points']} points; the paper's cells are for "
+             f"{res['settings_full']['table1']['points']}, as in our full run.)"
              if quick else ""), "",
           "| views | observations | Bisect-I time | ECTS time | speedup | RMS Bisect-I | RMS "
           "ECTS | track-RMS Bisect-I | track-RMS ECTS | RMS of the true points |",
@@ -654,13 +663,17 @@ def render_md(res: dict) -> str:
                  f"{_f(r['ects']['mean_track_rms_px'], 5)} | {_f(r['truth']['rms_px'], 5)} |")
     subs = [r for r in t1["rows"] if "subset" in r]
     if subs:
-        L += ["", "\\* " + "; ".join(
-            f"{r['views']} views: Bisect-I on a seeded subset of {r['subset']['num_tracks']} of "
-            f"the {r['points']} points ({r['subset']['how']}); ECTS timed again on exactly those "
-            f"points for the speedup and the RMS columns (ECTS on all {r['points']} points: "
-            f"{_t(r['ects_all_tracks']['time_s'])} s, RMS "
-            f"{_f(r['ects_all_tracks']['rms_px'], 5)})" for r in subs)
-            + ". Bisect-I on every point would take several minutes per row on this machine."]
+        r0 = subs[0]
+        est = [r["bisect"]["time_s"] * r["num_observations"] / r["subset"]["num_observations"]
+               for r in subs]
+        L += ["", f"\\* {', '.join(str(r['views']) for r in subs)} views: Bisect-I on a seeded "
+              f"subset of {r0['subset']['num_tracks']} of the {r0['points']} points "
+              f"({r0['subset']['how']}), to keep the run short: on every point it would take "
+              "about " + ", ".join(f"{t:.0f} s" for t in est) + " (its time per observation "
+              "scaled up). ECTS is timed again on exactly those points for the speedup and the "
+              "RMS columns; on all the points it takes "
+              + ", ".join(f"{_t(r['ects_all_tracks']['time_s'])} s (RMS "
+                          f"{_f(r['ects_all_tracks']['rms_px'], 5)})" for r in subs) + "."]
     L.append("")
 
     # ---- Table 2
@@ -715,15 +728,19 @@ def render_md(res: dict) -> str:
                  f"{_cell(_x(r['speedup']), _x(p['speedup']))} |")
     nd = by3.get("notre_dame")
     if nd:
-        L += ["", f"† Notre Dame (the paper: 212 of its 595 images, 27,000 tracks drawn from "
-              "160,147) is not available here. The stand-in is "
-              f"{nd['source']}: {nd['num_tracks']:,} tracks, {nd['num_observations']:,} "
-              f"observations. Each track sees {t3['settings']['nd_views_per_track']} random "
-              "views: Notre Dame's ~1 M observations over 277,877 tracks are ≈ 3.6 per track, "
-              "and the generator takes one whole number for all tracks. Its RMS is in "
-              "normalised units with σ = 0.01, so only the times and the ordering compare with "
-              "the paper's row."
-              + (f" (--quick: {nd['num_tracks']:,} tracks instead of 27,000.)" if quick else "")]
+        pn = PT[3]["notre_dame"]
+        L += ["", f"† Notre Dame (the paper: {pn['images']} of its {pn['images_total']} images, "
+              f"{pn['points']:,} tracks drawn from {pn['tracks_pool']:,}) is not available here. "
+              f"The stand-in is {nd['source']}: {nd['num_tracks']:,} tracks, "
+              f"{nd['num_observations']:,} observations. Each track sees "
+              f"{t3['settings']['nd_views_per_track']} random views: Notre Dame's about "
+              f"{pn['observations_total'] / 1e6:.0f} million observations over "
+              f"{pn['tracks_total']:,} tracks are ≈ "
+              f"{pn['observations_total'] / pn['tracks_total']:.1f} per track, and the generator "
+              "takes one whole number for all tracks. Its RMS is in normalised units with σ = "
+              f"{nd['noise']}, so only the times and the ordering compare with the paper's row."
+              + (f" (--quick: {nd['num_tracks']:,} tracks instead of {pn['points']:,}.)"
+                 if quick else "")]
     L.append("")
 
     # ---- Table 4
@@ -901,6 +918,12 @@ def _monotone(v: list[float]) -> str:
     return "does not change monotonically"
 
 
+def _per_obs_us(row: dict, method: str) -> float:
+    """Microseconds per observation of one method in one Table 1 row (on the tracks it ran)."""
+    n = row["subset"]["num_observations"] if "subset" in row else row["num_observations"]
+    return 1e6 * row[method]["time_s"] / n
+
+
 def disagreements(res: dict) -> list[str]:
     """The page's last section: every statement computed from the JSON record."""
     PT = paper_tables(res)
@@ -915,16 +938,36 @@ def disagreements(res: dict) -> list[str]:
 
     # --- speed
     sp1 = [r["speedup"] for r in t1]
-    smaller = [r for r in list(t3.values()) + list(t4.values()) + t1 + t2
-               if r.get("paper") and r["speedup"] < r["paper"]["speedup"]]
-    n_cmp = len([r for r in list(t3.values()) + list(t4.values()) + t1 + t2 if r.get("paper")])
-    L.append(f"- **Our speedups are smaller than the paper's in {len(smaller)} of the {n_cmp} "
-             "rows of Tables 1–4 that the paper has.** "
-             "The paper's Bisect-I took 4–19,721 s per row in MATLAB with SeDuMi, one "
+    groups = [("Table 1", t1, lambda r: f"{r['views']} views"),
+              ("Table 2", t2, lambda r: f"{r['points']} points"),
+              ("Table 3", list(t3.values()), lambda r: r["paper"]["label"]),
+              ("Table 4", list(t4.values()), lambda r: r["paper"]["label"])]
+    n_small = n_cmp = 0
+    per_table = []
+    paper_b = ([v[0] for v in PT[1].values()] + [v[0] for v in PT[2].values()]
+               + [v["time_bisect"] for v in PT[3].values()]
+               + [v["time_bisect"] for v in PT[4].values()])
+    for name, rows, lab in groups:
+        rows = [r for r in rows if r.get("paper")]
+        small = [lab(r) for r in rows if r["speedup"] < r["paper"]["speedup"]]
+        large = [lab(r) for r in rows if r["speedup"] >= r["paper"]["speedup"]]
+        n_small += len(small)
+        n_cmp += len(rows)
+        if rows:
+            per_table.append(f"{name}: smaller at {', '.join(small) or 'none'}; larger at "
+                             f"{', '.join(large) or 'none'}")
+    L.append(f"- **Speedups: smaller than the paper's in {n_small} of the {n_cmp} rows of "
+             "Tables 1–4 that the paper has, larger in the others** ("
+             + "; ".join(per_table) + "). "
+             f"The paper's Bisect-I took {min(paper_b):.0f}–{max(paper_b):,.0f} s per row in "
+             "MATLAB with SeDuMi, one "
              "point (or camera) at a time; ours batches many problems into one clarabel "
              "program per bisection step and finishes in seconds, and our ECTS is compiled and "
-             "batched as well, so the ratio between the two is set by two fast "
-             "implementations, not by MATLAB's overheads. Table 3: "
+             "batched as well, so the ratio is set by two fast implementations, not by "
+             "MATLAB's overheads" + (": it shrinks in every row. " if n_small == n_cmp else
+                                      ": it shrinks where problems are small and grows where "
+                                      "Bisect-I's programs hold thousands of cones. ")
+             + "Table 3: "
              + "; ".join(f"{r['paper']['label']} {r['speedup']:.1f}× against the paper's "
                          f"{r['paper']['speedup']:.1f}× (Bisect-I {r['bisect']['time_s']:.2f} s "
                          f"against {r['paper']['time_bisect']:.0f} s, ECTS "
@@ -940,7 +983,11 @@ def disagreements(res: dict) -> list[str]:
                                        f"{r['ects_all_tracks']['mean_iterations']:.1f}"
                                        for r in t1)
              + "; the Gauss-Newton candidates converge in a few iterations at any size), while "
-             "each Bisect-I program grows with the number of cones (one per observation).")
+             "each Bisect-I program grows with the number of cones (one per observation): "
+             "Bisect-I's time per observation goes from "
+             f"{_per_obs_us(t1[0], 'bisect'):.0f} µs ({t1[0]['views']} views) to "
+             f"{_per_obs_us(t1[-1], 'bisect'):.0f} µs ({t1[-1]['views']} views), ECTS's from "
+             f"{_per_obs_us(t1[0], 'ects'):.1f} to {_per_obs_us(t1[-1], 'ects'):.1f} µs.")
     sp2 = [r["speedup"] for r in t2]
     L.append(f"- Table 2 (resection): the paper's speedup {_monotone([x[2] for x in PT[2].values()])}"
              " with the number of points (" + ", ".join(f"{n}: {x[2]:.1f}×"
@@ -1030,26 +1077,32 @@ def disagreements(res: dict) -> list[str]:
             socp = mm.get("bisect_clarabel_l2")
             lp = mm.get("bisect") or mm.get("bisect_clarabel")
             gap = e["rms_px"] - ba["rms_px"]
-            hit = any(abs(e[k] - 0.2247) < 0.001 for k in ("rms_px", "mean_track_rms_px",
-                                                           "median_px"))
-            L.append(f"- **Table 5's 0.2247 px is {'reproduced' if hit else 'not reproduced'}.**"
-                     " Full Dinosaur with known "
-                     f"rotations: ECTS RMS {e['rms_px']:.4f} px, track-RMS "
-                     f"{e['mean_track_rms_px']:.4f} px, median error {e['median_px']:.4f} px; "
-                     + ("one of them matches." if hit else
-                        "none is 0.2247 (nor is any other statistic of the known-rotation L2 "
-                        "optimum, ../shared/docs/paper-notes.md)."))
+            pp = full["paper"]
+            target = pp["rms_ects"]
+            stats = [(n, e[k]) for k, n in (("rms_px", "RMS"), ("mean_track_rms_px",
+                                                                 "track-RMS"),
+                                            ("median_px", "median error"))]
+            near_name, near_v = min(stats, key=lambda nv: abs(nv[1] - target))
+            hit = abs(near_v - target) < 1e-3
+            L.append(f"- **Table 5's {target:.4f} px is "
+                     f"{'reproduced' if hit else 'not reproduced'}.** Full Dinosaur with known "
+                     "rotations: ECTS " + ", ".join(f"{n} {v:.4f} px" for n, v in stats) + "; "
+                     + (f"the {near_name} matches." if hit else
+                        f"none is {target:.4f} (nor is any other statistic of the known-rotation "
+                        "L2 optimum, ../shared/docs/paper-notes.md); the nearest is the "
+                        f"{near_name}, {near_v - target:+.4f} px from it."))
             beats = e["rms_px"] < ba["rms_px"] - 1e-3
             L.append(f"- **ECTS {'beats' if beats else 'does not beat'} bundle adjustment "
                      "here.** From the same start BA "
                      f"reaches RMS {ba['rms_px']:.4f} px (track-RMS {ba['mean_track_rms_px']:.4f}"
                      f"; ECTS minus BA {gap:+.1e} px)"
                      + ("" if beats else ": the same L2 minimum")
-                     + ", where the paper "
-                     "reports ECTS 0.2247 px against BA 0.4761 px. Nor is BA the slow method: "
-                     f"{ba['time_s']:.1f} s against the paper's 9900 s, with ECTS at "
+                     + f", where the paper reports ECTS {pp['rms_ects']:.4f} px against BA "
+                     f"{pp['rms_ba']:.4f} px. "
+                     + ("Nor is BA the slow method: " if ba["time_s"] < 10 * e["time_s"] else "")
+                     + f"BA {ba['time_s']:.1f} s against the paper's {pp['ba']:.0f} s, ECTS "
                      f"{e['time_s']:.2f} s ({e['time_with_init_s']:.2f} s with the linear start) "
-                     "against the paper's 1040.7 s.")
+                     f"against the paper's {pp['ects']:.1f} s.")
             if socp or lp:
                 L.append("- **Bisect-II does not fail on the full Dinosaur** (the paper: out of "
                          "memory with SeDuMi): "
@@ -1214,7 +1267,7 @@ def main(argv: list[str] | None = None) -> int:
         "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
         "machine": machine_info(), "seed": args.seed, "repeats": args.repeats,
         "quick": bool(args.quick), "data": data_label, "compile_s": compile_s,
-        "settings": cfg, "wall_s": {},
+        "settings": cfg, "settings_full": SETTINGS["full"], "wall_s": {},
         "paper_tables": {"table1": PAPER_TABLE1, "table2": PAPER_TABLE2,
                          "table3": PAPER_TABLE3, "table4": PAPER_TABLE4,
                          "table5": PAPER_TABLE5},

@@ -215,9 +215,17 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                 if o.polish:
                     t = time.perf_counter()
                     if o.objective == "l2":
-                        x, _, _ = polish_l2(prob, x, lo, hi)
-                        x = _polish_through_camera(scene, x, gids, new_off, obs_keep, obs_cam,
-                                                   full_obs, cam_table)
+                        # a track seen by a distorted camera is polished on the distorted
+                        # image (what is reported) from x*; the others on the ideal one
+                        full = _tracks_with(full_obs, new_off, gids)
+                        if not full.all():
+                            ideal = np.flatnonzero(~full)
+                            sub = prob if ideal.size == full.size else prob.subset(ideal)
+                            x = x.copy()
+                            x[ideal], _, _ = polish_l2(sub, x[ideal], lo[ideal], hi[ideal])
+                        if full.any():
+                            x = _polish_through_camera(scene, x, gids, np.flatnonzero(full),
+                                                       new_off, obs_keep, obs_cam, cam_table)
                     else:
                         x, _, _ = polish_linf(prob, x, lo, hi)
                     timings["polish"] += time.perf_counter() - t
@@ -231,22 +239,24 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                          timings=timings)
 
 
-def _polish_through_camera(scene: Scene, x: np.ndarray, gids: np.ndarray, offsets: np.ndarray,
-                           obs_keep: np.ndarray, obs_cam: np.ndarray, full_obs: np.ndarray,
+def _tracks_with(obs_flag: np.ndarray, offsets: np.ndarray, tracks: np.ndarray) -> np.ndarray:
+    """(len(tracks),) bool: the track has at least one observation where ``obs_flag``."""
+    if tracks.size == 0:
+        return np.zeros(0, dtype=bool)
+    lengths = offsets[tracks + 1] - offsets[tracks]
+    flags = obs_flag[_subset_rows(np.arange(obs_flag.size), offsets, tracks)].astype(np.int64)
+    return np.add.reduceat(flags, np.concatenate([[0], np.cumsum(lengths)[:-1]])) > 0
+
+
+def _polish_through_camera(scene: Scene, x: np.ndarray, gids: np.ndarray, sel: np.ndarray,
+                           offsets: np.ndarray, obs_keep: np.ndarray, obs_cam: np.ndarray,
                            cam_table: np.ndarray) -> np.ndarray:
-    """The last polish, on the distorted image, for tracks with a distorted observation."""
-    lengths = offsets[gids + 1] - offsets[gids]
-    any_full = np.add.reduceat(full_obs[_subset_rows(np.arange(full_obs.size), offsets, gids)]
-                               .astype(np.int64), np.concatenate([[0], np.cumsum(lengths)[:-1]])) > 0 \
-        if gids.size else np.zeros(0, dtype=bool)
-    sel = np.flatnonzero(any_full)
-    if sel.size == 0:
-        return x
+    """LM through the full camera model for the tracks ``gids[sel]`` (rows ``sel`` of x)."""
+    lengths = offsets[gids[sel] + 1] - offsets[gids[sel]]
     rows = _subset_rows(np.arange(obs_keep.size), offsets, gids[sel])
     obs = obs_keep[rows]
     img = scene.obs_image[obs]
-    sel_len = lengths[sel]
-    off = np.concatenate([[0], np.cumsum(sel_len)]).astype(np.int64)
+    off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     xp, _ = polish_full_model(scene.img_R[img], scene.img_t[img], cam_table[obs_cam[rows]],
                               scene.obs_xy[obs], off, x[sel])
     out = x.copy()
