@@ -915,6 +915,9 @@ def _monotone(v: list[float]) -> str:
         return "falls"
     if len(v) > 1 and all(b >= a for a, b in zip(v, v[1:])) and v[-1] > v[0]:
         return "rises"
+    if len(v) > 1 and v[-1] != v[0]:
+        return (f"{'rises' if v[-1] > v[0] else 'falls'} overall, not monotonically "
+                f"({v[-1] / v[0]:.1f}× from the first row to the last)")
     return "does not change monotonically"
 
 
@@ -1142,12 +1145,13 @@ REQUIRED_PARTS = ("table1", "table2", "table3", "table4", "table5", "figure3", "
 _NOT_MEASURED = ("paper", "settings", "machine")
 
 
-def _row_id(item: Any, i: int) -> str:
-    if isinstance(item, dict):
-        for k in ("key", "views", "points", "noise"):
-            if k in item:
-                return f"{k}={item[k]}"
-    return str(i)
+def _row_key(items: list) -> str | None:
+    """The field that tells a list's rows apart (what a table varies), if any."""
+    for k in ("key", "views", "points", "noise"):
+        vals = [it.get(k) if isinstance(it, dict) else None for it in items]
+        if all(v is not None for v in vals) and len(set(map(str, vals))) == len(vals):
+            return k
+    return None
 
 
 def rms_figures(res: dict) -> dict[str, float]:
@@ -1167,8 +1171,9 @@ def rms_figures(res: dict) -> dict[str, float]:
                 else:
                     walk(v, p)
         elif isinstance(node, list):
+            k = _row_key(node)
             for i, v in enumerate(node):
-                walk(v, f"{path}[{_row_id(v, i)}]")
+                walk(v, f"{path}[{k}={v[k]}]" if k else f"{path}[{i}]")
 
     for part in REQUIRED_PARTS:
         if part in res:
