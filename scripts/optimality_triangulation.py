@@ -26,6 +26,7 @@ from optimality import multistart_reference  # noqa: E402
 
 from ects_cli.camera import ideal_observations  # noqa: E402
 from ects_cli.io import load_model  # noqa: E402
+from ects_cli.metrics import observation_errors  # noqa: E402
 from ects_cli.problems import triangulation_problems  # noqa: E402
 from ects_cli.solvers.linear import linear_solve  # noqa: E402
 from ects_cli.synthetic import paper_scene  # noqa: E402
@@ -47,13 +48,21 @@ def main() -> None:
         prob = triangulation_problems(scene.projection_matrices()[scene.obs_image],
                                       ideal_observations(scene), scene.track_offsets)
         x_lin, _ = linear_solve(prob)
-        ref = multistart_reference(scene, x_lin)
+        ref_ideal = multistart_reference(scene, x_lin)
+        distorted = any(m not in ("PINHOLE", "SIMPLE_PINHOLE", "PINHOLE_SKEW") for m in scene.cam_model)
+        ref_full = multistart_reference(scene, x_lin, full_model=True) if distorted else ref_ideal
         for polish in (True, False):
             sol = triangulate_tracks(scene, TriangulateOptions(polish=polish))
-            c = prob.l2_cost(sol.xyz)
+            # with the polish on, a distorted scene's points minimise the error through the
+            # camera model (what is reported); pure ECTS minimises the ideal-image (P0) cost
+            if polish and distorted:
+                err, _ = observation_errors(scene, sol.xyz)
+                c, ref, metric = np.add.reduceat(err * err, scene.track_offsets[:-1]), ref_full, "full camera model"
+            else:
+                c, ref, metric = prob.l2_cost(sol.xyz), ref_ideal, "ideal image (P0)"
             gap = (c - ref) / np.maximum(ref, 1e-300)
             rows.append({
-                "scene": name, "polish": polish, "tracks": int(sol.solved.sum()),
+                "scene": name, "polish": polish, "cost": metric, "tracks": int(sol.solved.sum()),
                 "within_1e-9": float(np.mean(gap <= 1e-9)),
                 "within_1e-6": float(np.mean(gap <= 1e-6)),
                 "better_than_reference": int(np.sum(gap < -1e-9)),
@@ -66,11 +75,14 @@ def main() -> None:
              f"Written by `python scripts/optimality_triangulation.py` on {time.strftime('%Y-%m-%d')}."
              " Reference: the best of a multi-start local search per track (linear point, stored"
              " point, every pairwise ray midpoint; plain numpy LM to convergence, tests/optimality.py)."
-             " Gap = (ECTS cost − reference) / reference; negative means ECTS found a lower minimum.", "",
-             "| scene | polish | tracks | within 1e-9 | within 1e-6 | ECTS strictly better | median gap | max gap |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             " Gap = (ECTS cost − reference) / reference; negative means ECTS found a lower minimum."
+             " With the polish on, a scene with distorted cameras (Balbianello) is compared on the error"
+             " through the full camera model, which the final polish minimises (the reference then"
+             " refines every start on that error too); otherwise on the ideal-image (P0) cost.", "",
+             "| scene | polish | cost compared | tracks | within 1e-9 | within 1e-6 | ECTS strictly better | median gap | max gap |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        lines.append(f"| {r['scene']} | {'on' if r['polish'] else 'off (pure ECTS)'} | {r['tracks']} | "
+        lines.append(f"| {r['scene']} | {'on' if r['polish'] else 'off (pure ECTS)'} | {r['cost']} | {r['tracks']} | "
                      f"{r['within_1e-9']:.4f} | {r['within_1e-6']:.4f} | {r['better_than_reference']} | "
                      f"{r['median_gap']:.2e} | {r['max_gap']:.2e} |")
     (out / "optimality-triangulation.md").write_text("\n".join(lines) + "\n")
