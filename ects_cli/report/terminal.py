@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rich import box
 from rich.console import Console
 from rich.table import Table
 
@@ -19,10 +20,16 @@ def print_triangulation_table(report: dict, console: Console) -> None:
     from .render import TABLE_COLUMNS, table_rows
 
     t = Table(title=f"{report['task']}: {report['input']}  "
-                    f"({report['num_points']} points, {report['num_observations']} observations)")
-    for col in TABLE_COLUMNS:
-        t.add_column(col, justify="left" if col == "method" else "right")
-    for row in table_rows(report):
+                    f"({report['num_points']} points, {report['num_observations']} observations)",
+              box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False, collapse_padding=True)
+    rows = table_rows(report)
+    for i, col in enumerate(TABLE_COLUMNS):
+        # headers break into short lines and numbers keep their width, so that the table
+        # fits an 80-column terminal without cutting a figure
+        head = col.replace("track-RMS", "track\nRMS").replace("speedup", "speed\nup")
+        t.add_column(head.replace(" ", "\n"), justify="left" if col == "method" else "right",
+                     no_wrap=True, min_width=max(len(r[i]) for r in rows) if rows else None)
+    for row in rows:
         t.add_row(*row)
     console.print(t)
     if "compare_sample" in report:

@@ -32,6 +32,7 @@ def warm_up() -> float:
     from ..problems import triangulation_problems
     from .box import bounding_boxes
     from .ects import EctsOptions, ects_intensify
+    from .linear import linear_solve
     from .local import polish_l2
 
     t = time.perf_counter()
@@ -40,6 +41,7 @@ def warm_up() -> float:
     uv = np.array([[0.1, 0.1], [-0.2, 0.1]])
     prob = triangulation_problems(P, uv, np.array([0, 2]))
     x0 = np.array([[0.1, 0.1, 1.0]])
+    linear_solve(prob)
     lo, hi, _ = bounding_boxes(prob, x0, np.array([10.0]))
     for objective in ("l2", "linf"):
         ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))
