@@ -113,7 +113,7 @@ _LADDER = (1.0, 0.25, 0.0625)
 
 
 @nb.njit(cache=True)
-def _push_candidate(z, x, lo, hi, half, tabu, ntabu, tabu_radius, n):
+def _push_candidate(z, lo, hi, half, tabu, ntabu, tabu_radius, n):
     """True if z is inside Omega and not tabu."""
     for k in range(n):
         if z[k] < lo[k] or z[k] > hi[k]:
@@ -126,6 +126,20 @@ def _push_candidate(z, x, lo, hi, half, tabu, ntabu, tabu_radius, n):
         if dist < tabu_radius * tabu_radius:
             return False
     return True
+
+
+@nb.njit(cache=True, inline="always")
+def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_linf):
+    """Step 4-5 for one candidate z: if it is in Omega and not tabu, evaluate it and keep it
+    in y when it beats the best so far (fy). Returns (new fy, 1 if evaluated else 0)."""
+    if not _push_candidate(z, lo, hi, half, tabu, ntabu, tabu_radius, z.shape[0]):
+        return fy, 0
+    cl2, cli = costs(A, a, B, b, z)
+    fz = cli if use_linf else cl2
+    if fz < fy:
+        y[:] = z
+        return fz, 1
+    return fy, 1
 
 
 @nb.njit(cache=True, parallel=True)
@@ -178,13 +192,9 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
             for c in range(num_gauss):
                 for k in range(n):
                     z[k] = x[k] + sigma * half[k] * rng_normal(st)
-                if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
-                    cl2, cli = costs(Aq, aq, Bq, bq, z)
-                    ne += 1
-                    fz = cli if use_linf else cl2
-                    if fz < fy:
-                        fy = fz
-                        y[:] = z
+                fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
+                                     Aq, aq, Bq, bq, use_linf)
+                ne += used
             # -- Step 4: candidates along -grad f_i of the worst views (Lemma 1) --
             for k in range(n):
                 gsum[k] = 0.0
@@ -220,24 +230,17 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                     for k in range(n):
                         # steepest descent in coordinates scaled by Omega's half-widths
                         z[k] = x[k] - step * half[k] * (g[k] * half[k]) / gn
-                    if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
-                        cl2, cli = costs(Aq, aq, Bq, bq, z)
-                        ne += 1
-                        fz = cli if use_linf else cl2
-                        if fz < fy:
-                            fy = fz
-                            y[:] = z
+                    fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
+                                         Aq, aq, Bq, bq, use_linf)
+                    ne += used
             # -- Step 4: the Gauss-Newton step of E, a guided direction (L2 only) --
             if newton and not use_linf and gauss_newton_step(Aq, aq, Bq, bq, x, Hgn, ggn, dgn):
                 for frac in (1.0, 0.5):
                     for k in range(n):
                         z[k] = x[k] + frac * dgn[k]
-                    if _push_candidate(z, x, loq, hiq, half, tabu, ntabu, tabu_radius, n):
-                        cl2, cli = costs(Aq, aq, Bq, bq, z)
-                        ne += 1
-                        if cl2 < fy:
-                            fy = cl2
-                            y[:] = z
+                    fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
+                                         Aq, aq, Bq, bq, False)
+                    ne += used
             # -- Steps 5-6: move to the best candidate, keep the best point --
             improved = False
             if fy < np.inf:
