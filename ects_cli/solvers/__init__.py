@@ -49,6 +49,6 @@ def warm_up() -> float:
     from .local import polish_full_model, polish_linf
     polish_linf(prob, x0, lo, hi, max_iterations=2)
     polish_full_model(np.stack([np.eye(3)] * 2), np.zeros((2, 3)),
-                      np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), uv, np.array([0, 2]),
-                      x0, max_iterations=2)
+                      np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), np.array([0, 1]), uv,
+                      np.array([0, 2]), x0, max_iterations=2)
     return time.perf_counter() - t

@@ -177,10 +177,10 @@ def _project_full(R, t, cam, X, uv, J):
 
 
 @nb.njit(cache=True)
-def _full_cost(R, t, cam, xy, X, s, e, uv, J):
+def _full_cost(R, t, cam, img, xy, X, s, e, uv, J):
     f = 0.0
     for m in range(s, e):
-        if not _project_full(R[m], t[m], cam[m], X, uv, J):
+        if not _project_full(R[img[m]], t[img[m]], cam[img[m]], X, uv, J):
             return np.inf
         du = uv[0] - xy[m, 0]
         dv = uv[1] - xy[m, 1]
@@ -189,7 +189,7 @@ def _full_cost(R, t, cam, xy, X, s, e, uv, J):
 
 
 @nb.njit(cache=True, parallel=True)
-def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
+def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     Q = offsets.shape[0] - 1
     X = X0.copy()
     fout = np.empty(Q)
@@ -203,7 +203,7 @@ def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
         dx = np.empty(3)
         x = X0[q].copy()
         z = np.empty(3)
-        f = _full_cost(R, t, cam, xy, x, s, e, uv, J)
+        f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J)
         lam = 1e-3
         df = 0.0
         f_old = f
@@ -215,7 +215,7 @@ def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
                 for b in range(3):
                     H[a, b] = 0.0
             for m in range(s, e):
-                _project_full(R[m], t[m], cam[m], x, uv, J)
+                _project_full(R[img[m]], t[img[m]], cam[img[m]], x, uv, J)
                 r0 = uv[0] - xy[m, 0]
                 r1 = uv[1] - xy[m, 1]
                 for a in range(3):
@@ -231,7 +231,7 @@ def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
                 if cholesky_solve(Hd, g, dx):
                     for a in range(3):
                         z[a] = x[a] + dx[a]
-                    fz = _full_cost(R, t, cam, xy, z, s, e, uv, J)
+                    fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J)
                     if fz <= f:
                         df = f - fz
                         f_old = f
@@ -250,19 +250,21 @@ def _full_lm_kernel(R, t, cam, xy, offsets, X0, max_iter, ftol):
     return X, fout
 
 
-def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xy: np.ndarray,
-                      offsets: np.ndarray, x0: np.ndarray, max_iterations: int = 50,
-                      ftol: float = 1e-15) -> tuple[np.ndarray, np.ndarray]:
+def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.ndarray,
+                      xy: np.ndarray, offsets: np.ndarray, x0: np.ndarray,
+                      max_iterations: int = 50, ftol: float = 1e-15
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """LM on the reprojection error through the full camera model (distortion included).
 
     The (P0) problems fit the undistorted ideal image; what the report measures is the
     distorted one. This last polish minimises exactly what is reported.
 
     Args:
-        R (M, 3, 3), t (M, 3): world-to-camera pose of each observation's image.
-        cam (M, 9): fx, fy, cx, cy, skew, k1, k2, p1, p2 of each observation's camera.
+        R (I, 3, 3), t (I, 3): world-to-camera pose of every image.
+        cam (I, 9): fx, fy, cx, cy, skew, k1, k2, p1, p2 of every image's camera.
+        image (M,): image index of each observation.
         xy (M, 2): observed pixels (distorted).
-        offsets (Q + 1,): CSR offsets of each track.
+        offsets (Q + 1,): CSR offsets of each track's observations.
         x0 (Q, 3): start points.
     Returns:
         points (Q, 3) and their sum of squared errors (Q,).
@@ -270,6 +272,7 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xy: np.ndar
     return _full_lm_kernel(np.ascontiguousarray(R, dtype=np.float64),
                            np.ascontiguousarray(t, dtype=np.float64),
                            np.ascontiguousarray(cam, dtype=np.float64),
+                           np.ascontiguousarray(image, dtype=np.int64),
                            np.ascontiguousarray(xy, dtype=np.float64),
                            np.ascontiguousarray(offsets, dtype=np.int64),
                            np.ascontiguousarray(x0, dtype=np.float64), max_iterations, ftol)

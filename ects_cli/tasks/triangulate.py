@@ -225,7 +225,7 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                             x[ideal], _, _ = polish_l2(sub, x[ideal], lo[ideal], hi[ideal])
                         if full.any():
                             x = _polish_through_camera(scene, x, gids, np.flatnonzero(full),
-                                                       new_off, obs_keep, obs_cam, cam_table)
+                                                       new_off, obs_keep, cam_table)
                     else:
                         x, _, _ = polish_linf(prob, x, lo, hi)
                     timings["polish"] += time.perf_counter() - t
@@ -249,16 +249,15 @@ def _tracks_with(obs_flag: np.ndarray, offsets: np.ndarray, tracks: np.ndarray) 
 
 
 def _polish_through_camera(scene: Scene, x: np.ndarray, gids: np.ndarray, sel: np.ndarray,
-                           offsets: np.ndarray, obs_keep: np.ndarray, obs_cam: np.ndarray,
+                           offsets: np.ndarray, obs_keep: np.ndarray,
                            cam_table: np.ndarray) -> np.ndarray:
     """LM through the full camera model for the tracks ``gids[sel]`` (rows ``sel`` of x)."""
     lengths = offsets[gids[sel] + 1] - offsets[gids[sel]]
     rows = _subset_rows(np.arange(obs_keep.size), offsets, gids[sel])
     obs = obs_keep[rows]
-    img = scene.obs_image[obs]
     off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    xp, _ = polish_full_model(scene.img_R[img], scene.img_t[img], cam_table[obs_cam[rows]],
-                              scene.obs_xy[obs], off, x[sel])
+    xp, _ = polish_full_model(scene.img_R, scene.img_t, cam_table[scene.img_camera],
+                              scene.obs_image[obs], scene.obs_xy[obs], off, x[sel])
     out = x.copy()
     out[sel] = xp
     return out
