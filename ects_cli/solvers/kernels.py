@@ -52,24 +52,37 @@ def rng_normal(st):
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
+@nb.njit(cache=True, inline="always")
+def term_depth(B, b, x, i):
+    """Depth b_i . x + b~_i of term i (the denominator of (P0)), summed coordinate by coordinate."""
+    d = b[i]
+    for k in range(B.shape[1]):
+        d += B[i, k] * x[k]
+    return d
+
+
+@nb.njit(cache=True, inline="always")
+def term_numerator(A, a, x, i, j):
+    """Numerator a_ij . x + a~_ij of residual j of term i, summed coordinate by coordinate."""
+    v = a[i, j]
+    for k in range(A.shape[2]):
+        v += A[i, j, k] * x[k]
+    return v
+
+
 @nb.njit(cache=True)
 def costs(A, a, B, b, x):
     """(L2, L-infinity) objective of one problem at x: sum and max of f_i; inf if behind."""
     N = A.shape[0]
-    n = A.shape[2]
     s = 0.0
     mx = 0.0
     for i in range(N):
-        d = b[i]
-        for k in range(n):
-            d += B[i, k] * x[k]
+        d = term_depth(B, b, x, i)
         if not d > 0.0:
             return np.inf, np.inf
         f = 0.0
         for j in range(2):
-            v = a[i, j]
-            for k in range(n):
-                v += A[i, j, k] * x[k]
+            v = term_numerator(A, a, x, i, j)
             v /= d
             f += v * v
         s += f
@@ -82,19 +95,14 @@ def costs(A, a, B, b, x):
 def term_cost_and_gradient(A, a, B, b, x, i, grad):
     """f_i at x and its gradient (written into ``grad``); f_i = inf if behind."""
     n = A.shape[2]
-    d = b[i]
-    for k in range(n):
-        d += B[i, k] * x[k]
+    d = term_depth(B, b, x, i)
     for k in range(n):
         grad[k] = 0.0
     if not d > 0.0:
         return np.inf
     f = 0.0
     for j in range(2):
-        v = a[i, j]
-        for k in range(n):
-            v += A[i, j, k] * x[k]
-        r = v / d
+        r = term_numerator(A, a, x, i, j) / d
         f += r * r
         for k in range(n):
             grad[k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / d
@@ -116,15 +124,11 @@ def gauss_newton_step(A, a, B, b, x, H, g, step):
             H[k, l] = 0.0
     jrow = np.empty(n)
     for i in range(N):
-        d = b[i]
-        for k in range(n):
-            d += B[i, k] * x[k]
+        d = term_depth(B, b, x, i)
         if not d > 0.0:
             return False
         for j in range(2):
-            v = a[i, j]
-            for k in range(n):
-                v += A[i, j, k] * x[k]
+            v = term_numerator(A, a, x, i, j)
             r = v / d
             for k in range(n):
                 jrow[k] = (A[i, j, k] - r * B[i, k]) / d
@@ -147,15 +151,11 @@ def residual_jacobian(A, a, B, b, x, r, J):
     N = A.shape[0]
     n = A.shape[2]
     for i in range(N):
-        d = b[i]
-        for k in range(n):
-            d += B[i, k] * x[k]
+        d = term_depth(B, b, x, i)
         if not d > 0.0:
             return False
         for j in range(2):
-            v = a[i, j]
-            for k in range(n):
-                v += A[i, j, k] * x[k]
+            v = term_numerator(A, a, x, i, j)
             rij = v / d
             r[2 * i + j] = rij
             for k in range(n):
