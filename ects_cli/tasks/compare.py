@@ -184,6 +184,23 @@ def colmap_observations(scene: Scene, skew: np.ndarray) -> np.ndarray:
     return xy
 
 
+def fixed_camera_ba_options(refine_poses: bool, constant_rotation: bool = False):
+    """pycolmap bundle-adjustment options with every intrinsic (and rig offset) held fixed:
+    points only (``refine_poses=False``), or points and poses, optionally with the rotations
+    held (known-rotation SfM). Silent."""
+    import pycolmap
+
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.refine_focal_length = False
+    ba.refine_principal_point = False
+    ba.refine_extra_params = False
+    ba.refine_sensor_from_rig = False
+    ba.refine_rig_from_world = refine_poses
+    ba.constant_rig_from_world_rotation = constant_rotation
+    ba.print_summary = False
+    return ba
+
+
 def run_colmap(scene: Scene, options: TriangulateOptions | None = None,
                progress: ProgressFn | None = None) -> MethodRun:
     """COLMAP's triangulation of every track, then points-only bundle adjustment.
@@ -226,13 +243,7 @@ def run_colmap(scene: Scene, options: TriangulateOptions | None = None,
     n_est = int(solved.sum())
     rec = _reconstruction(scene, cams, poses, xy, xyz, solved, inlier)
     t3 = time.perf_counter()
-    ba = pycolmap.BundleAdjustmentOptions()
-    ba.refine_focal_length = False
-    ba.refine_principal_point = False
-    ba.refine_extra_params = False
-    ba.refine_rig_from_world = False
-    ba.refine_sensor_from_rig = False
-    ba.print_summary = False
+    ba = fixed_camera_ba_options(refine_poses=False)
     cfg = pycolmap.BundleAdjustmentConfig()
     for i in range(scene.num_images):
         cfg.add_image(i + 1)

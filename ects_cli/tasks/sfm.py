@@ -504,15 +504,10 @@ def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: n
         track = pycolmap.Track([TE(img_ids[m], kps[m]) for m in range(a, b)])
         rec.add_point3D_with_id(p + 1, pycolmap.Point3D(xyz=np.asarray(X0[p], dtype=np.float64),
                                                         track=track))
-    opts = pycolmap.BundleAdjustmentOptions()
-    opts.constant_rig_from_world_rotation = True
-    opts.refine_rig_from_world = True
-    opts.refine_focal_length = False
-    opts.refine_principal_point = False
-    opts.refine_extra_params = False
-    opts.refine_sensor_from_rig = False
+    from .compare import fixed_camera_ba_options
+
+    opts = fixed_camera_ba_options(refine_poses=True, constant_rotation=True)
     opts.refine_points3D = True
-    opts.print_summary = False
     so = opts.ceres.solver_options
     so.max_num_iterations = int(max_iterations)
     so.gradient_tolerance = 1e-10
