@@ -103,6 +103,19 @@ def test_batching_is_exact(solver):
     np.testing.assert_allclose(one.gamma, many.gamma, atol=1e-5)
 
 
+def test_threads_do_not_change_the_result():
+    """Chunks bisected on several threads give the serial run's result bit for bit."""
+    s = _scene("vgg_dinosaur")
+    prep = prepare_tracks(s)
+    x0 = prep.start.xyz[prep.tracks]
+    runs = [bisect_linf(prep.prob, x0, BisectionOptions(chunk_tracks=40, threads=k))
+            for k in (1, 3)]
+    assert runs[0].stats["chunks"] == runs[1].stats["chunks"] > 3
+    for field in ("x", "gamma", "gamma_lower", "steps", "status"):
+        np.testing.assert_array_equal(getattr(runs[0], field), getattr(runs[1], field))
+    assert runs[0].solves == runs[1].solves and runs[0].stats == runs[1].stats
+
+
 def test_synthetic_gamma_against_dense_scan():
     """On a tiny problem the optimum is checked by brute force: no point of a fine grid
     around the answer does better than gamma - tol."""

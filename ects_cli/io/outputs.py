@@ -39,6 +39,18 @@ def write_csv(path: Path, table: dict[str, np.ndarray]) -> None:
             fh.write("\n".join(",".join(r) for r in rows) + "\n")
 
 
+def _picture_entry(job, report: dict) -> dict:
+    """Join the picture's child process; its entry in ``report`` (file or one-line note)
+    and its wall time in ``timings.picture_s`` (outside ``total_s``: it overlaps the
+    writing and the plots)."""
+    from .picture import PICTURE_FILE
+
+    shot, note = job.finish()
+    report["picture"] = {"file": PICTURE_FILE} if shot is not None else {"note": note}
+    report.setdefault("timings", {})["picture_s"] = job.seconds
+    return report["picture"]
+
+
 def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
                        output_format: str | None = None, overwrite: bool = False,
                        model_files: bool = True, ply: bool = True,
@@ -55,29 +67,31 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
     ``report`` gains ``output_format`` and, in ``timings``, ``write_s`` (the model and the
     point cloud) and ``total_s`` (from ``started``, a ``time.perf_counter()`` value, to the
     end of those writes) before report.json and the rendered reports are made from it, so
-    every file of the folder comes from the same record.
+    every file of the folder comes from the same record. The picture's child process runs
+    beside the writes and the plots; it is joined before report.md/html (``picture_s``).
     """
     fmt = output_format or default_output_format(scene)
     inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
     with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
         t = time.perf_counter()
+        job = None
+        if picture:
+            from .picture import PictureJob
+
+            job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
         if model_files:
             write_model(scene, tmp, fmt)
             report["output_format"] = fmt
             if ply:
                 from .ply import write as write_ply
                 write_ply(scene, tmp / "points.ply")
-        if picture:
-            from .picture import PICTURE_FILE, render_cloud_isolated
-
-            shot, note = render_cloud_isolated(scene, tmp)
-            report["picture"] = {"file": PICTURE_FILE} if shot is not None else {"note": note}
         for name, table in (tables or {}).items():
             write_csv(tmp / f"{name}.csv", table)
         timings = report.setdefault("timings", {})
         timings["write_s"] = time.perf_counter() - t
         if started is not None:
             timings["total_s"] = time.perf_counter() - started
-        render_reports(report, tmp)
+        render_reports(report, tmp, picture=None if job is None else
+                       lambda: _picture_entry(job, report))
         write_json(tmp / "report.json", report)
     return Path(out)

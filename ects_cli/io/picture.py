@@ -97,30 +97,58 @@ def render_cloud(scene: "Scene", path: str | os.PathLike, width: int = 960,
     return path
 
 
+class PictureJob:
+    """``render_cloud`` in a child process, started now and joined by ``finish``, so that the
+    picture is drawn while the parent writes the model and its plots (a renderer that cannot
+    load a GPU/Vulkan driver may abort the process rather than raise, hence a process)."""
+
+    def __init__(self, scene: "Scene", folder: Path, timeout_s: float = 120.0) -> None:
+        import subprocess
+        import sys
+        import tempfile
+        import time
+
+        self.out = Path(folder) / PICTURE_FILE
+        self.timeout_s = timeout_s
+        self.started = time.perf_counter()
+        self._tmp = tempfile.TemporaryDirectory(prefix="ects-picture-")
+        data = Path(self._tmp.name) / "scene.npz"
+        np.savez(data, xyz=scene.points_xyz, rgb=scene.points_rgb, R=scene.img_R, t=scene.img_t)
+        # this file alone, not the package: the child imports numpy and open3d only
+        self._proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), str(data),
+                                       str(self.out)], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE, text=True)
+        self.seconds = 0.0
+
+    def finish(self) -> tuple[Path | None, str | None]:
+        """Wait for the child: (the picture's path, None), or (None, one line saying why
+        there is no picture). ``seconds``: the child's wall time from the start."""
+        import subprocess
+        import time
+
+        try:
+            left = max(1.0, self.timeout_s - (time.perf_counter() - self.started))
+            _, err = self._proc.communicate(timeout=left)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.communicate()
+            return None, (f"no picture of the cloud: the renderer did not finish in "
+                          f"{self.timeout_s:.0f} s")
+        finally:
+            self.seconds = time.perf_counter() - self.started
+            self._tmp.cleanup()
+        if self._proc.returncode == 0 and self.out.is_file():
+            return self.out, None
+        lines = [ln for ln in (err or "").strip().splitlines() if ln.strip()]
+        why = lines[-1] if lines else f"the renderer exited with status {self._proc.returncode}"
+        return None, f"no picture of the cloud (open3d): {why[:300]}"
+
+
 def render_cloud_isolated(scene: "Scene", folder: Path, timeout_s: float = 120.0
                           ) -> tuple[Path | None, str | None]:
-    """``render_cloud`` in a child process (a renderer that cannot load a GPU/Vulkan driver
-    may abort the process rather than raise): (the picture's path, None), or (None, one line
-    saying why there is no picture)."""
-    import subprocess
-    import sys
-    import tempfile
-
-    out = folder / PICTURE_FILE
-    with tempfile.TemporaryDirectory(prefix="ects-picture-") as tmp:
-        data = Path(tmp) / "scene.npz"
-        np.savez(data, xyz=scene.points_xyz, rgb=scene.points_rgb, R=scene.img_R, t=scene.img_t)
-        try:
-            # this file alone, not the package: the child imports numpy and open3d only
-            p = subprocess.run([sys.executable, str(Path(__file__).resolve()), str(data),
-                                str(out)], capture_output=True, text=True, timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            return None, f"no picture of the cloud: the renderer did not finish in {timeout_s:.0f} s"
-    if p.returncode == 0 and out.is_file():
-        return out, None
-    lines = [ln for ln in (p.stderr or "").strip().splitlines() if ln.strip()]
-    why = lines[-1] if lines else f"the renderer exited with status {p.returncode}"
-    return None, f"no picture of the cloud (open3d): {why[:300]}"
+    """``render_cloud`` in a child process, waited for: (the picture's path, None), or
+    (None, one line saying why there is no picture)."""
+    return PictureJob(scene, folder, timeout_s).finish()
 
 
 def _main(argv: list[str]) -> int:

@@ -17,6 +17,7 @@ import base64
 import html
 import io
 from dataclasses import dataclass
+from typing import Callable
 from pathlib import Path
 
 import numpy as np
@@ -315,9 +316,13 @@ def render_html(report: dict, pngs: dict[str, bytes]) -> str:
             f"<ul>{notes}</ul>{figs}</body></html>\n")
 
 
-def render_reports(report: dict, folder: str | Path) -> dict[str, Path]:
+def render_reports(report: dict, folder: str | Path,
+                   picture: Callable[[], dict] | None = None) -> dict[str, Path]:
     """Write report.md, report.html and the PNGs of ``report`` into ``folder``; returns
-    their paths. Any task's report; nothing but the record is read."""
+    their paths. Any task's report; nothing but the record is read.
+
+    ``picture``: called once the plots are drawn, before the documents; it completes
+    ``report['picture']`` (the cloud's picture is drawn elsewhere meanwhile)."""
     folder = Path(folder)
     errors = method_errors(report)
     scope = " (sampled tracks)" if "compare_sample" in report else ""
@@ -330,9 +335,11 @@ def render_reports(report: dict, folder: str | Path) -> dict[str, Path]:
         pngs["times"] = plot_times(errors, "Time per method" + scope)
     if any(e.image_centre_err is not None for e in errors):
         pngs["centres"] = plot_centre_errors(errors)
-    picture = (report.get("picture") or {}).get("file")
-    if picture and (folder / picture).is_file():
-        pngs["picture"] = (folder / picture).read_bytes()
+    if picture is not None:
+        picture()
+    picture_file = (report.get("picture") or {}).get("file")
+    if picture_file and (folder / picture_file).is_file():
+        pngs["picture"] = (folder / picture_file).read_bytes()
     paths: dict[str, Path] = {}
     for key, data in pngs.items():
         p = folder / _FILES[key]

@@ -131,7 +131,8 @@ def _translation_radius(prob: QuotientProblems, t0: np.ndarray, idx: np.ndarray)
 def _estimation(o: ResectOptions, method: str, rule: str = "first_in_front"
                 ) -> EstimationOptions:
     return EstimationOptions(method=method, objective="l2", polish=o.polish, ects=o.ects,
-                             seed=o.seed, bisect=BisectionOptions(tol=o.bisect_tol),
+                             seed=o.seed,
+                             bisect=BisectionOptions(tol=o.bisect_tol, threads=o.workers),
                              start_rule=rule, start_requires_first=True)
 
 

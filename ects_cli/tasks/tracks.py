@@ -94,7 +94,8 @@ class TriangulateOptions(TaskOptions):
         return EstimationOptions(method=self.method, objective=self.objective,
                                  polish=self.polish, ects=self.ects, seed=self.seed,
                                  bisect=BisectionOptions(solver=self.bisect_solver,
-                                                         tol=self.bisect_tol),
+                                                         tol=self.bisect_tol,
+                                                         threads=self.workers),
                                  robust=RobustOptions(self.inlier_threshold) if self.robust
                                  else None,
                                  certify=self.certify and self.method == "ects",

@@ -49,6 +49,8 @@ single problem that the tests use: no slack, no whitening, the solver's own cert
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,6 +89,11 @@ class BisectionOptions:
     track grows with the program's size (more iterations), so moderate chunks are fastest
     for clarabel; warm-started dual simplex prefers larger ones. Each chunk bisects to the
     end with its own solver object."""
+    threads: int | None = None
+    """Chunks bisected at once, one per thread (None: every core), for 'socp': clarabel
+    solves outside the GIL and each chunk is independent, so the result does not depend on
+    it. 'lp' chunks stay serial: concurrent HiGHS instances share one task scheduler, which
+    is not safe across threads (ERGO-Code/HiGHS#810)."""
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
@@ -186,12 +193,26 @@ def bisect_linf(prob: QuotientProblems, x0: np.ndarray, options: BisectionOption
     sc_all = _scaled(sub, x0[todo], S, d0)
     sc_all.tracks = todo
     y = np.zeros((todo.size, n))
-    solves = 0
     chunk = max(1, int(o.chunk_tracks or (64 if o.solver == "socp" else 256)))
-    for c0 in range(0, todo.size, chunk):
-        c1 = min(c0 + chunk, todo.size)
-        stats["chunks"] += 1
-        solves += _bisect_chunk(sc_all.slice(c0, c1), lo, hi, steps, status, y[c0:c1], o, stats)
+    bounds = [(c0, min(c0 + chunk, todo.size)) for c0 in range(0, todo.size, chunk)]
+
+    def run_chunk(c: tuple[int, int]) -> tuple[int, dict]:
+        # chunks touch disjoint tracks of lo/hi/steps/status/y; each keeps its own stats
+        own = dict.fromkeys(stats, 0)
+        return _bisect_chunk(sc_all.slice(*c), lo, hi, steps, status, y[c[0]:c[1]], o, own), own
+
+    threads = 1 if o.solver == "lp" else int(o.threads or os.cpu_count() or 1)
+    threads = max(1, min(len(bounds), threads))
+    if threads == 1:
+        outcomes = [run_chunk(c) for c in bounds]
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            outcomes = list(pool.map(run_chunk, bounds))
+    solves = sum(k for k, _ in outcomes)
+    for _, own in outcomes:
+        for key, v in own.items():
+            stats[key] += v
+    stats["chunks"] = len(bounds)
     x[todo] = x0[todo] + np.einsum("qij,qj->qi", S, y)
     # the reported gamma is the output point's own error on the original data, so it is
     # always achieved (it can exceed the interval's upper end only where the solver said
