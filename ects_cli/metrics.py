@@ -196,6 +196,17 @@ def histogram_log10(values: np.ndarray) -> dict:
     return {"log10_lo": lo, "log10_hi": hi, "counts": np.bincount(k, minlength=nb).tolist()}
 
 
+def outlier_error_summary(before: np.ndarray, after: np.ndarray, detached: np.ndarray,
+                          threshold_px: float) -> dict:
+    """The ``--robust`` plot's data (fixed log bins): per-observation errors (M,) of the
+    model as read (``before``), and at the new solution (``after``) of the observations
+    kept and of those ``detached`` (NaN: no error there, e.g. a dropped point)."""
+    a = np.asarray(after, dtype=np.float64)
+    d = np.asarray(detached, dtype=bool)
+    return {"threshold_px": float(threshold_px), "before": histogram_log10(before),
+            "after_kept": histogram_log10(a[~d]), "after_detached": histogram_log10(a[d])}
+
+
 def error_summary(scene: Scene, xyz: np.ndarray, keep: np.ndarray) -> dict:
     """What a report's plots need of one method, as summaries: the histogram of per-track
     RMS (kept tracks, every observation in front), its median, and the RMS of each image's

@@ -60,6 +60,8 @@ class CameraSolution:
     writable: np.ndarray | None = None
     """(I,) False where the solved P is a mirror image (det < 0) that K [R | t] cannot hold;
     the written model keeps the input camera there. None = all."""
+    detached: np.ndarray | None = None
+    """(M,) bool over the scene's observations: detached as outliers (``robust``)."""
 
     @property
     def solved(self) -> np.ndarray:

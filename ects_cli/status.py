@@ -37,6 +37,8 @@ class ImageStatus(enum.IntEnum):
     DEGENERATE = 3
     BEHIND_CAMERA = 4
     SOLVER_FAILED = 5
+    TOO_FEW_INLIERS = 6
+    """``--robust``: too few observations fit within the inlier threshold."""
 
 
 class StartStatus(enum.IntEnum):

@@ -23,6 +23,9 @@ clean model's ECTS-L2 solution is <= 2 px that were detached), RMS over the kept
 observations, the same for the clean model (no injection, same method), point error
 (against the truth for synthetic scenes; against the clean model's robust solution for real
 ones), time. Known-rotation SfM (synthetic): the joint slack LP with Schur-LM re-solves.
+Then the tasks as the CLI runs them: ``resect --robust`` (pose and projective cameras, beside
+COLMAP's LO-RANSAC absolute pose) and ``sfm --known-rotations --robust`` on the sample scenes
+with the same injection.
 
     python scripts/results_robust.py                  # writes docs/results-robust.{json,md}
     python scripts/results_robust.py --quick          # sample scenes only
@@ -299,6 +302,85 @@ def evaluate_sfm(seed: int, threshold: float, share: float) -> dict:
             "rounds": res.rounds}
 
 
+def evaluate_resection(name: str, scene, threshold: float, seed: int, share: float,
+                       camera: str | None = None) -> dict:
+    """``resect --robust`` (the task, as the CLI runs it) on the scene with injected
+    outliers, beside COLMAP's LO-RANSAC absolute pose at the same threshold (pose mode).
+
+    False removals: share of the clean observations within 2 px at the clean model's ECTS
+    cameras that were detached, over the images each method solved."""
+    from dataclasses import replace
+
+    from ects_cli.metrics import image_errors
+    from ects_cli.tasks.resect import (ResectOptions, default_camera_kind, resect_model,
+                                       scene_with_cameras)
+
+    dirty, injected = inject_outliers(scene, share=share, seed=seed)
+    kind = camera or default_camera_kind(scene)
+    base = ResectOptions(camera=kind, seed=seed)
+    clean = resect_model(scene, None, base).runs["ects"].solution
+    err, *_ = image_errors(scene_with_cameras(scene, clean, kind),
+                           clean.P if kind == "projective" else None)
+    fit2 = err <= 2.0
+    compare = ("colmap",) if kind == "pose" else ()
+    plain = resect_model(dirty, None, base)
+    robust = resect_model(dirty, None, replace(base, robust=True), compare=compare)
+    clean_robust = resect_model(scene, None, replace(base, robust=True), compare=compare)
+    out = {"scene": name, "camera": kind, "images": scene.num_images,
+           "observations": scene.num_observations, "threshold_px": threshold,
+           "plain_time_s": plain.report["methods"]["ects"]["time_s"],
+           "plain_rms_px": plain.report["methods"]["ects"]["rms_px"]}
+    for method in ("ects",) + compare:
+        sol = robust.runs[method].solution
+        usable = sol.solved[scene.obs_image]
+        e = removal_figures(~sol.detached, injected, fit2, usable)
+        m, mc = robust.report["methods"][method], clean_robust.report["methods"][method]
+        e.update({"rms_kept_px": m["rms_px"], "max_kept_px": m["max_px"],
+                  "rms_clean_model_px": mc["rms_px"],
+                  "rms_ratio": m["rms_px"] / mc["rms_px"] if mc["rms_px"] else float("nan"),
+                  "images_solved": int(sol.solved.sum()), "time_s": m["time_s"]})
+        out["ects_robust" if method == "ects" else "colmap_lo_ransac"] = e
+    out["ects_robust"]["time_ratio_vs_plain"] = out["ects_robust"]["time_s"] / out["plain_time_s"]
+    return out
+
+
+def evaluate_sfm_task(name: str, scene, threshold: float, seed: int, share: float,
+                      route: str = "blocks") -> dict:
+    """``sfm --known-rotations --robust`` (the task) on the scene with injected outliers.
+
+    False removals: share of the clean observations within 2 px in the model as read
+    (before injection) that were detached."""
+    from dataclasses import replace
+
+    from ects_cli.metrics import observation_errors
+    from ects_cli.tasks.sfm import SfmOptions, sfm_known_rotations_model
+    from ects_cli.tasks.sfm_robust import known_rotation_inliers
+
+    dirty, injected = inject_outliers(scene, share=share, seed=seed)
+    err, _ = observation_errors(scene)
+    fit2 = err <= 2.0
+    base = SfmOptions(seed=seed, outlier_route=route)
+    plain = sfm_known_rotations_model(dirty, None, base, compare=())
+    robust = sfm_known_rotations_model(dirty, None, replace(base, robust=True), compare=())
+    clean_robust = sfm_known_rotations_model(scene, None, replace(base, robust=True),
+                                             compare=())
+    _, block, detached = known_rotation_inliers(dirty, threshold, route=route, seed=seed)
+    e = removal_figures(~detached, injected, fit2, np.ones(scene.num_observations, dtype=bool))
+    m, mc = robust.report["methods"]["ects"], clean_robust.report["methods"]["ects"]
+    plain_s = plain.report["methods"]["ects"]["time_s"]
+    robust_s = m["time_s"] + robust.report["outliers"]["time_s"]
+    e.update({"rms_kept_px": m["rms_px"], "max_kept_px": m["max_px"],
+              "rms_clean_model_px": mc["rms_px"],
+              "rms_ratio": m["rms_px"] / mc["rms_px"] if mc["rms_px"] else float("nan"),
+              "num_behind": m["num_behind"], "all_kept_in_front": m["num_behind"] == 0,
+              "plain_time_s": plain_s, "plain_rms_px": plain.report["methods"]["ects"]["rms_px"],
+              "time_s": robust_s, "outlier_stage_s": robust.report["outliers"]["time_s"],
+              "time_ratio_vs_plain": robust_s / plain_s, "points_dropped": block["points_dropped"],
+              "route": route})
+    return {"scene": name, "images": scene.num_images, "observations": scene.num_observations,
+            "threshold_px": threshold, "ects_robust": e}
+
+
 def lp_solver_timing(scene, threshold: float, seed: int) -> dict:
     """HiGHS dual simplex vs IPM (+ crossover) on one slack LP over every track."""
     from ects_cli.solvers.outliers import outlier_candidates
@@ -369,6 +451,48 @@ def write_markdown(res: dict, path: Path) -> None:
                   f"(max {_fmt(f['max_kept_px'], 3)}), every kept point in front: "
                   f"{f['all_kept_in_front']}; plain {_fmt(f['plain_s'], 3)} s + removal "
                   f"{_fmt(f['removal_s'], 3)} s, {f['rounds']} rounds."]
+    if res.get("resection"):
+        lines += ["", "## Resection (`ects resect --robust`)", "",
+                  "Per image; false = clean observations within 2 px at the clean model's ECTS "
+                  "cameras that were detached (over the images each method solved); RMS over the "
+                  "kept observations (full camera model), 'clean' = the same method with "
+                  "`--robust` on the model without injection; time = the whole method, "
+                  "ratio = over plain ECTS on the same model with the outliers.", "",
+                  "| scene | camera | method | injected | recall | precision | false (fit 2 px) |"
+                  " RMS kept px | RMS clean px | ratio | time s | × plain |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for s in res["resection"]:
+            for m in ("ects_robust", "colmap_lo_ransac"):
+                if m not in s:
+                    continue
+                e = s[m]
+                lines.append(
+                    f"| {s['scene']} | {s['camera']} | {m} | {e['injected']} | "
+                    f"{_fmt(e['recall'])} | {_fmt(e['precision'])} | "
+                    f"{_fmt(100 * e['false_removal_rate'], 2)} % ({e['false_removed_fit_2px']}/"
+                    f"{e['clean_fit_2px']}) | {_fmt(e['rms_kept_px'])} | "
+                    f"{_fmt(e['rms_clean_model_px'])} | {_fmt(e['rms_ratio'], 3)} | "
+                    f"{_fmt(e['time_s'], 3)} | "
+                    f"{_fmt(e.get('time_ratio_vs_plain'), 2)} |")
+    if res.get("sfm_task"):
+        lines += ["", "## Known-rotation SfM (`ects sfm --known-rotations --robust`)", "",
+                  "False = clean observations within 2 px in the model as read that were "
+                  "detached; in front = every kept observation in front of its camera; time = "
+                  "outlier stage + ECTS on the inliers, ratio = over plain ECTS on the model with "
+                  "the outliers.", "",
+                  "| scene | route | injected | recall | precision | false (fit 2 px) | "
+                  "points dropped | RMS kept px | RMS clean px | ratio | in front | time s |"
+                  " × plain |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for s in res["sfm_task"]:
+            e = s["ects_robust"]
+            lines.append(
+                f"| {s['scene']} | {e['route']} | {e['injected']} | {_fmt(e['recall'])} | "
+                f"{_fmt(e['precision'])} | {_fmt(100 * e['false_removal_rate'], 2)} % "
+                f"({e['false_removed_fit_2px']}/{e['clean_fit_2px']}) | {e['points_dropped']} | "
+                f"{_fmt(e['rms_kept_px'])} | {_fmt(e['rms_clean_model_px'])} | "
+                f"{_fmt(e['rms_ratio'], 3)} | {e['all_kept_in_front']} | {_fmt(e['time_s'], 3)} |"
+                f" {_fmt(e['time_ratio_vs_plain'], 2)} |")
     if res.get("lp_timing"):
         lines += ["", "## HiGHS: dual simplex vs IPM (crossover on) on one slack LP", "",
                   "| scene | tracks | terms | simplex s | IPM s | candidates simplex / IPM |",
@@ -407,6 +531,22 @@ def main() -> None:
                                              a.seed, a.share))
     lp_timing = {"Dinosaur (VGG)": lp_solver_timing(load_model(SAMPLE["Dinosaur (VGG)"]),
                                                     a.threshold, a.seed)}
+    resection, sfm_task = [], []
+    for name, path in SAMPLE.items():
+        sc = load_model(path)
+        resection.append(evaluate_resection(name, sc, a.threshold, a.seed, a.share))
+        if "VGG" in name:
+            resection.append(evaluate_resection(name, sc, a.threshold, a.seed, a.share,
+                                                camera="projective"))
+        sfm_task.append(evaluate_sfm_task(name, sc, a.threshold, a.seed, a.share))
+    sfm_task.append(evaluate_sfm_task("synthetic (12 images, 400 points, 5 views, 0.5 px)",
+                                      synthesized_scene(num_images=12, num_points=400,
+                                                        track_length=5, noise_px=0.5,
+                                                        seed=a.seed)[0],
+                                      a.threshold, a.seed, a.share))
+    # the joint route (Olsson et al.'s joint LP every round) where it runs in seconds
+    sfm_task.append(evaluate_sfm_task("Model House (VGG)", load_model(SAMPLE["Model House (VGG)"]),
+                                      a.threshold, a.seed, a.share, route="joint"))
     shared_note = "" if a.quick else " (shared scenes: $ECTS_SHARED_DATA, default ../shared/data)"
     res = {"command": "python scripts/results_robust.py" + (" --quick" if a.quick else "")
            + shared_note,
@@ -414,7 +554,7 @@ def main() -> None:
            "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                        "python": platform.python_version()},
            "scenes": scenes, "sfm": evaluate_sfm(a.seed, a.threshold, a.share),
-           "lp_timing": lp_timing}
+           "resection": resection, "sfm_task": sfm_task, "lp_timing": lp_timing}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 

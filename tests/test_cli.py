@@ -315,17 +315,20 @@ BAD_OPTIONS = [
         ("--bisect-tol", "inf"), ("--seed", "-1"), ("--max-iterations", "-1"),
         ("--window", "0"), ("--epsilon", "-1"), ("--sigma0", "0"), ("--decay", "0"),
         ("--decay", "1.5"), ("--num-candidates", "-1"), ("--tabu-size", "0"),
-        ("--compare", "bisect,foo")]],
+        ("--compare", "bisect,foo"), ("--inlier-threshold", "0"),
+        ("--inlier-threshold", "-1"), ("--inlier-threshold", "nan")]],
     *[("compare", opt, v) for opt, v in [
         ("--workers", "0"), ("--compare-sample", "0"), ("--max-reproj-error", "-1"),
         ("--compare", "foo")]],
     *[("resect", opt, v) for opt, v in [
         ("--workers", "0"), ("--bisect-tol", "0"), ("--bisect-tol", "1"), ("--seed", "-1"),
-        ("--max-iterations", "-1"), ("--compare", "ba")]],
+        ("--max-iterations", "-1"), ("--compare", "ba"), ("--inlier-threshold", "0"),
+        ("--inlier-threshold", "-2"), ("--inlier-threshold", "inf")]],
     *[("sfm", opt, v) for opt, v in [
         ("--workers", "0"), ("--bisect-tol", "-1"), ("--bisect-time-limit", "0"),
         ("--rounds", "-1"), ("--cycles", "0"), ("--seed", "-1"), ("--compare", "colmap"),
-        ("--bisect-norm", "l2")]],
+        ("--bisect-norm", "l2"), ("--inlier-threshold", "0"), ("--inlier-threshold", "-4"),
+        ("--inlier-threshold", "nan")]],
 ]
 
 

@@ -14,8 +14,12 @@ from ..status import ImageStatus
 
 
 def colmap_cameras(scene: Scene, max_error_px: float = 12.0, seed: int = 0,
-                   obs: ImageObservations | None = None) -> CameraSolution:
+                   obs: ImageObservations | None = None, detach_outliers: bool = False
+                   ) -> CameraSolution:
     """pycolmap's ``estimate_and_refine_absolute_pose`` per image (K fixed): the baseline.
+
+    ``detach_outliers`` (``--robust``): the observations outside each solved image's RANSAC
+    inlier set are ``detached``, so that the baseline is measured on its own inliers.
 
     LO-RANSAC (P3P) with COLMAP's default threshold, then COLMAP's refinement (Ceres, robust
     loss) on the inliers. Skewed VGG cameras (which COLMAP cannot hold) are handed over as
@@ -39,6 +43,7 @@ def colmap_cameras(scene: Scene, max_error_px: float = 12.0, seed: int = 0,
     est.ransac.random_seed = int(seed)
     ref = pycolmap.AbsolutePoseRefinementOptions()
     inliers = np.zeros(I, dtype=np.int64)
+    detached = np.zeros(scene.num_observations, dtype=bool) if detach_outliers else None
     for i in range(I):
         s, e = obs.offsets[i], obs.offsets[i + 1]
         if obs.num_points[i] < 4:
@@ -71,9 +76,11 @@ def colmap_cameras(scene: Scene, max_error_px: float = 12.0, seed: int = 0,
         R_out[i] = np.asarray(cfw.rotation.matrix(), dtype=np.float64)
         t_out[i] = np.asarray(cfw.translation, dtype=np.float64)
         inliers[i] = int(res["num_inliers"])
+        if detached is not None:
+            detached[rws[~np.asarray(res["inlier_mask"], dtype=bool)]] = True
     P_out = K_in @ np.concatenate([R_out, t_out[:, :, None]], axis=2)
     timings = {"total": time.perf_counter() - t0}
     route = np.where(reason == 0, "pose", "").astype(object)
     return CameraSolution(R_out, t_out, K_in.copy(), P_out, reason, messages, route, timings,
                           extra={"num_inliers": int(inliers.sum()),
-                                 "ransac_max_error_px": max_error_px})
+                                 "ransac_max_error_px": max_error_px}, detached=detached)

@@ -86,6 +86,18 @@ def workers_option(help: str = "Threads (default: all cores).") -> Decorator:
     return click.option("--workers", type=COUNT, default=None, help=help)
 
 
+def robust_options(default_threshold: float, what: str = "kept one") -> Decorator:
+    """``--robust/--no-robust`` and ``--inlier-threshold PX`` (> 0)."""
+    return compose(
+        click.option("--robust/--no-robust", default=False, show_default=True,
+                     help="Detach outlier observations (exact L-infinity removal) until every "
+                          f"{what} is within --inlier-threshold; COLMAP's baseline then uses "
+                          "its LO-RANSAC at the same threshold."),
+        click.option("--inlier-threshold", type=POSITIVE, default=default_threshold,
+                     show_default=True, metavar="PX",
+                     help="Inlier threshold of --robust (pixels)."))
+
+
 def overwrite_option() -> Decorator:
     """``--overwrite``: replace an existing output folder."""
     return click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")

@@ -13,7 +13,7 @@ from rich.markup import escape
 from .. import ResectOptions, resect_model
 from ..report.terminal import print_table
 from ._common import (NON_NEGATIVE_INT, Progress, Real, check_out, console, default_compare,
-                      finish, out_option, parse_methods, task_output_options)
+                      finish, out_option, parse_methods, robust_options, task_output_options)
 
 _R = ResectOptions()  # every default shown by --help comes from the options dataclass
 
@@ -48,9 +48,11 @@ def _failed_notes(report: dict, quiet: bool) -> None:
               help="Bisect-I: relative width of the final bracket on the L∞ error.")
 @click.option("--max-iterations", type=NON_NEGATIVE_INT, default=_R.ects.max_iterations,
               show_default=True, help="ECTS K (Step 3).")
+@robust_options(_R.inlier_threshold, "kept observation of a camera")
 @task_output_options(_R.seed)
 def command(model: str, out: str, camera: str | None, method: str, compare: str,
-            polish: bool, bisect_tol: float, max_iterations: int, fmt: str | None,
+            polish: bool, bisect_tol: float, max_iterations: int, robust: bool,
+            inlier_threshold: float, fmt: str | None,
             input_format: str | None, seed: int, workers: int | None, overwrite: bool,
             as_json: bool, quiet: bool) -> None:
     """Re-estimate every registered camera of MODEL from its 3-D points (resection) with
@@ -66,7 +68,8 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
     """
     methods = parse_methods(compare, COMPARE_METHODS)
     options = ResectOptions(camera=camera, method=method, polish=polish, seed=seed,
-                            workers=workers, bisect_tol=bisect_tol,
+                            workers=workers, bisect_tol=bisect_tol, robust=robust,
+                            inlier_threshold=inlier_threshold,
                             ects=dataclasses.replace(_R.ects, max_iterations=max_iterations))
     check_out(out, overwrite, model)
     with Progress(quiet or as_json) as progress:

@@ -10,7 +10,7 @@ import click
 from .. import SfmOptions, sfm_known_rotations_model
 from ..report.terminal import print_table
 from ._common import (COUNT, NON_NEGATIVE_INT, POSITIVE, Progress, check_out, default_compare,
-                      finish, out_option, parse_methods, task_output_options)
+                      finish, out_option, parse_methods, robust_options, task_output_options)
 
 _S = SfmOptions()  # every default shown by --help comes from the options dataclass
 
@@ -53,11 +53,12 @@ COMPARE_METHODS = ("bisect", "ba")
               default=_S.output_frame, show_default=True,
               help="Frame of the written model: aligned onto the input, or the solver's gauge "
                    "(first camera at the origin).")
+@robust_options(_S.inlier_threshold, "kept observation")
 @task_output_options(_S.seed)
 def command(model: str, known_rotations: bool, out: str, init: str, compare: str, ba: str,
             bisect_solver: str, bisect_norm: str, bisect_tol: float,
             bisect_time_limit: float | None, rounds: int, cycles: int, largest_component: bool,
-            frame: str, fmt: str | None, input_format: str | None, seed: int,
+            frame: str, robust: bool, inlier_threshold: float, fmt: str | None, input_format: str | None, seed: int,
             workers: int | None, overwrite: bool, as_json: bool, quiet: bool) -> None:
     """Structure from motion with known rotations: keep MODEL's rotations and intrinsics,
     re-estimate every camera translation and 3-D point with ECTS, side by side with
@@ -78,7 +79,8 @@ def command(model: str, known_rotations: bool, out: str, init: str, compare: str
     options = SfmOptions(init=init, seed=seed, workers=workers, rounds=rounds, cycles=cycles,
                          bisect_solver=bisect_solver, bisect_norm=bisect_norm,
                          bisect_tol=bisect_tol, bisect_time_limit=bisect_time_limit, ba=ba,
-                         largest_component=largest_component, output_frame=frame)
+                         largest_component=largest_component, output_frame=frame,
+                         robust=robust, inlier_threshold=inlier_threshold)
     check_out(out, overwrite, model)
     with Progress(quiet or as_json) as progress:
         result = sfm_known_rotations_model(model, out, options, compare=names,

@@ -16,7 +16,8 @@ from ..report.terminal import print_table
 from ._common import (COUNT, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, Progress, Real,
                       check_out, compose, finish, format_option,
                       input_format_option, json_option, out_option, overwrite_option,
-                      parse_methods, quiet_option, seed_option, workers_option)
+                      parse_methods, quiet_option, robust_options, seed_option,
+                      workers_option)
 
 _T = TriangulateOptions()  # every default shown by --help comes from the options dataclass
 _E = _T.ects
@@ -58,13 +59,7 @@ def triangulate_options(compare_default: str = DEFAULT_COMPARE,
         click.option("--compare-sample", type=COUNT, default=sample_default,
                      show_default=True, metavar="N",
                      help="Run the comparison on a seeded subset of N tracks (all when fewer)."),
-        click.option("--robust/--no-robust", default=_T.robust, show_default=True,
-                     help="Detach outlier observations (exact L-infinity removal) until every "
-                          "kept one is within --inlier-threshold; COLMAP's baseline then uses "
-                          "its LO-RANSAC at the same threshold."),
-        click.option("--inlier-threshold", type=POSITIVE, default=_T.inlier_threshold,
-                     show_default=True, metavar="PX",
-                     help="Inlier threshold of --robust (pixels)."),
+        robust_options(_T.inlier_threshold),
         click.option("--certify/--no-certify", default=_T.certify, show_default=True,
                      help="Prove each point's L2 optimum global (Hartley-Seo certificate, on "
                           "the undistorted image); per point in tracks.csv."),

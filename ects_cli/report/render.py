@@ -27,9 +27,11 @@ from .table import (INPUT_ROW, TABLE_COLUMNS, columns, method_rows, method_time,
 
 #: the plots of every report with methods over points or images
 PLOT_FILES = {"hist": "errors_hist.png", "per_image": "per_image_rms.png", "times": "times.png"}
+#: with --robust
+ROBUST_PLOT_FILES = {"outliers": "outlier_errors.png"}
 #: and of known-rotation SfM's
 SFM_PLOT_FILES = {"centres": "centre_errors.png"}
-_FILES = {**PLOT_FILES, **SFM_PLOT_FILES, "picture": "cloud.png"}
+_FILES = {**PLOT_FILES, **SFM_PLOT_FILES, **ROBUST_PLOT_FILES, "picture": "cloud.png"}
 
 _COLOURS = {INPUT_ROW: "#7f7f7f", "ects": "#1f77b4", "bisect": "#d62728", "colmap": "#2ca02c",
             "dlt": "#9467bd", "ba": "#ff7f0e"}
@@ -216,7 +218,8 @@ def _notes(report: dict) -> list[str]:
     if (report.get("picture") or {}).get("note"):
         notes.append(report["picture"]["note"])
     if outlier_note(report):
-        notes.append(outlier_note(report).capitalize() + ".")
+        note = outlier_note(report)
+        notes.append(note[0].upper() + note[1:] + ".")
     if "speedup_vs_bisect" in report:
         notes.append(f"Speedup vs Bisect-I: {report['speedup_vs_bisect']:.1f}× "
                      "(time(bisect) / time(primary) on the same tracks).")
@@ -266,6 +269,7 @@ def _title(report: dict) -> str:
 
 
 _CAPTIONS = {"hist": "Per-point error per method", "per_image": "Per-image RMS per method",
+             "outliers": "Per-observation error before and after --robust",
              "times": "Time per method", "centres": "Camera-centre error per image",
              "picture": "The refined points and the cameras (red)"}
 
@@ -316,6 +320,40 @@ def render_html(report: dict, pngs: dict[str, bytes]) -> str:
             f"<ul>{notes}</ul>{figs}</body></html>\n")
 
 
+def plot_outlier_errors(summary: dict) -> bytes:
+    """Per-observation error before (the model as read) and after ``--robust`` (kept and
+    detached observations at the new solution), log x, from the record's fixed-bin counts;
+    the inlier threshold as a vertical line."""
+    fig = _figure(8, 4.5)
+    ax = fig.add_subplot(111)
+    series = [("before", "model as read, every observation", "#7f7f7f", "-", 3.0),
+              ("after_kept", "after: kept", "#1f77b4", "-", 2.0),
+              ("after_detached", "after: detached (at the new solution)", "#d62728", "--", 1.6)]
+    h0 = summary["before"]
+    nb = len(h0["counts"])
+    edges = np.logspace(h0["log10_lo"], h0["log10_hi"], nb + 1)
+    total = np.sum([np.asarray(summary[k]["counts"]) for k, *_ in series], axis=0)
+    nz = np.flatnonzero(total)
+    if nz.size:
+        k0, k1 = int(nz[0]), int(nz[-1]) + 1
+        for key, label, colour, style, width in series:
+            c = np.asarray(summary[key]["counts"], dtype=np.float64)[k0:k1]
+            ax.stairs(c, edges[k0:k1 + 1], color=colour, linestyle=style, linewidth=width,
+                      label=f"{label} (n={int(c.sum())})")
+        ax.axvline(summary["threshold_px"], color="k", linewidth=1.0, linestyle=":",
+                   label=f"inlier threshold {summary['threshold_px']:g} px")
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=10)
+        ax.legend(loc="best", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no finite errors", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("reprojection error of one observation (px, log scale)")
+    ax.set_ylabel("observations")
+    ax.set_title("Per-observation error before and after --robust")
+    ax.grid(True, which="both", alpha=0.3)
+    return _png(fig)
+
+
 def render_reports(report: dict, folder: str | Path,
                    picture: Callable[[], dict] | None = None) -> dict[str, Path]:
     """Write report.md, report.html and the PNGs of ``report`` into ``folder``; returns
@@ -335,6 +373,8 @@ def render_reports(report: dict, folder: str | Path,
         pngs["times"] = plot_times(errors, "Time per method" + scope)
     if any(e.image_centre_err is not None for e in errors):
         pngs["centres"] = plot_centre_errors(errors)
+    if (report.get("outliers") or {}).get("error_hist"):
+        pngs["outliers"] = plot_outlier_errors(report["outliers"]["error_hist"])
     if picture is not None:
         picture()
     picture_file = (report.get("picture") or {}).get("file")
@@ -356,4 +396,5 @@ def render_reports(report: dict, folder: str | Path,
 
 __all__ = ["render_reports", "render_markdown", "render_html", "table_rows", "method_errors",
            "plot_histograms", "plot_per_image", "plot_times", "plot_centre_errors",
-           "TABLE_COLUMNS", "PLOT_FILES", "SFM_PLOT_FILES"]
+           "plot_outlier_errors",
+           "TABLE_COLUMNS", "PLOT_FILES", "SFM_PLOT_FILES", "ROBUST_PLOT_FILES"]

@@ -120,8 +120,13 @@ def outlier_note(report: dict) -> str | None:
     ob = report.get("outliers")
     if not ob:
         return None
+    unit = "images" if "images_touched" in ob else "points"
+    dropped = (f"{ob['images_dropped']} images kept their input camera" if unit == "images"
+               else f"{ob['points_dropped']} points dropped")
+    if ob.get("behind_camera_in_input"):
+        dropped += f", {ob['behind_camera_in_input']} were behind their camera in the input"
     return (f"outliers (--robust, inlier threshold {ob['threshold_px']} px, exact L∞ removal): "
-            f"{ob['observations_removed']} observations detached from {ob['points_touched']} "
-            f"points, {ob['points_dropped']} points dropped ({ob['time_s']:.3f} s); every "
+            f"{ob['observations_removed']} observations detached from {ob[unit + '_touched']} "
+            f"{unit}, {dropped} ({ob['time_s']:.3f} s); every "
             "method is measured on its own inliers (COLMAP: its LO-RANSAC inliers at the "
             "same threshold)")

@@ -71,8 +71,14 @@ class RobustOptions:
     """A problem left with fewer kept terms is dropped (2 for a point; 6 for a camera)."""
     max_rounds: int = 50
     """Rounds of slack LP and re-solve at most."""
+    strategy: str = "refine"
+    """'refine': one candidate per problem and round (what short tracks need: few spare
+    terms); 'olsson': every candidate of the slack LP (cameras: hundreds of terms, many
+    outliers each; readmission then returns the inliers taken with them)."""
 
     def __post_init__(self) -> None:
+        if self.strategy not in ("refine", "olsson"):
+            raise ValueError("strategy must be 'refine' or 'olsson'")
         if not (np.isfinite(self.threshold_px) and self.threshold_px > 0):
             raise ValueError("threshold_px must be a positive number")
         if self.min_terms < 1 or self.max_rounds < 1:
@@ -178,15 +184,19 @@ def _candidate(prob: QuotientProblems, start: Start, timings: dict[str, float]
 
 
 def choose_start(prob: QuotientProblems, starts: Sequence[Start], rule: str,
-                 timings: dict[str, float], requires_first: bool = False
+                 timings: dict[str, float], requires_first: bool = False,
+                 reject: Callable[[QuotientProblems, np.ndarray], np.ndarray] | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Start point, ``StartStatus`` and candidate index per problem (see the module doc)."""
+    """Start point, ``StartStatus`` and candidate index per problem (see the module doc).
+    A candidate that ``reject`` refuses is passed over like one behind a camera; a problem
+    whose only candidates in front were refused is ``REJECTED``."""
     Q = prob.num_problems
     x0 = None
     status = np.zeros(Q, dtype=np.int8)
     index = np.full(Q, -1, dtype=np.int64)
     best_cost = np.full(Q, np.inf)
     first_ok = None
+    refused = np.zeros(Q, dtype=bool)
     for k, start in enumerate(starts):
         x, ok = _candidate(prob, start, timings)
         t = time.perf_counter()
@@ -196,6 +206,10 @@ def choose_start(prob: QuotientProblems, starts: Sequence[Start], rule: str,
         elif requires_first:
             ok = ok & first_ok
         usable = ok & prob.in_front(np.where(ok[:, None], x, 0.0))
+        if reject is not None and usable.any():
+            no = usable & reject(prob, np.where(usable[:, None], x, 0.0))
+            refused |= no
+            usable &= ~no
         if rule == "first_in_front":
             take = usable & (index < 0)
         else:
@@ -210,6 +224,7 @@ def choose_start(prob: QuotientProblems, starts: Sequence[Start], rule: str,
     none = index < 0
     status[none & ~first_ok] = StartStatus.DEGENERATE
     status[none & first_ok] = StartStatus.BEHIND_CAMERA
+    status[none & first_ok & refused] = StartStatus.REJECTED
     return x0, status, index
 
 
@@ -230,8 +245,9 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
         problem_ids: (Q,) global ids seeding each problem's random draws (default 0..Q-1),
             so a problem's result does not depend on the chunk or worker that solved it.
         polish: replaces the default polish of the objective (method 'ects').
-        reject_start: ``(problems, starts) -> (Q,) bool``: starts the task refuses after
-            they are chosen (``StartStatus.REJECTED``; resection: a mirror-image camera).
+        reject_start: ``(problems, starts) -> (Q,) bool``: candidate starts the task
+            refuses (resection: a mirror-image camera); the next candidate is tried, and a
+            problem left without one is ``StartStatus.REJECTED``.
     Returns:
         The Estimate; problems without a start keep the first candidate's value in ``x``.
     """
@@ -241,9 +257,7 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
     ids = np.arange(Q, dtype=np.int64) if problem_ids is None else \
         np.asarray(problem_ids, dtype=np.int64)
     x0, status, index = choose_start(prob, starts, options.start_rule, timings,
-                                     options.start_requires_first)
-    if reject_start is not None:
-        status[(status == StartStatus.OK) & reject_start(prob, x0)] = StartStatus.REJECTED
+                                     options.start_requires_first, reject_start)
     x = x0.copy()
     box_status = np.zeros(Q, dtype=np.int64)
     iterations = np.zeros(Q, dtype=np.int64)
@@ -371,7 +385,8 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, sub: QuotientProblem
     t = time.perf_counter()
     ro = options.robust
     rr = remove_outliers(sub, ro.threshold_px, l2_solver(options, ids[good]), result.x[good],
-                         min_terms=ro.min_terms, max_rounds=ro.max_rounds)
+                         min_terms=ro.min_terms, max_rounds=ro.max_rounds,
+                         strategy=ro.strategy)
     kept = np.ones(prob.num_terms, dtype=bool)
     kept[group_rows(prob.offsets, good)[0]] = rr.kept
     result.x[good] = rr.x

@@ -20,7 +20,7 @@ import numpy as np
 from ..baselines.colmap_resection import colmap_cameras
 from ..errors import UsageError
 from ..geometry import rotation_angle_deg
-from ..metrics import array_summary, image_errors, summary_stats
+from ..metrics import array_summary, image_errors, outlier_error_summary, summary_stats
 from ..problems.resection import ImageObservations, image_observations
 from ..records import CameraRun, CameraSolution, TaskResult
 from ..scene import Scene
@@ -128,6 +128,17 @@ def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time
     return entry
 
 
+def _robust_error_hist(scene: Scene, out_scene: Scene, sol: CameraSolution, kind: str,
+                       threshold_px: float) -> dict:
+    """The per-observation error plot's data: the input cameras, and the new ones (kept and
+    detached observations)."""
+    before, depth, _, _ = image_errors(scene)
+    after, depth_new, _, _ = image_errors(out_scene, sol.P if kind == "projective" else None)
+    return outlier_error_summary(np.where(depth > 0, before, np.nan),
+                                 np.where(depth_new > 0, after, np.nan), sol.detached,
+                                 threshold_px)
+
+
 @dataclass
 class ResectionResult(TaskResult):
     """The one record every report of ``ects resect`` is built from: ``scene`` holds the
@@ -144,7 +155,10 @@ def run_method(scene: Scene, method: str, options: ResectOptions,
     if obs is None:
         obs = image_observations(scene)
     if method == "colmap":
-        sol = colmap_cameras(scene, options.colmap_max_error, options.seed, obs)
+        # with --robust, COLMAP's LO-RANSAC at the same threshold, measured on its inliers
+        sol = colmap_cameras(scene, options.inlier_threshold if options.robust
+                             else options.colmap_max_error, options.seed, obs,
+                             detach_outliers=options.robust)
     else:
         with numba_threads(options.workers):
             sol = resect_cameras(scene, method, options, obs)
@@ -192,9 +206,16 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
     for k, name in enumerate(methods):
         if progress:
             progress("resect", k, len(methods))
-        run = run_method(scene, name, o, obs)
+        # the outlier stage is the primary method's; Bisect-I and the DLT see every observation
+        run = run_method(scene, name, o if name in (o.method, "colmap")
+                         else dataclasses.replace(o, robust=False), obs)
         runs[name] = run
         scenes[name] = scene_with_cameras(scene, run.solution, kind if name != "colmap" else "pose")
+        if run.solution.detached is not None:
+            if name == o.method:
+                hist = _robust_error_hist(scene, scenes[name], run.solution,
+                                          kind if name != "colmap" else "pose", o.inlier_threshold)
+            scenes[name] = scenes[name].detach_observations(run.solution.detached)
         entries[name] = method_entry(scene, scenes[name], run.solution, run.time_s,
                                      kind if name != "colmap" else "pose")
     if progress:
@@ -222,6 +243,12 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
                     else ("ok" if primary.written[i] else "mirror_not_written")}
                    for i in range(scene.num_images)],
     })
+    if o.robust:
+        counts = primary.extra.get("outliers", {})
+        report["outliers"] = {"threshold_px": o.inlier_threshold, **counts,
+                              "scope": "per image, in the ideal (undistorted) image; every "
+                                       "method is measured on its own inliers",
+                              "error_hist": hist}
     if "bisect" in entries and entries[o.method]["time_s"] > 0:
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / entries[o.method]["time_s"]
     result = ResectionResult(scenes[o.method], report, runs, input_scene=scene, scenes=scenes)

@@ -49,7 +49,7 @@ from ..problems.resection import (ImageObservations, image_observations, normali
                                   x_from_projective)
 from ..scene import Scene
 from ..solvers.bisection import BisectionOptions
-from ..solvers.pipeline import Estimate, EstimationOptions, estimate
+from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
 from ..solvers.pose import polish_pose
 from ..status import ImageStatus, StartStatus
 from .base import TaskOptions
@@ -84,9 +84,18 @@ class ResectOptions(TaskOptions):
     lm_iterations: int = 100
     """Levenberg-Marquardt iterations of the pose polish at most."""
     colmap_max_error: float = 12.0
-    """RANSAC inlier threshold (pixels) of the COLMAP baseline (COLMAP's default)."""
+    """RANSAC inlier threshold (pixels) of the COLMAP baseline (COLMAP's default; with
+    ``robust``, ``inlier_threshold`` instead)."""
+    robust: bool = False
+    """Detach outlier observations of the primary method (exact L-infinity removal, Olsson
+    et al.) until every kept one is within ``inlier_threshold`` (ideal image)."""
+    inlier_threshold: float = 4.0
+    """Inlier threshold of ``robust`` (pixels; COLMAP's filter default)."""
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
+            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
+                             "number of pixels")
         if self.camera is not None and self.camera not in CAMERA_KINDS:
             raise UsageError("camera must be 'projective' or 'pose'")
         if self.method not in ("ects", "dlt"):
@@ -128,12 +137,63 @@ def _translation_radius(prob: QuotientProblems, t0: np.ndarray, idx: np.ndarray)
     return 10.0 * (np.linalg.norm(t0, axis=1) + depth)
 
 
-def _estimation(o: ResectOptions, method: str, rule: str = "first_in_front"
-                ) -> EstimationOptions:
+def _estimation(o: ResectOptions, method: str, rule: str = "first_in_front",
+                min_points: int = MIN_POINTS_PROJECTIVE) -> EstimationOptions:
+    robust = RobustOptions(o.inlier_threshold, min_terms=min_points, strategy="olsson") \
+        if o.robust and method in ("ects", "dlt") else None
     return EstimationOptions(method=method, objective="l2", polish=o.polish, ects=o.ects,
                              seed=o.seed,
                              bisect=BisectionOptions(tol=o.bisect_tol, threads=o.workers),
-                             start_rule=rule, start_requires_first=True)
+                             start_rule=rule, start_requires_first=True, robust=robust)
+
+
+class _Inliers:
+    """Which of the grouped observations (``ImageObservations`` rows) the outlier stages
+    kept, and what they did; every row is kept without ``robust``."""
+
+    def __init__(self, obs: ImageObservations) -> None:
+        self.obs = obs
+        self.kept = np.ones(obs.rows.size, dtype=bool)
+        self.touched: set[int] = set()
+        self.dropped: set[int] = set()
+        self.seconds = 0.0
+
+    def rows(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The kept rows of images ``ids`` and their CSR offsets."""
+        rows, off = group_rows(self.obs.offsets, ids)
+        keep = self.kept[rows]
+        if keep.all():
+            return rows, off
+        group = np.repeat(np.arange(ids.size), np.diff(off))
+        counts = np.bincount(group[keep], minlength=ids.size)
+        return rows[keep], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def record(self, est: Estimate, ids: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Take one stage's outlier result (problems ``ids``, terms ``rows``); returns the
+        (len(ids),) images it dropped (too few inliers left)."""
+        dropped = np.zeros(ids.size, dtype=bool)
+        if est.robust is None:
+            return dropped
+        self.kept[rows[~est.kept]] = False
+        good = est.solved_index
+        dropped[good[est.robust.dropped]] = True
+        self.touched.update(int(i) for i in ids[good[est.robust.touched]])
+        self.dropped.update(int(i) for i in ids[dropped])
+        self.seconds += est.timings.get("robust", 0.0)
+        return dropped
+
+    def detached(self, scene: Scene, solved: np.ndarray) -> np.ndarray:
+        """(M,) over the scene's observations: detached from images whose new camera is
+        written (an image that keeps its input camera keeps every observation)."""
+        out = np.zeros(scene.num_observations, dtype=bool)
+        img = np.repeat(np.arange(self.obs.offsets.size - 1), np.diff(self.obs.offsets))
+        out[self.obs.rows[~self.kept & solved[img]]] = True
+        return out
+
+    def counts(self, detached: np.ndarray) -> dict[str, Any]:
+        return {"observations_removed": int(detached.sum()),
+                "images_touched": len(self.touched), "images_dropped": len(self.dropped),
+                "time_s": self.seconds}
 
 
 def _add_timings(timings: dict[str, float], stage: str, est: Estimate) -> None:
@@ -194,6 +254,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
          lambda i: f"{npts[i]} points (a {'pose' if kind == 'pose' else 'projective camera'} "
                    f"needs at least {min_pts}{' coplanar, or 6' if kind == 'pose' else ''})")
     cand = np.flatnonzero(reason == 0)
+    inliers = _Inliers(obs)
     rows, off = group_rows(obs.offsets, cand)
     xyz, uv = obs.xyz[rows], obs.uv[rows]
     norm = normalisation(xyz, uv, off) if cand.size else None
@@ -253,9 +314,15 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             M = np.linalg.solve(K_all[ids], P0w) if kind == "pose" else P0w
             return np.linalg.det(M[:, :, :3]) <= 0
 
-        est = estimate(prob, ("linear", (x_in, ok_in)), _estimation(o, stage1),
+        min_route = MIN_POINTS_PROJECTIVE if route_name == "projective" else MIN_POINTS_PLANAR
+        est = estimate(prob, ("linear", (x_in, ok_in)),
+                       _estimation(o, stage1, min_points=min_route),
                        fallback_radius=_fallback_radius_x, problem_ids=ids, reject_start=mirror)
         _add_timings(timings, route_name, est)
+        few = inliers.record(est, ids, rows[sub_rows])
+        fail(ids[few], ImageStatus.TOO_FEW_INLIERS,
+             lambda i: f"fewer than {min_pts} of its observations are within "
+                       f"{o.inlier_threshold} px of any one camera (--robust)")
         if np.any(est.start_index == 1):
             info_all["start_from_input"] = (info_all.get("start_from_input", 0)
                                             + int(np.sum(est.start_index == 1)))
@@ -267,7 +334,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         fail(ids[est.start_status == StartStatus.REJECTED], ImageStatus.BEHIND_CAMERA,
              lambda i: "the camera that fits is a mirror image: every point would lie "
                        "behind a proper camera (is the world's handedness flipped?)")
-        good = est.solved
+        good = est.solved & ~few
         if not good.any():
             continue
         ids_g = ids[good]
@@ -307,7 +374,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         # nearest pose can be poor where K disagrees with the fitted P (the Dinosaur's K is
         # not metric); the linear t given R is the other candidate start, and the one of
         # lower L2 cost is kept (the linear method itself takes the linear t)
-        rows3, off3 = group_rows(obs.offsets, solved)
+        rows3, off3 = inliers.rows(solved)
         prob3 = translation_problems(Rs[solved], K_all[solved], obs.xyz[rows3], obs.uv[rows3],
                                      off3)
         nearest = ts[solved]
@@ -315,13 +382,18 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             starts, rule = ("linear", nearest), "first_in_front"
         else:
             starts, rule = (nearest, "linear"), "lowest_cost"
-        opts3 = dataclasses.replace(_estimation(o, method, rule), start_requires_first=False)
+        opts3 = dataclasses.replace(_estimation(o, method, rule, MIN_POINTS_PLANAR),
+                                    start_requires_first=False)
         est3 = estimate(prob3, starts, opts3, fallback_radius=_translation_radius,
                         problem_ids=solved)
         _add_timings(timings, "translation", est3)
         fail(solved[~est3.solved], ImageStatus.BEHIND_CAMERA,
              lambda i: "the nearest pose to the fitted camera puts points behind it")
-        ids3 = solved[est3.solved]
+        few3 = inliers.record(est3, solved, rows3)
+        fail(solved[few3], ImageStatus.TOO_FEW_INLIERS,
+             lambda i: f"fewer than {MIN_POINTS_PLANAR} of its observations are within "
+                       f"{o.inlier_threshold} px of the pose's translation (--robust)")
+        ids3 = solved[est3.solved & ~few3]
         if ids3.size:
             t3 = est3.x[est3.solved]
             info3 = _details(est3, method)
@@ -331,7 +403,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             if method == "ects" and o.polish:
                 # stage 4: the rotation is free again; LM on the reprojection error
                 t = time.perf_counter()
-                rows4, off4 = group_rows(obs.offsets, ids3)
+                rows4, off4 = inliers.rows(ids3)
                 R3, t3, _ = polish_pose(R3, t3, K_all[ids3], obs.xyz[rows4], obs.uv[rows4],
                                         off4, o.lm_iterations)
                 timings["pose_polish"] = time.perf_counter() - t
@@ -339,8 +411,12 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             t_out[ids3] = t3
     P_out = K_out @ np.concatenate([R_out, t_out[:, :, None]], axis=2) if P_final is None \
         else P_final
+    detached = None
+    if o.robust and method in ("ects", "dlt"):
+        detached = inliers.detached(scene, (reason == 0) & writable)
+        info_all["outliers"] = inliers.counts(detached)
     return CameraSolution(R_out, t_out, K_out, P_out, reason, messages, route, timings,
-                          extra=info_all, writable=writable)
+                          extra=info_all, writable=writable, detached=detached)
 
 
 # ============================================================================ scenes and reports

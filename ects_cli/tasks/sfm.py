@@ -45,6 +45,7 @@ from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
 from ..solvers.schur_lm import schur_lm
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
+from .sfm_robust import known_rotation_inliers, robust_error_hist
 
 
 #: methods of ``ects sfm`` (the primary first)
@@ -86,6 +87,14 @@ class SfmOptions(TaskOptions):
     largest_component: bool = False
     """With a disconnected view graph, re-estimate the largest component only (the other
     images and their points are written unchanged) instead of refusing the input."""
+    robust: bool = False
+    """Detach outlier observations first (the joint slack LP, ``tasks.sfm_robust``) until
+    every kept one is within ``inlier_threshold``; every method then solves the inliers."""
+    inlier_threshold: float = 4.0
+    """Inlier threshold of ``robust`` (ideal-image pixels)."""
+    outlier_route: str = "blocks"
+    """``robust``: 'blocks' (per-point slack LPs at the current cameras, the joint LP where
+    they find nothing) or 'joint' (Olsson et al.'s joint slack LP every round)."""
     output_frame: str = "input"
     """'input': the written model is moved by the aligning similarity into the input's
     frame (it overlays the input); 'gauge': the solver's gauge (first camera at the origin,
@@ -104,6 +113,11 @@ class SfmOptions(TaskOptions):
             raise UsageError("bisect_norm must be 'linf' or 'l2'")
         if self.bisect_norm == "l2" and self.bisect_solver != "clarabel":
             raise UsageError("bisect_norm 'l2' (SOCP) needs bisect_solver 'clarabel'")
+        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
+            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
+                             "number of pixels")
+        if self.outlier_route not in ("blocks", "joint"):
+            raise UsageError("outlier_route must be 'blocks' or 'joint'")
         if self.rounds < 0 or self.check_rounds < 0 or self.cycles < 1:
             raise UsageError("rounds, check_rounds >= 0 and cycles >= 1")
 
@@ -370,7 +384,8 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
     return prob, runs, init, start
 
 
-def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str) -> Scene:
+def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str,
+                  subset: bool = True) -> Scene:
     """The input scene with the problem's translations and points replaced by ``run``'s.
 
     Tracks with fewer than 2 usable views are removed (they cannot be placed); with
@@ -395,7 +410,7 @@ def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str) 
     keep = np.zeros(scene.num_points, dtype=bool)
     keep[prob.tracks] = True
     keep[prob.other_tracks] = True
-    if not keep.all():
+    if subset and not keep.all():
         out = out.subset_tracks(keep)
     out.meta = dict(out.meta)
     out.meta["sfm_frame"] = frame
@@ -427,15 +442,25 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     t_start = time.perf_counter()
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
     compile_s = warm_up()
-    prob, runs, init, start = sfm_known_rotations(scene, o, compare, progress)
-    C_ref = scene.camera_centers()[prob.images]
-    entries = {name: method_entry(scene, prob, runs[name], C_ref) for name in SFM_METHODS
+    outliers = None
+    solved = scene        # the observations every method solves (with --robust: the inliers)
+    if o.robust:
+        if progress:
+            progress("outliers", 0, 1)
+        solved, outliers, detached = known_rotation_inliers(scene, o.inlier_threshold,
+                                                  o.largest_component, o.linear_reweight,
+                                                  o.polish_iterations, o.outlier_route, o.seed)
+        if progress:
+            progress("outliers", 1, 1)
+    prob, runs, init, start = sfm_known_rotations(solved, o, compare, progress)
+    C_ref = solved.camera_centers()[prob.images]
+    entries = {name: method_entry(solved, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}
-    in_run = SfmSolution("input", *prob.system.to_gauge(scene.img_t[prob.images],
-                                                        scene.points_xyz[prob.tracks], 0), 0.0)
-    input_entry = method_entry(scene, prob, in_run, C_ref)
+    in_run = SfmSolution("input", *prob.system.to_gauge(solved.img_t[prob.images],
+                                                        solved.points_xyz[prob.tracks], 0), 0.0)
+    input_entry = method_entry(solved, prob, in_run, C_ref)
     input_entry.pop("time_s")
-    refined = _output_scene(scene, prob, runs["ects"], o.output_frame)
+    refined = _output_scene(solved, prob, runs["ects"], o.output_frame)
     sys_ = prob.system
     report = report_header("sfm_known_rotations", scene, "ects", o, t_read, compile_s)
     report.update({
@@ -463,6 +488,12 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
         "not_reestimated_images": [scene.img_names[i] for i in prob.other_images],
         "compare": list(compare),
     })
+    if outliers is not None:
+        report["outliers"] = {"threshold_px": o.inlier_threshold, **outliers,
+                              "error_hist": robust_error_hist(
+                                  scene, _output_scene(solved, prob, runs["ects"],
+                                                       o.output_frame, subset=False),
+                                  prob.tracks, detached, o.inlier_threshold)}
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
     result = SfmResult(refined, report, runs, input_scene=scene, problem=prob, start=start)

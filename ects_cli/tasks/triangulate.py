@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..metrics import (apply_filters, error_summary, observation_errors, reprojection_stats,
-                       stats_entry)
+from ..metrics import (apply_filters, error_summary, observation_errors, outlier_error_summary,
+                       reprojection_stats, stats_entry)
 from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
 from ..scene import Scene
@@ -85,6 +85,17 @@ def track_table(refined: Scene, scene: Scene, sol: TrackSolution,
                          + ["not_checked"])
         table["reason"] = names[np.where(reason < 0, len(names) - 1, reason)]
     return table
+
+
+def robust_error_hist(scene: Scene, run: TrackRun, threshold_px: float) -> dict:
+    """The per-observation error plot's data: the model as read, and the new points (kept
+    and detached observations of the tracks the method solved)."""
+    before, depth = observation_errors(scene)
+    after, depth_new = observation_errors(scene, run.xyz)
+    ok = run.solved[scene.obs_track] & (depth_new > 0)
+    detached = run.detached if run.detached is not None else np.zeros(ok.size, dtype=bool)
+    return outlier_error_summary(np.where(depth > 0, before, np.nan),
+                                 np.where(ok, after, np.nan), detached, threshold_px)
 
 
 def outlier_block(run: TrackRun, threshold_px: float) -> dict:
@@ -187,6 +198,7 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         report["compare_sample"] = sample_note
     if o.robust:
         report["outliers"] = outlier_block(primary, o.inlier_threshold)
+        report["outliers"]["error_hist"] = robust_error_hist(scene, primary, o.inlier_threshold)
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
         ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)

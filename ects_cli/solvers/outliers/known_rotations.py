@@ -10,9 +10,11 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from ...csr import group_rows
+from ...problems import QuotientProblems
 from ...problems.known_rotation import KnownRotationSystem
 from .lp import LP_SOLVERS, SLACK_TOL, _highs_lp
-from .removal import Removal
+from .removal import Removal, remove_outliers
 
 @dataclass
 class KnownRotationLpResult:
@@ -131,6 +133,31 @@ def known_rotation_subsystem(system: KnownRotationSystem, keep: np.ndarray, min_
     return sub, obs, points
 
 
+def _track_round(sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray, norm: np.ndarray,
+                 threshold_px: float,
+                 solve_tracks: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray],
+                 min_terms: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-point slack LPs with the cameras held at ``t``: the observations they detach
+    from the points that hold one outside the threshold, and those points re-solved.
+
+    Returns ((M,) bool over ``sub``'s observations, (P, 3) the points, re-solved where
+    touched)."""
+    track = sub.track
+    bad = np.zeros(sub.num_points, dtype=bool)
+    bad[track[~(norm <= threshold_px)]] = True
+    todo = np.flatnonzero(bad)
+    prob = sub.track_problems(t).subset(todo)
+    res = remove_outliers(prob, threshold_px, lambda part, x0, which:
+                          solve_tracks(part, x0, todo[which]), X[todo], min_terms=min_terms,
+                          strategy="refine")
+    rows, _ = group_rows(sub.track_offsets, todo)
+    cand = np.zeros(sub.num_observations, dtype=bool)
+    cand[rows[~res.kept]] = True
+    X_new = X.copy()
+    X_new[todo] = np.where(res.dropped[:, None], X[todo], res.x)
+    return cand, X_new
+
+
 def _kr_removal(lp: KnownRotationLpResult, rule: str, slack_tol: float) -> np.ndarray:
     """The observations one round detaches (see ``remove_outliers_known_rotations``)."""
     cand = (lp.slack > slack_tol) if rule == "slack" else lp.candidates
@@ -163,25 +190,37 @@ def remove_outliers_known_rotations(
         solve: Callable[[KnownRotationSystem, np.ndarray, np.ndarray],
                         tuple[np.ndarray, np.ndarray]],
         max_rounds: int = 10, min_terms: int = 2, solver: str = "ipm",
-        slack_tol: float = SLACK_TOL, readmit: bool = True, rule: str = "slack"
-) -> KnownRotationRobustResult:
+        slack_tol: float = SLACK_TOL, readmit: bool = True, rule: str = "slack",
+        solve_tracks: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]
+        | None = None) -> KnownRotationRobustResult:
     """Detach observations until every kept one is within the threshold and in front.
 
     Observations behind their camera at the input are detached first; then each round: if
     every kept observation's error norm is within ``threshold_px`` (and in front), stop;
-    else the joint slack LP at the threshold (then at threshold / sqrt(2) where it finds
-    nothing) gives candidates, which are detached; points left with fewer than
-    ``min_terms`` observations are dropped; ``solve(subsystem, t, X_sub) -> (t, X_sub)``
-    re-solves the rest (L2; its start is the current solution). With ``readmit``, the
-    detached observations of live points that fit the final solution are re-attached when
-    the re-solve with all of them keeps every observation within the threshold.
+    else candidates are detached, points left with fewer than ``min_terms`` observations
+    are dropped, and ``solve(subsystem, t, X_sub) -> (t, X_sub)`` re-solves the rest (L2;
+    its start is the current solution). The candidates of a round:
 
-    One LP over the whole problem per round (no per-candidate refinement as in
-    ``remove_outliers``: each trial would be a whole-scene LP). ``rule``: 'slack' (default)
-    detaches the observations with positive slack (the paper's step; where there are none,
-    the dual support); 'dual' detaches the whole dual support, which holds an outlier in
-    every round but, in the joint problem, spreads over many inliers (a synthetic scene:
-    108 candidates for 15 injected outliers, 12 points dropped).
+    * with ``solve_tracks`` (the block route): the points that hold an observation outside
+      the threshold go through the per-point slack LPs with the cameras held at the current
+      solution (``remove_outliers``, n = 3, one candidate per point and LP round, and
+      ``solve_tracks``, the triangulation L2 solver, as its re-solve). Batched small LPs:
+      a round costs about a triangulation of those points. Where it finds nothing (every
+      such point fits the cameras as they are), the joint LP below takes the round.
+    * otherwise (the joint route, Olsson et al.'s known-rotation case): the joint slack LP
+      at the threshold (then at threshold / sqrt(2) where it finds nothing) over every
+      translation and point.
+
+    With ``readmit``, the detached observations of live points that fit the final
+    solution are re-attached when the re-solve with all of them keeps every observation
+    within the threshold. The end state is the same on either route: every kept
+    observation within the threshold, and in front, at the joint L2 solution.
+
+    ``rule`` (joint LP): 'slack' (default) detaches the observations with positive slack
+    (the paper's step; where there are none, the dual support); 'dual' detaches the whole
+    dual support, which holds an outlier in every round but, in the joint problem, spreads
+    over many inliers (a synthetic scene: 108 candidates for 15 injected outliers, 12
+    points dropped).
     """
     if rule not in ("slack", "dual"):
         raise ValueError("rule must be 'slack' or 'dual'")
@@ -197,8 +236,9 @@ def remove_outliers_known_rotations(
     behind = ~(depth > 0)
     reason[behind] = Removal.BEHIND_IN_INPUT
     kept &= ~behind
-    timings = {"lp": 0.0, "solve": 0.0}
+    timings = {"lp": 0.0, "solve": 0.0, "tracks": 0.0}
     lp_solves = 0
+    track_rounds = 0
     rounds = 0
     need_solve = bool(behind.any())
     track = system.track
@@ -217,26 +257,37 @@ def remove_outliers_known_rotations(
         norm = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
         if np.all(norm <= threshold_px) or rounds == int(max_rounds):
             break
-        tl = time.perf_counter()
-        lp = known_rotation_outlier_candidates(sub, t, X[points], threshold_px, solver=solver,
-                                               slack_tol=slack_tol)
-        lp_solves += 1
-        cand = _kr_removal(lp, rule, slack_tol)
-        why = Removal.LP_CANDIDATE
+        cand = np.zeros(sub.num_observations, dtype=bool)
+        if solve_tracks is not None:
+            tt = time.perf_counter()
+            cand, X_new = _track_round(sub, t, X[points], norm, threshold_px, solve_tracks,
+                                       min_terms)
+            timings["tracks"] += time.perf_counter() - tt
+            track_rounds += 1
+            if cand.any():
+                X[points] = X_new
+                reason[obs[cand]] = Removal.LP_CANDIDATE
         if not cand.any():
-            lp = known_rotation_outlier_candidates(sub, t, X[points],
-                                                   threshold_px / np.sqrt(2.0), solver=solver,
-                                                   slack_tol=slack_tol)
+            tl = time.perf_counter()
+            lp = known_rotation_outlier_candidates(sub, t, X[points], threshold_px,
+                                                   solver=solver, slack_tol=slack_tol)
             lp_solves += 1
             cand = _kr_removal(lp, rule, slack_tol)
-            why = Removal.INSCRIBED_LP
-        if not cand.any():
-            cand = np.zeros(sub.num_observations, dtype=bool)
-            cand[int(np.argmax(np.nan_to_num(norm, posinf=1e300)))] = True
-            why = Removal.WORST_TERM
-        timings["lp"] += time.perf_counter() - tl
-        reason[obs[cand]] = np.where(lp.behind_input[cand], Removal.BEHIND_CAMERA, why) \
-            if why != Removal.WORST_TERM else why
+            why = Removal.LP_CANDIDATE
+            if not cand.any():
+                lp = known_rotation_outlier_candidates(sub, t, X[points],
+                                                       threshold_px / np.sqrt(2.0),
+                                                       solver=solver, slack_tol=slack_tol)
+                lp_solves += 1
+                cand = _kr_removal(lp, rule, slack_tol)
+                why = Removal.INSCRIBED_LP
+            if not cand.any():
+                cand = np.zeros(sub.num_observations, dtype=bool)
+                cand[int(np.argmax(np.nan_to_num(norm, posinf=1e300)))] = True
+                why = Removal.WORST_TERM
+            timings["lp"] += time.perf_counter() - tl
+            reason[obs[cand]] = np.where(lp.behind_input[cand], Removal.BEHIND_CAMERA, why) \
+                if why != Removal.WORST_TERM else why
         kept[obs[cand]] = False
         need_solve = True
     readmitted = 0
@@ -247,9 +298,26 @@ def remove_outliers_known_rotations(
         alive[points] = True
         r, d = system.residuals(t, X)
         norm = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
+        removable = np.isin(reason, [Removal.LP_CANDIDATE, Removal.INSCRIBED_LP,
+                                     Removal.WORST_TERM, Removal.PROBLEM_DROPPED])
         # detached by the LP, in a live point, fitting the final solution: try it back
-        back = ~kept & alive[track] & (norm <= threshold_px) & \
-            np.isin(reason, [Removal.LP_CANDIDATE, Removal.INSCRIBED_LP, Removal.WORST_TERM])
+        back = ~kept & alive[track] & (norm <= threshold_px) & removable
+        if solve_tracks is not None:
+            # a point dropped with its last views: placed again at the final cameras from
+            # the views it lost; where they all fit, they are tried back too
+            lost = ~alive & (np.bincount(track[removable], minlength=P) >= min_terms)
+            qs = np.flatnonzero(lost)
+            if qs.size:
+                trial = np.zeros(M, dtype=bool)
+                trial[(removable | kept) & lost[track]] = True
+                part = known_rotation_subsystem(system, trial, min_terms)
+                sub_q, obs_q, pts_q = part
+                Xq = solve_tracks(sub_q.track_problems(t), X[pts_q], pts_q)
+                rq, dq = sub_q.residuals(t, Xq)
+                nq = np.where(dq > 0, np.sqrt(np.einsum("mj,mj->m", rq, rq)), np.inf)
+                fits = np.logical_and.reduceat(nq <= threshold_px, sub_q.track_offsets[:-1])
+                X[pts_q[fits]] = Xq[fits]
+                back[obs_q[fits[sub_q.track]]] = True
         # re-solve with them; those that then leave the threshold go out again (a few passes)
         for _ in range(4):
             if not back.any():
@@ -282,6 +350,7 @@ def remove_outliers_known_rotations(
         "with_dropped_point": int(np.sum(reason == Removal.PROBLEM_DROPPED)),
         "points_dropped": int(np.sum(dropped)),
         "lp_solves": lp_solves,
+        "track_rounds": track_rounds,
         "readmitted": readmitted,
     }
     timings["total"] = time.perf_counter() - t_start

@@ -1,0 +1,122 @@
+"""``ects sfm --known-rotations --robust``: the inliers of the joint known-rotation problem.
+
+Olsson, Eriksson & Hartley's known-rotation case (CVPR 2010): one slack LP over every
+translation, point and observation at once (``solvers.outliers.known_rotations``). The
+route, before the SfM pipeline itself runs on what is kept:
+
+1. Observations behind their camera in the input model (R, t, X as read) cannot be inliers
+   of the cheirality-constrained problem: they are detached first, and counted.
+2. The linear known-rotation start and a joint Schur-complement LM over every remaining
+   observation: the L2 solution the slack LP is scaled at.
+3. ``remove_outliers_known_rotations``: slack LP at the threshold, detach its candidates,
+   drop points left with fewer than 2 views, re-solve (Schur LM from the current
+   solution), until every kept observation is within the threshold and in front; then
+   the detached ones that fit are tried back.
+4. The kept observations form a scene (the detached ones lose their point; in a COLMAP
+   model the keypoint stays in its image) that ``sfm_known_rotations`` solves from a fresh
+   linear start by ECTS (L2), and the baselines likewise: every method is measured on
+   these inliers.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..errors import ModelError
+from ..metrics import observation_errors, outlier_error_summary
+from ..problems.known_rotation import prepare_problem
+from ..scene import Scene
+from ..solvers.linear_known_rotation import linear_initialization
+from ..solvers.outliers import remove_outliers_known_rotations
+from ..solvers.pipeline import EstimationOptions, l2_solver
+from ..solvers.schur_lm import schur_lm
+
+
+def input_depths(scene: Scene) -> np.ndarray:
+    """(M,) depth of every observation's point in its camera, in the model as read."""
+    X = scene.points_xyz[scene.obs_track]
+    R = scene.img_R[scene.obs_image]
+    t = scene.img_t[scene.obs_image]
+    return np.einsum("mj,mj->m", R[:, 2, :], X) + t[:, 2]
+
+
+def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component: bool = False,
+                           linear_reweight: int = 0, polish_iterations: int = 100,
+                           route: str = "blocks", seed: int = 0
+                           ) -> tuple[Scene, dict[str, Any], np.ndarray]:
+    """The scene without the outlier observations of its known-rotation problem.
+
+    Args:
+        scene: the model (rotations and intrinsics known).
+        threshold_px: the largest inlier error ||r|| (ideal-image pixels).
+        largest_component, linear_reweight, polish_iterations, seed: as in ``SfmOptions``.
+        route: 'blocks' (per-point slack LPs at the current cameras, the joint LP where
+            they find nothing) or 'joint' (the joint slack LP every round).
+    Returns:
+        (the scene with the outliers detached, report.json's ``outliers`` block, (M,) bool
+        the detached observations of ``scene``).
+    """
+    t_start = time.perf_counter()
+    behind = ~(input_depths(scene) > 0)
+    work = scene.detach_observations(behind) if behind.any() else scene
+    prob = prepare_problem(work, largest_component)
+    sys_ = prob.system
+    lin = linear_initialization(sys_, linear_reweight)
+    t_lp = time.perf_counter()
+
+    def solve(sub, t, X):
+        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=polish_iterations)
+        return r.t, r.X
+
+    t0, X0 = solve(sys_, lin.t, lin.X)
+    res = remove_outliers_known_rotations(
+        sys_, t0, X0, threshold_px, solve,
+        solve_tracks=l2_solver(EstimationOptions(seed=seed)) if route == "blocks" else None)
+    detached = behind.copy()
+    # problem rows -> the scene's rows (detaching ``behind`` kept every other row's order)
+    rows = np.flatnonzero(~behind)[prob.obs] if behind.any() else prob.obs
+    detached[rows[~res.kept]] = True
+    inliers = scene.detach_observations(detached)
+    lengths = inliers.track_lengths
+    touched = np.unique(scene.obs_track[detached])
+    block = {
+        "observations_removed": int(detached.sum()),
+        "behind_camera_in_input": int(behind.sum()),
+        "points_touched": int(touched.size),
+        "points_dropped": int(np.sum(lengths[touched] < 2)),
+        "time_s": time.perf_counter() - t_start,
+        "lp_s": res.timings.get("lp", 0.0),
+        "resolve_s": res.timings.get("solve", 0.0),
+        "start_s": t_lp - t_start,
+        "rounds": res.rounds,
+        "route": route,
+        "counts": dict(res.counts),
+        "scope": "joint slack LP over every translation and point (ideal image); the "
+                 "methods then solve the kept observations from a fresh linear start",
+    }
+    if inliers.num_observations == 0:
+        raise ModelError(scene.meta.get("path"), f"--robust: no observation is within "
+                                                 f"{threshold_px} px of one solution")
+    return inliers, block, detached
+
+
+def robust_error_hist(scene: Scene, new: Scene, placed: np.ndarray, detached: np.ndarray,
+                      threshold_px: float) -> dict:
+    """The per-observation error plot's data: ``scene`` as read, and the new cameras and
+    points (``new``: the same images and tracks) at every input observation, kept and
+    ``detached`` (NaN on a point that was not re-estimated, i.e. not in ``placed``)."""
+    before, depth = observation_errors(scene)
+    at_new = scene.copy()
+    at_new.img_t, at_new.points_xyz = new.img_t, new.points_xyz
+    after, depth_new = observation_errors(at_new)
+    ok = np.zeros(scene.num_points, dtype=bool)
+    ok[placed] = True
+    ok = ok[scene.obs_track] & (depth_new > 0)
+    return outlier_error_summary(np.where(depth > 0, before, np.nan),
+                                 np.where(ok, after, np.nan), detached, threshold_px)
+
+
+__all__ = ["input_depths", "known_rotation_inliers", "robust_error_hist"]
