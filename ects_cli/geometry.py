@@ -8,7 +8,6 @@ world-to-camera (``X_cam = R X + t``); rotation vectors go through
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def rq_decompose(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -106,6 +105,10 @@ def rotvec_from_rotation(R: np.ndarray) -> np.ndarray:
     """(Q, 3) rotation vectors of rotation matrices R (Q, 3, 3) (through quaternions)."""
     if R.shape[0] == 0:
         return np.zeros((0, 3))
+    # scipy.spatial is imported here: it costs 0.2-0.3 s at start-up, and only the pose
+    # polish needs it
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_matrix(R).as_rotvec()
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .camera import project
+from .csr import group_rows
 from .scene import Scene
 
 
@@ -58,20 +59,38 @@ def track_rms(err: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 
 def reprojection_stats(scene: Scene, xyz: np.ndarray | None = None,
-                       tracks: np.ndarray | None = None) -> ReprojectionStats:
-    """Statistics of the scene's points (or ``xyz``), over all tracks or the selected ones."""
-    sub = scene if tracks is None else scene.subset_tracks(tracks)
-    pts = None if xyz is None else (xyz if tracks is None else xyz[tracks])
-    if sub.num_observations == 0:
+                       tracks: np.ndarray | None = None,
+                       errors: tuple[np.ndarray, np.ndarray] | None = None) -> ReprojectionStats:
+    """Statistics of the scene's points (or ``xyz``), over all tracks or the selected ones.
+
+    ``errors``: ``observation_errors(scene, xyz)`` when the caller has it already (it is the
+    costly part: a projection of every observation)."""
+    if errors is None:
+        sub = scene if tracks is None else scene.subset_tracks(tracks)
+        num_points = sub.num_points
+        if sub.num_observations:
+            err, depth = observation_errors(sub, None if xyz is None else
+                                            (xyz if tracks is None else xyz[tracks]))
+        off = sub.track_offsets
+    else:
+        err, depth = errors
+        off = scene.track_offsets
+        num_points = scene.num_points
+        if tracks is not None:
+            rows, off = group_rows(scene.track_offsets, np.asarray(tracks, dtype=np.int64))
+            err, depth = err[rows], depth[rows]
+            num_points = int(np.asarray(tracks).size)
+    if off[-1] == 0:
         nan = float("nan")
-        return ReprojectionStats(sub.num_points, 0, nan, nan, nan, nan, nan, nan, nan, 0)
-    err, depth = observation_errors(sub, pts)
-    off = sub.track_offsets
+        return ReprojectionStats(num_points, 0, nan, nan, nan, nan, nan, nan, nan, 0)
+    # tracks without observations carry no error (reduceat would repeat a neighbour's)
+    has = np.diff(off) > 0
+    off = np.concatenate([[0], np.cumsum(np.diff(off)[has])]).astype(np.int64)
     trms = track_rms(err, off)
     tmax = np.maximum.reduceat(err, off[:-1])
     return ReprojectionStats(
-        num_points=sub.num_points,
-        num_observations=sub.num_observations,
+        num_points=num_points,
+        num_observations=int(err.size),
         rms_px=float(np.sqrt(np.mean(err * err))),
         mean_px=float(np.mean(err)),
         max_px=float(np.max(err)),
@@ -153,16 +172,18 @@ def triangulation_angles(scene: Scene, xyz: np.ndarray) -> np.ndarray:
 
 
 def apply_filters(scene: Scene, xyz: np.ndarray, solved: np.ndarray,
-                  max_reproj_error: float | None, min_angle: float | None
+                  max_reproj_error: float | None, min_angle: float | None,
+                  errors: tuple[np.ndarray, np.ndarray] | None = None
                   ) -> tuple[np.ndarray, dict[str, int]]:
     """Tracks removed by the filters (bool (P,)) and the count per reason.
 
-    Only solved tracks are filtered; the reprojection filter uses the full camera model.
+    Only solved tracks are filtered; the reprojection filter uses the full camera model
+    (``errors``: ``observation_errors(scene, xyz)`` when the caller has it).
     """
     removed = np.zeros(scene.num_points, dtype=bool)
     counts: dict[str, int] = {}
     if max_reproj_error is not None and scene.num_observations:
-        err, depth = observation_errors(scene, xyz)
+        err, depth = observation_errors(scene, xyz) if errors is None else errors
         err = np.where(depth > 0, err, np.inf)
         worst = np.maximum.reduceat(err, scene.track_offsets[:-1])
         worst[scene.track_lengths == 0] = 0.0
@@ -207,11 +228,13 @@ def outlier_error_summary(before: np.ndarray, after: np.ndarray, detached: np.nd
             "after_kept": histogram_log10(a[~d]), "after_detached": histogram_log10(a[d])}
 
 
-def error_summary(scene: Scene, xyz: np.ndarray, keep: np.ndarray) -> dict:
+def error_summary(scene: Scene, xyz: np.ndarray, keep: np.ndarray,
+                  errors: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """What a report's plots need of one method, as summaries: the histogram of per-track
     RMS (kept tracks, every observation in front), its median, and the RMS of each image's
-    observations of kept tracks (None where an image has none)."""
-    err, depth = observation_errors(scene, xyz)
+    observations of kept tracks (None where an image has none). ``errors``: as in
+    ``reprojection_stats``."""
+    err, depth = observation_errors(scene, xyz) if errors is None else errors
     err = np.where(depth > 0, err, np.nan)
     lengths = scene.track_lengths
     bad = np.zeros(scene.num_points, dtype=bool)
@@ -241,8 +264,10 @@ def stats_entry(st: ReprojectionStats) -> dict:
 
 def before_entry(scene: Scene) -> dict:
     """The report's ``before`` block: the model as it was read (its own points)."""
-    e = stats_entry(reprojection_stats(scene))
-    e["plot"] = error_summary(scene, scene.points_xyz, np.ones(scene.num_points, dtype=bool))
+    errors = observation_errors(scene)
+    e = stats_entry(reprojection_stats(scene, errors=errors))
+    e["plot"] = error_summary(scene, scene.points_xyz, np.ones(scene.num_points, dtype=bool),
+                              errors)
     img = [v for v in e["plot"]["image_rms_px"] if v is not None]
     e["mean_image_rms_px"] = float(np.mean(img)) if img else None
     return e

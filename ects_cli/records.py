@@ -62,6 +62,10 @@ class CameraSolution:
     the written model keeps the input camera there. None = all."""
     detached: np.ndarray | None = None
     """(M,) bool over the scene's observations: detached as outliers (``robust``)."""
+    certified: np.ndarray | None = None
+    """(I,) bool: the image's projective L2 optimum is certified global (``certify``)."""
+    certificate_reason: np.ndarray | None = None
+    """(I,) int8 ``CertificateReason`` (-1: not checked)."""
 
     @property
     def solved(self) -> np.ndarray:

@@ -144,3 +144,78 @@ def synthesized_scene(num_images: int = 100, num_points: int = 5000, track_lengt
     return colmap_scene(num_images, num_points, noise_px, seed, track_length,
                         camera_model="PINHOLE", camera_params=[1280.0, 1280.0, 512.0, 384.0],
                         keypoints_without_point=0)
+
+
+def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,
+               noise_px: float = 1.0, seed: int = 0, observed_share: float = 0.7,
+               mean_track_length: float = 8.0, max_track_length: int = 40
+               ) -> tuple[Scene, SyntheticTruth]:
+    """A large COLMAP-like scene made with numpy alone (seconds for tens of millions of
+    observations, where ``colmap_scene`` takes about a minute per million).
+
+    ``num_images`` cameras on a circle of radius 10 looking at the origin (one
+    SIMPLE_RADIAL camera, f = 1000 px, 2000 x 1500, k = -0.02), points uniform in the
+    ball of radius 3 (in front of every camera and inside every image). Each point is seen
+    by a run of images around the circle, ``step`` apart (1-5, seeded), its length
+    2 + Exp(mean_track_length - 2) clipped to ``max_track_length``. Observations through the
+    full camera model plus Gaussian noise of ``noise_px``; every image also holds keypoints
+    without a point, so that ``observed_share`` of its keypoints observe one (COLMAP models
+    of real photos: 60-80 %).
+    """
+    rng = np.random.default_rng(seed)
+    I = int(num_images)
+    lengths_mean = max(float(mean_track_length), 2.0)
+    P_max = int(1.5 * num_observations / lengths_mean) + 10
+    L = 2 + np.floor(rng.exponential(lengths_mean - 2.0, size=P_max)).astype(np.int64) \
+        if lengths_mean > 2 else np.full(P_max, 2, dtype=np.int64)
+    L = np.minimum(L, min(int(max_track_length), I))
+    # as many points as make about ``num_observations`` observations
+    P = max(1, min(P_max, int(np.searchsorted(np.cumsum(L), num_observations)) + 1))
+    L = L[:P]
+    step = rng.integers(1, 6, size=P)
+    start = rng.integers(0, I, size=P)
+    u = rng.normal(size=(P, 3))
+    X = 3.0 * u / np.linalg.norm(u, axis=1, keepdims=True) * rng.random(P)[:, None] ** (1 / 3)
+    ang = 2.0 * np.pi * np.arange(I) / I
+    C = np.stack([10.0 * np.cos(ang), np.zeros(I), 10.0 * np.sin(ang)], axis=1)
+    z = -C / 10.0
+    x = np.cross(np.array([0.0, 1.0, 0.0]), z)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    t = -np.einsum("nij,nj->ni", R, C)
+    offsets = np.concatenate([[0], np.cumsum(L)]).astype(np.int64)
+    M = int(offsets[-1])
+    track = np.repeat(np.arange(P), L)
+    k = np.arange(M) - offsets[track]
+    image = (start[track] + step[track] * k) % I
+    scene = Scene(cam_model=["SIMPLE_RADIAL"], cam_params=[np.array([1000.0, 1000.0, 750.0,
+                                                                     -0.02])],
+                  cam_width=np.array([2000], dtype=np.int64),
+                  cam_height=np.array([1500], dtype=np.int64), cam_ids=np.array([1]),
+                  img_camera=np.zeros(I, dtype=np.int64), img_R=R, img_t=t,
+                  img_names=[f"ring_{i:05d}.jpg" for i in range(I)],
+                  img_ids=np.arange(1, I + 1, dtype=np.int64), obs_image=image,
+                  obs_xy=np.zeros((M, 2)), obs_keypoint=np.zeros(M, dtype=np.int64),
+                  track_offsets=offsets, points_xyz=X,
+                  points_rgb=rng.integers(0, 256, size=(P, 3)).astype(np.uint8),
+                  point_ids=np.arange(1, P + 1, dtype=np.int64),
+                  meta={"format": "colmap", "path": None, "generator": "ring_scene",
+                        "seed": seed, "noise_px": noise_px})
+    from .camera import project
+
+    clean, _ = project(scene, X[track], image)
+    scene.obs_xy = clean + rng.normal(scale=noise_px, size=clean.shape)
+    # keypoints: per image its observations (in track order), then those without a point
+    order = np.argsort(image, kind="stable")
+    observed = np.bincount(image, minlength=I)
+    extra = np.round(observed * (1.0 - observed_share) / observed_share).astype(np.int64)
+    per_image = observed + extra
+    kp_offsets = np.concatenate([[0], np.cumsum(per_image)]).astype(np.int64)
+    first = np.concatenate([[0], np.cumsum(observed)])[:-1]
+    rank = np.empty(M, dtype=np.int64)
+    rank[order] = np.arange(M) - first[image[order]]
+    scene.obs_keypoint = rank
+    kp = rng.uniform([0.0, 0.0], [2000.0, 1500.0], size=(int(kp_offsets[-1]), 2))
+    kp[kp_offsets[image] + rank] = scene.obs_xy
+    scene.kp_xy, scene.kp_offsets = kp, kp_offsets
+    return scene, SyntheticTruth(X.copy(), clean, R.copy(), t.copy())

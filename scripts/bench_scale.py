@@ -2,10 +2,11 @@
 """End to end at scale: ``ects triangulate`` on synthetic COLMAP binary models of millions
 of observations; writes docs/bench_scale.json and docs/bench_scale.md.
 
-Models: ``pycolmap.synthesize_dataset`` through ``ects_cli.synthetic.colmap_scene`` (1000
-images, SIMPLE_RADIAL, tracks of 20 views, 1 px noise, 70 % of each image's keypoints
-observing a point, seed 0; real geometry, so that the solve is the real work), written as
-COLMAP binary. Each run is a fresh process of
+Models: ``ects_cli.synthetic.ring_scene`` (1000 images on a circle around the points, one
+SIMPLE_RADIAL camera, tracks of 2-40 views with a mean of about 7.5, 1 px noise, 70 % of
+each image's keypoints observing a point, seed 0; real geometry, so that the solve is the
+real work), written as COLMAP binary. (``pycolmap.synthesize_dataset``, used before, takes
+about a minute per million observations and gives every image a keypoint per point.) Each run is a fresh process of
 ``ects triangulate MODEL -o OUT --compare none --no-picture --quiet --json`` (in-process
 solve, or ``--dask local --workers 2``: a LocalCluster of 2 worker processes); the phases
 come from its report.json (read, solve = ECTS's time, write, total) and the peak RSS from
@@ -38,31 +39,18 @@ from tools.machine import machine_info  # noqa: E402
 
 
 def _synthetic_model(folder: Path, observations: int) -> dict:
-    """A COLMAP binary model of about ``observations`` observations with real geometry."""
+    """A COLMAP binary model of about ``observations`` observations with real geometry
+    (``ects_cli.synthetic.ring_scene``: numpy, seconds even at 30 M)."""
     from ects_cli.io import save_model
-    from ects_cli.synthetic import colmap_scene
+    from ects_cli.synthetic import ring_scene
 
-    scene, _ = colmap_scene(num_images=1000, num_points=observations // 20, noise_px=1.0,
-                            seed=0, track_length=20)
-    # pycolmap's synthesizer gives every image a keypoint for every point (50 per
-    # observation here); keep the observed ones and as many others as make 70 % of each
-    # image's keypoints observe a point, as in the issue's realistic model
-    offs = scene.kp_offsets
-    flat = offs[scene.obs_image] + scene.obs_keypoint
-    observed = np.zeros(scene.kp_xy.shape[0], dtype=bool)
-    observed[flat] = True
-    extra = (1 - 0.7) / 0.7 * observed.sum() / max((~observed).sum(), 1)
-    keep = observed | (np.random.default_rng(0).random(observed.size) < extra)
-    image_of = np.repeat(np.arange(scene.num_images), np.diff(offs))
-    new_offs = np.concatenate([[0], np.cumsum(np.bincount(image_of[keep],
-                                                          minlength=scene.num_images))])
-    rank = np.cumsum(keep) - 1
-    scene.obs_keypoint = rank[flat] - new_offs[scene.obs_image]
-    scene.kp_xy = scene.kp_xy[keep]
-    scene.kp_offsets = new_offs.astype(np.int64)
+    scene, _ = ring_scene(num_images=1000, num_observations=observations, noise_px=1.0,
+                          seed=0)
     save_model(scene, folder, "colmap")
+    lengths = scene.track_lengths
     return {"observations": scene.num_observations, "points": scene.num_points,
-            "images": scene.num_images}
+            "images": scene.num_images, "keypoints": int(scene.kp_xy.shape[0]),
+            "mean_track_length": float(lengths.mean()), "max_track_length": int(lengths.max())}
 
 
 def _run(model: Path, out: Path, extra: list[str]) -> dict:
@@ -140,8 +128,8 @@ def main(argv: list[str] | None = None) -> dict:
              f"Written by `python scripts/bench_scale.py` on {result['meta']['date']} "
              f"({machine['cpu']}, {machine['cores']} cores). `ects triangulate MODEL -o OUT "
              "--compare none --no-picture --quiet --json` in a fresh process on synthetic "
-             "COLMAP binary models (pycolmap.synthesize_dataset: 1000 images, SIMPLE_RADIAL, "
-             "tracks of 20 views, 1 px noise, 70 % of the keypoints observing a point); medians "
+             "COLMAP binary models (ects_cli.synthetic.ring_scene: 1000 images, SIMPLE_RADIAL, "
+             "tracks of 2-40 views, 1 px noise, 70 % of the keypoints observing a point); medians "
              "of the runs (1 run at 10 M); phases from report.json; peak RSS of the ects "
              "process (Dask workers are other processes).", "",
              "| observations | mode | runs | wall s | read s | solve s | write s | peak RSS GiB | bytes / observation |",

@@ -183,3 +183,80 @@ def _multistart_lm(prob, x_known, starts: int = 20, iterations: int = 300, seed:
             del xe
         best = np.minimum(best, f)
     return best
+
+
+def _look_at_origin(C: np.ndarray, f: float = 1000.0) -> np.ndarray:
+    z = -C / np.linalg.norm(C)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return np.diag([f, f, 1.0]) @ np.c_[R, -R @ C]
+
+
+#: a three-view track with two strict local minima, both in front of every camera: cameras
+#: on a sphere of radius 5 looking at the origin (f = 1000 px), observations 150 px off the
+#: projections of one point (found by a seeded multi-start search over such tracks)
+TWO_MINIMA_CENTRES = np.array([[4.952453664455051, -0.6854145075027984, 0.05839224546486931],
+                               [-4.654156238180848, 1.429227821822518, 1.1384803660716993],
+                               [-3.805086769577347, 0.819459310676413, 3.138439279981878]])
+TWO_MINIMA_UV = np.array([[-220.78121352577267, 69.27277237534852],
+                          [-355.0431541680199, -255.8563580635805],
+                          [-89.72105075599039, -70.06745663368665]])
+TWO_MINIMA_X = np.array([[-1.4215625233455242, -0.02614466428920276, 1.1455541002133347],
+                         [2.6632666476207487, -0.45571008432636717, -0.3185570531728817]])
+
+
+def test_worse_of_two_local_minima_is_not_certified():
+    """Both points are strict local minima in front of every camera (LM from each stays
+    there, the Newton step vanishes, the Hessian is positive definite), 4.4 units apart; the
+    certificate must not call the worse one the global minimum, in either form."""
+    from ects_cli.problems import triangulation_problems
+
+    P = np.stack([_look_at_origin(C) for C in TWO_MINIMA_CENTRES])
+    prob = triangulation_problems(np.tile(P, (2, 1, 1)), np.tile(TWO_MINIMA_UV, (2, 1)),
+                                  np.array([0, 3, 6]))
+    x, cost, _ = polish_l2(prob, TWO_MINIMA_X, max_iterations=200)
+    np.testing.assert_allclose(x, TWO_MINIMA_X, rtol=0, atol=1e-7)
+    assert prob.in_front(x).all()
+    assert np.linalg.norm(x[0] - x[1]) > 4.0
+
+    def f(X):
+        h = P[:, :, :3] @ X + P[:, :, 3]
+        r = h[:, :2] / h[:, 2:] - TWO_MINIMA_UV
+        return float(np.sum(r * r))
+
+    for X in x:
+        s = 1e-5
+        E = np.eye(3) * s
+        g = np.array([(f(X + e) - f(X - e)) / (2 * s) for e in E])
+        H = np.array([[(f(X + a + b) - f(X + a - b) - f(X - a + b) + f(X - a - b)) / (4 * s * s)
+                       for b in E] for a in E])
+        H = 0.5 * (H + H.T)
+        assert np.linalg.eigvalsh(H).min() > 100.0          # px^2 per unit^2: strict
+        assert np.linalg.norm(np.linalg.solve(H, g)) < 1e-6  # the Newton step: stationary
+    better, worse = np.argsort(cost)
+    assert cost[worse] > 1.02 * cost[better]
+    one = prob.subset(np.array([worse]))
+    for form in ("vertex", "plain", "either"):
+        opts = CertificateOptions(form=form)
+        assert not certify_minima(one, x[[worse]], opts).certified[0], form
+        assert not certify_minima_reference(one, x[[worse]], opts).certified[0], form
+
+
+def test_vertex_kernel_equals_the_numpy_form(scene_cases):
+    """The compiled vertex test gives the numpy form's relative eigenvalue and mu (to
+    rounding) on the Dinosaur's tracks, with the certificate's own depth bounds."""
+    from ects_cli.solvers.certificate import _hessian_test, _hessian_test_numpy
+
+    case = scene_cases["vgg_dinosaur"]
+    r = certify_minima(case.prob, case.x)
+    ok = r.certified
+    sub = case.prob.subset(np.flatnonzero(ok))
+    rows = np.concatenate([np.arange(case.prob.offsets[q], case.prob.offsets[q + 1])
+                           for q in np.flatnonzero(ok)])
+    delta = np.sqrt(r.cost[ok]) * (1 + 1e-9) + 1e-12
+    rk, mk = _hessian_test(sub, delta, r.w_min[rows], r.w_max[rows], "vertex")
+    rn, mn = _hessian_test_numpy(sub, delta, r.w_min[rows], r.w_max[rows], "vertex")
+    np.testing.assert_allclose(rk, rn, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(mk, mn, rtol=1e-9, atol=1e-300)
+    assert ok.sum() > 4000

@@ -422,3 +422,26 @@ def test_planar_unknowns_round_trip():
     R, t, _ = pose_from_homography(x, norm, K)
     np.testing.assert_allclose(R[0], scene.img_R[2], atol=1e-12)
     np.testing.assert_allclose(t[0], scene.img_t[2], atol=1e-12)
+
+
+def test_certify_projective_cameras_in_the_report(tmp_path, capsys):
+    """--certify: every method's projective cameras checked; ECTS's are certified on Model
+    House (the L2 optimum), the DLT's are not (not stationary); pose mode is refused."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli.cli import main
+
+    house = SAMPLE_DATA / "vgg_model_house"
+    res = resect_model(house, tmp_path / "o", ResectOptions(camera="projective", certify=True),
+                       compare=("dlt",))
+    e, d = res.report["methods"]["ects"], res.report["methods"]["dlt"]
+    assert e["certificates"]["checked"] == 10 and e["certificates"]["certified"] == 10
+    assert d["certificates"]["checked"] == 10 and d["certificates"]["certified"] == 0
+    assert d["certificates"]["not_certified"].get("not_stationary", 0) >= 5
+    assert all(img["certified"] is True for img in res.report["images"])
+    assert "cert" in (tmp_path / "o" / "report.md").read_text()
+    with pytest.raises(SystemExit) as ex:
+        main(["resect", str(house), "-o", str(tmp_path / "o2"), "--camera", "pose", "--certify"])
+    assert ex.value.code == 2
+    assert "--certify" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()

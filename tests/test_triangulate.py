@@ -239,3 +239,35 @@ def test_compare_sample_uses_global_track_ids():
     part = triangulate_tracks(scene.subset_tracks(idx), TriangulateOptions(polish=False),
                               track_ids=idx)
     assert np.array_equal(whole.xyz[idx], part.xyz)
+
+
+def test_tracks_csv_one_row_per_written_point(tmp_path):
+    """tracks.csv: the issue's columns, one row per point of the written model, in its
+    order; errors through the full camera model read back bit for bit; certified 1/0 with
+    an empty reason exactly where certified."""
+    import csv
+
+    from ects_cli import load_model
+    from ects_cli.metrics import observation_errors
+
+    out = tmp_path / "dino"
+    res = triangulate_model(SAMPLE_DATA / "vgg_dinosaur", out, compare=())
+    with open(out / "tracks.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["point_id", "num_observations", "rms_px", "max_px",
+                             "cost_ideal_px2", "certified", "reason"]
+    written = load_model(out)
+    assert len(rows) == written.num_points == res.report["num_points"]
+    assert [int(r["point_id"]) for r in rows] == written.point_ids.tolist()
+    assert [int(r["num_observations"]) for r in rows] == written.track_lengths.tolist()
+    err, _ = observation_errors(res.scene)
+    off = res.scene.track_offsets
+    rms = np.sqrt(np.add.reduceat(err * err, off[:-1]) / np.diff(off))
+    np.testing.assert_array_equal(np.array([float(r["rms_px"]) for r in rows]), rms)
+    np.testing.assert_array_equal(np.array([float(r["max_px"]) for r in rows]),
+                                  np.maximum.reduceat(err, off[:-1]))
+    cert = np.array([r["certified"] for r in rows])
+    assert set(cert) <= {"0", "1"}
+    assert all((r["reason"] == "") == (r["certified"] == "1") for r in rows)
+    assert int((cert == "1").sum()) == res.report["methods"]["ects"]["certificates"]["certified"]
+    assert all(float(r["cost_ideal_px2"]) >= 0 for r in rows)

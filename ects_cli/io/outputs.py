@@ -18,25 +18,25 @@ from .atomic import atomic_output_dir
 
 
 def write_csv(path: Path, table: dict[str, np.ndarray]) -> None:
-    """A table (column -> (N,) array) as CSV with a header; floats in full precision, NaN
-    as an empty field, booleans as 1/0."""
+    """A table (column -> (N,) array) as CSV with a header; floats as their shortest exact
+    text (``repr``: reads back bit for bit), NaN and inf as an empty field, booleans as
+    1/0."""
     cols = list(table)
-    n = len(next(iter(table.values()))) if table else 0
     text = []
     for c in cols:
         v = np.asarray(table[c])
         if v.dtype == bool:
-            text.append(v.astype(np.int8).astype(str))
+            text.append(v.astype(np.int8).tolist())
         elif v.dtype.kind == "f":
-            s = np.char.mod("%.17g", v)
-            text.append(np.where(np.isfinite(v), s, ""))
+            fin = np.isfinite(v).tolist()
+            text.append([repr(x) if ok else "" for x, ok in zip(v.tolist(), fin)])
         else:
-            text.append(v.astype(str))
-    rows = np.stack(text, axis=1) if cols and n else np.zeros((0, len(cols)), dtype=str)
+            text.append(v.tolist())
+    row = ",".join(["%s"] * len(cols))
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        if n:
-            fh.write("\n".join(",".join(r) for r in rows) + "\n")
+        if cols and len(text[0]):
+            fh.write("\n".join(row % r for r in zip(*text)) + "\n")
 
 
 def _picture_entry(job, report: dict) -> dict:

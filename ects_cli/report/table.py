@@ -14,7 +14,7 @@ COLUMNS = {
     "triangulate": ("method", "RMS px", "mean px", "max px", "track-RMS px", "L∞ max px",
                     "time s", "speedup", "cert", "points"),
     "resect": ("method", "RMS px", "max px", "image-RMS px", "L∞ max px", "rot err °",
-               "centre err rel", "time s", "speedup", "solved"),
+               "centre err rel", "time s", "speedup", "cert", "solved"),
     "sfm_known_rotations": ("method", "RMS px", "max px", "track-RMS px", "L∞ max px",
                             "L2 cost px²", "centre err rel", "time s", "points"),
 }
@@ -94,7 +94,8 @@ def _row(report: dict, name: str, e: dict) -> list[str]:
                 fmt(e.get("mean_image_rms_px")), fmt(linf.get("max"), 3),
                 sci((pe.get("rotation_deg") or {}).get("mean")),
                 sci((pe.get("center_rel") or {}).get("mean")), _time(e),
-                _speedup(report, name), fmt(e.get("num_solved", e.get("num_images")))]
+                _speedup(report, name), _certified(e),
+                fmt(e.get("num_solved", e.get("num_images")))]
     if task == "sfm_known_rotations":
         ce = e.get("center_err") or {}
         return [name, fmt(e.get("rms_px")), fmt(e.get("max_px"), 3),

@@ -260,8 +260,12 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
 
 def diversification_delta(prob: QuotientProblems, x0: np.ndarray) -> np.ndarray:
     """(Q,) delta = sqrt(E(x0)) (Eq. (3)), widened by a hair so rounding cannot cut the optimum."""
-    E0 = prob.l2_cost(x0)
-    return np.sqrt(E0) * (1.0 + 1e-9) + 1e-12
+    return delta_from_cost(prob.l2_cost(x0))
+
+
+def delta_from_cost(E: np.ndarray) -> np.ndarray:
+    """``diversification_delta`` from the costs E (Q,) themselves."""
+    return np.sqrt(E) * (1.0 + 1e-9) + 1e-12
 
 
 def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.ndarray,

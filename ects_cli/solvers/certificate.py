@@ -38,7 +38,7 @@ import numpy as np
 
 from ..csr import group_rows
 from ..problems import QuotientProblems
-from .box import bounding_boxes, diversification_delta, lp_minimize, polytope_rows
+from .box import bounding_boxes, delta_from_cost, lp_minimize, polytope_rows
 
 
 class CertificateReason(enum.IntEnum):
@@ -207,6 +207,69 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
         rv, mv = _hessian_test(prob, delta, w_lo, w_hi, "vertex")
         rp, mp = _hessian_test(prob, delta, w_lo, w_hi, "plain")
         return np.maximum(rv, rp), np.maximum(mv, mp)
+    if form == "vertex":
+        rel, lam_min = _vertex_test_kernel(prob.A, prob.B, prob.offsets,
+                                           np.ascontiguousarray(delta, dtype=np.float64),
+                                           np.ascontiguousarray(w_lo, dtype=np.float64),
+                                           np.ascontiguousarray(w_hi, dtype=np.float64))
+        return rel, np.where(rel > 0, rel * lam_min, 0.0)
+    return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
+
+
+@nb.njit(cache=True, parallel=True)
+def _vertex_test_kernel(A, B, offsets, delta, w_lo, w_hi):
+    """The vertex form of ``_hessian_test`` per problem (compiled: no (M, n, n) arrays):
+    relative smallest eigenvalue (Q,) and the smallest eigenvalue of M (Q,)."""
+    Q = offsets.shape[0] - 1
+    n = A.shape[2]
+    rel = np.full(Q, -np.inf)
+    lam_min = np.zeros(Q)
+    for q in nb.prange(Q):
+        s, e = offsets[q], offsets[q + 1]
+        M = np.zeros((n, n))
+        for i in range(s, e):
+            c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
+            for j in range(2):
+                for k in range(n):
+                    ak = A[i, j, k] * c
+                    for m in range(n):
+                        M[k, m] += ak * A[i, j, m]
+        ok = True
+        for k in range(n):
+            for m in range(n):
+                if not np.isfinite(M[k, m]):
+                    ok = False
+        if not ok:
+            continue
+        lam, V = np.linalg.eigh(M)
+        if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
+            continue
+        d2 = delta[q] * delta[q]
+        tmax = -np.inf
+        for i in range(s, e):
+            # ||y_i||^2 = b_i^T M^-1 b_i with y_i = Lambda^-1/2 V^T b_i
+            yy = 0.0
+            for k in range(n):
+                p = 0.0
+                for m in range(n):
+                    p += V[m, k] * B[i, m]
+                yy += p * p / lam[k]
+            ratio = w_hi[i] / w_lo[i]
+            t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
+            if t > tmax:
+                tmax = t
+        r = 1.0 - tmax
+        if r > 1.0:
+            r = 1.0
+        if np.isfinite(r):
+            rel[q] = r
+            lam_min[q] = lam[0]
+    return rel, lam_min
+
+
+def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
+                        w_hi: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
+    """``_hessian_test`` in numpy (both forms; the reference of the vertex kernel)."""
     off = prob.offsets[:-1]
     tp = prob.term_problem
     # M = sum_i 2 / (3 w_max^2) (A_i1^T A_i1 + A_i2^T A_i2)
@@ -236,13 +299,20 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
 
 
 def certify_minima(prob: QuotientProblems, x: np.ndarray,
-                   options: CertificateOptions | None = None) -> CertificateResult:
+                   options: CertificateOptions | None = None,
+                   outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+                   ) -> CertificateResult:
     """Certify (or not) that each x_q is the global L2 minimum of problem q (batched).
 
     Args:
         prob: Q problems (any n: 3 triangulation, 11 projective resection).
         x: (Q, n) the local minima to certify (e.g. after ``polish_l2``).
         options: form ('vertex' / 'plain') and margins.
+        outer: (lo, hi, delta, valid), (Q, n), (Q, n), (Q,), (Q,) bool: boxes that hold
+            the Eq. (6) polytope at ``delta`` (the search's box Omega, from its start). The
+            polytope grows with delta, so where ``delta`` is at least the certificate's own
+            one, that box holds S too: the interval pass is tried on it first, and only the
+            problems it does not certify get the certificate's own box (2n LPs each).
     Returns:
         The certificate of every problem (``CertificateResult``).
     """
@@ -269,28 +339,47 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     if idx.size:
         sub = prob if idx.size == Q else prob.subset(idx)
         xs = x[idx]
-        delta = diversification_delta(sub, xs)
-        t = time.perf_counter()
-        lo, hi, status = bounding_boxes(sub, xs, np.ones(idx.size), delta)
-        timings["box"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        lo, hi = _widen(lo, hi, o.lp_slack)
-        # an unbounded side, an infeasible start or an LP at its limit: no sound box
-        boxed = status == 0
-        wl, wh = _interval_depths(sub, lo, hi)
-        boxed_t = boxed[sub.term_problem]
-        wl = np.where(boxed_t, wl, np.nan)
-        wh = np.where(boxed_t, wh, np.nan)
-        timings["interval"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        depth_ok = np.minimum.reduceat(np.where(boxed_t, wl, -1.0), sub.offsets[:-1]) > 0
-        safe = depth_ok[sub.term_problem]
-        r_sub, mu = _hessian_test(sub, delta, np.where(safe, wl, 1.0), np.where(safe, wh, 1.0),
-                                  o.form)
-        r_sub = np.where(depth_ok, r_sub, -np.inf)
-        timings["test"] = time.perf_counter() - t
+        delta = delta_from_cost(cost[idx])      # diversification_delta, from the cost at hand
+        g_all = sub.l2_gradient(xs)
+        Ms = sub.num_terms
+        wl, wh = np.full(Ms, np.nan), np.full(Ms, np.nan)
+        r_sub, mu = np.full(idx.size, -np.inf), np.zeros(idx.size)
+        boxed = np.zeros(idx.size, dtype=bool)
+        depth_ok = np.zeros(idx.size, dtype=bool)
+        done = np.zeros(idx.size, dtype=bool)
+        if outer is not None:
+            # a box known to hold the polytope at a larger delta holds S at this one: its
+            # interval pass, where it certifies, saves the certificate's own box LPs
+            t = time.perf_counter()
+            lo_o, hi_o, delta_o, valid_o = (np.asarray(v)[idx] for v in outer)
+            use = np.flatnonzero(valid_o & (delta_o >= delta) & np.isfinite(lo_o).all(axis=1)
+                                 & np.isfinite(hi_o).all(axis=1))
+            if use.size:
+                part = _interval_test(sub.subset(use), lo_o[use], hi_o[use],
+                                      np.ones(use.size, dtype=bool), delta[use], o)
+                # accepted only where it decides as the own box would: convex, and the gap
+                # bound (which a looser box makes larger) within the tolerance
+                g = g_all[use]
+                mu_u = np.where(part[4] > 0, part[4], np.inf)
+                ok = part[2] & (part[3] > o.eig_margin) & (part[4] > 0) & \
+                    (np.einsum("qk,qk->q", g, g) / (2.0 * mu_u) <= o.gap_rtol * cost[idx][use]
+                     + o.gap_atol)
+                _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+                boxed[use[ok]] = True
+                done[use[ok]] = True
+            timings["interval"] += time.perf_counter() - t
+        rest = np.flatnonzero(~done)
+        if rest.size:
+            sub_r = sub if rest.size == idx.size else sub.subset(rest)
+            t = time.perf_counter()
+            lo, hi, status = bounding_boxes(sub_r, xs[rest], np.ones(rest.size), delta[rest])
+            timings["box"] = time.perf_counter() - t
+            t = time.perf_counter()
+            # an unbounded side, an infeasible start or an LP at its limit: no sound box
+            part = _interval_test(sub_r, lo, hi, status == 0, delta[rest], o)
+            _take(part, np.ones(rest.size, dtype=bool), rest, sub, wl, wh, depth_ok, r_sub, mu)
+            boxed[rest] = status == 0
+            timings["interval"] += time.perf_counter() - t
 
         exact = np.zeros(idx.size, dtype=bool)
         if o.exact_lp:
@@ -319,7 +408,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                 timings["test"] += time.perf_counter() - t
 
         t = time.perf_counter()
-        g = sub.l2_gradient(xs)
+        g = g_all
         pd = r_sub > o.eig_margin
         gap_sub = np.where(pd & (mu > 0), np.einsum("qk,qk->q", g, g) / (2.0 * np.where(mu > 0, mu, 1.0)),
                            np.inf)
@@ -341,6 +430,38 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=used_lp, w_min=w_min, w_max=w_max,
                              timings=timings)
+
+
+def _interval_test(sub: QuotientProblems, lo: np.ndarray, hi: np.ndarray, boxed: np.ndarray,
+                   delta: np.ndarray, o: CertificateOptions) -> tuple[np.ndarray, ...]:
+    """Depth bounds by interval arithmetic over the boxes (``boxed``: sound ones), then the
+    Hessian test: (w_min (M,), w_max (M,), depth_ok (Q,), relative eigenvalue (Q,), mu (Q,))."""
+    lo, hi = _widen(lo, hi, o.lp_slack)
+    wl, wh = _interval_depths(sub, lo, hi)
+    boxed_t = boxed[sub.term_problem]
+    wl = np.where(boxed_t, wl, np.nan)
+    wh = np.where(boxed_t, wh, np.nan)
+    depth_ok = np.minimum.reduceat(np.where(boxed_t, wl, -1.0), sub.offsets[:-1]) > 0
+    safe = depth_ok[sub.term_problem]
+    r, mu = _hessian_test(sub, delta, np.where(safe, wl, 1.0), np.where(safe, wh, 1.0), o.form)
+    return wl, wh, depth_ok, np.where(depth_ok, r, -np.inf), mu
+
+
+def _take(part: tuple[np.ndarray, ...], sel: np.ndarray, problems: np.ndarray,
+          sub: QuotientProblems, wl: np.ndarray, wh: np.ndarray, depth_ok: np.ndarray,
+          r: np.ndarray, mu: np.ndarray) -> None:
+    """Write the ``sel`` problems of an ``_interval_test`` over ``problems`` (indices into
+    ``sub``) into the arrays over ``sub``."""
+    p_wl, p_wh, p_ok, p_r, p_mu = part
+    if not sel.any():
+        return
+    local_rows = _problem_rows(np.concatenate([[0], np.cumsum(np.diff(
+        sub.offsets)[problems])]).astype(np.int64), np.flatnonzero(sel))
+    rows = _problem_rows(sub.offsets, problems[sel])
+    wl[rows], wh[rows] = p_wl[local_rows], p_wh[local_rows]
+    depth_ok[problems[sel]] = p_ok[sel]
+    r[problems[sel]] = p_r[sel]
+    mu[problems[sel]] = p_mu[sel]
 
 
 def _problem_rows(offsets: np.ndarray, problems: np.ndarray) -> np.ndarray:

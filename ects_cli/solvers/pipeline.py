@@ -42,7 +42,7 @@ from ..csr import group_rows
 from ..problems import QuotientProblems
 from ..status import StartStatus
 from .bisection import BisectionOptions, BisectionResult, bisect_linf
-from .box import bounding_boxes
+from .box import bounding_boxes, diversification_delta
 from .certificate import CertificateOptions, CertificateResult, certify_minima
 from .ects import EctsOptions, ects_intensify
 from .linear import linear_solve
@@ -314,7 +314,11 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
                 timings["polish"] += time.perf_counter() - t
                 if certifying:
                     t = time.perf_counter()
-                    ct = certify_minima(part, xt, options.certificate)
+                    # the search's box holds the polytope at the start's delta: the
+                    # certificate tries it before computing its own
+                    ct = certify_minima(part, xt, options.certificate,
+                                        outer=(lo_t, hi_t, diversification_delta(part, xs[todo]),
+                                               bst == 0))
                     timings["certify"] += time.perf_counter() - t
                     cert = ct if cert is None else cert.merged(sub, todo, ct)
             xn[todo], lo[todo], hi[todo] = xt, lo_t, hi_t

@@ -27,6 +27,7 @@ from ..scene import Scene
 from ..solvers import numba_threads
 from ..status import ImageStatus
 from .base import ProgressFn, finish, open_model, report_header
+from .tracks import certificate_block
 from .resection_route import (CAMERA_KINDS, METHODS, ResectOptions, _check_projective_ok,
                               default_camera_kind, resect_cameras)
 
@@ -116,6 +117,10 @@ def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time
         "image_center_error": [float(v) if ok[i] else None for i, v in enumerate(dist)],
         "stage_time_s": sol.timings,
     }
+    if sol.certified is not None:
+        entry["certificates"] = {
+            **certificate_block(sol.certified, sol.certificate_reason),
+            "problem": "the projective (n = 11) L2 problem of each image, in the ideal image"}
     ex = {}
     for k, v in sol.extra.items():
         if isinstance(v, dict):
@@ -192,6 +197,10 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
     kind = o.camera or default_camera_kind(scene)
     o = dataclasses.replace(o, camera=kind)
+    if o.certify and kind != "projective":
+        raise UsageError("--certify: the certificate is for projective cameras (a pose, with "
+                         "its rotation unknown, is not a quotient-of-affine problem); use "
+                         "--camera projective")
     if kind == "projective":
         _check_projective_ok(scene)
         if "colmap" in compare:
@@ -240,7 +249,9 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
         "images": [{"name": scene.img_names[i], "id": int(scene.img_ids[i]),
                     "num_points": int(obs.num_points[i]), "route": str(primary.route[i]),
                     "status": ImageStatus(primary.reason[i]).name.lower() if primary.reason[i]
-                    else ("ok" if primary.written[i] else "mirror_not_written")}
+                    else ("ok" if primary.written[i] else "mirror_not_written"),
+                    "certified": None if primary.certified is None
+                    or primary.certificate_reason[i] < 0 else bool(primary.certified[i])}
                    for i in range(scene.num_images)],
     })
     if o.robust:

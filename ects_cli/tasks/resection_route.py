@@ -49,6 +49,7 @@ from ..problems.resection import (ImageObservations, image_observations, normali
                                   x_from_projective)
 from ..scene import Scene
 from ..solvers.bisection import BisectionOptions
+from ..solvers.certificate import certify_minima
 from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
 from ..solvers.pose import polish_pose
 from ..status import ImageStatus, StartStatus
@@ -91,6 +92,9 @@ class ResectOptions(TaskOptions):
     et al.) until every kept one is within ``inlier_threshold`` (ideal image)."""
     inlier_threshold: float = 4.0
     """Inlier threshold of ``robust`` (pixels; COLMAP's filter default)."""
+    certify: bool = False
+    """Projective cameras: prove each image's L2 optimum global (the Hartley-Seo certificate
+    on the n = 11 problem, ``solvers.certificate``), for every method's cameras."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
@@ -255,6 +259,8 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                    f"needs at least {min_pts}{' coplanar, or 6' if kind == 'pose' else ''})")
     cand = np.flatnonzero(reason == 0)
     inliers = _Inliers(obs)
+    certified = np.zeros(I, dtype=bool)
+    cert_reason = np.full(I, -1, dtype=np.int8)
     rows, off = group_rows(obs.offsets, cand)
     xyz, uv = obs.xyz[rows], obs.uv[rows]
     norm = normalisation(xyz, uv, off) if cand.size else None
@@ -343,6 +349,15 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         for k, v in _details(est, stage1).items():
             info_all.setdefault(route_name, {})[k] = v
         route[ids_g] = route_name
+        if route_name == "projective" and o.certify:
+            # over the observations kept (all, without --robust), in the same normalisation
+            t = time.perf_counter()
+            rows_k, off_k = inliers.rows(ids_g)
+            cert = certify_minima(projective_problems(obs.xyz[rows_k], obs.uv[rows_k], off_k,
+                                                      nq), x)
+            certified[ids_g] = cert.certified
+            cert_reason[ids_g] = cert.reason
+            timings["certify"] = timings.get("certify", 0.0) + time.perf_counter() - t
         if route_name == "projective":
             P_solved[ids_g] = projective_from_x(x, nq)
             if kind == "pose":
@@ -382,8 +397,14 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             starts, rule = ("linear", nearest), "first_in_front"
         else:
             starts, rule = (nearest, "linear"), "lowest_cost"
+        polished = method == "ects" and o.polish
+        # with --robust and a pose polish to follow, the translation's outlier stage waits
+        # for the polished rotation (stage 5): the nearest pose's rotation can be poor where
+        # K is not metric, and would make inliers look like outliers
         opts3 = dataclasses.replace(_estimation(o, method, rule, MIN_POINTS_PLANAR),
                                     start_requires_first=False)
+        if polished:
+            opts3 = dataclasses.replace(opts3, robust=None)
         est3 = estimate(prob3, starts, opts3, fallback_radius=_translation_radius,
                         problem_ids=solved)
         _add_timings(timings, "translation", est3)
@@ -393,20 +414,24 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
         fail(solved[few3], ImageStatus.TOO_FEW_INLIERS,
              lambda i: f"fewer than {MIN_POINTS_PLANAR} of its observations are within "
                        f"{o.inlier_threshold} px of the pose's translation (--robust)")
-        ids3 = solved[est3.solved & ~few3]
+        ok3 = est3.solved & ~few3
+        ids3 = solved[ok3]
         if ids3.size:
-            t3 = est3.x[est3.solved]
+            t3 = est3.x[ok3]
             info3 = _details(est3, method)
             if info3:
                 info_all["translation"] = info3
             R3 = Rs[ids3]
-            if method == "ects" and o.polish:
+            if polished:
                 # stage 4: the rotation is free again; LM on the reprojection error
                 t = time.perf_counter()
                 rows4, off4 = inliers.rows(ids3)
                 R3, t3, _ = polish_pose(R3, t3, K_all[ids3], obs.xyz[rows4], obs.uv[rows4],
                                         off4, o.lm_iterations)
                 timings["pose_polish"] = time.perf_counter() - t
+                if o.robust:
+                    R3, t3, ids3 = _robust_pose(o, obs, inliers, K_all, R3, t3, ids3,
+                                                timings, fail)
             R_out[ids3] = R3
             t_out[ids3] = t3
     P_out = K_out @ np.concatenate([R_out, t_out[:, :, None]], axis=2) if P_final is None \
@@ -415,8 +440,40 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
     if o.robust and method in ("ects", "dlt"):
         detached = inliers.detached(scene, (reason == 0) & writable)
         info_all["outliers"] = inliers.counts(detached)
+    checked = o.certify and kind == "projective"
     return CameraSolution(R_out, t_out, K_out, P_out, reason, messages, route, timings,
-                          extra=info_all, writable=writable, detached=detached)
+                          extra=info_all, writable=writable, detached=detached,
+                          certified=certified if checked else None,
+                          certificate_reason=cert_reason if checked else None)
+
+
+def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: _Inliers, K: np.ndarray,
+                 R: np.ndarray, t: np.ndarray, ids: np.ndarray, timings: dict[str, float],
+                 fail: Callable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 5 (``robust``, pose mode): the translation with the polished rotation held, an
+    n = 3 (P0) problem, through the outlier stage; the images that lost observations are
+    polished again on their inliers. Returns R, t and the images still solved."""
+    rows, off = inliers.rows(ids)
+    prob = translation_problems(R, K[ids], obs.xyz[rows], obs.uv[rows], off)
+    est = estimate(prob, (t, "linear"), _estimation(o, "ects", "lowest_cost", MIN_POINTS_PLANAR),
+                   fallback_radius=_translation_radius, problem_ids=ids)
+    _add_timings(timings, "pose_check", est)
+    few = inliers.record(est, ids, rows)
+    fail(ids[few], ImageStatus.TOO_FEW_INLIERS,
+         lambda i: f"fewer than {MIN_POINTS_PLANAR} of its observations are within "
+                   f"{o.inlier_threshold} px of the polished pose (--robust)")
+    keep = est.solved & ~few
+    R, t, ids = R[keep], np.where(est.solved[:, None], est.x, t)[keep], ids[keep]
+    touched = est.robust.touched[np.searchsorted(est.solved_index, np.flatnonzero(keep))] \
+        if est.robust is not None else np.zeros(ids.size, dtype=bool)
+    if touched.any():
+        tt = time.perf_counter()
+        sel = np.flatnonzero(touched)
+        rows2, off2 = inliers.rows(ids[sel])
+        R[sel], t[sel], _ = polish_pose(R[sel], t[sel], K[ids[sel]], obs.xyz[rows2],
+                                        obs.uv[rows2], off2, o.lm_iterations)
+        timings["pose_polish"] = timings.get("pose_polish", 0.0) + time.perf_counter() - tt
+    return R, t, ids
 
 
 # ============================================================================ scenes and reports

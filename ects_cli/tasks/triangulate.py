@@ -16,6 +16,7 @@ import numpy as np
 
 from ..metrics import (apply_filters, error_summary, observation_errors, outlier_error_summary,
                        reprojection_stats, stats_entry)
+from ..csr import group_rows
 from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
 from ..scene import Scene
@@ -39,30 +40,42 @@ class TriangulationResult(TaskResult):
     """Indices of those tracks in the input (None = all)."""
 
 
-def method_entry(scene: Scene, run: TrackRun, options: TriangulateOptions) -> tuple[dict, np.ndarray]:
+def method_entry(scene: Scene, run: TrackRun, options: TriangulateOptions,
+                 errors_out: list | None = None) -> tuple[dict, np.ndarray]:
     """The report entry of one method and its kept-track mask (same rules for every method).
 
-    A method that detached observations (``run.detached``) is measured on its inliers."""
+    A method that detached observations (``run.detached``) is measured on its inliers. Every
+    figure comes from one projection of the observations; ``errors_out`` (a list) receives
+    it, (err, depth) over the measured scene's observations, for the caller to reuse."""
     if run.detached is not None:
         scene = scene.detach_observations(run.detached)
+    errors = observation_errors(scene, run.xyz)
     removed, filtered = apply_filters(scene, run.xyz, run.solved, options.max_reproj_error,
-                                      options.min_angle)
+                                      options.min_angle, errors)
     keep = ~removed & (run.solved | (not options.drop_failed))
-    entry = stats_entry(reprojection_stats(scene, run.xyz, np.flatnonzero(keep)))
+    entry = stats_entry(reprojection_stats(scene, run.xyz, np.flatnonzero(keep), errors))
     entry.update({"time_s": run.time_s, "num_solved": int(run.solved.sum()),
                   "failed": run.failed, "filtered": filtered})
     entry.update(run.extra)
-    entry["plot"] = error_summary(scene, run.xyz, keep)
+    entry["plot"] = error_summary(scene, run.xyz, keep, errors)
+    if errors_out is not None:
+        errors_out[:] = [scene, errors]
     return entry, keep
 
 
 def track_table(refined: Scene, scene: Scene, sol: TrackSolution,
-                keep: np.ndarray) -> dict[str, np.ndarray]:
+                keep: np.ndarray, measured: list | None = None) -> dict[str, np.ndarray]:
     """tracks.csv: one row per written point (``refined``, tracks ``keep`` of ``scene``):
     its id (COLMAP point3D_id; Bundler, VGG, BAL: zero-based index in file order), its
     observations, RMS and largest error through the full camera model, and the
-    certificate of its ideal-image problem."""
-    err, depth = observation_errors(refined)
+    certificate of its ideal-image problem. ``measured``: ``method_entry``'s
+    ``errors_out`` for the primary method (the same observations, all tracks)."""
+    if measured:
+        m_scene, (m_err, m_depth) = measured
+        rows, _ = group_rows(m_scene.track_offsets, np.flatnonzero(keep))
+        err, depth = m_err[rows], m_depth[rows]
+    else:
+        err, depth = observation_errors(refined)
     err = np.where(depth > 0, err, np.inf)
     off = refined.track_offsets
     n = np.diff(off)
@@ -164,9 +177,10 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         runs.update(run_baselines(comparison_scene, o, compare, primary, progress))
     entries = {}
     keep_primary = None
+    measured: list = []
     for name, run in runs.items():
         if name == primary.name:
-            entry, keep_primary = method_entry(scene, run, o)
+            entry, keep_primary = method_entry(scene, run, o, measured)
         else:
             entry, _ = method_entry(comparison_scene, run, o)
             if o.certify:
@@ -205,6 +219,6 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     result = TriangulationResult(refined, report, runs, input_scene=scene,
                                  comparison_scene=comparison_scene,
                                  comparison_tracks=sample_idx if compare else None)
-    result.tables["tracks"] = track_table(refined, scene, sol, keep_primary)
+    result.tables["tracks"] = track_table(refined, scene, sol, keep_primary, measured)
     return finish(result, out, output_format, overwrite, t_start,
                   model_files=write_model_files, progress=progress)
