@@ -4,13 +4,11 @@ determinism, known-rotation SfM, bad values."""
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from conftest import REPO, SAMPLE_DATA
+from conftest import SAMPLE_DATA, load_script
 
 from ects_cli import load_model
 from ects_cli.solvers.pipeline import EstimationOptions, l2_solver, resolve_l2
@@ -22,15 +20,7 @@ from ects_cli.solvers.outliers import (LpStatus, Removal,
 THRESHOLD = 4.0
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("results_robust",
-                                                  REPO / "scripts" / "results_robust.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-rr = _script()
+rr = load_script("results_robust")
 
 
 @pytest.fixture(scope="module")

@@ -5,28 +5,19 @@ model, COLMAP's LO-RANSAC beside resection, cheirality for SfM, and the written 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
-from conftest import REPO, SAMPLE_DATA
+from conftest import SAMPLE_DATA, load_script
 
 from ects_cli import load_model
 
 THRESHOLD = 4.0
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("results_robust",
-                                                  REPO / "scripts" / "results_robust.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-rr = _script()
+rr = load_script("results_robust")
 
 
 def _goals(e: dict) -> None:

@@ -152,19 +152,21 @@ class TrackSolution:
                 "iteration_limit": int(np.sum(self.box_status & BoxFlag.ITERATION_LIMIT > 0))}
 
 
-def _track_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray, tracks: np.ndarray
-                    ) -> QuotientProblems:
-    """Problems of the given tracks from per-observation P and uv (valid rows only)."""
+def _track_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray, offsets: np.ndarray,
+                    tracks: np.ndarray) -> QuotientProblems:
+    """Problems of the given tracks from per-image P (I, 3, 4), each valid observation's
+    image and its ideal uv; per-observation matrices exist for one chunk at a time."""
     rows, off = group_rows(offsets, tracks)
-    return triangulation_problems(P[rows], uv[rows], off)
+    return triangulation_problems(P_img[image[rows]], uv[rows], off)
 
 
 def _fallback_radius(prob: QuotientProblems, x0: np.ndarray, rows: np.ndarray,
-                     centers: np.ndarray) -> np.ndarray:
+                     centers: np.ndarray, image: np.ndarray) -> np.ndarray:
     """Half-width used where the Eq. (6) polytope is unbounded: 10x the largest distance
     from x0 to a camera of the track (the point cannot be resolved beyond that anyway);
-    ``rows`` are the problems' observations among ``centers``."""
-    d = np.linalg.norm(centers[rows] - prob.expand(x0), axis=1)
+    ``rows`` are the problems' observations among the valid ones, ``image`` their images
+    and ``centers`` (I, 3) the camera centres."""
+    d = np.linalg.norm(centers[image[rows]] - prob.expand(x0), axis=1)
     return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
 
 
@@ -202,10 +204,11 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     # the problems hold only the observations that could be undistorted
     obs_keep = np.flatnonzero(valid_obs)
     new_off = np.concatenate([[0], np.cumsum(n_valid)]).astype(np.int64)
-    Pm = scene.projection_matrices()[scene.obs_image[obs_keep]]
+    P_img = scene.projection_matrices()
+    img_keep = scene.obs_image[obs_keep]
     uvk = uv[obs_keep]
-    centers_img = scene.camera_centers()
-    centers = centers_img[scene.obs_image[obs_keep]]
+    del uv
+    centers = scene.camera_centers()
 
     cam_table, cam_distorted = projection_table(scene)
     obs_cam = scene.img_camera[scene.obs_image[obs_keep]]
@@ -232,11 +235,12 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
             ids = todo[c0:c0 + chunk]
             if progress:
                 progress("triangulate", c0, todo.size)
-            prob = _track_problems(Pm, uvk, new_off, ids)
+            prob = _track_problems(P_img, img_keep, uvk, new_off, ids)
 
             def radius(sub: QuotientProblems, x0: np.ndarray, idx: np.ndarray,
                        ids: np.ndarray = ids) -> np.ndarray:
-                return _fallback_radius(sub, x0, group_rows(new_off, ids[idx])[0], centers)
+                return _fallback_radius(sub, x0, group_rows(new_off, ids[idx])[0], centers,
+                                        img_keep)
 
             def polish(sub: QuotientProblems, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                        idx: np.ndarray, ideal_polished: bool,
