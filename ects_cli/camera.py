@@ -147,13 +147,24 @@ def _undistort_radial(xd: np.ndarray, k1: np.ndarray, k2: np.ndarray,
     return out
 
 
+#: observations undistorted at once (the temporaries are ~400 bytes per observation)
+_BLOCK = 1 << 18
+
+
 def normalized_observations(scene) -> np.ndarray:
     """(M, 2) undistorted normalized coordinates ``(x/z, y/z)`` of every observation.
 
     NaN marks an observation that cannot be undistorted (beyond the model's range).
     """
-    cam = scene.obs_camera
-    xy = scene.obs_xy
+    cam, xy = scene.obs_camera, scene.obs_xy
+    out = np.empty(xy.shape)
+    for a in range(0, xy.shape[0], _BLOCK):
+        out[a:a + _BLOCK] = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+    return out
+
+
+def _normalized(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``."""
     out = np.full(xy.shape, np.nan)
     is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
     rows_np = np.flatnonzero(is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
@@ -183,9 +194,11 @@ def ideal_observations(scene) -> np.ndarray:
     These are what the solvers fit; NaN rows cannot be undistorted.
     """
     xn = normalized_observations(scene)
-    K = intrinsic_matrices(scene)[scene.obs_camera]
-    u = K[:, 0, 0] * xn[:, 0] + K[:, 0, 1] * xn[:, 1] + K[:, 0, 2]
-    v = K[:, 1, 1] * xn[:, 1] + K[:, 1, 2]
+    Kc = intrinsic_matrices(scene)
+    cam = scene.obs_camera
+    # per-camera entries gathered one at a time: no (M, 3, 3) array
+    u = Kc[:, 0, 0][cam] * xn[:, 0] + Kc[:, 0, 1][cam] * xn[:, 1] + Kc[:, 0, 2][cam]
+    v = Kc[:, 1, 1][cam] * xn[:, 1] + Kc[:, 1, 2][cam]
     return np.stack([u, v], axis=1)
 
 

@@ -46,9 +46,20 @@ def observation_errors(scene: Scene, xyz: np.ndarray | None = None) -> tuple[np.
     their error computed all the same (it is meaningless there; they are counted apart).
     """
     pts = scene.points_xyz if xyz is None else xyz
-    uv, depth = project(scene, pts[scene.obs_track], scene.obs_image)
-    err = np.linalg.norm(uv - scene.obs_xy, axis=1)
+    M = scene.num_observations
+    err, depth = np.empty(M), np.empty(M)
+    track = scene.obs_track
+    # in blocks: a projection's temporaries are ~150 bytes per observation (row-wise
+    # arithmetic: the same figures as one call over everything)
+    for a in range(0, M, _ERROR_BLOCK):
+        b = min(a + _ERROR_BLOCK, M)
+        uv, depth[a:b] = project(scene, pts[track[a:b]], scene.obs_image[a:b])
+        err[a:b] = np.linalg.norm(uv - scene.obs_xy[a:b], axis=1)
     return err, depth
+
+
+#: observations projected at once by ``observation_errors``
+_ERROR_BLOCK = 1 << 18
 
 
 def track_rms(err: np.ndarray, offsets: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ Conventions (the same for every input format; readers convert once, writers conv
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -133,27 +133,40 @@ class Scene:
         """A deep copy (arrays and meta)."""
         return copy.deepcopy(self)
 
-    def with_points(self, xyz: np.ndarray) -> "Scene":
-        """A copy of this scene with the 3-D points replaced (observations unchanged)."""
-        out = self.copy()
-        out.points_xyz = np.ascontiguousarray(xyz, dtype=np.float64).reshape(-1, 3)
-        return out
+    def _copy_with(self, **new: Any) -> "Scene":
+        """A deep copy in which the fields ``new`` names take the given values: those fields
+        are never copied first (at tens of millions of observations, a copy thrown away
+        at once is hundreds of megabytes at the peak)."""
+        values = {f.name: new[f.name] if f.name in new else copy.deepcopy(getattr(self, f.name))
+                  for f in fields(self)}
+        return Scene(**values)
 
-    def subset_tracks(self, keep: np.ndarray) -> "Scene":
-        """A copy keeping only the tracks where ``keep`` (bool (P,) or index array) holds."""
+    def with_points(self, xyz: np.ndarray, share: bool = False) -> "Scene":
+        """A copy of this scene with the 3-D points replaced (observations unchanged).
+
+        ``share``: every other array is this scene's own, not a copy (for a result that is
+        written and read, never changed in place: at 10 M observations a copy is ~0.6 GB)."""
+        points = np.array(xyz, dtype=np.float64).reshape(-1, 3)
+        if share:
+            return replace(self, points_xyz=points, meta=copy.deepcopy(self.meta))
+        return self._copy_with(points_xyz=points)
+
+    def subset_tracks(self, keep: np.ndarray, xyz: np.ndarray | None = None) -> "Scene":
+        """A copy keeping only the tracks where ``keep`` (bool (P,) or index array) holds;
+        with ``xyz`` (P, 3), the points are replaced as well (one copy, not two)."""
         keep_idx = np.flatnonzero(keep) if np.asarray(keep).dtype == bool else np.asarray(keep)
         lengths = self.track_lengths[keep_idx]
         starts = self.track_offsets[keep_idx]
         obs = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
         obs = obs + np.arange(int(lengths.sum()))
-        out = self.copy()
-        out.obs_image = self.obs_image[obs]
-        out.obs_xy = self.obs_xy[obs]
-        out.obs_keypoint = self.obs_keypoint[obs]
-        out.track_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-        out.points_xyz = self.points_xyz[keep_idx]
-        out.points_rgb = self.points_rgb[keep_idx]
-        out.point_ids = self.point_ids[keep_idx]
+        out = self._copy_with(
+            obs_image=self.obs_image[obs], obs_xy=self.obs_xy[obs],
+            obs_keypoint=self.obs_keypoint[obs],
+            track_offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            points_xyz=(self.points_xyz if xyz is None else
+                        np.asarray(xyz, dtype=np.float64).reshape(-1, 3))[keep_idx],
+            points_rgb=self.points_rgb[keep_idx],
+            point_ids=self.point_ids[keep_idx])
         return out
 
     def detach_observations(self, detached: np.ndarray) -> "Scene":
@@ -163,12 +176,10 @@ class Scene:
         counts = np.add.reduceat(keep.astype(np.int64), self.track_offsets[:-1]) \
             if self.num_observations else np.zeros(self.num_points, dtype=np.int64)
         counts[self.track_lengths == 0] = 0
-        out = self.copy()
-        out.obs_image = self.obs_image[keep]
-        out.obs_xy = self.obs_xy[keep]
-        out.obs_keypoint = self.obs_keypoint[keep]
-        out.track_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return out
+        return self._copy_with(
+            obs_image=self.obs_image[keep], obs_xy=self.obs_xy[keep],
+            obs_keypoint=self.obs_keypoint[keep],
+            track_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
     def validate(self) -> None:
         """Check shapes and index ranges; raise ``ModelError`` on inconsistency."""

@@ -22,21 +22,27 @@ def write_csv(path: Path, table: dict[str, np.ndarray]) -> None:
     text (``repr``: reads back bit for bit), NaN and inf as an empty field, booleans as
     1/0."""
     cols = list(table)
-    text = []
-    for c in cols:
-        v = np.asarray(table[c])
-        if v.dtype == bool:
-            text.append(v.astype(np.int8).tolist())
-        elif v.dtype.kind == "f":
-            fin = np.isfinite(v).tolist()
-            text.append([repr(x) if ok else "" for x, ok in zip(v.tolist(), fin)])
-        else:
-            text.append(v.tolist())
+    n = len(next(iter(table.values()))) if table else 0
     row = ",".join(["%s"] * len(cols))
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        if cols and len(text[0]):
+        # in blocks of rows: the text of a million rows as Python objects is ~0.5 GB
+        for a in range(0, n, _CSV_ROWS):
+            text = []
+            for c in cols:
+                v = np.asarray(table[c])[a:a + _CSV_ROWS]
+                if v.dtype == bool:
+                    text.append(v.astype(np.int8).tolist())
+                elif v.dtype.kind == "f":
+                    fin = np.isfinite(v).tolist()
+                    text.append([repr(x) if ok else "" for x, ok in zip(v.tolist(), fin)])
+                else:
+                    text.append(v.tolist())
             fh.write("\n".join(row % r for r in zip(*text)) + "\n")
+
+
+#: rows of a CSV formatted at once
+_CSV_ROWS = 65536
 
 
 def _picture_entry(job, report: dict) -> dict:

@@ -194,10 +194,14 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         sub_run, _ = run_ects(comparison_scene, o, track_ids=sample_idx)
         runs[primary.name + "_on_sample"] = sub_run
         entries[primary.name]["on_sample"], _ = method_entry(comparison_scene, sub_run, o)
-    refined = scene.with_points(primary.xyz)
-    if primary.detached is not None:
-        refined = refined.detach_observations(primary.detached)
-    refined = refined.subset_tracks(keep_primary)
+    if primary.detached is None and keep_primary.all():
+        # every track written as it was observed: the result shares the input's arrays
+        # (report figures and writers only read them)
+        refined = scene.with_points(primary.xyz, share=True)
+    else:
+        refined = scene if primary.detached is None else \
+            scene.detach_observations(primary.detached)
+        refined = refined.subset_tracks(keep_primary, xyz=primary.xyz)
     report = report_header("triangulate", scene, primary.name, o, t_read, compile_s)
     report.update({
         "num_points": refined.num_points,
