@@ -29,7 +29,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -120,12 +119,13 @@ def main(argv: list[str] | None = None) -> dict:
                       flush=True)
             shutil.rmtree(model, ignore_errors=True)
     machine = machine_info()
-    result = {"meta": {"command": "python scripts/bench_scale.py", "machine": machine,
+    command = " ".join(["python scripts/bench_scale.py", *(sys.argv[1:] if argv is None else argv)])
+    result = {"meta": {"command": command, "machine": machine,
                        "date": time.strftime("%Y-%m-%d")}, "rows": rows}
     out = Path(args.out)
     (out / "bench_scale.json").write_text(json.dumps(result, indent=1) + "\n")
     lines = ["# End to end at scale", "",
-             f"Written by `python scripts/bench_scale.py` on {result['meta']['date']} "
+             f"Written by `{command}` on {result['meta']['date']} "
              f"({machine['cpu']}, {machine['cores']} cores). `ects triangulate MODEL -o OUT "
              "--compare none --no-picture --quiet --json` in a fresh process on synthetic "
              "COLMAP binary models (ects_cli.synthetic.ring_scene: 1000 images, SIMPLE_RADIAL, "
