@@ -228,15 +228,29 @@ def histogram_log10(values: np.ndarray) -> dict:
     return {"log10_lo": lo, "log10_hi": hi, "counts": np.bincount(k, minlength=nb).tolist()}
 
 
-def outlier_error_summary(before: np.ndarray, after: np.ndarray, detached: np.ndarray,
-                          threshold_px: float) -> dict:
-    """The ``--robust`` plot's data (fixed log bins): per-observation errors (M,) of the
-    model as read (``before``), and at the new solution (``after``) of the observations
-    kept and of those ``detached`` (NaN: no error there, e.g. a dropped point)."""
-    a = np.asarray(after, dtype=np.float64)
+def outlier_error_summary(scene: Scene, new: Scene, detached: np.ndarray, threshold_px: float,
+                          placed: np.ndarray | None = None,
+                          after: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+    """The ``--robust`` plot's data (fixed log bins): the per-observation errors of
+    ``scene`` as read, and at the new solution ``new`` (the same observations, new points
+    or cameras) of the observations kept and of those ``detached``.
+
+    ``placed``: the tracks the method re-estimated (bool or indices; default all), the
+    others have no error after; ``after``: (err, depth) at the new solution when it is not
+    ``observation_errors(new)`` (projective cameras). Observations behind a camera have none.
+    """
+    before, depth = observation_errors(scene)
+    err, depth_new = observation_errors(new) if after is None else after
+    ok = depth_new > 0
+    if placed is not None:
+        is_placed = np.zeros(scene.num_points, dtype=bool)
+        is_placed[placed] = True
+        ok &= is_placed[scene.obs_track]
+    err = np.where(ok, err, np.nan)
     d = np.asarray(detached, dtype=bool)
-    return {"threshold_px": float(threshold_px), "before": histogram_log10(before),
-            "after_kept": histogram_log10(a[~d]), "after_detached": histogram_log10(a[d])}
+    return {"threshold_px": float(threshold_px),
+            "before": histogram_log10(np.where(depth > 0, before, np.nan)),
+            "after_kept": histogram_log10(err[~d]), "after_detached": histogram_log10(err[d])}
 
 
 def error_summary(scene: Scene, xyz: np.ndarray, keep: np.ndarray,

@@ -359,11 +359,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                                       np.ones(use.size, dtype=bool), delta[use], o)
                 # accepted only where it decides as the own box would: convex, and the gap
                 # bound (which a looser box makes larger) within the tolerance
-                g = g_all[use]
-                mu_u = np.where(part[4] > 0, part[4], np.inf)
-                ok = part[2] & (part[3] > o.eig_margin) & (part[4] > 0) & \
-                    (np.einsum("qk,qk->q", g, g) / (2.0 * mu_u) <= o.gap_rtol * cost[idx][use]
-                     + o.gap_atol)
+                ok = part[2] & (part[3] > o.eig_margin) & \
+                    _stationary(g_all[use], part[4], cost[idx][use], o)[1]
                 _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
                 boxed[use[ok]] = True
                 done[use[ok]] = True
@@ -408,11 +405,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                 timings["test"] += time.perf_counter() - t
 
         t = time.perf_counter()
-        g = g_all
         pd = r_sub > o.eig_margin
-        gap_sub = np.where(pd & (mu > 0), np.einsum("qk,qk->q", g, g) / (2.0 * np.where(mu > 0, mu, 1.0)),
-                           np.inf)
-        stationary = gap_sub <= o.gap_rtol * cost[idx] + o.gap_atol
+        gap_sub, stationary = _stationary(g_all, np.where(pd, mu, 0.0), cost[idx], o)
         rs = np.full(idx.size, int(CertificateReason.CERTIFIED), dtype=np.int8)
         rs[~stationary] = CertificateReason.NOT_STATIONARY
         rs[~pd] = CertificateReason.NOT_CONVEX
@@ -430,6 +424,15 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=used_lp, w_min=w_min, w_max=w_max,
                              timings=timings)
+
+
+def _stationary(g: np.ndarray, mu: np.ndarray, cost: np.ndarray, o: CertificateOptions
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The gap bound ||grad||^2 / (2 mu) (inf where mu <= 0) and whether it is within the
+    tolerance of the cost (step 5)."""
+    gap = np.where(mu > 0, np.einsum("qk,qk->q", g, g) / (2.0 * np.where(mu > 0, mu, 1.0)),
+                   np.inf)
+    return gap, gap <= o.gap_rtol * cost + o.gap_atol
 
 
 def _interval_test(sub: QuotientProblems, lo: np.ndarray, hi: np.ndarray, boxed: np.ndarray,

@@ -294,7 +294,8 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
             t = time.perf_counter()
             radius = fallback_radius(part, xs[todo], good[todo]) if fallback_radius is not None \
                 else 10.0 * (1.0 + np.abs(xs[todo]).max(axis=1))
-            lo_t, hi_t, bst = bounding_boxes(part, xs[todo], radius)
+            delta0 = diversification_delta(part, xs[todo])
+            lo_t, hi_t, bst = bounding_boxes(part, xs[todo], radius, delta0)
             timings["box"] += time.perf_counter() - t
             box_status[good[todo]] = bst
             t = time.perf_counter()
@@ -317,8 +318,7 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
                     # the search's box holds the polytope at the start's delta: the
                     # certificate tries it before computing its own
                     ct = certify_minima(part, xt, options.certificate,
-                                        outer=(lo_t, hi_t, diversification_delta(part, xs[todo]),
-                                               bst == 0))
+                                        outer=(lo_t, hi_t, delta0, bst == 0))
                     timings["certify"] += time.perf_counter() - t
                     cert = ct if cert is None else cert.merged(sub, todo, ct)
             xn[todo], lo[todo], hi[todo] = xt, lo_t, hi_t

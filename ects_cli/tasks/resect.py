@@ -133,17 +133,6 @@ def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time
     return entry
 
 
-def _robust_error_hist(scene: Scene, out_scene: Scene, sol: CameraSolution, kind: str,
-                       threshold_px: float) -> dict:
-    """The per-observation error plot's data: the input cameras, and the new ones (kept and
-    detached observations)."""
-    before, depth, _, _ = image_errors(scene)
-    after, depth_new, _, _ = image_errors(out_scene, sol.P if kind == "projective" else None)
-    return outlier_error_summary(np.where(depth > 0, before, np.nan),
-                                 np.where(depth_new > 0, after, np.nan), sol.detached,
-                                 threshold_px)
-
-
 @dataclass
 class ResectionResult(TaskResult):
     """The one record every report of ``ects resect`` is built from: ``scene`` holds the
@@ -222,8 +211,10 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
         scenes[name] = scene_with_cameras(scene, run.solution, kind if name != "colmap" else "pose")
         if run.solution.detached is not None:
             if name == o.method:
-                hist = _robust_error_hist(scene, scenes[name], run.solution,
-                                          kind if name != "colmap" else "pose", o.inlier_threshold)
+                P = run.solution.P if kind == "projective" else None
+                hist = outlier_error_summary(scene, scenes[name], run.solution.detached,
+                                             o.inlier_threshold,
+                                             after=image_errors(scenes[name], P)[:2])
             scenes[name] = scenes[name].detach_observations(run.solution.detached)
         entries[name] = method_entry(scene, scenes[name], run.solution, run.time_s,
                                      kind if name != "colmap" else "pose")

@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from ..baselines.bundle_adjust import bundle_adjust
-from ..metrics import (align_centers, center_errors, error_summary, reprojection_stats,
-                       scene_extent, stats_entry)
+from ..metrics import (align_centers, center_errors, error_summary, outlier_error_summary,
+                       reprojection_stats, scene_extent, stats_entry)
 from ..records import TaskResult
 from ..problems import QuotientProblems
 from ..problems.known_rotation import Gauge, KnownRotationSystem, SfmProblem, prepare_problem
@@ -45,7 +45,7 @@ from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
 from ..solvers.schur_lm import schur_lm
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
-from .sfm_robust import known_rotation_inliers, robust_error_hist
+from .sfm_robust import known_rotation_inliers
 
 
 #: methods of ``ects sfm`` (the primary first)
@@ -489,11 +489,13 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
         "compare": list(compare),
     })
     if outliers is not None:
+        # every input observation (the detached too) at the new translations and points
+        new = _output_scene(solved, prob, runs["ects"], o.output_frame, subset=False)
         report["outliers"] = {"threshold_px": o.inlier_threshold, **outliers,
-                              "error_hist": robust_error_hist(
-                                  scene, _output_scene(solved, prob, runs["ects"],
-                                                       o.output_frame, subset=False),
-                                  prob.tracks, detached, o.inlier_threshold)}
+                              "error_hist": outlier_error_summary(
+                                  scene, replace(scene, img_t=new.img_t,
+                                                 points_xyz=new.points_xyz),
+                                  detached, o.inlier_threshold, placed=prob.tracks)}
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
     result = SfmResult(refined, report, runs, input_scene=scene, problem=prob, start=start)

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError
-from ..metrics import observation_errors, outlier_error_summary
 from ..problems.known_rotation import prepare_problem
 from ..scene import Scene
 from ..solvers.linear_known_rotation import linear_initialization
@@ -103,20 +102,4 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
     return inliers, block, detached
 
 
-def robust_error_hist(scene: Scene, new: Scene, placed: np.ndarray, detached: np.ndarray,
-                      threshold_px: float) -> dict:
-    """The per-observation error plot's data: ``scene`` as read, and the new cameras and
-    points (``new``: the same images and tracks) at every input observation, kept and
-    ``detached`` (NaN on a point that was not re-estimated, i.e. not in ``placed``)."""
-    before, depth = observation_errors(scene)
-    at_new = scene.copy()
-    at_new.img_t, at_new.points_xyz = new.img_t, new.points_xyz
-    after, depth_new = observation_errors(at_new)
-    ok = np.zeros(scene.num_points, dtype=bool)
-    ok[placed] = True
-    ok = ok[scene.obs_track] & (depth_new > 0)
-    return outlier_error_summary(np.where(depth > 0, before, np.nan),
-                                 np.where(ok, after, np.nan), detached, threshold_px)
-
-
-__all__ = ["input_depths", "known_rotation_inliers", "robust_error_hist"]
+__all__ = ["input_depths", "known_rotation_inliers"]

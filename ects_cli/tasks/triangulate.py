@@ -100,17 +100,6 @@ def track_table(refined: Scene, scene: Scene, sol: TrackSolution,
     return table
 
 
-def robust_error_hist(scene: Scene, run: TrackRun, threshold_px: float) -> dict:
-    """The per-observation error plot's data: the model as read, and the new points (kept
-    and detached observations of the tracks the method solved)."""
-    before, depth = observation_errors(scene)
-    after, depth_new = observation_errors(scene, run.xyz)
-    ok = run.solved[scene.obs_track] & (depth_new > 0)
-    detached = run.detached if run.detached is not None else np.zeros(ok.size, dtype=bool)
-    return outlier_error_summary(np.where(depth > 0, before, np.nan),
-                                 np.where(ok, after, np.nan), detached, threshold_px)
-
-
 def outlier_block(run: TrackRun, threshold_px: float) -> dict:
     """report.json's ``outliers``: what the outlier stage detached, and its time."""
     c = run.extra.get("outliers", {})
@@ -216,7 +205,9 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         report["compare_sample"] = sample_note
     if o.robust:
         report["outliers"] = outlier_block(primary, o.inlier_threshold)
-        report["outliers"]["error_hist"] = robust_error_hist(scene, primary, o.inlier_threshold)
+        report["outliers"]["error_hist"] = outlier_error_summary(
+            scene, scene.with_points(primary.xyz, share=True), primary.detached,
+            o.inlier_threshold, placed=primary.solved)
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
         ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
