@@ -91,6 +91,29 @@ def test_batched_equals_reference(scene_cases, hard_cases, form):
         np.testing.assert_allclose(b.min_eigenvalue[both], r.min_eigenvalue[both], rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_best_case_test_bounds_the_test_at_exact_depths(scene_cases, hard_cases, form):
+    """The test at the point's own depths (the pre-test that skips the LPs) is never below
+    the test at the exact LP depth bounds, and skipping by it changes no decision."""
+    rng = np.random.default_rng(7)
+    o = CertificateOptions(form=form)
+    skipped = 0
+    cases = [scene_cases["vgg_dinosaur"]] + list(hard_cases.values())
+    for case in cases:
+        sel = np.sort(rng.choice(case.prob.num_problems, size=min(30, case.prob.num_problems),
+                                 replace=False))
+        prob, x = case.prob.subset(sel), case.x[sel]
+        full = certify_minima_reference(prob, x, o, best_case=False)
+        fast = certify_minima_reference(prob, x, o)
+        np.testing.assert_array_equal(fast.certified, full.certified)
+        pre = (fast.reason == CertificateReason.NOT_CONVEX) & np.isnan(
+            np.add.reduceat(fast.w_min, prob.offsets[:-1]))
+        skipped += int(pre.sum())
+        tested = pre & np.isfinite(full.min_eigenvalue)
+        assert np.all(full.min_eigenvalue[tested] <= fast.min_eigenvalue[tested] + 1e-9)
+    assert skipped > 0          # the high-noise sets hold tracks the pre-test decides
+
+
 @pytest.mark.parametrize("name", ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello",
                                   "balbianello_colmap"))
 def test_fraction_certified_on_scenes(scene_cases, name):
@@ -126,6 +149,7 @@ def test_reasons_and_shapes():
     assert counts["certified"] == 18 and counts["checked"] == 20
 
 
+@pytest.mark.slow          # ~2 min: HiGHS depth LPs of the reference, n = 11, three forms
 @pytest.mark.parametrize("scene_name", ("vgg_model_house",))
 def test_projective_resection_certificate(scene_name):
     """n = 11: the certificate runs on projective resection and whatever it certifies is

@@ -193,3 +193,32 @@ def test_screenshot_in_headless_chromium(house, tmp_path):
     assert img.shape[:2] == (2400, 1200)
     for name in METHODS:
         assert _colour_pixels(img, render._COLOURS[name]) > 100, name
+
+
+def test_plots_drawn_in_the_child_equal_those_drawn_here(house, tmp_path):
+    """The forked PlotJob writes the same PNGs as drawing them in this process."""
+    res, _ = house
+    here = render.PlotJob(res.report, tmp_path / "here", fork=False)
+    (tmp_path / "here").mkdir()
+    (tmp_path / "child").mkdir()
+    child = render.PlotJob(res.report, tmp_path / "child")
+    assert child.pid > 0                                   # a child was started
+    drawn, forked = here.finish(), child.finish()
+    assert set(drawn) == set(forked) == {"hist", "per_image", "times"}
+    for key, data in forked.items():
+        assert data == drawn[key], key
+        assert (tmp_path / "child" / render._FILES[key]).read_bytes() == data
+
+
+def test_plots_are_drawn_here_when_the_child_fails(house, tmp_path, monkeypatch):
+    """A child that exits non-zero (and wrote nothing) costs nothing: the PNGs are drawn
+    in the parent, written and returned."""
+    res, _ = house
+    proc = subprocess.Popen(["false"])
+    monkeypatch.setattr(render.os, "fork", lambda: proc.pid)   # "the child" fails at once
+    job = render.PlotJob(res.report, tmp_path)
+    pngs = job.finish()
+    assert set(pngs) == {"hist", "per_image", "times"}
+    for key, data in pngs.items():
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (tmp_path / render._FILES[key]).read_bytes() == data

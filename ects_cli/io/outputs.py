@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..report.jsonio import write_json
-from ..report.render import render_reports
+from ..report.render import PlotJob, render_reports
 from ..scene import Scene
 from . import default_output_format, write_model
 from .atomic import atomic_output_dir
@@ -73,8 +73,10 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
     ``report`` gains ``output_format`` and, in ``timings``, ``write_s`` (the model and the
     point cloud) and ``total_s`` (from ``started``, a ``time.perf_counter()`` value, to the
     end of those writes) before report.json and the rendered reports are made from it, so
-    every file of the folder comes from the same record. The picture's child process runs
-    beside the writes and the plots; it is joined before report.md/html (``picture_s``).
+    every file of the folder comes from the same record. The plots (which read the methods'
+    entries, not the timings) are drawn by a forked child while the model, the PLY and the
+    tables are written; the picture's child process runs beside them; both are joined
+    before report.md/html (``picture_s``).
     """
     fmt = output_format or default_output_format(scene)
     inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
@@ -85,19 +87,24 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
             from .picture import PictureJob
 
             job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
-        if model_files:
-            write_model(scene, tmp, fmt)
-            report["output_format"] = fmt
-            if ply:
-                from .ply import write as write_ply
-                write_ply(scene, tmp / "points.ply")
-        for name, table in (tables or {}).items():
-            write_csv(tmp / f"{name}.csv", table)
-        timings = report.setdefault("timings", {})
-        timings["write_s"] = time.perf_counter() - t
-        if started is not None:
-            timings["total_s"] = time.perf_counter() - started
-        render_reports(report, tmp, picture=None if job is None else
-                       lambda: _picture_entry(job, report))
+        plots = PlotJob(report, tmp)       # drawn in a child while the model is written
+        try:
+            if model_files:
+                write_model(scene, tmp, fmt)
+                report["output_format"] = fmt
+                if ply:
+                    from .ply import write as write_ply
+                    write_ply(scene, tmp / "points.ply")
+            for name, table in (tables or {}).items():
+                write_csv(tmp / f"{name}.csv", table)
+            timings = report.setdefault("timings", {})
+            timings["write_s"] = time.perf_counter() - t
+            if started is not None:
+                timings["total_s"] = time.perf_counter() - started
+            render_reports(report, tmp, picture=None if job is None else
+                           lambda: _picture_entry(job, report), plots=plots)
+        except BaseException:
+            plots.cancel()
+            raise
         write_json(tmp / "report.json", report)
     return Path(out)

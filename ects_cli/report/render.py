@@ -16,6 +16,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import os
 from dataclasses import dataclass
 from typing import Callable
 from pathlib import Path
@@ -354,38 +355,93 @@ def plot_outlier_errors(summary: dict) -> bytes:
     return _png(fig)
 
 
+def plot_specs(report: dict) -> dict[str, Callable[[], bytes]]:
+    """The plots of ``report`` (key -> a function drawing its PNG), from the record alone;
+    none of them reads ``timings`` (what the writes add to the record later)."""
+    errors = method_errors(report)
+    scope = " (sampled tracks)" if "compare_sample" in report else ""
+    specs: dict[str, Callable[[], bytes]] = {}
+    if any(e.hist for e in errors if e.name != INPUT_ROW):
+        specs["hist"] = lambda: plot_histograms(errors, "Per-point error per method" + scope)
+    if any(e.image_rms.size for e in errors):
+        specs["per_image"] = lambda: plot_per_image(errors, "Per-image RMS per method" + scope)
+    if any(e.time_s is not None for e in errors):
+        specs["times"] = lambda: plot_times(errors, "Time per method" + scope)
+    if any(e.image_centre_err is not None for e in errors):
+        specs["centres"] = lambda: plot_centre_errors(errors)
+    if (report.get("outliers") or {}).get("error_hist"):
+        specs["outliers"] = lambda: plot_outlier_errors(report["outliers"]["error_hist"])
+    return specs
+
+
+class PlotJob:
+    """The report's PNGs drawn in a forked child while the parent writes the model, so that
+    matplotlib's import and drawing (about a second) overlap the writes. Where ``os.fork``
+    is missing, or the child fails, ``finish`` draws what is missing in this process.
+
+    Start it once the methods' entries of the record are final (the plots read nothing
+    else); the child writes the PNG files into ``folder`` and exits."""
+
+    def __init__(self, report: dict, folder: str | Path, fork: bool = True) -> None:
+        self.folder = Path(folder)
+        self.specs = plot_specs(report)
+        self.pid = 0
+        if fork and self.specs and hasattr(os, "fork"):
+            self.pid = os.fork()
+            if self.pid == 0:                       # the child: draw, write, leave at once
+                code = 1
+                try:
+                    for key, draw in self.specs.items():
+                        (self.folder / _FILES[key]).write_bytes(draw())
+                    code = 0
+                finally:
+                    # no atexit handlers, no flush of the parent's buffered output
+                    os._exit(code)
+
+    def cancel(self) -> None:
+        """Join the child without using what it drew (the writes failed)."""
+        if self.pid:
+            os.waitpid(self.pid, 0)
+            self.pid = 0
+
+    def finish(self) -> dict[str, bytes]:
+        """Join the child; every PNG is then in the folder (what the child did not write is
+        drawn and written here). Returns their bytes by key."""
+        ok = False
+        if self.pid:
+            _, status = os.waitpid(self.pid, 0)
+            ok = os.waitstatus_to_exitcode(status) == 0
+            self.pid = 0
+        pngs: dict[str, bytes] = {}
+        for key, draw in self.specs.items():
+            path = self.folder / _FILES[key]
+            if ok and path.is_file():
+                pngs[key] = path.read_bytes()
+            else:
+                pngs[key] = draw()
+                path.write_bytes(pngs[key])
+        return pngs
+
+
 def render_reports(report: dict, folder: str | Path,
-                   picture: Callable[[], dict] | None = None) -> dict[str, Path]:
+                   picture: Callable[[], dict] | None = None,
+                   plots: PlotJob | None = None) -> dict[str, Path]:
     """Write report.md, report.html and the PNGs of ``report`` into ``folder``; returns
     their paths. Any task's report; nothing but the record is read.
 
     ``picture``: called once the plots are drawn, before the documents; it completes
-    ``report['picture']`` (the cloud's picture is drawn elsewhere meanwhile)."""
+    ``report['picture']`` (the cloud's picture is drawn elsewhere meanwhile).
+    ``plots``: a ``PlotJob`` started earlier on this record and folder (default: the plots
+    are drawn here)."""
     folder = Path(folder)
-    errors = method_errors(report)
-    scope = " (sampled tracks)" if "compare_sample" in report else ""
-    pngs: dict[str, bytes] = {}
-    if any(e.hist for e in errors if e.name != INPUT_ROW):
-        pngs["hist"] = plot_histograms(errors, "Per-point error per method" + scope)
-    if any(e.image_rms.size for e in errors):
-        pngs["per_image"] = plot_per_image(errors, "Per-image RMS per method" + scope)
-    if any(e.time_s is not None for e in errors):
-        pngs["times"] = plot_times(errors, "Time per method" + scope)
-    if any(e.image_centre_err is not None for e in errors):
-        pngs["centres"] = plot_centre_errors(errors)
-    if (report.get("outliers") or {}).get("error_hist"):
-        pngs["outliers"] = plot_outlier_errors(report["outliers"]["error_hist"])
+    pngs = (plots or PlotJob(report, folder, fork=False)).finish()
     if picture is not None:
         picture()
     picture_file = (report.get("picture") or {}).get("file")
+    paths: dict[str, Path] = {key: folder / _FILES[key] for key in pngs}
     if picture_file and (folder / picture_file).is_file():
         pngs["picture"] = (folder / picture_file).read_bytes()
-    paths: dict[str, Path] = {}
-    for key, data in pngs.items():
-        p = folder / _FILES[key]
-        if key != "picture":
-            p.write_bytes(data)
-        paths[key] = p
+        paths["picture"] = folder / picture_file
     (folder / "report.md").write_text(
         render_markdown(report, {k: _FILES[k] for k in pngs}), encoding="utf-8")
     (folder / "report.html").write_text(render_html(report, pngs), encoding="utf-8")
@@ -394,7 +450,7 @@ def render_reports(report: dict, folder: str | Path,
     return paths
 
 
-__all__ = ["render_reports", "render_markdown", "render_html", "table_rows", "method_errors",
+__all__ = ["render_reports", "plot_specs", "PlotJob", "render_markdown", "render_html", "table_rows", "method_errors",
            "plot_histograms", "plot_per_image", "plot_times", "plot_centre_errors",
            "plot_outlier_errors",
            "TABLE_COLUMNS", "PLOT_FILES", "SFM_PLOT_FILES", "ROBUST_PLOT_FILES"]

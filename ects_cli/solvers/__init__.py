@@ -50,9 +50,13 @@ def warm_up() -> float:
     polish_linf(prob, x0, lo, hi, max_iterations=2)
     from .schur_lm import _dense_cholesky_solve
     _dense_cholesky_solve(np.eye(2), np.ones(2))
-    from .certificate import _depth_lp_kernel, _vertex_test_kernel, certify_minima
+    from .certificate import (_depth_lp_kernel, _inner_depth_kernel, _interval_vertex_kernel,
+                              _vertex_test_kernel, certify_minima)
     certify_minima(prob, x0)
     _vertex_test_kernel(prob.A, prob.B, prob.offsets, np.ones(1), np.ones(2), np.ones(2))
+    one = np.zeros(1, dtype=np.int64)
+    _interval_vertex_kernel(prob.A, prob.B, prob.b, prob.offsets, one, lo, hi, np.ones(1), 1e-6)
+    _inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
     _depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                      np.zeros(1, dtype=np.int64), 1e-10)
     polish_full_model(np.stack([np.eye(3)] * 2), np.zeros((2, 3)),

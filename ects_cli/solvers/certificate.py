@@ -41,6 +41,11 @@ from ..problems import QuotientProblems
 from .box import bounding_boxes, delta_from_cost, lp_minimize, polytope_rows
 
 
+#: the best-case pre-test skips a problem only when it fails by more than this (relative
+#: eigenvalue), far above rounding: a skip may only ever decide "not certified"
+_BEST_CASE_SLACK = 1e-6
+
+
 class CertificateReason(enum.IntEnum):
     """Why a point is (not) certified; ``key`` is the name used in reports."""
 
@@ -196,6 +201,70 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
     return w_lo, w_hi, status
 
 
+@nb.njit(cache=True, parallel=True)
+def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
+    """Depth ranges that every sound depth bound over S contains: each depth's min and max
+    over x_q and 2n points of S, found from x_q along +-each eigenvector of M at x_q's own
+    depths to just inside S's boundary (a ratio test over S's rows: O(N n) per ray, where
+    the exact bounds take 2N LPs). (M,) w_lo, w_hi; nan outside the given problems."""
+    M = A.shape[0]
+    n = A.shape[2]
+    w_lo = np.full(M, np.nan)
+    w_hi = np.full(M, np.nan)
+    for p in nb.prange(problems.shape[0]):
+        q = problems[p]
+        s, e = offsets[q], offsets[q + 1]
+        G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
+        Mq = np.zeros((n, n))
+        for i in range(s, e):
+            w = b[i]
+            for k in range(n):
+                w += B[i, k] * x[q, k]
+            w_lo[i] = w
+            w_hi[i] = w
+            c = 2.0 / (3.0 * w * w)
+            for j in range(2):
+                for k in range(n):
+                    for m in range(n):
+                        Mq[k, m] += c * A[i, j, k] * A[i, j, m]
+        ok = True
+        for k in range(n):
+            for m in range(n):
+                if not np.isfinite(Mq[k, m]):
+                    ok = False
+        if not ok:
+            continue
+        _, V = np.linalg.eigh(Mq)
+        room = np.empty(G.shape[0])
+        for r in range(G.shape[0]):
+            g = 0.0
+            for k in range(n):
+                g += G[r, k] * x[q, k]
+            room[r] = max(h[r] - g, 0.0)
+        pt = np.empty(n)
+        for k in range(n):
+            for sgn in (1.0, -1.0):
+                t = np.inf
+                for r in range(G.shape[0]):
+                    gv = 0.0
+                    for m in range(n):
+                        gv += G[r, m] * V[m, k] * sgn
+                    if gv > 1e-14:
+                        t = min(t, room[r] / gv)
+                if not np.isfinite(t) or t <= 0.0:
+                    continue
+                # just inside: rounding must not take the point out of S
+                for m in range(n):
+                    pt[m] = x[q, m] + 0.999 * t * sgn * V[m, k]
+                for i in range(s, e):
+                    w = b[i]
+                    for m in range(n):
+                        w += B[i, m] * pt[m]
+                    w_lo[i] = min(w_lo[i], w)
+                    w_hi[i] = max(w_hi[i], w)
+    return w_lo, w_hi
+
+
 def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
                   w_hi: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
     """Relative smallest eigenvalue (Q,) of the tested matrix, and mu (Q,), a lower bound
@@ -212,8 +281,157 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
                                            np.ascontiguousarray(delta, dtype=np.float64),
                                            np.ascontiguousarray(w_lo, dtype=np.float64),
                                            np.ascontiguousarray(w_hi, dtype=np.float64))
-        return rel, np.where(rel > 0, rel * lam_min, 0.0)
+        return rel, np.where(rel > 0, rel, 0.0) * lam_min
     return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
+
+
+@nb.njit(cache=True, parallel=True)
+def _point_state_kernel(A, a, B, b, offsets, x):
+    """At each problem's point: every term's depth (M,), the L2 cost (Q,; inf where x is
+    not finite or a depth is <= 0) and its gradient (Q, n), in one compiled pass."""
+    Q = offsets.shape[0] - 1
+    n = A.shape[2]
+    depth = np.empty(A.shape[0])
+    cost = np.full(Q, np.inf)
+    grad = np.zeros((Q, n))
+    for q in nb.prange(Q):
+        finite = True
+        for k in range(n):
+            if not np.isfinite(x[q, k]):
+                finite = False
+        c = 0.0
+        front = finite
+        for i in range(offsets[q], offsets[q + 1]):
+            d = b[i]
+            for k in range(n):
+                d += B[i, k] * x[q, k]
+            depth[i] = d
+            if not d > 0.0:
+                front = False
+            if not front:
+                continue
+            for j in range(2):
+                u = a[i, j]
+                for k in range(n):
+                    u += A[i, j, k] * x[q, k]
+                r = u / d
+                c += r * r
+                for k in range(n):
+                    grad[q, k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / d
+        if front:
+            cost[q] = c
+        else:
+            for k in range(n):
+                grad[q, k] = 0.0
+    return depth, cost, grad
+
+
+@nb.njit(cache=True)
+def _symmetric_eig(M, lam, V):
+    """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
+    symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
+    per problem (numba's eigh costs microseconds of overhead per 3x3), and as accurate."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _sweep in range(60):
+        off = 0.0
+        diag = 0.0
+        for p in range(n):
+            diag += M[p, p] * M[p, p]
+            for q in range(p + 1, n):
+                off += M[p, q] * M[p, q]
+        if not off > 1e-34 * diag:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = M[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
+                if abs(theta) > 1e150:
+                    t = 0.5 / theta
+                else:
+                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    if theta < 0.0:
+                        t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(n):
+                    mkp = M[k, p]
+                    mkq = M[k, q]
+                    M[k, p] = c * mkp - sn * mkq
+                    M[k, q] = sn * mkp + c * mkq
+                for k in range(n):
+                    mpk = M[p, k]
+                    mqk = M[q, k]
+                    M[p, k] = c * mpk - sn * mqk
+                    M[q, k] = sn * mpk + c * mqk
+                M[p, q] = 0.0
+                M[q, p] = 0.0
+                for k in range(n):
+                    vkp = V[k, p]
+                    vkq = V[k, q]
+                    V[k, p] = c * vkp - sn * vkq
+                    V[k, q] = sn * vkp + c * vkq
+    for i in range(n):
+        lam[i] = M[i, i]
+    # ascending, with their vectors (insertion sort: n is small)
+    for i in range(1, n):
+        j = i
+        while j > 0 and lam[j - 1] > lam[j]:
+            tmp = lam[j - 1]
+            lam[j - 1] = lam[j]
+            lam[j] = tmp
+            for k in range(n):
+                tmp = V[k, j - 1]
+                V[k, j - 1] = V[k, j]
+                V[k, j] = tmp
+            j -= 1
+
+
+@nb.njit(cache=True)
+def _vertex_one(A, B, s, e, d2, w_lo, w_hi):
+    """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
+    eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite."""
+    n = A.shape[2]
+    M = np.zeros((n, n))
+    for i in range(s, e):
+        c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
+        for j in range(2):
+            for k in range(n):
+                ak = A[i, j, k] * c
+                for m in range(n):
+                    M[k, m] += ak * A[i, j, m]
+    for k in range(n):
+        for m in range(n):
+            if not np.isfinite(M[k, m]):
+                return -np.inf, 0.0
+    lam = np.empty(n)
+    V = np.empty((n, n))
+    _symmetric_eig(M, lam, V)
+    if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
+        return -np.inf, 0.0
+    tmax = -np.inf
+    for i in range(s, e):
+        # ||y_i||^2 = b_i^T M^-1 b_i with y_i = Lambda^-1/2 V^T b_i
+        yy = 0.0
+        for k in range(n):
+            p = 0.0
+            for m in range(n):
+                p += V[m, k] * B[i, m]
+            yy += p * p / lam[k]
+        ratio = w_hi[i] / w_lo[i]
+        t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
+        if t > tmax:
+            tmax = t
+    r = 1.0 - tmax
+    if r > 1.0:
+        r = 1.0
+    if not np.isfinite(r):
+        return -np.inf, 0.0
+    return r, lam[0]
 
 
 @nb.njit(cache=True, parallel=True)
@@ -221,50 +439,61 @@ def _vertex_test_kernel(A, B, offsets, delta, w_lo, w_hi):
     """The vertex form of ``_hessian_test`` per problem (compiled: no (M, n, n) arrays):
     relative smallest eigenvalue (Q,) and the smallest eigenvalue of M (Q,)."""
     Q = offsets.shape[0] - 1
-    n = A.shape[2]
     rel = np.full(Q, -np.inf)
     lam_min = np.zeros(Q)
     for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
-        M = np.zeros((n, n))
-        for i in range(s, e):
-            c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
-            for j in range(2):
-                for k in range(n):
-                    ak = A[i, j, k] * c
-                    for m in range(n):
-                        M[k, m] += ak * A[i, j, m]
-        ok = True
-        for k in range(n):
-            for m in range(n):
-                if not np.isfinite(M[k, m]):
-                    ok = False
-        if not ok:
-            continue
-        lam, V = np.linalg.eigh(M)
-        if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
-            continue
-        d2 = delta[q] * delta[q]
-        tmax = -np.inf
-        for i in range(s, e):
-            # ||y_i||^2 = b_i^T M^-1 b_i with y_i = Lambda^-1/2 V^T b_i
-            yy = 0.0
-            for k in range(n):
-                p = 0.0
-                for m in range(n):
-                    p += V[m, k] * B[i, m]
-                yy += p * p / lam[k]
-            ratio = w_hi[i] / w_lo[i]
-            t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
-            if t > tmax:
-                tmax = t
-        r = 1.0 - tmax
-        if r > 1.0:
-            r = 1.0
-        if np.isfinite(r):
-            rel[q] = r
-            lam_min[q] = lam[0]
+        rel[q], lam_min[q] = _vertex_one(A, B, offsets[q], offsets[q + 1],
+                                         delta[q] * delta[q], w_lo, w_hi)
     return rel, lam_min
+
+
+@nb.njit(cache=True, parallel=True)
+def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
+    """``_interval_test`` with the vertex form, compiled and fused, over the listed problems
+    of the arrays (no subset copies): each box [lo_p, hi_p] (P, n) widened as ``_widen``,
+    depth bounds by interval arithmetic as ``_interval_depths``, then the vertex test.
+
+    Returns w_lo, w_hi (M,) (nan outside the listed problems), depth_ok, rel, lam_min (P,).
+    """
+    M = A.shape[0]
+    n = A.shape[2]
+    P = problems.shape[0]
+    eps4 = 4.0 * np.finfo(np.float64).eps
+    w_lo = np.full(M, np.nan)
+    w_hi = np.full(M, np.nan)
+    depth_ok = np.zeros(P, dtype=np.bool_)
+    rel = np.full(P, -np.inf)
+    lam_min = np.zeros(P)
+    for p in nb.prange(P):
+        q = problems[p]
+        s, e = offsets[q], offsets[q + 1]
+        c = np.empty(n)
+        r = np.empty(n)
+        for k in range(n):
+            l0, h0 = lo[p, k], hi[p, k]
+            pad = slack * (h0 - l0) + 1e-12 * max(abs(l0), abs(h0)) + 1e-300
+            l0, h0 = l0 - pad, h0 + pad
+            c[k] = 0.5 * (l0 + h0)
+            r[k] = 0.5 * (h0 - l0)
+        wmin = np.inf
+        for i in range(s, e):
+            mid = 0.0
+            rad = 0.0
+            mag = 0.0
+            for k in range(n):
+                mid += B[i, k] * c[k]
+                rad += abs(B[i, k]) * r[k]
+                mag += abs(B[i, k]) * (abs(c[k]) + r[k])
+            mid += b[i]
+            err = eps4 * (mag + abs(b[i]))
+            w_lo[i] = mid - rad - err
+            w_hi[i] = mid + rad + err
+            wmin = min(wmin, w_lo[i])
+        if not wmin > 0.0:
+            continue
+        depth_ok[p] = True
+        rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta[p] * delta[p], w_lo, w_hi)
+    return w_lo, w_hi, depth_ok, rel, lam_min
 
 
 def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
@@ -324,9 +553,11 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.shape != (Q, prob.n):
         raise ValueError(f"x must have shape ({Q}, {prob.n})")
-    off = prob.offsets[:-1]
-    _, depth = prob.residuals(x)
-    front = (np.minimum.reduceat(depth, off) > 0) & np.isfinite(x).all(axis=1)
+    depth, cost, grad = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
+    front = np.isfinite(cost)
+    # the cost as every other stage computes it (numpy), to the last bit: delta and the
+    # LPs over S follow it, and the compiled simplex is sensitive to a change of an ulp in
+    # rare ill-conditioned problems (n = 11)
     cost = np.where(front, prob.l2_cost(np.where(front[:, None], x, 0.0)), np.inf)
     reason = np.full(Q, int(CertificateReason.BEHIND_CAMERA), dtype=np.int8)
     rel = np.full(Q, -np.inf)
@@ -339,29 +570,38 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     if idx.size:
         sub = prob if idx.size == Q else prob.subset(idx)
         xs = x[idx]
+        depth_sub = depth if idx.size == Q else depth[_problem_rows(prob.offsets, idx)]
         delta = delta_from_cost(cost[idx])      # diversification_delta, from the cost at hand
-        g_all = sub.l2_gradient(xs)
+        g_all = grad[idx]
         Ms = sub.num_terms
         wl, wh = np.full(Ms, np.nan), np.full(Ms, np.nan)
         r_sub, mu = np.full(idx.size, -np.inf), np.zeros(idx.size)
         boxed = np.zeros(idx.size, dtype=bool)
         depth_ok = np.zeros(idx.size, dtype=bool)
         done = np.zeros(idx.size, dtype=bool)
+        # the test at the tightest depth bounds there can be (w_min = w_max = the point's
+        # own depths, which every sound bound contains) bounds the test at any bounds from
+        # above: where even it fails, no box or LP can certify, so none is computed
+        best, _ = _hessian_test(sub, delta, depth_sub, depth_sub, o.form)
+        hopeless = ~(best >= o.eig_margin - _BEST_CASE_SLACK)
+        done[hopeless] = True
         if outer is not None:
             # a box known to hold the polytope at a larger delta holds S at this one: its
             # interval pass, where it certifies, saves the certificate's own box LPs
             t = time.perf_counter()
             lo_o, hi_o, delta_o, valid_o = (np.asarray(v)[idx] for v in outer)
-            use = np.flatnonzero(valid_o & (delta_o >= delta) & np.isfinite(lo_o).all(axis=1)
-                                 & np.isfinite(hi_o).all(axis=1))
+            use = np.flatnonzero(~hopeless & valid_o & (delta_o >= delta)
+                                 & np.isfinite(lo_o).all(axis=1) & np.isfinite(hi_o).all(axis=1))
             if use.size:
-                part = _interval_test(sub.subset(use), lo_o[use], hi_o[use],
-                                      np.ones(use.size, dtype=bool), delta[use], o)
+                part, full_rows = _interval_pass(sub, use, lo_o[use], hi_o[use], delta[use], o)
                 # accepted only where it decides as the own box would: convex, and the gap
                 # bound (which a looser box makes larger) within the tolerance
                 ok = part[2] & (part[3] > o.eig_margin) & \
                     _stationary(g_all[use], part[4], cost[idx][use], o)[1]
-                _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+                if full_rows:
+                    _take_rows(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+                else:
+                    _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
                 boxed[use[ok]] = True
                 done[use[ok]] = True
             timings["interval"] += time.perf_counter() - t
@@ -380,7 +620,16 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
 
         exact = np.zeros(idx.size, dtype=bool)
         if o.exact_lp:
-            retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin))
+            retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin) & ~hopeless)
+            if retry.size:
+                # the test at depth ranges that the exact ones contain bounds the exact
+                # test from above: where it fails, the LPs cannot certify
+                t = time.perf_counter()
+                fails, r_in = _inner_test(sub, xs, delta, retry, o)
+                hopeless[retry[fails]] = True
+                best[retry[fails]] = r_in[fails]
+                retry = retry[~fails]
+                timings["test"] += time.perf_counter() - t
             if retry.size:
                 t = time.perf_counter()
                 lw, hw, lst = _depth_lp_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
@@ -412,6 +661,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         rs[~pd] = CertificateReason.NOT_CONVEX
         rs[~depth_ok] = CertificateReason.DEPTH_NOT_BOUNDED
         rs[~boxed] = CertificateReason.BOX_UNBOUNDED
+        rs[hopeless] = CertificateReason.NOT_CONVEX
+        r_sub[hopeless] = best[hopeless]
         timings["test"] += time.perf_counter() - t
         reason[idx] = rs
         rel[idx] = r_sub
@@ -424,6 +675,25 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=used_lp, w_min=w_min, w_max=w_max,
                              timings=timings)
+
+
+def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
+                problems: np.ndarray, o: CertificateOptions) -> tuple[np.ndarray, np.ndarray]:
+    """For the given problems: whether the Hessian test fails (by more than
+    ``_BEST_CASE_SLACK``) at the inner depth ranges of ``_inner_depth_kernel``, and that
+    test's relative eigenvalue. A problem whose inner range reaches depth 0 is not decided
+    here (the exact LPs say DEPTH_NOT_BOUNDED)."""
+    wl, wh = _inner_depth_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
+                                 np.ascontiguousarray(delta, dtype=np.float64),
+                                 problems.astype(np.int64))
+    part = sub.subset(problems)
+    rows = _problem_rows(sub.offsets, problems)
+    wl, wh = wl[rows], wh[rows]
+    positive = np.minimum.reduceat(np.where(np.isfinite(wl), wl, -1.0), part.offsets[:-1]) > 0
+    safe = positive[part.term_problem]
+    rel, _ = _hessian_test(part, delta[problems], np.where(safe, wl, 1.0),
+                           np.where(safe, wh, 1.0), o.form)
+    return positive & ~(rel >= o.eig_margin - _BEST_CASE_SLACK), rel
 
 
 def _stationary(g: np.ndarray, mu: np.ndarray, cost: np.ndarray, o: CertificateOptions
@@ -448,6 +718,36 @@ def _interval_test(sub: QuotientProblems, lo: np.ndarray, hi: np.ndarray, boxed:
     safe = depth_ok[sub.term_problem]
     r, mu = _hessian_test(sub, delta, np.where(safe, wl, 1.0), np.where(safe, wh, 1.0), o.form)
     return wl, wh, depth_ok, np.where(depth_ok, r, -np.inf), mu
+
+
+def _interval_pass(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   delta: np.ndarray, o: CertificateOptions
+                   ) -> tuple[tuple[np.ndarray, ...], bool]:
+    """``_interval_test`` of the problems ``use`` of ``sub`` over the boxes [lo, hi] (all
+    sound), and whether its depth bounds are over all of ``sub``'s terms: the fused kernel
+    for the vertex form (nan outside ``use``), the numpy form on a subset otherwise (over
+    the subset's terms)."""
+    if o.form != "vertex":
+        return _interval_test(sub.subset(use), lo, hi, np.ones(use.size, dtype=bool), delta,
+                              o), False
+    wl, wh, ok, rel, lam_min = _interval_vertex_kernel(
+        sub.A, sub.B, sub.b, sub.offsets, use.astype(np.int64),
+        np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
+        np.ascontiguousarray(delta, dtype=np.float64), float(o.lp_slack))
+    return (wl, wh, ok, rel, np.where(rel > 0, rel, 0.0) * lam_min), True
+
+
+def _take_rows(part: tuple[np.ndarray, ...], sel: np.ndarray, problems: np.ndarray,
+               sub: QuotientProblems, wl: np.ndarray, wh: np.ndarray, depth_ok: np.ndarray,
+               r: np.ndarray, mu: np.ndarray) -> None:
+    """``_take`` for a part whose depth bounds are over all of ``sub``'s terms."""
+    p_wl, p_wh, p_ok, p_r, p_mu = part
+    acc = problems[sel]
+    rows = _problem_rows(sub.offsets, acc)
+    wl[rows], wh[rows] = p_wl[rows], p_wh[rows]
+    depth_ok[acc] = p_ok[sel]
+    r[acc] = p_r[sel]
+    mu[acc] = p_mu[sel]
 
 
 def _take(part: tuple[np.ndarray, ...], sel: np.ndarray, problems: np.ndarray,
@@ -501,11 +801,41 @@ def _highs_depth_bounds(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarr
     return lo, hi, True
 
 
-def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
-                             options: CertificateOptions | None = None) -> CertificateResult:
-    """The same certificate, one problem at a time: HiGHS LPs for every depth bound and the
-    tested matrices formed and decomposed explicitly (slow; for tests)."""
+def _reference_test(A: np.ndarray, B: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    delta: float, form: str) -> tuple[float, float, bool]:
+    """The Hessian test of one problem with explicit matrices: (relative eigenvalue, mu,
+    whether M is positive definite)."""
     import scipy.linalg
+
+    N = A.shape[0]
+    Mq = sum(2.0 / (3.0 * hi[i] ** 2) * (np.outer(A[i, 0], A[i, 0]) + np.outer(A[i, 1], A[i, 1]))
+             for i in range(N))
+    plain = [Mq - sum(6.0 * delta ** 2 / lo[i] ** 2 * np.outer(B[i], B[i]) for i in range(N))]
+    vertex = [Mq - 6.0 * delta ** 2 * (hi[k] / lo[k]) ** 2 / lo[k] ** 2 * np.outer(B[k], B[k])
+              for k in range(N)]
+    families = {"plain": [plain], "vertex": [vertex], "either": [plain, vertex]}[form]
+    ev_M = np.linalg.eigvalsh(Mq)
+    if not ev_M[0] > 1e-12 * ev_M[-1]:
+        return -np.inf, 0.0, False
+    # smallest generalized eigenvalue of (L, M) = lambda_min(M^-1/2 L M^-1/2); with
+    # 'either' the better of the two forms
+    rel = max(min(1.0, min(scipy.linalg.eigh(L, Mq, eigvals_only=True)[0] for L in fam))
+              for fam in families)
+    # the Hessian bound over the set is a convex combination of the tested matrices (and M)
+    mu = max(min(np.linalg.eigvalsh(L)[0] for L in fam) for fam in families)
+    return float(rel), float(mu), True
+
+
+def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
+                             options: CertificateOptions | None = None,
+                             best_case: bool = True) -> CertificateResult:
+    """The same certificate, one problem at a time: HiGHS LPs for every depth bound and the
+    tested matrices formed and decomposed explicitly (slow; for tests).
+
+    ``best_case``: first the test at the point's own depths (w_min = w_max = w(x)), which
+    bounds the test at any sound depth bounds from above; where it fails the problem is
+    NOT_CONVEX without LPs, as in ``certify_minima``. False runs the LPs for every problem
+    (the tests check that bound with it)."""
 
     o = options or CertificateOptions()
     t_all = time.perf_counter()
@@ -527,35 +857,35 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
         C = float(np.sum(np.sum(u * u, axis=1) / (w * w)))
         cost[q] = C
         delta = np.sqrt(C) * (1.0 + 1e-9) + 1e-12
+        if best_case:
+            rb, _, _ = _reference_test(A, B, w, w, delta, o.form)
+            if not rb >= o.eig_margin - _BEST_CASE_SLACK:
+                reason[q] = CertificateReason.NOT_CONVEX
+                rel[q] = rb
+                continue
         lo, hi, bounded = _highs_depth_bounds(A, a, B, b, delta)
         if not bounded:
             reason[q] = CertificateReason.BOX_UNBOUNDED
             continue
+        if best_case:
+            wi, wa = _inner_depth_kernel(A, a, B, b, np.array([0, e - s], dtype=np.int64),
+                                         xq[None, :].astype(np.float64), np.array([delta]),
+                                         np.zeros(1, dtype=np.int64))
+            if np.all(wi > 0):
+                ri, _, _ = _reference_test(A, B, wi, wa, delta, o.form)
+                if not ri >= o.eig_margin - _BEST_CASE_SLACK:
+                    reason[q] = CertificateReason.NOT_CONVEX
+                    rel[q] = ri
+                    continue
         lo, hi = _widen(lo, hi, o.lp_slack)
         w_min[s:e], w_max[s:e] = lo, hi
         if np.any(lo <= 0):
             reason[q] = CertificateReason.DEPTH_NOT_BOUNDED
             continue
-        Mq = sum(2.0 / (3.0 * hi[i] ** 2) * (np.outer(A[i, 0], A[i, 0]) + np.outer(A[i, 1], A[i, 1]))
-                 for i in range(e - s))
-        plain = [Mq - sum(6.0 * delta ** 2 / lo[i] ** 2 * np.outer(B[i], B[i])
-                          for i in range(e - s))]
-        vertex = [Mq - 6.0 * delta ** 2 * (hi[k] / lo[k]) ** 2 / lo[k] ** 2 * np.outer(B[k], B[k])
-                  for k in range(e - s)]
-        families = {"plain": [plain], "vertex": [vertex], "either": [plain, vertex]}[o.form]
-        ev_M = np.linalg.eigvalsh(Mq)
-        if not ev_M[0] > 1e-12 * ev_M[-1]:
+        rel[q], mu, pd_M = _reference_test(A, B, lo, hi, delta, o.form)
+        if not (pd_M and rel[q] > o.eig_margin):
             reason[q] = CertificateReason.NOT_CONVEX
             continue
-        # smallest generalized eigenvalue of (L, M) = lambda_min(M^-1/2 L M^-1/2); with
-        # 'either' the better of the two forms
-        rel[q] = max(min(1.0, min(scipy.linalg.eigh(L, Mq, eigvals_only=True)[0] for L in fam))
-                     for fam in families)
-        if not rel[q] > o.eig_margin:
-            reason[q] = CertificateReason.NOT_CONVEX
-            continue
-        # the Hessian bound over the set is a convex combination of the tested matrices (and M)
-        mu = max(min(np.linalg.eigvalsh(L)[0] for L in fam) for fam in families)
         # grad C = sum_i 2 r_i^T (A_i - r_i B_i) / w_i  (r_i = (u_i, v_i) / w_i)
         r = u / w[:, None]
         grad = np.sum(2.0 * np.einsum("ij,ijk->ik", r, (A - r[:, :, None] * B[:, None, :])
