@@ -12,6 +12,7 @@ camera code, one call per camera.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 #: parameters of the models implemented here in numpy
@@ -70,19 +71,87 @@ def _group_by_camera(cam_of_row: np.ndarray):
         yield int(c), order[a:b]
 
 
-def _numpy_project(cam_idx: np.ndarray, models: list[str], params: list[np.ndarray],
-                   xn: np.ndarray) -> np.ndarray:
-    """Pixels from normalized coordinates ``xn`` (M, 2) for rows of numpy-model cameras."""
-    # one row per camera: fx, fy, cx, cy, skew, k1, k2
+def _numpy_table(models: list[str], params: list[np.ndarray]) -> np.ndarray:
+    """(C, 7) fx, fy, cx, cy, skew, k1, k2 of every camera (zeros for the other models)."""
     table = np.zeros((len(models), 7))
     for c, (m, p) in enumerate(zip(models, params)):
         if m in NUMPY_MODELS:
             K = intrinsic_matrix(m, p)
             table[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], *_radial_coeffs(m, p))
-    fx, fy, cx, cy, s, k1, k2 = table[cam_idx].T
+    return table
+
+
+def _numpy_project(cam_idx: np.ndarray, models: list[str], params: list[np.ndarray],
+                   xn: np.ndarray) -> np.ndarray:
+    """Pixels from normalized coordinates ``xn`` (M, 2) for rows of numpy-model cameras."""
+    fx, fy, cx, cy, s, k1, k2 = _numpy_table(models, params)[cam_idx].T
     r2 = np.einsum("ij,ij->i", xn, xn)
     xd = xn * (1.0 + r2 * (k1 + k2 * r2))[:, None]
     return np.stack([fx * xd[:, 0] + s * xd[:, 1] + cx, fy * xd[:, 1] + cy], axis=1)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _project_one(R, t, table, c, X0, X1, X2):
+    """Pixel (u, v) and depth of one world point through image (R, t) and camera row c of
+    the numpy models' table: the arithmetic of ``project``'s numpy path, in its order."""
+    z = R[2, 0] * X0 + R[2, 1] * X1 + R[2, 2] * X2 + t[2]
+    x = (R[0, 0] * X0 + R[0, 1] * X1 + R[0, 2] * X2 + t[0]) / z
+    y = (R[1, 0] * X0 + R[1, 1] * X1 + R[1, 2] * X2 + t[1]) / z
+    r2 = x * x + y * y
+    f = 1.0 + r2 * (table[c, 5] + table[c, 6] * r2)
+    xd = x * f
+    yd = y * f
+    return (table[c, 0] * xd + table[c, 4] * yd + table[c, 2], table[c, 1] * yd + table[c, 3],
+            z)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _project_kernel(R, t, table, img_camera, image, xyz):
+    M = image.shape[0]
+    uv = np.empty((M, 2))
+    depth = np.empty(M)
+    for m in nb.prange(M):
+        i = image[m]
+        uv[m, 0], uv[m, 1], depth[m] = _project_one(R[i], t[i], table, img_camera[i],
+                                                    xyz[m, 0], xyz[m, 1], xyz[m, 2])
+    return uv, depth
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
+    M = image.shape[0]
+    err = np.empty(M)
+    depth = np.empty(M)
+    for m in nb.prange(M):
+        i = image[m]
+        p = track[m]
+        u, v, depth[m] = _project_one(R[i], t[i], table, img_camera[i],
+                                      pts[p, 0], pts[p, 1], pts[p, 2])
+        du = u - xy[m, 0]
+        dv = v - xy[m, 1]
+        err[m] = np.sqrt(du * du + dv * dv)
+    return err, depth
+
+
+def all_numpy_models(scene) -> bool:
+    """Every camera of the scene has a model implemented here (the compiled paths)."""
+    return all(m in NUMPY_MODELS for m in scene.cam_model)
+
+
+def projection_errors(scene, pts: np.ndarray, track: np.ndarray, image: np.ndarray,
+                      xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(M,) pixel distance of each observation ``xy`` (M, 2) to its point ``pts[track]``
+    projected through ``image``'s full camera model, and (M,) depths, in one compiled pass
+    (no (M, 3) gathers); None where a camera is not one of the numpy models."""
+    if not all_numpy_models(scene):
+        return None
+    f64 = np.float64
+    return _observation_errors_kernel(
+        np.ascontiguousarray(scene.img_R, dtype=f64), np.ascontiguousarray(scene.img_t, dtype=f64),
+        _numpy_table(scene.cam_model, scene.cam_params),
+        np.ascontiguousarray(scene.img_camera, dtype=np.int64),
+        np.ascontiguousarray(image, dtype=np.int64), np.ascontiguousarray(track, dtype=np.int64),
+        np.ascontiguousarray(pts, dtype=f64), np.ascontiguousarray(xy, dtype=f64))
 
 
 def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,6 +164,14 @@ def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.n
     Returns:
         (M, 2) pixels and (M,) depths (z in the camera frame; <= 0 means behind).
     """
+    if all_numpy_models(scene) and len(image):
+        f64 = np.float64
+        return _project_kernel(np.ascontiguousarray(scene.img_R, dtype=f64),
+                               np.ascontiguousarray(scene.img_t, dtype=f64),
+                               _numpy_table(scene.cam_model, scene.cam_params),
+                               np.ascontiguousarray(scene.img_camera, dtype=np.int64),
+                               np.ascontiguousarray(image, dtype=np.int64),
+                               np.ascontiguousarray(xyz, dtype=f64))
     R = scene.img_R[image]
     Xc = np.einsum("mij,mj->mi", R, xyz) + scene.img_t[image]
     depth = Xc[:, 2]

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .camera import project
+from .camera import project, projection_errors
 from .csr import group_rows
 from .scene import Scene
 
@@ -47,8 +47,11 @@ def observation_errors(scene: Scene, xyz: np.ndarray | None = None) -> tuple[np.
     """
     pts = scene.points_xyz if xyz is None else xyz
     M = scene.num_observations
-    err, depth = np.empty(M), np.empty(M)
     track = scene.obs_track
+    fast = projection_errors(scene, pts, track, scene.obs_image, scene.obs_xy)
+    if fast is not None:
+        return fast
+    err, depth = np.empty(M), np.empty(M)
     # in blocks: a projection's temporaries are ~150 bytes per observation (row-wise
     # arithmetic: the same figures as one call over everything)
     for a in range(0, M, _ERROR_BLOCK):

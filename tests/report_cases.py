@@ -42,8 +42,14 @@ def figures(obj: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def same_figure(a: Any, b: Any, rtol: float = 1e-9) -> bool:
-    """Equal to ``rtol`` relative for numbers (NaN == NaN), exactly equal otherwise."""
+#: figures that are differences of two pixel figures of ~1 px (``rms_gap_vs_ba_px``): at
+#: rounding level they have no relative precision, so they are also equal within this (px)
+DIFFERENCE_ATOL_PX = 1e-12
+
+
+def same_figure(a: Any, b: Any, rtol: float = 1e-9, atol: float = 0.0) -> bool:
+    """Equal to ``rtol`` relative (or ``atol`` absolute) for numbers (NaN == NaN), exactly
+    equal otherwise."""
     if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) \
             or not isinstance(b, (int, float)):
         return a == b
@@ -54,7 +60,7 @@ def same_figure(a: Any, b: Any, rtol: float = 1e-9) -> bool:
         return math.isnan(fa) and math.isnan(fb)
     if math.isinf(fa) or math.isinf(fb):
         return fa == fb
-    return abs(fa - fb) <= rtol * max(abs(fa), abs(fb)) + 1e-300
+    return abs(fa - fb) <= max(rtol * max(abs(fa), abs(fb)), atol) + 1e-300
 
 
 def _triangulate(scene: str, **kw) -> Callable[[], dict]:

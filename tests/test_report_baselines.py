@@ -11,7 +11,8 @@ import json
 
 import pytest
 
-from report_cases import BASELINES, BISECT_CHANGED, CASES, figures, same_figure
+from report_cases import (BASELINES, BISECT_CHANGED, CASES, DIFFERENCE_ATOL_PX, figures,
+                          same_figure)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -24,7 +25,9 @@ def test_report_figures_unchanged(case: str) -> None:
                and not (changed_prefix and k.startswith(changed_prefix))}
     missing = sorted(k for k in numeric if k not in now)
     assert not missing, f"figures gone from the report: {missing[:10]}"
-    changed = [(k, numeric[k], now[k]) for k in sorted(numeric) if not same_figure(numeric[k], now[k])]
+    changed = [(k, numeric[k], now[k]) for k in sorted(numeric)
+               if not same_figure(numeric[k], now[k],
+                                  atol=DIFFERENCE_ATOL_PX if "_gap_vs_" in k else 0.0)]
     assert not changed, f"{len(changed)} figures changed, e.g. {changed[:5]}"
     if changed_prefix:
         base = changed_prefix + "details.translation."

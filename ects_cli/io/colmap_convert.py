@@ -53,7 +53,7 @@ def point_errors(scene: Scene, chunk_observations: int = 1 << 20) -> np.ndarray:
 
     Computed over chunks of whole tracks of about ``chunk_observations`` observations, so
     that the projection's temporaries stay bounded."""
-    from ..camera import project
+    from ..camera import project, projection_errors
 
     P = scene.num_points
     out = np.zeros(P)
@@ -62,6 +62,14 @@ def point_errors(scene: Scene, chunk_observations: int = 1 << 20) -> np.ndarray:
     offsets = scene.track_offsets
     lengths = np.diff(offsets)
     big = math.sqrt(np.finfo(np.float64).max)
+    fast = projection_errors(scene, scene.points_xyz, scene.obs_track, scene.obs_image,
+                             scene.obs_xy)
+    if fast is not None:                    # one compiled pass, no per-chunk temporaries
+        e, depth = fast
+        e[~(depth >= np.finfo(np.float64).eps) | ~np.isfinite(e)] = big
+        has = lengths > 0
+        out[has] = np.add.reduceat(e, offsets[:-1][has]) / lengths[has]
+        return out
     # track boundaries nearest to every multiple of the chunk size
     cuts = np.unique(np.concatenate([[0], np.searchsorted(
         offsets, np.arange(chunk_observations, offsets[-1], chunk_observations)), [P]]))
