@@ -242,6 +242,27 @@ def normalized_observations(scene) -> np.ndarray:
 
 def _normalized(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``."""
+    is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
+    if scene.num_cameras:
+        Kinv = np.linalg.inv(intrinsic_matrices(scene))
+        k = np.array([_radial_coeffs(m, p) for m, p in zip(scene.cam_model, scene.cam_params)])
+        out = _normalized_kernel(np.ascontiguousarray(xy, dtype=np.float64),
+                                 np.ascontiguousarray(cam, dtype=np.int64), Kinv,
+                                 np.ascontiguousarray(k, dtype=np.float64), is_np, 20)
+    else:
+        out = np.full(xy.shape, np.nan)
+    other = np.flatnonzero(~is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
+    for c, sel in _group_by_camera(cam[other]) if other.size else ():
+        rows = other[sel]
+        pc = _pycolmap_camera(scene.cam_model[c], scene.cam_params[c],
+                              scene.cam_width[c], scene.cam_height[c])
+        out[rows] = np.asarray(pc.cam_from_img(xy[rows]), dtype=np.float64)
+    return out
+
+
+def _normalized_reference(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """The numpy-model rows of ``_normalized`` in numpy (the compiled kernel's reference;
+    other rows NaN)."""
     out = np.full(xy.shape, np.nan)
     is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
     rows_np = np.flatnonzero(is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
@@ -256,12 +277,74 @@ def _normalized(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
         if needs.any():
             xu[needs] = _undistort_radial(xd[needs], k[c[needs], 0], k[c[needs], 1])
         out[rows_np] = xu
-    other = np.flatnonzero(~is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
-    for c, sel in _group_by_camera(cam[other]) if other.size else ():
-        rows = other[sel]
-        pc = _pycolmap_camera(scene.cam_model[c], scene.cam_params[c],
-                              scene.cam_width[c], scene.cam_height[c])
-        out[rows] = np.asarray(pc.cam_from_img(xy[rows]), dtype=np.float64)
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _newton_radius(rd, ru, k1, k2):
+    """One Newton step of ``_undistort_radial`` on one row: (new ru, step)."""
+    r2 = ru * ru
+    f = ru * (1.0 + k1 * r2 + k2 * r2 * r2) - rd
+    df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
+    step = f / df if df > 0 else 0.0
+    return ru - step, step
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
+    """The numpy-model rows of ``_normalized``: K^-1 (x, y, 1), then ``_undistort_radial``
+    on the rows with distortion, compiled, with its very arithmetic and its stopping rule:
+    every distorted row of the call takes the same number of Newton steps (the first at
+    which all of them are converged), so the result is the numpy form's to the bit."""
+    B = xy.shape[0]
+    out = np.full((B, 2), np.nan)
+    rd = np.zeros(B)
+    ru = np.zeros(B)
+    steps = np.zeros(B, dtype=np.int64)
+    needs = np.zeros(B, dtype=np.bool_)
+    for m in nb.prange(B):
+        c = cam[m]
+        if not is_np[c]:
+            continue
+        x, y = xy[m, 0], xy[m, 1]
+        # numpy's einsum sums the three products in this order (checked bitwise)
+        out[m, 0] = (Kinv[c, 0, 0] * x + Kinv[c, 0, 2]) + Kinv[c, 0, 1] * y
+        out[m, 1] = (Kinv[c, 1, 0] * x + Kinv[c, 1, 2]) + Kinv[c, 1, 1] * y
+        if k[c, 0] == 0.0 and k[c, 1] == 0.0:
+            continue
+        needs[m] = True
+        rd[m] = np.hypot(out[m, 0], out[m, 1])
+        r = rd[m]
+        n = iterations
+        for it in range(iterations):
+            r, step = _newton_radius(rd[m], r, k[c, 0], k[c, 1])
+            if abs(step) <= 1e-15 * max(r, 1.0):
+                n = it + 1
+                break
+        ru[m] = r
+        steps[m] = n
+    total = 0
+    for m in range(B):
+        if needs[m] and steps[m] > total:
+            total = steps[m]
+    for m in nb.prange(B):
+        if not needs[m]:
+            continue
+        c = cam[m]
+        k1, k2 = k[c, 0], k[c, 1]
+        r = ru[m]
+        for _ in range(total - steps[m]):
+            r, _step = _newton_radius(rd[m], r, k1, k2)
+        r2 = r * r
+        resid = abs(r * (1.0 + k1 * r2 + k2 * r2 * r2) - rd[m])
+        df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
+        if df <= 0 or resid > 1e-10 * max(rd[m], 1.0) or r < 0:
+            out[m, 0] = np.nan
+            out[m, 1] = np.nan
+            continue
+        scale = r / rd[m] if rd[m] > 0 else 1.0
+        out[m, 0] *= scale
+        out[m, 1] *= scale
     return out
 
 

@@ -297,3 +297,53 @@ def test_box_on_a_zero_baseline_track_is_flagged_not_raised():
     assert st[0] & BOX_UNBOUNDED
     assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
     assert np.all(lo <= x0) and np.all(x0 <= hi)
+
+
+# ------------------------------------------------------------------------------ camera kernels
+@pytest.mark.parametrize("name", ("vgg_dinosaur", "bundler_balbianello", "balbianello_colmap",
+                                  "ring"))
+def test_undistortion_kernel_equals_numpy_to_the_bit(name):
+    """The compiled undistortion (K^-1, then Newton on the radius, one step count per call)
+    gives the numpy form's normalized coordinates bit for bit, NaN rows included."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli.camera import _BLOCK, _normalized, _normalized_reference
+    from ects_cli.io import load_model
+    from ects_cli.synthetic import ring_scene
+
+    if name == "ring":
+        scene, _ = ring_scene(num_images=40, num_observations=20000, noise_px=1.0, seed=3)
+        # strong distortion: some keypoints lie beyond the polynomial's maximum (NaN rows)
+        scene.cam_params[0] = scene.cam_params[0].copy()
+        scene.cam_params[0][3] = -3.0
+    else:
+        scene = load_model(SAMPLE_DATA / name)
+    cam, xy = scene.obs_camera, scene.obs_xy
+    for a in range(0, xy.shape[0], _BLOCK):
+        got = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+        ref = _normalized_reference(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+        assert np.array_equal(got, ref, equal_nan=True)
+    if name == "ring":
+        assert np.isnan(got).any() and np.isfinite(got).any()
+
+
+def test_projection_kernel_equals_the_numpy_form():
+    """``project`` and the fused observation errors (compiled) equal the numpy arithmetic
+    to rounding on a distorted synthetic scene."""
+    from ects_cli.camera import _numpy_project, projection_errors, project
+    from ects_cli.synthetic import ring_scene
+
+    scene, _ = ring_scene(num_images=40, num_observations=20000, noise_px=1.0, seed=4)
+    xyz = scene.points_xyz[scene.obs_track]
+    uv, depth = project(scene, xyz, scene.obs_image)
+    R = scene.img_R[scene.obs_image]
+    Xc = np.einsum("mij,mj->mi", R, xyz) + scene.img_t[scene.obs_image]
+    ref = _numpy_project(scene.img_camera[scene.obs_image], scene.cam_model, scene.cam_params,
+                         Xc[:, :2] / Xc[:, 2:3])
+    np.testing.assert_allclose(depth, Xc[:, 2], rtol=1e-13)
+    np.testing.assert_allclose(uv, ref, rtol=1e-12)
+    err, d2 = projection_errors(scene, scene.points_xyz, scene.obs_track, scene.obs_image,
+                                scene.obs_xy)
+    np.testing.assert_allclose(err, np.linalg.norm(ref - scene.obs_xy, axis=1), rtol=1e-9,
+                               atol=1e-9)
+    np.testing.assert_array_equal(d2, depth)

@@ -195,30 +195,37 @@ def test_screenshot_in_headless_chromium(house, tmp_path):
         assert _colour_pixels(img, render._COLOURS[name]) > 100, name
 
 
-def test_plots_drawn_in_the_child_equal_those_drawn_here(house, tmp_path):
-    """The forked PlotJob writes the same PNGs as drawing them in this process."""
+def test_plots_and_tables_written_by_the_child_equal_those_written_here(house, tmp_path):
+    """The forked ChildWrites writes the same PNGs and CSV bytes as this process does."""
+    from ects_cli.io.child_writes import ChildWrites
+    from ects_cli.io.outputs import write_csv
+
     res, _ = house
-    here = render.PlotJob(res.report, tmp_path / "here", fork=False)
-    (tmp_path / "here").mkdir()
-    (tmp_path / "child").mkdir()
-    child = render.PlotJob(res.report, tmp_path / "child")
-    assert child.pid > 0                                   # a child was started
-    drawn, forked = here.finish(), child.finish()
-    assert set(drawn) == set(forked) == {"hist", "per_image", "times"}
-    for key, data in forked.items():
-        assert data == drawn[key], key
-        assert (tmp_path / "child" / render._FILES[key]).read_bytes() == data
+    outs = {}
+    for name, fork in (("here", False), ("child", True)):
+        folder = tmp_path / name
+        folder.mkdir()
+        jobs = render.plot_jobs(res.report, folder)
+        jobs[folder / "tracks.csv"] = lambda path: write_csv(path, res.tables["tracks"])
+        job = ChildWrites(jobs, fork=fork)
+        assert (job.pid > 0) == fork                      # a child was started
+        job.finish()
+        outs[name] = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert set(outs["child"]) == {"errors_hist.png", "per_image_rms.png", "times.png",
+                                  "tracks.csv"}
+    assert outs["child"] == outs["here"]
 
 
-def test_plots_are_drawn_here_when_the_child_fails(house, tmp_path, monkeypatch):
-    """A child that exits non-zero (and wrote nothing) costs nothing: the PNGs are drawn
-    in the parent, written and returned."""
+def test_files_are_written_here_when_the_child_fails(house, tmp_path, monkeypatch):
+    """A child that exits non-zero (having written nothing, or part of a file) costs
+    nothing: the parent writes every file itself."""
+    from ects_cli.io import child_writes
+
     res, _ = house
     proc = subprocess.Popen(["false"])
-    monkeypatch.setattr(render.os, "fork", lambda: proc.pid)   # "the child" fails at once
-    job = render.PlotJob(res.report, tmp_path)
-    pngs = job.finish()
-    assert set(pngs) == {"hist", "per_image", "times"}
-    for key, data in pngs.items():
-        assert data[:8] == b"\x89PNG\r\n\x1a\n"
-        assert (tmp_path / render._FILES[key]).read_bytes() == data
+    monkeypatch.setattr(child_writes.os, "fork", lambda: proc.pid)   # "the child" fails
+    (tmp_path / "times.png").write_bytes(b"partial")
+    job = child_writes.ChildWrites(render.plot_jobs(res.report, tmp_path))
+    job.finish()
+    for name in ("errors_hist.png", "per_image_rms.png", "times.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name

@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from ..report.jsonio import write_json
-from ..report.render import PlotJob, render_reports
+from ..report.render import plot_jobs, render_reports
 from ..scene import Scene
 from . import default_output_format, write_model
 from .atomic import atomic_output_dir
+from .child_writes import ChildWrites
 
 
 def write_csv(path: Path, table: dict[str, np.ndarray]) -> None:
@@ -74,9 +75,10 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
     point cloud) and ``total_s`` (from ``started``, a ``time.perf_counter()`` value, to the
     end of those writes) before report.json and the rendered reports are made from it, so
     every file of the folder comes from the same record. The plots (which read the methods'
-    entries, not the timings) are drawn by a forked child while the model, the PLY and the
-    tables are written; the picture's child process runs beside them; both are joined
-    before report.md/html (``picture_s``).
+    entries, not the timings) and the tables are written by a forked child
+    (``child_writes.ChildWrites``) while the model and the PLY are written; the picture's
+    child process runs beside them; both are joined before report.md/html (``picture_s``).
+    ``write_s`` ends when the model, the PLY and the tables are all written.
     """
     fmt = output_format or default_output_format(scene)
     inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
@@ -87,7 +89,12 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
             from .picture import PictureJob
 
             job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
-        plots = PlotJob(report, tmp)       # drawn in a child while the model is written
+        # the plots (they read the methods' entries, not the timings) and the tables are
+        # written by a forked child while this process writes the model and the PLY
+        jobs = plot_jobs(report, tmp)
+        for name, table in (tables or {}).items():
+            jobs[tmp / f"{name}.csv"] = lambda path, table=table: write_csv(path, table)
+        child = ChildWrites(jobs)
         try:
             if model_files:
                 write_model(scene, tmp, fmt)
@@ -95,16 +102,15 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
                 if ply:
                     from .ply import write as write_ply
                     write_ply(scene, tmp / "points.ply")
-            for name, table in (tables or {}).items():
-                write_csv(tmp / f"{name}.csv", table)
+            child.finish()
             timings = report.setdefault("timings", {})
             timings["write_s"] = time.perf_counter() - t
             if started is not None:
                 timings["total_s"] = time.perf_counter() - started
             render_reports(report, tmp, picture=None if job is None else
-                           lambda: _picture_entry(job, report), plots=plots)
+                           lambda: _picture_entry(job, report), plots_written=True)
         except BaseException:
-            plots.cancel()
+            child.cancel()
             raise
         write_json(tmp / "report.json", report)
     return Path(out)

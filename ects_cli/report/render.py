@@ -16,7 +16,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
 from dataclasses import dataclass
 from typing import Callable
 from pathlib import Path
@@ -374,67 +373,33 @@ def plot_specs(report: dict) -> dict[str, Callable[[], bytes]]:
     return specs
 
 
-class PlotJob:
-    """The report's PNGs drawn in a forked child while the parent writes the model, so that
-    matplotlib's import and drawing (about a second) overlap the writes. Where ``os.fork``
-    is missing, or the child fails, ``finish`` draws what is missing in this process.
+def plot_jobs(report: dict, folder: str | Path) -> dict[Path, Callable[[Path], None]]:
+    """``plot_specs`` as file writers into ``folder`` (for ``io.child_writes.ChildWrites``)."""
+    def writer(draw: Callable[[], bytes]) -> Callable[[Path], None]:
+        return lambda path: path.write_bytes(draw())
 
-    Start it once the methods' entries of the record are final (the plots read nothing
-    else); the child writes the PNG files into ``folder`` and exits."""
-
-    def __init__(self, report: dict, folder: str | Path, fork: bool = True) -> None:
-        self.folder = Path(folder)
-        self.specs = plot_specs(report)
-        self.pid = 0
-        if fork and self.specs and hasattr(os, "fork"):
-            self.pid = os.fork()
-            if self.pid == 0:                       # the child: draw, write, leave at once
-                code = 1
-                try:
-                    for key, draw in self.specs.items():
-                        (self.folder / _FILES[key]).write_bytes(draw())
-                    code = 0
-                finally:
-                    # no atexit handlers, no flush of the parent's buffered output
-                    os._exit(code)
-
-    def cancel(self) -> None:
-        """Join the child without using what it drew (the writes failed)."""
-        if self.pid:
-            os.waitpid(self.pid, 0)
-            self.pid = 0
-
-    def finish(self) -> dict[str, bytes]:
-        """Join the child; every PNG is then in the folder (what the child did not write is
-        drawn and written here). Returns their bytes by key."""
-        ok = False
-        if self.pid:
-            _, status = os.waitpid(self.pid, 0)
-            ok = os.waitstatus_to_exitcode(status) == 0
-            self.pid = 0
-        pngs: dict[str, bytes] = {}
-        for key, draw in self.specs.items():
-            path = self.folder / _FILES[key]
-            if ok and path.is_file():
-                pngs[key] = path.read_bytes()
-            else:
-                pngs[key] = draw()
-                path.write_bytes(pngs[key])
-        return pngs
+    return {Path(folder) / _FILES[key]: writer(draw) for key, draw in plot_specs(report).items()}
 
 
 def render_reports(report: dict, folder: str | Path,
                    picture: Callable[[], dict] | None = None,
-                   plots: PlotJob | None = None) -> dict[str, Path]:
+                   plots_written: bool = False) -> dict[str, Path]:
     """Write report.md, report.html and the PNGs of ``report`` into ``folder``; returns
     their paths. Any task's report; nothing but the record is read.
 
     ``picture``: called once the plots are drawn, before the documents; it completes
     ``report['picture']`` (the cloud's picture is drawn elsewhere meanwhile).
-    ``plots``: a ``PlotJob`` started earlier on this record and folder (default: the plots
-    are drawn here)."""
+    ``plots_written``: the PNGs of ``plot_jobs`` are in the folder already (drawn by a
+    child during the writes); they are read, not drawn again."""
     folder = Path(folder)
-    pngs = (plots or PlotJob(report, folder, fork=False)).finish()
+    pngs: dict[str, bytes] = {}
+    for key, draw in plot_specs(report).items():
+        path = folder / _FILES[key]
+        if plots_written:
+            pngs[key] = path.read_bytes()
+        else:
+            pngs[key] = draw()
+            path.write_bytes(pngs[key])
     if picture is not None:
         picture()
     picture_file = (report.get("picture") or {}).get("file")
@@ -450,7 +415,7 @@ def render_reports(report: dict, folder: str | Path,
     return paths
 
 
-__all__ = ["render_reports", "plot_specs", "PlotJob", "render_markdown", "render_html", "table_rows", "method_errors",
+__all__ = ["render_reports", "plot_specs", "plot_jobs", "render_markdown", "render_html", "table_rows", "method_errors",
            "plot_histograms", "plot_per_image", "plot_times", "plot_centre_errors",
            "plot_outlier_errors",
            "TABLE_COLUMNS", "PLOT_FILES", "SFM_PLOT_FILES", "ROBUST_PLOT_FILES"]
