@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(REPO / "docs"))
     ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster runs")
+    ap.add_argument("--large-repeats", type=int, default=1,
+                    help="runs at 10 M observations and more (default 1: a minute each)")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory(prefix="ects-scale-") as tmp:
@@ -97,7 +99,7 @@ def main(argv: list[str] | None = None) -> dict:
             model = Path(tmp) / f"model_{n}"
             info = _synthetic_model(model, n)
             # the largest model runs once (it would not fit the time of a CI-sized check)
-            repeats = 1 if n >= 10_000_000 else args.repeats
+            repeats = args.large_repeats if n >= 10_000_000 else args.repeats
             modes = [("in-process", [])] + ([] if args.no_dask else
                                             [("dask, 2 workers", ["--dask", "local",
                                                                    "--workers", "2"])])
@@ -130,12 +132,15 @@ def main(argv: list[str] | None = None) -> dict:
              "--compare none --no-picture --quiet --json` in a fresh process on synthetic "
              "COLMAP binary models (ects_cli.synthetic.ring_scene: 1000 images, SIMPLE_RADIAL, "
              "tracks of 2-40 views, 1 px noise, 70 % of the keypoints observing a point); medians "
-             "of the runs (1 run at 10 M); phases from report.json; peak RSS of the ects "
+             f"of the runs ({args.large_repeats} at 10 M and more; wall range = the fastest and "
+             "slowest run); phases from report.json; peak RSS of the ects "
              "process (Dask workers are other processes).", "",
-             "| observations | mode | runs | wall s | read s | solve s | write s | peak RSS GiB | bytes / observation |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| observations | mode | runs | wall s | wall range s | read s | solve s | write s | peak RSS GiB | bytes / observation |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
+        walls = [run["wall_s"] for run in r["runs"]]
         lines.append(f"| {r['observations']:,} | {r['mode']} | {r['repeats']} | {r['wall_s']:.1f} | "
+                     f"{min(walls):.1f}–{max(walls):.1f} | "
                      f"{r['read_s']:.2f} | {r['solve_s']:.2f} | {r['write_s']:.2f} | "
                      f"{r['peak_rss_gib']:.2f} | {r['bytes_per_observation']:.0f} |")
     (out / "bench_scale.md").write_text("\n".join(lines) + "\n")

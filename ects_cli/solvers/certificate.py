@@ -326,6 +326,16 @@ def _point_state_kernel(A, a, B, b, offsets, x):
     return depth, cost, grad
 
 
+@nb.njit(cache=True, inline="always")
+def _rotate_columns(X, p, q, c, sn):
+    """Columns p, q of X times the Jacobi rotation [[c, sn], [-sn, c]]."""
+    for k in range(X.shape[0]):
+        xkp = X[k, p]
+        xkq = X[k, q]
+        X[k, p] = c * xkp - sn * xkq
+        X[k, q] = sn * xkp + c * xkq
+
+
 @nb.njit(cache=True)
 def _symmetric_eig(M, lam, V):
     """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
@@ -358,11 +368,7 @@ def _symmetric_eig(M, lam, V):
                         t = -t
                 c = 1.0 / np.sqrt(t * t + 1.0)
                 sn = t * c
-                for k in range(n):
-                    mkp = M[k, p]
-                    mkq = M[k, q]
-                    M[k, p] = c * mkp - sn * mkq
-                    M[k, q] = sn * mkp + c * mkq
+                _rotate_columns(M, p, q, c, sn)
                 for k in range(n):
                     mpk = M[p, k]
                     mqk = M[q, k]
@@ -370,11 +376,7 @@ def _symmetric_eig(M, lam, V):
                     M[q, k] = sn * mpk + c * mqk
                 M[p, q] = 0.0
                 M[q, p] = 0.0
-                for k in range(n):
-                    vkp = V[k, p]
-                    vkq = V[k, q]
-                    V[k, p] = c * vkp - sn * vkq
-                    V[k, q] = sn * vkp + c * vkq
+                _rotate_columns(V, p, q, c, sn)
     for i in range(n):
         lam[i] = M[i, i]
     # ascending, with their vectors (insertion sort: n is small)
