@@ -284,3 +284,27 @@ def test_vertex_kernel_equals_the_numpy_form(scene_cases):
     np.testing.assert_allclose(rk, rn, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(mk, mn, rtol=1e-9, atol=1e-300)
     assert ok.sum() > 4000
+
+
+def test_few_term_box_holds_the_polytope(scene_cases, hard_cases):
+    """The box of the polytope of a few terms (tried before a problem's own box) contains
+    the own box of the whole polytope S, wherever both are bounded."""
+    from ects_cli.solvers.box import bounding_boxes, delta_from_cost
+    from ects_cli.solvers.certificate import _few_term_box, _few_terms
+
+    checked = 0
+    for case in [scene_cases["vgg_dinosaur"]] + list(hard_cases.values()):
+        prob, x = case.prob, case.x
+        cost = prob.l2_cost(x)
+        ok = np.flatnonzero(np.isfinite(cost) & (np.diff(prob.offsets) > _few_terms(prob.n)))
+        if ok.size == 0:
+            continue
+        delta = delta_from_cost(cost[ok])
+        lo_f, hi_f, st_f = _few_term_box(prob, ok, x[ok], delta)
+        lo, hi, st = bounding_boxes(prob.subset(ok), x[ok], np.ones(ok.size), delta)
+        both = (st_f == 0) & (st == 0)
+        scale = 1e-9 * (1.0 + np.abs(hi[both]) + np.abs(lo[both]))
+        assert np.all(lo_f[both] <= lo[both] + scale)
+        assert np.all(hi_f[both] >= hi[both] - scale)
+        checked += int(both.sum())
+    assert checked > 500              # 932 problems with both boxes bounded, measured

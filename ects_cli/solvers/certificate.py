@@ -607,12 +607,34 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                 boxed[use[ok]] = True
                 done[use[ok]] = True
             timings["interval"] += time.perf_counter() - t
+        # a box of the polytope of a few of the terms holds S (fewer constraints, a larger
+        # set) and costs a fraction of S's own box on long tracks: tried first
+        # (on tracks of at least 3x as many terms: on shorter ones it saves too little)
+        few = np.flatnonzero(~done & (np.diff(sub.offsets) >= 3 * _few_terms(sub.n)))
+        if few.size:
+            t = time.perf_counter()
+            lo_f, hi_f, st_f = _few_term_box(sub, few, xs[few], delta[few])
+            timings["box"] += time.perf_counter() - t
+            t = time.perf_counter()
+            use = few[st_f == 0]
+            if use.size:
+                part, full_rows = _interval_pass(sub, use, lo_f[st_f == 0], hi_f[st_f == 0],
+                                                 delta[use], o)
+                ok = part[2] & (part[3] > o.eig_margin) & \
+                    _stationary(g_all[use], part[4], cost[idx][use], o)[1]
+                if full_rows:
+                    _take_rows(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+                else:
+                    _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+                boxed[use[ok]] = True
+                done[use[ok]] = True
+            timings["interval"] += time.perf_counter() - t
         rest = np.flatnonzero(~done)
         if rest.size:
             sub_r = sub if rest.size == idx.size else sub.subset(rest)
             t = time.perf_counter()
             lo, hi, status = bounding_boxes(sub_r, xs[rest], np.ones(rest.size), delta[rest])
-            timings["box"] = time.perf_counter() - t
+            timings["box"] += time.perf_counter() - t
             t = time.perf_counter()
             # an unbounded side, an infeasible start or an LP at its limit: no sound box
             part = _interval_test(sub_r, lo, hi, status == 0, delta[rest], o)
@@ -720,6 +742,28 @@ def _interval_test(sub: QuotientProblems, lo: np.ndarray, hi: np.ndarray, boxed:
     safe = depth_ok[sub.term_problem]
     r, mu = _hessian_test(sub, delta, np.where(safe, wl, 1.0), np.where(safe, wh, 1.0), o.form)
     return wl, wh, depth_ok, np.where(depth_ok, r, -np.inf), mu
+
+
+def _few_terms(n: int) -> int:
+    """Terms of the few-term box: 4 for triangulation (n = 3), n + 1 otherwise (fewer
+    leave the polytope of n unknowns unbounded)."""
+    return max(4, n + 1)
+
+
+def _few_term_box(sub: QuotientProblems, problems: np.ndarray, x: np.ndarray,
+                  delta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bounding box of the Eq. (6) polytope over ``_few_terms`` terms of each given
+    problem (evenly spaced in its order: in a track the first and last views are usually
+    the widest apart) at ``delta``: it holds the polytope of all the terms. Returns
+    (lo, hi, status) as ``bounding_boxes`` for those problems."""
+    k = _few_terms(sub.n)
+    L = np.diff(sub.offsets)[problems]
+    pick = sub.offsets[problems][:, None] + (np.arange(k)[None, :] * (L[:, None] - 1)) // (k - 1)
+    rows = pick.ravel()
+    few = QuotientProblems(sub.A[rows], sub.a[rows], sub.B[rows], sub.b[rows],
+                           np.arange(0, rows.size + 1, k, dtype=np.int64))
+    lo, hi, status = bounding_boxes(few, x, np.ones(problems.size), delta)
+    return lo, hi, status
 
 
 def _interval_pass(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray, hi: np.ndarray,
