@@ -609,8 +609,10 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             timings["interval"] += time.perf_counter() - t
         # a box of the polytope of a few of the terms holds S (fewer constraints, a larger
         # set) and costs a fraction of S's own box on long tracks: tried first
-        # (on tracks of at least 3x as many terms: on shorter ones it saves too little)
-        few = np.flatnonzero(~done & (np.diff(sub.offsets) >= 3 * _few_terms(sub.n)))
+        # (on tracks of at least 3x as many terms: on shorter ones it saves too little; and
+        # not after the search's box, whose failures are the problems it seldom certifies)
+        few = np.flatnonzero(~done & (np.diff(sub.offsets) >= 3 * _few_terms(sub.n))) \
+            if outer is None else np.zeros(0, dtype=np.int64)
         if few.size:
             t = time.perf_counter()
             lo_f, hi_f, st_f = _few_term_box(sub, few, xs[few], delta[few])
