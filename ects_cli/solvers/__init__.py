@@ -59,6 +59,15 @@ def warm_up() -> float:
     _inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
     _depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                      np.zeros(1, dtype=np.int64), 1e-10)
+    # the camera model's kernels (undistortion, projection, observation errors)
+    from ..camera import _normalized_kernel, _observation_errors_kernel, _project_kernel
+    i1 = np.zeros(1, dtype=np.int64)
+    _normalized_kernel(uv[:1].copy(), i1, np.eye(3)[None].copy(), np.array([[0.1, 0.0]]),
+                       np.ones(1, dtype=bool), 2)
+    table = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.0]])
+    _project_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, i1, i1, x0.copy())
+    _observation_errors_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, i1, i1, i1,
+                               x0.copy(), uv[:1].copy())
     polish_full_model(np.stack([np.eye(3)] * 2), np.zeros((2, 3)),
                       np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), np.array([0, 1]), uv,
                       np.array([0, 2]), x0, max_iterations=2)
