@@ -8,7 +8,9 @@ each image's keypoints observing a point, seed 0; real geometry, so that the sol
 real work), written as COLMAP binary. (``pycolmap.synthesize_dataset``, used before, takes
 about a minute per million observations and gives every image a keypoint per point.) Each run is a fresh process of
 ``ects triangulate MODEL -o OUT --compare none --no-picture --quiet --json`` (in-process
-solve, or ``--dask local --workers 2``: a LocalCluster of 2 worker processes); the phases
+solve, or ``--dask tcp://127.0.0.1:PORT`` on a real cluster of a ``dask scheduler`` and 2
+``dask worker`` processes started by ``scripts/dask_cluster.sh``; ``--local-cluster`` uses
+``--dask local --workers 2``, a LocalCluster of 2 worker processes, instead); the phases
 come from its report.json (read, solve = ECTS's time, write, total) and the peak RSS from
 ``/usr/bin/time -f %M`` of the ects process (the Dask workers are separate processes,
 not counted there).
@@ -19,6 +21,7 @@ not counted there).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -83,13 +86,39 @@ def _run(model: Path, out: Path, extra: list[str]) -> dict:
             "observations": rep["num_observations"], "points": rep["num_points"]}
 
 
+#: the port of the benchmark's own Dask scheduler (not the default 8786: a user's may run)
+_PORT = 8799
+
+
+@contextlib.contextmanager
+def _dask_cluster(workers: int):
+    """``scripts/dask_cluster.sh``: a dask scheduler and ``workers`` dask worker processes
+    on this machine, waited for until every worker has registered; stopped on exit."""
+    env = {**os.environ, "ECTS_DASK_PORT": str(_PORT)}
+    script = str(REPO / "scripts" / "dask_cluster.sh")
+    subprocess.run(["bash", script, str(workers)], check=True, env=env,
+                   stdout=subprocess.DEVNULL)
+    try:
+        from distributed import Client
+
+        with Client(f"tcp://127.0.0.1:{_PORT}", timeout=60) as client:
+            client.wait_for_workers(workers, timeout=120)
+        yield
+    finally:
+        subprocess.run(["bash", script, "stop"], env=env, stdout=subprocess.DEVNULL)
+        time.sleep(1.0)                      # the port is free again for the next run
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--observations", type=int, nargs="+",
                     default=[1_000_000, 5_000_000, 10_000_000])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(REPO / "docs"))
-    ap.add_argument("--no-dask", action="store_true", help="skip the LocalCluster runs")
+    ap.add_argument("--no-dask", action="store_true", help="skip the Dask runs")
+    ap.add_argument("--local-cluster", action="store_true",
+                    help="Dask runs on a LocalCluster (--dask local) instead of dask scheduler "
+                         "+ dask worker processes")
     ap.add_argument("--large-repeats", type=int, default=1,
                     help="runs at 10 M observations and more (default 1: a minute each)")
     args = ap.parse_args(argv)
@@ -100,14 +129,22 @@ def main(argv: list[str] | None = None) -> dict:
             info = _synthetic_model(model, n)
             # the largest model runs once (it would not fit the time of a CI-sized check)
             repeats = args.large_repeats if n >= 10_000_000 else args.repeats
-            modes = [("in-process", [])] + ([] if args.no_dask else
-                                            [("dask, 2 workers", ["--dask", "local",
-                                                                   "--workers", "2"])])
+            modes = [("in-process", [])]
+            if not args.no_dask and args.local_cluster:
+                modes.append(("dask LocalCluster, 2 workers",
+                              ["--dask", "local", "--workers", "2"]))
+            elif not args.no_dask:
+                modes.append(("dask scheduler + 2 dask worker processes",
+                              ["--dask", f"tcp://127.0.0.1:{_PORT}"]))
             for mode, extra in modes:
                 runs = []
                 for k in range(repeats):
                     out = Path(tmp) / f"out_{n}_{k}"
-                    runs.append(_run(model, out, extra))
+                    if "tcp://" in " ".join(extra):
+                        with _dask_cluster(2):       # a fresh cluster per run: no state kept
+                            runs.append(_run(model, out, extra))
+                    else:
+                        runs.append(_run(model, out, extra))
                     shutil.rmtree(out, ignore_errors=True)
                 med = {key: statistics.median(r[key] for r in runs)
                        for key in ("wall_s", "read_s", "solve_s", "write_s", "total_s")}
