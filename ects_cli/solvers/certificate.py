@@ -587,6 +587,17 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         best, _ = _hessian_test(sub, delta, depth_sub, depth_sub, o.form)
         hopeless = ~(best >= o.eig_margin - _BEST_CASE_SLACK)
         done[hopeless] = True
+        def accept_box(use: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+            # the interval pass over boxes known to hold S, accepted only where it decides
+            # as the own box would: convex, and the gap bound (which a looser box makes
+            # larger) within the tolerance
+            part, full_rows = _interval_pass(sub, use, lo, hi, delta[use], o)
+            ok = part[2] & (part[3] > o.eig_margin) & \
+                _stationary(g_all[use], part[4], cost[idx][use], o)[1]
+            (_take_rows if full_rows else _take)(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
+            boxed[use[ok]] = True
+            done[use[ok]] = True
+
         if outer is not None:
             # a box known to hold the polytope at a larger delta holds S at this one: its
             # interval pass, where it certifies, saves the certificate's own box LPs
@@ -595,42 +606,22 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             use = np.flatnonzero(~hopeless & valid_o & (delta_o >= delta)
                                  & np.isfinite(lo_o).all(axis=1) & np.isfinite(hi_o).all(axis=1))
             if use.size:
-                part, full_rows = _interval_pass(sub, use, lo_o[use], hi_o[use], delta[use], o)
-                # accepted only where it decides as the own box would: convex, and the gap
-                # bound (which a looser box makes larger) within the tolerance
-                ok = part[2] & (part[3] > o.eig_margin) & \
-                    _stationary(g_all[use], part[4], cost[idx][use], o)[1]
-                if full_rows:
-                    _take_rows(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
-                else:
-                    _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
-                boxed[use[ok]] = True
-                done[use[ok]] = True
+                accept_box(use, lo_o[use], hi_o[use])
             timings["interval"] += time.perf_counter() - t
-        # a box of the polytope of a few of the terms holds S (fewer constraints, a larger
-        # set) and costs a fraction of S's own box on long tracks: tried first
-        # (on tracks of at least 3x as many terms: on shorter ones it saves too little; and
-        # not after the search's box, whose failures are the problems it seldom certifies)
-        few = np.flatnonzero(~done & (np.diff(sub.offsets) >= 3 * _few_terms(sub.n))) \
-            if outer is None else np.zeros(0, dtype=np.int64)
-        if few.size:
-            t = time.perf_counter()
-            lo_f, hi_f, st_f = _few_term_box(sub, few, xs[few], delta[few])
-            timings["box"] += time.perf_counter() - t
-            t = time.perf_counter()
-            use = few[st_f == 0]
-            if use.size:
-                part, full_rows = _interval_pass(sub, use, lo_f[st_f == 0], hi_f[st_f == 0],
-                                                 delta[use], o)
-                ok = part[2] & (part[3] > o.eig_margin) & \
-                    _stationary(g_all[use], part[4], cost[idx][use], o)[1]
-                if full_rows:
-                    _take_rows(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
-                else:
-                    _take(part, ok, use, sub, wl, wh, depth_ok, r_sub, mu)
-                boxed[use[ok]] = True
-                done[use[ok]] = True
-            timings["interval"] += time.perf_counter() - t
+        else:
+            # a box of the polytope of a few of the terms holds S (fewer constraints, a
+            # larger set) and costs a fraction of S's own box on tracks of at least 3x as
+            # many terms (not after the search's box: the problems that one leaves are the
+            # ones it seldom certifies)
+            few = np.flatnonzero(~done & (np.diff(sub.offsets) >= 3 * _few_terms(sub.n)))
+            if few.size:
+                t = time.perf_counter()
+                lo_f, hi_f, st_f = _few_term_box(sub, few, xs[few], delta[few])
+                timings["box"] += time.perf_counter() - t
+                t = time.perf_counter()
+                if np.any(st_f == 0):
+                    accept_box(few[st_f == 0], lo_f[st_f == 0], hi_f[st_f == 0])
+                timings["interval"] += time.perf_counter() - t
         rest = np.flatnonzero(~done)
         if rest.size:
             sub_r = sub if rest.size == idx.size else sub.subset(rest)
