@@ -1,8 +1,10 @@
 """Record the report.json figures of tests/report_cases.py into tests/baselines/reports/.
 
 Run once before a change that must not change results (it was run at commit 9dac392,
-before the pipeline restructuring); the test tests/test_report_baselines.py compares with
-these files. Usage: ``python scripts/record_report_baselines.py [CASE ...]``.
+before the pipeline restructuring, and again when the box LP's ratio test became
+scale-free); the test tests/test_report_baselines.py compares with these files, strictly on
+the machine recorded in ``_machine.json``. Usage:
+``python scripts/record_report_baselines.py [CASE ...]``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from report_cases import BASELINES, CASES, figures  # noqa: E402
+from report_cases import BASELINES, CASES, MACHINE_FILE, figures, machine_signature  # noqa: E402
 
 
 def main(names: list[str]) -> None:
@@ -23,6 +25,8 @@ def main(names: list[str]) -> None:
         path = BASELINES / f"{name}.json"
         path.write_text(json.dumps(figs, indent=1, sort_keys=True, allow_nan=True) + "\n")
         print(f"{path}: {len(figs)} figures")
+    MACHINE_FILE.write_text(json.dumps(machine_signature(), indent=1) + "\n")
+    print(f"{MACHINE_FILE}: {machine_signature()}")
 
 
 if __name__ == "__main__":

@@ -101,24 +101,53 @@ def scene_problems(scene) -> tuple[QuotientProblems, np.ndarray, np.ndarray]:
 
 # ----------------------------------------------------------------------------- methods
 
-def run_ects_robust(scene, threshold: float, seed: int = 0, solver: str = "simplex",
-                    strategy: str = "refine") -> dict:
-    """ECTS-L2 then ``remove_outliers``; kept (M_scene,), xyz (P, 3), times."""
+def run_ects_robust(scene, threshold: float, seed: int = 0, solver: str = "compiled",
+                    strategy: str = "refine", repeats: int = 1) -> dict:
+    """ECTS-L2 then ``remove_outliers``; kept (M_scene,), xyz (P, 3), times (medians of
+    ``repeats`` runs: the plain solve, the removal, and the removal's parts)."""
     prob, obs, tracks = scene_problems(scene)
-    t0 = time.perf_counter()
-    x = resolve_l2(prob, scene.points_xyz[tracks], EstimationOptions(seed=seed))
-    t1 = time.perf_counter()
-    res = remove_outliers(prob, threshold, l2_solver(EstimationOptions(seed=seed)),
-                          x, solver=solver, strategy=strategy)
-    t2 = time.perf_counter()
+    runs = []
+    for _ in range(max(1, int(repeats))):
+        t0 = time.perf_counter()
+        x = resolve_l2(prob, scene.points_xyz[tracks], EstimationOptions(seed=seed))
+        t1 = time.perf_counter()
+        res = remove_outliers(prob, threshold, l2_solver(EstimationOptions(seed=seed)),
+                              x, solver=solver, strategy=strategy)
+        t2 = time.perf_counter()
+        runs.append((t1 - t0, t2 - t1, res))
+    res = runs[-1][2]
+    med = lambda v: float(np.median(v))  # noqa: E731
+    plain_s = med([r[0] for r in runs])
+    removal_s = med([r[1] for r in runs])
     kept = np.zeros(scene.num_observations, dtype=bool)
     kept[obs[res.kept]] = True
     xyz = np.full((scene.num_points, 3), np.nan)
     ok = ~res.dropped
     xyz[tracks[ok]] = res.x[ok]
-    return {"kept": kept, "xyz": xyz, "plain_s": t1 - t0, "removal_s": t2 - t1,
-            "time_s": t2 - t0, "counts": res.counts, "rounds": res.rounds,
-            "lp_s": res.timings["lp"], "resolve_s": res.timings["solve"]}
+    return {"kept": kept, "xyz": xyz, "plain_s": plain_s, "removal_s": removal_s,
+            "time_s": plain_s + removal_s, "repeats": len(runs),
+            "time_ratio_vs_plain": (plain_s + removal_s) / plain_s,
+            "counts": res.counts, "rounds": res.rounds,
+            "lp_s": med([r[2].timings["lp"] for r in runs]),
+            "refine_s": med([r[2].timings["refine"] for r in runs]),
+            "resolve_s": med([r[2].timings["solve"] for r in runs])}
+
+
+def triangulate_task_timing(scene, threshold: float, seed: int = 0, repeats: int = 3) -> dict:
+    """``ects triangulate`` with and without ``--robust`` (``triangulate_model`` on the
+    scene, nothing written): the ECTS method's whole time (every stage: linear, box, ECTS,
+    polish, certificate, full-model polish, outlier stage), medians of ``repeats``."""
+    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_model
+
+    times = {"plain": [], "robust": []}
+    for _ in range(max(1, int(repeats))):
+        for key, robust in (("plain", False), ("robust", True)):
+            r = triangulate_model(scene, None, TriangulateOptions(seed=seed, robust=robust,
+                                                                  inlier_threshold=threshold))
+            times[key].append(r.report["methods"]["ects"]["time_s"])
+    plain, robust = float(np.median(times["plain"])), float(np.median(times["robust"]))
+    return {"plain_s": plain, "robust_s": robust, "ratio": robust / plain,
+            "repeats": len(times["plain"])}
 
 
 def run_colmap_ransac(scene, threshold: float, seed: int = 0) -> dict:
@@ -244,7 +273,8 @@ def evaluate_scene(name: str, scene, threshold: float, seed: int, share: float,
     out["reference_point_scale"] = float(np.median(np.linalg.norm(
         ref[np.isfinite(ref).all(axis=1)] - np.nanmedian(ref, axis=0), axis=1)))
     for method, fn in (("ects_robust", run_ects_robust), ("colmap_lo_ransac", run_colmap_ransac)):
-        run = fn(dirty, threshold, seed)
+        run = fn(dirty, threshold, seed, repeats=3) if method == "ects_robust" \
+            else fn(dirty, threshold, seed)
         clean = clean_ects if method == "ects_robust" else fn(scene, threshold, seed)
         rms, mx = kept_rms(dirty, run["xyz"], run["kept"])
         rms_c, _ = kept_rms(scene, clean["xyz"], clean["kept"])
@@ -254,11 +284,13 @@ def evaluate_scene(name: str, scene, threshold: float, seed: int, share: float,
                       "point_error": point_error(run["xyz"], ref),
                       "point_error_injected_tracks": point_error(run["xyz"], ref, inj_tracks),
                       "time_s": run["time_s"], "clean_time_s": clean["time_s"]})
-        for k in ("plain_s", "removal_s", "lp_s", "resolve_s", "rounds", "counts", "ransac_s",
-                  "refine_filter_s", "estimate_failed"):
+        for k in ("plain_s", "removal_s", "lp_s", "refine_s", "resolve_s", "rounds", "counts",
+                  "ransac_s", "refine_filter_s", "estimate_failed", "time_ratio_vs_plain",
+                  "repeats"):
             if k in run:
                 entry[k] = run[k]
         out[method] = entry
+    out["task"] = triangulate_task_timing(dirty, threshold, seed)
     return out
 
 
@@ -434,14 +466,26 @@ def write_markdown(res: dict, path: Path) -> None:
               "points from their centre: " + ", ".join(
                   f"{s['scene']} {s['reference_point_scale']:.3g}" for s in res["scenes"])
               + ").", ""]
-    lines += ["ECTS-robust time split (plain ECTS-L2 solve + removal; removal = LPs + re-solves):",
-              "", "| scene | plain s | removal s | LP s | re-solve s | rounds | LP solves |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["ECTS-robust time split (medians of 3 runs in one process): the plain ECTS-L2 "
+              "solve, then the removal = slack LPs (compiled dual simplex; HiGHS for tableaux "
+              "over its size) + refine trials (local L2 fits that rank a problem's candidates) "
+              "+ re-solves (ECTS) + bookkeeping. × plain = (plain + removal) / plain. "
+              "Whole method: `ects triangulate` (the Python API on the same scene, nothing "
+              "written) with and without `--robust`, the ECTS method's time (every stage, "
+              "certificate and full-model polish included), medians of 3.",
+              "", "| scene | plain s | removal s | LP s | refine s | re-solve s | rounds | "
+              "LPs (compiled / HiGHS) | × plain | whole method plain s | robust s | × plain |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in res["scenes"]:
         e = s["ects_robust"]
+        c = e["counts"]
+        tk = s.get("task", {})
         lines.append(f"| {s['scene']} | {_fmt(e['plain_s'], 3)} | {_fmt(e['removal_s'], 3)} | "
-                     f"{_fmt(e['lp_s'], 3)} | {_fmt(e['resolve_s'], 3)} | {e['rounds']} | "
-                     f"{e['counts']['lp_solves']} |")
+                     f"{_fmt(e['lp_s'], 3)} | {_fmt(e.get('refine_s'), 3)} | "
+                     f"{_fmt(e['resolve_s'], 3)} | {e['rounds']} | "
+                     f"{c.get('lp_problems_compiled', '–')} / {c['lp_solves']} | "
+                     f"{_fmt(e.get('time_ratio_vs_plain'), 2)} | {_fmt(tk.get('plain_s'), 3)} | "
+                     f"{_fmt(tk.get('robust_s'), 3)} | {_fmt(tk.get('ratio'), 2)} |")
     if res.get("sfm"):
         f = res["sfm"]
         lines += ["", "## Known-rotation SfM (joint slack LP, Schur-LM re-solves)", "",

@@ -4,7 +4,8 @@
 bundled sample scenes; ``figures(report)`` flattens a report to its numbers (times and the
 options block left out: they are not results). ``scripts/record_report_baselines.py`` wrote
 ``tests/baselines/reports/<case>.json`` from these before the change;
-``tests/test_report_baselines.py`` compares every figure with them to 1e-9 relative.
+``tests/test_report_baselines.py`` compares every figure with them to 1e-9 relative on
+the machine that recorded them (``_machine.json``), and to ``CROSS_MACHINE_RTOL`` elsewhere.
 """
 
 from __future__ import annotations
@@ -40,6 +41,51 @@ def figures(obj: Any, prefix: str = "") -> dict[str, Any]:
     else:
         out[prefix.rstrip(".")] = obj
     return out
+
+
+#: the machine the baselines were recorded on (``machine_signature``)
+MACHINE_FILE = BASELINES / "_machine.json"
+#: across machines the last digits move (numpy's SIMD loops and OpenBLAS's kernels are picked
+#: by the CPU's vector extensions: an AVX-512 Intel and an AVX2 AMD machine differ by up to
+#: 4e-8 relative, and an ill-conditioned box or a bisection's step count can then differ)
+CROSS_MACHINE_RTOL = 1e-6
+CROSS_MACHINE_ATOL = 1e-9
+#: figures that count a solver's path rather than its result: compared on the same machine only
+PATH_KEYS = ("iterations", "box_status", "history", "steps", "num_steps")
+#: methods whose point is one of a set of optima, reached along a path (a bisection stops
+#: anywhere in the L-infinity-optimal set, within its bracket): same machine only
+PATH_METHODS = ("methods.bisect.",)
+
+
+def machine_signature() -> dict[str, Any]:
+    """What a report's last digits depend on besides the code: the CPU (its vector
+    extensions) and the numeric libraries' versions."""
+    import platform
+
+    import numba
+    import numpy
+    import scipy
+
+    model, flags = "", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name") and not model:
+                    model = line.split(":", 1)[1].strip()
+                elif line.startswith("flags") and not flags:
+                    flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    simd = sorted(f for f in flags if f in ("avx", "avx2", "fma") or f.startswith("avx512"))
+    return {"machine": platform.machine(), "cpu": model or platform.processor(), "simd": simd,
+            "numpy": numpy.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
+
+
+def is_path_key(key: str) -> bool:
+    """A figure of the solver's path (or of a path-dependent method), not of its result."""
+    parts = key.split(".")
+    return key.startswith(PATH_METHODS) or any(p in parts or parts[-1].endswith(p)
+                                               for p in PATH_KEYS)
 
 
 #: figures that are differences of two pixel figures of ~1 px (``rms_gap_vs_ba_px``): at

@@ -100,6 +100,59 @@ def test_simplex_and_ipm_agree(dino_dirty):
     np.testing.assert_allclose(tot_a, tot_b, rtol=1e-6, atol=1e-6)
 
 
+def test_compiled_slack_lp_is_optimal_with_its_dual_certificate(dino_dirty):
+    """The compiled dual simplex (``slack_simplex``) on every problem the removal sends it:
+    each solution is feasible, its row duals are dual feasible (G^T lam = 0, lam >= 0,
+    each term's duals sum to <= 1) and have the primal's objective (strong duality: an
+    optimal pair, so its support is a Farkas certificate), and the optimum equals HiGHS's."""
+    from ects_cli.solvers.outliers.lp import _scaling, _slack_lp_coefficients
+    from ects_cli.solvers.outliers.slack_simplex import SOLVED, solve_slack_lps
+
+    _, _, _, prob, _, x = dino_dirty
+    norm, _ = residual_norms(prob, x)
+    bad = np.unique(prob.term_problem[norm > THRESHOLD])
+    sub = prob.subset(bad)
+    U, u0, D, dd0, _ = _scaling(sub, x[bad])
+    G, h = _slack_lp_coefficients(U, u0, D, dd0, THRESHOLD)
+    status, _, y, slack, lam = solve_slack_lps(G, h, sub.offsets)
+    assert bad.size > 300 and np.all(status == SOLVED)
+    tp = sub.term_problem
+    # primal feasibility: G y - s <= h, s >= 0
+    assert np.all(slack >= 0)
+    lhs = np.einsum("mkn,mn->mk", G, y[tp]) - slack[:, None]
+    assert np.all(lhs <= h + 1e-7 * (1 + np.abs(h)))
+    # dual feasibility and strong duality
+    assert np.all(lam >= -1e-12) and np.all(lam.sum(axis=1) <= 1 + 1e-9)
+    gl = np.add.reduceat(np.einsum("mkn,mk->mn", G, lam), sub.offsets[:-1])
+    scale = np.add.reduceat(np.einsum("mkn,mk->mn", np.abs(G), lam), sub.offsets[:-1])
+    assert np.all(np.abs(gl) <= 1e-9 * (1 + scale))
+    primal = np.add.reduceat(slack, sub.offsets[:-1])
+    dual = -np.add.reduceat((h * lam).sum(axis=1), sub.offsets[:-1])
+    np.testing.assert_allclose(dual, primal, rtol=1e-9, atol=1e-8)
+    assert np.sum(primal > 1e-5) > 100
+    # the same optimum as HiGHS's dual simplex on the same LPs
+    ref = outlier_candidates(prob, THRESHOLD, x, problems=bad, solver="simplex")
+    np.testing.assert_allclose(primal, np.add.reduceat(ref.slack, prob.offsets[:-1])[bad],
+                               rtol=1e-7, atol=1e-7)
+
+
+def test_problems_too_large_for_the_compiled_lp_go_to_highs(dino_dirty, monkeypatch):
+    from ects_cli.solvers.outliers import slack_simplex
+
+    _, _, _, prob, _, x = dino_dirty
+    norm, _ = residual_norms(prob, x)
+    bad = np.unique(prob.term_problem[norm > THRESHOLD])
+    ref = outlier_candidates(prob, THRESHOLD, x, problems=bad, solver="simplex")
+    lengths = np.diff(prob.offsets)[bad]
+    monkeypatch.setattr(slack_simplex, "MAX_CELLS", int(4 * 8 * (3 + 8)))  # > 8 terms: HiGHS
+    mixed = outlier_candidates(prob, THRESHOLD, x, problems=bad)
+    assert np.any(lengths > 8) and np.any(lengths <= 8)
+    assert np.all(mixed.status[bad] == LpStatus.OPTIMAL)
+    np.testing.assert_allclose(np.add.reduceat(mixed.slack, prob.offsets[:-1])[bad],
+                               np.add.reduceat(ref.slack, prob.offsets[:-1])[bad],
+                               rtol=1e-7, atol=1e-7)
+
+
 def test_candidates_contain_an_injected_outlier(dino_dirty):
     """Olsson et al.: at least one true outlier among the candidates of every problem
     that needs slack (tracks whose only error is the injected one)."""

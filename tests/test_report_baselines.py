@@ -1,6 +1,11 @@
-"""Every figure of report.json, on the sample scenes, equals the figure recorded before the
-pipeline restructuring (tests/baselines/reports, written by scripts/record_report_baselines.py
-at commit 9dac392), to 1e-9 relative. Clocks and the options block are not figures.
+"""Every figure of report.json, on the sample scenes, equals the recorded figure
+(tests/baselines/reports, written by scripts/record_report_baselines.py: at commit 9dac392
+before the pipeline restructuring, then again at the box ratio-test change, on the machine
+``_machine.json`` names) to 1e-9 relative on that machine. On another CPU or other numeric
+library versions the last digits move (``report_cases.CROSS_MACHINE_RTOL`` says how much), so
+there the figures are compared to that tolerance and the solvers' path counters
+(iterations, box status, bisection steps) are left out. Clocks and the options block are
+not figures.
 
 The one intended change, resection's Bisect-I (``report_cases.BISECT_CHANGED`` says why),
 is checked against the optimum it must still bracket."""
@@ -11,24 +16,37 @@ import json
 
 import pytest
 
-from report_cases import (BASELINES, BISECT_CHANGED, CASES, DIFFERENCE_ATOL_PX, figures,
-                          same_figure)
+from report_cases import (BASELINES, BISECT_CHANGED, CASES, CROSS_MACHINE_ATOL,
+                          CROSS_MACHINE_RTOL, DIFFERENCE_ATOL_PX, MACHINE_FILE, figures,
+                          is_path_key, machine_signature, same_figure)
+
+
+def _same_machine() -> bool:
+    return MACHINE_FILE.exists() and json.loads(MACHINE_FILE.read_text()) == machine_signature()
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_report_figures_unchanged(case: str) -> None:
     recorded = json.loads((BASELINES / f"{case}.json").read_text())
     now = figures(CASES[case]())
+    strict = _same_machine()
     changed_prefix = BISECT_CHANGED.get(case)
     numeric = {k: v for k, v in recorded.items()
                if (isinstance(v, (int, float, bool)) or v is None)
-               and not (changed_prefix and k.startswith(changed_prefix))}
+               and not (changed_prefix and k.startswith(changed_prefix))
+               and (strict or not is_path_key(k))}
     missing = sorted(k for k in numeric if k not in now)
     assert not missing, f"figures gone from the report: {missing[:10]}"
-    changed = [(k, numeric[k], now[k]) for k in sorted(numeric)
-               if not same_figure(numeric[k], now[k],
-                                  atol=DIFFERENCE_ATOL_PX if "_gap_vs_" in k else 0.0)]
-    assert not changed, f"{len(changed)} figures changed, e.g. {changed[:5]}"
+    if strict:
+        changed = [(k, numeric[k], now[k]) for k in sorted(numeric)
+                   if not same_figure(numeric[k], now[k],
+                                      atol=DIFFERENCE_ATOL_PX if "_gap_vs_" in k else 0.0)]
+    else:
+        changed = [(k, numeric[k], now[k]) for k in sorted(numeric)
+                   if not same_figure(numeric[k], now[k], rtol=CROSS_MACHINE_RTOL,
+                                      atol=CROSS_MACHINE_ATOL)]
+    where = "" if strict else f" (another machine than the baselines': {machine_signature()})"
+    assert not changed, f"{len(changed)} figures changed{where}, e.g. {changed[:5]}"
     if changed_prefix:
         base = changed_prefix + "details.translation."
         for stat in ("mean", "median", "max"):

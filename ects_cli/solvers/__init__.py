@@ -59,6 +59,9 @@ def warm_up() -> float:
     _inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
     _depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                      np.zeros(1, dtype=np.int64), 1e-10)
+    # the outlier stage's slack-LP simplex
+    from .outliers.slack_simplex import solve_slack_lps
+    solve_slack_lps(np.ones((1, 4, 3)), np.ones((1, 4)), np.array([0, 1]))
     # the camera model's kernels (undistortion, projection, observation errors)
     from ..camera import _normalized_kernel, _observation_errors_kernel, _project_kernel
     i1 = np.zeros(1, dtype=np.int64)

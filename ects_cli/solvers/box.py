@@ -177,7 +177,18 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
             active[qsel] = active[n - 1]
             active[n - 1] = -1
             na = n - 1
-        # ratio test (Bland: smallest row index among ties)
+        # ratio test on the unit direction (Bland: smallest row index among ties): the
+        # rows are unit too, so ``gd > tol`` asks for a cosine, whatever the scale of d
+        # (a projected gradient can be tiny near the optimum, and N d = -e_q large when
+        # the active normals are ill-conditioned)
+        dn = 0.0
+        for k in range(n):
+            dn += d[k] * d[k]
+        dn = np.sqrt(dn)
+        if not dn > 0.0:
+            return 4
+        for k in range(n):
+            d[k] /= dn
         best_t = np.inf
         enter = -1
         for i in range(m):

@@ -13,7 +13,7 @@ import scipy.sparse as sp
 from ...csr import group_rows
 from ...problems import QuotientProblems
 from ...problems.known_rotation import KnownRotationSystem
-from .lp import LP_SOLVERS, SLACK_TOL, _highs_lp
+from .lp import SLACK_TOL, _highs_lp
 from .removal import Removal, remove_outliers
 
 @dataclass
@@ -65,8 +65,8 @@ def known_rotation_outlier_candidates(system: KnownRotationSystem, t: np.ndarray
     """
     if not (np.isfinite(threshold_px) and threshold_px > 0):
         raise ValueError("threshold_px must be a positive number")
-    if solver not in LP_SOLVERS:
-        raise ValueError(f"solver must be one of {LP_SOLVERS}")
+    if solver not in ("simplex", "ipm"):             # one joint LP: HiGHS only
+        raise ValueError("solver must be 'simplex' or 'ipm'")
     t0 = time.perf_counter()
     M = system.num_observations
     active = np.ones(M, dtype=bool) if active is None else np.asarray(active, dtype=bool)

@@ -6,17 +6,20 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
 
+from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..highs import quiet_highs
+from .slack_simplex import SOLVED, solve_slack_lps
 
 #: a term's slack (pixels) above this makes it an outlier candidate
 SLACK_TOL = 1e-5
 #: LP solvers of ``outlier_candidates``
-LP_SOLVERS = ("simplex", "ipm")
+LP_SOLVERS = ("compiled", "simplex", "ipm")
 
 
 class LpStatus(enum.IntEnum):
@@ -47,6 +50,9 @@ class OutlierLpResult:
     """(Q, n) the LP's point (the reference point where not solved)."""
     time_s: float = 0.0
     lp_solves: int = 0
+    """HiGHS calls (block LPs, and single problems retried after a block failed)."""
+    compiled: int = 0
+    """Problems solved by the compiled dual simplex (``solver='compiled'``)."""
     iterations: int = 0
     """Simplex (or IPM) iterations over all LPs."""
 
@@ -146,29 +152,31 @@ def _highs_lp(num_col: int, cost: np.ndarray, col_lo: np.ndarray, col_hi: np.nda
     return ok and z is not None and y is not None, z, y, its
 
 
-def _slack_lp_rows(U: np.ndarray, u0: np.ndarray, D: np.ndarray, dd0: np.ndarray,
-                   eps: float, term_problem: np.ndarray, n: int, Q: int
-                   ) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Rows of the block LP over columns [y_0, ..., y_{Q-1}, s_0, ..., s_{M-1}].
-
-    Per term i, coordinate j, sign e: (e U_ij - eps D_i) y_q - s_i <= eps dd0_i - e u0_ij.
-    """
-    M = U.shape[0]
-    coef = np.empty((M, 4, n + 1))
+def _slack_lp_coefficients(U: np.ndarray, u0: np.ndarray, D: np.ndarray, dd0: np.ndarray,
+                           eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per term i, coordinate j, sign e, the row (e U_ij - eps D_i) y - s_i <= eps dd0_i -
+    e u0_ij: its y coefficients G (M, 4, n) and right-hand sides h (M, 4)."""
     eD = eps * D
-    coef[:, 0, :n] = U[:, 0] - eD
-    coef[:, 1, :n] = -U[:, 0] - eD
-    coef[:, 2, :n] = U[:, 1] - eD
-    coef[:, 3, :n] = -U[:, 1] - eD
-    coef[:, :, n] = -1.0
+    G = np.stack([U[:, 0] - eD, -U[:, 0] - eD, U[:, 1] - eD, -U[:, 1] - eD], axis=1)
     ed = eps * dd0
-    h = np.stack([ed - u0[:, 0], ed + u0[:, 0], ed - u0[:, 1], ed + u0[:, 1]], axis=1).ravel()
+    h = np.stack([ed - u0[:, 0], ed + u0[:, 0], ed - u0[:, 1], ed + u0[:, 1]], axis=1)
+    return G, h
+
+
+def _slack_lp_rows(G: np.ndarray, h: np.ndarray, term_problem: np.ndarray, n: int, Q: int
+                   ) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The rows of ``_slack_lp_coefficients`` as one block LP over columns
+    [y_0, ..., y_{Q-1}, s_0, ..., s_{M-1}]."""
+    M = G.shape[0]
+    coef = np.empty((M, 4, n + 1))
+    coef[:, :, :n] = G
+    coef[:, :, n] = -1.0
     cols = np.empty((M, 4, n + 1), dtype=np.int64)
     cols[:, :, :n] = (term_problem * n)[:, None, None] + np.arange(n)
     cols[:, :, n] = (Q * n + np.arange(M))[:, None]
     indptr = np.arange(0, 4 * M * (n + 1) + 1, n + 1, dtype=np.int64)
-    G = sp.csr_matrix((coef.ravel(), cols.ravel(), indptr), shape=(4 * M, Q * n + M))
-    return G, h
+    A = sp.csr_matrix((coef.ravel(), cols.ravel(), indptr), shape=(4 * M, Q * n + M))
+    return A, h.ravel()
 
 
 def _solve_block(prob: QuotientProblems, x_ref: np.ndarray, eps: float, solver: str
@@ -177,7 +185,7 @@ def _solve_block(prob: QuotientProblems, x_ref: np.ndarray, eps: float, solver: 
     iterations); dual_i = the sum of |row dual| over term i's four rows (<= 1)."""
     Q, n, M = prob.num_problems, prob.n, prob.num_terms
     U, u0, D, dd0, S = _scaling(prob, x_ref)
-    G, h = _slack_lp_rows(U, u0, D, dd0, eps, prob.term_problem, n, Q)
+    G, h = _slack_lp_rows(*_slack_lp_coefficients(U, u0, D, dd0, eps), prob.term_problem, n, Q)
     nc = Q * n + M
     cost = np.zeros(nc)
     cost[Q * n:] = 1.0
@@ -193,9 +201,23 @@ def _solve_block(prob: QuotientProblems, x_ref: np.ndarray, eps: float, solver: 
     return True, np.maximum(z[Q * n:], 0.0), dual, x, its
 
 
+def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Every problem's LP by the compiled dual simplex: (solved (Q,) bool, slack (M,),
+    dual (M,), x (Q, n), iterations); unsolved problems (too large, or the iteration cap)
+    are left to HiGHS by the caller."""
+    U, u0, D, dd0, S = _scaling(prob, x_ref)
+    G, h = _slack_lp_coefficients(U, u0, D, dd0, eps)
+    status, its, y, slack, row_dual = solve_slack_lps(G, h, prob.offsets)
+    dual = np.abs(row_dual).sum(axis=1)
+    solved = status == SOLVED
+    x = x_ref + np.einsum("qij,qj->qi", S, y)
+    return solved, slack, dual, x, int(its.sum())
+
+
 def outlier_candidates(prob: QuotientProblems, threshold_px: float,
                        x_ref: np.ndarray | None = None, active: np.ndarray | None = None,
-                       problems: np.ndarray | None = None, solver: str = "simplex",
+                       problems: np.ndarray | None = None, solver: str = "compiled",
                        slack_tol: float = SLACK_TOL, chunk_problems: int = 4000
                        ) -> OutlierLpResult:
     """Outlier candidates of many problems by Olsson et al.'s slack LP at ``threshold_px``.
@@ -208,7 +230,9 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
             LP's feasible set, only its scaling.
         active: (M,) bool, terms that take part (default all); the others get no rows.
         problems: indices of the problems to solve (default all with an active term).
-        solver: 'simplex' (HiGHS dual simplex) or 'ipm' (HiGHS IPM with crossover).
+        solver: 'compiled' (``slack_simplex``, a compiled dual simplex per problem; problems
+            too large for it, or where it cycles, go to HiGHS's dual simplex), 'simplex'
+            (HiGHS dual simplex, block LPs) or 'ipm' (HiGHS IPM with crossover).
         slack_tol: a term is a candidate when its slack exceeds this (pixels).
         chunk_problems: problems per block LP.
     Returns:
@@ -238,12 +262,27 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
     status = np.zeros(Q, dtype=np.int8)
     x = x_ref.copy()
     solves = 0
+    compiled = 0
     iters = 0
     chunk = max(1, int(chunk_problems))
     for c0 in range(0, problems.size, chunk):
         ids = problems[c0:c0 + chunk]
         sub, rows = masked_problems(prob, ids, active)
-        ok, s, dl, xs, its = _solve_block(sub, x_ref[ids], float(threshold_px), solver)
+        if solver == "compiled":
+            done, s, dl, xs, its = _solve_compiled(sub, x_ref[ids], float(threshold_px))
+            iters += its
+            term_done = done[sub.term_problem]
+            slack[rows[term_done]] = s[term_done]
+            dual[rows[term_done]] = dl[term_done]
+            x[ids[done]] = xs[done]
+            status[ids[done]] = LpStatus.OPTIMAL
+            compiled += int(done.sum())
+            if done.all():
+                continue
+            ids = ids[~done]
+            sub, rows = masked_problems(prob, ids, active)
+        ok, s, dl, xs, its = _solve_block(sub, x_ref[ids], float(threshold_px),
+                                          "simplex" if solver == "compiled" else solver)
         solves += 1
         iters += its
         if ok:
@@ -269,7 +308,8 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
     # the dual support (it holds every positive slack): a subset that no x fits within eps
     candidates = active & ((slack > slack_tol) | (dual > slack_tol))
     return OutlierLpResult(candidates=candidates, slack=slack, dual=dual, status=status, x=x,
-                           time_s=time.perf_counter() - t0, lp_solves=solves, iterations=iters)
+                           time_s=time.perf_counter() - t0, lp_solves=solves, compiled=compiled,
+                           iterations=iters)
 
 
 # ============================================================================ the removal loop
@@ -279,21 +319,43 @@ def _problem_sums(values: np.ndarray, prob: QuotientProblems) -> np.ndarray:
     return np.add.reduceat(values, prob.offsets[:-1])
 
 
+def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | None = None,
+             max_iterations: int = 10) -> np.ndarray:
+    """A few LM steps on every problem from ``x_start``: ``refine_candidates``' default
+    trial solver. The trials only rank the removals (the kept one's problem is re-solved by
+    the caller's global solver), and their start, the L2 point with the candidate still in,
+    is close to the rest's optimum; on the COLMAP video model with 5 % injected, 10 steps
+    make the same choices as 50 or as ECTS."""
+    from ..local import polish_l2
+
+    return polish_l2(prob, x_start, max_iterations=max_iterations)[0]
+
+
 def refine_candidates(prob: QuotientProblems, threshold_px: float, x_ref: np.ndarray,
-                      kept: np.ndarray, lp: OutlierLpResult, max_tries: int = 8,
-                      solver: str = "simplex", slack_tol: float = SLACK_TOL,
-                      chunk_problems: int = 4000) -> tuple[np.ndarray, int]:
+                      kept: np.ndarray, lp: OutlierLpResult,
+                      solve: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]
+                      = local_l2, max_tries: int = 8, min_terms: int = 2
+                      ) -> tuple[np.ndarray, int]:
     """One term per problem out of the LP's candidates: the one whose removal leaves the
-    least total slack (an LP per tried candidate, batched over problems).
+    best L2 fit of the rest (every trial of every problem in one batched ``solve``).
 
     Olsson et al.'s candidate set holds at least one outlier but, where the inliers have
     little redundancy (a 3-view track), also inliers: the slack LP is an L1 fit, and
     spreading the violation over the inliers can cost less than one large slack on the
-    outlier. Removing one candidate whose removal makes the rest fit (total slack 0), or
-    comes closest to it, keeps the inliers that a full removal would take. A problem with a
-    single candidate keeps the paper's guarantee (that one is an outlier).
+    outlier. Each candidate (at most ``max_tries``, largest slack first) is removed in turn
+    and the rest solved in L2 (``solve``, default the local ``local_l2``); the removal kept is the one whose rest fits
+    within the threshold at the least L2 cost, else (none fits) the least cost. Removing the
+    outlier of a 3-view track leaves two views that agree (cost ~ noise); removing an inlier
+    leaves the outlier and one inlier, whose best fit is their epipolar distance, so the
+    cost tells them apart even where both rests fit within the threshold (an outlier
+    displaced along the epipolar line), which the LP's total slack (0 for both) cannot.
+    A problem with a single candidate keeps the paper's guarantee (that one is an outlier).
 
-    Returns ((M,) bool the terms to remove, number of LP solves).
+    Args:
+        solve: ``solve(sub, x_start, which) -> x`` of the trials (x_start: ``x_ref``).
+        min_terms: a trial that would leave fewer terms is not solved (its problem is
+            dropped whichever candidate goes; the largest slack is taken).
+    Returns ((M,) bool the terms to remove, number of trials solved).
     """
     cand = lp.candidates
     tp = prob.term_problem
@@ -311,26 +373,31 @@ def refine_candidates(prob: QuotientProblems, threshold_px: float, x_ref: np.nda
     sel = rank < max_tries
     idx, rank = idx[sel], rank[sel]
     K = int(rank.max()) + 1
+    owner = tp[idx]
+    n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
+    solvable = n_kept[owner] - 1 >= max(int(min_terms), 1)
+    # the trials' problems: each candidate's problem over its kept terms but that one
+    t_idx, t_q = idx[solvable], owner[solvable]
+    rows, t_off = group_rows(prob.offsets, t_q)
+    trial = np.repeat(np.arange(t_q.size), np.diff(t_off))
+    keep_row = kept[rows] & (rows != t_idx[trial])
+    rows, trial = rows[keep_row], trial[keep_row]
+    off = np.concatenate([[0], np.cumsum(np.bincount(trial, minlength=t_q.size))]
+                         ).astype(np.int64)
     value = np.full((many.size, K), np.inf)
-    pos = np.searchsorted(many, tp[idx])
-    solves = 0
-    settled = np.zeros(many.size, dtype=bool)       # a tried candidate already left 0 slack
-    for k in range(K):
-        sel_k = (rank == k) & ~settled[pos]
-        at = idx[sel_k]
-        if at.size == 0:
-            break
-        trial = kept.copy()
-        trial[at] = False
-        qs = tp[at]
-        r = outlier_candidates(prob, threshold_px, x_ref, trial, qs, solver, slack_tol,
-                               chunk_problems)
-        solves += r.lp_solves
-        v = _problem_sums(np.where(r.slack > slack_tol, r.slack, 0.0), prob)[qs]
-        v[r.status[qs] != LpStatus.OPTIMAL] = np.inf
-        value[pos[sel_k], k] = v
-        settled[pos[sel_k]] = v <= 0.0
-    best = np.argmin(value, axis=1)                  # ties: the larger slack (lower rank)
-    pick = idx[np.searchsorted(tp[idx], many) + best]
+    fits = np.zeros((many.size, K), dtype=bool)
+    if t_q.size:
+        sub = QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows], off)
+        xt = solve(sub, x_ref[t_q], t_q)
+        norm, _ = residual_norms(sub, xt)
+        cost = np.add.reduceat(norm ** 2, off[:-1])
+        ok = np.logical_and.reduceat(norm <= threshold_px, off[:-1])
+        pos = np.searchsorted(many, t_q)
+        value[pos, rank[solvable]] = np.where(np.isfinite(cost), cost, np.inf)
+        fits[pos, rank[solvable]] = ok
+    # fitting rests first, then the least cost; ties (and no solvable trial): largest slack
+    key = np.where(fits, value, np.inf)
+    best = np.where(fits.any(axis=1), np.argmin(key, axis=1), np.argmin(value, axis=1))
+    pick = idx[np.searchsorted(owner, many) + best]
     chosen[pick] = True
-    return chosen, solves
+    return chosen, int(t_q.size)

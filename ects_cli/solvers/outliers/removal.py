@@ -10,8 +10,9 @@ from typing import Callable
 
 import numpy as np
 
+from ...csr import group_rows
 from ...problems import QuotientProblems
-from .lp import (SLACK_TOL, LpStatus, outlier_candidates, refine_candidates, masked_problems,
+from .lp import (SLACK_TOL, LpStatus, local_l2, outlier_candidates, refine_candidates, masked_problems,
                  residual_norms)
 
 class Removal(enum.IntEnum):
@@ -54,15 +55,18 @@ class RobustResult:
     rounds: int
     counts: dict[str, int]
     timings: dict[str, float]
-    """Seconds: 'lp', 'solve', 'total'."""
+    """Seconds: 'lp' (the slack LPs), 'refine' (``refine_candidates``' trial re-solves),
+    'solve' (the re-solves after each round), 'total'."""
 
 
 def remove_outliers(prob: QuotientProblems, threshold_px: float,
                     solve: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray],
                     x: np.ndarray, kept: np.ndarray | None = None, max_rounds: int = 50,
-                    min_terms: int = 2, strategy: str = "refine", solver: str = "simplex",
+                    min_terms: int = 2, strategy: str = "refine", solver: str = "compiled",
                     slack_tol: float = SLACK_TOL, chunk_problems: int = 4000,
-                    readmit: bool = True, refine_rounds: int | None = None) -> RobustResult:
+                    readmit: bool = True, refine_rounds: int | None = 8,
+                    trial_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
+                                          np.ndarray] | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
@@ -85,14 +89,19 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         max_rounds: cap on LP rounds.
         min_terms: a problem with fewer kept terms is dropped (2 for triangulation).
         strategy: 'refine' (default): per problem and round, one candidate, the one whose
-            removal leaves the least total slack (``refine_candidates``); 'olsson': every
+            removal leaves the best L2 fit of the rest (``refine_candidates``); 'olsson': every
             candidate (the paper's step: fewer rounds, more inliers removed).
-        refine_rounds: rounds that use 'refine' (default: all); later rounds (the few
-            problems that still hold outliers after them, e.g. long tracks with several) take
-            every candidate: fewer rounds and LPs, more inliers removed (on a COLMAP model
-            of 3091 tracks with 5 % injected: 3 gives 3.7 s and 43 false removals, all
-            rounds 5.5 s and 18, 1 gives 2.7 s and 85; recall 1.0 in each).
+        refine_rounds: rounds that use 'refine' (None: all); later rounds (the few problems
+            that still hold outliers after them: long tracks with several) take every
+            candidate. On the COLMAP video model with 5 % injected (recall 1.0 in each):
+            all rounds 0.19 s, 20 rounds, 2 false removals; 8: 0.15 s, 9 rounds, 3; 5:
+            0.13 s, 15; 3: 0.11 s, 24 (COLMAP's LO-RANSAC: 15). The sample scenes finish
+            within 5 rounds.
         solver, slack_tol, chunk_problems: as in ``outlier_candidates``.
+        trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``:
+            linear start and LM; the trials only rank the candidates, the removal kept is
+            re-solved by ``solve``). On the COLMAP video model with 5 % injected, ``solve``
+            (ECTS) there gives the same recall at 4x the trials' time.
         readmit: at the end, re-attach the detached terms that fit the final solution
             (norm <= threshold) where the re-solve with them keeps every term within it.
     Returns:
@@ -105,6 +114,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     if strategy not in ("refine", "olsson"):
         raise ValueError("strategy must be 'refine' or 'olsson'")
     t0 = time.perf_counter()
+    trial_solve = local_l2 if trial_solve is None else trial_solve
     Q, M = prob.num_problems, prob.num_terms
     x = np.array(x, dtype=np.float64, copy=True)
     kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
@@ -116,11 +126,14 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     touched = dropped.copy()
     timings = {"lp": 0.0, "solve": 0.0}
     lp_solves = 0
+    lp_compiled = 0
+    trials = 0
+    refine_s = 0.0
     rounds = 0
     inscribed = float(threshold_px) / np.sqrt(2.0)
     bad_problem = np.zeros(Q, dtype=bool)
+    norm, depth = residual_norms(prob, x)
     for rounds in range(1, int(max_rounds) + 1):
-        norm, depth = residual_norms(prob, x)
         bad_term = kept & ~(norm <= threshold_px)
         bad_problem = np.zeros(Q, dtype=bool)
         bad_problem[tp[bad_term]] = True
@@ -133,12 +146,15 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         lp = outlier_candidates(prob, threshold_px, x, kept, todo, solver, slack_tol,
                                 chunk_problems)
         lp_solves += lp.lp_solves
+        lp_compiled += lp.compiled
         cand = lp.candidates
         use_refine = strategy == "refine" and (refine_rounds is None or rounds <= refine_rounds)
         if use_refine:
-            cand, extra = refine_candidates(prob, threshold_px, x, kept, lp, solver=solver,
-                                            slack_tol=slack_tol, chunk_problems=chunk_problems)
-            lp_solves += extra
+            tr = time.perf_counter()
+            cand, extra = refine_candidates(prob, threshold_px, x, kept, lp, trial_solve,
+                                            min_terms=min_terms)
+            trials += extra
+            refine_s += time.perf_counter() - tr
         behind = cand & ~(depth > 0)
         reason[cand & ~behind] = Removal.LP_CANDIDATE
         reason[behind] = Removal.BEHIND_CAMERA
@@ -150,12 +166,14 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             lp2 = outlier_candidates(prob, inscribed, x, kept, again, solver, slack_tol,
                                      chunk_problems)
             lp_solves += lp2.lp_solves
+            lp_compiled += lp2.compiled
             cand2 = lp2.candidates
             if use_refine:
-                cand2, extra = refine_candidates(prob, inscribed, x, kept, lp2, solver=solver,
-                                                 slack_tol=slack_tol,
-                                                 chunk_problems=chunk_problems)
-                lp_solves += extra
+                tr = time.perf_counter()
+                cand2, extra = refine_candidates(prob, inscribed, x, kept, lp2, trial_solve,
+                                                 min_terms=min_terms)
+                trials += extra
+                refine_s += time.perf_counter() - tr
             reason[cand2] = Removal.INSCRIBED_LP
             cand = cand | cand2
             has_cand[tp[cand2]] = True
@@ -185,6 +203,9 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             t = time.perf_counter()
             sub, _ = masked_problems(prob, resolve, kept)
             x[resolve] = solve(sub, x[resolve], resolve)
+            # only the re-solved problems' errors change
+            rows, _ = group_rows(prob.offsets, resolve)
+            norm[rows], depth[rows] = residual_norms(prob.subset(resolve), x[resolve])
             timings["solve"] += time.perf_counter() - t
         # a problem the LP failed on and that lost nothing cannot progress: stop it
         if not np.any(has_cand[todo]):
@@ -227,8 +248,13 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         "problems_dropped": int(np.sum(dropped)),
         "problems_unresolved": int(np.sum(unresolved)),
         "lp_solves": int(lp_solves),
+        "lp_problems_compiled": int(lp_compiled),
+        "refine_trials": int(trials),
         "readmitted": readmitted,
     }
+    # the refine trials are L2 re-solves: 'refine', not 'lp'
+    timings["lp"] -= refine_s
+    timings["refine"] = refine_s
     timings["total"] = time.perf_counter() - t0
     return RobustResult(kept=kept, x=x, dropped=dropped, touched=touched, unresolved=unresolved,
                         reason=reason, rounds=int(rounds), counts=counts, timings=timings)
