@@ -355,12 +355,19 @@ def evaluate_resection(name: str, scene, threshold: float, seed: int, share: flo
                            clean.P if kind == "projective" else None)
     fit2 = err <= 2.0
     compare = ("colmap",) if kind == "pose" else ()
-    plain = resect_model(dirty, None, base)
+    # ECTS's times: medians of 3 runs of each (plain and robust), alternated
+    plain_t, robust_t = [], []
+    for _ in range(3):
+        plain = resect_model(dirty, None, base)
+        plain_t.append(plain.report["methods"]["ects"]["time_s"])
+        robust_t.append(resect_model(dirty, None, replace(base, robust=True)
+                                     ).report["methods"]["ects"]["time_s"])
     robust = resect_model(dirty, None, replace(base, robust=True), compare=compare)
     clean_robust = resect_model(scene, None, replace(base, robust=True), compare=compare)
     out = {"scene": name, "camera": kind, "images": scene.num_images,
            "observations": scene.num_observations, "threshold_px": threshold,
-           "plain_time_s": plain.report["methods"]["ects"]["time_s"],
+           "plain_time_s": float(np.median(plain_t)),
+           "robust_time_s": float(np.median(robust_t)),
            "plain_rms_px": plain.report["methods"]["ects"]["rms_px"]}
     for method in ("ects",) + compare:
         sol = robust.runs[method].solution
@@ -372,7 +379,8 @@ def evaluate_resection(name: str, scene, threshold: float, seed: int, share: flo
                   "rms_ratio": m["rms_px"] / mc["rms_px"] if mc["rms_px"] else float("nan"),
                   "images_solved": int(sol.solved.sum()), "time_s": m["time_s"]})
         out["ects_robust" if method == "ects" else "colmap_lo_ransac"] = e
-    out["ects_robust"]["time_ratio_vs_plain"] = out["ects_robust"]["time_s"] / out["plain_time_s"]
+    out["ects_robust"]["time_s"] = out["robust_time_s"]
+    out["ects_robust"]["time_ratio_vs_plain"] = out["robust_time_s"] / out["plain_time_s"]
     return out
 
 
@@ -392,15 +400,23 @@ def evaluate_sfm_task(name: str, scene, threshold: float, seed: int, share: floa
     err, _ = observation_errors(scene)
     fit2 = err <= 2.0
     base = SfmOptions(seed=seed, outlier_route=route)
-    plain = sfm_known_rotations_model(dirty, None, base, compare=())
-    robust = sfm_known_rotations_model(dirty, None, replace(base, robust=True), compare=())
+    # times: medians of 3 runs of each, alternated
+    plain_t, robust_t = [], []
+    for _ in range(3):
+        plain = sfm_known_rotations_model(dirty, None, base, compare=())
+        robust = sfm_known_rotations_model(dirty, None, replace(base, robust=True), compare=())
+        plain_t.append(plain.report["methods"]["ects"]["time_with_init_s"])
+        robust_t.append(robust.report["methods"]["ects"]["time_with_init_s"]
+                        + robust.report["outliers"]["time_s"])
     clean_robust = sfm_known_rotations_model(scene, None, replace(base, robust=True),
                                              compare=())
-    _, block, detached = known_rotation_inliers(dirty, threshold, route=route, seed=seed)
+    _, block, detached, _ = known_rotation_inliers(dirty, threshold, route=route, seed=seed)
     e = removal_figures(~detached, injected, fit2, np.ones(scene.num_observations, dtype=bool))
     m, mc = robust.report["methods"]["ects"], clean_robust.report["methods"]["ects"]
-    plain_s = plain.report["methods"]["ects"]["time_s"]
-    robust_s = m["time_s"] + robust.report["outliers"]["time_s"]
+    # each run's whole method: its linear start (the QP) + ECTS; with --robust the outlier
+    # stage (its own linear start over every observation, which the methods then reuse,
+    # the slack LPs and the re-solves) + ECTS on the inliers
+    plain_s, robust_s = float(np.median(plain_t)), float(np.median(robust_t))
     e.update({"rms_kept_px": m["rms_px"], "max_kept_px": m["max_px"],
               "rms_clean_model_px": mc["rms_px"],
               "rms_ratio": m["rms_px"] / mc["rms_px"] if mc["rms_px"] else float("nan"),
@@ -500,7 +516,8 @@ def write_markdown(res: dict, path: Path) -> None:
                   "Per image; false = clean observations within 2 px at the clean model's ECTS "
                   "cameras that were detached (over the images each method solved); RMS over the "
                   "kept observations (full camera model), 'clean' = the same method with "
-                  "`--robust` on the model without injection; time = the whole method, "
+                  "`--robust` on the model without injection; time = the whole method "
+                  "(ECTS: median of 3 runs), "
                   "ratio = over plain ECTS on the same model with the outliers.", "",
                   "| scene | camera | method | injected | recall | precision | false (fit 2 px) |"
                   " RMS kept px | RMS clean px | ratio | time s | × plain |",
@@ -522,8 +539,9 @@ def write_markdown(res: dict, path: Path) -> None:
         lines += ["", "## Known-rotation SfM (`ects sfm --known-rotations --robust`)", "",
                   "False = clean observations within 2 px in the model as read that were "
                   "detached; in front = every kept observation in front of its camera; time = "
-                  "outlier stage + ECTS on the inliers, ratio = over plain ECTS on the model with "
-                  "the outliers.", "",
+                  "the outlier stage (its linear start over every observation, the slack LPs, "
+                  "the re-solves) + ECTS on the inliers from that start; × plain = over the plain "
+                  "run on the model with the outliers (its linear start + ECTS).", "",
                   "| scene | route | injected | recall | precision | false (fit 2 px) | "
                   "points dropped | RMS kept px | RMS clean px | ratio | in front | time s |"
                   " × plain |",

@@ -86,7 +86,7 @@ def test_sfm_robust_detaches_observations_behind_their_camera_in_the_input():
         moved.points_xyz[p] = C[i] - 0.5 * (scene.points_xyz[p] - C[i])
     behind = ~(input_depths(moved) > 0)
     assert behind.sum() >= 2
-    kept_scene, block, detached = known_rotation_inliers(moved, THRESHOLD)
+    kept_scene, block, detached, _ = known_rotation_inliers(moved, THRESHOLD)
     assert block["behind_camera_in_input"] == int(behind.sum())
     assert np.all(detached[behind])
     assert kept_scene.num_observations == moved.num_observations - int(detached.sum())

@@ -316,9 +316,13 @@ def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.nda
 
 def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
                         compare: tuple[str, ...] = ("bisect", "ba"),
-                        progress: ProgressFn | None = None
+                        progress: ProgressFn | None = None, linear_start=None
                         ) -> tuple[SfmProblem, dict[str, SfmSolution], dict[str, Any], SfmSolution]:
     """The solver pipeline on a Scene: problem, start, ECTS and the chosen baselines.
+
+    ``linear_start`` (a ``sfm_robust.SceneStart``, ``init`` 'linear' only): the outlier
+    stage's linear start over every observation of the model, used for the kept ones where
+    it covers every image and point of the problem (its QP has every depth >= 1).
 
     Returns the problem, the runs by method name (problem image order, gauge: problem
     image 0 at the origin), facts about the start (``init``) and the start itself.
@@ -333,7 +337,21 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
     sys_ = prob.system
     if progress:
         progress("linear", 0, 1)
-    if o.init == "linear":
+    shared = None
+    if o.init == "linear" and linear_start is not None:
+        ts, Xs = linear_start.img_t[prob.images], linear_start.points_xyz[prob.tracks]
+        if np.isfinite(ts).all() and np.isfinite(Xs).all():
+            t0, X0 = sys_.to_gauge(ts, Xs, 0)
+            _, d = sys_.residuals(t0, X0)
+            if np.all(d > 0):
+                shared = linear_start
+    if shared is not None:
+        # the QP was solved (and timed) by the outlier stage, over every observation
+        init = {"kind": "linear", "method": "qp_depth_ge_1", "time_s": 0.0,
+                "over": "every observation (the outlier stage's start)",
+                "status": shared.status, "qp_iterations": shared.qp_iterations,
+                "reweight": o.linear_reweight}
+    elif o.init == "linear":
         lin = linear_initialization(sys_, o.linear_reweight)
         t0, X0 = lin.t, lin.X
         init = {"kind": "linear", "method": "qp_depth_ge_1", "time_s": lin.time_s,
@@ -443,16 +461,17 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
     compile_s = warm_up()
     outliers = None
+    linear_start = None
     solved = scene        # the observations every method solves (with --robust: the inliers)
     if o.robust:
         if progress:
             progress("outliers", 0, 1)
-        solved, outliers, detached = known_rotation_inliers(scene, o.inlier_threshold,
-                                                  o.largest_component, o.linear_reweight,
-                                                  o.polish_iterations, o.outlier_route, o.seed)
+        solved, outliers, detached, linear_start = known_rotation_inliers(
+            scene, o.inlier_threshold, o.largest_component, o.linear_reweight,
+            o.polish_iterations, o.outlier_route, o.seed)
         if progress:
             progress("outliers", 1, 1)
-    prob, runs, init, start = sfm_known_rotations(solved, o, compare, progress)
+    prob, runs, init, start = sfm_known_rotations(solved, o, compare, progress, linear_start)
     C_ref = solved.camera_centers()[prob.images]
     entries = {name: method_entry(solved, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}

@@ -21,6 +21,7 @@ route, before the SfM pipeline itself runs on what is kept:
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,13 @@ from ..solvers.pipeline import EstimationOptions, l2_solver
 from ..solvers.schur_lm import schur_lm
 
 
+#: the stage's joint re-solves only decide which observations are within the threshold (the
+#: methods then solve the kept ones to full precision): a cost converged to 1e-9 relative
+#: moves no error norm near a pixel threshold
+STAGE_FTOL = 1e-9
+STAGE_XTOL = 1e-8
+
+
 def input_depths(scene: Scene) -> np.ndarray:
     """(M,) depth of every observation's point in its camera, in the model as read."""
     X = scene.points_xyz[scene.obs_track]
@@ -42,10 +50,23 @@ def input_depths(scene: Scene) -> np.ndarray:
     return np.einsum("mj,mj->m", R[:, 2, :], X) + t[:, 2]
 
 
+@dataclass
+class SceneStart:
+    """A start for every image and point of a scene (NaN where it has none)."""
+
+    img_t: np.ndarray
+    """(num_images, 3) translations, in one common frame."""
+    points_xyz: np.ndarray
+    """(num_points, 3) points."""
+    time_s: float
+    status: str
+    qp_iterations: int
+
+
 def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component: bool = False,
                            linear_reweight: int = 0, polish_iterations: int = 100,
                            route: str = "blocks", seed: int = 0
-                           ) -> tuple[Scene, dict[str, Any], np.ndarray]:
+                           ) -> tuple[Scene, dict[str, Any], np.ndarray, SceneStart]:
     """The scene without the outlier observations of its known-rotation problem.
 
     Args:
@@ -56,7 +77,9 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
             they find nothing) or 'joint' (the joint slack LP every round).
     Returns:
         (the scene with the outliers detached, report.json's ``outliers`` block, (M,) bool
-        the detached observations of ``scene``).
+        the detached observations of ``scene``, the stage's linear start over every
+        observation: depth >= 1 for each, so also a start in front for the kept ones, which
+        ``sfm_known_rotations`` takes instead of a second linear QP).
     """
     t_start = time.perf_counter()
     behind = ~(input_depths(scene) > 0)
@@ -64,10 +87,16 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
     prob = prepare_problem(work, largest_component)
     sys_ = prob.system
     lin = linear_initialization(sys_, linear_reweight)
+    start = SceneStart(np.full((scene.num_images, 3), np.nan),
+                       np.full((scene.num_points, 3), np.nan), lin.time_s, lin.status,
+                       lin.qp_iterations)
+    start.img_t[prob.images] = lin.t
+    start.points_xyz[prob.tracks] = lin.X
     t_lp = time.perf_counter()
 
     def solve(sub, t, X):
-        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=polish_iterations)
+        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=polish_iterations,
+                     ftol=STAGE_FTOL, xtol=STAGE_XTOL)
         return r.t, r.X
 
     t0, X0 = solve(sys_, lin.t, lin.X)
@@ -94,12 +123,13 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
         "route": route,
         "counts": dict(res.counts),
         "scope": "joint slack LP over every translation and point (ideal image); the "
-                 "methods then solve the kept observations from a fresh linear start",
+                 "methods then solve the kept observations from the stage's linear start "
+                 "(over every observation)",
     }
     if inliers.num_observations == 0:
         raise ModelError(scene.meta.get("path"), f"--robust: no observation is within "
                                                  f"{threshold_px} px of one solution")
-    return inliers, block, detached
+    return inliers, block, detached, start
 
 
-__all__ = ["input_depths", "known_rotation_inliers"]
+__all__ = ["SceneStart", "input_depths", "known_rotation_inliers"]

@@ -15,6 +15,29 @@ from ...problems import QuotientProblems
 from .lp import (SLACK_TOL, LpStatus, local_l2, outlier_candidates, refine_candidates, masked_problems,
                  residual_norms)
 
+#: global re-solves of the changed problems: after each, the problems it leaves outside the
+#: threshold go through more rounds (one pass is the rule, a second is rare)
+MAX_GLOBAL_PASSES = 4
+
+
+def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray
+                   ) -> np.ndarray:
+    """The rounds' re-solve (the global one comes after): LM from the current point and
+    from the linear point of the kept terms, the lower of the two. Without the outlier the
+    current point can sit in a poor basin; the linear point of the inliers rarely does."""
+    from ..linear import linear_solve
+    from ..local import polish_l2
+
+    xa, ca, _ = polish_l2(prob, x_start, max_iterations=50)
+    xl, ok = linear_solve(prob)
+    ok &= prob.in_front(xl)
+    if not ok.any():
+        return xa
+    xb, cb, _ = polish_l2(prob, np.where(ok[:, None], xl, x_start), max_iterations=50)
+    better = ok & (cb < ca) & prob.in_front(xb)
+    return np.where(better[:, None], xb, xa)
+
+
 class Removal(enum.IntEnum):
     """Why a term is no longer attached (``RobustResult.reason``)."""
 
@@ -55,8 +78,8 @@ class RobustResult:
     rounds: int
     counts: dict[str, int]
     timings: dict[str, float]
-    """Seconds: 'lp' (the slack LPs), 'refine' (``refine_candidates``' trial re-solves),
-    'solve' (the re-solves after each round), 'total'."""
+    """Seconds: 'lp' (the slack LPs), 'refine' (``refine_candidates``' trials), 'local' (the
+    rounds' local re-solves and the readmission), 'solve' (the global re-solves), 'total'."""
 
 
 def remove_outliers(prob: QuotientProblems, threshold_px: float,
@@ -66,6 +89,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
                     slack_tol: float = SLACK_TOL, chunk_problems: int = 4000,
                     readmit: bool = True, refine_rounds: int | None = 8,
                     trial_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
+                                          np.ndarray] | None = None,
+                    local_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
                                           np.ndarray] | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
@@ -75,7 +100,15 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     kept terms; its candidates are detached; a problem whose box LP was feasible but whose
     point is not within the disc goes through the LP at threshold / sqrt(2), then (if that
     is feasible too) loses its largest-error term; a problem left with fewer than
-    ``min_terms`` terms is dropped; the rest are re-solved by ``solve`` on their kept terms.
+    ``min_terms`` terms is dropped; the rest are re-solved locally (``local_solve``, LM from
+    their current point) on their kept terms, which is all the next round needs (the LP's
+    reference point only scales it). When no problem has a term outside the threshold, the
+    detached terms that fit are tried back (``readmit``), and every problem whose terms
+    changed is solved globally by ``solve``; those that this leaves with a term outside the
+    threshold go through more rounds (at most ``MAX_GLOBAL_PASSES`` global passes). So the
+    final point of every touched problem is ``solve``'s, over its final kept terms, and one
+    global solve per problem replaces one per round (on Dinosaur resection with 5 %
+    injected: 4 calls of the projective ECTS, 1.2 s, became 1).
 
     Args:
         prob: Q problems, M terms (residuals in pixels).
@@ -98,12 +131,12 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             0.13 s, 15; 3: 0.11 s, 24 (COLMAP's LO-RANSAC: 15). The sample scenes finish
             within 5 rounds.
         solver, slack_tol, chunk_problems: as in ``outlier_candidates``.
-        trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``:
-            linear start and LM; the trials only rank the candidates, the removal kept is
-            re-solved by ``solve``). On the COLMAP video model with 5 % injected, ``solve``
-            (ECTS) there gives the same recall at 4x the trials' time.
-        readmit: at the end, re-attach the detached terms that fit the final solution
-            (norm <= threshold) where the re-solve with them keeps every term within it.
+        trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``: 10
+            LM steps from the current point; the trials only rank the candidates).
+        local_solve: the rounds' re-solve (default: LM from the current point, 50 steps).
+        readmit: once the rounds are done, re-attach the detached terms that fit their
+            problem's solution (norm <= threshold) where the local re-solve with them keeps
+            every term within it (the global solve that follows checks it again).
     Returns:
         ``RobustResult``; removed terms are only masked, the input arrays are not changed.
     """
@@ -115,6 +148,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         raise ValueError("strategy must be 'refine' or 'olsson'")
     t0 = time.perf_counter()
     trial_solve = local_l2 if trial_solve is None else trial_solve
+    local_solve = _local_resolve if local_solve is None else local_solve
     Q, M = prob.num_problems, prob.num_terms
     x = np.array(x, dtype=np.float64, copy=True)
     kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
@@ -124,114 +158,142 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
     kept &= ~dropped[tp]
     touched = dropped.copy()
-    timings = {"lp": 0.0, "solve": 0.0}
+    timings = {"lp": 0.0, "local": 0.0, "solve": 0.0}
     lp_solves = 0
     lp_compiled = 0
     trials = 0
     refine_s = 0.0
     rounds = 0
     inscribed = float(threshold_px) / np.sqrt(2.0)
-    bad_problem = np.zeros(Q, dtype=bool)
     norm, depth = residual_norms(prob, x)
-    for rounds in range(1, int(max_rounds) + 1):
+    # problems re-solved locally since their last global solve
+    pending = np.zeros(Q, dtype=bool)
+    readmit_done = not readmit
+    readmitted = 0
+    global_passes = 0
+    rounds_left = True
+
+    def update_errors(qs: np.ndarray) -> None:
+        rows, _ = group_rows(prob.offsets, qs)
+        norm[rows], depth[rows] = residual_norms(prob.subset(qs), x[qs])
+
+    while True:
         bad_term = kept & ~(norm <= threshold_px)
         bad_problem = np.zeros(Q, dtype=bool)
         bad_problem[tp[bad_term]] = True
         bad_problem &= ~dropped
         todo = np.flatnonzero(bad_problem)
-        if todo.size == 0:
-            rounds -= 1
-            break
-        t = time.perf_counter()
-        lp = outlier_candidates(prob, threshold_px, x, kept, todo, solver, slack_tol,
-                                chunk_problems)
-        lp_solves += lp.lp_solves
-        lp_compiled += lp.compiled
-        cand = lp.candidates
-        use_refine = strategy == "refine" and (refine_rounds is None or rounds <= refine_rounds)
-        if use_refine:
-            tr = time.perf_counter()
-            cand, extra = refine_candidates(prob, threshold_px, x, kept, lp, trial_solve,
-                                            min_terms=min_terms)
-            trials += extra
-            refine_s += time.perf_counter() - tr
-        behind = cand & ~(depth > 0)
-        reason[cand & ~behind] = Removal.LP_CANDIDATE
-        reason[behind] = Removal.BEHIND_CAMERA
-        has_cand = np.zeros(Q, dtype=bool)
-        has_cand[tp[cand]] = True
-        # box-feasible but outside the disc: the inscribed box, then the worst term
-        again = todo[~has_cand[todo] & (lp.status[todo] == LpStatus.OPTIMAL)]
-        if again.size:
-            lp2 = outlier_candidates(prob, inscribed, x, kept, again, solver, slack_tol,
-                                     chunk_problems)
-            lp_solves += lp2.lp_solves
-            lp_compiled += lp2.compiled
-            cand2 = lp2.candidates
+        if todo.size and rounds_left and rounds < int(max_rounds):
+            rounds += 1
+            t = time.perf_counter()
+            lp = outlier_candidates(prob, threshold_px, x, kept, todo, solver, slack_tol,
+                                    chunk_problems)
+            lp_solves += lp.lp_solves
+            lp_compiled += lp.compiled
+            cand = lp.candidates
+            use_refine = strategy == "refine" and (refine_rounds is None
+                                                   or rounds <= refine_rounds)
             if use_refine:
                 tr = time.perf_counter()
-                cand2, extra = refine_candidates(prob, inscribed, x, kept, lp2, trial_solve,
-                                                 min_terms=min_terms)
+                cand, extra = refine_candidates(prob, threshold_px, x, kept, lp, trial_solve,
+                                                min_terms=min_terms)
                 trials += extra
                 refine_s += time.perf_counter() - tr
-            reason[cand2] = Removal.INSCRIBED_LP
-            cand = cand | cand2
-            has_cand[tp[cand2]] = True
-            worst_of = again[~has_cand[again]]
-            if worst_of.size:
-                in_w = np.zeros(Q, dtype=bool)
-                in_w[worst_of] = True
-                w = np.where(kept & in_w[tp], np.nan_to_num(norm, posinf=1e300), -np.inf)
-                order = np.lexsort((-w, tp))           # by problem, then largest error first
-                first = order[np.searchsorted(tp[order], worst_of)]
-                reason[first] = Removal.WORST_TERM
-                cand = cand.copy()
-                cand[first] = True
-                has_cand[worst_of] = True
-        timings["lp"] += time.perf_counter() - t
-        kept &= ~cand
-        changed = np.flatnonzero(has_cand)
-        touched[changed] = True
-        n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
-        newly_dropped = changed[n_kept[changed] < min_terms]
-        dropped[newly_dropped] = True
-        gone = kept & dropped[tp]
-        reason[gone] = Removal.PROBLEM_DROPPED
-        kept &= ~gone
-        resolve = changed[~dropped[changed]]
-        if resolve.size:
+            behind = cand & ~(depth > 0)
+            reason[cand & ~behind] = Removal.LP_CANDIDATE
+            reason[behind] = Removal.BEHIND_CAMERA
+            has_cand = np.zeros(Q, dtype=bool)
+            has_cand[tp[cand]] = True
+            # box-feasible but outside the disc: the inscribed box, then the worst term
+            again = todo[~has_cand[todo] & (lp.status[todo] == LpStatus.OPTIMAL)]
+            if again.size:
+                lp2 = outlier_candidates(prob, inscribed, x, kept, again, solver, slack_tol,
+                                         chunk_problems)
+                lp_solves += lp2.lp_solves
+                lp_compiled += lp2.compiled
+                cand2 = lp2.candidates
+                if use_refine:
+                    tr = time.perf_counter()
+                    cand2, extra = refine_candidates(prob, inscribed, x, kept, lp2,
+                                                     trial_solve, min_terms=min_terms)
+                    trials += extra
+                    refine_s += time.perf_counter() - tr
+                reason[cand2] = Removal.INSCRIBED_LP
+                cand = cand | cand2
+                has_cand[tp[cand2]] = True
+                worst_of = again[~has_cand[again]]
+                if worst_of.size:
+                    in_w = np.zeros(Q, dtype=bool)
+                    in_w[worst_of] = True
+                    w = np.where(kept & in_w[tp], np.nan_to_num(norm, posinf=1e300), -np.inf)
+                    order = np.lexsort((-w, tp))       # by problem, then largest error first
+                    first = order[np.searchsorted(tp[order], worst_of)]
+                    reason[first] = Removal.WORST_TERM
+                    cand = cand.copy()
+                    cand[first] = True
+                    has_cand[worst_of] = True
+            timings["lp"] += time.perf_counter() - t
+            kept &= ~cand
+            changed = np.flatnonzero(has_cand)
+            touched[changed] = True
+            n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
+            newly_dropped = changed[n_kept[changed] < min_terms]
+            dropped[newly_dropped] = True
+            pending[newly_dropped] = False
+            gone = kept & dropped[tp]
+            reason[gone] = Removal.PROBLEM_DROPPED
+            kept &= ~gone
+            resolve = changed[~dropped[changed]]
+            if resolve.size:
+                # a local re-solve is enough to find the next round's problems; each is
+                # solved globally once its removals are settled (below)
+                t = time.perf_counter()
+                sub, _ = masked_problems(prob, resolve, kept)
+                x[resolve] = local_solve(sub, x[resolve], resolve)
+                pending[resolve] = True
+                update_errors(resolve)
+                timings["local"] += time.perf_counter() - t
+            # a problem the LP failed on and that lost nothing cannot progress: stop
+            if not np.any(has_cand[todo]):
+                rounds_left = False
+            continue
+        if not readmit_done:
+            readmit_done = True
             t = time.perf_counter()
-            sub, _ = masked_problems(prob, resolve, kept)
-            x[resolve] = solve(sub, x[resolve], resolve)
-            # only the re-solved problems' errors change
-            rows, _ = group_rows(prob.offsets, resolve)
-            norm[rows], depth[rows] = residual_norms(prob.subset(resolve), x[resolve])
+            # a detached term that fits its (kept) problem's solution goes back, where the
+            # re-solve with it keeps every term within the threshold
+            back = ~kept & (reason != Removal.PROBLEM_DROPPED) & ~dropped[tp] & \
+                (norm <= threshold_px)
+            qs = np.unique(tp[back])
+            if qs.size:
+                trial = kept | back
+                sub, _ = masked_problems(prob, qs, trial)
+                xq = local_solve(sub, x[qs], qs)
+                nq, _ = residual_norms(sub, xq)
+                ok_q = np.logical_and.reduceat(nq <= threshold_px, sub.offsets[:-1])
+                acc = qs[ok_q]
+                x[acc] = xq[ok_q]
+                take = back & np.isin(tp, acc)
+                kept |= take
+                reason[take] = Removal.KEPT
+                readmitted = int(take.sum())
+                pending[acc] = True
+                update_errors(acc)
+            timings["local"] += time.perf_counter() - t
+        if pending.any():
+            # the global L2 solve of every problem whose terms changed; a problem it leaves
+            # with a term outside the threshold goes back to the rounds
+            t = time.perf_counter()
+            ps = np.flatnonzero(pending)
+            pending[:] = False
+            sub, _ = masked_problems(prob, ps, kept)
+            x[ps] = solve(sub, x[ps], ps)
+            update_errors(ps)
             timings["solve"] += time.perf_counter() - t
-        # a problem the LP failed on and that lost nothing cannot progress: stop it
-        if not np.any(has_cand[todo]):
-            break
-    readmitted = 0
-    if readmit:
-        t = time.perf_counter()
-        norm, _ = residual_norms(prob, x)
-        # a detached term that fits the final solution of its (kept) problem goes back,
-        # where the re-solve with it keeps every term within the threshold
-        back = ~kept & (reason != Removal.PROBLEM_DROPPED) & ~dropped[tp] & \
-            (norm <= threshold_px)
-        qs = np.unique(tp[back])
-        if qs.size:
-            trial = kept | back
-            sub, _ = masked_problems(prob, qs, trial)
-            xq = solve(sub, x[qs], qs)
-            nq, _ = residual_norms(sub, xq)
-            ok_q = np.logical_and.reduceat(nq <= threshold_px, sub.offsets[:-1])
-            acc = qs[ok_q]
-            x[acc] = xq[ok_q]
-            take = back & np.isin(tp, acc)
-            kept |= take
-            reason[take] = Removal.KEPT
-            readmitted = int(take.sum())
-        timings["solve"] += time.perf_counter() - t
+            global_passes += 1
+            if global_passes < MAX_GLOBAL_PASSES:
+                continue
+        break
     norm, _ = residual_norms(prob, x)
     unresolved = np.zeros(Q, dtype=bool)
     unresolved[tp[kept & ~(norm <= threshold_px)]] = True

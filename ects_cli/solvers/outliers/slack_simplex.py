@@ -51,6 +51,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
     d = np.zeros(k)
     basis = np.empty(m, dtype=np.int64)      # variable in each row: y j < n, s n + i, t n + N + r
     nonb = np.empty(k, dtype=np.int64)
+    nz = np.empty(k, dtype=np.int64)
     for i in range(N):
         for q in range(4):
             r = 4 * i + q
@@ -100,9 +101,15 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
             break                             # primal infeasible: impossible for this LP
         p = T[r, c_in]
         inv = 1.0 / p
-        # pivot row r: x_B(r) becomes nonbasic in column c_in
+        # pivot row r: x_B(r) becomes nonbasic in column c_in. The pivot row is sparse (a
+        # term's row slack touches the n unknowns, its own s and the columns of earlier
+        # pivots), so the update runs over its nonzero columns only
+        nnz = 0
         for c in range(k):
-            T[r, c] *= inv
+            if T[r, c] != 0.0 and c != c_in:
+                nz[nnz] = c
+                nnz += 1
+                T[r, c] *= inv
         T[r, c_in] = inv
         beta[r] *= inv
         for i in range(m):
@@ -111,13 +118,15 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
             f = T[i, c_in]
             if f == 0.0:
                 continue
-            for c in range(k):
+            for j in range(nnz):
+                c = nz[j]
                 T[i, c] -= f * T[r, c]
             T[i, c_in] = -f * inv
             beta[i] -= f * beta[r]
         f = d[c_in]
         if f != 0.0:
-            for c in range(k):
+            for j in range(nnz):
+                c = nz[j]
                 d[c] -= f * T[r, c]
         d[c_in] = -f * inv
         v = basis[r]
