@@ -430,7 +430,8 @@ def evaluate_sfm_task(name: str, scene, threshold: float, seed: int, share: floa
 
 
 def lp_solver_timing(scene, threshold: float, seed: int) -> dict:
-    """HiGHS dual simplex vs IPM (+ crossover) on one slack LP over every track."""
+    """The slack LP over every track: the compiled dual simplex (one LP per track, in
+    parallel) beside HiGHS's dual simplex and IPM (+ crossover) on one block LP."""
     from ects_cli.solvers.outliers import outlier_candidates
 
     dirty, _ = inject_outliers(scene, seed=seed)
@@ -438,7 +439,7 @@ def lp_solver_timing(scene, threshold: float, seed: int) -> dict:
     x = resolve_l2(prob, dirty.points_xyz[tracks], EstimationOptions(seed=seed))
     out = {"tracks": prob.num_problems, "terms": prob.num_terms}
     cands = {}
-    for solver in ("simplex", "ipm"):
+    for solver in ("compiled", "simplex", "ipm"):
         best = np.inf
         for _ in range(2):
             r = outlier_candidates(prob, threshold, x, solver=solver, chunk_problems=10 ** 9)
@@ -447,6 +448,9 @@ def lp_solver_timing(scene, threshold: float, seed: int) -> dict:
         out[solver] = {"time_s": best, "candidates": int(r.candidates.sum()),
                        "iterations": r.iterations}
     out["same_candidates"] = bool(np.array_equal(cands["simplex"], cands["ipm"]))
+    # the same optimum per track (the dual support can differ where the LP is degenerate)
+    out["tracks_same_candidates_compiled_simplex"] = int(np.sum(
+        np.logical_and.reduceat(cands["compiled"] == cands["simplex"], prob.offsets[:-1])))
     return out
 
 
@@ -556,13 +560,20 @@ def write_markdown(res: dict, path: Path) -> None:
                 f"{_fmt(e['rms_ratio'], 3)} | {e['all_kept_in_front']} | {_fmt(e['time_s'], 3)} |"
                 f" {_fmt(e['time_ratio_vs_plain'], 2)} |")
     if res.get("lp_timing"):
-        lines += ["", "## HiGHS: dual simplex vs IPM (crossover on) on one slack LP", "",
-                  "| scene | tracks | terms | simplex s | IPM s | candidates simplex / IPM |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "## The slack LP over every track: compiled dual simplex vs HiGHS", "",
+                  "Best of 2 runs, scaling included. Compiled: one LP per track "
+                  "(``solvers/outliers/slack_simplex.py``); HiGHS: one block LP, dual simplex "
+                  "or IPM with crossover. Same candidates: tracks whose candidate set equals "
+                  "HiGHS simplex's (the others are dual degenerate: another optimal dual).", "",
+                  "| scene | tracks | terms | compiled s | HiGHS simplex s | HiGHS IPM s | "
+                  "candidates compiled / simplex / IPM | tracks with the same candidates |",
+                  "|---|---|---|---|---|---|---|---|"]
         for name, t in res["lp_timing"].items():
-            lines.append(f"| {name} | {t['tracks']} | {t['terms']} | {_fmt(t['simplex']['time_s'], 3)}"
-                         f" | {_fmt(t['ipm']['time_s'], 3)} | {t['simplex']['candidates']} / "
-                         f"{t['ipm']['candidates']} |")
+            lines.append(f"| {name} | {t['tracks']} | {t['terms']} | "
+                         f"{_fmt(t['compiled']['time_s'], 4)} | {_fmt(t['simplex']['time_s'], 3)}"
+                         f" | {_fmt(t['ipm']['time_s'], 3)} | {t['compiled']['candidates']} / "
+                         f"{t['simplex']['candidates']} / {t['ipm']['candidates']} | "
+                         f"{t['tracks_same_candidates_compiled_simplex']} / {t['tracks']} |")
     path.write_text("\n".join(lines) + "\n")
 
 

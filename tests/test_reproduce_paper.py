@@ -65,6 +65,26 @@ def test_quick_reproduction_matches_the_committed_rms_figures(tmp_path):
     assert len(rms_figures(new)) >= len(rms_figures(ref)) > 50
 
 
+def test_another_machine_holds_the_l2_methods_not_the_linf_ones():
+    """Across machines a bisection's RMS (it minimises the largest error, not the RMS) may
+    move; an L2 method's may not, and no figure may go missing."""
+    ref = json.loads(REFERENCE.read_text())
+    other = json.loads(json.dumps(ref))
+    other["machine"] = dict(ref["machine"], cpu="another CPU")
+    rows = other["table5"]["rows"]
+    rows[0]["methods"]["bisect"]["rms_px"] *= 1.05
+    assert check_against_reference(other, ref) == []
+    rows[0]["methods"]["ects"]["rms_px"] *= 1 + 1e-5
+    probs = check_against_reference(other, ref)
+    assert len(probs) == 1 and "/ects/rms_px" in probs[0]
+    del rows[0]["methods"]["bisect"]["rms_px"]
+    assert any("/bisect/rms_px: missing" in p for p in check_against_reference(other, ref))
+    # on the reference's own machine the bisection's RMS is held too
+    same = json.loads(json.dumps(ref))
+    same["table5"]["rows"][0]["methods"]["bisect"]["rms_px"] *= 1.05
+    assert len(check_against_reference(same, ref)) == 1
+
+
 def test_check_against_reference_flags_a_worse_rms_and_a_missing_row():
     ref = json.loads(REFERENCE.read_text())
     assert check_against_reference(ref, ref) == []

@@ -17,6 +17,56 @@ from .kernels import cholesky_solve, costs, residual_jacobian, term_cost_and_gra
 
 
 @nb.njit(cache=True)
+def _normal_equations(r, J, H, g):
+    """H = J^T J and g = J^T r into the buffers, row by row (no allocation: this runs
+    once per LM iteration of every track)."""
+    m, n = J.shape
+    for k in range(n):
+        g[k] = 0.0
+        for l in range(n):
+            H[k, l] = 0.0
+    for row in range(m):
+        rr = r[row]
+        for k in range(n):
+            jk = J[row, k]
+            g[k] += jk * rr
+            for l in range(k + 1):
+                H[k, l] += jk * J[row, l]
+    for k in range(n):
+        for l in range(k):
+            H[l, k] = H[k, l]
+
+
+@nb.njit(cache=True)
+def _cholesky_solve_into(H, g, out, L, y):
+    """Solve H out = g (H small SPD) with the work buffers L (n, n) and y (n,); False if H
+    is not positive definite (``out`` then unchanged)."""
+    n = H.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = H[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    for i in range(n):
+        acc = g[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * out[k]
+        out[i] = acc / L[i, i]
+    return True
+
+
+@nb.njit(cache=True)
 def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
     N = Aq.shape[0]
     n = Aq.shape[2]
@@ -24,22 +74,32 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
     J = np.empty((2 * N, n))
     if not residual_jacobian(Aq, aq, Bq, bq, x, r, J):
         return x, np.inf, 0
-    f = np.sum(r * r)
+    f = 0.0
+    for row in range(2 * N):
+        f += r[row] * r[row]
     lam = 1e-3
     it = 0
     z = np.empty(n)
     dx = np.empty(n)
+    H = np.empty((n, n))
+    Hd = np.empty((n, n))
+    g = np.empty(n)
+    mg = np.empty(n)
+    L = np.zeros((n, n))
+    y = np.empty(n)
     df = 0.0
     f_old = f
     for it in range(1, max_iter + 1):
-        H = J.T @ J
-        g = J.T @ r
+        _normal_equations(r, J, H, g)
+        for k in range(n):
+            mg[k] = -g[k]
         accepted = False
         for _ in range(30):
-            Hd = H.copy()
             for k in range(n):
+                for l in range(n):
+                    Hd[k, l] = H[k, l]
                 Hd[k, k] += lam * (H[k, k] + 1e-300)
-            if not cholesky_solve(Hd, -g, dx):
+            if not _cholesky_solve_into(Hd, mg, dx, L, y):
                 lam *= 10.0
                 continue
             inside = True
@@ -51,7 +111,8 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
                 fz, _m = costs(Aq, aq, Bq, bq, z)
                 if fz <= f:
                     df = f - fz
-                    x = z.copy()
+                    for k in range(n):
+                        x[k] = z[k]
                     f_old = f
                     f = fz
                     lam = max(lam * 0.1, 1e-12)

@@ -1,5 +1,15 @@
 """What CI checks of a reproduction: every part present, and no RMS figure worse than the
-committed reference (``docs/results-quick.json``)."""
+committed reference (``docs/results-quick.json``).
+
+On another machine than the reference's (another CPU, or other versions of the numeric
+packages) the last digits of every solver move, and an L-infinity method (Bisect-I/II: any
+``bisect*`` entry) can stop at another point of its L-infinity-optimal set: its RMS, which
+it does not minimise, then differs by percents (a Bisect-II on the outlier-laden Dinosaur:
+12.22 against 11.88 px, with the same gamma to 1e-5), and the pose-mode Bisect-I of
+resection starts from a DLT rotation (a resection figure moved by 2 % between an Intel and
+an AMD machine). So there only the RMS figures of the L2 methods (ECTS, bundle adjustment:
+unique optima) are checked, as on the same machine; the L-infinity methods' figures must be
+present."""
 
 from __future__ import annotations
 
@@ -12,6 +22,19 @@ import numpy as np
 REQUIRED_PARTS = ("table1", "table2", "table3", "table4", "table5", "figure3", "figure4")
 #: subtrees that are not our measurements
 _NOT_MEASURED = ("paper", "settings", "machine")
+#: what must match for every RMS figure of the reference to be checked
+_MACHINE_KEYS = ("cpu", "numpy", "scipy", "numba", "highspy", "clarabel", "pycolmap")
+
+
+def same_machine(new: dict, ref: dict) -> bool:
+    """The two results come from the same CPU and numeric package versions."""
+    a, b = new.get("machine", {}), ref.get("machine", {})
+    return all(a.get(k) == b.get(k) for k in _MACHINE_KEYS)
+
+
+def _linf_method(path: str) -> bool:
+    """The figure belongs to an L-infinity method (a ``bisect*`` entry)."""
+    return any(part.split("[")[0].startswith("bisect") for part in path.split("/"))
 
 
 def _row_key(items: list) -> str | None:
@@ -54,7 +77,8 @@ def check_against_reference(new: dict, ref: dict, rel_tol: float = 1e-6,
                             abs_tol: float = 1e-12) -> list[str]:
     """Problems with ``new`` against the committed ``ref``: a missing part, table or row, a
     failed SfM run, or an RMS figure worse (larger) than the reference by more than
-    ``rel_tol`` relative (plus ``abs_tol``). Lower RMS figures pass."""
+    ``rel_tol`` relative (plus ``abs_tol``). Lower RMS figures pass. On another machine
+    (``same_machine``) the L-infinity methods' RMS figures are only required present."""
     problems = [f"missing part {p}" for p in REQUIRED_PARTS if not new.get(p, {}).get("rows")]
     if new.get("table5", {}).get("unavailable"):
         problems.append(f"table5 unavailable: {new['table5']['unavailable']}")
@@ -63,6 +87,10 @@ def check_against_reference(new: dict, ref: dict, rel_tol: float = 1e-6,
     a, b = rms_figures(new), rms_figures(ref)
     if not b:
         problems.append("the reference holds no RMS figure")
+    if not same_machine(new, ref):
+        problems += [f"{p}: missing (reference {v:.9g})" for p, v in b.items()
+                     if _linf_method(p) and p not in a]
+        b = {p: v for p, v in b.items() if not _linf_method(p)}
     for path, v_ref in b.items():
         if path not in a:
             problems.append(f"{path}: missing (reference {v_ref:.9g})")

@@ -35,12 +35,19 @@ Choices:
   problem's data are O(1) and HiGHS's absolute tolerances (1e-7) mean the same for all.
   Positive row weights keep the duality argument (it holds for any positive weights).
 * Exact: a candidate has a dual (summed over its rows, in [0, 1]) or a slack above
-  ``slack_tol`` (1e-5, 100x HiGHS's feasibility tolerances);
-  the default solver is HiGHS's dual simplex (a vertex: few positive slacks), measured
-  against HiGHS IPM with crossover in scripts/results_robust.py.
+  ``slack_tol`` (1e-5, 100x HiGHS's feasibility tolerances).
+* Solver: a compiled dual simplex per problem (``slack_simplex``: the row slacks form a
+  dual-feasible basis, so only primal feasibility has to be restored; an optimal vertex and
+  its duals, as HiGHS's), run in parallel over problems. A problem whose tableau exceeds
+  ``slack_simplex.MAX_CELLS`` or that reaches its iteration cap goes to HiGHS's dual simplex,
+  where many problems go into ONE block-diagonal LP per chunk (the LP is separable, so its
+  optimum is the sum of the per-problem optima and each block's slacks are those of its own
+  LP). The tests check each compiled solution's dual certificate and its optimum against
+  HiGHS's; scripts/results_robust.py times the three (compiled, HiGHS simplex, IPM).
 
-Many problems go into ONE block-diagonal LP per chunk: the LP is separable, so its optimum
-is the sum of the per-problem optima and each block's slacks are those of its own LP.
+The removal loop (``remove_outliers``): rounds of LP, detach, local re-solve; then the
+readmission and one global (ECTS) solve per changed problem, and more rounds only where that
+leaves a term outside the threshold.
 """
 
 from .known_rotations import (KnownRotationLpResult, KnownRotationRobustResult,
