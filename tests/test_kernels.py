@@ -283,6 +283,30 @@ def test_linear_kernel_equals_numpy_reference(mixed_views):
         assert close.mean() >= 0.99
 
 
+def test_min_depth_kernel_equals_numpy_reference(mixed_views):
+    """The compiled smallest depth (the in-front test of every start) against numpy, at the
+    linear points, at points moved behind some cameras, and with a NaN point."""
+    from ects_cli import load_model
+    from conftest import SAMPLE_DATA
+
+    scene = load_model(SAMPLE_DATA / "vgg_dinosaur")
+    uv = ideal_observations(scene)
+    dino = triangulation_problems(scene.projection_matrices()[scene.obs_image], uv,
+                                  scene.track_offsets)
+    rng = np.random.default_rng(0)
+    for prob in (mixed_views[0], dino):
+        x, _ = linear_solve(prob)
+        far = x + rng.normal(scale=5.0 * np.abs(x).max(), size=x.shape)
+        x[0] = np.nan
+        for pt in (x, far):
+            got, ref = prob.min_depth(pt), prob.min_depth_numpy(pt)
+            assert np.array_equal(np.isnan(got), np.isnan(ref))
+            fin = ~np.isnan(ref)
+            np.testing.assert_allclose(got[fin], ref[fin], rtol=1e-12, atol=1e-12)
+            assert np.array_equal(got[fin] > 0, ref[fin] > 0)
+        assert (prob.min_depth(far) <= 0).any() and (prob.min_depth(far) > 0).any()
+
+
 def test_box_on_a_zero_baseline_track_is_flagged_not_raised():
     """Two identical views (zero baseline): the polytope is an unbounded cone and the active
     set becomes singular; the simplex must report it, and the box falls back."""

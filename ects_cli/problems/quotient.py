@@ -122,7 +122,15 @@ class QuotientProblems:
         return 2.0 * np.einsum("mj,mjk->mk", r, J)
 
     def min_depth(self, x: np.ndarray) -> np.ndarray:
-        """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n)."""
+        """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled:
+        one pass, no (M, n) gather; ``min_depth_numpy`` is its reference)."""
+        from ..solvers.kernels import min_depths
+
+        return min_depths(self.B, self.b, self.offsets,
+                          np.ascontiguousarray(x, dtype=np.float64))
+
+    def min_depth_numpy(self, x: np.ndarray) -> np.ndarray:
+        """``min_depth`` in numpy."""
         _, depth = self.residuals(x)
         return np.minimum.reduceat(depth, self.offsets[:-1])
 

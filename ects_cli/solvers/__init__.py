@@ -42,6 +42,7 @@ def warm_up() -> float:
     prob = triangulation_problems(P, uv, np.array([0, 2]))
     x0 = np.array([[0.1, 0.1, 1.0]])
     linear_solve(prob)
+    prob.min_depth(x0)
     lo, hi, _ = bounding_boxes(prob, x0, np.array([10.0]))
     for objective in ("l2", "linf"):
         ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))

@@ -61,6 +61,28 @@ def term_depth(B, b, x, i):
     return d
 
 
+@nb.njit(cache=True, parallel=True)
+def min_depths(B, b, offsets, x):
+    """(Q,) the smallest depth B_i . x_q + b_i over each problem's terms (NaN if any is)."""
+    Q = offsets.shape[0] - 1
+    n = B.shape[1]
+    out = np.empty(Q)
+    for q in nb.prange(Q):
+        m = np.inf
+        for i in range(offsets[q], offsets[q + 1]):
+            acc = 0.0
+            for k in range(n):
+                acc += B[i, k] * x[q, k]
+            d = acc + b[i]
+            if d != d:
+                m = d
+                break
+            if d < m:
+                m = d
+        out[q] = m
+    return out
+
+
 @nb.njit(cache=True, inline="always")
 def term_numerator(A, a, x, i, j):
     """Numerator a_ij . x + a~_ij of residual j of term i, summed coordinate by coordinate."""
@@ -164,14 +186,14 @@ def residual_jacobian(A, a, B, b, x, r, J):
 
 
 @nb.njit(cache=True)
-def cholesky_pivot_solve(H, g, out):
-    """Solve H out = g for a small SPD H by Cholesky.
+def cholesky_pivot_solve_into(H, g, out, L, y):
+    """Solve H out = g for a small SPD H by Cholesky, with the work buffers L (n, n) and
+    y (n,) (no allocation: LM calls this in its inner loop).
 
     Returns the smallest squared pivot (L_kk^2) of the factorisation, or -1.0 if H is not
     positive definite (``out`` is then left as it was).
     """
     n = H.shape[0]
-    L = np.zeros((n, n))
     pmin = np.inf
     for i in range(n):
         for j in range(i + 1):
@@ -185,7 +207,6 @@ def cholesky_pivot_solve(H, g, out):
                 pmin = min(pmin, s)
             else:
                 L[i, j] = s / L[j, j]
-    y = np.empty(n)
     for i in range(n):
         s = g[i]
         for k in range(i):
@@ -197,6 +218,13 @@ def cholesky_pivot_solve(H, g, out):
             s -= L[k, i] * out[k]
         out[i] = s / L[i, i]
     return pmin
+
+
+@nb.njit(cache=True)
+def cholesky_pivot_solve(H, g, out):
+    """``cholesky_pivot_solve_into`` with buffers of its own."""
+    n = H.shape[0]
+    return cholesky_pivot_solve_into(H, g, out, np.zeros((n, n)), np.empty(n))
 
 
 @nb.njit(cache=True)

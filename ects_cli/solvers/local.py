@@ -13,7 +13,8 @@ import numpy as np
 
 from ..problems import QuotientProblems
 from .box import lp_minimize
-from .kernels import cholesky_solve, costs, residual_jacobian, term_cost_and_gradient
+from .kernels import (cholesky_pivot_solve_into, cholesky_solve, costs, residual_jacobian,
+                      term_cost_and_gradient)
 
 
 @nb.njit(cache=True)
@@ -35,35 +36,6 @@ def _normal_equations(r, J, H, g):
     for k in range(n):
         for l in range(k):
             H[l, k] = H[k, l]
-
-
-@nb.njit(cache=True)
-def _cholesky_solve_into(H, g, out, L, y):
-    """Solve H out = g (H small SPD) with the work buffers L (n, n) and y (n,); False if H
-    is not positive definite (``out`` then unchanged)."""
-    n = H.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            acc = H[i, j]
-            for k in range(j):
-                acc -= L[i, k] * L[j, k]
-            if i == j:
-                if not acc > 0.0:
-                    return False
-                L[i, i] = np.sqrt(acc)
-            else:
-                L[i, j] = acc / L[j, j]
-    for i in range(n):
-        acc = g[i]
-        for k in range(i):
-            acc -= L[i, k] * y[k]
-        y[i] = acc / L[i, i]
-    for i in range(n - 1, -1, -1):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc -= L[k, i] * out[k]
-        out[i] = acc / L[i, i]
-    return True
 
 
 @nb.njit(cache=True)
@@ -99,7 +71,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
                 for l in range(n):
                     Hd[k, l] = H[k, l]
                 Hd[k, k] += lam * (H[k, k] + 1e-300)
-            if not _cholesky_solve_into(Hd, mg, dx, L, y):
+            if cholesky_pivot_solve_into(Hd, mg, dx, L, y) < 0.0:
                 lam *= 10.0
                 continue
             inside = True
@@ -238,14 +210,25 @@ def _project_full(R, t, cam, X, uv, J):
 
 
 @nb.njit(cache=True)
-def _full_cost(R, t, cam, img, xy, X, s, e, uv, J):
+def _full_cost(R, t, cam, img, xy, X, s, e, uv, J, H, g):
+    """The reprojection cost of track s..e at X, and (written into H, g) the Gauss-Newton
+    J^T J and -J^T r there: one projection pass serves the step's test and, when the step
+    is taken, the next iteration's normal equations."""
     f = 0.0
+    for a in range(3):
+        g[a] = 0.0
+        for b in range(3):
+            H[a, b] = 0.0
     for m in range(s, e):
         if not _project_full(R[img[m]], t[img[m]], cam[img[m]], X, uv, J):
             return np.inf
         du = uv[0] - xy[m, 0]
         dv = uv[1] - xy[m, 1]
         f += du * du + dv * dv
+        for a in range(3):
+            g[a] -= J[0, a] * du + J[1, a] * dv
+            for b in range(3):
+                H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
     return f
 
 
@@ -259,30 +242,20 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
         uv = np.empty(2)
         J = np.empty((2, 3))
         H = np.empty((3, 3))
-        Hd = np.empty((3, 3))
         g = np.empty(3)
+        Hz = np.empty((3, 3))
+        gz = np.empty(3)
+        Hd = np.empty((3, 3))
         dx = np.empty(3)
         x = X0[q].copy()
         z = np.empty(3)
-        f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J)
+        f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
         lam = 1e-3
         df = 0.0
         f_old = f
         for _ in range(max_iter):
             if not np.isfinite(f):
                 break
-            for a in range(3):
-                g[a] = 0.0
-                for b in range(3):
-                    H[a, b] = 0.0
-            for m in range(s, e):
-                _project_full(R[img[m]], t[img[m]], cam[img[m]], x, uv, J)
-                r0 = uv[0] - xy[m, 0]
-                r1 = uv[1] - xy[m, 1]
-                for a in range(3):
-                    g[a] -= J[0, a] * r0 + J[1, a] * r1
-                    for b in range(3):
-                        H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
             accepted = False
             for _try in range(30):
                 for a in range(3):
@@ -292,12 +265,14 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
                 if cholesky_solve(Hd, g, dx):
                     for a in range(3):
                         z[a] = x[a] + dx[a]
-                    fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J)
+                    fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J, Hz, gz)
                     if fz <= f:
                         df = f - fz
                         f_old = f
                         x[:] = z
                         f = fz
+                        H[:, :] = Hz
+                        g[:] = gz
                         lam = max(lam * 0.1, 1e-12)
                         accepted = True
                         break
@@ -311,14 +286,23 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     return X, fout
 
 
+#: an LM stop for polishes that end where a step gains under this share of the cost: with
+#: a stop at 1e-15 the last steps only chase the cost's rounding. The full-model polish
+#: starts at the ideal-image optimum: on a 50-view synthetic scene (10000 tracks,
+#: SIMPLE_RADIAL) 2 steps reach the cost after 50 to 4e-14 relative, and the steps 3 to 8
+#: that a 1e-15 stop takes (each lowering it by ~1e-14) cost 3.7x the time of those 2
+CONVERGED_FTOL = 1e-12
+
+
 def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.ndarray,
                       xy: np.ndarray, offsets: np.ndarray, x0: np.ndarray,
-                      max_iterations: int = 50, ftol: float = 1e-15
+                      max_iterations: int = 50, ftol: float = CONVERGED_FTOL
                       ) -> tuple[np.ndarray, np.ndarray]:
     """LM on the reprojection error through the full camera model (distortion included).
 
     The (P0) problems fit the undistorted ideal image; what the report measures is the
-    distorted one. This last polish minimises exactly what is reported.
+    distorted one. This last polish minimises exactly what is reported. It stops when a
+    step lowers the cost by at most ``ftol`` relative (``CONVERGED_FTOL`` says why 1e-12).
 
     Args:
         R (I, 3, 3), t (I, 3): world-to-camera pose of every image.

@@ -46,7 +46,7 @@ from .box import bounding_boxes, diversification_delta
 from .certificate import CertificateOptions, CertificateResult, certify_minima
 from .ects import EctsOptions, ects_intensify
 from .linear import linear_solve
-from .local import polish_l2, polish_linf
+from .local import CONVERGED_FTOL, polish_l2, polish_linf
 from .outliers import RobustResult, remove_outliers, term_centers
 
 METHODS = ("ects", "dlt", "bisect")
@@ -281,7 +281,10 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
             # the fast path: a local polish from the start, then the certificate; only the
             # tracks it does not certify go through the box and the tabu search
             t = time.perf_counter()
-            xn, cost, _ = polish_l2(sub, xs)
+            # stopped where a step gains under 1e-12 of the cost: the steps after it only
+            # chase the cost's rounding (``local.CONVERGED_FTOL``), and the certificate is
+            # of the sublevel set at this point's cost, which holds the global optimum
+            xn, cost, _ = polish_l2(sub, xs, ftol=CONVERGED_FTOL)
             timings["polish"] += time.perf_counter() - t
             t = time.perf_counter()
             cert = certify_minima(sub, xn, options.certificate)
