@@ -325,7 +325,7 @@ def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | No
     trial solver. The trials only rank the removals (the kept one's problem is re-solved by
     the caller's global solver), and their start, the L2 point with the candidate still in,
     is close to the rest's optimum; on the COLMAP video model with 5 % injected, 10 steps
-    make the same choices as 50 or as ECTS."""
+    give the same removals as 50 from the linear point (recall 1.0, 3 false removals)."""
     from ..local import polish_l2
 
     return polish_l2(prob, x_start, max_iterations=max_iterations)[0]
