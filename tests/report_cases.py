@@ -62,23 +62,10 @@ def machine_signature() -> dict[str, Any]:
     extensions) and the numeric libraries' versions."""
     import platform
 
-    import numba
-    import numpy
-    import scipy
+    from tools.machine import _version, cpu_model, cpu_simd
 
-    model, flags = "", set()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name") and not model:
-                    model = line.split(":", 1)[1].strip()
-                elif line.startswith("flags") and not flags:
-                    flags = set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    simd = sorted(f for f in flags if f in ("avx", "avx2", "fma") or f.startswith("avx512"))
-    return {"machine": platform.machine(), "cpu": model or platform.processor(), "simd": simd,
-            "numpy": numpy.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
+    return {"machine": platform.machine(), "cpu": cpu_model(), "simd": cpu_simd(),
+            **{name: _version(name) for name in ("numpy", "scipy", "numba")}}
 
 
 def is_path_key(key: str) -> bool:

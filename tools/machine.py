@@ -32,6 +32,19 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+def cpu_simd() -> list[str]:
+    """The CPU's vector extensions that pick numpy's SIMD loops and OpenBLAS's kernels
+    (``avx``, ``avx2``, ``fma``, ``avx512*`` from ``/proc/cpuinfo``; empty where unknown)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return sorted(f for f in line.split(":", 1)[1].split()
+                              if f in ("avx", "avx2", "fma") or f.startswith("avx512"))
+    except OSError:
+        pass
+    return []
+
+
 def usable_cores() -> int:
     """Cores this process may run on (its CPU affinity), which can be fewer than the
     machine's."""

@@ -45,7 +45,7 @@ from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
 from ..solvers.schur_lm import schur_lm
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
-from .sfm_robust import known_rotation_inliers
+from .sfm_robust import SceneStart, known_rotation_inliers
 
 
 #: methods of ``ects sfm`` (the primary first)
@@ -316,7 +316,8 @@ def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.nda
 
 def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
                         compare: tuple[str, ...] = ("bisect", "ba"),
-                        progress: ProgressFn | None = None, linear_start=None
+                        progress: ProgressFn | None = None,
+                        linear_start: SceneStart | None = None
                         ) -> tuple[SfmProblem, dict[str, SfmSolution], dict[str, Any], SfmSolution]:
     """The solver pipeline on a Scene: problem, start, ECTS and the chosen baselines.
 

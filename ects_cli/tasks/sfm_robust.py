@@ -58,7 +58,6 @@ class SceneStart:
     """(num_images, 3) translations, in one common frame."""
     points_xyz: np.ndarray
     """(num_points, 3) points."""
-    time_s: float
     status: str
     qp_iterations: int
 
@@ -88,8 +87,7 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
     sys_ = prob.system
     lin = linear_initialization(sys_, linear_reweight)
     start = SceneStart(np.full((scene.num_images, 3), np.nan),
-                       np.full((scene.num_points, 3), np.nan), lin.time_s, lin.status,
-                       lin.qp_iterations)
+                       np.full((scene.num_points, 3), np.nan), lin.status, lin.qp_iterations)
     start.img_t[prob.images] = lin.t
     start.points_xyz[prob.tracks] = lin.X
     t_lp = time.perf_counter()

@@ -314,11 +314,6 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
 
 # ============================================================================ the removal loop
 
-def _problem_sums(values: np.ndarray, prob: QuotientProblems) -> np.ndarray:
-    """(Q,) sum of per-term values per problem."""
-    return np.add.reduceat(values, prob.offsets[:-1])
-
-
 def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | None = None,
              max_iterations: int = 10) -> np.ndarray:
     """A few LM steps on every problem from ``x_start``: ``refine_candidates``' default
@@ -343,8 +338,9 @@ def refine_candidates(prob: QuotientProblems, threshold_px: float, x_ref: np.nda
     little redundancy (a 3-view track), also inliers: the slack LP is an L1 fit, and
     spreading the violation over the inliers can cost less than one large slack on the
     outlier. Each candidate (at most ``max_tries``, largest slack first) is removed in turn
-    and the rest solved in L2 (``solve``, default the local ``local_l2``); the removal kept is the one whose rest fits
-    within the threshold at the least L2 cost, else (none fits) the least cost. Removing the
+    and the rest solved in L2 (``solve``, default the local ``local_l2``); the removal kept
+    is the one whose rest fits within the threshold at the least L2 cost, else (none fits)
+    the least cost. Removing the
     outlier of a 3-view track leaves two views that agree (cost ~ noise); removing an inlier
     leaves the outlier and one inlier, whose best fit is their epipolar distance, so the
     cost tells them apart even where both rests fit within the threshold (an outlier

@@ -12,8 +12,8 @@ import numpy as np
 
 from ...csr import group_rows
 from ...problems import QuotientProblems
-from .lp import (SLACK_TOL, LpStatus, local_l2, outlier_candidates, refine_candidates, masked_problems,
-                 residual_norms)
+from .lp import (SLACK_TOL, LpStatus, OutlierLpResult, local_l2, masked_problems,
+                 outlier_candidates, refine_candidates, residual_norms)
 
 #: global re-solves of the changed problems: after each, the problems it leaves outside the
 #: threshold go through more rounds (one pass is the rule, a second is rare)
@@ -158,11 +158,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
     kept &= ~dropped[tp]
     touched = dropped.copy()
-    timings = {"lp": 0.0, "local": 0.0, "solve": 0.0}
-    lp_solves = 0
-    lp_compiled = 0
-    trials = 0
-    refine_s = 0.0
+    timings = {"lp": 0.0, "refine": 0.0, "local": 0.0, "solve": 0.0}
+    lp_counts = {"lp_solves": 0, "lp_problems_compiled": 0, "refine_trials": 0}
     rounds = 0
     inscribed = float(threshold_px) / np.sqrt(2.0)
     norm, depth = residual_norms(prob, x)
@@ -177,6 +174,24 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         rows, _ = group_rows(prob.offsets, qs)
         norm[rows], depth[rows] = residual_norms(prob.subset(qs), x[qs])
 
+    def candidates_at(eps: float, qs: np.ndarray, refine: bool
+                      ) -> tuple[OutlierLpResult, np.ndarray]:
+        """The slack LP at eps over the problems qs, and the terms to detach (its
+        candidates, or with ``refine`` one per problem by ``refine_candidates``)."""
+        t = time.perf_counter()
+        lp = outlier_candidates(prob, eps, x, kept, qs, solver, slack_tol, chunk_problems)
+        lp_counts["lp_solves"] += lp.lp_solves
+        lp_counts["lp_problems_compiled"] += lp.compiled
+        timings["lp"] += time.perf_counter() - t
+        if not refine:
+            return lp, lp.candidates
+        t = time.perf_counter()
+        cand, n_trials = refine_candidates(prob, eps, x, kept, lp, trial_solve,
+                                           min_terms=min_terms)
+        lp_counts["refine_trials"] += n_trials
+        timings["refine"] += time.perf_counter() - t
+        return lp, cand
+
     while True:
         bad_term = kept & ~(norm <= threshold_px)
         bad_problem = np.zeros(Q, dtype=bool)
@@ -185,20 +200,9 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         todo = np.flatnonzero(bad_problem)
         if todo.size and rounds_left and rounds < int(max_rounds):
             rounds += 1
-            t = time.perf_counter()
-            lp = outlier_candidates(prob, threshold_px, x, kept, todo, solver, slack_tol,
-                                    chunk_problems)
-            lp_solves += lp.lp_solves
-            lp_compiled += lp.compiled
-            cand = lp.candidates
             use_refine = strategy == "refine" and (refine_rounds is None
                                                    or rounds <= refine_rounds)
-            if use_refine:
-                tr = time.perf_counter()
-                cand, extra = refine_candidates(prob, threshold_px, x, kept, lp, trial_solve,
-                                                min_terms=min_terms)
-                trials += extra
-                refine_s += time.perf_counter() - tr
+            lp, cand = candidates_at(float(threshold_px), todo, use_refine)
             behind = cand & ~(depth > 0)
             reason[cand & ~behind] = Removal.LP_CANDIDATE
             reason[behind] = Removal.BEHIND_CAMERA
@@ -207,17 +211,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             # box-feasible but outside the disc: the inscribed box, then the worst term
             again = todo[~has_cand[todo] & (lp.status[todo] == LpStatus.OPTIMAL)]
             if again.size:
-                lp2 = outlier_candidates(prob, inscribed, x, kept, again, solver, slack_tol,
-                                         chunk_problems)
-                lp_solves += lp2.lp_solves
-                lp_compiled += lp2.compiled
-                cand2 = lp2.candidates
-                if use_refine:
-                    tr = time.perf_counter()
-                    cand2, extra = refine_candidates(prob, inscribed, x, kept, lp2,
-                                                     trial_solve, min_terms=min_terms)
-                    trials += extra
-                    refine_s += time.perf_counter() - tr
+                _, cand2 = candidates_at(inscribed, again, use_refine)
                 reason[cand2] = Removal.INSCRIBED_LP
                 cand = cand | cand2
                 has_cand[tp[cand2]] = True
@@ -232,7 +226,6 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
                     cand = cand.copy()
                     cand[first] = True
                     has_cand[worst_of] = True
-            timings["lp"] += time.perf_counter() - t
             kept &= ~cand
             changed = np.flatnonzero(has_cand)
             touched[changed] = True
@@ -309,14 +302,9 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         "problems_touched": int(np.sum(touched)),
         "problems_dropped": int(np.sum(dropped)),
         "problems_unresolved": int(np.sum(unresolved)),
-        "lp_solves": int(lp_solves),
-        "lp_problems_compiled": int(lp_compiled),
-        "refine_trials": int(trials),
+        **lp_counts,
         "readmitted": readmitted,
     }
-    # the refine trials are L2 re-solves: 'refine', not 'lp'
-    timings["lp"] -= refine_s
-    timings["refine"] = refine_s
     timings["total"] = time.perf_counter() - t0
     return RobustResult(kept=kept, x=x, dropped=dropped, touched=touched, unresolved=unresolved,
                         reason=reason, rounds=int(rounds), counts=counts, timings=timings)
