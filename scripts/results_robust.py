@@ -335,7 +335,7 @@ def evaluate_sfm(seed: int, threshold: float, share: float) -> dict:
 
 
 def evaluate_resection(name: str, scene, threshold: float, seed: int, share: float,
-                       camera: str | None = None) -> dict:
+                       camera: str | None = None, repeats: int = 3) -> dict:
     """``resect --robust`` (the task, as the CLI runs it) on the scene with injected
     outliers, beside COLMAP's LO-RANSAC absolute pose at the same threshold (pose mode).
 
@@ -355,9 +355,9 @@ def evaluate_resection(name: str, scene, threshold: float, seed: int, share: flo
                            clean.P if kind == "projective" else None)
     fit2 = err <= 2.0
     compare = ("colmap",) if kind == "pose" else ()
-    # ECTS's times: medians of 3 runs of each (plain and robust), alternated
+    # ECTS's times: medians of ``repeats`` runs of each (plain and robust), alternated
     plain_t, robust_t = [], []
-    for _ in range(3):
+    for _ in range(max(1, int(repeats))):
         plain = resect_model(dirty, None, base)
         plain_t.append(plain.report["methods"]["ects"]["time_s"])
         robust_t.append(resect_model(dirty, None, replace(base, robust=True)
@@ -385,7 +385,7 @@ def evaluate_resection(name: str, scene, threshold: float, seed: int, share: flo
 
 
 def evaluate_sfm_task(name: str, scene, threshold: float, seed: int, share: float,
-                      route: str = "blocks") -> dict:
+                      route: str = "blocks", repeats: int = 3) -> dict:
     """``sfm --known-rotations --robust`` (the task) on the scene with injected outliers.
 
     False removals: share of the clean observations within 2 px in the model as read
@@ -400,9 +400,9 @@ def evaluate_sfm_task(name: str, scene, threshold: float, seed: int, share: floa
     err, _ = observation_errors(scene)
     fit2 = err <= 2.0
     base = SfmOptions(seed=seed, outlier_route=route)
-    # times: medians of 3 runs of each, alternated
+    # times: medians of ``repeats`` runs of each, alternated
     plain_t, robust_t = [], []
-    for _ in range(3):
+    for _ in range(max(1, int(repeats))):
         plain = sfm_known_rotations_model(dirty, None, base, compare=())
         robust = sfm_known_rotations_model(dirty, None, replace(base, robust=True), compare=())
         plain_t.append(plain.report["methods"]["ects"]["time_with_init_s"])

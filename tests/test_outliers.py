@@ -201,6 +201,25 @@ def test_injected_outliers_removed_on_real_scenes(name):
     assert run["counts"]["problems_unresolved"] == 0
 
 
+@pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur"])
+def test_recall_and_false_removals_at_least_colmaps(name):
+    """Issue 12: ECTS-robust's recall is at least COLMAP's LO-RANSAC's (same threshold) and
+    its false removals at most COLMAP's, on the same injected model."""
+    scene = load_model(SAMPLE_DATA / name)
+    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=0)
+    _, obs, _ = rr.scene_problems(scene)
+    usable = np.zeros(scene.num_observations, dtype=bool)
+    usable[obs] = True
+    fit2 = rr.clean_fit_within(scene, 2.0, 0)
+    ours = rr.removal_figures(rr.run_ects_robust(dirty, THRESHOLD, 0)["kept"], injected, fit2,
+                              usable)
+    colmap = rr.removal_figures(rr.run_colmap_ransac(dirty, THRESHOLD, 0)["kept"], injected,
+                                fit2, usable)
+    assert ours["injected"] >= 30
+    assert ours["recall"] >= colmap["recall"], (ours, colmap)
+    assert ours["false_removed_fit_2px"] <= colmap["false_removed_fit_2px"], (ours, colmap)
+
+
 def test_injected_outliers_removed_on_a_shared_scene(shared):
     scene = load_model(shared("bundler_lightbender_10cam"))
     fig, rms, mx, rms_clean, run, _ = _figures(scene)

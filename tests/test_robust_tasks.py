@@ -34,7 +34,7 @@ def _goals(e: dict) -> None:
                                          ("bundler_balbianello", "pose")])
 def test_resect_robust_removes_injected_outliers(name, camera):
     res = rr.evaluate_resection(name, load_model(SAMPLE_DATA / name), THRESHOLD, 0, 0.05,
-                                camera=camera)
+                                camera=camera, repeats=1)
     e = res["ects_robust"]
     _goals(e)
     assert e["images_solved"] == res["images"]
@@ -55,7 +55,7 @@ def test_sfm_robust_removes_injected_outliers_and_keeps_every_point_in_front(nam
                                   noise_px=0.5, seed=0)[0]
     else:
         scene = load_model(SAMPLE_DATA / name)
-    e = rr.evaluate_sfm_task(name, scene, THRESHOLD, 0, 0.05)["ects_robust"]
+    e = rr.evaluate_sfm_task(name, scene, THRESHOLD, 0, 0.05, repeats=1)["ects_robust"]
     _goals(e)
     assert e["all_kept_in_front"] and e["num_behind"] == 0
     assert e["max_kept_px"] <= THRESHOLD * 1.05     # full camera model vs the ideal image
@@ -68,7 +68,7 @@ def test_sfm_joint_route_agrees_on_a_synthetic_scene():
 
     scene = synthesized_scene(num_images=12, num_points=400, track_length=5, noise_px=0.5,
                               seed=0)[0]
-    e = rr.evaluate_sfm_task("synthetic", scene, THRESHOLD, 0, 0.05, route="joint")
+    e = rr.evaluate_sfm_task("synthetic", scene, THRESHOLD, 0, 0.05, route="joint", repeats=1)
     _goals(e["ects_robust"])
     assert e["ects_robust"]["all_kept_in_front"]
 
