@@ -5,6 +5,6 @@
 """
 
 from .quotient import QuotientProblems
-from .triangulation import triangulation_problems
+from .triangulation import gathered_triangulation_problems, triangulation_problems
 
-__all__ = ["QuotientProblems", "triangulation_problems"]
+__all__ = ["QuotientProblems", "gathered_triangulation_problems", "triangulation_problems"]

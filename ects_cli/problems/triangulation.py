@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from .quotient import QuotientProblems
@@ -21,3 +22,42 @@ def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -
     A = P[:, :2, :3] - uv[:, :, None] * p3[:, None, :3]
     a = P[:, :2, 3] - uv * p3[:, None, 3]
     return QuotientProblems(A, a, p3[:, :3].copy(), p3[:, 3].copy(), offsets)
+
+
+def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray,
+                                    rows: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
+    """``triangulation_problems(P_img[image[rows]], uv[rows], offsets)``, compiled and
+    without the (M, 3, 4) gather (the same arithmetic, so the same bits).
+
+    Args:
+        P_img: (I, 3, 4) ideal projection matrix of every image.
+        image: (M_all,) image of every observation; uv: (M_all, 2) its ideal pixel.
+        rows: (M,) the observations of the problems, track after track.
+        offsets: (Q + 1,) CSR offsets of each track's observations among ``rows``.
+    """
+    A, a, B, b = _gather_kernel(np.ascontiguousarray(P_img, dtype=np.float64),
+                                np.ascontiguousarray(image, dtype=np.int64),
+                                np.ascontiguousarray(uv, dtype=np.float64),
+                                np.ascontiguousarray(rows, dtype=np.int64))
+    return QuotientProblems(A, a, B, b, offsets)
+
+
+@nb.njit(cache=True, parallel=True)
+def _gather_kernel(P_img, image, uv, rows):
+    M = rows.shape[0]
+    A = np.empty((M, 2, 3))
+    a = np.empty((M, 2))
+    B = np.empty((M, 3))
+    b = np.empty(M)
+    for m in nb.prange(M):
+        r = rows[m]
+        P = P_img[image[r]]
+        for k in range(3):
+            B[m, k] = P[2, k]
+        b[m] = P[2, 3]
+        for j in range(2):
+            u = uv[r, j]
+            for k in range(3):
+                A[m, j, k] = P[j, k] - u * P[2, k]
+            a[m, j] = P[j, 3] - u * P[2, 3]
+    return A, a, B, b

@@ -52,10 +52,13 @@ def warm_up() -> float:
     from .schur_lm import _dense_cholesky_solve
     _dense_cholesky_solve(np.eye(2), np.ones(2))
     from .certificate import (_depth_lp_kernel, _inner_depth_kernel, _interval_vertex_kernel,
-                              _vertex_test_kernel, certify_minima)
+                              _pair_depth_kernel, _vertex_test_listed, certify_minima)
     certify_minima(prob, x0)
-    _vertex_test_kernel(prob.A, prob.B, prob.offsets, np.ones(1), np.ones(2), np.ones(2))
     one = np.zeros(1, dtype=np.int64)
+    _vertex_test_listed(prob.A, prob.B, prob.offsets, one, np.ones(1), np.ones(2), np.ones(2))
+    _pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one, 1e-6, 3)
+    from ..problems import gathered_triangulation_problems
+    gathered_triangulation_problems(P, np.array([0, 1]), uv, np.array([0, 1]), np.array([0, 2]))
     _interval_vertex_kernel(prob.A, prob.B, prob.b, prob.offsets, one, lo, hi, np.ones(1), 1e-6)
     _inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
     _depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),

@@ -37,6 +37,15 @@ def polytope_rows(A, a, B, b, delta):
     n = A.shape[2]
     G = np.empty((5 * N, n))
     h = np.empty(5 * N)
+    polytope_rows_into(A, a, B, b, delta, G, h)
+    return G, h
+
+
+@nb.njit(cache=True)
+def polytope_rows_into(A, a, B, b, delta, G, h):
+    """``polytope_rows`` into G (5N, n) and h (5N,) (views of a kernel's scratch)."""
+    N = A.shape[0]
+    n = A.shape[2]
     r = 0
     for i in range(N):
         for j in range(2):
@@ -59,7 +68,6 @@ def polytope_rows(A, a, B, b, delta):
             for k in range(n):
                 G[r, k] /= nrm
             h[r] /= nrm
-    return G, h
 
 
 @nb.njit(cache=True)
@@ -227,46 +235,74 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     lo = np.empty((Q, n))
     hi = np.empty((Q, n))
     status = np.zeros(Q, dtype=np.int64)
-    for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
-        G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
-        xs = x0[q].copy()
-        # the start must be feasible; allow rounding at the scale of the constraint values
-        worst = 0.0
-        for i in range(G.shape[0]):
-            v = 0.0
-            for k in range(n):
-                v += G[i, k] * xs[k]
-            v -= h[i]
-            if v > worst:
-                worst = v
-        if worst > 1e-7 * (1.0 + np.abs(xs).max()):
-            status[q] |= 2
-            for k in range(n):
-                lo[q, k] = xs[k] - fallback_radius[q]
-                hi[q, k] = xs[k] + fallback_radius[q]
-            continue
+    longest = 0
+    for q in range(Q):
+        longest = max(longest, offsets[q + 1] - offsets[q])
+    # blocks of problems share their scratch (allocations cost as much as an LP here)
+    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+        G_buf = np.empty((5 * longest, n))
+        h_buf = np.empty(5 * longest)
+        xs = np.empty(n)
         xo = np.empty(n)
         active = np.empty(n, dtype=np.int64)
         W = np.empty((n, n))
         r = np.empty(n)
         d = np.empty(n)
-        c = np.zeros(n)
-        for k in range(n):
-            for sgn in (1.0, -1.0):
-                c[:] = 0.0
-                c[k] = sgn
-                st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
-                if st == 0:
-                    v = xo[k]
-                else:
-                    status[q] |= (1 if st == 1 else 4)
-                    v = xs[k] - sgn * fallback_radius[q]
-                if sgn > 0:
-                    lo[q, k] = min(v, xs[k])
-                else:
-                    hi[q, k] = max(v, xs[k])
+        c = np.empty(n)
+        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
+            s, e = offsets[q], offsets[q + 1]
+            G, h = G_buf[:5 * (e - s)], h_buf[:5 * (e - s)]
+            polytope_rows_into(A[s:e], a[s:e], B[s:e], b[s:e], delta[q], G, h)
+            for k in range(n):
+                xs[k] = x0[q, k]
+            status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo, active,
+                                 W, r, d, c)
     return lo, hi, status
+
+
+#: problems per block of a parallel kernel's scratch buffers
+_BLOCK = 64
+
+
+@nb.njit(cache=True)
+def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
+    """The box of one problem (rows G x <= h, feasible start xs) into lo, hi; its status
+    bits. xo, active, W, r, d, c are scratch."""
+    n = xs.shape[0]
+    status = 0
+    # the start must be feasible; allow rounding at the scale of the constraint values
+    worst = 0.0
+    for i in range(G.shape[0]):
+        v = 0.0
+        for k in range(n):
+            v += G[i, k] * xs[k]
+        v -= h[i]
+        if v > worst:
+            worst = v
+    biggest = 0.0
+    for k in range(n):
+        biggest = max(biggest, abs(xs[k]))
+    if worst > 1e-7 * (1.0 + biggest):
+        for k in range(n):
+            lo[k] = xs[k] - radius
+            hi[k] = xs[k] + radius
+        return 2
+    for k in range(n):
+        for sgn in (1.0, -1.0):
+            for m in range(n):
+                c[m] = 0.0
+            c[k] = sgn
+            st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
+            if st == 0:
+                v = xo[k]
+            else:
+                status |= (1 if st == 1 else 4)
+                v = xs[k] - sgn * radius
+            if sgn > 0:
+                lo[k] = min(v, xs[k])
+            else:
+                hi[k] = max(v, xs[k])
+    return status
 
 
 def diversification_delta(prob: QuotientProblems, x0: np.ndarray) -> np.ndarray:

@@ -154,121 +154,139 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
     iters = np.zeros(Q, dtype=np.int64)
     evals = np.zeros(Q, dtype=np.int64)
     ladder = np.array(_LADDER)
-    for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
-        Aq, aq, Bq, bq = A[s:e], a[s:e], B[s:e], b[s:e]
-        N = e - s
-        st = rng_seed(seed, problem_ids[q])
-        loq, hiq = lo[q], hi[q]
-        half = np.empty(n)
-        for k in range(n):
-            half[k] = 0.5 * (hiq[k] - loq[k])
-            if not half[k] > 0.0:
-                half[k] = 1e-12 * (1.0 + abs(x0[q, k]))
-        x = x0[q].copy()
-        best = x.copy()
-        l2, li = costs(Aq, aq, Bq, bq, x)
-        fbest = li if use_linf else l2
+    longest = 0
+    for q in range(Q):
+        longest = max(longest, offsets[q + 1] - offsets[q])
+    # blocks of problems share their scratch (allocations cost as much as a few iterations)
+    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+        vec = np.empty((8, n))
         tabu = np.empty((tabu_size, n))
-        ntabu = 0
-        tpos = 0
-        sigma = sigma0
-        stall = 0
-        z = np.empty(n)
-        y = np.empty(n)
-        g = np.empty(n)
-        gsum = np.empty(n)
-        fview = np.empty(N)
-        grads = np.empty((N, n))
+        fview_buf = np.empty(longest)
+        grads_buf = np.empty((longest, n))
         Hgn = np.empty((n, n))
-        ggn = np.empty(n)
-        dgn = np.empty(n)
-        it = 0
-        ne = 0
-        while it < max_iter and stall < window and np.isfinite(fbest):
-            it += 1
-            fy = np.inf
-            # -- Step 4: Gaussian candidates --
-            for c in range(num_gauss):
+        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
+            s, e = offsets[q], offsets[q + 1]
+            out_l2[q], out_linf[q], iters[q], evals[q] = _ects_one(
+                A[s:e], a[s:e], B[s:e], b[s:e], x0[q], lo[q], hi[q], xbest[q],
+                problem_ids[q], seed, use_linf, max_iter, window, eps, sigma0, decay,
+                sigma_min, stall_shrink, restart_after, num_gauss, num_worst, tabu_size,
+                tabu_radius, newton, ladder, vec, tabu, fview_buf, grads_buf, Hgn)
+    return xbest, out_l2, out_linf, iters, evals
+
+
+#: problems per block of the kernel's scratch buffers
+_BLOCK = 64
+
+
+@nb.njit(cache=True)
+def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, max_iter,
+              window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after, num_gauss,
+              num_worst, tabu_size, tabu_radius, newton, ladder, vec, tabu, fview_buf,
+              grads_buf, Hgn):
+    """The tabu search of one problem from x0q inside [loq, hiq]; the best point into
+    ``best``. Returns (E, max f_i, iterations, evaluations) at it. The arrays after
+    ``ladder`` are scratch."""
+    N = Aq.shape[0]
+    n = Aq.shape[2]
+    st = rng_seed(seed, problem_id)
+    half, x, z, y, g, gsum, ggn, dgn = (vec[0], vec[1], vec[2], vec[3], vec[4], vec[5],
+                                        vec[6], vec[7])
+    for k in range(n):
+        half[k] = 0.5 * (hiq[k] - loq[k])
+        if not half[k] > 0.0:
+            half[k] = 1e-12 * (1.0 + abs(x0q[k]))
+    for k in range(n):
+        x[k] = x0q[k]
+        best[k] = x0q[k]
+    l2, li = costs(Aq, aq, Bq, bq, x)
+    fbest = li if use_linf else l2
+    ntabu = 0
+    tpos = 0
+    sigma = sigma0
+    stall = 0
+    fview = fview_buf[:N]
+    grads = grads_buf[:N]
+    it = 0
+    ne = 0
+    while it < max_iter and stall < window and np.isfinite(fbest):
+        it += 1
+        fy = np.inf
+        # -- Step 4: Gaussian candidates --
+        for c in range(num_gauss):
+            for k in range(n):
+                z[k] = x[k] + sigma * half[k] * rng_normal(st)
+            fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
+                                 Aq, aq, Bq, bq, use_linf)
+            ne += used
+        # -- Step 4: candidates along -grad f_i of the worst views (Lemma 1) --
+        for k in range(n):
+            gsum[k] = 0.0
+        for i in range(N):
+            fview[i] = term_cost_and_gradient(Aq, aq, Bq, bq, x, i, g)
+            for k in range(n):
+                grads[i, k] = g[k]
+                gsum[k] += g[k]
+        ndir = min(num_worst, N) + (0 if use_linf else 1)
+        for dsel in range(ndir):
+            if dsel < min(num_worst, N):
+                # the dsel-th worst view (selection without sorting: N is small)
+                worst = -1
+                for i in range(N):
+                    if fview[i] >= 0.0 and (worst < 0 or fview[i] > fview[worst]):
+                        worst = i
+                if worst < 0:
+                    continue
+                fview[worst] = -1.0 - fview[worst]  # mark as used
                 for k in range(n):
-                    z[k] = x[k] + sigma * half[k] * rng_normal(st)
+                    g[k] = grads[worst, k]
+            else:
+                for k in range(n):
+                    g[k] = gsum[k]
+            gn = 0.0
+            for k in range(n):
+                gn += (g[k] * half[k]) ** 2
+            gn = np.sqrt(gn)
+            if not gn > 0.0:
+                continue
+            for li_ in range(ladder.shape[0]):
+                step = sigma * ladder[li_] * (0.5 + rng_uniform(st))
+                for k in range(n):
+                    # steepest descent in coordinates scaled by Omega's half-widths
+                    z[k] = x[k] - step * half[k] * (g[k] * half[k]) / gn
                 fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
                                      Aq, aq, Bq, bq, use_linf)
                 ne += used
-            # -- Step 4: candidates along -grad f_i of the worst views (Lemma 1) --
-            for k in range(n):
-                gsum[k] = 0.0
-            for i in range(N):
-                fview[i] = term_cost_and_gradient(Aq, aq, Bq, bq, x, i, g)
+        # -- Step 4: the Gauss-Newton step of E, a guided direction (L2 only) --
+        if newton and not use_linf and gauss_newton_step(Aq, aq, Bq, bq, x, Hgn, ggn, dgn):
+            for frac in (1.0, 0.5):
                 for k in range(n):
-                    grads[i, k] = g[k]
-                    gsum[k] += g[k]
-            ndir = min(num_worst, N) + (0 if use_linf else 1)
-            for dsel in range(ndir):
-                if dsel < min(num_worst, N):
-                    # the dsel-th worst view (selection without sorting: N is small)
-                    worst = -1
-                    for i in range(N):
-                        if fview[i] >= 0.0 and (worst < 0 or fview[i] > fview[worst]):
-                            worst = i
-                    if worst < 0:
-                        continue
-                    fview[worst] = -1.0 - fview[worst]  # mark as used
-                    for k in range(n):
-                        g[k] = grads[worst, k]
-                else:
-                    for k in range(n):
-                        g[k] = gsum[k]
-                gn = 0.0
-                for k in range(n):
-                    gn += (g[k] * half[k]) ** 2
-                gn = np.sqrt(gn)
-                if not gn > 0.0:
-                    continue
-                for li_ in range(ladder.shape[0]):
-                    step = sigma * ladder[li_] * (0.5 + rng_uniform(st))
-                    for k in range(n):
-                        # steepest descent in coordinates scaled by Omega's half-widths
-                        z[k] = x[k] - step * half[k] * (g[k] * half[k]) / gn
-                    fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
-                                         Aq, aq, Bq, bq, use_linf)
-                    ne += used
-            # -- Step 4: the Gauss-Newton step of E, a guided direction (L2 only) --
-            if newton and not use_linf and gauss_newton_step(Aq, aq, Bq, bq, x, Hgn, ggn, dgn):
-                for frac in (1.0, 0.5):
-                    for k in range(n):
-                        z[k] = x[k] + frac * dgn[k]
-                    fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
-                                         Aq, aq, Bq, bq, False)
-                    ne += used
-            # -- Steps 5-6: move to the best candidate, keep the best point --
-            improved = False
-            if fy < np.inf:
-                if fy <= fbest:
-                    if fbest - fy > eps * fbest:
-                        improved = True
-                    fbest = fy
-                    best[:] = y
-                x[:] = y
-                tabu[tpos, :] = x
-                tpos = (tpos + 1) % tabu_size
-                if ntabu < tabu_size:
-                    ntabu += 1
-            sigma = max(sigma * decay, sigma_min)
-            if improved:
-                stall = 0
-            else:
-                stall += 1
-                sigma = max(sigma * stall_shrink, sigma_min)
-                if stall % restart_after == 0:
-                    x[:] = best
-        xbest[q] = best
-        l2, li = costs(Aq, aq, Bq, bq, best)
-        out_l2[q] = l2
-        out_linf[q] = li
-        iters[q] = it
-        evals[q] = ne
-    return xbest, out_l2, out_linf, iters, evals
+                    z[k] = x[k] + frac * dgn[k]
+                fy, used = _consider(z, y, fy, loq, hiq, half, tabu, ntabu, tabu_radius,
+                                     Aq, aq, Bq, bq, False)
+                ne += used
+        # -- Steps 5-6: move to the best candidate, keep the best point --
+        improved = False
+        if fy < np.inf:
+            if fy <= fbest:
+                if fbest - fy > eps * fbest:
+                    improved = True
+                fbest = fy
+                best[:] = y
+            x[:] = y
+            tabu[tpos, :] = x
+            tpos = (tpos + 1) % tabu_size
+            if ntabu < tabu_size:
+                ntabu += 1
+        sigma = max(sigma * decay, sigma_min)
+        if improved:
+            stall = 0
+        else:
+            stall += 1
+            sigma = max(sigma * stall_shrink, sigma_min)
+            if stall % restart_after == 0:
+                x[:] = best
+    l2, li = costs(Aq, aq, Bq, bq, best)
+    return l2, li, it, ne
 
 
 def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,

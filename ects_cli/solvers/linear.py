@@ -63,38 +63,56 @@ def _linear_kernel(A, a, B, b, offsets, reweight):
     n = A.shape[2]
     X = np.zeros((Q, n))
     ok = np.zeros(Q, dtype=np.bool_)
-    for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
-        Aq, aq, Bq, bq = A[s:e], a[s:e], B[s:e], b[s:e]
-        N = e - s
+    longest = 0
+    for q in range(Q):
+        longest = max(longest, offsets[q + 1] - offsets[q])
+    # blocks of problems share their scratch (allocations cost as much as a small solve)
+    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
         H = np.empty((n, n))
         g = np.empty(n)
-        x = np.empty(n)
-        w = np.ones(N)
-        if not _weighted_solve(Aq, aq, w, H, g, x):
-            X[q] = x
-            continue
-        ok[q] = True
-        f, _m = costs(Aq, aq, Bq, bq, x)
         xn = np.empty(n)
-        for _ in range(reweight):
-            dmax = 0.0
-            for i in range(N):
-                d = bq[i]
-                for k in range(n):
-                    d += Bq[i, k] * x[k]
-                w[i] = abs(d)
-                dmax = max(dmax, w[i])
-            for i in range(N):
-                w[i] = 1.0 / max(w[i], MIN_DEPTH_FRACTION * dmax, 1e-300)
-            if not _weighted_solve(Aq, aq, w, H, g, xn):
-                break
-            fn, _m = costs(Aq, aq, Bq, bq, xn)
-            if fn <= f:
-                x[:] = xn
-                f = fn
-        X[q] = x
+        w_buf = np.empty(longest)
+        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
+            ok[q] = _linear_one(A, a, B, b, offsets[q], offsets[q + 1], reweight, X[q], H, g,
+                                xn, w_buf)
     return X, ok
+
+
+#: problems per block of the kernel's scratch buffers
+_BLOCK = 64
+
+
+@nb.njit(cache=True)
+def _linear_one(A, a, B, b, s, e, reweight, x, H, g, xn, w_buf):
+    """``_linear_kernel`` of the problem of terms s..e-1 into x; False where degenerate.
+    H, g, xn and w_buf (>= e - s,) are scratch."""
+    Aq, aq, Bq, bq = A[s:e], a[s:e], B[s:e], b[s:e]
+    N = e - s
+    n = A.shape[2]
+    w = w_buf[:N]
+    for i in range(N):
+        w[i] = 1.0
+    if not _weighted_solve(Aq, aq, w, H, g, x):
+        return False
+    f, _m = costs(Aq, aq, Bq, bq, x)
+    for _ in range(reweight):
+        dmax = 0.0
+        for i in range(N):
+            d = bq[i]
+            for k in range(n):
+                d += Bq[i, k] * x[k]
+            w[i] = abs(d)
+            dmax = max(dmax, w[i])
+        for i in range(N):
+            w[i] = 1.0 / max(w[i], MIN_DEPTH_FRACTION * dmax, 1e-300)
+        if not _weighted_solve(Aq, aq, w, H, g, xn):
+            break
+        fn, _m = costs(Aq, aq, Bq, bq, xn)
+        if fn <= f:
+            for k in range(n):
+                x[k] = xn[k]
+            f = fn
+    return True
 
 
 def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:

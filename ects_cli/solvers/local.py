@@ -17,6 +17,10 @@ from .kernels import (cholesky_pivot_solve_into, cholesky_solve, costs, residual
                       term_cost_and_gradient)
 
 
+#: problems per block of a parallel kernel's scratch buffers
+_BLOCK = 64
+
+
 @nb.njit(cache=True)
 def _normal_equations(r, J, H, g):
     """H = J^T J and g = J^T r into the buffers, row by row (no allocation: this runs
@@ -39,11 +43,28 @@ def _normal_equations(r, J, H, g):
 
 
 @nb.njit(cache=True)
-def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
+def _predicted_gain(H, g, dx):
+    """The cost decrease the Gauss-Newton model predicts for the step dx: with H = J^T J
+    and g = -J^T r, ||r||^2 - ||r + J dx||^2 = 2 g.dx - dx^T H dx."""
+    n = dx.shape[0]
+    gain = 0.0
+    for a in range(n):
+        Hdx = 0.0
+        for b in range(n):
+            Hdx += H[a, b] * dx[b]
+        gain += 2.0 * g[a] * dx[a] - dx[a] * Hdx
+    return gain
+
+
+@nb.njit(cache=True)
+def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_buf, buf, H,
+            Hd, L):
+    """LM of one problem from x (updated in place): (x, E(x), iterations). r_buf (>= 2N,),
+    J_buf (>= 2N, n), buf (5, n), H, Hd, L (n, n) are scratch."""
     N = Aq.shape[0]
     n = Aq.shape[2]
-    r = np.empty(2 * N)
-    J = np.empty((2 * N, n))
+    r = r_buf[:2 * N]
+    J = J_buf[:2 * N]
     if not residual_jacobian(Aq, aq, Bq, bq, x, r, J):
         return x, np.inf, 0
     f = 0.0
@@ -51,14 +72,10 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
         f += r[row] * r[row]
     lam = 1e-3
     it = 0
-    z = np.empty(n)
-    dx = np.empty(n)
-    H = np.empty((n, n))
-    Hd = np.empty((n, n))
-    g = np.empty(n)
-    mg = np.empty(n)
-    L = np.zeros((n, n))
-    y = np.empty(n)
+    z, dx, g, mg, y = buf[0], buf[1], buf[2], buf[3], buf[4]
+    for k in range(n):
+        for m in range(n):
+            L[k, m] = 0.0
     df = 0.0
     f_old = f
     for it in range(1, max_iter + 1):
@@ -66,7 +83,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
         for k in range(n):
             mg[k] = -g[k]
         accepted = False
-        for _ in range(30):
+        for _try in range(30):
             for k in range(n):
                 for l in range(n):
                     Hd[k, l] = H[k, l]
@@ -74,6 +91,10 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
             if cholesky_pivot_solve_into(Hd, mg, dx, L, y) < 0.0:
                 lam *= 10.0
                 continue
+            if predicted_stop and _try == 0 and _predicted_gain(H, mg, dx) <= ftol * f:
+                # the Gauss-Newton model says the step gains under ftol: converged,
+                # without the cost pass that would only confirm it
+                return x, f, it
             inside = True
             for k in range(n):
                 z[k] = x[k] + dx[k]
@@ -102,24 +123,35 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol):
 
 
 @nb.njit(cache=True, parallel=True)
-def _lm_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, ftol):
+def _lm_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, ftol, predicted_stop):
     Q = offsets.shape[0] - 1
+    n = A.shape[2]
     x = x0.copy()
     f = np.empty(Q)
     iters = np.zeros(Q, dtype=np.int64)
-    for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
-        xq, fq, it = _lm_one(A[s:e], a[s:e], B[s:e], b[s:e], x0[q].copy(), lo[q], hi[q],
-                             max_iter, ftol)
-        x[q] = xq
-        f[q] = fq
-        iters[q] = it
+    longest = 0
+    for q in range(Q):
+        longest = max(longest, offsets[q + 1] - offsets[q])
+    # blocks of problems share their scratch (allocations cost as much as a small LM)
+    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+        r_buf = np.empty(2 * longest)
+        J_buf = np.empty((2 * longest, n))
+        buf = np.empty((5, n))
+        H = np.empty((n, n))
+        Hd = np.empty((n, n))
+        L = np.empty((n, n))
+        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
+            s, e = offsets[q], offsets[q + 1]
+            _, fq, it = _lm_one(A[s:e], a[s:e], B[s:e], b[s:e], x[q], lo[q], hi[q], max_iter,
+                                ftol, predicted_stop, r_buf, J_buf, buf, H, Hd, L)
+            f[q] = fq
+            iters[q] = it
     return x, f, iters
 
 
 def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = None,
-              hi: np.ndarray | None = None, max_iterations: int = 50, ftol: float = 1e-15
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              hi: np.ndarray | None = None, max_iterations: int = 50, ftol: float = 1e-15,
+              predicted_stop: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Levenberg-Marquardt on E = sum_i f_i of every problem, kept inside [lo, hi].
 
     Args:
@@ -128,6 +160,9 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
         lo, hi: (Q, n) box (default: unbounded).
         max_iterations: LM iterations per problem.
         ftol: stop when an accepted step lowers E by less than ``ftol`` relative.
+        predicted_stop: also stop, before its cost pass, where the Gauss-Newton model
+            predicts a step gains under ``ftol`` (one pass fewer per problem; reliable for
+            triangulation, not for the flat directions of an 11-unknown resection).
     Returns:
         x (Q, n), E(x) (Q,), iterations (Q,).
     """
@@ -139,7 +174,8 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
     return _lm_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
                       np.ascontiguousarray(x0, dtype=np.float64),
                       np.ascontiguousarray(lo, dtype=np.float64),
-                      np.ascontiguousarray(hi, dtype=np.float64), max_iterations, ftol)
+                      np.ascontiguousarray(hi, dtype=np.float64), max_iterations, ftol,
+                      bool(predicted_stop))
 
 
 def polish_l2_numpy(prob: QuotientProblems, x0: np.ndarray, max_iterations: int = 50
@@ -237,8 +273,7 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     Q = offsets.shape[0] - 1
     X = X0.copy()
     fout = np.empty(Q)
-    for q in nb.prange(Q):
-        s, e = offsets[q], offsets[q + 1]
+    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
         uv = np.empty(2)
         J = np.empty((2, 3))
         H = np.empty((3, 3))
@@ -247,43 +282,56 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
         gz = np.empty(3)
         Hd = np.empty((3, 3))
         dx = np.empty(3)
-        x = X0[q].copy()
         z = np.empty(3)
-        f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
-        lam = 1e-3
-        df = 0.0
-        f_old = f
-        for _ in range(max_iter):
-            if not np.isfinite(f):
-                break
-            accepted = False
-            for _try in range(30):
-                for a in range(3):
-                    for b in range(3):
-                        Hd[a, b] = H[a, b]
-                    Hd[a, a] += lam * (H[a, a] + 1e-300)
-                if cholesky_solve(Hd, g, dx):
-                    for a in range(3):
-                        z[a] = x[a] + dx[a]
-                    fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J, Hz, gz)
-                    if fz <= f:
-                        df = f - fz
-                        f_old = f
-                        x[:] = z
-                        f = fz
-                        H[:, :] = Hz
-                        g[:] = gz
-                        lam = max(lam * 0.1, 1e-12)
-                        accepted = True
-                        break
-                lam *= 10.0
-                if lam > 1e16:
-                    break
-            if not accepted or df <= ftol * f_old:
-                break
-        X[q] = x
-        fout[q] = f
+        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
+            fout[q] = _full_lm_one(R, t, cam, img, xy, offsets[q], offsets[q + 1], X[q],
+                                   max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z)
     return X, fout
+
+
+@nb.njit(cache=True)
+def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z):
+    """``_full_lm_kernel`` of the track of observations s..e-1 from x (updated in place);
+    returns its cost. The arrays after ftol are scratch."""
+    f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
+    lam = 1e-3
+    df = 0.0
+    f_old = f
+    for _ in range(max_iter):
+        if not np.isfinite(f):
+            break
+        accepted = False
+        for _try in range(30):
+            for a in range(3):
+                for b in range(3):
+                    Hd[a, b] = H[a, b]
+                Hd[a, a] += lam * (H[a, a] + 1e-300)
+            if cholesky_solve(Hd, g, dx):
+                if _try == 0 and _predicted_gain(H, g, dx) <= ftol * f:
+                    # the Gauss-Newton model says the step gains under ftol: converged,
+                    # without the projection pass that would only confirm it
+                    return f
+                for a in range(3):
+                    z[a] = x[a] + dx[a]
+                fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J, Hz, gz)
+                if fz <= f:
+                    df = f - fz
+                    f_old = f
+                    f = fz
+                    for a in range(3):
+                        x[a] = z[a]
+                        g[a] = gz[a]
+                        for b in range(3):
+                            H[a, b] = Hz[a, b]
+                    lam = max(lam * 0.1, 1e-12)
+                    accepted = True
+                    break
+            lam *= 10.0
+            if lam > 1e16:
+                break
+        if not accepted or df <= ftol * f_old:
+            break
+    return f
 
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
@@ -302,7 +350,10 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.n
 
     The (P0) problems fit the undistorted ideal image; what the report measures is the
     distorted one. This last polish minimises exactly what is reported. It stops when a
-    step lowers the cost by at most ``ftol`` relative (``CONVERGED_FTOL`` says why 1e-12).
+    step lowers the cost by at most ``ftol`` relative (``CONVERGED_FTOL`` says why 1e-12),
+    or when the Gauss-Newton model predicts that the next step would, before its
+    projection pass (with the kernels' shared scratch, the polish of the 20-view synthetic
+    scene of scripts/bench_triangulate.py went from 10.5 ms to 6.3 ms).
 
     Args:
         R (I, 3, 3), t (I, 3): world-to-camera pose of every image.
