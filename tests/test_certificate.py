@@ -4,6 +4,8 @@ HiGHS reference."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -308,3 +310,111 @@ def test_few_term_box_holds_the_polytope(scene_cases, hard_cases):
         assert np.all(hi_f[both] >= hi[both] - scale)
         checked += int(both.sum())
     assert checked > 500              # 932 problems with both boxes bounded, measured
+
+
+def _pair_cases(scene_cases, hard_cases):
+    return [(n, scene_cases[n]) for n in ("vgg_model_house", "bundler_balbianello")] + \
+        list(hard_cases.items())
+
+
+def test_pair_bounds_hold_the_exact_depth_ranges(scene_cases, hard_cases):
+    """The LP-free depth bounds over two views' cones (``_pair_depth_kernel``) contain the
+    exact ranges of every depth over S (HiGHS LPs over all 4N rows), equal them on two-view
+    tracks (the pair polytope is S there) to the widening, and are never usable where a
+    pair's polytope is unbounded (HiGHS over that pair's 8 rows)."""
+    from ects_cli.solvers.box import delta_from_cost
+    from ects_cli.solvers.certificate import _highs_depth_bounds, _pair_depth_kernel
+
+    checked = two_view = unbounded = 0
+    for name, case in _pair_cases(scene_cases, hard_cases):
+        prob, x = case.prob, case.x
+        cost = prob.l2_cost(x)
+        live = np.flatnonzero(np.isfinite(cost))[:120]
+        delta = np.ones(prob.num_problems)
+        delta[live] = delta_from_cost(cost[live])
+        wl, wh, ok = _pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x,
+                                        delta, live.astype(np.int64), 1e-6, 3)
+        for p, q in enumerate(live):
+            s, e = prob.offsets[q], prob.offsets[q + 1]
+            A, a, B, b = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e]
+            if e - s == 2 or ok[p]:
+                _, _, pair_bounded = _highs_depth_bounds(A[[0, -1]], a[[0, -1]], B[[0, -1]],
+                                                         b[[0, -1]], float(delta[q]))
+                if not pair_bounded and e - s == 2:
+                    assert not ok[p], f"{name} track {q}: bounds on an unbounded polytope"
+                    unbounded += 1
+            if not ok[p]:
+                continue
+            lo, hi, bounded = _highs_depth_bounds(A, a, B, b, float(delta[q]))
+            assert bounded, f"{name} track {q}: usable pair bounds, but HiGHS finds S unbounded"
+            tol = 1e-9 * np.maximum(np.abs(lo), np.abs(hi)) + 1e-12
+            assert np.all(wl[s:e] <= lo + tol) and np.all(wh[s:e] >= hi - tol), (name, q)
+            if e - s == 2:
+                width = np.maximum(hi - lo, 1e-12 * np.abs(hi))
+                assert np.all(lo - wl[s:e] <= 1e-4 * width + tol), (name, q)
+                assert np.all(wh[s:e] - hi <= 1e-4 * width + tol), (name, q)
+                two_view += 1
+            checked += 1
+    # measured: 643 usable problems checked, 212 of them two-view tracks; 45 two-view tracks
+    # whose polytope is unbounded (the narrow-baseline set), none usable
+    assert checked > 500 and two_view > 150 and unbounded > 20, (checked, two_view, unbounded)
+
+
+def test_prior_decides_the_same_minimum_without_boxes(scene_cases, hard_cases):
+    """A certificate given an earlier one of the same points (``prior``) decides as the
+    whole certificate does, from the prior's depth bounds, without a box or an LP; where a
+    point's cost is above the prior's, the prior's bounds are not sound and the whole
+    certificate runs."""
+    for name in ("vgg_dinosaur", "narrow3_10px"):
+        case = scene_cases[name] if name in scene_cases else hard_cases[name]
+        first = certify_minima(case.prob, case.x)
+        again = certify_minima(case.prob, case.x, prior=first)
+        np.testing.assert_array_equal(again.reason, first.reason)
+        np.testing.assert_array_equal(again.certified, first.certified)
+        assert again.timings["box"] == 0.0 and again.timings["lp"] == 0.0
+        assert first.certified.any() and (~first.certified).any() or name == "vgg_dinosaur"
+    # a prior of a lower cost: its polytope is smaller than S, so nothing is reused
+    case = hard_cases["3view_10px"]
+    first = certify_minima(case.prob, case.x)
+    lower = dataclasses.replace(first, cost=first.cost * (1.0 - 1e-3))
+    again = certify_minima(case.prob, case.x, prior=lower)
+    np.testing.assert_array_equal(again.reason, first.reason)
+    assert again.timings["box"] > 0.0 or again.timings["pair"] > 0.0
+
+
+def test_certify_first_pipeline_on_hard_tracks(hard_cases):
+    """``certify_first`` (polish, certificate, the search only where it fails) through the
+    pipeline, on the high-noise and narrow-baseline sets: every track it certifies, on the
+    fast path or after the search (the certificate with the fast path's prior), is at the
+    multi-start best; fast-path tracks have the full pipeline's cost (1e-9 relative); the
+    searched ones end no worse than the fast path's point."""
+    from ects_cli.solvers.local import CONVERGED_FTOL
+    from ects_cli.solvers.pipeline import EstimationOptions, default_radius, estimate
+
+    searched = after_search = 0
+    for name, case in hard_cases.items():
+        prob = case.prob
+        full = estimate(prob, ("linear",), EstimationOptions(certify=True),
+                        fallback_radius=default_radius)
+        first = estimate(prob, ("linear",), EstimationOptions(certify_first=True),
+                         fallback_radius=default_radius)
+        assert np.array_equal(full.solved, first.solved)
+        s = np.flatnonzero(first.solved)
+        c_full = prob.subset(s).l2_cost(full.x[s])
+        c_first = prob.subset(s).l2_cost(first.x[s])
+        fast = first.fast_path[s]
+        assert np.all(np.abs(c_first[fast] - c_full[fast]) <= 1e-9 * c_full[fast] + 1e-12), name
+        cert = first.certificate.certified
+        best = multistart_costs(case.P, case.uv, case.offsets, case.x_linear, case.x)[s]
+        assert np.all(c_first[cert] <= np.minimum(best, c_full)[cert] * (1 + 1e-9) + 1e-12), name
+        # the search started from the fast path's polished point and kept it where it found
+        # nothing lower
+        x_polished, c_polished, _ = polish_l2(prob.subset(s), first.start[s], ftol=CONVERGED_FTOL,
+                                              predicted_stop=True)
+        rest = ~fast
+        assert np.all(c_first[rest] <= prob.subset(s).l2_cost(x_polished)[rest] * (1 + 1e-12)
+                      + 1e-15), name
+        searched += int(rest.sum())
+        after_search += int((cert & rest).sum())
+    # measured: 332 tracks searched over the four sets, none certified after the search
+    assert searched > 100

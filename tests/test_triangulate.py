@@ -271,3 +271,27 @@ def test_tracks_csv_one_row_per_written_point(tmp_path):
     assert all((r["reason"] == "") == (r["certified"] == "1") for r in rows)
     assert int((cert == "1").sum()) == res.report["methods"]["ects"]["certificates"]["certified"]
     assert all(float(r["cost_ideal_px2"]) >= 0 for r in rows)
+
+
+@pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello", "balbianello_colmap"])
+def test_certify_first_has_full_ects_cost_on_every_certified_track(name):
+    """``--certify-first`` on the sample scenes: the fast path takes nearly every track, and
+    every track it certifies ends at the full pipeline's cost (1e-9 relative), through the
+    full camera model and in the ideal image; the report counts both paths."""
+    from ects_cli.io import load_model
+
+    scene = load_model(SAMPLE_DATA / name)
+    full = triangulate_tracks(scene, TriangulateOptions())
+    first = triangulate_tracks(scene, TriangulateOptions(certify_first=True))
+    assert np.array_equal(full.solved, first.solved)
+    fast = first.fast_path & first.solved
+    assert fast.sum() >= 0.99 * first.solved.sum()
+    cert = first.certified & first.solved
+    a, b = _full_model_costs(scene, full.xyz)[cert], _full_model_costs(scene, first.xyz)[cert]
+    assert np.all(np.abs(a - b) <= 1e-9 * a + 1e-15)
+    ia, ib = full.cost_ideal[cert], first.cost_ideal[cert]
+    assert np.all(np.abs(ia - ib) <= 1e-9 * ia + 1e-15)
+    res = triangulate_model(SAMPLE_DATA / name, None, TriangulateOptions(certify_first=True))
+    block = res.report["methods"]["ects"]["certify_first"]
+    assert block["fast_path"] == int(first.fast_path.sum())
+    assert block["fast_path"] + block["full_search"] == int(first.solved.sum())

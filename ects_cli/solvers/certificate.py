@@ -116,6 +116,12 @@ class CertificateResult:
     """(M,) upper depth bound of every term over S (nan where not computed)."""
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds: box, interval, lp, test, total."""
+    box_lo: np.ndarray | None = None
+    """(Q, n) the bounding box of S (at ``delta_from_cost(cost)``) where the certificate
+    computed it and it is bounded: the search's box Omega from this point (nan elsewhere;
+    None: not kept, as by the reference)."""
+    box_hi: np.ndarray | None = None
+    """(Q, n) its upper corner."""
 
     def merged(self, prob: QuotientProblems, rows: np.ndarray,
                other: "CertificateResult") -> "CertificateResult":
@@ -131,7 +137,20 @@ class CertificateResult:
         terms, _ = group_rows(prob.offsets, rows)
         out.w_min[terms] = other.w_min
         out.w_max[terms] = other.w_max
+        if self.box_lo is not None and other.box_lo is not None:
+            out.box_lo, out.box_hi = self.box_lo.copy(), self.box_hi.copy()
+            out.box_lo[rows], out.box_hi[rows] = other.box_lo, other.box_hi
         return out
+
+    def taken(self, prob: QuotientProblems, rows: np.ndarray) -> "CertificateResult":
+        """The certificate of problems ``rows`` of ``prob`` alone (in that order)."""
+        terms, _ = group_rows(prob.offsets, rows)
+        pick = {f: np.asarray(getattr(self, f))[rows] for f in
+                ("certified", "reason", "cost", "min_eigenvalue", "gap_bound", "exact_lp")}
+        boxes = {} if self.box_lo is None else {"box_lo": self.box_lo[rows],
+                                                 "box_hi": self.box_hi[rows]}
+        return CertificateResult(**pick, w_min=self.w_min[terms], w_max=self.w_max[terms],
+                                 timings={}, **boxes)
 
     def counts(self) -> dict[str, int]:
         """{'checked', 'certified', reason key: count} for the non-certified reasons seen."""
@@ -201,6 +220,208 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
     return w_lo, w_hi, status
 
 
+#: the pair polytopes' edges are clipped by the other view's cone widened by this share of
+#: delta: a vertex that rounding would cut off lies inside a clipped segment instead
+_PAIR_CLIP_SLACK = 1e-8
+_PAIR_BLOCK = 64
+
+
+@nb.njit(cache=True)
+def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3):
+    """Clip the 4 edge rays of view p's cone {|u_p|, |v_p| <= delta w_p} by view o's
+    (slightly widened) cone, and widen [w_lo, w_hi] of terms k0..k1-1 over the clipped
+    segments' ends (the vertices of the two cones' intersection on p's edges). False where
+    an edge stays inside o's cone to infinity (the intersection is unbounded) or p's map
+    is singular. ``lo_t``, ``hi_t`` are indexed from k0; T, inv (3, 3), v3 (4, 3) scratch."""
+    # T = [A_p1; A_p2; B_p]: (u, v, w) = T x + c; the edge (s1 delta t, s2 delta t, t)
+    c = v3[0]
+    apex = v3[1]
+    d = v3[2]
+    xv = v3[3]
+    for k in range(3):
+        T[0, k] = A[p, 0, k]
+        T[1, k] = A[p, 1, k]
+        T[2, k] = B[p, k]
+    c[0], c[1], c[2] = a[p, 0], a[p, 1], b[p]
+    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
+           - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
+    if not (abs(det) > 0.0 and np.isfinite(det)):
+        return False
+    for r in range(3):
+        for k in range(3):
+            # the adjugate's (r, k) entry: cofactor (k, r)
+            r1, r2 = (k + 1) % 3, (k + 2) % 3
+            c1, c2 = (r + 1) % 3, (r + 2) % 3
+            inv[r, k] = (T[r1, c1] * T[r2, c2] - T[r1, c2] * T[r2, c1]) / det
+    for k in range(3):
+        apex[k] = -(inv[k, 0] * c[0] + inv[k, 1] * c[1] + inv[k, 2] * c[2])
+    dw = delta * (1.0 + _PAIR_CLIP_SLACK)
+    for s1 in (1.0, -1.0):
+        for s2 in (1.0, -1.0):
+            for k in range(3):
+                d[k] = inv[k, 0] * s1 * delta + inv[k, 1] * s2 * delta + inv[k, 2]
+            t0, t1 = 0.0, np.inf
+            # the other cone along apex + t d: alpha t <= beta for its 4 faces
+            W0, W1 = b[o], 0.0
+            for k in range(3):
+                W0 += B[o, k] * apex[k]
+                W1 += B[o, k] * d[k]
+            for j in range(2):
+                U0, U1 = a[o, j], 0.0
+                for k in range(3):
+                    U0 += A[o, j, k] * apex[k]
+                    U1 += A[o, j, k] * d[k]
+                for sg in (1.0, -1.0):
+                    alpha = sg * U1 - dw * W1
+                    beta = dw * W0 - sg * U0
+                    if alpha > 0.0:
+                        t1 = min(t1, beta / alpha)
+                    elif alpha < 0.0:
+                        t0 = max(t0, beta / alpha)
+                    elif beta < 0.0:
+                        t1 = -1.0
+            if t0 > t1:
+                continue
+            if not np.isfinite(t1):
+                return False
+            for t in (t0, t1):
+                for k in range(3):
+                    xv[k] = apex[k] + t * d[k]
+                for i in range(k0, k1):
+                    w = b[i]
+                    for k in range(3):
+                        w += B[i, k] * xv[k]
+                    lo_t[i - k0] = min(lo_t[i - k0], w)
+                    hi_t[i - k0] = max(hi_t[i - k0], w)
+    return True
+
+
+@nb.njit(cache=True)
+def _pair_bounded(A, B, i, j, delta, G, H, d):
+    """Whether the intersection of views i's and j's cones is bounded, robustly: no
+    direction lies in both recession cones even when they are widened by 2e-6 of delta.
+    The extreme rays of the intersection of two pointed cones are edges of one inside the
+    other or the line where a face of one meets a face of the other; candidates are taken
+    from the cones widened by 1e-6 and tested against the ones widened by 2e-6, so that a
+    ray which rounding would hide is still found. G, H (8, 3) and d (3,) are scratch."""
+    for v in range(2):
+        p = i if v == 0 else j
+        for jj in range(2):
+            for si in range(2):
+                sg = 1.0 if si == 0 else -1.0
+                r = 4 * v + 2 * jj + si
+                nrm = 0.0
+                for k in range(3):
+                    G[r, k] = sg * A[p, jj, k] - delta * (1.0 + 1e-6) * B[p, k]
+                    H[r, k] = sg * A[p, jj, k] - delta * (1.0 + 2e-6) * B[p, k]
+                    nrm += H[r, k] * H[r, k]
+                nrm = np.sqrt(nrm)
+                for k in range(3):
+                    H[r, k] /= nrm
+    for ra in range(8):
+        for rb in range(8):
+            if rb <= ra:
+                continue
+            d[0] = G[ra, 1] * G[rb, 2] - G[ra, 2] * G[rb, 1]
+            d[1] = G[ra, 2] * G[rb, 0] - G[ra, 0] * G[rb, 2]
+            d[2] = G[ra, 0] * G[rb, 1] - G[ra, 1] * G[rb, 0]
+            dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if not dn > 0.0:
+                continue
+            for sg in (1.0, -1.0):
+                inside = True
+                for r in range(8):
+                    if sg * (H[r, 0] * d[0] + H[r, 1] * d[1] + H[r, 2] * d[2]) > 1e-12 * dn:
+                        inside = False
+                        break
+                if inside:
+                    return False
+    return True
+
+
+@nb.njit(cache=True)
+def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, inv, v3):
+    """``_pair_depth_kernel`` for the problem of terms s..e-1 (the rest are scratch)."""
+    N = e - s
+    for pp in range(1 if N < 3 else pairs):
+        if pp == 0:
+            i, j = s, e - 1
+        elif pp == 1:
+            i, j = s, s + N // 2
+        else:
+            i, j = s + N // 2, e - 1
+        for k in range(N):
+            lo_t[k] = np.inf
+            hi_t[k] = -np.inf
+        if not (_pair_bounded(A, B, i, j, delta, G, H, v3[0])
+                and _clip_edges(A, a, B, b, i, j, delta, lo_t, hi_t, s, e, T, inv, v3)
+                and _clip_edges(A, a, B, b, j, i, delta, lo_t, hi_t, s, e, T, inv, v3)):
+            continue
+        if not lo_t[0] <= hi_t[0]:
+            continue
+        for k in range(s, e):
+            if np.isnan(w_lo[k]):
+                w_lo[k], w_hi[k] = lo_t[k - s], hi_t[k - s]
+            else:
+                w_lo[k] = max(w_lo[k], lo_t[k - s])
+                w_hi[k] = min(w_hi[k], hi_t[k - s])
+
+
+@nb.njit(cache=True, parallel=True)
+def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
+    """Sound depth bounds of triangulation problems (n = 3) without an LP: S lies in the
+    intersection of any two of its views' cones, a polytope whose vertices are where one
+    cone's edges enter and leave the other; every depth's range over those vertices holds
+    its range over S (exactly for two views). Intersected over the first ``pairs`` of the
+    pairs (first, last), (first, middle) and (middle, last), widened as ``_widen``
+    (``slack``) and by ``_depth_rounding`` at x_q (rounding of the vertices). A problem's
+    bounds are usable (``ok``) where they are finite, positive and hold the depths at x_q
+    (they may not, by rounding, at a point on a camera centre).
+
+    Returns w_lo, w_hi (M,) (nan outside the problems) and ok (P,)."""
+    M = A.shape[0]
+    P = problems.shape[0]
+    w_lo = np.full(M, np.nan)
+    w_hi = np.full(M, np.nan)
+    ok = np.zeros(P, dtype=np.bool_)
+    longest = 0
+    for pi in range(P):
+        longest = max(longest, offsets[problems[pi] + 1] - offsets[problems[pi]])
+    # blocks of problems share their scratch (allocations cost as much as the arithmetic)
+    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        lo_t = np.empty(longest)
+        hi_t = np.empty(longest)
+        G = np.empty((8, 3))
+        H = np.empty((8, 3))
+        T = np.empty((3, 3))
+        inv = np.empty((3, 3))
+        v3 = np.empty((4, 3))
+        for pi in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            q = problems[pi]
+            s, e = offsets[q], offsets[q + 1]
+            _pair_one(A, a, B, b, s, e, delta[q], pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, inv,
+                      v3)
+            good = True
+            for i in range(s, e):
+                lo, hi = w_lo[i], w_hi[i]
+                if not (np.isfinite(lo) and np.isfinite(hi)):
+                    good = False
+                    break
+                w = b[i]
+                mag = abs(b[i])
+                for k in range(3):
+                    w += B[i, k] * x[q, k]
+                    mag += abs(B[i, k]) * abs(x[q, k])
+                pad = slack * (hi - lo) + 1e-12 * max(abs(lo), abs(hi)) + 1e-300 + 1e-12 * mag
+                lo, hi = lo - pad, hi + pad
+                w_lo[i], w_hi[i] = lo, hi
+                if not (lo > 0.0 and lo <= w and w <= hi):
+                    good = False
+            ok[pi] = good
+    return w_lo, w_hi, ok
+
+
 @nb.njit(cache=True, parallel=True)
 def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     """Depth ranges that every sound depth bound over S contains: each depth's min and max
@@ -265,6 +486,22 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     return w_lo, w_hi
 
 
+def _hessian_test_of(prob: QuotientProblems, problems: np.ndarray, delta: np.ndarray,
+                     w_lo: np.ndarray, w_hi: np.ndarray, form: str
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``_hessian_test`` of the listed problems of ``prob`` (delta (P,) for them; w_lo, w_hi
+    over all of ``prob``'s terms, only the listed problems' are read): the vertex form
+    without copying them out (``_vertex_test_listed``), the others on a subset."""
+    if form != "vertex":
+        rows = _problem_rows(prob.offsets, problems)
+        return _hessian_test(prob.subset(problems), delta, w_lo[rows], w_hi[rows], form)
+    rel, lam_min = _vertex_test_listed(prob.A, prob.B, prob.offsets, problems.astype(np.int64),
+                                       np.ascontiguousarray(delta, dtype=np.float64),
+                                       np.ascontiguousarray(w_lo, dtype=np.float64),
+                                       np.ascontiguousarray(w_hi, dtype=np.float64))
+    return rel, np.where(rel > 0, rel, 0.0) * lam_min
+
+
 def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
                   w_hi: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
     """Relative smallest eigenvalue (Q,) of the tested matrix, and mu (Q,), a lower bound
@@ -277,11 +514,7 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
         rp, mp = _hessian_test(prob, delta, w_lo, w_hi, "plain")
         return np.maximum(rv, rp), np.maximum(mv, mp)
     if form == "vertex":
-        rel, lam_min = _vertex_test_kernel(prob.A, prob.B, prob.offsets,
-                                           np.ascontiguousarray(delta, dtype=np.float64),
-                                           np.ascontiguousarray(w_lo, dtype=np.float64),
-                                           np.ascontiguousarray(w_hi, dtype=np.float64))
-        return rel, np.where(rel > 0, rel, 0.0) * lam_min
+        return _hessian_test_of(prob, np.arange(prob.num_problems), delta, w_lo, w_hi, form)
     return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
 
 
@@ -394,11 +627,14 @@ def _symmetric_eig(M, lam, V):
 
 
 @nb.njit(cache=True)
-def _vertex_one(A, B, s, e, d2, w_lo, w_hi):
+def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
-    eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite."""
+    eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
+    M, V (n, n) and lam (n,) are scratch."""
     n = A.shape[2]
-    M = np.zeros((n, n))
+    for k in range(n):
+        for m in range(n):
+            M[k, m] = 0.0
     for i in range(s, e):
         c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
         for j in range(2):
@@ -410,8 +646,6 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi):
         for m in range(n):
             if not np.isfinite(M[k, m]):
                 return -np.inf, 0.0
-    lam = np.empty(n)
-    V = np.empty((n, n))
     _symmetric_eig(M, lam, V)
     if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
         return -np.inf, 0.0
@@ -437,15 +671,22 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi):
 
 
 @nb.njit(cache=True, parallel=True)
-def _vertex_test_kernel(A, B, offsets, delta, w_lo, w_hi):
-    """The vertex form of ``_hessian_test`` per problem (compiled: no (M, n, n) arrays):
-    relative smallest eigenvalue (Q,) and the smallest eigenvalue of M (Q,)."""
-    Q = offsets.shape[0] - 1
-    rel = np.full(Q, -np.inf)
-    lam_min = np.zeros(Q)
-    for q in nb.prange(Q):
-        rel[q], lam_min[q] = _vertex_one(A, B, offsets[q], offsets[q + 1],
-                                         delta[q] * delta[q], w_lo, w_hi)
+def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
+    """The vertex form of ``_hessian_test`` for the listed problems (compiled: no (M, n, n)
+    arrays; delta (P,) for them, w_lo and w_hi (M,) over all the terms): the relative
+    smallest eigenvalue (P,) and the smallest eigenvalue of M (P,)."""
+    P = problems.shape[0]
+    n = A.shape[2]
+    rel = np.full(P, -np.inf)
+    lam_min = np.zeros(P)
+    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        M = np.empty((n, n))
+        V = np.empty((n, n))
+        lam = np.empty(n)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            q = problems[p]
+            rel[p], lam_min[p] = _vertex_one(A, B, offsets[q], offsets[q + 1],
+                                             delta[p] * delta[p], w_lo, w_hi, M, lam, V)
     return rel, lam_min
 
 
@@ -466,36 +707,48 @@ def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
     depth_ok = np.zeros(P, dtype=np.bool_)
     rel = np.full(P, -np.inf)
     lam_min = np.zeros(P)
-    for p in nb.prange(P):
-        q = problems[p]
-        s, e = offsets[q], offsets[q + 1]
+    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        Ms = np.empty((n, n))
+        V = np.empty((n, n))
+        lam = np.empty(n)
         c = np.empty(n)
         r = np.empty(n)
-        for k in range(n):
-            l0, h0 = lo[p, k], hi[p, k]
-            pad = slack * (h0 - l0) + 1e-12 * max(abs(l0), abs(h0)) + 1e-300
-            l0, h0 = l0 - pad, h0 + pad
-            c[k] = 0.5 * (l0 + h0)
-            r[k] = 0.5 * (h0 - l0)
-        wmin = np.inf
-        for i in range(s, e):
-            mid = 0.0
-            rad = 0.0
-            mag = 0.0
-            for k in range(n):
-                mid += B[i, k] * c[k]
-                rad += abs(B[i, k]) * r[k]
-                mag += abs(B[i, k]) * (abs(c[k]) + r[k])
-            mid += b[i]
-            err = eps4 * (mag + abs(b[i]))
-            w_lo[i] = mid - rad - err
-            w_hi[i] = mid + rad + err
-            wmin = min(wmin, w_lo[i])
-        if not wmin > 0.0:
-            continue
-        depth_ok[p] = True
-        rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta[p] * delta[p], w_lo, w_hi)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            _interval_vertex_one(A, B, b, offsets[problems[p]], offsets[problems[p] + 1],
+                                 lo[p], hi[p], delta[p], slack, eps4, w_lo, w_hi, depth_ok,
+                                 rel, lam_min, p, Ms, lam, V, c, r)
     return w_lo, w_hi, depth_ok, rel, lam_min
+
+
+@nb.njit(cache=True)
+def _interval_vertex_one(A, B, b, s, e, lo_p, hi_p, delta_p, slack, eps4, w_lo, w_hi,
+                         depth_ok, rel, lam_min, p, Ms, lam, V, c, r):
+    """``_interval_vertex_kernel`` of problem p (terms s..e-1); the last five are scratch."""
+    n = A.shape[2]
+    for k in range(n):
+        l0, h0 = lo_p[k], hi_p[k]
+        pad = slack * (h0 - l0) + 1e-12 * max(abs(l0), abs(h0)) + 1e-300
+        l0, h0 = l0 - pad, h0 + pad
+        c[k] = 0.5 * (l0 + h0)
+        r[k] = 0.5 * (h0 - l0)
+    wmin = np.inf
+    for i in range(s, e):
+        mid = 0.0
+        rad = 0.0
+        mag = 0.0
+        for k in range(n):
+            mid += B[i, k] * c[k]
+            rad += abs(B[i, k]) * r[k]
+            mag += abs(B[i, k]) * (abs(c[k]) + r[k])
+        mid += b[i]
+        err = eps4 * (mag + abs(b[i]))
+        w_lo[i] = mid - rad - err
+        w_hi[i] = mid + rad + err
+        wmin = min(wmin, w_lo[i])
+    if not wmin > 0.0:
+        return
+    depth_ok[p] = True
+    rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta_p * delta_p, w_lo, w_hi, Ms, lam, V)
 
 
 def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
@@ -531,8 +784,8 @@ def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndar
 
 def certify_minima(prob: QuotientProblems, x: np.ndarray,
                    options: CertificateOptions | None = None,
-                   outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-                   ) -> CertificateResult:
+                   outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+                   prior: CertificateResult | None = None) -> CertificateResult:
     """Certify (or not) that each x_q is the global L2 minimum of problem q (batched).
 
     Args:
@@ -544,13 +797,18 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             polytope grows with delta, so where ``delta`` is at least the certificate's own
             one, that box holds S too: the interval pass is tried on it first, and only the
             problems it does not certify get the certificate's own box (2n LPs each).
+        prior: an earlier certificate of the same problems at other points (the fast
+            path's, before the search). Where a point's cost is at most the prior one and
+            within ``PRIOR_RTOL`` of it, S is inside the prior's polytope, so the prior's
+            depth bounds are sound: the test is run on them and decides (where the prior
+            had none, its reason stands); no box or LP is computed for such a problem.
     Returns:
         The certificate of every problem (``CertificateResult``).
     """
     o = options or CertificateOptions()
     o.__post_init__()
     t_all = time.perf_counter()
-    timings = {"box": 0.0, "interval": 0.0, "lp": 0.0, "test": 0.0}
+    timings = {"box": 0.0, "pair": 0.0, "interval": 0.0, "lp": 0.0, "test": 0.0}
     Q, M = prob.num_problems, prob.num_terms
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.shape != (Q, prob.n):
@@ -567,6 +825,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     used_lp = np.zeros(Q, dtype=bool)
     w_min = np.full(M, np.nan)
     w_max = np.full(M, np.nan)
+    box_lo_all = np.full((Q, prob.n), np.nan)
+    box_hi_all = np.full((Q, prob.n), np.nan)
 
     idx = np.flatnonzero(front)
     if idx.size:
@@ -581,12 +841,27 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         boxed = np.zeros(idx.size, dtype=bool)
         depth_ok = np.zeros(idx.size, dtype=bool)
         done = np.zeros(idx.size, dtype=bool)
+        box_lo = np.full((idx.size, prob.n), np.nan)
+        box_hi = np.full((idx.size, prob.n), np.nan)
+        kept_reason = np.full(idx.size, -1, dtype=np.int8)
+        exact = np.zeros(idx.size, dtype=bool)
+        if prior is not None:
+            t = time.perf_counter()
+            _apply_prior(prior, prob, idx, sub, cost[idx], delta, done, boxed, depth_ok, wl, wh,
+                         r_sub, mu, exact, kept_reason, o)
+            timings["test"] += time.perf_counter() - t
         # the test at the tightest depth bounds there can be (w_min = w_max = the point's
         # own depths, which every sound bound contains) bounds the test at any bounds from
         # above: where even it fails, no box or LP can certify, so none is computed
-        best, _ = _hessian_test(sub, delta, depth_sub, depth_sub, o.form)
-        hopeless = ~(best >= o.eig_margin - _BEST_CASE_SLACK)
+        best = np.full(idx.size, -np.inf)
+        hopeless = np.zeros(idx.size, dtype=bool)
+        left = np.flatnonzero(~done)
+        if left.size:
+            best[left], _ = _hessian_test_of(sub, left, delta[left], depth_sub, depth_sub,
+                                             o.form)
+            hopeless[left] = ~(best[left] >= o.eig_margin - _BEST_CASE_SLACK)
         done[hopeless] = True
+
         def accept_box(use: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
             # the interval pass over boxes known to hold S, accepted only where it decides
             # as the own box would: convex, and the gap bound (which a looser box makes
@@ -603,12 +878,25 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             # interval pass, where it certifies, saves the certificate's own box LPs
             t = time.perf_counter()
             lo_o, hi_o, delta_o, valid_o = (np.asarray(v)[idx] for v in outer)
-            use = np.flatnonzero(~hopeless & valid_o & (delta_o >= delta)
+            use = np.flatnonzero(~done & valid_o & (delta_o >= delta)
                                  & np.isfinite(lo_o).all(axis=1) & np.isfinite(hi_o).all(axis=1))
             if use.size:
                 accept_box(use, lo_o[use], hi_o[use])
             timings["interval"] += time.perf_counter() - t
-        else:
+        if sub.n == 3 and outer is None:
+            # triangulation: depth bounds over two views' cones, by their vertices (no
+            # LP), for the pair (first, last view), which on wide baselines certifies
+            # nearly every track, then over three pairs for the rest of 3 views or more;
+            # where they certify, no box is computed (not after the search's box: on the
+            # video model they certified 25 of the 1153 tracks that box left)
+            t = time.perf_counter()
+            for pairs, shortest in ((1, 2), (3, 3)):
+                pend = np.flatnonzero(~done & (np.diff(sub.offsets) >= shortest))
+                if pend.size:
+                    _pair_pass(sub, xs, delta, pend, g_all, cost[idx], o, done, boxed,
+                               depth_ok, wl, wh, r_sub, mu, pairs)
+            timings["pair"] += time.perf_counter() - t
+        if outer is None:
             # a box of the polytope of a few of the terms holds S (fewer constraints, a
             # larger set) and costs a fraction of S's own box on tracks of at least 3x as
             # many terms (not after the search's box: the problems that one leaves are the
@@ -624,6 +912,17 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                 timings["interval"] += time.perf_counter() - t
         rest = np.flatnonzero(~done)
         if rest.size:
+            # the test at depth ranges that every sound bound contains (points of S found
+            # from x_hat, no LP) bounds the test at any bounds from above: where it fails,
+            # neither the own box nor the LPs can certify, so neither is computed
+            t = time.perf_counter()
+            fails, r_in = _inner_test(sub, xs, delta, rest, o)
+            hopeless[rest[fails]] = True
+            best[rest[fails]] = r_in[fails]
+            done[rest[fails]] = True
+            rest = rest[~fails]
+            timings["test"] += time.perf_counter() - t
+        if rest.size:
             sub_r = sub if rest.size == idx.size else sub.subset(rest)
             t = time.perf_counter()
             lo, hi, status = bounding_boxes(sub_r, xs[rest], np.ones(rest.size), delta[rest])
@@ -633,20 +932,12 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             part = _interval_test(sub_r, lo, hi, status == 0, delta[rest], o)
             _take(part, np.ones(rest.size, dtype=bool), rest, sub, wl, wh, depth_ok, r_sub, mu)
             boxed[rest] = status == 0
+            sound = rest[status == 0]
+            box_lo[sound], box_hi[sound] = lo[status == 0], hi[status == 0]
             timings["interval"] += time.perf_counter() - t
 
-        exact = np.zeros(idx.size, dtype=bool)
         if o.exact_lp:
-            retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin) & ~hopeless)
-            if retry.size:
-                # the test at depth ranges that the exact ones contain bounds the exact
-                # test from above: where it fails, the LPs cannot certify
-                t = time.perf_counter()
-                fails, r_in = _inner_test(sub, xs, delta, retry, o)
-                hopeless[retry[fails]] = True
-                best[retry[fails]] = r_in[fails]
-                retry = retry[~fails]
-                timings["test"] += time.perf_counter() - t
+            retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin) & ~hopeless & ~done)
             if retry.size:
                 t = time.perf_counter()
                 lw, hw, lst = _depth_lp_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
@@ -654,19 +945,23 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
                 good = retry[lst == 0]
                 rows = _problem_rows(sub.offsets, good)
                 lw_r, hw_r = _widen(lw[rows], hw[rows], o.lp_slack)
+                # and by the rounding of a depth at the point's scale (``_pair_pass`` says
+                # why: the range's own width is no scale at a camera centre)
+                pad = _depth_rounding(sub, xs, rows)
+                lw_r, hw_r = lw_r - pad, hw_r + pad
                 wl[rows], wh[rows] = lw_r, hw_r
                 boxed[retry[lst != 0]] = False
-                timings["lp"] = time.perf_counter() - t
+                timings["lp"] += time.perf_counter() - t
                 exact[good] = True
                 t = time.perf_counter()
                 if good.size:
-                    sub_g = sub.subset(good)
-                    ok_g = np.minimum.reduceat(lw_r, sub_g.offsets[:-1]) > 0
-                    safe_g = ok_g[sub_g.term_problem]
-                    rg, mug = _hessian_test(sub_g, delta[good], np.where(safe_g, lw_r, 1.0),
-                                            np.where(safe_g, hw_r, 1.0), o.form)
-                    r_sub[good] = np.where(ok_g, rg, -np.inf)
-                    mu[good] = np.where(ok_g, mug, 0.0)
+                    _, off_g = group_rows(sub.offsets, good)
+                    ok_g = np.minimum.reduceat(lw_r, off_g[:-1]) > 0
+                    pos = good[ok_g]
+                    r_sub[good], mu[good] = -np.inf, 0.0
+                    if pos.size:
+                        r_sub[pos], mu[pos] = _hessian_test_of(sub, pos, delta[pos], wl, wh,
+                                                               o.form)
                     depth_ok[good] = ok_g
                 timings["test"] += time.perf_counter() - t
 
@@ -680,6 +975,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         rs[~boxed] = CertificateReason.BOX_UNBOUNDED
         rs[hopeless] = CertificateReason.NOT_CONVEX
         r_sub[hopeless] = best[hopeless]
+        rs = np.where(kept_reason >= 0, kept_reason, rs).astype(np.int8)
         timings["test"] += time.perf_counter() - t
         reason[idx] = rs
         rel[idx] = r_sub
@@ -688,10 +984,91 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         rows_all = _problem_rows(prob.offsets, idx)
         w_min[rows_all] = wl
         w_max[rows_all] = wh
+        box_lo_all[idx], box_hi_all[idx] = box_lo, box_hi
     timings["total"] = time.perf_counter() - t_all
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=used_lp, w_min=w_min, w_max=w_max,
-                             timings=timings)
+                             timings=timings, box_lo=box_lo_all, box_hi=box_hi_all)
+
+
+def _depth_rounding(sub: QuotientProblems, xs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """1e-12 of the terms of each depth w_i = B_i x + b_i at the point (|B_i| |x| + |b_i|),
+    for the terms ``rows`` of ``sub``: a few thousand ulps of what a computed vertex or LP
+    solution's depth is made of, which a bound is widened by."""
+    tp = sub.term_problem[rows]
+    return 1e-12 * (np.einsum("mk,mk->m", np.abs(sub.B[rows]), np.abs(xs[tp]))
+                    + np.abs(sub.b[rows]))
+
+
+def _pair_pass(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray, pend: np.ndarray,
+               grad: np.ndarray, cost: np.ndarray, o: CertificateOptions, done: np.ndarray,
+               boxed: np.ndarray, depth_ok: np.ndarray, wl: np.ndarray, wh: np.ndarray,
+               r_sub: np.ndarray, mu: np.ndarray, pairs: int) -> None:
+    """The test on ``_pair_depth_kernel``'s bounds (over ``pairs`` pairs of views) for the
+    problems ``pend`` of ``sub`` (n = 3); accepted (done) where it certifies."""
+    pl, ph, ok = _pair_depth_kernel(
+        sub.A, sub.a, sub.B, sub.b, sub.offsets, np.ascontiguousarray(xs, dtype=np.float64),
+        np.ascontiguousarray(delta, dtype=np.float64), pend.astype(np.int64),
+        float(o.lp_slack), int(pairs))
+    use = np.flatnonzero(ok)
+    if not use.size:
+        return
+    r, m = _hessian_test_of(sub, pend[use], delta[pend[use]], pl, ph, o.form)
+    acc = (r > o.eig_margin) & _stationary(grad[pend[use]], np.where(r > o.eig_margin, m, 0.0),
+                                           cost[pend[use]], o)[1]
+    got = pend[use[acc]]
+    if not got.size:
+        return
+    g_rows = _problem_rows(sub.offsets, got)
+    wl[g_rows], wh[g_rows] = pl[g_rows], ph[g_rows]
+    r_sub[got], mu[got] = r[acc], m[acc]
+    depth_ok[got] = True
+    boxed[got] = True
+    done[got] = True
+
+
+#: ``certify_minima(prior=...)`` reuses the prior's depth bounds where the cost is at most
+#: the prior's and above it by at most this share: the same minimum (a lower one, found by
+#: the search, gets the whole certificate)
+PRIOR_RTOL = 1e-6
+
+
+def _apply_prior(prior: CertificateResult, prob: QuotientProblems, idx: np.ndarray,
+                 sub: QuotientProblems, cost: np.ndarray, delta: np.ndarray, done: np.ndarray,
+                 boxed: np.ndarray, depth_ok: np.ndarray, wl: np.ndarray, wh: np.ndarray,
+                 r_sub: np.ndarray, mu: np.ndarray, exact: np.ndarray,
+                 kept_reason: np.ndarray, o: CertificateOptions) -> None:
+    """Decide the problems of ``sub`` (rows ``idx`` of ``prob``) whose cost is within
+    ``PRIOR_RTOL`` below the prior's by the prior's depth bounds (``certify_minima``)."""
+    if prior.certified.shape != (prob.num_problems,) or prior.w_min.shape != (prob.num_terms,):
+        raise ValueError("prior must be a certificate of the same problems")
+    p_cost = np.asarray(prior.cost)[idx]
+    same = ~done & np.isfinite(p_cost) & (cost <= p_cost) & (cost >= p_cost * (1.0 - PRIOR_RTOL))
+    if not same.any():
+        return
+    rows = _problem_rows(prob.offsets, idx) if idx.size != prob.num_problems else \
+        np.arange(prob.num_terms)
+    pl, ph = prior.w_min[rows], prior.w_max[rows]
+    lowest = np.minimum.reduceat(np.where(np.isfinite(pl) & np.isfinite(ph), pl, -1.0),
+                                 sub.offsets[:-1])
+    bounded = same & (lowest > 0)
+    use = np.flatnonzero(bounded)
+    if use.size:
+        terms = _problem_rows(sub.offsets, use)
+        r_use, mu_use = _hessian_test_of(sub, use, delta[use], pl, ph, o.form)
+        wl[terms], wh[terms] = pl[terms], ph[terms]
+        r_sub[use], mu[use] = r_use, mu_use
+        depth_ok[use] = True
+        boxed[use] = True
+        exact[use] = np.asarray(prior.exact_lp)[idx][use]
+        done[use] = True
+    # no sound bounds in the prior (unbounded S, a depth reaching 0, a failed pre-test):
+    # its reason stands for the same minimum
+    rest = np.flatnonzero(same & ~bounded)
+    was = np.asarray(prior.reason)[idx][rest]
+    kept_reason[rest] = np.where(was == CertificateReason.CERTIFIED,
+                                 CertificateReason.DEPTH_NOT_BOUNDED, was)
+    done[rest] = True
 
 
 def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
@@ -703,13 +1080,13 @@ def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
     wl, wh = _inner_depth_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
                                  np.ascontiguousarray(delta, dtype=np.float64),
                                  problems.astype(np.int64))
-    part = sub.subset(problems)
-    rows = _problem_rows(sub.offsets, problems)
-    wl, wh = wl[rows], wh[rows]
-    positive = np.minimum.reduceat(np.where(np.isfinite(wl), wl, -1.0), part.offsets[:-1]) > 0
-    safe = positive[part.term_problem]
-    rel, _ = _hessian_test(part, delta[problems], np.where(safe, wl, 1.0),
-                           np.where(safe, wh, 1.0), o.form)
+    rows, off = group_rows(sub.offsets, problems)
+    positive = np.minimum.reduceat(np.where(np.isfinite(wl[rows]), wl[rows], -1.0),
+                                   off[:-1]) > 0
+    rel = np.full(problems.size, -np.inf)
+    pos = np.flatnonzero(positive)
+    if pos.size:
+        rel[pos], _ = _hessian_test_of(sub, problems[pos], delta[problems[pos]], wl, wh, o.form)
     return positive & ~(rel >= o.eig_margin - _BEST_CASE_SLACK), rel
 
 
@@ -902,10 +1279,6 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
                 reason[q] = CertificateReason.NOT_CONVEX
                 rel[q] = rb
                 continue
-        lo, hi, bounded = _highs_depth_bounds(A, a, B, b, delta)
-        if not bounded:
-            reason[q] = CertificateReason.BOX_UNBOUNDED
-            continue
         if best_case:
             wi, wa = _inner_depth_kernel(A, a, B, b, np.array([0, e - s], dtype=np.int64),
                                          xq[None, :].astype(np.float64), np.array([delta]),
@@ -916,6 +1289,10 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
                     reason[q] = CertificateReason.NOT_CONVEX
                     rel[q] = ri
                     continue
+        lo, hi, bounded = _highs_depth_bounds(A, a, B, b, delta)
+        if not bounded:
+            reason[q] = CertificateReason.BOX_UNBOUNDED
+            continue
         lo, hi = _widen(lo, hi, o.lp_slack)
         w_min[s:e], w_max[s:e] = lo, hi
         if np.any(lo <= 0):

@@ -19,7 +19,8 @@
   not lower.
 * certify (``certify``, L2): the ideal-image optimum of each problem is checked by the
   sufficient condition of Hartley & Seo (``solvers.certificate``); ``certify_first``
-  polishes from the start first and runs the box and ECTS only where that fails.
+  polishes from the start first and runs the box and ECTS only where that fails, from the
+  polished point, in the box at its cost (docs/certificates.md has the order of stages).
 * robust (``robust``, L2 only): problems whose solution has a residual norm above the
   inlier threshold go through the exact outlier removal of ``solvers.outliers`` (Olsson,
   Eriksson & Hartley's slack LP); each round the candidates are detached and the problem is
@@ -42,8 +43,8 @@ from ..csr import group_rows
 from ..problems import QuotientProblems
 from ..status import StartStatus
 from .bisection import BisectionOptions, BisectionResult, bisect_linf
-from .box import bounding_boxes, diversification_delta
-from .certificate import CertificateOptions, CertificateResult, certify_minima
+from .box import bounding_boxes, delta_from_cost, diversification_delta
+from .certificate import CertificateOptions, CertificateReason, CertificateResult, certify_minima
 from .ects import EctsOptions, ects_intensify
 from .linear import linear_solve
 from .local import CONVERGED_FTOL, polish_l2, polish_linf
@@ -284,27 +285,60 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
             # stopped where a step gains under 1e-12 of the cost: the steps after it only
             # chase the cost's rounding (``local.CONVERGED_FTOL``), and the certificate is
             # of the sublevel set at this point's cost, which holds the global optimum
-            xn, cost, _ = polish_l2(sub, xs, ftol=CONVERGED_FTOL)
+            xn, fast_cost, _ = polish_l2(sub, xs, ftol=CONVERGED_FTOL,
+                                         predicted_stop=sub.n == 3)
+            cost = fast_cost
             timings["polish"] += time.perf_counter() - t
             t = time.perf_counter()
             cert = certify_minima(sub, xn, options.certificate)
             timings["certify"] += time.perf_counter() - t
+            again = np.flatnonzero(cert.reason == CertificateReason.NOT_STATIONARY)
+            if again.size:
+                # convex but stopped short of the minimum: the polish to its end, then the
+                # test again on the depth bounds already found (the cost only went down)
+                t = time.perf_counter()
+                p_again = sub.subset(again)
+                xn[again], fast_cost[again], _ = polish_l2(p_again, xn[again])
+                timings["polish"] += time.perf_counter() - t
+                t = time.perf_counter()
+                cert = cert.merged(sub, again, certify_minima(
+                    p_again, xn[again], options.certificate, prior=cert.taken(sub, again)))
+                timings["certify"] += time.perf_counter() - t
             todo = np.flatnonzero(~cert.certified)
             result.fast_path = np.zeros(Q, dtype=bool)
             result.fast_path[good[cert.certified]] = True
         if todo.size:
             part = sub if todo.size == good.size else sub.subset(todo)
             t = time.perf_counter()
-            radius = fallback_radius(part, xs[todo], good[todo]) if fallback_radius is not None \
-                else 10.0 * (1.0 + np.abs(xs[todo]).max(axis=1))
-            delta0 = diversification_delta(part, xs[todo])
-            lo_t, hi_t, bst = bounding_boxes(part, xs[todo], radius, delta0)
+            x_start = xs[todo]
+            delta0 = np.full(todo.size, np.nan)
+            lo_t = np.full(x_start.shape, np.nan)
+            hi_t = np.full(x_start.shape, np.nan)
+            if cert is not None:
+                # after the fast path the search starts from the polished point, in the
+                # box Omega of the polytope at its cost (Eq. (6)): it holds every point no
+                # worse, and the certificate computed it where it is bounded
+                polished = np.isfinite(cert.cost[todo])
+                x_start[polished] = xn[todo][polished]
+                delta0[polished] = delta_from_cost(cert.cost[todo][polished])
+                have = polished & np.isfinite(cert.box_lo[todo]).all(axis=1)
+                lo_t[have], hi_t[have] = cert.box_lo[todo][have], cert.box_hi[todo][have]
+            need = np.flatnonzero(~np.isfinite(lo_t).all(axis=1))
+            bst = np.zeros(todo.size, dtype=np.int64)
+            if need.size:
+                p_need = part if need.size == todo.size else part.subset(need)
+                radius = fallback_radius(p_need, x_start[need], good[todo[need]]) \
+                    if fallback_radius is not None \
+                    else 10.0 * (1.0 + np.abs(x_start[need]).max(axis=1))
+                delta0[need] = diversification_delta(p_need, x_start[need])
+                lo_t[need], hi_t[need], bst[need] = bounding_boxes(p_need, x_start[need],
+                                                                   radius, delta0[need])
             timings["box"] += time.perf_counter() - t
             box_status[good[todo]] = bst
             t = time.perf_counter()
             ects_opts = options.ects if options.ects.objective == options.objective else \
                 dataclasses.replace(options.ects, objective=options.objective)
-            res = ects_intensify(part, xs[todo], lo_t, hi_t, ects_opts, seed=options.seed,
+            res = ects_intensify(part, x_start, lo_t, hi_t, ects_opts, seed=options.seed,
                                  problem_ids=ids[good[todo]])
             timings["ects"] += time.perf_counter() - t
             iterations[good[todo]] = res.iterations
@@ -313,6 +347,13 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
                 t = time.perf_counter()
                 if certifying or (polish is None and options.objective == "l2"):
                     xt, cost_t, _ = polish_l2(part, xt, lo_t, hi_t)
+                    if cert is not None:
+                        # where the search found no point below the fast path's, that
+                        # point stands and its certificate is known (compared by the cost
+                        # the certificate uses: on points near a camera centre the
+                        # compiled sum and numpy's differ by up to 1e-8 relative)
+                        stay = ~(part.l2_cost(xt) < cert.cost[todo])
+                        xt[stay], cost_t[stay] = xn[todo][stay], fast_cost[todo][stay]
                 elif polish is None:
                     xt, _, _ = polish_linf(part, xt, lo_t, hi_t)
                 timings["polish"] += time.perf_counter() - t
@@ -321,7 +362,8 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
                     # the search's box holds the polytope at the start's delta: the
                     # certificate tries it before computing its own
                     ct = certify_minima(part, xt, options.certificate,
-                                        outer=(lo_t, hi_t, delta0, bst == 0))
+                                        outer=(lo_t, hi_t, delta0, bst == 0),
+                                        prior=None if cert is None else cert.taken(sub, todo))
                     timings["certify"] += time.perf_counter() - t
                     cert = ct if cert is None else cert.merged(sub, todo, ct)
             xn[todo], lo[todo], hi[todo] = xt, lo_t, hi_t

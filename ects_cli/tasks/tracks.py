@@ -19,7 +19,8 @@ import numpy as np
 from ..camera import ideal_observations, projection_table
 from ..csr import group_any, group_rows
 from ..errors import UsageError
-from ..problems import QuotientProblems, triangulation_problems
+from ..problems import (QuotientProblems, gathered_triangulation_problems,
+                        triangulation_problems)
 from ..records import TrackRun
 from ..scene import Scene
 from ..solvers import numba_threads
@@ -157,7 +158,7 @@ def _track_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray, offset
     """Problems of the given tracks from per-image P (I, 3, 4), each valid observation's
     image and its ideal uv; per-observation matrices exist for one chunk at a time."""
     rows, off = group_rows(offsets, tracks)
-    return triangulation_problems(P_img[image[rows]], uv[rows], off)
+    return gathered_triangulation_problems(P_img, image, uv, rows, off)
 
 
 def _fallback_radius(prob: QuotientProblems, x0: np.ndarray, rows: np.ndarray,
