@@ -123,7 +123,7 @@ def _end_to_end(scene, tmp: Path, repeats: int) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(REPO / "docs"))
     args = ap.parse_args()
@@ -186,7 +186,12 @@ def main() -> None:
             "certified_fraction": float(full.certified[full.solved].mean())
             if full.solved.any() else None,
             "certify_first_s": float(np.median(first_t)), "certify_first_runs_s": first_t,
-            "certify_first_over_pycolmap": float(np.median(first_t) / np.median(py_t)),
+            # pycolmap's loop runs right after --certify-first in each repeat: the median of
+            # the paired ratios is steadier on a shared machine than a ratio of medians
+            "certify_first_over_pycolmap": float(np.median(np.array(first_t) / np.array(py_t))),
+            "certify_first_over_pycolmap_of_medians": float(np.median(first_t) / np.median(py_t)),
+            "certify_first_certified_fraction": float(first.certified[first.solved].mean())
+            if first.solved.any() else None,
             "certify_first_fast_path": int(first.fast_path.sum()),
             "certify_first_cost_mismatches": cost_mismatch,
             "certify_first_rounding_only": rounding_only,
@@ -216,18 +221,20 @@ def main() -> None:
     cert_lines = [
         "", "## The certificate and --certify-first", "",
         "ECTS + certificate = the default pipeline; certificate share = certify time / the rest"
-        " of that solve; --certify-first ratio = its time / pycolmap's loop on the same tracks;"
+        " of that solve; --certify-first ratio = its time / pycolmap's loop on the same tracks,"
+        " the median over the repeats of (its time / the pycolmap loop's, run right after it);"
         " cost mismatches = certified tracks whose cost differs from the full run's by more than"
         " 1e-9 relative (+ 1e-15 px²) at a different point; rounding only = the same point (to 1e-12 of the"
         " scene's size) whose cost rounding moves by more than that (points at a camera centre).",
         "",
-        "| scene | ECTS + certificate s | certificate s | certificate share | certified | --certify-first s | fast path | ratio to pycolmap | cost mismatches | rounding only |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| scene | ECTS + certificate s | certificate s | certificate share | certified | --certify-first s | fast path | certified (--certify-first) | ratio to pycolmap | cost mismatches | rounding only |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         cert_lines.append(f"| {r['scene']} | {r['ects_certified_s']:.3f} | {r['certify_s']:.3f} | "
                           f"{r['certify_share_of_solve']:.2f} | {r['certified_fraction']:.4f} | "
                           f"{r['certify_first_s']:.3f} | {r['certify_first_fast_path']} | "
+                          f"{r['certify_first_certified_fraction']:.4f} | "
                           f"{r['certify_first_over_pycolmap']:.2f} | "
                           f"{r['certify_first_cost_mismatches']} | "
                           f"{r['certify_first_rounding_only']} |")

@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))            # tools/
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from report_cases import BASELINES, CASES, MACHINE_FILE, figures, machine_signature  # noqa: E402
