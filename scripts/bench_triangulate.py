@@ -85,7 +85,8 @@ def _scenes(quick: bool):
     from ects_cli.io import load_model
     from ects_cli.synthetic import colmap_scene
 
-    for name in ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "colmap_video_sfm"):
+    for name in ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello",
+                 "bundler_lightbender_10cam", "colmap_video_sfm"):
         p = shared_data() / name
         if p.exists():
             yield name, (lambda p=p: load_model(p)), None

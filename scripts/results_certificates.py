@@ -1,6 +1,7 @@
 """Fractions certified and cost of the Hartley-Seo certificate (ects_cli/solvers/certificate.py).
 
-For every sample scene and for synthetic tracks (long tracks at 1 px; high noise; narrow
+For every sample scene, the shared scenes of ../shared/data where they are here, and for
+synthetic tracks (long tracks at 1 px; high noise; narrow
 baselines) the ideal-image problems are solved by the pipeline (linear -> box -> ECTS ->
 polish, tests/certificate_cases.py) and certified with each form. The certificate's time is
 compared with the ECTS method's time of ``triangulate_model`` on the same scene. Writes
@@ -27,8 +28,13 @@ from ects_cli import triangulate_model  # noqa: E402
 from ects_cli.io import load_model  # noqa: E402
 from ects_cli.solvers.certificate import CertificateOptions, certify_minima  # noqa: E402
 
+sys.path.insert(0, str(REPO))
+from tools.data import shared_data  # noqa: E402
+
 FORMS = ("vertex", "plain", "either")
 SCENES = ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "balbianello_colmap")
+#: the shared scenes beside those (../shared/data; skipped where it is not there)
+SHARED_SCENES = ("bundler_lightbender_10cam", "colmap_video_sfm")
 SYNTHETIC = {"synthetic 20-50 views, 1 px": [dict(num_views=v, noise_px=1.0) for v in (20, 35, 50)],
              "synthetic 2 views, 5 px": [dict(num_views=2, noise_px=5.0)],
              "synthetic 3 views, 10 px": [dict(num_views=3, noise_px=10.0)],
@@ -70,8 +76,11 @@ def _row(name, cases, ects_s):
 def main() -> None:
     rows = []
     certify_minima(*(lambda c: (c.prob, c.x))(solve_tracks(*synthetic_tracks(5, 3, 1.0, 0))))  # compile
-    for name in SCENES:
-        path = REPO / "sample_data" / name
+    for name, path in [(n, REPO / "sample_data" / n) for n in SCENES] + \
+            [(n, shared_data() / n) for n in SHARED_SCENES]:
+        if not path.exists():
+            print(f"{name}: not here (../shared/data), skipped")
+            continue
         case = scene_optimum(load_model(path))
         ects = min(triangulate_model(str(path)).report["methods"]["ects"]["time_s"]
                    for _ in range(3))

@@ -109,7 +109,7 @@ def main() -> None:
     rows = []
     names = [("sample_data", n) for n in ("vgg_model_house", "vgg_dinosaur",
                                           "bundler_balbianello")]
-    names += [("shared", "colmap_video_sfm")]
+    names += [("shared", "bundler_lightbender_10cam"), ("shared", "colmap_video_sfm")]
     for where, name in names:
         path = (REPO / "sample_data" / name) if where == "sample_data" else shared_data() / name
         if not path.exists():
