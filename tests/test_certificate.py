@@ -38,20 +38,122 @@ def hard_cases():
 
 
 def _assert_no_false_certificate(case, label):
-    best = multistart_costs(case.P, case.uv, case.offsets, case.x_linear, case.x)
+    from fractions import Fraction
+
+    best, best_x = multistart_costs(case.P, case.uv, case.offsets, case.x_linear, case.x,
+                                    return_points=True)
+    exact = {}
+
+    def exact_cost(q, point):
+        key = (q, point.tobytes())
+        if key not in exact:
+            exact[key] = _exact_cost_and_gradient(case.prob, q, point)[0]
+        return exact[key]
+
     for form in FORMS:
         r = certify_minima(case.prob, case.x, CertificateOptions(form=form))
         c = r.certified
         assert c.any(), f"{label}/{form}: nothing certified, the check would be empty"
         # the multi-start includes x as a start, so best <= cost; a certified point must be it
-        bad = r.cost[c] > best[c] * (1.0 + 1e-9) + 1e-12
-        assert not bad.any(), f"{label}/{form}: {bad.sum()} certified tracks above the multi-start best"
+        bad = np.flatnonzero(c & (r.cost > best * (1.0 + 1e-9) + 1e-12))
+        # near a camera centre two double points 1e-12 apart differ in their *computed*
+        # cost by 1e-7: there the claim is about exact costs, and is checked in exact
+        # rational arithmetic (the certified point's computed cost is within its rounding
+        # bound of the exact one, test_rounding_bounds_hold_against_exact_arithmetic)
+        worse = [q for q in bad if exact_cost(q, case.x[q])
+                 > exact_cost(q, best_x[q]) * Fraction(1 + 1e-9) + Fraction(1e-12)]
+        assert not worse, f"{label}/{form}: {len(worse)} certified tracks above the multi-start best"
     return best
 
 
 @pytest.mark.parametrize("name", SCENES)
 def test_no_false_certificate_on_scenes(scene_cases, name):
     _assert_no_false_certificate(scene_cases[name], name)
+
+
+@pytest.mark.slow          # ~1 min: the multi-start LM over the video model's 3089 tracks
+@pytest.mark.parametrize("name", ("bundler_lightbender_10cam", "colmap_video_sfm"))
+def test_no_false_certificate_on_shared_scenes(shared, name):
+    case = scene_optimum(load_model(shared(name)))
+    _assert_no_false_certificate(case, name)
+    if name == "colmap_video_sfm":
+        # its points at the camera centres of frames that did not move: where even the
+        # compensated evaluation cannot bound the computed cost's error to 1e-9 of it, they
+        # are refused, not certified
+        r = certify_minima(case.prob, case.x)
+        assert r.counts().get("cost_rounding", 0) > 100
+
+
+def _exact_cost_and_gradient(prob, q, x):
+    """C and grad C of problem q at the double point x, in exact rational arithmetic."""
+    from fractions import Fraction as F
+
+    s, e = prob.offsets[q], prob.offsets[q + 1]
+    xs = [F(float(v)) for v in x]
+    n = len(xs)
+    cost, grad = F(0), [F(0)] * n
+    for i in range(s, e):
+        Bi = [F(float(v)) for v in prob.B[i]]
+        w = F(float(prob.b[i])) + sum(Bi[k] * xs[k] for k in range(n))
+        for j in range(2):
+            Aij = [F(float(v)) for v in prob.A[i, j]]
+            u = F(float(prob.a[i, j])) + sum(Aij[k] * xs[k] for k in range(n))
+            r = u / w
+            cost += r * r
+            grad = [grad[k] + 2 * r * (Aij[k] - r * Bi[k]) / w for k in range(n)]
+    return cost, grad
+
+
+def test_rounding_bounds_hold_against_exact_arithmetic(scene_cases):
+    """The certificate's bounds on the rounding of the computed cost and gradient contain
+    the true errors (exact rationals), on tracks near a camera centre (the video model,
+    where the bound is large) and on ordinary ones; and they are far below the tolerance on
+    the ordinary ones."""
+    from conftest import SHARED_DATA
+
+    from ects_cli.solvers.certificate import (_error_bounds, _point_state_kernel,
+                                              _rounding_bounds)
+
+    cases = [("vgg_dinosaur", scene_cases["vgg_dinosaur"], None)]
+    video = SHARED_DATA / "colmap_video_sfm"
+    if video.exists():
+        cases.append(("colmap_video_sfm", scene_optimum(load_model(video)), "near"))
+    rng = np.random.default_rng(3)
+    for label, case, pick in cases:
+        prob, x = case.prob, case.x
+        every = np.arange(prob.num_problems)
+        err_c, err_g = _rounding_bounds(prob, x, every)
+        cost = prob.l2_cost(x)
+        _, _, grad = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
+        # with the compensated (a posteriori) evaluation where the a priori bound is loose
+        post_c, g_abs = _error_bounds(prob, x, every, cost, grad, CertificateOptions())
+        rel = err_c / cost
+        if pick == "near":
+            # the largest bounds (points at a camera centre) and a few ordinary tracks
+            order = np.argsort(rel)
+            qs = np.concatenate([order[-25:], rng.choice(order[:-25], 15, replace=False)])
+        else:
+            qs = rng.choice(prob.num_problems, 40, replace=False)
+            assert np.median(rel) < 1e-10, label
+        for q in qs:
+            c_ex, g_ex = _exact_cost_and_gradient(prob, q, x[q])
+            c_err = abs(float(c_ex - type(c_ex)(float(cost[q]))))
+            assert c_err <= err_c[q] and c_err <= post_c[q], (label, q)
+            for k in range(prob.n):
+                assert abs(float(g_ex[k] - type(c_ex)(float(grad[q, k])))) <= err_g[q, k], \
+                    (label, q, k)
+                assert abs(float(g_ex[k])) <= g_abs[q, k], (label, q, k)
+        if pick == "near":
+            # the compensated evaluation's bound is the sharper one where it was used (it is
+            # near the true error of the computed cost, which the a priori one exceeds ~20x)
+            assert np.all(post_c[qs] <= err_c[qs])
+            assert np.sum(post_c[qs[:25]] < 0.2 * err_c[qs[:25]]) >= 20
+        if pick == "near":
+            # the bound there is of the size of the true error, not a blanket refusal
+            q = order[-1]
+            c_ex, _ = _exact_cost_and_gradient(prob, q, x[q])
+            true_err = abs(float(c_ex - type(c_ex)(float(cost[q]))))
+            assert err_c[q] > 1e-9 * cost[q] and true_err > 1e-12 * cost[q]
 
 
 def test_no_false_certificate_on_hard_synthetic(hard_cases):

@@ -21,6 +21,12 @@ a local minimum with delta^2 >= C(x_hat) (docs/certificates.md has the whole arg
    bound's smallest eigenvalue mu also bounds how far a not-quite-stationary x_hat can be
    above that minimum: C(x_hat) - min C <= ||grad C(x_hat)||^2 / (2 mu); a certificate
    requires that gap to be below ``gap_rtol`` of the cost (else NOT_STATIONARY).
+6. Floating point: C(x_hat) and its gradient are computed, not exact. ``_rounding_bounds``
+   bounds both errors (a priori, from the magnitudes of the terms); delta is taken so that
+   delta^2 covers the computed cost plus its error bound, the gap bound uses |grad| plus
+   its error bound, and a point whose cost cannot be computed to ``gap_rtol`` of itself
+   (plus ``rounding_atol``) is COST_ROUNDING, not certified: near a camera centre (depth
+   ~1e-5 of the scene) the quotients u / w lose 7 or more digits.
 
 ``certify_minima`` is the batched version (numpy over all problems, the compiled simplex
 of ``box`` for the LPs); ``certify_minima_reference`` a per-problem loop with HiGHS LPs
@@ -60,7 +66,12 @@ class CertificateReason(enum.IntEnum):
     NOT_CONVEX = 4
     """The Hessian bound is not positive definite over the set."""
     NOT_STATIONARY = 5
-    """The bound holds but the gradient is too large to call the point the minimum."""
+    """The bound holds but the gradient (plus its rounding bound) is too large to call the
+    point the minimum."""
+    COST_ROUNDING = 6
+    """The cost at the point cannot be computed in double precision to the certificate's
+    tolerance (the rounding bound of ``_rounding_bounds`` exceeds gap_rtol C + rounding_atol;
+    points at a camera centre): the claim could not be checked."""
 
     @property
     def key(self) -> str:
@@ -81,6 +92,10 @@ class CertificateOptions:
     """Certify only when ||grad||^2 / (2 mu) <= gap_rtol * C + gap_atol (pixels^2)."""
     gap_atol: float = 1e-16
     """Absolute part of the gap tolerance, pixels^2 (costs below it are zero in float)."""
+    rounding_atol: float = 1e-12
+    """Certify only when the rounding bound of the computed cost is at most
+    gap_rtol * C + rounding_atol (pixels^2; 1e-12 px^2 is a residual of 1e-6 px: two-view
+    tracks of cost ~1e-8 px^2 have bounds of ~1e-14 px^2)."""
     lp_slack: float = 1e-6
     """Depth bounds and boxes are widened by this fraction of their width (plus 1e-12 of
     their magnitude), against the simplex's pivoting tolerance: a bound may only be loose."""
@@ -117,11 +132,16 @@ class CertificateResult:
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds: box, interval, lp, test, total."""
     box_lo: np.ndarray | None = None
-    """(Q, n) the bounding box of S (at ``delta_from_cost(cost)``) where the certificate
+    """(Q, n) the bounding box of S (at ``delta``) where the certificate
     computed it and it is bounded: the search's box Omega from this point (nan elsewhere;
     None: not kept, as by the reference)."""
     box_hi: np.ndarray | None = None
     """(Q, n) its upper corner."""
+    cost_error: np.ndarray | None = None
+    """(Q,) bound on |C(x) computed - C(x) exact| (``_rounding_bounds``; inf behind a
+    camera)."""
+    delta: np.ndarray | None = None
+    """(Q,) the delta of S (delta^2 >= cost + cost_error); nan behind a camera."""
 
     def merged(self, prob: QuotientProblems, rows: np.ndarray,
                other: "CertificateResult") -> "CertificateResult":
@@ -137,9 +157,11 @@ class CertificateResult:
         terms, _ = group_rows(prob.offsets, rows)
         out.w_min[terms] = other.w_min
         out.w_max[terms] = other.w_max
-        if self.box_lo is not None and other.box_lo is not None:
-            out.box_lo, out.box_hi = self.box_lo.copy(), self.box_hi.copy()
-            out.box_lo[rows], out.box_hi[rows] = other.box_lo, other.box_hi
+        for lo_f, hi_f in (("box_lo", "box_hi"), ("cost_error", "delta")):
+            if getattr(self, lo_f) is not None and getattr(other, lo_f) is not None:
+                for f in (lo_f, hi_f):
+                    setattr(out, f, getattr(self, f).copy())
+                    getattr(out, f)[rows] = getattr(other, f)
         return out
 
     def taken(self, prob: QuotientProblems, rows: np.ndarray) -> "CertificateResult":
@@ -147,8 +169,8 @@ class CertificateResult:
         terms, _ = group_rows(prob.offsets, rows)
         pick = {f: np.asarray(getattr(self, f))[rows] for f in
                 ("certified", "reason", "cost", "min_eigenvalue", "gap_bound", "exact_lp")}
-        boxes = {} if self.box_lo is None else {"box_lo": self.box_lo[rows],
-                                                 "box_hi": self.box_hi[rows]}
+        boxes = {f: getattr(self, f)[rows] for f in ("box_lo", "box_hi", "cost_error", "delta")
+                 if getattr(self, f) is not None}
         return CertificateResult(**pick, w_min=self.w_min[terms], w_max=self.w_max[terms],
                                  timings={}, **boxes)
 
@@ -827,14 +849,20 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     w_max = np.full(M, np.nan)
     box_lo_all = np.full((Q, prob.n), np.nan)
     box_hi_all = np.full((Q, prob.n), np.nan)
+    cost_error = np.full(Q, np.inf)
+    delta_all = np.full(Q, np.nan)
 
     idx = np.flatnonzero(front)
     if idx.size:
         sub = prob if idx.size == Q else prob.subset(idx)
         xs = x[idx]
         depth_sub = depth if idx.size == Q else depth[_problem_rows(prob.offsets, idx)]
-        delta = delta_from_cost(cost[idx])      # diversification_delta, from the cost at hand
-        g_all = grad[idx]
+        # |grad| plus its rounding bound, so that the gap bound is one of the exact gradient
+        err_c, g_all = _error_bounds(prob, x, idx, cost[idx], grad[idx], o)
+        # diversification_delta from the cost at hand, widened where its rounding could
+        # leave the exact cost above delta^2
+        delta = _covering_delta(cost[idx], err_c)
+        unchecked = ~_cost_checkable(cost[idx], err_c, o)
         Ms = sub.num_terms
         wl, wh = np.full(Ms, np.nan), np.full(Ms, np.nan)
         r_sub, mu = np.full(idx.size, -np.inf), np.zeros(idx.size)
@@ -845,6 +873,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         box_hi = np.full((idx.size, prob.n), np.nan)
         kept_reason = np.full(idx.size, -1, dtype=np.int8)
         exact = np.zeros(idx.size, dtype=bool)
+        done[unchecked] = True      # COST_ROUNDING whatever the rest would say
         if prior is not None:
             t = time.perf_counter()
             _apply_prior(prior, prob, idx, sub, cost[idx], delta, done, boxed, depth_ok, wl, wh,
@@ -976,6 +1005,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         rs[hopeless] = CertificateReason.NOT_CONVEX
         r_sub[hopeless] = best[hopeless]
         rs = np.where(kept_reason >= 0, kept_reason, rs).astype(np.int8)
+        rs[unchecked] = CertificateReason.COST_ROUNDING
         timings["test"] += time.perf_counter() - t
         reason[idx] = rs
         rel[idx] = r_sub
@@ -985,10 +1015,12 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         w_min[rows_all] = wl
         w_max[rows_all] = wh
         box_lo_all[idx], box_hi_all[idx] = box_lo, box_hi
+        cost_error[idx], delta_all[idx] = err_c, delta
     timings["total"] = time.perf_counter() - t_all
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=used_lp, w_min=w_min, w_max=w_max,
-                             timings=timings, box_lo=box_lo_all, box_hi=box_hi_all)
+                             timings=timings, box_lo=box_lo_all, box_hi=box_hi_all,
+                             cost_error=cost_error, delta=delta_all)
 
 
 def _depth_rounding(sub: QuotientProblems, xs: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -1043,7 +1075,12 @@ def _apply_prior(prior: CertificateResult, prob: QuotientProblems, idx: np.ndarr
     if prior.certified.shape != (prob.num_problems,) or prior.w_min.shape != (prob.num_terms,):
         raise ValueError("prior must be a certificate of the same problems")
     p_cost = np.asarray(prior.cost)[idx]
-    same = ~done & np.isfinite(p_cost) & (cost <= p_cost) & (cost >= p_cost * (1.0 - PRIOR_RTOL))
+    # S is inside the prior's polytope where delta is at most the prior's (without a stored
+    # delta the prior's was at least delta_from_cost of its cost)
+    p_delta = delta_from_cost(p_cost) if prior.delta is None else np.asarray(prior.delta)[idx]
+    with np.errstate(invalid="ignore"):
+        same = ~done & np.isfinite(p_cost) & (cost <= p_cost) & \
+            (cost >= p_cost * (1.0 - PRIOR_RTOL)) & (delta <= p_delta)
     if not same.any():
         return
     rows = _problem_rows(prob.offsets, idx) if idx.size != prob.num_problems else \
@@ -1088,6 +1125,232 @@ def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
     if pos.size:
         rel[pos], _ = _hessian_test_of(sub, problems[pos], delta[problems[pos]], wl, wh, o.form)
     return positive & ~(rel >= o.eig_margin - _BEST_CASE_SLACK), rel
+
+
+_UNIT = 2.0 ** -53
+
+
+def _gamma(k: int) -> float:
+    """Higham's gamma_k = k u / (1 - k u): |fl(sum of k products) - sum| <= gamma_k sum |terms|."""
+    return k * _UNIT / (1.0 - k * _UNIT)
+
+
+@nb.njit(cache=True, parallel=True)
+def _rounding_kernel(A, a, B, b, offsets, x, problems, g1, g3, g5):
+    """Bounds on the rounding error of the cost (as ``QuotientProblems.l2_cost`` computes it)
+    and of its gradient (as ``_point_state_kernel`` does), any summation order, for the
+    listed problems: (P,) and (P, n); inf where a depth's error bound reaches the depth.
+
+    Per term: |fl(u) - u| <= g1 (|A||x| + |a|) and the same for w (Higham, Accuracy and
+    Stability of Numerical Algorithms, sec. 3.1, a dot product of n + 1 terms); then
+    |u/w - fl(u)/fl(w)| <= (E_u |w| + |u| E_w) / (|w| (|w| - E_w)) plus the division's own
+    rounding, |r^2 - fl(r)^2| <= (2 |r| + e) e, and for the gradient's 2 r (A - r B) / w the
+    perturbation of r by e and of 1 / w by the relative tau = E_w / (|w| - E_w), both to
+    every order; the operations of each term (gamma_3, gamma_5) and the sums over the terms
+    (gamma_N, gamma_2N) last. Every quantity is at the computed point."""
+    P = problems.shape[0]
+    n = A.shape[2]
+    u_ = 2.0 ** -53
+    err_c = np.full(P, np.inf)
+    err_g = np.full((P, n), np.inf)
+    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        eg = np.empty(n)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            q = problems[p]
+            s, e_end = offsets[q], offsets[q + 1]
+            N = e_end - s
+            gN = N * u_ / (1.0 - N * u_)
+            g2N = 2 * N * u_ / (1.0 - 2 * N * u_)
+            for k in range(n):
+                eg[k] = 0.0
+            ec = 0.0
+            total = 0.0
+            ok = True
+            for i in range(s, e_end):
+                w = b[i]
+                Ew = abs(b[i])
+                for k in range(n):
+                    w += B[i, k] * x[q, k]
+                    Ew += abs(B[i, k] * x[q, k])
+                Ew *= g1
+                room = w - Ew
+                if not room > 0.0:
+                    ok = False
+                    break
+                tau = Ew / room
+                for j in range(2):
+                    u = a[i, j]
+                    Eu = abs(a[i, j])
+                    for k in range(n):
+                        u += A[i, j, k] * x[q, k]
+                        Eu += abs(A[i, j, k] * x[q, k])
+                    Eu *= g1
+                    r = u / w
+                    ar = abs(r)
+                    e = (Eu * w + abs(u) * Ew) / (w * room) + u_ * ar
+                    f = r * r
+                    total += f
+                    ec += (2.0 * ar + e) * e + g3 * f
+                    for k in range(n):
+                        Ak = abs(A[i, j, k])
+                        Bk = abs(B[i, k])
+                        base = ar * (Ak + ar * Bk)
+                        dt = e * Ak + e * (2.0 * ar + e) * Bk + tau * (ar + e) * (Ak + (ar + e) * Bk)
+                        eg[k] += (2.0 / w) * (dt + (g5 + g2N) * base)
+            if ok and np.isfinite(ec):
+                # (1 + 1e-10): the rounding of the bound's own arithmetic
+                err_c[p] = (ec + gN * total) * (1.0 + 1e-10)
+                for k in range(n):
+                    err_g[p, k] = eg[k] * (1.0 + 1e-10)
+    return err_c, err_g
+
+
+@nb.njit(cache=True, inline="always")
+def _two_sum(a, b):
+    """s + t = a + b exactly (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@nb.njit(cache=True, inline="always")
+def _two_prod(a, b):
+    """p + t = a * b exactly (Dekker's split, no FMA)."""
+    p = a * b
+    c = 134217729.0 * a
+    ah = c - (c - a)
+    al = a - ah
+    c = 134217729.0 * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@nb.njit(cache=True, inline="always")
+def _dot2_row(c0, row, x, q, n):
+    """c0 + row . x[q] by Ogita, Rump & Oishi's Dot2 (twice the working precision), and
+    sum |terms|: |result - exact| <= u |exact| + gamma_n^2 sum |terms| (their Prop. 5.5)."""
+    s = c0
+    t = 0.0
+    mag = abs(c0)
+    for k in range(n):
+        p, ep = _two_prod(row[k], x[q, k])
+        s, es = _two_sum(s, p)
+        t += ep + es
+        mag += abs(p)
+    return s + t, mag
+
+
+@nb.njit(cache=True, parallel=True)
+def _accurate_kernel(A, a, B, b, offsets, x, problems, cost, g1, g3, g5):
+    """A posteriori bounds for the listed problems, where the a priori ones of
+    ``_rounding_kernel`` are too loose (points at a camera centre, whose u, v, w cancel to
+    seven digits): u, v, w by compensated dot products (error u |.| + g1 sum |terms|, g1 =
+    gamma_(n+1)^2), the cost and gradient from them with the same propagation as
+    ``_rounding_kernel``. Returns (P,) a bound on |cost_p - C exact| (``cost`` the computed
+    cost of ``l2_cost``) and (P, n) a bound on |grad C exact| componentwise; inf where a
+    depth's bound reaches it."""
+    P = problems.shape[0]
+    n = A.shape[2]
+    u_ = 2.0 ** -53
+    err_c = np.full(P, np.inf)
+    g_abs = np.full((P, n), np.inf)
+    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        eg = np.empty(n)
+        gs = np.empty(n)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            q = problems[p]
+            s, e_end = offsets[q], offsets[q + 1]
+            N = e_end - s
+            gN = N * u_ / (1.0 - N * u_)
+            g2N = 2 * N * u_ / (1.0 - 2 * N * u_)
+            for k in range(n):
+                eg[k] = 0.0
+                gs[k] = 0.0
+            ec = 0.0
+            total = 0.0
+            ok = True
+            for i in range(s, e_end):
+                w, mw = _dot2_row(b[i], B[i], x, q, n)
+                Ew = u_ * abs(w) + g1 * mw
+                room = w - Ew
+                if not room > 0.0:
+                    ok = False
+                    break
+                tau = Ew / room
+                for j in range(2):
+                    u, mu_ = _dot2_row(a[i, j], A[i, j], x, q, n)
+                    Eu = u_ * abs(u) + g1 * mu_
+                    r = u / w
+                    ar = abs(r)
+                    e = (Eu * w + abs(u) * Ew) / (w * room) + u_ * ar
+                    f = r * r
+                    total += f
+                    ec += (2.0 * ar + e) * e + g3 * f
+                    for k in range(n):
+                        Ak = abs(A[i, j, k])
+                        Bk = abs(B[i, k])
+                        base = ar * (Ak + ar * Bk)
+                        dt = e * Ak + e * (2.0 * ar + e) * Bk + tau * (ar + e) * (Ak + (ar + e) * Bk)
+                        eg[k] += (2.0 / w) * (dt + (g5 + g2N) * base)
+                        gs[k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / w
+            if ok and np.isfinite(ec):
+                # |cost - exact| <= |cost - total| + |total - exact|
+                err_c[p] = (abs(cost[p] - total) + ec + gN * total) * (1.0 + 1e-10)
+                for k in range(n):
+                    g_abs[p, k] = abs(gs[k]) + eg[k] * (1.0 + 1e-10)
+    return err_c, g_abs
+
+
+def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``_rounding_kernel`` for the listed problems of ``prob`` (x (Q, n) for all of them):
+    the cost's error bound (P,) and the gradient's (P, n)."""
+    return _rounding_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                            np.ascontiguousarray(x, dtype=np.float64),
+                            np.asarray(problems, dtype=np.int64),
+                            _gamma(prob.n + 1), _gamma(3), _gamma(5))
+
+
+def _error_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
+                  cost: np.ndarray, grad: np.ndarray, o: CertificateOptions
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """For the listed problems (cost (P,), grad (P, n) as computed at x): a bound on the
+    computed cost's error (P,) and a componentwise bound on |grad C| exact (P, n). The a
+    priori bounds first; where the cost's is above the claim's tolerance, the a posteriori
+    ones of the compensated evaluation (``_accurate_kernel``), the smaller of the two."""
+    err_c, err_g = _rounding_bounds(prob, x, problems)
+    g_abs = np.abs(grad) + err_g
+    loose = np.flatnonzero(~_cost_checkable(cost, err_c, o))
+    if loose.size:
+        n = prob.n
+        e2, g2 = _accurate_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                                  np.ascontiguousarray(x, dtype=np.float64),
+                                  np.asarray(problems, dtype=np.int64)[loose],
+                                  np.ascontiguousarray(cost[loose], dtype=np.float64),
+                                  _gamma(n + 1) ** 2, _gamma(3), _gamma(5))
+        err_c[loose] = np.minimum(err_c[loose], e2)
+        g_abs[loose] = np.minimum(g_abs[loose], g2)
+    return err_c, g_abs
+
+
+def _covering_delta(cost: np.ndarray, cost_error: np.ndarray) -> np.ndarray:
+    """delta of S for the computed costs: ``delta_from_cost(cost)`` (bit for bit where that
+    already covers the exact cost), else the delta of cost + its error bound, so that
+    delta^2 >= the exact C(x) (step 1 needs it)."""
+    delta = delta_from_cost(cost)
+    with np.errstate(invalid="ignore"):
+        short = np.isfinite(cost_error) & \
+            ~(cost + cost_error <= delta * delta * (1.0 - 4.0 * _UNIT))
+    if short.any():
+        delta[short] = delta_from_cost((cost[short] + cost_error[short]) * (1.0 + 4.0 * _UNIT))
+    return delta
+
+
+def _cost_checkable(cost: np.ndarray, cost_error: np.ndarray, o: CertificateOptions
+                    ) -> np.ndarray:
+    """Whether the computed cost is within the claim's tolerance of the exact one."""
+    return cost_error <= o.gap_rtol * cost + o.rounding_atol
 
 
 def _stationary(g: np.ndarray, mu: np.ndarray, cost: np.ndarray, o: CertificateOptions
@@ -1262,6 +1525,16 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     gap = np.full(Q, np.inf)
     w_min = np.full(M, np.nan)
     w_max = np.full(M, np.nan)
+    # the rounding bounds hold for any order of the sums, so for this loop's as well
+    x0 = np.where(np.isfinite(x), x, 0.0)
+    _, c0, g0 = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0)
+    front = np.isfinite(c0)
+    c0 = np.where(front, prob.l2_cost(np.where(front[:, None], x0, 0.0)), np.inf)
+    err_c = np.full(Q, np.inf)
+    g_abs = np.full((Q, prob.n), np.inf)
+    fq = np.flatnonzero(front)
+    err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], o)
+    _, err_g = _rounding_bounds(prob, x0, np.arange(Q))
     for q in range(Q):
         s, e = prob.offsets[q], prob.offsets[q + 1]
         A, a, B, b, xq = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e], x[q]
@@ -1270,9 +1543,13 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
         if not (np.all(w > 0) and np.all(np.isfinite(xq))):
             reason[q] = CertificateReason.BEHIND_CAMERA
             continue
-        C = float(np.sum(np.sum(u * u, axis=1) / (w * w)))
+        # the cost as the batched certificate computes it (its error bound is of that sum)
+        C = float(c0[q])
         cost[q] = C
-        delta = np.sqrt(C) * (1.0 + 1e-9) + 1e-12
+        if not _cost_checkable(np.array([C]), err_c[q:q + 1], o)[0]:
+            reason[q] = CertificateReason.COST_ROUNDING
+            continue
+        delta = float(_covering_delta(np.array([C]), err_c[q:q + 1])[0])
         if best_case:
             rb, _, _ = _reference_test(A, B, w, w, delta, o.form)
             if not rb >= o.eig_margin - _BEST_CASE_SLACK:
@@ -1306,9 +1583,13 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
         r = u / w[:, None]
         grad = np.sum(2.0 * np.einsum("ij,ijk->ik", r, (A - r[:, :, None] * B[:, None, :])
                                       / w[:, None, None]), axis=0)
+        # a bound on |grad C| exact: this sum's own plus the a priori rounding bound (of any
+        # order of the sums), or the compensated evaluation's where that is smaller
+        grad = np.minimum(np.abs(grad) + err_g[q], g_abs[q])
         gap[q] = float(grad @ grad) / (2.0 * mu)
         if not gap[q] <= o.gap_rtol * C + o.gap_atol:
             reason[q] = CertificateReason.NOT_STATIONARY
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=np.ones(Q, dtype=bool), w_min=w_min,
-                             w_max=w_max, timings={"total": time.perf_counter() - t_all})
+                             w_max=w_max, timings={"total": time.perf_counter() - t_all},
+                             cost_error=np.where(np.isfinite(cost), err_c, np.inf))
