@@ -71,10 +71,14 @@ def test_no_false_certificate_on_scenes(scene_cases, name):
     _assert_no_false_certificate(scene_cases[name], name)
 
 
-@pytest.mark.slow          # ~1 min: the multi-start LM over the video model's 3089 tracks
-@pytest.mark.parametrize("name", ("bundler_lightbender_10cam", "colmap_video_sfm"))
+@pytest.mark.parametrize("name", [
+    "bundler_lightbender_10cam", "bal_dubrovnik_tiny/dubrovnik-3-7-pre.txt",
+    # ~1 min: the multi-start LM over the video model's 3089 tracks
+    pytest.param("colmap_video_sfm", marks=pytest.mark.slow)])
 def test_no_false_certificate_on_shared_scenes(shared, name):
-    case = scene_optimum(load_model(shared(name)))
+    folder, _, file = name.partition("/")
+    path = shared(folder)
+    case = scene_optimum(load_model(path / file if file else path))
     _assert_no_false_certificate(case, name)
     if name == "colmap_video_sfm":
         # its points at the camera centres of frames that did not move: where even the
