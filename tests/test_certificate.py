@@ -126,8 +126,8 @@ def test_rounding_bounds_hold_against_exact_arithmetic(scene_cases):
     for label, case, pick in cases:
         prob, x = case.prob, case.x
         every = np.arange(prob.num_problems)
-        err_c, err_g = _rounding_bounds(prob, x, every)
         cost = prob.l2_cost(x)
+        err_c, err_g = _rounding_bounds(prob, x, every, cost)
         _, _, grad = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
         # with the compensated (a posteriori) evaluation where the a priori bound is loose
         post_c, g_abs = _error_bounds(prob, x, every, cost, grad, CertificateOptions())

@@ -1135,76 +1135,6 @@ def _gamma(k: int) -> float:
     return k * _UNIT / (1.0 - k * _UNIT)
 
 
-@nb.njit(cache=True, parallel=True)
-def _rounding_kernel(A, a, B, b, offsets, x, problems, g1, g3, g5):
-    """Bounds on the rounding error of the cost (as ``QuotientProblems.l2_cost`` computes it)
-    and of its gradient (as ``_point_state_kernel`` does), any summation order, for the
-    listed problems: (P,) and (P, n); inf where a depth's error bound reaches the depth.
-
-    Per term: |fl(u) - u| <= g1 (|A||x| + |a|) and the same for w (Higham, Accuracy and
-    Stability of Numerical Algorithms, sec. 3.1, a dot product of n + 1 terms); then
-    |u/w - fl(u)/fl(w)| <= (E_u |w| + |u| E_w) / (|w| (|w| - E_w)) plus the division's own
-    rounding, |r^2 - fl(r)^2| <= (2 |r| + e) e, and for the gradient's 2 r (A - r B) / w the
-    perturbation of r by e and of 1 / w by the relative tau = E_w / (|w| - E_w), both to
-    every order; the operations of each term (gamma_3, gamma_5) and the sums over the terms
-    (gamma_N, gamma_2N) last. Every quantity is at the computed point."""
-    P = problems.shape[0]
-    n = A.shape[2]
-    u_ = 2.0 ** -53
-    err_c = np.full(P, np.inf)
-    err_g = np.full((P, n), np.inf)
-    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
-        eg = np.empty(n)
-        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
-            q = problems[p]
-            s, e_end = offsets[q], offsets[q + 1]
-            N = e_end - s
-            gN = N * u_ / (1.0 - N * u_)
-            g2N = 2 * N * u_ / (1.0 - 2 * N * u_)
-            for k in range(n):
-                eg[k] = 0.0
-            ec = 0.0
-            total = 0.0
-            ok = True
-            for i in range(s, e_end):
-                w = b[i]
-                Ew = abs(b[i])
-                for k in range(n):
-                    w += B[i, k] * x[q, k]
-                    Ew += abs(B[i, k] * x[q, k])
-                Ew *= g1
-                room = w - Ew
-                if not room > 0.0:
-                    ok = False
-                    break
-                tau = Ew / room
-                for j in range(2):
-                    u = a[i, j]
-                    Eu = abs(a[i, j])
-                    for k in range(n):
-                        u += A[i, j, k] * x[q, k]
-                        Eu += abs(A[i, j, k] * x[q, k])
-                    Eu *= g1
-                    r = u / w
-                    ar = abs(r)
-                    e = (Eu * w + abs(u) * Ew) / (w * room) + u_ * ar
-                    f = r * r
-                    total += f
-                    ec += (2.0 * ar + e) * e + g3 * f
-                    for k in range(n):
-                        Ak = abs(A[i, j, k])
-                        Bk = abs(B[i, k])
-                        base = ar * (Ak + ar * Bk)
-                        dt = e * Ak + e * (2.0 * ar + e) * Bk + tau * (ar + e) * (Ak + (ar + e) * Bk)
-                        eg[k] += (2.0 / w) * (dt + (g5 + g2N) * base)
-            if ok and np.isfinite(ec):
-                # (1 + 1e-10): the rounding of the bound's own arithmetic
-                err_c[p] = (ec + gN * total) * (1.0 + 1e-10)
-                for k in range(n):
-                    err_g[p, k] = eg[k] * (1.0 + 1e-10)
-    return err_c, err_g
-
-
 @nb.njit(cache=True, inline="always")
 def _two_sum(a, b):
     """s + t = a + b exactly (Knuth)."""
@@ -1227,37 +1157,52 @@ def _two_prod(a, b):
 
 
 @nb.njit(cache=True, inline="always")
-def _dot2_row(c0, row, x, q, n):
-    """c0 + row . x[q] by Ogita, Rump & Oishi's Dot2 (twice the working precision), and
-    sum |terms|: |result - exact| <= u |exact| + gamma_n^2 sum |terms| (their Prop. 5.5)."""
+def _affine_row(c0, row, x, q, n, compensated, g1):
+    """c0 + row . x[q] and a bound on its error: plainly (g1 = gamma_(n+1): error <= g1
+    sum |terms|, Higham sec. 3.1) or by Ogita, Rump & Oishi's Dot2 (g1 = gamma_(n+1)^2:
+    error <= u |result| + g1 sum |terms|, their Prop. 5.5; twice the working precision)."""
     s = c0
     t = 0.0
     mag = abs(c0)
     for k in range(n):
-        p, ep = _two_prod(row[k], x[q, k])
-        s, es = _two_sum(s, p)
-        t += ep + es
+        if compensated:
+            p, ep = _two_prod(row[k], x[q, k])
+            s, es = _two_sum(s, p)
+            t += ep + es
+        else:
+            p = row[k] * x[q, k]
+            s += p
         mag += abs(p)
-    return s + t, mag
+    if compensated:
+        s += t
+        return s, 2.0 ** -53 * abs(s) + g1 * mag
+    return s, g1 * mag
 
 
 @nb.njit(cache=True, parallel=True)
-def _accurate_kernel(A, a, B, b, offsets, x, problems, cost, g1, g3, g5):
-    """A posteriori bounds for the listed problems, where the a priori ones of
-    ``_rounding_kernel`` are too loose (points at a camera centre, whose u, v, w cancel to
-    seven digits): u, v, w by compensated dot products (error u |.| + g1 sum |terms|, g1 =
-    gamma_(n+1)^2), the cost and gradient from them with the same propagation as
-    ``_rounding_kernel``. Returns (P,) a bound on |cost_p - C exact| (``cost`` the computed
-    cost of ``l2_cost``) and (P, n) a bound on |grad C exact| componentwise; inf where a
-    depth's bound reaches it."""
+def _rounding_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
+    """Rounding bounds at the listed problems' points, where the cost is computed as
+    ``QuotientProblems.l2_cost`` does and the gradient as ``_point_state_kernel`` does (any
+    summation order). u, v, w by ``_affine_row`` (plain: a priori bounds; ``compensated``:
+    accurate values and bounds, for an a posteriori bound where the a priori one is loose),
+    then |u/w - r| <= (E_u |w| + |u| E_w) / (|w| (|w| - E_w)) plus the division's rounding,
+    |r^2 - r'^2| <= (2 |r| + e) e, and for the gradient's 2 r (A - r B) / w the perturbation
+    of r by e and of 1 / w by the relative tau = E_w / (|w| - E_w), both to every order;
+    the operations of each term (gamma_3, gamma_5) and the sums over the terms (gamma_N,
+    gamma_2N) last.
+
+    Returns, per problem: the bound on |C from these u, v, w - C exact| (P,), the sum C
+    from them (P,), the bound on |grad from them - grad exact| (P, n) and that gradient
+    (P, n); inf bounds where a depth's error bound reaches the depth."""
     P = problems.shape[0]
     n = A.shape[2]
     u_ = 2.0 ** -53
     err_c = np.full(P, np.inf)
-    g_abs = np.full((P, n), np.inf)
+    total_c = np.zeros(P)
+    err_g = np.full((P, n), np.inf)
+    grad = np.zeros((P, n))
     for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         eg = np.empty(n)
-        gs = np.empty(n)
         for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
             q = problems[p]
             s, e_end = offsets[q], offsets[q + 1]
@@ -1266,21 +1211,18 @@ def _accurate_kernel(A, a, B, b, offsets, x, problems, cost, g1, g3, g5):
             g2N = 2 * N * u_ / (1.0 - 2 * N * u_)
             for k in range(n):
                 eg[k] = 0.0
-                gs[k] = 0.0
             ec = 0.0
             total = 0.0
             ok = True
             for i in range(s, e_end):
-                w, mw = _dot2_row(b[i], B[i], x, q, n)
-                Ew = u_ * abs(w) + g1 * mw
+                w, Ew = _affine_row(b[i], B[i], x, q, n, compensated, g1)
                 room = w - Ew
                 if not room > 0.0:
                     ok = False
                     break
                 tau = Ew / room
                 for j in range(2):
-                    u, mu_ = _dot2_row(a[i, j], A[i, j], x, q, n)
-                    Eu = u_ * abs(u) + g1 * mu_
+                    u, Eu = _affine_row(a[i, j], A[i, j], x, q, n, compensated, g1)
                     r = u / w
                     ar = abs(r)
                     e = (Eu * w + abs(u) * Ew) / (w * room) + u_ * ar
@@ -1293,23 +1235,35 @@ def _accurate_kernel(A, a, B, b, offsets, x, problems, cost, g1, g3, g5):
                         base = ar * (Ak + ar * Bk)
                         dt = e * Ak + e * (2.0 * ar + e) * Bk + tau * (ar + e) * (Ak + (ar + e) * Bk)
                         eg[k] += (2.0 / w) * (dt + (g5 + g2N) * base)
-                        gs[k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / w
+                        grad[p, k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / w
+            total_c[p] = total
             if ok and np.isfinite(ec):
-                # |cost - exact| <= |cost - total| + |total - exact|
-                err_c[p] = (abs(cost[p] - total) + ec + gN * total) * (1.0 + 1e-10)
+                # (1 + 1e-10): the rounding of the bound's own arithmetic
+                err_c[p] = (ec + gN * total) * (1.0 + 1e-10)
                 for k in range(n):
-                    g_abs[p, k] = abs(gs[k]) + eg[k] * (1.0 + 1e-10)
-    return err_c, g_abs
+                    err_g[p, k] = eg[k] * (1.0 + 1e-10)
+    return err_c, total_c, err_g, grad
 
 
-def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """``_rounding_kernel`` for the listed problems of ``prob`` (x (Q, n) for all of them):
-    the cost's error bound (P,) and the gradient's (P, n)."""
+def _rounding_kernel_of(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
+                        compensated: bool) -> tuple[np.ndarray, ...]:
+    n = prob.n
     return _rounding_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
                             np.ascontiguousarray(x, dtype=np.float64),
-                            np.asarray(problems, dtype=np.int64),
-                            _gamma(prob.n + 1), _gamma(3), _gamma(5))
+                            np.asarray(problems, dtype=np.int64), compensated,
+                            _gamma(n + 1) ** 2 if compensated else _gamma(n + 1),
+                            _gamma(3), _gamma(5))
+
+
+def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
+                     cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A priori bounds for the listed problems of ``prob`` (x (Q, n) for all of them) on
+    the rounding of the computed cost ``cost`` (P,; ``l2_cost``'s, whose sums may run in
+    another order than the kernel's: |cost - exact| <= |cost - the kernel's sum| + the
+    kernel's bound) and of ``_point_state_kernel``'s gradient (P, n; the kernel's u, v, w
+    are that one's, bit for bit)."""
+    err_c, total, err_g, _ = _rounding_kernel_of(prob, x, problems, False)
+    return (np.abs(cost - total) + err_c) * (1.0 + 1e-10), err_g
 
 
 def _error_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
@@ -1317,20 +1271,18 @@ def _error_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
                   ) -> tuple[np.ndarray, np.ndarray]:
     """For the listed problems (cost (P,), grad (P, n) as computed at x): a bound on the
     computed cost's error (P,) and a componentwise bound on |grad C| exact (P, n). The a
-    priori bounds first; where the cost's is above the claim's tolerance, the a posteriori
-    ones of the compensated evaluation (``_accurate_kernel``), the smaller of the two."""
-    err_c, err_g = _rounding_bounds(prob, x, problems)
+    priori bounds first; where the cost's is above the claim's tolerance (points at a
+    camera centre, whose u, v, w cancel to seven digits), the a posteriori ones of the
+    compensated evaluation, the smaller of the two."""
+    err_c, err_g = _rounding_bounds(prob, x, problems, cost)
     g_abs = np.abs(grad) + err_g
     loose = np.flatnonzero(~_cost_checkable(cost, err_c, o))
     if loose.size:
-        n = prob.n
-        e2, g2 = _accurate_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                                  np.ascontiguousarray(x, dtype=np.float64),
-                                  np.asarray(problems, dtype=np.int64)[loose],
-                                  np.ascontiguousarray(cost[loose], dtype=np.float64),
-                                  _gamma(n + 1) ** 2, _gamma(3), _gamma(5))
-        err_c[loose] = np.minimum(err_c[loose], e2)
-        g_abs[loose] = np.minimum(g_abs[loose], g2)
+        e2, c2, eg2, g2 = _rounding_kernel_of(prob, x, np.asarray(problems)[loose], True)
+        # |cost - exact| <= |cost - C accurate| + the accurate one's bound
+        post = (np.abs(cost[loose] - c2) + e2) * (1.0 + 1e-10)
+        err_c[loose] = np.minimum(err_c[loose], post)
+        g_abs[loose] = np.minimum(g_abs[loose], np.abs(g2) + eg2)
     return err_c, g_abs
 
 
@@ -1534,7 +1486,7 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     g_abs = np.full((Q, prob.n), np.inf)
     fq = np.flatnonzero(front)
     err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], o)
-    _, err_g = _rounding_bounds(prob, x0, np.arange(Q))
+    _, err_g = _rounding_bounds(prob, x0, np.arange(Q), c0)
     for q in range(Q):
         s, e = prob.offsets[q], prob.offsets[q + 1]
         A, a, B, b, xq = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e], x[q]
