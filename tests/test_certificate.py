@@ -115,8 +115,7 @@ def test_rounding_bounds_hold_against_exact_arithmetic(scene_cases):
     the ordinary ones."""
     from conftest import SHARED_DATA
 
-    from ects_cli.solvers.certificate import (_error_bounds, _point_state_kernel,
-                                              _rounding_bounds)
+    from ects_cli.solvers.certificate import _error_bounds, _point_state, _rounding_bounds
 
     cases = [("vgg_dinosaur", scene_cases["vgg_dinosaur"], None)]
     video = SHARED_DATA / "colmap_video_sfm"
@@ -128,9 +127,10 @@ def test_rounding_bounds_hold_against_exact_arithmetic(scene_cases):
         every = np.arange(prob.num_problems)
         cost = prob.l2_cost(x)
         err_c, err_g = _rounding_bounds(prob, x, every, cost)
-        _, _, grad = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
+        _, _, grad, _, _ = _point_state(prob, x)
         # with the compensated (a posteriori) evaluation where the a priori bound is loose
-        post_c, g_abs = _error_bounds(prob, x, every, cost, grad, CertificateOptions())
+        post_c, g_abs = _error_bounds(prob, x, every, cost, grad, err_c, err_g,
+                                      CertificateOptions())
         rel = err_c / cost
         if pick == "near":
             # the largest bounds (points at a camera centre) and a few ordinary tracks

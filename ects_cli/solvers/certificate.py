@@ -540,47 +540,6 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
     return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
 
 
-@nb.njit(cache=True, parallel=True)
-def _point_state_kernel(A, a, B, b, offsets, x):
-    """At each problem's point: every term's depth (M,), the L2 cost (Q,; inf where x is
-    not finite or a depth is <= 0) and its gradient (Q, n), in one compiled pass."""
-    Q = offsets.shape[0] - 1
-    n = A.shape[2]
-    depth = np.empty(A.shape[0])
-    cost = np.full(Q, np.inf)
-    grad = np.zeros((Q, n))
-    for q in nb.prange(Q):
-        finite = True
-        for k in range(n):
-            if not np.isfinite(x[q, k]):
-                finite = False
-        c = 0.0
-        front = finite
-        for i in range(offsets[q], offsets[q + 1]):
-            d = b[i]
-            for k in range(n):
-                d += B[i, k] * x[q, k]
-            depth[i] = d
-            if not d > 0.0:
-                front = False
-            if not front:
-                continue
-            for j in range(2):
-                u = a[i, j]
-                for k in range(n):
-                    u += A[i, j, k] * x[q, k]
-                r = u / d
-                c += r * r
-                for k in range(n):
-                    grad[q, k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / d
-        if front:
-            cost[q] = c
-        else:
-            for k in range(n):
-                grad[q, k] = 0.0
-    return depth, cost, grad
-
-
 @nb.njit(cache=True, inline="always")
 def _rotate_columns(X, p, q, c, sn):
     """Columns p, q of X times the Jacobi rotation [[c, sn], [-sn, c]]."""
@@ -835,12 +794,15 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.shape != (Q, prob.n):
         raise ValueError(f"x must have shape ({Q}, {prob.n})")
-    depth, cost, grad = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
-    front = np.isfinite(cost)
+    depth, own_cost, grad, own_err, err_grad = _point_state(prob, x)
+    front = np.isfinite(own_cost)
     # the cost as every other stage computes it (numpy), to the last bit: delta and the
     # LPs over S follow it, and the compiled simplex is sensitive to a change of an ulp in
-    # rare ill-conditioned problems (n = 11)
+    # rare ill-conditioned problems (n = 11); its error bound is the compiled sum's plus
+    # the difference (the two sum in different orders)
     cost = np.where(front, prob.l2_cost(np.where(front[:, None], x, 0.0)), np.inf)
+    with np.errstate(invalid="ignore"):
+        err_cost = np.where(front, (np.abs(cost - own_cost) + own_err) * (1.0 + 1e-10), np.inf)
     reason = np.full(Q, int(CertificateReason.BEHIND_CAMERA), dtype=np.int8)
     rel = np.full(Q, -np.inf)
     gap = np.full(Q, np.inf)
@@ -858,7 +820,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         xs = x[idx]
         depth_sub = depth if idx.size == Q else depth[_problem_rows(prob.offsets, idx)]
         # |grad| plus its rounding bound, so that the gap bound is one of the exact gradient
-        err_c, g_all = _error_bounds(prob, x, idx, cost[idx], grad[idx], o)
+        err_c, g_all = _error_bounds(prob, x, idx, cost[idx], grad[idx], err_cost[idx],
+                                     err_grad[idx], o)
         # diversification_delta from the cost at hand, widened where its rounding could
         # leave the exact cost above delta^2
         delta = _covering_delta(cost[idx], err_c)
@@ -1180,105 +1143,123 @@ def _affine_row(c0, row, x, q, n, compensated, g1):
 
 
 @nb.njit(cache=True, parallel=True)
-def _rounding_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
-    """Rounding bounds at the listed problems' points, where the cost is computed as
-    ``QuotientProblems.l2_cost`` does and the gradient as ``_point_state_kernel`` does (any
-    summation order). u, v, w by ``_affine_row`` (plain: a priori bounds; ``compensated``:
-    accurate values and bounds, for an a posteriori bound where the a priori one is loose),
-    then |u/w - r| <= (E_u |w| + |u| E_w) / (|w| (|w| - E_w)) plus the division's rounding,
+def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
+    """At each listed problem's point, in one compiled pass: every term's depth (M,; nan
+    outside the listed problems), the L2 cost (P,; inf where x is not finite or a depth is
+    <= 0) and its gradient (P, n; 0 there), and bounds on their rounding (P,), (P, n): of
+    this pass's own sums, which run in the order of every other compiled pass here (inf
+    where a depth's error bound reaches the depth).
+
+    u, v, w by ``_affine_row``: plain (a priori bounds) or ``compensated`` (accurate values
+    and bounds, for an a posteriori bound where the a priori one is loose). Then
+    |u/w - r| <= (E_u |w| + |u| E_w) / (|w| (|w| - E_w)) plus the division's rounding,
     |r^2 - r'^2| <= (2 |r| + e) e, and for the gradient's 2 r (A - r B) / w the perturbation
     of r by e and of 1 / w by the relative tau = E_w / (|w| - E_w), both to every order;
     the operations of each term (gamma_3, gamma_5) and the sums over the terms (gamma_N,
-    gamma_2N) last.
-
-    Returns, per problem: the bound on |C from these u, v, w - C exact| (P,), the sum C
-    from them (P,), the bound on |grad from them - grad exact| (P, n) and that gradient
-    (P, n); inf bounds where a depth's error bound reaches the depth."""
+    gamma_2N) last."""
+    M = A.shape[0]
     P = problems.shape[0]
     n = A.shape[2]
     u_ = 2.0 ** -53
-    err_c = np.full(P, np.inf)
-    total_c = np.zeros(P)
-    err_g = np.full((P, n), np.inf)
+    depth = np.full(M, np.nan)
+    cost = np.full(P, np.inf)
     grad = np.zeros((P, n))
+    err_c = np.full(P, np.inf)
+    err_g = np.full((P, n), np.inf)
     for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         eg = np.empty(n)
+        gq = np.empty(n)
         for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
             q = problems[p]
             s, e_end = offsets[q], offsets[q + 1]
             N = e_end - s
             gN = N * u_ / (1.0 - N * u_)
             g2N = 2 * N * u_ / (1.0 - 2 * N * u_)
+            front = True
             for k in range(n):
                 eg[k] = 0.0
+                gq[k] = 0.0
+                if not np.isfinite(x[q, k]):
+                    front = False
+            ok = front
             ec = 0.0
             total = 0.0
-            ok = True
             for i in range(s, e_end):
                 w, Ew = _affine_row(b[i], B[i], x, q, n, compensated, g1)
+                depth[i] = w
+                if not w > 0.0:
+                    front = False
+                if not front:
+                    continue
                 room = w - Ew
                 if not room > 0.0:
                     ok = False
-                    break
-                tau = Ew / room
+                tau = Ew / room if ok else 0.0
                 for j in range(2):
                     u, Eu = _affine_row(a[i, j], A[i, j], x, q, n, compensated, g1)
                     r = u / w
+                    total += r * r
+                    for k in range(n):
+                        gq[k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / w
+                    if not ok:
+                        continue
                     ar = abs(r)
                     e = (Eu * w + abs(u) * Ew) / (w * room) + u_ * ar
-                    f = r * r
-                    total += f
-                    ec += (2.0 * ar + e) * e + g3 * f
+                    ec += (2.0 * ar + e) * e + g3 * r * r
                     for k in range(n):
                         Ak = abs(A[i, j, k])
                         Bk = abs(B[i, k])
                         base = ar * (Ak + ar * Bk)
                         dt = e * Ak + e * (2.0 * ar + e) * Bk + tau * (ar + e) * (Ak + (ar + e) * Bk)
                         eg[k] += (2.0 / w) * (dt + (g5 + g2N) * base)
-                        grad[p, k] += 2.0 * r * (A[i, j, k] - r * B[i, k]) / w
-            total_c[p] = total
+            if not front:
+                continue
+            cost[p] = total
+            for k in range(n):
+                grad[p, k] = gq[k]
             if ok and np.isfinite(ec):
                 # (1 + 1e-10): the rounding of the bound's own arithmetic
                 err_c[p] = (ec + gN * total) * (1.0 + 1e-10)
                 for k in range(n):
                     err_g[p, k] = eg[k] * (1.0 + 1e-10)
-    return err_c, total_c, err_g, grad
+    return depth, cost, grad, err_c, err_g
 
 
-def _rounding_kernel_of(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
-                        compensated: bool) -> tuple[np.ndarray, ...]:
+def _point_state(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray | None = None,
+                 compensated: bool = False) -> tuple[np.ndarray, ...]:
+    """``_point_state_kernel`` for the listed problems of ``prob`` (default all of them; x
+    (Q, n) for all): depth (M,), cost (P,), grad (P, n), cost and gradient error bounds."""
     n = prob.n
-    return _rounding_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                            np.ascontiguousarray(x, dtype=np.float64),
-                            np.asarray(problems, dtype=np.int64), compensated,
-                            _gamma(n + 1) ** 2 if compensated else _gamma(n + 1),
-                            _gamma(3), _gamma(5))
+    problems = np.arange(prob.num_problems) if problems is None else problems
+    return _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                               np.ascontiguousarray(x, dtype=np.float64),
+                               np.asarray(problems, dtype=np.int64), compensated,
+                               _gamma(n + 1) ** 2 if compensated else _gamma(n + 1),
+                               _gamma(3), _gamma(5))
 
 
 def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
                      cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A priori bounds for the listed problems of ``prob`` (x (Q, n) for all of them) on
-    the rounding of the computed cost ``cost`` (P,; ``l2_cost``'s, whose sums may run in
-    another order than the kernel's: |cost - exact| <= |cost - the kernel's sum| + the
-    kernel's bound) and of ``_point_state_kernel``'s gradient (P, n; the kernel's u, v, w
-    are that one's, bit for bit)."""
-    err_c, total, err_g, _ = _rounding_kernel_of(prob, x, problems, False)
-    return (np.abs(cost - total) + err_c) * (1.0 + 1e-10), err_g
+    """A priori bounds for the listed problems on the rounding of a computed cost ``cost``
+    (P,; ``l2_cost``'s, whose sums may run in another order: |cost - exact| <= |cost - the
+    kernel's sum| + the kernel's bound) and of the compiled gradient (P, n)."""
+    _, own, _, err_c, err_g = _point_state(prob, x, problems)
+    return (np.abs(cost - own) + err_c) * (1.0 + 1e-10), err_g
 
 
 def _error_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
-                  cost: np.ndarray, grad: np.ndarray, o: CertificateOptions
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """For the listed problems (cost (P,), grad (P, n) as computed at x): a bound on the
-    computed cost's error (P,) and a componentwise bound on |grad C| exact (P, n). The a
-    priori bounds first; where the cost's is above the claim's tolerance (points at a
-    camera centre, whose u, v, w cancel to seven digits), the a posteriori ones of the
-    compensated evaluation, the smaller of the two."""
-    err_c, err_g = _rounding_bounds(prob, x, problems, cost)
+                  cost: np.ndarray, grad: np.ndarray, err_c: np.ndarray, err_g: np.ndarray,
+                  o: CertificateOptions) -> tuple[np.ndarray, np.ndarray]:
+    """For the listed problems (cost (P,) and grad (P, n) as computed at x, with their a
+    priori error bounds err_c, err_g): a bound on the computed cost's error (P,) and a
+    componentwise bound on |grad C| exact (P, n). Where the a priori cost bound is above
+    the claim's tolerance (points at a camera centre, whose u, v, w cancel to seven
+    digits), the a posteriori ones of the compensated evaluation, the smaller of the two."""
+    err_c = err_c.copy()
     g_abs = np.abs(grad) + err_g
     loose = np.flatnonzero(~_cost_checkable(cost, err_c, o))
     if loose.size:
-        e2, c2, eg2, g2 = _rounding_kernel_of(prob, x, np.asarray(problems)[loose], True)
+        _, c2, g2, e2, eg2 = _point_state(prob, x, np.asarray(problems)[loose], True)
         # |cost - exact| <= |cost - C accurate| + the accurate one's bound
         post = (np.abs(cost[loose] - c2) + e2) * (1.0 + 1e-10)
         err_c[loose] = np.minimum(err_c[loose], post)
@@ -1479,14 +1460,14 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     w_max = np.full(M, np.nan)
     # the rounding bounds hold for any order of the sums, so for this loop's as well
     x0 = np.where(np.isfinite(x), x, 0.0)
-    _, c0, g0 = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0)
-    front = np.isfinite(c0)
+    _, own, g0, _, err_g = _point_state(prob, x0)
+    front = np.isfinite(own)
     c0 = np.where(front, prob.l2_cost(np.where(front[:, None], x0, 0.0)), np.inf)
     err_c = np.full(Q, np.inf)
     g_abs = np.full((Q, prob.n), np.inf)
     fq = np.flatnonzero(front)
-    err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], o)
-    _, err_g = _rounding_bounds(prob, x0, np.arange(Q), c0)
+    e0, _ = _rounding_bounds(prob, x0, fq, c0[fq])
+    err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], e0, err_g[fq], o)
     for q in range(Q):
         s, e = prob.offsets[q], prob.offsets[q + 1]
         A, a, B, b, xq = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e], x[q]
