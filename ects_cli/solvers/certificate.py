@@ -21,8 +21,9 @@ a local minimum with delta^2 >= C(x_hat) (docs/certificates.md has the whole arg
    bound's smallest eigenvalue mu also bounds how far a not-quite-stationary x_hat can be
    above that minimum: C(x_hat) - min C <= ||grad C(x_hat)||^2 / (2 mu); a certificate
    requires that gap to be below ``gap_rtol`` of the cost (else NOT_STATIONARY).
-6. Floating point: C(x_hat) and its gradient are computed, not exact. ``_rounding_bounds``
-   bounds both errors (a priori, from the magnitudes of the terms); delta is taken so that
+6. Floating point: C(x_hat) and its gradient are computed, not exact. ``_point_state_kernel``
+   bounds both errors (a priori, from the magnitudes of the terms; a posteriori, from a
+   compensated evaluation, where that is loose: ``_error_bounds``); delta is taken so that
    delta^2 covers the computed cost plus its error bound, the gap bound uses |grad| plus
    its error bound, and a point whose cost cannot be computed to ``gap_rtol`` of itself
    (plus ``rounding_atol``) is COST_ROUNDING, not certified: near a camera centre (depth
@@ -70,7 +71,7 @@ class CertificateReason(enum.IntEnum):
     point the minimum."""
     COST_ROUNDING = 6
     """The cost at the point cannot be computed in double precision to the certificate's
-    tolerance (the rounding bound of ``_rounding_bounds`` exceeds gap_rtol C + rounding_atol;
+    tolerance (the rounding bound of ``_error_bounds`` exceeds gap_rtol C + rounding_atol;
     points at a camera centre): the claim could not be checked."""
 
     @property
@@ -138,7 +139,7 @@ class CertificateResult:
     box_hi: np.ndarray | None = None
     """(Q, n) its upper corner."""
     cost_error: np.ndarray | None = None
-    """(Q,) bound on |C(x) computed - C(x) exact| (``_rounding_bounds``; inf behind a
+    """(Q,) bound on |C(x) computed - C(x) exact| (``_error_bounds``; inf behind a
     camera)."""
     delta: np.ndarray | None = None
     """(Q,) the delta of S (delta^2 >= cost + cost_error); nan behind a camera."""
@@ -801,8 +802,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     # rare ill-conditioned problems (n = 11); its error bound is the compiled sum's plus
     # the difference (the two sum in different orders)
     cost = np.where(front, prob.l2_cost(np.where(front[:, None], x, 0.0)), np.inf)
-    with np.errstate(invalid="ignore"):
-        err_cost = np.where(front, (np.abs(cost - own_cost) + own_err) * (1.0 + 1e-10), np.inf)
+    err_cost = _cost_error(cost, own_cost, own_err)
     reason = np.full(Q, int(CertificateReason.BEHIND_CAMERA), dtype=np.int8)
     rel = np.full(Q, -np.inf)
     gap = np.full(Q, np.inf)
@@ -1244,7 +1244,15 @@ def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray
     (P,; ``l2_cost``'s, whose sums may run in another order: |cost - exact| <= |cost - the
     kernel's sum| + the kernel's bound) and of the compiled gradient (P, n)."""
     _, own, _, err_c, err_g = _point_state(prob, x, problems)
-    return (np.abs(cost - own) + err_c) * (1.0 + 1e-10), err_g
+    return _cost_error(cost, own, err_c), err_g
+
+
+def _cost_error(cost: np.ndarray, own: np.ndarray, own_error: np.ndarray) -> np.ndarray:
+    """A bound on |cost - exact| from the compiled pass's own sum ``own`` and its bound:
+    |cost - own| + own_error (inf where either is)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(own), (np.abs(cost - own) + own_error) * (1.0 + 1e-10),
+                        np.inf)
 
 
 def _error_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
@@ -1460,14 +1468,14 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     w_max = np.full(M, np.nan)
     # the rounding bounds hold for any order of the sums, so for this loop's as well
     x0 = np.where(np.isfinite(x), x, 0.0)
-    _, own, g0, _, err_g = _point_state(prob, x0)
+    _, own, g0, own_err, err_g = _point_state(prob, x0)
     front = np.isfinite(own)
     c0 = np.where(front, prob.l2_cost(np.where(front[:, None], x0, 0.0)), np.inf)
     err_c = np.full(Q, np.inf)
     g_abs = np.full((Q, prob.n), np.inf)
     fq = np.flatnonzero(front)
-    e0, _ = _rounding_bounds(prob, x0, fq, c0[fq])
-    err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], e0, err_g[fq], o)
+    e0 = _cost_error(c0, own, own_err)
+    err_c[fq], g_abs[fq] = _error_bounds(prob, x0, fq, c0[fq], g0[fq], e0[fq], err_g[fq], o)
     for q in range(Q):
         s, e = prob.offsets[q], prob.offsets[q + 1]
         A, a, B, b, xq = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e], x[q]
