@@ -66,6 +66,9 @@ class CameraSolution:
     """(I,) bool: the image's projective L2 optimum is certified global (``certify``)."""
     certificate_reason: np.ndarray | None = None
     """(I,) int8 ``CertificateReason`` (-1: not checked)."""
+    start: np.ndarray | None = None
+    """(I,) pose mode, multi-start: the name of the start whose polish was kept ('' where
+    the image was not solved). None: one start."""
 
     @property
     def solved(self) -> np.ndarray:

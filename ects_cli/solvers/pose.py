@@ -1,18 +1,22 @@
-"""Levenberg-Marquardt over camera poses (rotation vector, t) with K fixed, every image at
-once: the last stage of pose resection, on the reprojection error in the ideal image."""
+"""Levenberg-Marquardt over camera poses (rotation vector, t) with the camera fixed, every
+image at once: the last stages of pose resection. ``polish_pose`` minimises the reprojection
+error in the ideal (undistorted) image, ``polish_pose_full`` the one through the full camera
+model (radial k1, k2 and tangential p1, p2: COLMAP's OPENCV projection, of which PINHOLE,
+SIMPLE_RADIAL and RADIAL are special cases), which is what the report measures."""
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
-from ..geometry import rotation_from_rotvec, skew
+from .kernels import cholesky_solve
 
 
 def pose_costs(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray,
                offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Q,) sum of squared reprojection errors (ideal pixels) and (Q,) smallest depth."""
     counts = np.diff(offsets)
-    Xc = np.einsum("mij,mj->mi", np.repeat(R, counts, axis=0), xyz) + np.repeat(t, counts, axis=0)
+    Xc = (np.repeat(R, counts, axis=0) @ xyz[:, :, None])[:, :, 0] + np.repeat(t, counts, axis=0)
     Km = np.repeat(K, counts, axis=0)
     z = Xc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -22,6 +26,210 @@ def pose_costs(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv:
     return np.add.reduceat(r2, offsets[:-1]), np.minimum.reduceat(z, offsets[:-1])
 
 
+def _full_projection(Xc: np.ndarray, cam: np.ndarray) -> np.ndarray:
+    """Pixels (M, 2) of camera-frame points ``Xc`` (M, 3) through ``cam`` (M, 9) = fx, fy,
+    cx, cy, skew, k1, k2, p1, p2 (one row per point)."""
+    fx, fy, cx, cy, s, k1, k2, p1, p2 = cam.T
+    z = Xc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = Xc[:, 0] / z
+        y = Xc[:, 1] / z
+    r2 = x * x + y * y
+    radial = k1 * r2 + k2 * r2 * r2
+    xd = x + x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y + y * radial + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
+    return np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=1)
+
+
+def pose_costs_full(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray,
+                    xy: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Q,) sum of squared reprojection errors through the full camera model ``cam`` (Q, 9)
+    against the observed (distorted) pixels ``xy``, and (Q,) smallest depth."""
+    counts = np.diff(offsets)
+    Xc = (np.repeat(R, counts, axis=0) @ xyz[:, :, None])[:, :, 0] + np.repeat(t, counts, axis=0)
+    px = _full_projection(Xc, np.repeat(cam, counts, axis=0))
+    r2 = np.sum((px - xy) ** 2, axis=1)
+    return np.add.reduceat(r2, offsets[:-1]), np.minimum.reduceat(Xc[:, 2], offsets[:-1])
+
+
+@nb.njit(cache=True)
+def _pixel(Xc, cam, uv, Jc):
+    """Pixel of the camera-frame point Xc through cam = fx, fy, cx, cy, skew, k1, k2, p1,
+    p2 (COLMAP's OPENCV projection) into uv, d uv / d Xc into Jc (2, 3); False if behind.
+    The arithmetic of ``_full_projection``, one point (and of ``solvers.local``'s
+    ``_project_full``, which differentiates by the world point instead)."""
+    z = Xc[2]
+    if not z > 0.0:
+        return False
+    fx, fy, cx, cy, s, k1, k2, p1, p2 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], \
+        cam[6], cam[7], cam[8]
+    x = Xc[0] / z
+    y = Xc[1] / z
+    r2 = x * x + y * y
+    radial = k1 * r2 + k2 * r2 * r2
+    xd = x + x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y + y * radial + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
+    uv[0] = fx * xd + s * yd + cx
+    uv[1] = fy * yd + cy
+    dr = 2.0 * (k1 + 2.0 * k2 * r2)
+    j11 = 1.0 + radial + x * dr * x + 2.0 * p1 * y + 6.0 * p2 * x
+    j12 = x * dr * y + 2.0 * p1 * x + 2.0 * p2 * y
+    j21 = y * dr * x + 2.0 * p2 * y + 2.0 * p1 * x
+    j22 = 1.0 + radial + y * dr * y + 2.0 * p2 * x + 6.0 * p1 * y
+    a11 = fx * j11 + s * j21
+    a12 = fx * j12 + s * j22
+    a21 = fy * j21
+    a22 = fy * j22
+    Jc[0, 0] = a11 / z
+    Jc[0, 1] = a12 / z
+    Jc[0, 2] = -(a11 * x + a12 * y) / z
+    Jc[1, 0] = a21 / z
+    Jc[1, 1] = a22 / z
+    Jc[1, 2] = -(a21 * x + a22 * y) / z
+    return True
+
+
+@nb.njit(cache=True)
+def _pose_cost(R, t, cam, X, xy, s, e, Y, Xc, uv, Jc, J, H, g):
+    """Cost of the rows s..e-1 at pose (R, t) (inf if a point is behind), and into H, g
+    the Gauss-Newton J^T J and -J^T r over (rotation vector, t) (left perturbation:
+    d X_cam / d w = -[Y]_x with Y = R X, d X_cam / d t = I)."""
+    f = 0.0
+    for a in range(6):
+        g[a] = 0.0
+        for b in range(6):
+            H[a, b] = 0.0
+    for m in range(s, e):
+        for i in range(3):
+            Y[i] = R[i, 0] * X[m, 0] + R[i, 1] * X[m, 1] + R[i, 2] * X[m, 2]
+            Xc[i] = Y[i] + t[i]
+        if not _pixel(Xc, cam, uv, Jc):
+            return np.inf
+        du = uv[0] - xy[m, 0]
+        dv = uv[1] - xy[m, 1]
+        f += du * du + dv * dv
+        for i in range(2):
+            # -Jc [Y]_x, column by column
+            J[i, 0] = -(Jc[i, 1] * Y[2] - Jc[i, 2] * Y[1])
+            J[i, 1] = -(Jc[i, 2] * Y[0] - Jc[i, 0] * Y[2])
+            J[i, 2] = -(Jc[i, 0] * Y[1] - Jc[i, 1] * Y[0])
+            J[i, 3] = Jc[i, 0]
+            J[i, 4] = Jc[i, 1]
+            J[i, 5] = Jc[i, 2]
+        for a in range(6):
+            g[a] -= J[0, a] * du + J[1, a] * dv
+            for b in range(a, 6):
+                H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
+    for a in range(6):
+        for b in range(a):
+            H[a, b] = H[b, a]
+    return f
+
+
+@nb.njit(cache=True)
+def _rotvec_times(w, R, out):
+    """out = exp([w]_x) R (Rodrigues; second order below an angle of 1e-8)."""
+    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    E = np.empty((3, 3))
+    if th < 1e-8:
+        sa, ca = 1.0, 0.5  # sin(th)/th ~ 1, (1 - cos th)/th^2 ~ 1/2
+    else:
+        sa, ca = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+    W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    for i in range(3):
+        for j in range(3):
+            v = sa * W[i, j]
+            for k in range(3):
+                v += ca * W[i, k] * W[k, j]
+            E[i, j] = v + (1.0 if i == j else 0.0)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = E[i, 0] * R[0, j] + E[i, 1] * R[1, j] + E[i, 2] * R[2, j]
+
+
+@nb.njit(cache=True)
+def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
+    """LM over (rotation vector, t) of one image from (R, t) (updated in place); returns
+    its cost (inf where the start has a point behind: the start is kept)."""
+    Y = np.empty(3)
+    Xc = np.empty(3)
+    uv = np.empty(2)
+    Jc = np.empty((2, 3))
+    J = np.empty((2, 6))
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    Hz = np.empty((6, 6))
+    gz = np.empty(6)
+    Hd = np.empty((6, 6))
+    dx = np.empty(6)
+    Rz = np.empty((3, 3))
+    tz = np.empty(3)
+    f = _pose_cost(R, t, cam, X, xy, s, e, Y, Xc, uv, Jc, J, H, g)
+    lam = 1e-3
+    for _ in range(max_iter):
+        if not np.isfinite(f):
+            break
+        for a in range(6):
+            for b in range(6):
+                Hd[a, b] = H[a, b]
+            Hd[a, a] += lam * (H[a, a] + 1e-300)
+        if cholesky_solve(Hd, g, dx):
+            _rotvec_times(dx[:3], R, Rz)
+            for i in range(3):
+                tz[i] = t[i] + dx[3 + i]
+            fz = _pose_cost(Rz, tz, cam, X, xy, s, e, Y, Xc, uv, Jc, J, Hz, gz)
+        else:
+            fz = np.inf
+        if fz <= f:
+            gain = f - fz
+            f_old = f
+            f = fz
+            R[:, :] = Rz
+            t[:] = tz
+            H[:, :] = Hz
+            g[:] = gz
+            lam = max(lam * 0.1, 1e-12)
+            if gain <= ftol * f_old:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e12:
+                break
+    return f
+
+
+@nb.njit(cache=True, parallel=True)
+def _pose_lm_kernel(R, t, cam, X, xy, offsets, max_iter, ftol):
+    Q = offsets.shape[0] - 1
+    f = np.empty(Q)
+    for q in nb.prange(Q):
+        f[q] = _pose_lm_one(R[q], t[q], cam[q], X, xy, offsets[q], offsets[q + 1], max_iter,
+                            ftol)
+    return f
+
+
+def _lm_poses(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray, xy: np.ndarray,
+              offsets: np.ndarray, max_iterations: int, ftol: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compiled LM of every image (one parallel pass: each image iterates on its own)."""
+    f64 = np.float64
+    R = np.array(R, dtype=f64, order="C")
+    t = np.array(t, dtype=f64, order="C")
+    f = _pose_lm_kernel(R, t, np.ascontiguousarray(cam, dtype=f64),
+                        np.ascontiguousarray(xyz, dtype=f64), np.ascontiguousarray(xy, dtype=f64),
+                        np.ascontiguousarray(offsets, dtype=np.int64), int(max_iterations),
+                        float(ftol))
+    return R, t, f
+
+
+def ideal_camera_table(K: np.ndarray) -> np.ndarray:
+    """(Q, 9) fx, fy, cx, cy, skew, 0, 0, 0, 0 of intrinsics K (Q, 3, 3): the ideal image."""
+    cam = np.zeros((K.shape[0], 9))
+    cam[:, 0], cam[:, 1], cam[:, 2], cam[:, 3], cam[:, 4] = \
+        K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 0, 1]
+    return cam
+
+
 def polish_pose(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray,
                 offsets: np.ndarray, max_iterations: int = 100, ftol: float = 1e-15
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,58 +237,39 @@ def polish_pose(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv
 
     The reprojection error in the ideal image is minimised; R is updated on the left,
     R <- exp([w]_x) R, so the parametrisation has no singularity. A step that puts a point
-    behind the camera is rejected like one that raises the cost. Vectorised over images:
-    each image has its own damping and stops on its own (an accepted step that gains less
-    than ``ftol`` relative, or damping beyond 1e12).
+    behind the camera is rejected like one that raises the cost. Each image has its own
+    damping and stops on its own (an accepted step that gains at most ``ftol`` relative,
+    or damping beyond 1e12); one compiled parallel pass over the images.
 
     Args: R (Q, 3, 3), t (Q, 3), K (Q, 3, 3) upper triangular with K[2, 2] = 1; xyz (M, 3),
     uv (M, 2) CSR by ``offsets``.
-    Returns R, t and the final costs (Q,) (sum of squared pixel errors).
+    Returns R, t and the final costs (Q,) (sum of squared pixel errors; inf where the start
+    has a point behind the camera, which is then returned unchanged).
     """
-    R = R.copy()
-    t = t.copy()
-    Q = R.shape[0]
-    counts = np.diff(offsets)
-    Km = np.repeat(K, counts, axis=0)
-    fx, s, fy = Km[:, 0, 0], Km[:, 0, 1], Km[:, 1, 1]
-    f, zmin = pose_costs(R, t, K, xyz, uv, offsets)
-    f = np.where(zmin > 0, f, np.inf)
-    lam = np.full(Q, 1e-3)
-    active = np.isfinite(f)
-    eye6 = np.eye(6)
-    for _ in range(max_iterations):
-        if not active.any():
-            break
-        Y = np.einsum("mij,mj->mi", np.repeat(R, counts, axis=0), xyz)
-        Xc = Y + np.repeat(t, counts, axis=0)
-        x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
-        r = np.stack([(fx * x + s * y) / z + Km[:, 0, 2] - uv[:, 0],
-                      fy * y / z + Km[:, 1, 2] - uv[:, 1]], axis=1)
-        dp = np.zeros((xyz.shape[0], 2, 3))  # d pixel / d X_cam
-        dp[:, 0, 0] = fx / z
-        dp[:, 0, 1] = s / z
-        dp[:, 0, 2] = -(fx * x + s * y) / z ** 2
-        dp[:, 1, 1] = fy / z
-        dp[:, 1, 2] = -fy * y / z ** 2
-        # d X_cam / d w = -[Y]_x (left perturbation), d X_cam / d t = I
-        Yx = skew(Y)
-        J = np.concatenate([-dp @ Yx, dp], axis=2)  # (M, 2, 6)
-        H = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), offsets[:-1], axis=0)
-        g = np.add.reduceat(np.einsum("mjk,mj->mk", J, r), offsets[:-1], axis=0)
-        diag = np.einsum("qkk->qk", H)
-        Hd = H + (lam[:, None] * (diag + 1e-300))[:, :, None] * eye6
-        with np.errstate(all="ignore"):
-            d = np.linalg.solve(Hd, -g[..., None])[..., 0]
-        d = np.where(np.isfinite(d) & active[:, None], d, 0.0)
-        Rn = rotation_from_rotvec(d[:, :3]) @ R
-        tn = t + d[:, 3:]
-        fn, zn = pose_costs(Rn, tn, K, xyz, uv, offsets)
-        ok = active & (zn > 0) & (fn <= f)
-        gain = f - fn
-        converged = ok & (gain <= ftol * f)
-        R = np.where(ok[:, None, None], Rn, R)
-        t = np.where(ok[:, None], tn, t)
-        f = np.where(ok, fn, f)
-        lam = np.where(ok, np.maximum(lam * 0.1, 1e-12), lam * 10.0)
-        active = active & ~converged & (lam <= 1e12)
-    return R, t, f
+    return _lm_poses(R, t, ideal_camera_table(K), xyz, uv, offsets, max_iterations, ftol)
+
+
+def polish_pose_full(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray,
+                     xy: np.ndarray, offsets: np.ndarray, max_iterations: int = 100,
+                     ftol: float = 1e-15) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``polish_pose`` on the reprojection error through the full camera model.
+
+    Args: R (Q, 3, 3), t (Q, 3); cam (Q, 9) fx, fy, cx, cy, skew, k1, k2, p1, p2 of each
+    image's camera (``camera.projection_table``); xyz (M, 3) and the observed (distorted)
+    pixels xy (M, 2), CSR by ``offsets``.
+    Returns R, t and the final full-model costs (Q,) (inf where the start has a point
+    behind the camera).
+    """
+    return _lm_poses(R, t, cam, xyz, xy, offsets, max_iterations, ftol)
+
+
+def warm_up_pose() -> float:
+    """Compile the pose LM kernel (cached on disk after the first run); seconds taken."""
+    import time
+
+    t0 = time.perf_counter()
+    polish_pose_full(np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]),
+                     np.array([[100.0, 100.0, 0, 0, 0, 0.1, 0, 0, 0]]),
+                     np.array([[0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1], [0.1, 0.1, 0.1]]),
+                     np.zeros((4, 2)), np.array([0, 4]), 2)
+    return time.perf_counter() - t0

@@ -177,6 +177,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
         The ResectionResult record.
     """
     from ..solvers import warm_up
+    from ..solvers.pose import warm_up_pose
 
     o = options or ResectOptions()
     for c in compare:
@@ -195,7 +196,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
         if "colmap" in compare:
             raise UsageError("--compare colmap: COLMAP estimates a pose with K fixed, not a "
                              "projective camera; use --camera pose")
-    compile_s = warm_up()
+    compile_s = warm_up() + warm_up_pose()
     obs = image_observations(scene)
     methods = [o.method] + [c for c in compare if c != o.method]
     runs: dict[str, CameraRun] = {}

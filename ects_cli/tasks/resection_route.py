@@ -52,6 +52,7 @@ from ..solvers.bisection import BisectionOptions
 from ..solvers.certificate import certify_minima
 from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
 from ..solvers.pose import polish_pose
+from .pose_starts import START_NAMES, PoseStarts, best_pose, full_model_rows, ransac_starts
 from ..status import ImageStatus, StartStatus
 from .base import TaskOptions
 
@@ -92,6 +93,10 @@ class ResectOptions(TaskOptions):
     et al.) until every kept one is within ``inlier_threshold`` (ideal image)."""
     inlier_threshold: float = 4.0
     """Inlier threshold of ``robust`` (pixels; COLMAP's filter default)."""
+    multistart: bool = True
+    """Pose mode, ECTS: polish from the input pose, the best P3P hypothesis of a seeded
+    RANSAC and the linear method's pose as well as the route's, through the full camera
+    model, and keep the lowest cost (``tasks.pose_starts``)."""
     certify: bool = False
     """Projective cameras: prove each image's L2 optimum global (the Hartley-Seo certificate
     on the n = 11 problem, ``solvers.certificate``), for every method's cameras."""
@@ -245,6 +250,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
     reason = np.zeros(I, dtype=np.int8)
     messages: dict[int, str] = {}
     route = np.full(I, "", dtype=object)
+    start_of = np.full(I, "", dtype=object)
 
     def fail(idx: np.ndarray, why: ImageStatus, text: Callable[[int], str]) -> None:
         for i in np.asarray(idx, dtype=np.int64):
@@ -285,6 +291,9 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
     # first stage: P (n = 11) or, for coplanar points in pose mode, H (n = 8)
     Rs = np.zeros((I, 3, 3))
     ts = np.zeros((I, 3))
+    # the linear method's pose (of the pipeline's start), a start of the multi-start stage
+    R_lin = np.full((I, 3, 3), np.nan)
+    t_lin = np.full((I, 3), np.nan)
     P_solved = np.zeros((I, 3, 4))
     info_all: dict[str, Any] = {}
     K_all = K_in
@@ -358,12 +367,16 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
             certified[ids_g] = cert.certified
             cert_reason[ids_g] = cert.reason
             timings["certify"] = timings.get("certify", 0.0) + time.perf_counter() - t
+        x_start = est.start[good]
         if route_name == "projective":
             P_solved[ids_g] = projective_from_x(x, nq)
             if kind == "pose":
                 Rs[ids_g], ts[ids_g], _ = pose_from_projective(P_solved[ids_g], K_all[ids_g])
+                R_lin[ids_g], t_lin[ids_g], _ = pose_from_projective(
+                    projective_from_x(x_start, nq), K_all[ids_g])
         else:
             Rs[ids_g], ts[ids_g], _ = pose_from_homography(x, nq, K_all[ids_g])
+            R_lin[ids_g], t_lin[ids_g], _ = pose_from_homography(x_start, nq, K_all[ids_g])
 
     solved = np.flatnonzero(reason == 0)
     writable = np.ones(I, dtype=bool)
@@ -432,6 +445,11 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                 if o.robust:
                     R3, t3, ids3 = _robust_pose(o, obs, inliers, K_all, R3, t3, ids3,
                                                 timings, fail)
+                if o.multistart and ids3.size:
+                    t = time.perf_counter()
+                    R3, t3, start_of[ids3] = _multistart(scene, o, obs, inliers, K_all, R3, t3,
+                                                         ids3, (R_lin, t_lin), info_all)
+                    timings["multistart"] = time.perf_counter() - t
             R_out[ids3] = R3
             t_out[ids3] = t3
     P_out = K_out @ np.concatenate([R_out, t_out[:, :, None]], axis=2) if P_final is None \
@@ -444,7 +462,30 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
     return CameraSolution(R_out, t_out, K_out, P_out, reason, messages, route, timings,
                           extra=info_all, writable=writable, detached=detached,
                           certified=certified if checked else None,
-                          certificate_reason=cert_reason if checked else None)
+                          certificate_reason=cert_reason if checked else None,
+                          start=start_of if (o.multistart and kind == "pose"
+                                             and method == "ects" and o.polish) else None)
+
+
+def _multistart(scene: Scene, o: ResectOptions, obs: ImageObservations, inliers: _Inliers,
+                K: np.ndarray, R: np.ndarray, t: np.ndarray, ids: np.ndarray,
+                linear: tuple[np.ndarray, np.ndarray], info: dict[str, Any]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 6 (pose mode, ECTS): the route's pose, the input pose, the P3P RANSAC's and
+    the linear method's, each polished through the full camera model; the lowest cost kept
+    (``tasks.pose_starts``). Returns R, t and the name of the start kept, per image."""
+    Rr, tr = ransac_starts(obs, ids, K[ids], o.seed)
+    starts = PoseStarts(START_NAMES,
+                        np.stack([R, scene.img_R[ids], Rr, linear[0][ids]]),
+                        np.stack([t, scene.img_t[ids], tr, linear[1][ids]]))
+    dropped = inliers.detached(scene, np.ones(scene.num_images, dtype=bool)) \
+        if o.robust else None
+    choice = best_pose(scene, ids, starts, K[ids], obs, inliers.rows(ids),
+                       full_model_rows(scene, ids, dropped), o.lm_iterations)
+    names = np.array(START_NAMES, dtype=object)[choice.start]
+    info["multistart"] = {"kept": {n: int(np.sum(names == n)) for n in START_NAMES},
+                          "full_model_images": int(choice.full_model.sum())}
+    return choice.R, choice.t, names
 
 
 def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: _Inliers, K: np.ndarray,

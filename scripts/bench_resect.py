@@ -1,0 +1,100 @@
+"""Time ``ects resect`` (pose mode, the default; the primary method alone) on the sample
+scenes, medians of several runs, and (``--check``) compare every image's full-model cost
+with the input pose's and COLMAP's absolute pose's.
+
+Timing: ``resect_model(scene, None, ResectOptions(seed), compare=())`` from the Scene to the
+record (reading and kernel compilation excluded: one untimed run first). ``--before FILE``
+puts an earlier run's JSON (e.g. the same script run on main's code) beside this one as
+ratios. Writes JSON (``--json``) and prints a Markdown table.
+
+    python scripts/bench_resect.py --repeats 5 --json /tmp/resect_before.json
+    python scripts/bench_resect.py --repeats 5 --before /tmp/resect_before.json \\
+        --json docs/bench-resect.json --check
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from ects_cli.io import load_model  # noqa: E402
+from ects_cli.tasks.resect import ResectOptions, resect_model  # noqa: E402
+from tools.data import SAMPLE_DATA, shared_data  # noqa: E402
+from tools.machine import load_average, machine_info  # noqa: E402
+
+SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "balbianello_colmap", "bundler_balbianello")
+SHARED_SCENES = ("colmap_video_sfm", "bundler_lightbender_10cam", "bal_dubrovnik_tiny")
+
+
+def time_scene(path: Path, repeats: int, seed: int) -> dict:
+    """Median wall time of the primary method over ``repeats`` runs (one untimed first)."""
+    scene = load_model(path)
+    opts = ResectOptions(seed=seed)
+    resect_model(scene, None, opts)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        resect_model(scene, None, opts)
+        times.append(time.perf_counter() - t)
+    return {"images": scene.num_images, "observations": scene.num_observations,
+            "times_s": times, "median_s": statistics.median(times)}
+
+
+def check_scene(path: Path, seed: int) -> dict:
+    """Per image, the primary method's full-model cost against the input's and COLMAP's."""
+    scene = load_model(path)
+    rep = resect_model(scene, None, ResectOptions(seed=seed), compare=("colmap",)).report
+    summary = rep.get("resection_check", {})
+    m = rep["methods"]
+    return {"rms_px": {k: m[k]["rms_px"] for k in m}, "input_rms_px": rep["before"]["rms_px"]
+            if "before" in rep and "rms_px" in rep["before"] else None, **summary}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--before", type=Path, default=None,
+                    help="an earlier run's JSON, shown beside this one as ratios")
+    ap.add_argument("--check", action="store_true",
+                    help="also compare costs with the input and COLMAP (sample + shared)")
+    a = ap.parse_args()
+    info = machine_info()
+    out: dict = {"command": " ".join(["python"] + sys.argv), "machine": info, "repeats": a.repeats,
+                 "scenes": {}}
+    for name in SAMPLE_SCENES:
+        out["scenes"][name] = time_scene(SAMPLE_DATA / name, a.repeats, a.seed)
+    if a.check:
+        out["check"] = {}
+        for name in SAMPLE_SCENES:
+            out["check"][name] = check_scene(SAMPLE_DATA / name, a.seed)
+        for name in SHARED_SCENES:
+            if (shared_data() / name).exists():
+                out["check"][name] = check_scene(shared_data() / name, a.seed)
+    out["load_average_at_end"] = load_average()
+    before = json.loads(a.before.read_text()) if a.before else None
+    print("| scene | images | median s | before median s | ratio |")
+    print("|---|---:|---:|---:|---:|")
+    for name, r in out["scenes"].items():
+        b = before["scenes"][name]["median_s"] if before and name in before["scenes"] else None
+        r["before_median_s"] = b
+        r["ratio"] = r["median_s"] / b if b else None
+        bs = "" if b is None else f"{b:.3f}"
+        rs = "" if b is None else f"{r['ratio']:.2f}"
+        print(f"| {name} | {r['images']} | {r['median_s']:.3f} | {bs} | {rs} |")
+    if "check" in out:
+        print(json.dumps(out["check"], indent=1))
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
