@@ -95,13 +95,15 @@ def paper_scene(num_points: int = 1000, num_views: int = 10, noise: float = 0.01
 def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float = 1.0,
                  seed: int = 0, track_length: int | None = None,
                  camera_model: str | None = None, camera_params: list[float] | None = None,
-                 keypoints_without_point: int | None = None) -> tuple[Scene, SyntheticTruth]:
+                 keypoints_without_point: int | None = None,
+                 camera_size: tuple[int, int] | None = None) -> tuple[Scene, SyntheticTruth]:
     """A COLMAP-like scene from ``pycolmap.synthesize_dataset`` (cameras on a sphere of
     radius 5 looking at points in [-1, 1]^3; SIMPLE_RADIAL unless ``camera_model``), with
     Gaussian pixel noise of ``noise_px`` added here (numpy, seeded).
 
     ``track_length`` (if given) limits how many images see each point;
-    ``keypoints_without_point`` sets pycolmap's ``num_points2D_without_point3D``.
+    ``keypoints_without_point`` sets pycolmap's ``num_points2D_without_point3D``;
+    ``camera_size`` (width, height) the image size (pycolmap's default otherwise).
     """
     import tempfile
 
@@ -121,6 +123,8 @@ def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float =
     if camera_model is not None:
         opts.camera_model_id = getattr(pycolmap.CameraModelId, camera_model)
         opts.camera_params = list(camera_params)
+    if camera_size is not None:
+        opts.camera_width, opts.camera_height = (int(v) for v in camera_size)
     pycolmap.set_random_seed(int(seed))
     rec = pycolmap.synthesize_dataset(opts)
     with tempfile.TemporaryDirectory(prefix="ects-synth-") as tmp:

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .table import (INPUT_ROW, TABLE_COLUMNS, columns, method_rows, method_time, outlier_note,
-                    table_rows)
+from .table import (INPUT_ROW, TABLE_COLUMNS, columns, images_note, method_rows, method_time,
+                    outlier_note, table_rows)
 
 #: the plots of every report with methods over points or images
 PLOT_FILES = {"hist": "errors_hist.png", "per_image": "per_image_rms.png", "times": "times.png"}
@@ -219,6 +219,9 @@ def _notes(report: dict) -> list[str]:
         notes.append(report["picture"]["note"])
     if outlier_note(report):
         note = outlier_note(report)
+        notes.append(note[0].upper() + note[1:] + ".")
+    if images_note(report):
+        note = images_note(report)
         notes.append(note[0].upper() + note[1:] + ".")
     if "speedup_vs_bisect" in report:
         notes.append(f"Speedup vs Bisect-I: {report['speedup_vs_bisect']:.1f}× "

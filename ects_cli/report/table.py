@@ -131,3 +131,23 @@ def outlier_note(report: dict) -> str | None:
             f"{unit}, {dropped} ({ob['time_s']:.3f} s); every "
             "method is measured on its own inliers (COLMAP: its LO-RANSAC inliers at the "
             "same threshold)")
+
+
+def images_note(report: dict) -> str | None:
+    """One line on resection's per-image check (``report['images_check']``): the images
+    above their input pose's full-model cost (and COLMAP's), those not certified; None for
+    other tasks."""
+    ic = report.get("images_check")
+    if not ic:
+        return None
+    parts = []
+    if ic.get("num_worse_than_input") is not None:
+        parts.append(f"{ic['num_worse_than_input']} images worse than their input pose")
+    if "num_worse_than_colmap" in ic:
+        parts.append(f"{ic['num_worse_than_colmap']} worse than COLMAP's absolute pose")
+    behind = ic.get("num_input_behind", 0)
+    head = ("; ".join(parts) + f" (full-model L2, {ic['rtol']:g} relative"
+            + (f"; {behind} images whose input pose has a point behind not compared" if behind
+               else "") + "); ") if parts else ""
+    return (f"{head}{ic['num_not_certified']} of {report.get('num_images')} images not "
+            f"certified (certificate: {ic['certificate']}); per image in images.csv")

@@ -7,7 +7,7 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from .table import columns, outlier_note, table_rows
+from .table import columns, images_note, outlier_note, table_rows
 
 _TITLES = {
     "triangulate": lambda r: f"{r['num_points']} points, {r['num_observations']} observations",
@@ -35,6 +35,8 @@ def _notes(report: dict) -> list[str]:
         lines.append(report["picture"]["note"])
     if outlier_note(report):
         lines.append(outlier_note(report))
+    if task == "resect" and images_note(report):
+        lines.append(images_note(report))
     if task == "resect":
         lines.append("pose error: mean over solved images against the input model (rotation in "
                      "degrees; camera centre relative to the mean distance to its points)")

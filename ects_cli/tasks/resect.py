@@ -69,8 +69,85 @@ def scene_with_cameras(scene: Scene, sol: CameraSolution, kind: str) -> Scene:
     return out
 
 
+#: relative margin by which an image's cost counts as above another's (issue 25's 1e-9)
+WORSE_RTOL = 1e-9
+
+
+@dataclass
+class ImageCosts:
+    """Per image (I,): the sum of squared errors through the full camera model (over every
+    observation the report counts) and in the ideal image (the undistortable ones), and
+    whether some point is behind the camera."""
+
+    full: np.ndarray
+    ideal: np.ndarray
+    behind: np.ndarray
+    num_ideal: np.ndarray
+    """(I,) the observations ``ideal`` is over."""
+
+    def worse_than(self, other: "ImageCosts") -> np.ndarray:
+        """(I,) above ``other``'s full-model cost by more than ``WORSE_RTOL`` relative, where
+        ``other`` sees every point in front (an image it has behind is not compared)."""
+        return ~other.behind & (self.full > other.full * (1.0 + WORSE_RTOL))
+
+
+def image_costs(scene: Scene, obs: ImageObservations, P: np.ndarray | None = None,
+                kept: np.ndarray | None = None) -> ImageCosts:
+    """``ImageCosts`` of ``scene``'s cameras (projective mode: of the matrices ``P``);
+    ``kept`` (M,): the observations still attached (``--robust``), all when None."""
+    err, depth, _, _ = image_errors(scene, P)
+    I = scene.num_images
+    img = scene.obs_image
+    full = np.bincount(img, weights=np.where(depth > 0, err * err, np.inf), minlength=I)
+    behind = np.bincount(img, weights=~(depth > 0), minlength=I) > 0
+    P_all = scene.projection_matrices() if P is None else P
+    sel = np.arange(obs.rows.size) if kept is None else np.flatnonzero(kept[obs.rows])
+    im = np.repeat(np.arange(I), obs.counts)[sel]
+    h = np.einsum("mij,mj->mi", P_all[im][:, :, :3], obs.xyz[sel]) + P_all[im][:, :, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e2 = np.sum((h[:, :2] / h[:, 2:3] - obs.uv[sel]) ** 2, axis=1)
+    ideal = np.bincount(im, weights=np.where(h[:, 2] > 0, e2, np.inf), minlength=I)
+    return ImageCosts(full, ideal, behind, np.bincount(im, minlength=I))
+
+
+def image_table(scene: Scene, out_scene: Scene, sol: CameraSolution, costs: ImageCosts,
+                input_costs: ImageCosts, kind: str) -> dict[str, np.ndarray]:
+    """images.csv: one row per image of the primary method: id, name, observations, RMS and
+    largest error through the full camera model, ideal-image RMS, whether it is above its
+    input pose's cost, and whether its optimum is certified global (and if not, why)."""
+    from ..solvers.certificate import CertificateReason
+
+    P = sol.P if kind == "projective" else None
+    err, depth, rms, mx = image_errors(out_scene, P)
+    n = np.bincount(out_scene.obs_image, minlength=scene.num_images)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ideal_rms = np.sqrt(costs.ideal / costs.num_ideal)
+    status = np.array([ImageStatus(r).name.lower() if r else
+                       ("ok" if w else "mirror_not_written")
+                       for r, w in zip(sol.reason, sol.written)])
+    if sol.certified is not None:
+        names = np.array([r.name.lower() for r in CertificateReason] + ["not_checked"])
+        code = np.where(sol.certificate_reason < 0, len(names) - 1, sol.certificate_reason)
+        certified = sol.certified & sol.solved & (sol.certificate_reason >= 0)
+        reason = np.where(certified, "", names[code])
+    else:
+        certified = np.zeros(scene.num_images, dtype=bool)
+        reason = np.full(scene.num_images, "no_certificate_for_a_pose" if kind == "pose"
+                         else "not_checked")
+    table = {"image_id": scene.img_ids, "name": np.array(scene.img_names, dtype=object),
+             "num_observations": n, "rms_px": rms, "max_px": mx, "ideal_rms_px": ideal_rms,
+             "status": status,
+             "worse_than_input": costs.worse_than(input_costs),
+             "input_behind": input_costs.behind,
+             "certified": certified, "reason": reason}
+    if sol.start is not None:
+        table["start"] = np.array(sol.start, dtype=object)
+    return table
+
+
 def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time_s: float,
-                 kind: str = "pose") -> dict[str, Any]:
+                 kind: str = "pose", costs: ImageCosts | None = None,
+                 input_costs: ImageCosts | None = None) -> dict[str, Any]:
     """The report entry of one method: errors over every observation, pose errors.
 
     Failed images count with their input camera (every method fails on the same
@@ -117,6 +194,17 @@ def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time
         "image_center_error": [float(v) if ok[i] else None for i, v in enumerate(dist)],
         "stage_time_s": sol.timings,
     }
+    if costs is not None:
+        entry["l2_full_px2"] = float(np.sum(costs.full))
+        entry["l2_ideal_px2"] = float(np.sum(costs.ideal))
+        entry["image_l2_full_px2"] = [float(v) for v in costs.full]
+        entry["image_l2_ideal_px2"] = [float(v) for v in costs.ideal]
+    if costs is not None and input_costs is not None:
+        entry["num_worse_than_input"] = int(np.sum(costs.worse_than(input_costs)))
+        entry["num_input_behind"] = int(np.sum(input_costs.behind))
+    if sol.start is not None:
+        entry["starts_kept"] = {n: int(np.sum(sol.start == n))
+                                for n in dict.fromkeys(sol.start[sol.start != ""])}
     if sol.certified is not None:
         entry["certificates"] = {
             **certificate_block(sol.certified, sol.certificate_reason),
@@ -131,6 +219,30 @@ def method_entry(input_scene: Scene, out_scene: Scene, sol: CameraSolution, time
     if ex:
         entry["details"] = ex
     return entry
+
+
+def _images_check(primary: CameraSolution, kind: str, costs: dict[str, ImageCosts],
+                  input_costs: ImageCosts, o: ResectOptions) -> dict[str, Any]:
+    """What the report says of every image of the primary method: how many are above
+    their input pose's full-model cost (and COLMAP's, when it ran), how many are
+    certified; images whose input pose has a point behind are not compared, but counted."""
+    mine = costs[o.method]
+    out: dict[str, Any] = {
+        "rtol": WORSE_RTOL,
+        "num_input_behind": int(np.sum(input_costs.behind)),
+        "num_worse_than_input": None if o.robust else int(np.sum(mine.worse_than(input_costs))),
+        "num_certified": int(np.sum(primary.certified & primary.solved))
+        if primary.certified is not None else 0,
+        "num_not_certified": int(primary.reason.size - np.sum(primary.certified & primary.solved))
+        if primary.certified is not None else int(primary.reason.size),
+        "certificate": "the Hartley-Seo certificate of the projective (n = 11) problem"
+        if primary.certified is not None else
+        ("none: a pose (rotation unknown) is not a quotient-of-affine problem"
+         if kind == "pose" else "not checked (--certify)"),
+    }
+    if "colmap" in costs and o.method != "colmap":
+        out["num_worse_than_colmap"] = int(np.sum(mine.worse_than(costs["colmap"])))
+    return out
 
 
 @dataclass
@@ -202,6 +314,8 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
     runs: dict[str, CameraRun] = {}
     scenes: dict[str, Scene] = {}
     entries: dict[str, Any] = {}
+    costs: dict[str, ImageCosts] = {}
+    input_costs = image_costs(scene, obs)
     for k, name in enumerate(methods):
         if progress:
             progress("resect", k, len(methods))
@@ -217,8 +331,12 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
                                              o.inlier_threshold,
                                              after=image_errors(scenes[name], P)[:2])
             scenes[name] = scenes[name].detach_observations(run.solution.detached)
+        P_run = run.solution.P if (kind == "projective" and name != "colmap") else None
+        kept = None if run.solution.detached is None else ~run.solution.detached
+        costs[name] = image_costs(scenes[name], obs, P_run, kept)
         entries[name] = method_entry(scene, scenes[name], run.solution, run.time_s,
-                                     kind if name != "colmap" else "pose")
+                                     kind if name != "colmap" else "pose", costs[name],
+                                     None if o.robust else input_costs)
     if progress:
         progress("resect", len(methods), len(methods))
     primary = runs[o.method].solution
@@ -246,6 +364,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
                     or primary.certificate_reason[i] < 0 else bool(primary.certified[i])}
                    for i in range(scene.num_images)],
     })
+    report["images_check"] = _images_check(primary, kind, costs, input_costs, o)
     if o.robust:
         counts = primary.extra.get("outliers", {})
         report["outliers"] = {"threshold_px": o.inlier_threshold, **counts,
@@ -255,5 +374,7 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
     if "bisect" in entries and entries[o.method]["time_s"] > 0:
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / entries[o.method]["time_s"]
     result = ResectionResult(scenes[o.method], report, runs, input_scene=scene, scenes=scenes)
+    result.tables["images"] = image_table(scene, scenes[o.method], primary, costs[o.method],
+                                          input_costs, kind)
     # the 3-D points are the input's: no point cloud is written
     return finish(result, out, output_format, overwrite, t_start, ply=False, progress=progress)
