@@ -51,10 +51,10 @@ def check_scene(path: Path, seed: int) -> dict:
     """Per image, the primary method's full-model cost against the input's and COLMAP's."""
     scene = load_model(path)
     rep = resect_model(scene, None, ResectOptions(seed=seed), compare=("colmap",)).report
-    summary = rep.get("resection_check", {})
     m = rep["methods"]
-    return {"rms_px": {k: m[k]["rms_px"] for k in m}, "input_rms_px": rep["before"]["rms_px"]
-            if "before" in rep and "rms_px" in rep["before"] else None, **summary}
+    return {"images": scene.num_images, "observations": scene.num_observations,
+            "rms_px": {"input": rep["before"]["rms_px"], **{k: m[k]["rms_px"] for k in m}},
+            "time_s": {k: m[k]["time_s"] for k in m}, **rep["images_check"]}
 
 
 def main() -> None:

@@ -155,11 +155,13 @@ def ransac_poses(K: np.ndarray, xyz: np.ndarray, uv: np.ndarray, offsets: np.nda
     for c0 in range(0, use.size, o.chunk):
         c = slice(c0, min(use.size, c0 + o.chunk))
         X = xyz[sub[c]]                                            # (C, S, 3)
-        Xc = np.einsum("chij,csj->chsi", R[c], X) + t[c][:, :, None, :]
-        Kc = K[use[c]]
+        Xc = X[:, None] @ np.swapaxes(R[c], 2, 3) + t[c][:, :, None, :]   # (C, 4H, S, 3)
+        k = K[use[c]][:, None, None]                               # (C, 1, 1, 3, 3)
         with np.errstate(all="ignore"):
-            h = np.einsum("cij,chsj->chsi", Kc, Xc)
-            px = h[..., :2] / h[..., 2:3]
+            x = Xc[..., 0] / Xc[..., 2]
+            y = Xc[..., 1] / Xc[..., 2]
+            px = np.stack([k[..., 0, 0] * x + k[..., 0, 1] * y + k[..., 0, 2],
+                           k[..., 1, 1] * y + k[..., 1, 2]], axis=3)
         e2 = np.sum((px - uv[sub[c]][:, None]) ** 2, axis=3)
         e2 = np.where((Xc[..., 2] > 0) & np.isfinite(e2), np.minimum(e2, th2), th2)
         score = np.where(ok[c], e2.sum(axis=2), np.inf)

@@ -148,7 +148,20 @@ def _rotvec_times(w, R, out):
 
 
 @nb.njit(cache=True)
-def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
+def _predicted_gain(H, g, dx):
+    """The cost decrease the Gauss-Newton model predicts for the step dx (g = -J^T r):
+    2 g.dx - dx.H dx (the cost is the sum of squares, not half of it)."""
+    p = 0.0
+    for a in range(6):
+        hd = 0.0
+        for b in range(6):
+            hd += H[a, b] * dx[b]
+        p += 2.0 * g[a] * dx[a] - dx[a] * hd
+    return p
+
+
+@nb.njit(cache=True)
+def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
     """LM over (rotation vector, t) of one image from (R, t) (updated in place); returns
     its cost (inf where the start has a point behind: the start is kept)."""
     Y = np.empty(3)
@@ -166,6 +179,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
     tz = np.empty(3)
     f = _pose_cost(R, t, cam, X, xy, s, e, Y, Xc, uv, Jc, J, H, g)
     lam = 1e-3
+    fresh = True  # H, g are those of the current pose and no step from it was tried yet
     for _ in range(max_iter):
         if not np.isfinite(f):
             break
@@ -174,6 +188,11 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
                 Hd[a, b] = H[a, b]
             Hd[a, a] += lam * (H[a, a] + 1e-300)
         if cholesky_solve(Hd, g, dx):
+            if predicted_stop and fresh and _predicted_gain(H, g, dx) <= ftol * f:
+                # the Gauss-Newton model says the step gains at most ftol: converged,
+                # without the rejected steps that would only confirm it
+                break
+            fresh = False
             _rotvec_times(dx[:3], R, Rz)
             for i in range(3):
                 tz[i] = t[i] + dx[3 + i]
@@ -189,6 +208,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
             H[:, :] = Hz
             g[:] = gz
             lam = max(lam * 0.1, 1e-12)
+            fresh = True
             if gain <= ftol * f_old:
                 break
         else:
@@ -199,18 +219,18 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol):
 
 
 @nb.njit(cache=True, parallel=True)
-def _pose_lm_kernel(R, t, cam, X, xy, offsets, max_iter, ftol):
+def _pose_lm_kernel(R, t, cam, X, xy, offsets, max_iter, ftol, predicted_stop):
     Q = offsets.shape[0] - 1
     f = np.empty(Q)
     for q in nb.prange(Q):
         f[q] = _pose_lm_one(R[q], t[q], cam[q], X, xy, offsets[q], offsets[q + 1], max_iter,
-                            ftol)
+                            ftol, predicted_stop)
     return f
 
 
 def _lm_poses(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray, xy: np.ndarray,
-              offsets: np.ndarray, max_iterations: int, ftol: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              offsets: np.ndarray, max_iterations: int, ftol: float,
+              predicted_stop: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The compiled LM of every image (one parallel pass: each image iterates on its own)."""
     f64 = np.float64
     R = np.array(R, dtype=f64, order="C")
@@ -218,7 +238,7 @@ def _lm_poses(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray, xy
     f = _pose_lm_kernel(R, t, np.ascontiguousarray(cam, dtype=f64),
                         np.ascontiguousarray(xyz, dtype=f64), np.ascontiguousarray(xy, dtype=f64),
                         np.ascontiguousarray(offsets, dtype=np.int64), int(max_iterations),
-                        float(ftol))
+                        float(ftol), bool(predicted_stop))
     return R, t, f
 
 
@@ -251,16 +271,19 @@ def polish_pose(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv
 
 def polish_pose_full(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray,
                      xy: np.ndarray, offsets: np.ndarray, max_iterations: int = 100,
-                     ftol: float = 1e-15) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     ftol: float = 1e-15, predicted_stop: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``polish_pose`` on the reprojection error through the full camera model.
 
     Args: R (Q, 3, 3), t (Q, 3); cam (Q, 9) fx, fy, cx, cy, skew, k1, k2, p1, p2 of each
     image's camera (``camera.projection_table``); xyz (M, 3) and the observed (distorted)
     pixels xy (M, 2), CSR by ``offsets``.
+    ``predicted_stop``: also stop where the Gauss-Newton model predicts that the next
+    step gains at most ``ftol`` relative (``solvers.local.polish_full_model``'s stop).
     Returns R, t and the final full-model costs (Q,) (inf where the start has a point
     behind the camera).
     """
-    return _lm_poses(R, t, cam, xyz, xy, offsets, max_iterations, ftol)
+    return _lm_poses(R, t, cam, xyz, xy, offsets, max_iterations, ftol, predicted_stop)
 
 
 def warm_up_pose() -> float:

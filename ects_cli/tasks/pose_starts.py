@@ -8,7 +8,8 @@ pose) by Levenberg-Marquardt on the reprojection error through the full camera m
 (what the report measures), all starts of all images in one batch, and the pose of lowest
 cost is kept (the pipeline's ``lowest_cost`` rule). LM never raises the cost of its start,
 so the result is never above the input pose's cost where that pose sees every point in
-front. Cameras the full-model polish cannot project (models outside
+front. The polish stops where a step would gain under ``solvers.local.CONVERGED_FTOL``
+(1e-12) relative, far below the 1e-9 by which costs are compared. Cameras the full-model polish cannot project (models outside
 ``camera.POLISH_MODELS``) are polished in the ideal image instead.
 """
 
@@ -22,6 +23,7 @@ from ..camera import POLISH_MODELS, projection_table
 from ..csr import group_rows, offsets_from_lengths
 from ..problems.resection import ImageObservations
 from ..scene import Scene
+from ..solvers.local import CONVERGED_FTOL
 from ..solvers.minimal_pose import RansacOptions, ransac_poses
 from ..solvers.pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
 
@@ -121,7 +123,7 @@ def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
             cam = np.tile(table[cam_idx[sel_q]], (S, 1))
             R[sel], t[sel], cost[sel] = polish_pose_full(
                 R0[sel], t0[sel], cam, scene.points_xyz[scene.obs_track[rws]],
-                scene.obs_xy[rws], offs, max_iterations)
+                scene.obs_xy[rws], offs, max_iterations, ftol=CONVERGED_FTOL, predicted_stop=True)
         else:
             rows, off = group_rows(obs_rows[1], sel_q)
             rws, offs = _stacked(obs_rows[0][rows], off, S)
