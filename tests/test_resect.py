@@ -445,3 +445,30 @@ def test_certify_projective_cameras_in_the_report(tmp_path, capsys):
     assert ex.value.code == 2
     assert "--certify" in capsys.readouterr().err
     assert not (tmp_path / "o2").exists()
+
+
+@pytest.mark.parametrize("source", ["synthetic", "house"])
+def test_no_certificate_is_false_on_the_multistart_reference(source):
+    """Issue 25: every image whose projective L2 optimum is certified global has no lower
+    cost from a multi-start search (scipy LM from the truth or input, the DLT of all points,
+    of eight seeded 6-point subsets and from perturbed starts), to 1e-9."""
+    if source == "synthetic":
+        scene, _ = paper_scene(num_points=50, num_views=40, noise=0.002, seed=13)
+    else:
+        from ects_cli.io import load_model
+        from conftest import SAMPLE_DATA
+        scene = load_model(SAMPLE_DATA / "vgg_model_house")
+    sol = resect_cameras(scene, "ects", ResectOptions(camera="projective", certify=True, seed=2))
+    assert sol.certified.sum() >= 0.9 * scene.num_images
+    obs = image_observations(scene)
+    P_in = scene.projection_matrices()
+    rng = np.random.default_rng(4)
+    for i in np.flatnonzero(sol.certified):
+        s, e = obs.offsets[i], obs.offsets[i + 1]
+        X, u = obs.xyz[s:e], obs.uv[s:e]
+        subsets = [rng.choice(e - s, size=6, replace=False) for _ in range(8)]
+        starts = [P_in[i] / P_in[i, 2, 3], _dlt_reference(X, u)] + \
+            [_dlt_reference(X[k], u[k]) for k in subsets] + \
+            [sol.P[i] / sol.P[i, 2, 3] * (1 + 0.05 * rng.normal(size=(3, 4))) for _ in range(4)]
+        ref = _projective_reference(X, u, starts)
+        assert ref >= _projective_cost(sol.P[i], X, u) * (1 - 1e-9), (i, ref)
