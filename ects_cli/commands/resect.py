@@ -48,13 +48,17 @@ def _failed_notes(report: dict, quiet: bool) -> None:
               help="Bisect-I: relative width of the final bracket on the L∞ error.")
 @click.option("--max-iterations", type=NON_NEGATIVE_INT, default=_R.ects.max_iterations,
               show_default=True, help="ECTS K (Step 3).")
+@click.option("--multistart/--single-start", default=_R.multistart, show_default=True,
+              help="Pose mode: polish from the input pose, a seeded P3P RANSAC hypothesis and "
+                   "the linear pose too, through the full camera model; keep the lowest cost.")
 @click.option("--certify/--no-certify", default=_R.certify, show_default=True,
               help="Projective cameras: prove each image's L2 optimum global (Hartley-Seo "
                    "certificate), for every method's cameras.")
 @robust_options(_R.inlier_threshold, "kept observation of a camera")
 @task_output_options(_R.seed)
 def command(model: str, out: str, camera: str | None, method: str, compare: str,
-            polish: bool, bisect_tol: float, max_iterations: int, certify: bool, robust: bool,
+            polish: bool, bisect_tol: float, max_iterations: int, multistart: bool,
+            certify: bool, robust: bool,
             inlier_threshold: float, fmt: str | None,
             input_format: str | None, seed: int, workers: int | None, overwrite: bool,
             as_json: bool, quiet: bool) -> None:
@@ -63,6 +67,7 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
 
     Images that cannot be solved (fewer than 6 points, coplanar points for a projective
     camera, points behind the camera) keep their input camera; each gets one line.
+    images.csv gives every image's errors and whether its optimum is certified.
 
     \b
     Examples:
@@ -72,7 +77,7 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
     methods = parse_methods(compare, COMPARE_METHODS)
     options = ResectOptions(camera=camera, method=method, polish=polish, seed=seed,
                             workers=workers, bisect_tol=bisect_tol, robust=robust,
-                            certify=certify,
+                            certify=certify, multistart=multistart,
                             inlier_threshold=inlier_threshold,
                             ects=dataclasses.replace(_R.ects, max_iterations=max_iterations))
     check_out(out, overwrite, model)
