@@ -184,3 +184,21 @@ def test_images_csv_flags_every_image_not_certified(tmp_path):
     n_cert = sum(r["certified"] == "1" for r in rows)
     assert n_cert == res.report["images_check"]["num_certified"] == 10
     assert all(r["reason"] == "" for r in rows if r["certified"] == "1")
+
+
+def test_models_the_polish_cannot_project_are_polished_in_the_ideal_image():
+    """A camera model outside camera.POLISH_MODELS (here OPENCV_FISHEYE): the starts are
+    polished in the ideal image, and the ideal-image cost is then no higher than the input
+    pose's on any image."""
+    scene = narrow_field_scene(seed=4, noise_px=1.0, num_images=4, num_points=1500)
+    scene.cam_model = ["OPENCV_FISHEYE"] * scene.num_cameras
+    scene.cam_params = [np.array([p[0], p[0], p[1], p[2], 0.01, 0.0, 0.0, 0.0])
+                        for p in scene.cam_params]
+    rep = resect_model(scene, None, ResectOptions(seed=0)).report
+    assert rep["methods"]["ects"]["details"]["multistart"]["full_model_images"] == 0
+    from ects_cli.problems.resection import image_observations
+    from ects_cli.tasks.resect import image_costs
+
+    c_in = image_costs(scene, image_observations(scene)).ideal
+    mine = np.array(rep["methods"]["ects"]["image_l2_ideal_px2"])
+    assert np.all(mine <= c_in * (1 + RTOL)), mine / c_in

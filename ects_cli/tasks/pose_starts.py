@@ -103,7 +103,7 @@ def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
     S, Q = starts.R.shape[:2]
     table, _ = projection_table(scene)
     cam_idx = scene.img_camera[ids]
-    full = np.array([scene.cam_model[c] in POLISH_MODELS for c in cam_idx], dtype=bool)
+    full = np.array([m in POLISH_MODELS for m in scene.cam_model], dtype=bool)[cam_idx]
     R0 = starts.R.reshape(S * Q, 3, 3)
     t0 = starts.t.reshape(S * Q, 3)
     bad = ~(np.isfinite(R0).all(axis=(1, 2)) & np.isfinite(t0).all(axis=1))
