@@ -7,9 +7,9 @@ record (reading and kernel compilation excluded: one untimed run first). ``--bef
 puts an earlier run's JSON (e.g. the same script run on main's code) beside this one as
 ratios. Writes JSON (``--json``) and prints a Markdown table.
 
-    python scripts/bench_resect.py --repeats 5 --json /tmp/resect_before.json
-    python scripts/bench_resect.py --repeats 5 --before /tmp/resect_before.json \\
-        --json docs/bench-resect.json --check
+    python scripts/bench_resect.py --repeats 5 --json docs/bench-resect-main.json  # main's code
+    python scripts/bench_resect.py --repeats 5 --before docs/bench-resect-main.json \\
+        --json docs/bench-resect.json --md docs/bench-resect.md --check
 """
 
 from __future__ import annotations
@@ -64,6 +64,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--before", type=Path, default=None,
                     help="an earlier run's JSON, shown beside this one as ratios")
+    ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown")
     ap.add_argument("--check", action="store_true",
                     help="also compare costs with the input and COLMAP (sample + shared)")
     a = ap.parse_args()
@@ -81,19 +82,51 @@ def main() -> None:
                 out["check"][name] = check_scene(shared_data() / name, a.seed)
     out["load_average_at_end"] = load_average()
     before = json.loads(a.before.read_text()) if a.before else None
-    print("| scene | images | median s | before median s | ratio |")
-    print("|---|---:|---:|---:|---:|")
+    if before:
+        out["before"] = {"command": before.get("command"), "file": str(a.before)}
     for name, r in out["scenes"].items():
         b = before["scenes"][name]["median_s"] if before and name in before["scenes"] else None
         r["before_median_s"] = b
         r["ratio"] = r["median_s"] / b if b else None
-        bs = "" if b is None else f"{b:.3f}"
-        rs = "" if b is None else f"{r['ratio']:.2f}"
-        print(f"| {name} | {r['images']} | {r['median_s']:.3f} | {bs} | {rs} |")
-    if "check" in out:
-        print(json.dumps(out["check"], indent=1))
+    text = markdown(out)
+    print(text)
     if a.json:
         a.json.write_text(json.dumps(out, indent=1) + "\n")
+    if a.md:
+        a.md.write_text(text)
+
+
+def markdown(out: dict) -> str:
+    """The timing table and (``--check``) the per-image check table."""
+    m = out["machine"]
+    L = ["# ects resect: time and the per-image check", "",
+         f"Written by `scripts/bench_resect.py` — command: `{out['command']}`.", "",
+         f"Machine: {m['cpu']}, {m['cores']} cores, load average at the start "
+         f"{m['load_average']}, at the end {out['load_average_at_end']} (shared with other "
+         "jobs: times are medians of "
+         f"{out['repeats']} runs, the ratio is against the earlier run named below, on the "
+         "same machine).", ""]
+    if "before" in out:
+        L += [f"Before: `{out['before']['command']}` ({out['before']['file']}).", ""]
+    L += ["| scene | images | median s | before median s | ratio |", "|---|---:|---:|---:|---:|"]
+    for name, r in out["scenes"].items():
+        b = r.get("before_median_s")
+        bs = "" if b is None else f"{b:.3f}"
+        rs = "" if b is None else f"{r['ratio']:.2f}"
+        L.append(f"| {name} | {r['images']} | {r['median_s']:.3f} | {bs} | {rs} |")
+    if "check" in out:
+        L += ["", "Per image, the full-model L2 cost of ECTS against the input pose's and COLMAP's "
+              "(above by more than 1e-9 relative; images whose input pose has a point behind "
+              "are not compared):", "",
+              "| scene | images | observations | RMS input | RMS ects | RMS colmap | "
+              "worse than input | worse than COLMAP | input behind |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for name, c in out["check"].items():
+            r = c["rms_px"]
+            L.append(f"| {name} | {c['images']} | {c['observations']} | {r['input']:.4f} | "
+                     f"{r['ects']:.4f} | {r['colmap']:.4f} | {c['num_worse_than_input']} | "
+                     f"{c['num_worse_than_colmap']} | {c['num_input_behind']} |")
+    return "\n".join(L) + "\n"
 
 
 if __name__ == "__main__":

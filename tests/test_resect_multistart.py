@@ -90,7 +90,8 @@ def test_full_model_pose_lm_equals_scipy():
             Xc = X @ (Rotation.from_rotvec(p[:3]).as_matrix() @ R0).T + p[3:]
             x, y = Xc[:, 0] / Xc[:, 2], Xc[:, 1] / Xc[:, 2]
             d = 1 + k1 * (x * x + y * y)
-            return np.concatenate([fx * x * d + s * y * d + cx - xy[:, 0], fy * y * d + cy - xy[:, 1]])
+            return np.concatenate([fx * x * d + s * y * d + cx - xy[:, 0],
+                                   fy * y * d + cy - xy[:, 1]])
 
         ref = least_squares(res, np.r_[0, 0, 0, t0], method="lm", xtol=1e-15, ftol=1e-15,
                             gtol=1e-15, max_nfev=20000)
@@ -111,7 +112,8 @@ def _check_never_above(scene, report: dict) -> None:
     behind = np.bincount(scene.obs_image, weights=~(depth > 0), minlength=scene.num_images) > 0
     mine, colmap = _costs(report, "ects"), _costs(report, "colmap")
     above_input = ~behind & (mine > c_in * (1 + RTOL))
-    assert not above_input.any(), (np.flatnonzero(above_input), mine[above_input] / c_in[above_input])
+    assert not above_input.any(), (np.flatnonzero(above_input),
+                                   mine[above_input] / c_in[above_input])
     above_colmap = mine > colmap * (1 + RTOL)
     assert not above_colmap.any(), (np.flatnonzero(above_colmap), mine[above_colmap])
     assert report["methods"]["ects"]["rms_px"] <= report["methods"]["colmap"]["rms_px"]

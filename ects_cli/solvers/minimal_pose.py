@@ -82,8 +82,9 @@ def p3p(bearings: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray
         Nu = np.stack([1.0 + k, -2.0 * k * cb, k - 1.0], axis=1)      # u = Nu / Du
         Du = np.stack([2.0 * cg, -2.0 * ca], axis=1)
         # 1 + u^2 - 2 u cg = (c^2 / b^2) Dv, times Du^2
+        Du2 = _polymul(Du, Du)
         quart = _polymul(Nu, Nu) - 2.0 * cg[:, None] * _pad(_polymul(Nu, Du), 5) \
-            + _pad(_polymul(Du, Du), 5) - (c2 / b2)[:, None] * _pad(_polymul(Dv, _polymul(Du, Du)), 5)
+            + _pad(Du2, 5) - (c2 / b2)[:, None] * _pad(_polymul(Dv, Du2), 5)
         lead = quart[:, 4]
         comp = np.zeros((N, 4, 4))
         comp[:, 1:, :3] = np.eye(3)

@@ -9,8 +9,9 @@ pose) by Levenberg-Marquardt on the reprojection error through the full camera m
 cost is kept (the pipeline's ``lowest_cost`` rule). LM never raises the cost of its start,
 so the result is never above the input pose's cost where that pose sees every point in
 front. The polish stops where a step would gain under ``solvers.local.CONVERGED_FTOL``
-(1e-12) relative, far below the 1e-9 by which costs are compared. Cameras the full-model polish cannot project (models outside
-``camera.POLISH_MODELS``) are polished in the ideal image instead.
+(1e-12) relative, far below the 1e-9 by which costs are compared. Cameras the full-model
+polish cannot project (models outside ``camera.POLISH_MODELS``) are polished in the ideal
+image instead.
 """
 
 from __future__ import annotations
@@ -39,6 +40,17 @@ class PoseStarts:
     names: tuple[str, ...]
     R: np.ndarray
     t: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene, ids: np.ndarray, R: np.ndarray, t: np.ndarray,
+           linear: tuple[np.ndarray, np.ndarray], obs: ImageObservations, K: np.ndarray,
+           seed: int) -> "PoseStarts":
+        """The starts of ``START_NAMES`` for images ``ids``: the route's pose (R, t), the
+        input pose, the P3P RANSAC's (seeded) and the linear method's (``linear``, (I, ...)
+        arrays, NaN where it does not exist); K (I, 3, 3)."""
+        Rr, tr = ransac_starts(obs, ids, K[ids], seed)
+        return cls(START_NAMES, np.stack([R, scene.img_R[ids], Rr, linear[0][ids]]),
+                   np.stack([t, scene.img_t[ids], tr, linear[1][ids]]))
 
 
 @dataclass
@@ -138,7 +150,22 @@ def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
     fr, fo = full_rows
     fcost = np.full(Q, np.nan)
     if full.any():
-        fcost_all, _ = pose_costs_full(Rb, tb, table[cam_idx], scene.points_xyz[scene.obs_track[fr]],
-                                       scene.obs_xy[fr], fo)
+        fcost_all, _ = pose_costs_full(Rb, tb, table[cam_idx],
+                                       scene.points_xyz[scene.obs_track[fr]], scene.obs_xy[fr], fo)
         fcost = np.where(full, fcost_all, np.nan)
     return PoseChoice(Rb, tb, pick, fcost, ideal, full)
+
+
+def multistart_poses(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
+                     obs: ImageObservations, obs_rows: tuple[np.ndarray, np.ndarray],
+                     dropped: np.ndarray | None, max_iterations: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The multi-start stage of pose resection for images ``ids`` (``best_pose`` over the
+    scene's observations less ``dropped`` ones). Returns R, t, the name of the start kept
+    per image, and the report's ``details.multistart`` entry."""
+    choice = best_pose(scene, ids, starts, K, obs, obs_rows, full_model_rows(scene, ids, dropped),
+                       max_iterations)
+    names = np.array(starts.names, dtype=object)[choice.start]
+    info = {"kept": {n: int(np.sum(names == n)) for n in starts.names},
+            "full_model_images": int(choice.full_model.sum())}
+    return choice.R, choice.t, names, info

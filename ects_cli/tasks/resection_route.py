@@ -52,7 +52,7 @@ from ..solvers.bisection import BisectionOptions
 from ..solvers.certificate import certify_minima
 from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
 from ..solvers.pose import polish_pose
-from .pose_starts import START_NAMES, PoseStarts, best_pose, full_model_rows, ransac_starts
+from .pose_starts import PoseStarts, multistart_poses
 from ..status import ImageStatus, StartStatus
 from .base import TaskOptions
 
@@ -62,7 +62,6 @@ METHODS = ("dlt", "ects", "bisect", "colmap")
 #: homography has 8 -> 4
 MIN_POINTS_PROJECTIVE = 6
 MIN_POINTS_PLANAR = 4
-
 
 
 @dataclass
@@ -447,8 +446,11 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                                                 timings, fail)
                 if o.multistart and ids3.size:
                     t = time.perf_counter()
-                    R3, t3, start_of[ids3] = _multistart(scene, o, obs, inliers, K_all, R3, t3,
-                                                         ids3, (R_lin, t_lin), info_all)
+                    dropped = inliers.detached(scene, np.ones(I, dtype=bool)) if o.robust else None
+                    R3, t3, start_of[ids3], info_all["multistart"] = multistart_poses(
+                        scene, ids3, PoseStarts.of(scene, ids3, R3, t3, (R_lin, t_lin), obs,
+                                                   K_all, o.seed),
+                        K_all[ids3], obs, inliers.rows(ids3), dropped, o.lm_iterations)
                     timings["multistart"] = time.perf_counter() - t
             R_out[ids3] = R3
             t_out[ids3] = t3
@@ -465,27 +467,6 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                           certificate_reason=cert_reason if checked else None,
                           start=start_of if (o.multistart and kind == "pose"
                                              and method == "ects" and o.polish) else None)
-
-
-def _multistart(scene: Scene, o: ResectOptions, obs: ImageObservations, inliers: _Inliers,
-                K: np.ndarray, R: np.ndarray, t: np.ndarray, ids: np.ndarray,
-                linear: tuple[np.ndarray, np.ndarray], info: dict[str, Any]
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stage 6 (pose mode, ECTS): the route's pose, the input pose, the P3P RANSAC's and
-    the linear method's, each polished through the full camera model; the lowest cost kept
-    (``tasks.pose_starts``). Returns R, t and the name of the start kept, per image."""
-    Rr, tr = ransac_starts(obs, ids, K[ids], o.seed)
-    starts = PoseStarts(START_NAMES,
-                        np.stack([R, scene.img_R[ids], Rr, linear[0][ids]]),
-                        np.stack([t, scene.img_t[ids], tr, linear[1][ids]]))
-    dropped = inliers.detached(scene, np.ones(scene.num_images, dtype=bool)) \
-        if o.robust else None
-    choice = best_pose(scene, ids, starts, K[ids], obs, inliers.rows(ids),
-                       full_model_rows(scene, ids, dropped), o.lm_iterations)
-    names = np.array(START_NAMES, dtype=object)[choice.start]
-    info["multistart"] = {"kept": {n: int(np.sum(names == n)) for n in START_NAMES},
-                          "full_model_images": int(choice.full_model.sum())}
-    return choice.R, choice.t, names
 
 
 def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: _Inliers, K: np.ndarray,
@@ -515,6 +496,3 @@ def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: _Inliers, 
                                         obs.uv[rows2], off2, o.lm_iterations)
         timings["pose_polish"] = timings.get("pose_polish", 0.0) + time.perf_counter() - tt
     return R, t, ids
-
-
-# ============================================================================ scenes and reports
