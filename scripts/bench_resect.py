@@ -9,7 +9,7 @@ ratios. Writes JSON (``--json``) and prints a Markdown table.
 
     python scripts/bench_resect.py --repeats 5 --json docs/bench-resect-main.json  # main's code
     python scripts/bench_resect.py --repeats 5 --before docs/bench-resect-main.json \\
-        --json docs/bench-resect.json --md docs/bench-resect.md --check
+        --baseline /path/to/main --json docs/bench-resect.json --md docs/bench-resect.md --check
 """
 
 from __future__ import annotations
@@ -27,29 +27,65 @@ sys.path.insert(0, str(REPO))
 from ects_cli.io import load_model  # noqa: E402
 from ects_cli.tasks.resect import ResectOptions, resect_model  # noqa: E402
 from tools.data import SAMPLE_DATA, shared_data  # noqa: E402
+from ects_cli.scene import Scene  # noqa: E402
 from tools.machine import load_average, machine_info  # noqa: E402
+from tools.pose_optimality import narrow_field_scene  # noqa: E402
 
 SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "balbianello_colmap", "bundler_balbianello")
-SHARED_SCENES = ("colmap_video_sfm", "bundler_lightbender_10cam", "bal_dubrovnik_tiny")
+SHARED_SCENES = ("colmap_video_sfm", "bundler_lightbender_10cam",
+                 "bal_dubrovnik_tiny/dubrovnik-3-7-18-pre.txt")
+#: issue 25's synthetic narrow field (tools/pose_optimality.narrow_field_scene): (seed, noise px)
+NARROW_SCENES = ((0, 1.5), (1, 1.0), (2, 2.0))
 
 
-def time_scene(path: Path, repeats: int, seed: int) -> dict:
-    """Median wall time of the primary method over ``repeats`` runs (one untimed first)."""
+def baseline_package(checkout: Path):
+    """Another checkout's ``ects_cli`` imported as the package ``ects_cli_baseline`` (its
+    imports of itself are relative), so that both codes run in one process, interleaved."""
+    import importlib
+    import shutil
+    import tempfile
+
+    root = Path(tempfile.mkdtemp(prefix="ects-baseline-"))
+    shutil.copytree(checkout / "ects_cli", root / "ects_cli_baseline")
+    sys.path.insert(0, str(root))
+    return (importlib.import_module("ects_cli_baseline.io"),
+            importlib.import_module("ects_cli_baseline.tasks.resect"))
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def time_scene(path: Path, repeats: int, seed: int, baseline=None) -> dict:
+    """Median wall time of the primary method over ``repeats`` runs (one untimed first);
+    with ``baseline`` (``baseline_package``) that code's run alternates with this one's."""
     scene = load_model(path)
     opts = ResectOptions(seed=seed)
-    resect_model(scene, None, opts)
-    times = []
+    runs = [lambda: resect_model(scene, None, opts)]
+    if baseline is not None:
+        b_io, b_resect = baseline
+        b_scene = b_io.load_model(path)
+        b_opts = b_resect.ResectOptions(seed=seed)
+        runs.append(lambda: b_resect.resect_model(b_scene, None, b_opts))
+    for run in runs:
+        run()
+    times: list[list[float]] = [[] for _ in runs]
     for _ in range(repeats):
-        t = time.perf_counter()
-        resect_model(scene, None, opts)
-        times.append(time.perf_counter() - t)
-    return {"images": scene.num_images, "observations": scene.num_observations,
-            "times_s": times, "median_s": statistics.median(times)}
+        for k, run in enumerate(runs):
+            times[k].append(_timed(run))
+    out = {"images": scene.num_images, "observations": scene.num_observations,
+           "times_s": times[0], "median_s": statistics.median(times[0])}
+    if baseline is not None:
+        out["baseline_times_s"] = times[1]
+        out["baseline_median_s"] = statistics.median(times[1])
+        out["ratio_same_process"] = out["median_s"] / out["baseline_median_s"]
+    return out
 
 
-def check_scene(path: Path, seed: int) -> dict:
+def check_scene(scene: Scene, seed: int) -> dict:
     """Per image, the primary method's full-model cost against the input's and COLMAP's."""
-    scene = load_model(path)
     rep = resect_model(scene, None, ResectOptions(seed=seed), compare=("colmap",)).report
     m = rep["methods"]
     return {"images": scene.num_images, "observations": scene.num_observations,
@@ -64,6 +100,9 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--before", type=Path, default=None,
                     help="an earlier run's JSON, shown beside this one as ratios")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout (e.g. main): its ects_cli runs in this process, "
+                         "alternating with this one's, scene by scene")
     ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown")
     ap.add_argument("--check", action="store_true",
                     help="also compare costs with the input and COLMAP (sample + shared)")
@@ -71,15 +110,21 @@ def main() -> None:
     info = machine_info()
     out: dict = {"command": " ".join(["python"] + sys.argv), "machine": info, "repeats": a.repeats,
                  "scenes": {}}
+    baseline = baseline_package(a.baseline) if a.baseline else None
+    if a.baseline:
+        out["baseline"] = str(a.baseline)
     for name in SAMPLE_SCENES:
-        out["scenes"][name] = time_scene(SAMPLE_DATA / name, a.repeats, a.seed)
+        out["scenes"][name] = time_scene(SAMPLE_DATA / name, a.repeats, a.seed, baseline)
     if a.check:
         out["check"] = {}
         for name in SAMPLE_SCENES:
-            out["check"][name] = check_scene(SAMPLE_DATA / name, a.seed)
+            out["check"][name] = check_scene(load_model(SAMPLE_DATA / name), a.seed)
         for name in SHARED_SCENES:
             if (shared_data() / name).exists():
-                out["check"][name] = check_scene(shared_data() / name, a.seed)
+                out["check"][name] = check_scene(load_model(shared_data() / name), a.seed)
+        for seed, noise in NARROW_SCENES:
+            out["check"][f"narrow field, seed {seed}, {noise} px"] = check_scene(
+                narrow_field_scene(seed=seed, noise_px=noise), a.seed)
     out["load_average_at_end"] = load_average()
     before = json.loads(a.before.read_text()) if a.before else None
     if before:
@@ -108,12 +153,18 @@ def markdown(out: dict) -> str:
          "same machine).", ""]
     if "before" in out:
         L += [f"Before: `{out['before']['command']}` ({out['before']['file']}).", ""]
-    L += ["| scene | images | median s | before median s | ratio |", "|---|---:|---:|---:|---:|"]
+    if "baseline" in out:
+        L += [f"Baseline in the same process, runs alternating: the ects_cli of "
+              f"`{out['baseline']}`.", ""]
+    L += ["| scene | images | median s | before median s | ratio | baseline median s "
+          "(same process) | ratio (same process) |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, r in out["scenes"].items():
         b = r.get("before_median_s")
         bs = "" if b is None else f"{b:.3f}"
         rs = "" if b is None else f"{r['ratio']:.2f}"
-        L.append(f"| {name} | {r['images']} | {r['median_s']:.3f} | {bs} | {rs} |")
+        sb = f"{r['baseline_median_s']:.3f}" if "baseline_median_s" in r else ""
+        sr = f"{r['ratio_same_process']:.2f}" if "ratio_same_process" in r else ""
+        L.append(f"| {name} | {r['images']} | {r['median_s']:.3f} | {bs} | {rs} | {sb} | {sr} |")
     if "check" in out:
         L += ["", "Per image, the full-model L2 cost of ECTS against the input pose's and COLMAP's "
               "(above by more than 1e-9 relative; images whose input pose has a point behind "

@@ -311,6 +311,13 @@ def test_pose_mode_solves_coplanar_points_through_the_homography():
     np.testing.assert_allclose(sol.R[[0, 2, 4]], scene.img_R[[0, 2, 4]], atol=1e-8)
     np.testing.assert_allclose(sol.t[[0, 2, 4]], scene.img_t[[0, 2, 4]], atol=1e-7)
     assert [ImageStatus(r).name.lower() for r in sol.reason] == \
+        ["ok", "ok", "ok", "behind_camera", "ok", "behind_camera"]
+    # image 1's 5 points are too few for the route (6, or 4 coplanar) but fix a pose, as
+    # COLMAP's absolute pose solves it: the multi-start stage does (issue 25)
+    assert sol.route[1] == "minimal"
+    np.testing.assert_allclose(sol.R[1], scene.img_R[1], atol=1e-8)
+    single = resect_cameras(scene, "ects", ResectOptions(camera="pose", multistart=False))
+    assert [ImageStatus(r).name.lower() for r in single.reason] == \
         ["ok", "too_few_points", "ok", "behind_camera", "ok", "behind_camera"]
 
 

@@ -149,7 +149,8 @@ def test_sample_scene_never_above_input_or_colmap(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["colmap_video_sfm", "bundler_lightbender_10cam"])
+@pytest.mark.parametrize("name", ["colmap_video_sfm", "bundler_lightbender_10cam",
+                                  "bal_dubrovnik_tiny/dubrovnik-3-7-18-pre.txt"])
 def test_shared_scene_never_above_input_or_colmap(name):
     from ects_cli.io import load_model
 

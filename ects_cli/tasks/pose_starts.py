@@ -169,3 +169,20 @@ def multistart_poses(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.nd
     info = {"kept": {n: int(np.sum(names == n)) for n in starts.names},
             "full_model_images": int(choice.full_model.sum())}
     return choice.R, choice.t, names, info
+
+
+def rescue_poses(scene: Scene, ids: np.ndarray, obs: ImageObservations, K: np.ndarray,
+                 seed: int, obs_rows: tuple[np.ndarray, np.ndarray],
+                 dropped: np.ndarray | None, max_iterations: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Images with too few points for the route (6, or 4 coplanar) whose pose 4 points
+    still fix, as COLMAP's absolute pose solves them: the input pose and the P3P RANSAC's,
+    polished, the lower kept. K (I, 3, 3).
+    Returns R, t, ok (a pose with every point in front) and the start kept, per image."""
+    Rr, tr = ransac_starts(obs, ids, K[ids], seed)
+    starts = PoseStarts(("input", "ransac"), np.stack([scene.img_R[ids], Rr]),
+                        np.stack([scene.img_t[ids], tr]))
+    choice = best_pose(scene, ids, starts, K[ids], obs, obs_rows,
+                       full_model_rows(scene, ids, dropped), max_iterations)
+    ok = np.isfinite(np.where(choice.full_model, choice.cost_full, choice.cost_ideal))
+    return choice.R, choice.t, ok, np.array(starts.names, dtype=object)[choice.start]

@@ -52,7 +52,8 @@ from ..solvers.bisection import BisectionOptions
 from ..solvers.certificate import certify_minima
 from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
 from ..solvers.pose import polish_pose
-from .pose_starts import PoseStarts, multistart_poses
+from .pose_starts import PoseStarts, multistart_poses, rescue_poses
+from .resection_inliers import Inliers
 from ..status import ImageStatus, StartStatus
 from .base import TaskOptions
 
@@ -155,55 +156,6 @@ def _estimation(o: ResectOptions, method: str, rule: str = "first_in_front",
                              start_rule=rule, start_requires_first=True, robust=robust)
 
 
-class _Inliers:
-    """Which of the grouped observations (``ImageObservations`` rows) the outlier stages
-    kept, and what they did; every row is kept without ``robust``."""
-
-    def __init__(self, obs: ImageObservations) -> None:
-        self.obs = obs
-        self.kept = np.ones(obs.rows.size, dtype=bool)
-        self.touched: set[int] = set()
-        self.dropped: set[int] = set()
-        self.seconds = 0.0
-
-    def rows(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The kept rows of images ``ids`` and their CSR offsets."""
-        rows, off = group_rows(self.obs.offsets, ids)
-        keep = self.kept[rows]
-        if keep.all():
-            return rows, off
-        group = np.repeat(np.arange(ids.size), np.diff(off))
-        counts = np.bincount(group[keep], minlength=ids.size)
-        return rows[keep], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-
-    def record(self, est: Estimate, ids: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Take one stage's outlier result (problems ``ids``, terms ``rows``); returns the
-        (len(ids),) images it dropped (too few inliers left)."""
-        dropped = np.zeros(ids.size, dtype=bool)
-        if est.robust is None:
-            return dropped
-        self.kept[rows[~est.kept]] = False
-        good = est.solved_index
-        dropped[good[est.robust.dropped]] = True
-        self.touched.update(int(i) for i in ids[good[est.robust.touched]])
-        self.dropped.update(int(i) for i in ids[dropped])
-        self.seconds += est.timings.get("robust", 0.0)
-        return dropped
-
-    def detached(self, scene: Scene, solved: np.ndarray) -> np.ndarray:
-        """(M,) over the scene's observations: detached from images whose new camera is
-        written (an image that keeps its input camera keeps every observation)."""
-        out = np.zeros(scene.num_observations, dtype=bool)
-        img = np.repeat(np.arange(self.obs.offsets.size - 1), np.diff(self.obs.offsets))
-        out[self.obs.rows[~self.kept & solved[img]]] = True
-        return out
-
-    def counts(self, detached: np.ndarray) -> dict[str, Any]:
-        return {"observations_removed": int(detached.sum()),
-                "images_touched": len(self.touched), "images_dropped": len(self.dropped),
-                "time_s": self.seconds}
-
-
 def _add_timings(timings: dict[str, float], stage: str, est: Estimate) -> None:
     for k, v in est.timings.items():
         if v and k != "linear":
@@ -263,7 +215,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
          lambda i: f"{npts[i]} points (a {'pose' if kind == 'pose' else 'projective camera'} "
                    f"needs at least {min_pts}{' coplanar, or 6' if kind == 'pose' else ''})")
     cand = np.flatnonzero(reason == 0)
-    inliers = _Inliers(obs)
+    inliers = Inliers(obs)
     certified = np.zeros(I, dtype=bool)
     cert_reason = np.full(I, -1, dtype=np.int8)
     rows, off = group_rows(obs.offsets, cand)
@@ -454,6 +406,18 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                     timings["multistart"] = time.perf_counter() - t
             R_out[ids3] = R3
             t_out[ids3] = t3
+    if kind == "pose" and method == "ects" and o.polish and o.multistart:
+        # too few points for the route (6, or 4 coplanar), enough for a pose (COLMAP's 4)
+        lost = np.flatnonzero((reason == ImageStatus.TOO_FEW_POINTS) & (npts >= 4))
+        if lost.size:
+            dropped = inliers.detached(scene, np.ones(I, dtype=bool)) if o.robust else None
+            Rq, tq, okq, names = rescue_poses(scene, lost, obs, K_all, o.seed,
+                                              inliers.rows(lost), dropped, o.lm_iterations)
+            ok_ids = lost[okq]
+            R_out[ok_ids], t_out[ok_ids], start_of[ok_ids] = Rq[okq], tq[okq], names[okq]
+            reason[ok_ids], route[ok_ids] = 0, "minimal"
+            for i in ok_ids:
+                messages.pop(int(i), None)
     P_out = K_out @ np.concatenate([R_out, t_out[:, :, None]], axis=2) if P_final is None \
         else P_final
     detached = None
@@ -469,7 +433,7 @@ def resect_cameras(scene: Scene, method: str = "ects", options: ResectOptions | 
                                              and method == "ects" and o.polish) else None)
 
 
-def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: _Inliers, K: np.ndarray,
+def _robust_pose(o: "ResectOptions", obs: ImageObservations, inliers: Inliers, K: np.ndarray,
                  R: np.ndarray, t: np.ndarray, ids: np.ndarray, timings: dict[str, float],
                  fail: Callable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stage 5 (``robust``, pose mode): the translation with the polished rotation held, an
