@@ -103,6 +103,8 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, default=None,
                     help="another checkout (e.g. main): its ects_cli runs in this process, "
                          "alternating with this one's, scene by scene")
+    ap.add_argument("--baseline-label", default=None,
+                    help="what --baseline is (e.g. 'main at commit 02b5c21'), for the page")
     ap.add_argument("--md", type=Path, default=None, help="also write the tables as Markdown")
     ap.add_argument("--check", action="store_true",
                     help="also compare costs with the input and COLMAP (sample + shared)")
@@ -112,7 +114,7 @@ def main() -> None:
                  "scenes": {}}
     baseline = baseline_package(a.baseline) if a.baseline else None
     if a.baseline:
-        out["baseline"] = str(a.baseline)
+        out["baseline"] = str(a.baseline) + (f" ({a.baseline_label})" if a.baseline_label else "")
     for name in SAMPLE_SCENES:
         out["scenes"][name] = time_scene(SAMPLE_DATA / name, a.repeats, a.seed, baseline)
     if a.check:
