@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+import numpy as np
 import statistics
 import sys
 import time
@@ -29,7 +31,7 @@ from ects_cli.tasks.resect import ResectOptions, resect_model  # noqa: E402
 from tools.data import SAMPLE_DATA, shared_data  # noqa: E402
 from ects_cli.scene import Scene  # noqa: E402
 from tools.machine import load_average, machine_info  # noqa: E402
-from tools.pose_optimality import narrow_field_scene  # noqa: E402
+from tools.pose_optimality import narrow_field_scene, pose_minima  # noqa: E402
 
 SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "balbianello_colmap", "bundler_balbianello")
 SHARED_SCENES = ("colmap_video_sfm", "bundler_lightbender_10cam",
@@ -93,6 +95,20 @@ def check_scene(scene: Scene, seed: int) -> dict:
             "time_s": {k: m[k]["time_s"] for k in m}, **rep["images_check"]}
 
 
+def oracle_scene(scene: Scene, seed: int) -> dict:
+    """The multi-start oracle's minima per image (tools/pose_optimality.py) against ECTS
+    with its starts and with one start (``--single-start``)."""
+    oracle = pose_minima(scene)
+    out = {"minima_per_image": [int(v) for v in oracle.num_minima]}
+    for label, multi in (("multistart", True), ("single_start", False)):
+        rep = resect_model(scene, None, ResectOptions(seed=seed, multistart=multi)).report
+        c = np.array(rep["methods"]["ects"]["image_l2_full_px2"])
+        rel = c / oracle.best_cost - 1.0
+        out[label] = {"max_rel_above_best": float(rel.max()),
+                      "images_above_best": int(np.sum(rel > 1e-9))}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -124,9 +140,12 @@ def main() -> None:
         for name in SHARED_SCENES:
             if (shared_data() / name).exists():
                 out["check"][name] = check_scene(load_model(shared_data() / name), a.seed)
+        out["oracle"] = {}
         for seed, noise in NARROW_SCENES:
-            out["check"][f"narrow field, seed {seed}, {noise} px"] = check_scene(
-                narrow_field_scene(seed=seed, noise_px=noise), a.seed)
+            name = f"narrow field, seed {seed}, {noise} px"
+            scene = narrow_field_scene(seed=seed, noise_px=noise)
+            out["check"][name] = check_scene(scene, a.seed)
+            out["oracle"][name] = oracle_scene(scene, a.seed)
     out["load_average_at_end"] = load_average()
     before = json.loads(a.before.read_text()) if a.before else None
     if before:
@@ -179,6 +198,18 @@ def markdown(out: dict) -> str:
             L.append(f"| {name} | {c['images']} | {c['observations']} | {r['input']:.4f} | "
                      f"{r['ects']:.4f} | {r['colmap']:.4f} | {c['num_worse_than_input']} | "
                      f"{c['num_worse_than_colmap']} | {c['num_input_behind']} |")
+    if "oracle" in out:
+        L += ["", "The synthetic narrow-field scenes against the multi-start oracle of "
+              "tools/pose_optimality.py (distinct stationary minima per image; the cost of "
+              "ECTS above the best minimum found, relative):", "",
+              "| scene | minima per image (min-max) | ects: images above the best | ects: max "
+              "above | one start: images above the best | one start: max above |",
+              "|---|---:|---:|---:|---:|---:|"]
+        for name, o in out["oracle"].items():
+            m, ms, ss = o["minima_per_image"], o["multistart"], o["single_start"]
+            L.append(f"| {name} | {min(m)}-{max(m)} | {ms['images_above_best']} | "
+                     f"{ms['max_rel_above_best']:.1e} | {ss['images_above_best']} | "
+                     f"{ss['max_rel_above_best']:.1e} |")
     return "\n".join(L) + "\n"
 
 
