@@ -7,14 +7,17 @@ losing the command.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 import traceback
+import warnings
 
 import click
 
 from .commands import compare, convert, info, resect, sfm, triangulate
 from .commands._common import console
-from .errors import ModelError, NumericalError, UsageError
+from .errors import Interrupted, ModelError, NumericalError, UsageError
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -52,15 +55,79 @@ def _usage_line(err: click.UsageError) -> str:
     return escape(err.format_message()) + hint
 
 
+def _interruption(err: BaseException) -> Interrupted | None:
+    """The signal behind ``err``: itself, or the Interrupted / KeyboardInterrupt in its
+    chain (a compiled kernel's dispatcher reports a signal that arrived inside it as a
+    SystemError 'returned a result with an exception set')."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, Interrupted):
+            return err
+        if isinstance(err, KeyboardInterrupt):
+            return Interrupted(signal.SIGINT)
+        err = err.__cause__ or err.__context__
+    return None
+
+
+class _Signals:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread (once: a second
+    signal during the clean-up is ignored, so the temporary folder is still removed);
+    the previous handlers come back on exit (``main`` also runs inside tests)."""
+
+    def __enter__(self) -> "_Signals":
+        self.fired = False
+        self.saved = {}
+        with contextlib.suppress(ValueError):   # not the main thread: leave them
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.saved[sig] = signal.signal(sig, self._raise)
+        return self
+
+    def _raise(self, signum: int, frame: object) -> None:
+        if self.fired:
+            return
+        self.fired = True
+        raise Interrupted(signum)
+
+    def __exit__(self, *exc: object) -> bool:
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
+        return False
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning from the library as one line (``warning: ...``), not Python's two."""
+    text = str(message).splitlines()[0] if str(message) else category.__name__
+    console.print(f"[yellow]warning:[/] {text}", markup=True, highlight=False,
+                  soft_wrap=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point. One line on stderr per failure (``--debug``: with the traceback):
-    bad input or a bad option exit 2, a numerical failure exit 1, a bug exit 1."""
+    bad input or a bad option exit 2, a numerical failure exit 1, a bug exit 1, SIGINT
+    130 and SIGTERM 143 (the temporary output folder removed)."""
     args = sys.argv[1:] if argv is None else argv
+    with _Signals(), warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        _run(args)
+
+
+def _run(args: list[str]) -> None:
+    """``cli`` on ``args``; every way out of it as one line and an exit code."""
     debug = "--debug" in args
     from rich.markup import escape
 
     try:
-        cli.main(args=args, prog_name="ects", standalone_mode=False)
+        try:
+            cli.main(args=args, prog_name="ects", standalone_mode=False)
+        except BaseException as err:  # noqa: BLE001 - a signal may hide in any exception
+            sig = _interruption(err) if not isinstance(err, SystemExit) else None
+            if sig is not None:
+                raise sig from err
+            raise
+    except Interrupted as err:
+        _error(f"{err}; the run stopped and its temporary output was removed", debug,
+               err.exit_code)
     except (ModelError, UsageError) as err:
         _error(escape(str(err)), debug, 2)
     except NumericalError as err:
@@ -76,8 +143,6 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as err:
         err.show()
         sys.exit(err.exit_code)
-    except KeyboardInterrupt:
-        sys.exit(130)
     except Exception as err:  # noqa: BLE001 - the CLI's last line of defence
         if debug:
             traceback.print_exc()

@@ -5,6 +5,7 @@
   (an unknown ``compare`` name, an option a camera kind cannot take), exit 2.
 - :class:`NumericalError`: a computation that failed on valid input (a solver that did not
   converge where it must), exit 1.
+- :class:`Interrupted`: SIGINT or SIGTERM (raised by the CLI's handler), exit 128 + signal.
 """
 
 from __future__ import annotations
@@ -37,3 +38,17 @@ class UsageError(ValueError):
 
 class NumericalError(RuntimeError):
     """A numerical failure on valid input; ``str(err)`` is one line saying what failed."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: a BaseException (like KeyboardInterrupt), so that no
+    ``except Exception`` swallows it and every ``finally`` (the temporary output folder's
+    removal) runs on the way out. ``exit_code`` is 128 + the signal's number."""
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        self.signum = int(signum)
+        self.name = signal.Signals(self.signum).name
+        self.exit_code = 128 + self.signum
+        super().__init__(f"interrupted by {self.name}")

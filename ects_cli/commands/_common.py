@@ -9,8 +9,8 @@ from typing import Any, Callable, Iterable
 import click
 from rich.console import Console
 
-from ..io import INPUT_FORMATS
-from ..io.atomic import check_output_dir
+from ..io import INPUT_FORMATS, would_read
+from ..io.atomic import check_output_dir, stale_temporaries
 from ..report.jsonio import dumps
 
 console = Console(stderr=True)
@@ -41,10 +41,24 @@ POSITIVE = Real(min=0, min_open=True)
 """A finite float > 0 (thresholds, tolerances, time limits)."""
 NON_NEGATIVE = Real(min=0)
 """A finite float >= 0."""
-COUNT = click.IntRange(min=1)
-"""An integer >= 1 (workers, sample sizes, sizes)."""
-NON_NEGATIVE_INT = click.IntRange(min=0)
-"""An integer >= 0 (iteration and round counts)."""
+#: the largest count an option takes: a signed 32-bit integer, what the compiled kernels'
+#: loop counters and the seeds of their generators hold
+MAX_COUNT = 2**31 - 1
+#: the most candidates per iteration / tabu entries: each is an (n,) row every kernel
+#: thread allocates per problem, and the tabu list is scanned for every candidate
+MAX_CANDIDATES = 10_000
+#: the most threads (--workers): numba's own limit is the machine's cores
+MAX_WORKERS = 4096
+COUNT = click.IntRange(min=1, max=MAX_COUNT)
+"""An integer in 1 .. 2**31 - 1 (sample sizes, windows, cycles)."""
+NON_NEGATIVE_INT = click.IntRange(min=0, max=MAX_COUNT)
+"""An integer in 0 .. 2**31 - 1 (iteration and round counts)."""
+CANDIDATES = click.IntRange(min=0, max=MAX_CANDIDATES)
+"""Candidates per ECTS iteration: 0 .. MAX_CANDIDATES."""
+TABU_SIZE = click.IntRange(min=1, max=MAX_CANDIDATES)
+"""The tabu list's length: 1 .. MAX_CANDIDATES."""
+WORKERS = click.IntRange(min=1, max=MAX_WORKERS)
+"""Threads: 1 .. MAX_WORKERS (more than the machine's cores run as many as it has)."""
 SEED = click.IntRange(0, 2**31 - 1)
 """numpy's generators refuse negative seeds, COLMAP's RANSAC takes a 32-bit signed seed."""
 
@@ -83,7 +97,7 @@ def seed_option(default: int) -> Decorator:
 
 def workers_option(help: str = "Threads (default: all cores).") -> Decorator:
     """``--workers`` (>= 1; default None: all cores)."""
-    return click.option("--workers", type=COUNT, default=None, help=help)
+    return click.option("--workers", type=WORKERS, default=None, help=help)
 
 
 def robust_options(default_threshold: float, what: str = "kept one") -> Decorator:
@@ -132,6 +146,9 @@ def parse_methods(text: str | None, known: Iterable[str]) -> tuple[str, ...]:
     names = [c.strip() for c in (text or "").split(",") if c.strip()]
     if names == ["none"]:
         return ()
+    if "none" in names:
+        raise click.BadParameter(f"'none' cannot be combined with other methods ({text!r}): "
+                                 "give 'none' alone, or the methods", param_hint="'--compare'")
     for name in names:
         if name not in known:
             raise click.BadParameter(f"unknown method {name!r} (one of {', '.join(known)}, "
@@ -146,9 +163,24 @@ def default_compare(task: Callable[..., Any]) -> str:
     return ",".join(inspect.signature(task).parameters["compare"].default) or "none"
 
 
-def check_out(out: str, overwrite: bool, model: str) -> None:
-    """Refuse a bad output folder before reading or computing anything (ModelError)."""
-    check_output_dir(out, overwrite, (model,))
+def refuse_together(kw: dict[str, Any],
+                    pairs: Iterable[tuple[str, Any, str, Any, str]]) -> None:
+    """Refuse contradictory options: for each ``(key_a, value_a, key_b, value_b, why)``,
+    ``kw[key_a] == value_a`` together with ``kw[key_b] == value_b`` is a click.UsageError
+    saying ``why`` (one line naming both options)."""
+    for a, va, b, vb, why in pairs:
+        if kw.get(a) == va and kw.get(b) == vb:
+            raise click.UsageError(why)
+
+
+def check_out(out: str, overwrite: bool, model: str, input_format: str | None = None) -> None:
+    """Refuse a bad output folder before reading or computing anything (ModelError); name
+    the temporary folders that killed runs left beside it (they may be deleted)."""
+    check_output_dir(out, overwrite, would_read(model, input_format))
+    for stale in stale_temporaries(out):
+        console.print(f"[yellow]note:[/] {stale} is left over from a run that was killed "
+                      "(its process is gone); it may be deleted", markup=True,
+                      highlight=False, soft_wrap=True)
 
 
 def print_json(obj: Any) -> None:

@@ -23,7 +23,7 @@ def command(model: str, out: str, to: str, input_format: str | None, overwrite: 
     Example:
       ects convert sample_data/bundler_balbianello out/bal_colmap --to colmap
     """
-    check_out(out, overwrite, model)
+    check_out(out, overwrite, model, input_format)
     notes = convert_model(model, out, to, input_format=input_format, overwrite=overwrite)
     for n in notes:
         console.print(f"[yellow]note:[/] {n}")

@@ -75,7 +75,7 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
                             certify=certify,
                             inlier_threshold=inlier_threshold,
                             ects=dataclasses.replace(_R.ects, max_iterations=max_iterations))
-    check_out(out, overwrite, model)
+    check_out(out, overwrite, model, input_format)
     with Progress(quiet or as_json) as progress:
         result = resect_model(model, out, options, output_format=fmt, overwrite=overwrite,
                               input_format=input_format, compare=methods, progress=progress)

@@ -81,7 +81,7 @@ def command(model: str, known_rotations: bool, out: str, init: str, compare: str
                          bisect_tol=bisect_tol, bisect_time_limit=bisect_time_limit, ba=ba,
                          largest_component=largest_component, output_frame=frame,
                          robust=robust, inlier_threshold=inlier_threshold)
-    check_out(out, overwrite, model)
+    check_out(out, overwrite, model, input_format)
     with Progress(quiet or as_json) as progress:
         result = sfm_known_rotations_model(model, out, options, compare=names,
                                            output_format=fmt, overwrite=overwrite,

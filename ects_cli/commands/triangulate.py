@@ -13,8 +13,8 @@ import click
 
 from .. import TriangulateOptions, triangulate_model
 from ..report.terminal import print_table
-from ._common import (COUNT, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, Progress, Real,
-                      check_out, compose, finish, format_option,
+from ._common import (CANDIDATES, COUNT, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, TABU_SIZE,
+                      Progress, Real, check_out, compose, refuse_together, finish, format_option,
                       input_format_option, json_option, out_option, overwrite_option,
                       parse_methods, quiet_option, robust_options, seed_option,
                       workers_option)
@@ -31,6 +31,19 @@ DEFAULT_COMPARE = "bisect"
 DEFAULT_COMPARE_SAMPLE = 1000
 
 
+def _dask_address(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--dask``: 'local' or a scheduler address (checked before anything is read)."""
+    from ..errors import UsageError
+    from ..tasks.distributed import check_address
+
+    if value is None:
+        return None
+    try:
+        return check_address(value)
+    except UsageError as err:
+        raise click.BadParameter(str(err).removeprefix("--dask: "), ctx, param) from None
+
+
 def triangulate_options(compare_default: str = DEFAULT_COMPARE,
                         sample_default: int | None = DEFAULT_COMPARE_SAMPLE):
     """The options of ``ects triangulate`` and ``ects compare`` after MODEL and -o."""
@@ -41,12 +54,16 @@ def triangulate_options(compare_default: str = DEFAULT_COMPARE,
         click.option("--objective", type=click.Choice(["l2", "linf"]), default=_T.objective,
                      show_default=True, help="ECTS selection: sum (RMS) or max of errors."),
         click.option("--polish/--no-polish", default=_T.polish, show_default=True,
-                     help="Finish with Levenberg-Marquardt inside Omega (l2 only)."),
+                     help="Finish inside Omega: Levenberg-Marquardt (l2), sequential LPs (linf)."),
         seed_option(_T.seed),
         workers_option("Parallel workers (default: all cores)."),
         click.option("--dask", "dask_address", default=_T.dask, metavar="ADDRESS",
                      help="Send chunks of tracks to a Dask scheduler (tcp://host:8786), or "
-                          "'local' for a local cluster of --workers processes."),
+                          "'local' for a local cluster of --workers processes.",
+                     callback=_dask_address),
+        click.option("--dask-timeout", type=Real(min=0, max=3600, min_open=True),
+                     default=_T.dask_timeout, show_default=True, metavar="SECONDS",
+                     help="Give up on a --dask scheduler that does not answer within this."),
         click.option("--max-reproj-error", type=POSITIVE, default=_T.max_reproj_error,
                      metavar="PX", help="Remove tracks whose largest error exceeds PX pixels."),
         click.option("--min-angle", type=Real(min=0, max=180, min_open=True, max_open=True),
@@ -84,9 +101,9 @@ def triangulate_options(compare_default: str = DEFAULT_COMPARE,
                      help="Initial sigma, relative to Omega's half-width."),
         click.option("--decay", type=Real(min=0, max=1, min_open=True), default=_E.decay,
                      show_default=True, help="The paper's d in [0.997, 0.999]."),
-        click.option("--num-candidates", type=NON_NEGATIVE_INT, default=_E.num_gaussian,
+        click.option("--num-candidates", type=CANDIDATES, default=_E.num_gaussian,
                      show_default=True, help="Gaussian candidates per iteration (Step 4)."),
-        click.option("--tabu-size", type=COUNT, default=_E.tabu_size, show_default=True,
+        click.option("--tabu-size", type=TABU_SIZE, default=_E.tabu_size, show_default=True,
                      help="Tabu list length L."),
         click.option("--newton-candidates/--no-newton-candidates", default=_E.newton_candidates,
                      show_default=True,
@@ -95,6 +112,13 @@ def triangulate_options(compare_default: str = DEFAULT_COMPARE,
         json_option(),
         quiet_option(),
     )
+
+
+#: option values that contradict each other: (key, value, other key, its value, why)
+CONTRADICTIONS = (
+    ("certify_first", True, "certify", False,
+     "--certify-first runs the certificate first, and --no-certify turns it off: give one"),
+)
 
 
 def options_from(kw: dict[str, Any]) -> TriangulateOptions:
@@ -109,7 +133,8 @@ def options_from(kw: dict[str, Any]) -> TriangulateOptions:
                               max_reproj_error=kw["max_reproj_error"],
                               min_angle=kw["min_angle"], drop_failed=kw["drop_failed"], ects=ects,
                               bisect_solver=kw["bisect_solver"], bisect_tol=kw["bisect_tol"],
-                              dask=kw["dask_address"], robust=kw["robust"],
+                              dask=kw["dask_address"], dask_timeout=kw["dask_timeout"],
+                              robust=kw["robust"],
                               inlier_threshold=kw["inlier_threshold"], certify=kw["certify"],
                               certify_first=kw["certify_first"], picture=kw["picture"])
 
@@ -118,8 +143,9 @@ def run(model: str, out: str, fmt: str | None, write_model_files: bool,
         kw: dict[str, Any]) -> None:
     """Check the output folder, run ``triangulate_model``, print the table or the JSON."""
     compare = parse_methods(kw["compare"], COMPARE_METHODS)
+    refuse_together(kw, CONTRADICTIONS)
     options = options_from(kw)
-    check_out(out, kw["overwrite"], model)
+    check_out(out, kw["overwrite"], model, kw["input_format"])
     with Progress(kw["quiet"] or kw["as_json"]) as progress:
         result = triangulate_model(model, out, options, output_format=fmt,
                                    overwrite=kw["overwrite"], input_format=kw["input_format"],

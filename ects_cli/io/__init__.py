@@ -77,8 +77,42 @@ def load_model(path: str | os.PathLike, input_format: str | None = None, **optio
     else:
         raise ModelError(path, f"unknown input format {fmt!r} (one of {', '.join(INPUT_FORMATS)})")
     scene = mod.read(path, **options)
+    scene.meta["read_paths"] = list(dict.fromkeys([str(path), *scene.meta.get("read_paths", ())]))
     scene.validate()
     return scene
+
+
+def would_read(path: str | os.PathLike, input_format: str | None = None) -> tuple[str, ...]:
+    """The files and folders a reader of ``path`` will read, found without reading it (for
+    the output check before reading): ``path``, and where it names one file of a model
+    held by a folder (COLMAP, VGG) that folder (and a VGG ``2D/``'s parent); a Bundler
+    model's ``.out``, ``list.txt`` and the images it names. The readers report the full list after reading (``input_paths``)."""
+    p = Path(path)
+    paths = [str(p)]
+    try:
+        fmt = input_format or detect_format(p)
+    except ModelError:
+        return tuple(paths)
+    if fmt == "bundler":
+        from .bundler import would_read as bundler_reads
+
+        paths += bundler_reads(p)
+    elif fmt in ("colmap", "vgg") and p.is_file():
+        paths.append(str(p.parent))
+        if fmt == "vgg" and p.parent.name == "2D":
+            paths.append(str(p.parent.parent))
+    return tuple(paths)
+
+
+def input_paths(scene: Scene) -> tuple[str, ...]:
+    """Every file and folder the reader of ``scene`` read (``meta["read_paths"]``, set by
+    each reader: the model folder, e.g. ``sparse/0``, VGG's ``2D/`` and ``3D/``, Bundler's
+    ``list.txt`` and images), or the path it was read from; ``()`` for a scene not read
+    from files. The output rule (``atomic.input_conflict``) is checked against these."""
+    paths = list(scene.meta.get("read_paths") or ())
+    if scene.meta.get("path"):
+        paths.insert(0, str(scene.meta["path"]))
+    return tuple(dict.fromkeys(paths))
 
 
 def write_model(scene: Scene, folder: str | os.PathLike, fmt: str, **options) -> None:
@@ -100,6 +134,27 @@ def write_model(scene: Scene, folder: str | os.PathLike, fmt: str, **options) ->
         raise ModelError(folder, f"unknown output format {fmt!r} (one of {', '.join(OUTPUT_FORMATS)})")
 
 
+def check_writable(scene: Scene, fmt: str | None, out: str | os.PathLike) -> None:
+    """Refuse, before any computing, a scene that ``fmt`` cannot hold (``--format vgg`` on
+    a distorted model, Bundler without a single focal length): ModelError naming ``out``.
+    The writers check the same again when writing."""
+    fmt = fmt or default_output_format(scene)
+    try:
+        if fmt == "vgg":
+            from .vgg.writer import _file_P
+
+            _file_P(scene, Path(out))
+        elif fmt == "bundler":
+            from .bundler import _bundler_intrinsics
+
+            _bundler_intrinsics(scene, Path(out))
+        elif fmt not in OUTPUT_FORMATS:
+            raise ModelError(out, f"unknown output format {fmt!r} (one of "
+                                  f"{', '.join(OUTPUT_FORMATS)})")
+    except ModelError as err:
+        raise ModelError(out, f"--format {fmt}: {err.problem}") from None
+
+
 def default_output_format(scene: Scene) -> str:
     """The output format of the input's family: VGG stays VGG, Bundler/BAL become Bundler."""
     src = scene.meta.get("format", "colmap")
@@ -110,7 +165,7 @@ def save_model(scene: Scene, out: str | os.PathLike, fmt: str | None = None,
                overwrite: bool = False, **options) -> Path:
     """Write a Scene to a new folder ``out`` atomically; returns the folder."""
     fmt = fmt or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
+    check_writable(scene, fmt, out)
+    with atomic_output_dir(out, overwrite=overwrite, inputs=input_paths(scene)) as tmp:
         write_model(scene, tmp, fmt, **options)
     return Path(out)

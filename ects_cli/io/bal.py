@@ -78,6 +78,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
         image_files=None)
     scene.meta["path"] = str(path)
     scene.meta["bal_file"] = str(p)
+    scene.meta["read_paths"] = [str(path), str(p)]
     return scene
 
 

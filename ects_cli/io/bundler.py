@@ -206,6 +206,27 @@ def find_bundle_file(path: str | os.PathLike) -> Path:
     return outs[0]
 
 
+def would_read(path: str | os.PathLike) -> list[str]:
+    """The files a read of ``path`` opens, found without parsing the model: the ``.out``,
+    its ``list.txt`` and the image files that names ([] when there is no ``.out``)."""
+    try:
+        bundle = find_bundle_file(path)
+    except ModelError:
+        return []
+    found = [str(bundle)]
+    for lst in (bundle.parent / "list.txt", bundle.parent.parent / "list.txt"):
+        if lst.is_file():
+            found.append(str(lst))
+            try:
+                with open(lst, encoding="utf-8-sig", errors="replace") as fh:
+                    names = [ln.split()[0] for ln in fh if ln.strip()]
+            except OSError:
+                break
+            found += [str(lst.parent / n) for n in names if (lst.parent / n).is_file()]
+            break
+    return found
+
+
 def _read_list(bundle: Path, num: int) -> tuple[list[str], list[Path | None] | None, str]:
     """Image names from list.txt (next to the .out, or one folder up as Bundler lays it out)."""
     for lst in (bundle.parent / "list.txt", bundle.parent.parent / "list.txt"):
@@ -281,6 +302,9 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     scene.meta["bundler_file"] = str(bundle)
     scene.meta["bundler_header"] = header
     scene.meta["bundler_names_source"] = names_src
+    scene.meta["read_paths"] = [str(path), str(bundle)] + \
+        ([names_src] if names_src != "generated" else []) + \
+        [str(q) for q in (files or []) if q is not None]
     return scene
 
 

@@ -3,7 +3,11 @@ plots and tables beside the model files), with the parent as the fallback."""
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
+import signal
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -24,10 +28,12 @@ class ChildWrites:
         self.jobs = dict(jobs)
         self.pid = 0
         if fork and self.jobs and hasattr(os, "fork"):
+            parent = os.getpid()
             self.pid = os.fork()
             if self.pid == 0:                       # the child: write, then leave at once
                 code = 1
                 try:
+                    _die_with(parent)
                     for path, job in self.jobs.items():
                         job(path)
                     code = 0
@@ -36,9 +42,13 @@ class ChildWrites:
                     os._exit(code)
 
     def cancel(self) -> None:
-        """Join the child without using what it wrote (the parent's writes failed)."""
+        """Stop and join the child without using what it wrote (the parent's writes
+        failed, or a signal ends the run)."""
         if self.pid:
-            os.waitpid(self.pid, 0)
+            with contextlib.suppress(OSError):
+                os.kill(self.pid, signal.SIGKILL)
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(self.pid, 0)
             self.pid = 0
 
     def finish(self) -> None:
@@ -51,3 +61,17 @@ class ChildWrites:
         if not ok:
             for path, job in self.jobs.items():
                 job(path)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int) -> None:
+    """In the child: be killed when ``parent`` dies (Linux ``prctl(PR_SET_PDEATHSIG)``), so
+    that a parent ended by SIGKILL leaves no writer behind; elsewhere, or when the parent is
+    already gone, leave now."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+    if os.getppid() != parent:          # the parent died before prctl took effect
+        os._exit(1)

@@ -88,6 +88,7 @@ def read(path: str | os.PathLike, **options: Any) -> Scene:
     scene = scene_from_arrays(arrays, files, path)
     scene.meta["binary"] = binary
     scene.meta["colmap_model_dir"] = str(folder)
+    scene.meta["read_paths"] = [str(path), str(folder), *map(str, files)]
     return scene
 
 

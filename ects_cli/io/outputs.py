@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ModelError
 from ..report.jsonio import write_json
 from ..report.render import plot_jobs, render_reports
 from ..scene import Scene
-from . import default_output_format, write_model
+from . import default_output_format, input_paths, write_model
 from .atomic import atomic_output_dir
 from .child_writes import ChildWrites
 
@@ -81,8 +82,7 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
     ``write_s`` ends when the model, the PLY and the tables are all written.
     """
     fmt = output_format or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
+    with atomic_output_dir(out, overwrite=overwrite, inputs=input_paths(scene)) as tmp:
         t = time.perf_counter()
         job = None
         if picture:
@@ -109,8 +109,13 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
                 timings["total_s"] = time.perf_counter() - started
             render_reports(report, tmp, picture=None if job is None else
                            lambda: _picture_entry(job, report), plots_written=True)
-        except BaseException:
+        except BaseException as err:
             child.cancel()
+            if job is not None:
+                job.cancel()
+            if isinstance(err, ModelError) and err.path and Path(err.path) == tmp:
+                # a writer's refusal names the folder it writes; the user knows OUT
+                raise ModelError(out, err.problem, err.line) from None
             raise
         write_json(tmp / "report.json", report)
     return Path(out)

@@ -120,6 +120,13 @@ class PictureJob:
                                       stderr=subprocess.PIPE, text=True)
         self.seconds = 0.0
 
+    def cancel(self) -> None:
+        """Stop the child (the output is abandoned: an error or a signal) and clean up."""
+        if self._proc.returncode is None:   # not yet joined by ``finish``
+            self._proc.kill()
+            self._proc.communicate()
+        self._tmp.cleanup()
+
     def finish(self) -> tuple[Path | None, str | None]:
         """Wait for the child: (the picture's path, None), or (None, one line saying why
         there is no picture). ``seconds``: the child's wall time from the start."""

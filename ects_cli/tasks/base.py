@@ -43,10 +43,13 @@ class TaskOptions:
 
 def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
                overwrite: bool, input_format: str | None,
-               progress: ProgressFn | None = None) -> tuple[Scene, float]:
-    """The scene (read, or as given) and the seconds reading took; an output folder that
-    exists (without ``overwrite``), is the input, or cannot be created is refused first."""
-    from ..io import load_model
+               progress: ProgressFn | None = None,
+               output_format: str | None = None) -> tuple[Scene, float]:
+    """The scene (read, or as given) and the seconds reading took. Refused before any
+    computing: an output folder that exists (without ``overwrite``), is, holds or lies
+    inside anything the reader read, or cannot be created; an ``output_format`` that cannot
+    hold the scene (``io.check_writable``)."""
+    from ..io import check_writable, input_paths, load_model
     from ..io.atomic import check_output_dir
 
     t = time.perf_counter()
@@ -56,8 +59,9 @@ def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
     if progress and not isinstance(model, Scene):
         progress("read", 1, 1)
     read_s = time.perf_counter() - t
-    if out is not None:
-        check_output_dir(out, overwrite, (scene.meta["path"],) if scene.meta.get("path") else ())
+    if out is not None:  # every file and folder the reader read, not only the path given
+        check_output_dir(out, overwrite, input_paths(scene))
+        check_writable(scene, output_format, out)
     return scene, read_s
 
 

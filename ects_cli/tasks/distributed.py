@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import UsageError
 from ..scene import Scene
 from ..solvers.bisection import concatenate_results
 from .base import ProgressFn
@@ -86,6 +87,56 @@ def _merge(scene: Scene, parts: list[tuple[int, int, TrackSolution]]) -> TrackSo
     return out
 
 
+def check_address(address: str) -> str:
+    """``address`` if it reads as a Dask scheduler address (``tcp://host:port``, tls, ws,
+    wss, ucx; or 'local'); else UsageError naming ``--dask``."""
+    from urllib.parse import urlsplit
+
+    if address == "local":
+        return address
+    try:
+        parts = urlsplit(address)
+        port = parts.port
+    except ValueError as err:
+        raise UsageError(f"--dask: {address!r} is not an address ({err}); give "
+                         "tcp://host:port or 'local'") from None
+    if parts.scheme not in ("tcp", "tls", "ws", "wss", "ucx") or not parts.hostname \
+            or port is None or parts.path not in ("", "/"):
+        raise UsageError(f"--dask: {address!r} is not a scheduler address; give "
+                         "tcp://host:port (or tls://, ws://, wss://, ucx://) or 'local'")
+    return address
+
+
+def connect(address: str, timeout_s: float):
+    """A ``dask.distributed.Client`` of the scheduler at ``address``, within ``timeout_s``
+    seconds; UsageError naming ``--dask`` where nothing answers in time or the peer is not
+    a Dask scheduler (an HTTP server, say). The connection runs in a daemon thread waited
+    for with the deadline, so that a peer that never answers cannot hang the run."""
+    import threading
+
+    from dask.distributed import Client
+
+    check_address(address)
+    box: dict = {}
+
+    def attempt() -> None:
+        try:
+            box["client"] = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
+        except BaseException as err:  # noqa: BLE001 - reported below, in one line
+            box["error"] = err
+
+    worker = threading.Thread(target=attempt, daemon=True, name="ects-dask-connect")
+    worker.start()
+    worker.join(timeout_s + 5.0)
+    if "client" in box:
+        return box["client"]
+    err = box.get("error")
+    why = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}" \
+        if err is not None else f"no answer in {timeout_s:g} s"
+    raise UsageError(f"--dask: cannot reach a Dask scheduler at {address} within "
+                     f"{timeout_s:g} s (--dask-timeout) ({why[:200]})")
+
+
 def triangulate_tracks_dask(scene: Scene, options: TriangulateOptions,
                             progress: ProgressFn | None = None,
                             track_ids: np.ndarray | None = None) -> TrackSolution:
@@ -105,7 +156,7 @@ def triangulate_tracks_dask(scene: Scene, options: TriangulateOptions,
                                threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(options.dask)
+        client = connect(options.dask, options.dask_timeout)
     worker_options = replace(options, dask=None, workers=1)
     try:
         cams = client.scatter(cameras_only(scene), broadcast=True)

@@ -459,7 +459,8 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
 
     o = options or SfmOptions()
     t_start = time.perf_counter()
-    scene, t_read = open_model(model, out, overwrite, input_format, progress)
+    scene, t_read = open_model(model, out, overwrite, input_format, progress,
+                               output_format)
     compile_s = warm_up()
     outliers = None
     linear_start = None

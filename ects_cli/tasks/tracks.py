@@ -65,6 +65,8 @@ class TriangulateOptions(TaskOptions):
     dask: str | None = None
     """Dask scheduler address ('tcp://host:8786'), or 'local' for a LocalCluster of
     ``workers`` processes; None solves in this process."""
+    dask_timeout: float = 10.0
+    """Seconds to connect to the ``dask`` scheduler (and hear it answer as one)."""
     robust: bool = False
     """Detach outlier observations by the exact L-infinity removal of ``solvers.outliers``
     until every kept observation is within ``inlier_threshold`` (L2 objective)."""

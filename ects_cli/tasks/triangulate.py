@@ -148,7 +148,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
 
     o = options or TriangulateOptions()
     t_start = time.perf_counter()
-    scene, t_read = open_model(model, out, overwrite, input_format, progress)
+    scene, t_read = open_model(model, out, overwrite, input_format, progress,
+                               output_format if write_model_files else "ply")
     compile_s = warm_up()
     primary, sol = run_ects(scene, o, progress)
     runs = {primary.name: primary}

@@ -117,6 +117,9 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
         "flat": flat, "p_folder": "." if p_dir == root else p_dir.name,
         "view_digits": digits, "view_start": views[0],
         "points_file": found[0].name if found else None,
+        # every folder and file read: an output may not be, hold or lie inside one
+        "read_paths": [str(q) for q in (root, d2, d3, nview_path, *p_files.values(),
+                                         *corner_files.values(), *found) if q is not None],
     }
     width, height = _sizes([root / "images", root, d2], stem, views, root,
                            HOUSE_IMAGE_SIZE if stem == "house" else None, kp_xy, meta)
@@ -241,7 +244,9 @@ def _read_dinosaur(folder: Path, xy_path: Path | None) -> Scene:
             raise ModelError(p3d_path, f"{points.shape[0]} points, but {xy_path.name} has "
                                        f"{T} tracks")
     meta: dict[str, Any] = {"format": "vgg", "layout": "dinosaur", "path": str(folder),
-                            "file_stem": "viff", "projection_source": P_src.name}
+                            "file_stem": "viff", "projection_source": P_src.name,
+                            "read_paths": [str(q) for q in (folder, xy_path, P_src, p3d_path)
+                                           if q.exists()]}
     width, height = _sizes([folder / "images", folder], "viff", list(range(nv)), folder,
                            DINOSAUR_IMAGE_SIZE, kp_xy, meta)
     names = [f"viff.{i:03d}" for i in range(nv)]
