@@ -210,3 +210,119 @@ class Scene:
         for params in self.cam_params:
             if not np.all(np.isfinite(params)):
                 raise ModelError(src, "a camera parameter is NaN or infinite")
+
+
+# ---------------------------------------------------------------- values, checked on reading
+#: the largest pixel coordinate an observation may have: no sensor is near 1e8 px wide,
+#: and beyond such values the squared errors the reports sum lose all meaning (x = 1e308
+#: overflows them to inf)
+MAX_PIXEL = 1e8
+#: the largest |coordinate| of a point or a camera translation (their squares, summed,
+#: stay far inside float64)
+MAX_COORDINATE = 1e100
+#: radii at which a radial distortion is inverted to check it (``check_values``)
+_RADII = 32
+
+
+def _focal_lengths(model: str, params: np.ndarray) -> np.ndarray:
+    """The focal length(s) of a camera: f for the one-focal models, (fx, fy) otherwise."""
+    if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE",
+                 "RADIAL_FISHEYE", "SIMPLE_DIVISION"):
+        return params[:1]
+    return params[:2]
+
+
+def _radial_problem(scene: "Scene") -> tuple[int, str] | None:
+    """(camera index, why) of the first SIMPLE_RADIAL / RADIAL camera whose distortion the
+    undistortion of ``camera`` (its own Newton iteration) cannot invert at every radius up
+    to the median radius of the camera's observations; None when every one inverts."""
+    from .camera import _radial_coeffs, _undistort_radial
+
+    radial = [c for c, m in enumerate(scene.cam_model) if m in ("SIMPLE_RADIAL", "RADIAL")]
+    if not radial or scene.num_observations == 0:
+        return None
+    cam = scene.img_camera[scene.obs_image]
+    p = np.array([np.asarray(scene.cam_params[c], dtype=np.float64)[:3] if
+                  len(scene.cam_params[c]) >= 3 else np.ones(3) for c in range(scene.num_cameras)])
+    rho = np.hypot(scene.obs_xy[:, 0] - p[cam, 1], scene.obs_xy[:, 1] - p[cam, 2]) / p[cam, 0]
+    # the median observed radius per camera: real models hold a few observations beyond
+    # the polynomial's maximum at the very edge (those tracks fail alone); a distortion
+    # that cannot be inverted over half of what the camera saw is no lens
+    order = np.lexsort((rho, cam))
+    counts = np.bincount(cam, minlength=scene.num_cameras)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rho_max = np.where(counts > 0, rho[order][np.minimum(starts + counts // 2, rho.size - 1)],
+                       0.0)
+    c_idx = np.repeat(np.asarray(radial), _RADII)
+    radii = (rho_max[radial][:, None] * np.linspace(0, 1, _RADII + 1)[1:]).ravel()
+    k = np.array([_radial_coeffs(scene.cam_model[c], scene.cam_params[c]) for c in radial])
+    k_rows = np.repeat(k, _RADII, axis=0)
+    with np.errstate(all="ignore"):
+        xu = _undistort_radial(np.stack([radii, np.zeros_like(radii)], axis=1),
+                               k_rows[:, 0], k_rows[:, 1])
+    bad = ~np.isfinite(xu[:, 0])
+    if not bad.any():
+        return None
+    j = int(np.flatnonzero(bad)[0])
+    c = int(c_idx[j])
+    names = ("k",) if scene.cam_model[c] == "SIMPLE_RADIAL" else ("k1", "k2")
+    ks = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, k[radial.index(c)]))
+    return c, (f"{scene.cam_model[c]} distortion ({ks}) cannot be inverted over the image "
+               f"(at {radii[j] * p[c, 0]:.6g} px from the principal point, within the "
+               "median observed radius): not a lens model ects can undistort")
+
+
+def check_values(scene: "Scene") -> None:
+    """Refuse values no camera, point or observation can have (ModelError naming the file
+    the value came from, ``scene.meta['source_files']`` where the reader set it):
+    focal lengths <= 0, a radial distortion that cannot be inverted up to the median
+    observed radius, no registered image, an observation listed twice in one track, an observation
+    beyond ``MAX_PIXEL``, a point or translation beyond ``MAX_COORDINATE``."""
+    from .errors import ModelError
+
+    files = scene.meta.get("source_files") or {}
+    src = scene.meta.get("path")
+    cams, imgs, pts = (files.get(k, src) for k in ("cameras", "images", "points"))
+    used = np.unique(scene.img_camera) if scene.num_images else np.zeros(0, np.int64)
+    for c in used.tolist():
+        f = _focal_lengths(scene.cam_model[c], np.asarray(scene.cam_params[c]))
+        if not np.all(f > 0):
+            raise ModelError(cams, f"camera {int(scene.cam_ids[c])} ({scene.cam_model[c]}): "
+                                   f"the focal length must be > 0, got {float(f.min()):.6g}")
+    if scene.num_images == 0:
+        raise ModelError(imgs, f"no registered image (the model has {scene.num_points} "
+                               "points): nothing to re-estimate")
+    far = np.abs(scene.obs_xy) > MAX_PIXEL
+    if far.any():
+        m = int(np.flatnonzero(far.any(axis=1))[0])
+        raise ModelError(pts, f"point {int(scene.point_ids[scene.obs_track[m]])}: its "
+                              f"observation in image {scene.img_names[scene.obs_image[m]]!r} "
+                              f"at ({scene.obs_xy[m, 0]:.6g}, {scene.obs_xy[m, 1]:.6g}) lies "
+                              f"beyond any image (|x|, |y| <= {MAX_PIXEL:.0e} px)")
+    for what, arr, where in (("3-D point", scene.points_xyz, pts),
+                             ("camera translation", scene.img_t, imgs)):
+        if arr.size and np.abs(arr).max() > MAX_COORDINATE:
+            i = int(np.flatnonzero((np.abs(arr) > MAX_COORDINATE).any(axis=1))[0])
+            raise ModelError(where, f"a {what} ({i + 1}. of the file) has a coordinate beyond "
+                                    f"{MAX_COORDINATE:.0e}")
+    _refuse_repeated_observations(scene, pts)
+    bad = _radial_problem(scene)
+    if bad is not None:
+        raise ModelError(cams, f"camera {int(scene.cam_ids[bad[0]])}: {bad[1]}")
+
+
+def _refuse_repeated_observations(scene: "Scene", where: object) -> None:
+    """One keypoint listed twice in one track would be counted twice: ModelError."""
+    from .errors import ModelError
+
+    has_kp = scene.obs_keypoint >= 0
+    if not has_kp.any():
+        return
+    key = np.stack([scene.obs_track[has_kp], scene.obs_image[has_kp],
+                    scene.obs_keypoint[has_kp]], axis=1)
+    key = key[np.lexsort(key.T[::-1])]
+    same = np.all(key[1:] == key[:-1], axis=1)
+    if same.any():
+        t, i, k = (int(v) for v in key[int(np.argmax(same))])
+        raise ModelError(where, f"point {int(scene.point_ids[t])} lists the observation "
+                                f"(image {scene.img_names[i]!r}, keypoint {k}) twice")

@@ -40,8 +40,9 @@ def detect_format(path: str | os.PathLike) -> str:
                                ".out, a VGG folder or a BAL .txt); use --input-format")
     names = {q.name for q in p.iterdir()}
     if {"cameras.bin", "images.bin", "points3D.bin"} <= names or \
-            {"cameras.txt", "images.txt", "points3D.txt"} <= names:
-        return "colmap"
+            {"cameras.txt", "images.txt", "points3D.txt"} <= names or \
+            "cameras.bin" in names or "cameras.txt" in names:
+        return "colmap"        # an incomplete model: the COLMAP reader names what is missing
     for sub in ("sparse/0", "sparse"):
         q = p / sub
         if q.is_dir() and ({"cameras.bin", "cameras.txt"} & {x.name for x in q.iterdir()}):
@@ -79,6 +80,9 @@ def load_model(path: str | os.PathLike, input_format: str | None = None, **optio
     scene = mod.read(path, **options)
     scene.meta["read_paths"] = list(dict.fromkeys([str(path), *scene.meta.get("read_paths", ())]))
     scene.validate()
+    from ..scene import check_values
+
+    check_values(scene)
     return scene
 
 

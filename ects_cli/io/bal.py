@@ -79,6 +79,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     scene.meta["path"] = str(path)
     scene.meta["bal_file"] = str(p)
     scene.meta["read_paths"] = [str(path), str(p)]
+    scene.meta["source_files"] = dict.fromkeys(("cameras", "images", "points"), str(p))
     return scene
 
 

@@ -185,6 +185,32 @@ def _walk_points(v: np.ndarray, pos: int, P: int, starts: np.ndarray,
     return 0, P, pos
 
 
+def _check_camera_lines(ns: NumberStream, C: int) -> None:
+    """Each camera is five lines of three numbers (f k1 k2, the rows of R, t): a line with
+    a number too many or too few is named here, not where the count goes wrong later."""
+    n = 2 + 15 * C
+    starts = ns._token_starts()[:n + 1]
+    newlines = np.flatnonzero(np.frombuffer(ns.body, dtype=np.uint8) == 10)
+    line = ns.first_line + np.searchsorted(newlines, starts)
+    first = 2 + 3 * np.arange(5 * C + 1)          # the first number of each triple (+ point 0)
+    first = first[first < line.size]
+    split = (line[first[:-1]] != line[first[:-1] + 2]) if first.size > 1 else np.zeros(0, bool)
+    joined = line[first[1:]] == line[first[1:] - 1]   # a triple starts on the line before ends
+    bad = np.flatnonzero(np.concatenate([split | joined, [False]]))
+    if bad.size:
+        k = int(bad[0])
+        c, j = divmod(k, 5)
+        what = ("f k1 k2", "row 1 of R", "row 2 of R", "row 3 of R", "t")[j]
+        at = int(line[first[k]])
+        if joined[k] if k < joined.size else False:
+            how = "more than 3 numbers"
+            at = int(line[first[k] + 2])
+        else:
+            how = "fewer than 3 numbers"
+        raise ModelError(ns.path, f"camera {c}: the line of {what} holds {how} (each camera "
+                                  "is 5 lines of 3 numbers)", line=at)
+
+
 def find_bundle_file(path: str | os.PathLike) -> Path:
     """The ``.out`` file: ``path`` itself, or the one ``.out`` in the folder ``path``."""
     p = Path(path)
@@ -264,6 +290,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
         raise ModelError(bundle, f"header claims {C} cameras and {P} points, which needs at least "
                                  f"{need} numbers, but the file holds only {T} (truncated, or a "
                                  "wrong header)", line=first_line)
+    _check_camera_lines(ns, C)
     ns.check_finite()
     cams = v[2:2 + 15 * C].reshape(C, 15)
     f, k = cams[:, 0].copy(), cams[:, 1:3].copy()
@@ -302,6 +329,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     scene.meta["bundler_file"] = str(bundle)
     scene.meta["bundler_header"] = header
     scene.meta["bundler_names_source"] = names_src
+    scene.meta["source_files"] = dict.fromkeys(("cameras", "images", "points"), str(bundle))
     scene.meta["read_paths"] = [str(path), str(bundle)] + \
         ([names_src] if names_src != "generated" else []) + \
         [str(q) for q in (files or []) if q is not None]

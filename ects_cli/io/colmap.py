@@ -63,6 +63,18 @@ def find_model_dir(path: str | os.PathLike) -> tuple[Path, bool]:
     for cand in (p, p / "sparse" / "0", p / "sparse"):
         if _has_model(cand):
             binary = all((cand / f"{n}.bin").is_file() for n in _MODEL_FILES)
+            if not binary and (cand / "cameras.bin").is_file():
+                # a binary model with a file missing or replaced: name it, not the .txt set
+                for n in _MODEL_FILES:
+                    q = cand / f"{n}.bin"
+                    if q.exists() and not q.is_file():
+                        raise ModelError(q, "is not a file (a folder?): the COLMAP binary "
+                                            "model needs cameras.bin, images.bin, points3D.bin")
+                if not all((cand / f"{n}.txt").is_file() for n in _MODEL_FILES):
+                    missing = [f"{n}.bin" for n in _MODEL_FILES
+                               if not (cand / f"{n}.bin").is_file()]
+                    raise ModelError(cand, "incomplete COLMAP binary model: missing "
+                                           + ", ".join(missing))
             if not binary:
                 missing = [f"{n}.txt" for n in _MODEL_FILES if not (cand / f"{n}.txt").is_file()]
                 if missing:
@@ -89,6 +101,7 @@ def read(path: str | os.PathLike, **options: Any) -> Scene:
     scene.meta["binary"] = binary
     scene.meta["colmap_model_dir"] = str(folder)
     scene.meta["read_paths"] = [str(path), str(folder), *map(str, files)]
+    scene.meta["source_files"] = dict(zip(("cameras", "images", "points"), map(str, files)))
     return scene
 
 

@@ -101,6 +101,11 @@ class ColmapArrays:
 
 
 # ---------------------------------------------------------------- rotations (Eigen's formulas)
+#: below this norm a stored quaternion is no rotation (a zero quaternion would silently
+#: become the identity)
+QUATERNION_MIN_NORM = 1e-6
+
+
 def rotations_from_quaternions(q: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), as Eigen computes them
     (``Quaterniond::toRotationMatrix``, which is what pycolmap returns)."""
@@ -370,6 +375,11 @@ def read_binary(folder: Path) -> ColmapArrays:
     if bad.any():
         raise ModelError(folder / "points3D.bin",
                          f"3-D point {int(pt['ids'][np.flatnonzero(bad)[0]])} is NaN or infinite")
+    norm = np.linalg.norm(im["qvec"], axis=1) if len(im["ids"]) else np.zeros(0)
+    if np.any(~(norm > QUATERNION_MIN_NORM)):
+        j = int(np.flatnonzero(~(norm > QUATERNION_MIN_NORM))[0])
+        raise ModelError(folder / "images.bin", f"image {int(im['ids'][j])}: the quaternion "
+                                                f"has norm {norm[j]:.3g}; a rotation needs norm 1")
     rigs = frames = None
     if (folder / "rigs.bin").is_file() and (folder / "frames.bin").is_file():
         rigs = read_rigs(folder / "rigs.bin")

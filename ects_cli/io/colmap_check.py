@@ -38,7 +38,7 @@ def diagnose_text(folder: Path) -> ModelError | None:
 
     names = NUM_PARAMS
     path = folder / "cameras.txt"
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         for no, line in enumerate(fh, 1):
             tok = line.split()
             if not tok or tok[0].startswith("#"):
@@ -57,7 +57,7 @@ def diagnose_text(folder: Path) -> ModelError | None:
                 return bad(path, no, f"{tok[1]} takes {names[tok[1]]} parameters, got {len(tok) - 4}")
 
     path = folder / "images.txt"
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         lines = fh.read().split("\n")
     no = 0
     while no < len(lines):
@@ -84,7 +84,7 @@ def diagnose_text(folder: Path) -> ModelError | None:
                 return bad(path, no, f"POINTS2D value {s!r} is not a finite number")
 
     path = folder / "points3D.txt"
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         for no, line in enumerate(fh, 1):
             tok = line.split()
             if not tok or tok[0].startswith("#"):

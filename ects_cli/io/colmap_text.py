@@ -10,6 +10,7 @@ and joins them; ``rigs.txt`` / ``frames.txt`` are written when the arrays carry 
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import numpy as np
 
 from ..errors import ModelError
 from .text import NumberStream, read_body
-from .colmap_binary import CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, NUM_PARAMS, ColmapArrays, assemble
+from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, NUM_PARAMS,
+                            QUATERNION_MIN_NORM, ColmapArrays, assemble)
 from .colmap_check import diagnose_text
 
 _WS = np.zeros(256, dtype=bool)
@@ -34,7 +36,7 @@ def _fail(folder: Path, path: Path, problem: str) -> ModelError:
 
 def _lines(path: Path) -> list[str]:
     try:
-        with open(path, encoding="utf-8", errors="surrogateescape") as fh:
+        with open(path, encoding="utf-8-sig", errors="surrogateescape") as fh:
             return fh.read().split("\n")
     except OSError as exc:
         raise ModelError(path, f"cannot read: {exc.strerror or exc}") from exc
@@ -66,7 +68,7 @@ def _token_count(b: bytes) -> int:
 def read_cameras(folder: Path):
     path = folder / "cameras.txt"
     ids, mids, ws, hs, params = [], [], [], [], []
-    for line in _lines(path):
+    for no, line in enumerate(_lines(path), 1):
         tok = line.split()
         if not tok or tok[0].startswith("#"):
             continue
@@ -79,6 +81,12 @@ def read_cameras(folder: Path):
             raise _fail(folder, path, "malformed camera line") from None
         if not np.all(np.isfinite(p)):
             raise _fail(folder, path, f"camera {cid} has a NaN or infinite parameter")
+        from ..scene import _focal_lengths
+
+        f = _focal_lengths(tok[1], p)
+        if not np.all(f > 0):
+            raise ModelError(path, f"camera {cid} ({tok[1]}): the focal length must be > 0, "
+                                   f"got {float(f.min()):.6g}", no)
         ids.append(cid), mids.append(MODEL_ID[tok[1]]), ws.append(w), hs.append(h), params.append(p)
     as64 = lambda v: np.array(v, dtype=np.int64)  # noqa: E731
     return as64(ids), as64(mids), as64(ws), as64(hs), params
@@ -100,6 +108,9 @@ def read_images(folder: Path) -> dict:
             head = (int(tok[0]), *[float(s) for s in tok[1:8]], int(tok[8]))
         except ValueError:
             raise _fail(folder, path, "malformed image line") from None
+        if not math.hypot(*head[1:5]) > QUATERNION_MIN_NORM:
+            raise ModelError(path, f"image {head[0]}: the quaternion (QW QX QY QZ) has norm "
+                                   f"{math.hypot(*head[1:5]):.3g}; a rotation needs norm 1", no)
         v = _numbers(lines[no])
         no += 1
         if v is None or v.size % 3 or not np.all(np.isfinite(v)):
@@ -153,7 +164,7 @@ def read_points(folder: Path) -> dict:
     counts = counts[counts > 0]
     if np.any(counts < 8) or np.any((counts - 8) % 2) or not np.all(np.isfinite(v)):
         raise _fail(folder, path, "malformed point line")
-    offs = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    offs = (np.cumsum(counts) - counts).astype(np.int64)   # an empty file: no points
     lengths = (counts - 8) // 2
     toff = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     M = int(toff[-1])

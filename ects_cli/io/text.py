@@ -86,6 +86,8 @@ class NumberStream:
     def check_integers(self, idx: np.ndarray, what: str, lo: int | None = None,
                        hi: int | None = None) -> np.ndarray:
         """The numbers at ``idx`` as int64; raise where one is not an integer in [lo, hi)."""
+        shape = np.shape(idx)
+        idx = np.asarray(idx).ravel()      # (N, k) blocks of indices: errors name one number
         v = self.values[idx]
         bad = v != np.floor(v)
         if lo is not None:
@@ -100,7 +102,10 @@ class NumberStream:
             elif lo is not None:
                 rng = f" >= {lo}"
             self.fail(int(idx[j]), f"{what} must be an integer{rng}, got {float(v[j]):.17g}")
-        return v.astype(np.int64)
+        return v.astype(np.int64).reshape(shape)
+
+
+_BOM = b"\xef\xbb\xbf"
 
 
 def read_body(path: Path) -> tuple[bytes, int, str]:
@@ -110,6 +115,8 @@ def read_body(path: Path) -> tuple[bytes, int, str]:
         data = path.read_bytes()
     except OSError as exc:
         raise ModelError(path, f"cannot read: {exc.strerror or exc}") from exc
+    if data.startswith(_BOM):   # a UTF-8 byte order mark is legal at the start of a file
+        data = data[len(_BOM):]
     pos, line, header = 0, 1, ""
     while data.startswith(b"#", pos):
         end = data.find(b"\n", pos)

@@ -86,6 +86,24 @@ def _decompose(P: np.ndarray, path: Path) -> tuple[np.ndarray, np.ndarray, np.nd
     return K, R, t, lam
 
 
+def _refuse_singular(Ps: np.ndarray, p_paths: list[Path]) -> None:
+    """A P whose left 3x3 block has rank < 3 (a zero P, a rank-2 P) is no camera:
+    ModelError naming its file (before the handedness vote, which would blame them all)."""
+    if Ps.shape[0] == 0:
+        return
+    sv = np.linalg.svd(Ps[:, :, :3], compute_uv=False)
+    bad = ~(sv[:, 2] > _RANK_TOL * sv[:, 0])
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        what = "is zero" if not np.any(Ps[i]) else \
+            f"has a left 3x3 block of rank {int(np.sum(sv[i] > _RANK_TOL * sv[i, 0]))} (needs 3)"
+        raise ModelError(p_paths[i], f"the projection matrix {what}: not a camera")
+
+
+#: relative size of the smallest singular value below which a P's 3x3 block is singular
+_RANK_TOL = 1e-12
+
+
 def _build_scene(Ps: np.ndarray, p_paths: list[Path], obs_image: np.ndarray,
                  obs_xy: np.ndarray, obs_keypoint: np.ndarray, track_offsets: np.ndarray,
                  points_file: np.ndarray | None, kp_xy: np.ndarray, kp_offsets: np.ndarray,
@@ -103,6 +121,7 @@ def _build_scene(Ps: np.ndarray, p_paths: list[Path], obs_image: np.ndarray,
         X = points_file
         meta["points_source"] = "file"
 
+    _refuse_singular(Ps, p_paths)
     # Sign of each P: the points it sees in front (majority of its observations).
     Xh = np.concatenate([X, np.ones((T, 1))], axis=1)
     w = np.einsum("mj,mj->m", Ps[obs_image, 2], Xh[obs_track])

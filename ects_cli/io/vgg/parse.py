@@ -16,7 +16,8 @@ def _read_text(path: Path) -> list[str]:
     if not path.is_file():
         raise ModelError(path, "file not found")
     try:
-        return path.read_text(encoding="utf-8").splitlines()
+        # utf-8-sig: a byte order mark at the start is legal and read as nothing
+        return path.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError:
         raise ModelError(path, "not a text file") from None
     except OSError as err:

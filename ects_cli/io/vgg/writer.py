@@ -160,6 +160,24 @@ def _write_house(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarray) 
     _write_lines(d3 / p3d_name, [" ".join(_fmt(v) for v in row) for row in X_file])
 
 
+#: the text of a MAT-file's 116-byte header that ects writes: scipy's has the time of
+#: writing ("Created on: ..."), which would make two identical runs differ in bytes
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, written by ects"
+
+
+def _savemat_fixed_header(path: Path, variables: dict) -> None:
+    """``scipy.io.savemat`` with the header's text fixed (deterministic bytes)."""
+    import io
+
+    import scipy.io
+
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, variables)
+    data = bytearray(buf.getvalue())
+    data[:116] = _MAT_HEADER.ljust(116, b" ")
+    path.write_bytes(bytes(data))
+
+
 def _write_dinosaur(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarray) -> None:
     import scipy.io
 
@@ -179,7 +197,7 @@ def _write_dinosaur(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarra
     cell = np.empty((1, scene.num_images), dtype=object)
     for i in range(scene.num_images):
         cell[0, i] = P[i]
-    scipy.io.savemat(str(folder / "dino_Ps.mat"), {"P": cell})
+    _savemat_fixed_header(folder / "dino_Ps.mat", {"P": cell})
     text = []
     for i in range(scene.num_images):
         text.append(f"# P{i} (view {i})")
