@@ -202,11 +202,7 @@ def _check_camera_lines(ns: NumberStream, C: int) -> None:
         c, j = divmod(k, 5)
         what = ("f k1 k2", "row 1 of R", "row 2 of R", "row 3 of R", "t")[j]
         at = int(line[first[k]])
-        if joined[k] if k < joined.size else False:
-            how = "more than 3 numbers"
-            at = int(line[first[k] + 2])
-        else:
-            how = "fewer than 3 numbers"
+        how = "fewer than 3 numbers" if split[k] else "more than 3 numbers"
         raise ModelError(ns.path, f"camera {c}: the line of {what} holds {how} (each camera "
                                   "is 5 lines of 3 numbers)", line=at)
 
