@@ -8,6 +8,7 @@ losing the command.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import traceback
@@ -109,7 +110,17 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     with _Signals(), warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        _run(args)
+        try:
+            _run(args)
+        except SystemExit as done:
+            if argv is None and done.code in (130, 143):
+                # a signal, everything cleaned up: leave now, without joining worker
+                # threads that would finish their chunks first (``main(args)``, as the
+                # tests call it, exits the ordinary way)
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(done.code)
+            raise
 
 
 def _run(args: list[str]) -> None:

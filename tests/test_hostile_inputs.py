@@ -517,3 +517,210 @@ def test_points3D_bin_missing(tmp_path, capsys):
     (m / "points3D.bin").unlink()
     line = refused(["info", m], capsys, "missing points3D.bin")
     assert "unknown model format" not in line
+
+
+# ---------------------------------------------------------------- 4. options with bounds
+BAD_OPTIONS = [
+    ("--tabu-size", "99999999999"), ("--num-candidates", "99999999999"),
+    ("--max-iterations", "99999999999"), ("--window", "99999999999"),
+    ("--compare-sample", "99999999999"), ("--workers", "99999999999"),
+    ("--seed", "99999999999"), ("--tabu-size", "10001"), ("--num-candidates", "10001"),
+    ("--dask", "not a url"), ("--dask", "tcp://127.0.0.1"), ("--dask", "http://x:1"),
+    ("--dask", "tcp://:8786"), ("--dask-timeout", "0"), ("--dask-timeout", "nan"),
+    ("--compare", "none,bisect"), ("--compare", "bisect,none"),
+]
+
+
+@pytest.mark.parametrize("option,value", BAD_OPTIONS)
+def test_option_out_of_bounds_is_one_line(tmp_path, capsys, option, value):
+    out = tmp_path / "out"
+    refused(["triangulate", HOUSE, "-o", out, *F[:1], f"{option}={value}"], capsys, option)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command,option,value", [
+    ("resect", "--max-iterations", "99999999999"), ("resect", "--workers", "99999999999"),
+    ("sfm", "--rounds", "99999999999"), ("sfm", "--cycles", "99999999999")])
+def test_other_commands_bound_their_counts(tmp_path, capsys, command, option, value):
+    extra = ["--known-rotations"] if command == "sfm" else []
+    refused([command, HOUSE, *extra, "-o", tmp_path / "out", f"{option}={value}"], capsys,
+            option)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_contradictory_flags_are_refused(tmp_path, capsys):
+    refused(["triangulate", HOUSE, "-o", tmp_path / "out", "--certify-first", "--no-certify"],
+            capsys, "--certify-first", "--no-certify")
+    assert list(tmp_path.iterdir()) == []
+
+
+def _silent_server():
+    """A TCP server that accepts and never answers, and an HTTP server: (ports, stop)."""
+    import http.server
+    import socket
+    import threading
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(8)
+    web = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                          http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=web.serve_forever, daemon=True).start()
+
+    def stop():
+        web.shutdown()
+        silent.close()
+    return (silent.getsockname()[1], web.server_address[1]), stop
+
+
+@pytest.mark.parametrize("peer", ["silent", "http", "refused"])
+def test_dask_peer_that_is_no_scheduler(tmp_path, capsys, peer):
+    """A peer that never answers, answers in HTTP, or refuses: one line naming --dask
+    within the --dask-timeout (+ 1 s), exit 2, nothing written."""
+    (silent, web), stop = _silent_server()
+    port = {"silent": silent, "http": web, "refused": 1}[peer]
+    try:
+        t = time.perf_counter()
+        refused(["triangulate", HOUSE, "-o", tmp_path / "out", *F, "--dask",
+                 f"tcp://127.0.0.1:{port}", "--dask-timeout", "2"], capsys, "--dask",
+                f"127.0.0.1:{port}")
+        assert time.perf_counter() - t < 2 + 1 + 20     # + reading the model
+    finally:
+        stop()
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- 5. signals
+#: a real ``ects`` process that says on stderr when it starts to solve and to write (the
+#: test's own instrumentation of two functions looked up at call time; nothing else
+#: changes), and, while writing, the id of the forked writer
+_INSTRUMENTED = r"""
+import os, sys, time
+import ects_cli.solvers as solvers
+import ects_cli.io.outputs as outputs
+import ects_cli.io.child_writes as child_writes
+
+warm_up = solvers.warm_up
+def announced_warm_up(*a, **k):
+    r = warm_up(*a, **k)
+    print("SOLVING", file=sys.stderr, flush=True)
+    return r
+solvers.warm_up = announced_warm_up
+
+class Announced(child_writes.ChildWrites):
+    def __init__(self, jobs, *a, **k):
+        hold = float(os.environ.get("HOLD_CHILD", "0"))
+        jobs = {p: (lambda path, job=job: (time.sleep(hold), job(path))[1])
+                for p, job in jobs.items()}
+        super().__init__(jobs, *a, **k)
+        print(f"WRITING {self.pid}", file=sys.stderr, flush=True)
+outputs.ChildWrites = Announced
+
+write_model = outputs.write_model
+def held_write_model(*a, **k):
+    time.sleep(float(os.environ.get("HOLD_WRITE", "0")))
+    return write_model(*a, **k)
+outputs.write_model = held_write_model
+
+from ects_cli.cli import main
+main()
+"""
+
+
+def _start(args: list, hold_write: float = 0.0, hold_child: float = 0.0) -> subprocess.Popen:
+    env = dict(os.environ, HOLD_WRITE=str(hold_write), HOLD_CHILD=str(hold_child))
+    return subprocess.Popen([sys.executable, "-c", _INSTRUMENTED, *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_for(proc: subprocess.Popen, word: str, timeout: float = 300.0) -> str:
+    """Read stderr until a line starts with ``word``; that line."""
+    t = time.monotonic()
+    while time.monotonic() - t < timeout:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        if line.startswith(word):
+            return line.strip()
+    proc.kill()
+    raise AssertionError(f"the process never printed {word!r}")
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:       # a zombie waiting for its parent is gone too
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+#: a solve of some seconds on the Dinosaur (every track does 150 tabu iterations, ~5 s
+#: on one loaded core): the signal lands inside the compiled tabu search, and is acted on
+#: when the kernel's call returns
+_LONG_SOLVE = ["--max-iterations", "150", "--window", "150", "--epsilon", "0",
+               "--no-certify"]
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_during_the_solve(tmp_path, sig, code):
+    m = copy(DINO, tmp_path / "d")
+    before = digest(m)
+    out = tmp_path / "out"
+    proc = _start(["triangulate", m, "-o", out, *F, *_LONG_SOLVE, "--workers", "1"])
+    _wait_for(proc, "SOLVING")
+    time.sleep(1.0)                     # inside the compiled tabu search by now
+    proc.send_signal(sig)
+    t = time.perf_counter()
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    print(f"{signal.Signals(sig).name}: exited {time.perf_counter() - t:.2f} s after it")
+    assert proc.returncode == code, err
+    line = one_line(err)
+    assert signal.Signals(sig).name in line
+    assert not out.exists() and leftovers(tmp_path) == [] and digest(m) == before
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_during_the_write(tmp_path, sig, code):
+    """The temporary folder is removed and the forked writer stops with its parent."""
+    out = tmp_path / "out"
+    proc = _start(["triangulate", HOUSE, "-o", out, *F], hold_write=3.0, hold_child=30.0)
+    child = int(_wait_for(proc, "WRITING").split()[1])
+    assert child and not _gone(child)
+    assert leftovers(tmp_path)                     # the temporary folder is there now
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert signal.Signals(sig).name in one_line(err)
+    assert not out.exists() and leftovers(tmp_path) == []
+    _assert_gone(child)
+
+
+def _assert_gone(pid: int) -> None:
+    """``pid`` (0: none was forked) exits within 5 s."""
+    for _ in range(50):
+        if pid == 0 or _gone(pid):
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"process {pid} is still running")
+
+
+def test_sigkill_leaves_no_writer_and_the_next_run_names_the_leftover(tmp_path, capsys):
+    out = tmp_path / "out"
+    proc = _start(["triangulate", HOUSE, "-o", out, *F], hold_write=30.0, hold_child=30.0)
+    child = int(_wait_for(proc, "WRITING").split()[1])
+    assert child and not _gone(child)              # the forked writer is at work
+    proc.kill()
+    proc.wait()
+    left = leftovers(tmp_path)
+    assert len(left) == 1 and ".out.tmp-" in left[0]
+    _assert_gone(child)                            # PR_SET_PDEATHSIG: the writer follows
+    rc, _, err = run_main(["convert", HOUSE, out, "--to", "vgg"], capsys)
+    assert rc == 0, err
+    assert left[0] in err and "may be deleted" in err

@@ -127,14 +127,14 @@ def connect(address: str, timeout_s: float):
 
     worker = threading.Thread(target=attempt, daemon=True, name="ects-dask-connect")
     worker.start()
-    worker.join(timeout_s + 5.0)
+    worker.join(timeout_s + 1.0)
     if "client" in box:
         return box["client"]
     err = box.get("error")
-    why = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}" \
-        if err is not None else f"no answer in {timeout_s:g} s"
+    why = (f": {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"[:200]
+           if err is not None else ": nothing answered as a Dask scheduler")
     raise UsageError(f"--dask: cannot reach a Dask scheduler at {address} within "
-                     f"{timeout_s:g} s (--dask-timeout) ({why[:200]})")
+                     f"{timeout_s:g} s (--dask-timeout){why}")
 
 
 def triangulate_tracks_dask(scene: Scene, options: TriangulateOptions,
