@@ -724,3 +724,42 @@ def test_sigkill_leaves_no_writer_and_the_next_run_names_the_leftover(tmp_path, 
     rc, _, err = run_main(["convert", HOUSE, out, "--to", "vgg"], capsys)
     assert rc == 0, err
     assert left[0] in err and "may be deleted" in err
+
+
+# ---------------------------------------------------------------- 6. deterministic bytes
+def test_mat_file_has_no_timestamp(tmp_path, monkeypatch):
+    """dino_Ps.mat written at two different times (scipy's header says when): the same
+    bytes, and it reads back."""
+    import scipy.io
+
+    from ects_cli.io import load_model, write_model
+
+    scene = load_model(DINO)
+    outs = []
+    for k, when in enumerate(("Mon Jan  1 00:00:00 2024", "Tue Dec 31 23:59:59 2030")):
+        monkeypatch.setattr(time, "asctime", lambda *a, when=when: when)
+        out = tmp_path / f"o{k}"
+        out.mkdir()
+        write_model(scene, out, "vgg")
+        outs.append((out / "dino_Ps.mat").read_bytes())
+    assert outs[0] == outs[1]
+    assert scipy.io.loadmat(str(tmp_path / "o0" / "dino_Ps.mat"))["P"].shape == (1, 36)
+
+
+@pytest.mark.slow
+def test_runs_on_one_and_two_workers_write_the_same_bytes(tmp_path, capsys):
+    """Every file but the reports and plots (they carry timings), Dinosaur (.mat too)."""
+    outs = []
+    for k, workers in enumerate(("1", "2", "2")):
+        out = tmp_path / f"o{k}"
+        rc, _, err = run_main(["triangulate", DINO, "-o", out, *F, "--workers", workers],
+                              capsys)
+        assert rc == 0, err
+        outs.append(out)
+    files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file())
+    assert "dino_Ps.mat" in {f.name for f in files}
+    for rel in files:
+        if rel.name.startswith("report") or rel.suffix == ".png":
+            continue
+        for other in outs[1:]:
+            assert (outs[0] / rel).read_bytes() == (other / rel).read_bytes(), rel
