@@ -110,14 +110,19 @@ OUTPUT_INSIDE_INPUT = {
 
 @pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
 @pytest.mark.parametrize("case", sorted(OUTPUT_INSIDE_INPUT))
-@pytest.mark.parametrize("command", ["triangulate", "compare", "convert"])
+@pytest.mark.parametrize("command", ["triangulate", "compare", "convert", "resect", "sfm"])
 def test_output_inside_the_input_is_refused(tmp_path, capsys, case, command, overwrite):
     make, rel = OUTPUT_INSIDE_INPUT[case]
     src = make(tmp_path)
     before = digest(tmp_path)
     out = tmp_path / rel
-    args = (["convert", src, out, "--to", "colmap"] if command == "convert"
-            else [command, src, "-o", out, *F])
+    if command == "convert":
+        args = ["convert", src, out, "--to", "colmap"]
+    elif command in ("resect", "sfm"):
+        extra = ["--known-rotations"] if command == "sfm" else []
+        args = [command, src, *extra, "-o", out, "--quiet"]
+    else:
+        args = [command, src, "-o", out, *F]
     refused(args + overwrite, capsys, str(out), "input")
     assert digest(tmp_path) == before and leftovers(tmp_path) == []
 
@@ -619,6 +624,10 @@ outputs.ChildWrites = Announced
 write_model = outputs.write_model
 def held_write_model(*a, **k):
     time.sleep(float(os.environ.get("HOLD_WRITE", "0")))
+    until = os.environ.get("HOLD_UNTIL")
+    t = time.monotonic()
+    while until and not os.path.exists(until) and time.monotonic() - t < 120:
+        time.sleep(0.05)
     return write_model(*a, **k)
 outputs.write_model = held_write_model
 
@@ -627,8 +636,10 @@ main()
 """
 
 
-def _start(args: list, hold_write: float = 0.0, hold_child: float = 0.0) -> subprocess.Popen:
-    env = dict(os.environ, HOLD_WRITE=str(hold_write), HOLD_CHILD=str(hold_child))
+def _start(args: list, hold_write: float = 0.0, hold_child: float = 0.0,
+           hold_until: Path | None = None) -> subprocess.Popen:
+    env = dict(os.environ, HOLD_WRITE=str(hold_write), HOLD_CHILD=str(hold_child),
+               HOLD_UNTIL=str(hold_until or ""))
     return subprocess.Popen([sys.executable, "-c", _INSTRUMENTED, *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
@@ -763,3 +774,21 @@ def test_runs_on_one_and_two_workers_write_the_same_bytes(tmp_path, capsys):
             continue
         for other in outs[1:]:
             assert (outs[0] / rel).read_bytes() == (other / rel).read_bytes(), rel
+
+
+def test_two_real_runs_to_one_output(tmp_path):
+    """Two ``ects`` processes to one OUT, neither with --overwrite, both writing at once:
+    exactly one wins; the other fails in one line and leaves nothing."""
+    out = tmp_path / "out"
+    go = tmp_path / "go"
+    first = _start(["triangulate", HOUSE, "-o", out, *F], hold_until=go)
+    _wait_for(first, "WRITING")                   # past the check, held in its write
+    second = _start(["triangulate", HOUSE, "-o", out, *F])
+    _, err2 = second.communicate(timeout=300)     # writes and moves into place first
+    go.write_text("")
+    _, err1 = first.communicate(timeout=300)
+    assert second.returncode == 0, err2
+    assert first.returncode == 2, err1
+    line = one_line(err1)                         # (its WRITING line was read above)
+    assert "appeared while writing; nothing replaced" in line
+    assert (out / "report.json").is_file() and leftovers(tmp_path) == []
