@@ -493,3 +493,28 @@ def test_two_real_runs_to_one_output(tmp_path):
     line = one_line(err1)                         # (its WRITING line was read above)
     assert "appeared while writing; nothing replaced" in line
     assert (out / "report.json").is_file() and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("raised,code", [("systemerror", 143), ("keyboard", 130)])
+def test_signal_hidden_in_another_exception_is_the_signal(tmp_path, capsys, monkeypatch,
+                                                          raised, code):
+    """A signal that lands inside a compiled kernel's dispatcher comes back as SystemError
+    ('returned a result with an exception set') chained to it; click turns a
+    KeyboardInterrupt into Abort. Both are reported as the signal, in one line."""
+    from ects_cli.commands import triangulate
+    from ects_cli.errors import Interrupted
+
+    def task(*a, **k):
+        if raised == "keyboard":
+            raise KeyboardInterrupt
+        try:
+            raise Interrupted(signal.SIGTERM)
+        except Interrupted:
+            raise SystemError("CPUDispatcher(<function _ects_kernel>) returned a result "
+                              "with an exception set") from None
+
+    monkeypatch.setattr(triangulate, "triangulate_model", task)
+    line = refused(["triangulate", HOUSE, "-o", tmp_path / "out", *F], capsys,
+                   "SIGTERM" if code == 143 else "SIGINT", code=code)
+    assert "SystemError" not in line and "aborted" not in line
+    assert list(tmp_path.iterdir()) == []
