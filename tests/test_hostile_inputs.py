@@ -61,7 +61,7 @@ def test_output_inside_the_input_is_refused(tmp_path, capsys, case, command, ove
         args = [command, src, *extra, "-o", out, "--quiet"]
     else:
         args = [command, src, "-o", out, *F]
-    refused(args + overwrite, capsys, str(out), "input")
+    refused(args + overwrite, capsys, str(out), "the input (")
     assert digest(tmp_path) == before and leftovers(tmp_path) == []
 
 
@@ -70,9 +70,9 @@ def test_output_through_a_symlink_into_the_input(tmp_path, capsys):
     (tmp_path / "link").symlink_to(m)
     before = digest(m)
     for out in (tmp_path / "link" / "sub", tmp_path / "link"):
-        refused(["triangulate", m, "-o", out, "--overwrite", *F], capsys, "input")
+        refused(["triangulate", m, "-o", out, "--overwrite", *F], capsys, "the input (")
     # the model given through the link, the output as the real folder
-    refused(["triangulate", tmp_path / "link", "-o", m / "sub", *F], capsys, "input")
+    refused(["triangulate", tmp_path / "link", "-o", m / "sub", *F], capsys, "the input (")
     assert digest(m) == before and not (m / "sub").exists()
 
 
@@ -80,10 +80,10 @@ def test_model_file_path_protects_its_folder(tmp_path, capsys):
     """A model named by one of its files: the folder the reader reads is protected too."""
     m = copy(COLMAP, tmp_path / "m")
     before = digest(m)
-    refused(["triangulate", m / "cameras.bin", "-o", m / "new", *F], capsys, "input")
+    refused(["triangulate", m / "cameras.bin", "-o", m / "new", *F], capsys, "the input (")
     h = copy(HOUSE, tmp_path / "house")
     nview = next((h / "2D").glob("*nview-corners"))
-    refused(["triangulate", nview, "-o", h / "3D", "--overwrite", *F], capsys, "input")
+    refused(["triangulate", nview, "-o", h / "3D", "--overwrite", *F], capsys, "the input (")
     assert digest(m) == before
 
 
@@ -103,8 +103,8 @@ def test_output_holding_bundler_images(tmp_path, capsys, overwrite):
     before = digest(proj)
     bundle = proj / "bundle" / "bundle.out"
     refused(["triangulate", bundle, "-o", proj / "imgs", *overwrite, *F], capsys,
-            "input", "img0.jpg")
-    refused(["triangulate", bundle, "-o", proj, *overwrite, *F], capsys, "input")
+            "the input (", "img0.jpg")
+    refused(["triangulate", bundle, "-o", proj, *overwrite, *F], capsys, "the input (")
     assert digest(proj) == before and leftovers(tmp_path) == []
 
 

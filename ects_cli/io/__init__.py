@@ -8,6 +8,7 @@ temporary folder and moves it into place.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -36,6 +37,9 @@ def detect_format(path: str | os.PathLike) -> str:
             return "bal"
         if name.endswith((".xy", ".mat", ".nview-corners")) or name == "nview-corners":
             return "vgg"
+        if name in {f"{n}{e}" for n in ("cameras", "images", "points3d")
+                    for e in (".bin", ".txt")}:
+            return "colmap"     # one file of a COLMAP model: the reader takes its folder
         raise ModelError(path, "unknown model format (expected a COLMAP folder, a Bundler "
                                ".out, a VGG folder or a BAL .txt); use --input-format")
     names = {q.name for q in p.iterdir()}
@@ -88,9 +92,10 @@ def load_model(path: str | os.PathLike, input_format: str | None = None, **optio
 
 def would_read(path: str | os.PathLike, input_format: str | None = None) -> tuple[str, ...]:
     """The files and folders a reader of ``path`` will read, found without reading it (for
-    the output check before reading): ``path``, and where it names one file of a model
-    held by a folder (COLMAP, VGG) that folder (and a VGG ``2D/``'s parent); a Bundler
-    model's ``.out``, ``list.txt`` and the images it names. The readers report the full list after reading (``input_paths``)."""
+    the output check before reading): ``path``; for COLMAP and VGG the model's folder
+    (the folder of a file named, a VGG ``2D/``'s parent), COLMAP's model folder (e.g.
+    ``sparse/0``) and VGG's ``2D/`` and ``3D/``; a Bundler model's ``.out``, ``list.txt``
+    and the images it names. The readers report the full list after reading (``input_paths``)."""
     p = Path(path)
     paths = [str(p)]
     try:
@@ -101,10 +106,18 @@ def would_read(path: str | os.PathLike, input_format: str | None = None) -> tupl
         from .bundler import would_read as bundler_reads
 
         paths += bundler_reads(p)
-    elif fmt in ("colmap", "vgg") and p.is_file():
-        paths.append(str(p.parent))
-        if fmt == "vgg" and p.parent.name == "2D":
-            paths.append(str(p.parent.parent))
+        return tuple(paths)
+    root = p.parent if p.is_file() else p
+    if fmt == "vgg" and root.name == "2D":
+        root = root.parent
+    paths.append(str(root))
+    if fmt == "colmap":
+        from .colmap import find_model_dir
+
+        with contextlib.suppress(ModelError):
+            paths.append(str(find_model_dir(p)[0]))     # e.g. sparse/0
+    elif fmt == "vgg":
+        paths += [str(root / d) for d in ("2D", "3D") if (root / d).is_dir()]
     return tuple(paths)
 
 

@@ -79,11 +79,15 @@ def _within(inner: Path, outer: Path) -> bool:
 def input_conflict(out_p: Path, inputs: Iterable[str | os.PathLike]) -> str | None:
     """The one rule for where an output may go: None when ``out_p`` (resolved) is free,
     else why not. Refused: ``out_p`` is an input, holds one, or lies inside an input folder."""
-    for src in inputs:
-        src_p = Path(src).resolve()
+    resolved = [Path(src).resolve() for src in inputs]
+    # the most telling conflict first: OUT is an input, then holds one, then lies inside one
+    for src_p in resolved:
+        if src_p == out_p:
+            return f"the output folder is the input ({src_p}); choose another"
+    for src_p in resolved:
         if _within(src_p, out_p):
-            what = "is" if src_p == out_p else "holds"
-            return f"the output folder {what} the input ({src_p}); choose another"
+            return f"the output folder holds the input ({src_p}); choose another"
+    for src_p in resolved:
         if src_p.is_dir() and _within(out_p, src_p):
             return f"the output folder lies inside the input ({src_p}); choose another"
     return None
