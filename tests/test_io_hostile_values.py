@@ -249,3 +249,57 @@ def test_points3D_bin_missing(tmp_path, capsys):
     (m / "points3D.bin").unlink()
     line = refused(["info", m], capsys, "missing points3D.bin")
     assert "unknown model format" not in line
+
+
+def _bundle_edit(edit):
+    """A Bundler case: a copy of Balbianello with ``edit(lines)`` applied to bundle.out."""
+    def make(t: Path) -> Path:
+        b = copy(BUNDLER, t / "b")
+        lines = (b / "bundle.out").read_text().split("\n")
+        edit(lines)
+        (b / "bundle.out").write_text("\n".join(lines))
+        return b
+    return make
+
+
+def _first_point_views(lines: list[str]) -> int:
+    """The index of the first point's view-list line (header, counts, 5 per camera, X, rgb)."""
+    num_cameras = int(lines[1].split()[0])
+    return 2 + 5 * num_cameras + 2
+
+
+def _bundle_repeat_view(lines):
+    i = _first_point_views(lines)
+    tok = lines[i].split()
+    n = int(tok[0])
+    lines[i] = " ".join([str(n + 1)] + tok[1:] + tok[1:5])
+
+
+def _bundle_far_pixel(lines):
+    i = _first_point_views(lines)
+    tok = lines[i].split()
+    tok[3] = "1e308"
+    lines[i] = " ".join(tok)
+
+
+BUNDLER_CASES = {
+    "focal_negative": (_bundle_edit(lambda ls: ls.__setitem__(
+        2, " ".join(["-500"] + ls[2].split()[1:]))), ["bundle.out", "focal length must be > 0"]),
+    "k1_1e30": (_bundle_edit(lambda ls: ls.__setitem__(
+        2, " ".join([ls[2].split()[0], "1e30", ls[2].split()[2]]))),
+        ["bundle.out", "distortion", "cannot be inverted"]),
+    "repeated_view": (_bundle_edit(_bundle_repeat_view), ["bundle.out", "twice"]),
+    "pixel_1e308": (_bundle_edit(_bundle_far_pixel), ["bundle.out:", "beyond any image"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BUNDLER_CASES))
+@pytest.mark.parametrize("command", ["info", "triangulate"])
+def test_bad_bundler_value_is_one_line(tmp_path, capsys, case, command):
+    make, words = BUNDLER_CASES[case]
+    b = make(tmp_path)
+    before = digest(b)
+    out = tmp_path / "out"
+    args = ["info", b] if command == "info" else ["triangulate", b, "-o", out, *F]
+    refused(args, capsys, *words)
+    assert digest(b) == before and not out.exists() and leftovers(tmp_path) == []

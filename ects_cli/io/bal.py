@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ..scene import Scene
-from .bundler import build_scene
+from .bundler import build_scene, refuse_far_pixels
 from .text import NumberStream, csr_from_rows, read_body
 
 
@@ -62,6 +62,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     obs_cam = ns.check_integers(ob, "a camera index", lo=0, hi=C)
     obs_pt = ns.check_integers(ob + 1, "a point index", lo=0, hi=P)
     xy_b = np.stack([v[ob + 2], v[ob + 3]], axis=1)
+    refuse_far_pixels(ns, xy_b, ob + 2)
     base = 3 + 4 * M
     cams = v[base:base + 9 * C].reshape(C, 9)
     pts = v[base + 9 * C:need].reshape(P, 3)

@@ -185,6 +185,19 @@ def _walk_points(v: np.ndarray, pos: int, P: int, starts: np.ndarray,
     return 0, P, pos
 
 
+def refuse_far_pixels(ns: NumberStream, xy: np.ndarray, x_index: np.ndarray) -> None:
+    """An observation beyond ``scene.MAX_PIXEL`` (x = 1e308) is no image point: ModelError
+    at its line, before any size or error is computed from it. ``x_index``: (M,) the
+    number index of each observation's x (y follows it)."""
+    from ..scene import MAX_PIXEL
+
+    far = np.abs(xy) > MAX_PIXEL
+    if far.any():
+        m, k = (int(i) for i in np.argwhere(far)[0])
+        ns.fail(int(x_index[m]) + k, f"an observation at ({xy[m, 0]:.6g}, {xy[m, 1]:.6g}) "
+                                     f"lies beyond any image (|x|, |y| <= {MAX_PIXEL:.0e} px)")
+
+
 def _check_camera_lines(ns: NumberStream, C: int) -> None:
     """Each camera is five lines of three numbers (f k1 k2, the rows of R, t): a line with
     a number too many or too few is named here, not where the count goes wrong later."""
@@ -314,6 +327,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     obs_cam = ns.check_integers(ob, "a camera index", lo=0, hi=C)
     obs_key = ns.check_integers(ob + 1, "a key index")
     xy_b = np.stack([v[ob + 2], v[ob + 3]], axis=1)
+    refuse_far_pixels(ns, xy_b, ob + 2)
     pts = v[starts[:, None] + np.arange(3)]
     rgb = v[starts[:, None] + np.arange(3, 6)]
 
