@@ -303,3 +303,47 @@ def test_bad_bundler_value_is_one_line(tmp_path, capsys, case, command):
     args = ["info", b] if command == "info" else ["triangulate", b, "-o", out, *F]
     refused(args, capsys, *words)
     assert digest(b) == before and not out.exists() and leftovers(tmp_path) == []
+
+
+def _house_edit(pattern: str, edit):
+    """A VGG case: a copy of the Model House with ``edit(lines)`` on its first ``pattern``
+    file."""
+    def make(t: Path) -> Path:
+        h = copy(HOUSE, t / "house")
+        f = sorted(h.rglob(pattern))[0]
+        lines = f.read_text().split("\n")
+        edit(lines)
+        f.write_text("\n".join(lines))
+        make.file = f.name
+        return h
+    return make
+
+
+def _set_first_number(value: str):
+    def edit(lines):
+        i = next(i for i, ln in enumerate(lines) if ln.split())
+        tok = lines[i].split()
+        tok[0] = value
+        lines[i] = " ".join(tok)
+    return edit
+
+
+VGG_CASES = {
+    "corner_1e308": (_house_edit("*.corners", _set_first_number("1e308")),
+                     [".corners:", "beyond 1e+08"]),
+    "corner_nan": (_house_edit("*.corners", _set_first_number("nan")), ["corners"]),
+    "P_inf": (_house_edit("*.P", _set_first_number("inf")), [".P"]),
+    "p3d_1e300": (_house_edit("*.p3d", _set_first_number("1e300")), ["p3d:", "beyond 1e+100"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(VGG_CASES))
+@pytest.mark.parametrize("command", ["info", "triangulate"])
+def test_bad_vgg_value_is_one_line(tmp_path, capsys, case, command):
+    make, words = VGG_CASES[case]
+    h = make(tmp_path)
+    before = digest(h)
+    out = tmp_path / "out"
+    args = ["info", h] if command == "info" else ["triangulate", h, "-o", out, *F]
+    refused(args, capsys, *words)
+    assert digest(h) == before and not out.exists() and leftovers(tmp_path) == []

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import ModelError
-from ...scene import Scene
+from ...scene import MAX_COORDINATE, MAX_PIXEL, Scene
 from .build import _build_scene, _csr_from_table
 from .constants import DINOSAUR_IMAGE_SIZE, HOUSE_IMAGE_SIZE
 from .layout import _NVIEW_FILE, _refuse_several_stems, _sequence_files, _sizes, _view_name
@@ -46,6 +46,19 @@ def read(path: str | os.PathLike, **_options: Any) -> Scene:
     return _read_house(p, d2, nv[0])
 
 
+def _within(path: Path, values: np.ndarray, lines: np.ndarray, limit: float,
+            what: str) -> np.ndarray:
+    """``values`` (rows of a file, ``lines`` their line numbers) when every |value| is at
+    most ``limit`` (``scene.MAX_PIXEL`` / ``MAX_COORDINATE``); else ModelError at the line."""
+    rows = values.reshape(values.shape[0], -1)
+    far = np.abs(rows) > limit
+    if far.any():
+        r = int(np.flatnonzero(far.any(axis=1))[0])
+        raise ModelError(path, f"{what} has a coordinate beyond {limit:.0e} "
+                               f"({float(rows[r][far[r]][0]):.6g})", int(lines[r]))
+    return values
+
+
 def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     stem = _NVIEW_FILE.match(nview_path.name).group(1) or ""
     d3 = root / "3D" if (root / "3D").is_dir() and root / "3D" != d2 else None
@@ -80,8 +93,9 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     nview_lines = _read_text(nview_path)
     _check_view_count(nview_path, nview_lines, views, stem, digits, p_dir)
     Ps = np.stack([_parse_P(p_files[n], _read_text(p_files[n])) for n in views])
-    corners = [_parse_floats(corner_files[n], _read_text(corner_files[n]), 2,
-                             "numbers (x y)")[0].reshape(-1, 2) for n in views]
+    corners = [_within(corner_files[n], *_parse_floats(
+        corner_files[n], _read_text(corner_files[n]), 2, "numbers (x y)"), MAX_PIXEL,
+        "a corner").reshape(-1, 2) for n in views]
     counts = np.array([c.shape[0] for c in corners], dtype=np.int64)
     kp_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     kp_xy = np.concatenate(corners, axis=0)
@@ -107,7 +121,8 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
     points = None
     if found:
         p3d_path = found[0]
-        points, _ = _parse_floats(p3d_path, _read_text(p3d_path), 3, "numbers (x y z)")
+        points = _within(p3d_path, *_parse_floats(p3d_path, _read_text(p3d_path), 3,
+                                                  "numbers (x y z)"), MAX_COORDINATE, "a point")
         if points.shape[0] != idx.shape[0]:
             raise ModelError(p3d_path, f"{points.shape[0]} points, but {nview_path.name} "
                                        f"has {idx.shape[0]} tracks")
@@ -217,6 +232,7 @@ def _read_dinosaur(folder: Path, xy_path: Path | None) -> Scene:
 
     table, lines = _parse_floats(xy_path, _read_text(xy_path), 2 * nv,
                                  f"numbers (x y for each of the {nv} views of {P_src.name})")
+    _within(xy_path, table, lines, MAX_PIXEL, "an observation")
     T = table.shape[0]
     xs, ys = table[:, 0::2], table[:, 1::2]
     mx, my = xs == -1.0, ys == -1.0
@@ -239,7 +255,8 @@ def _read_dinosaur(folder: Path, xy_path: Path | None) -> Scene:
     p3d_path = folder / "viff.p3d"
     points = None
     if p3d_path.is_file():
-        points, _ = _parse_floats(p3d_path, _read_text(p3d_path), 3, "numbers (x y z)")
+        points = _within(p3d_path, *_parse_floats(p3d_path, _read_text(p3d_path), 3,
+                                                  "numbers (x y z)"), MAX_COORDINATE, "a point")
         if points.shape[0] != T:
             raise ModelError(p3d_path, f"{points.shape[0]} points, but {xy_path.name} has "
                                        f"{T} tracks")
