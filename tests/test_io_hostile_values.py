@@ -347,3 +347,38 @@ def test_bad_vgg_value_is_one_line(tmp_path, capsys, case, command):
     args = ["info", h] if command == "info" else ["triangulate", h, "-o", out, *F]
     refused(args, capsys, *words)
     assert digest(h) == before and not out.exists() and leftovers(tmp_path) == []
+
+
+def _emptied(scene: Path, pattern: str, text: bool = False):
+    def make(t: Path) -> Path:
+        m = _text_model(t) if text else copy(scene, t / "m")
+        f = sorted(m.rglob(pattern))[0]
+        f.write_bytes(b"")
+        make.file = f.name
+        return m
+    return make
+
+
+EMPTY_FILES = {
+    "cameras.bin": _emptied(COLMAP, "cameras.bin"),
+    "images.bin": _emptied(COLMAP, "images.bin"),
+    "points3D.bin": _emptied(COLMAP, "points3D.bin"),
+    "cameras.txt": _emptied(COLMAP, "cameras.txt", text=True),
+    "bundle.out": _emptied(BUNDLER, "bundle.out"),
+    "house.P": _emptied(HOUSE, "*.P"),
+    "house.corners": _emptied(HOUSE, "*.corners"),
+    "house.nview-corners": _emptied(HOUSE, "*nview-corners"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(EMPTY_FILES))
+def test_empty_file_is_one_line_naming_it(tmp_path, capsys, case):
+    make = EMPTY_FILES[case]
+    m = make(tmp_path)
+    before = digest(m)
+    out = tmp_path / "out"
+    rc, _, err = run_main(["triangulate", m, "-o", out, *F], capsys)
+    assert rc == 2, err
+    line = refused(["info", m], capsys)
+    assert make.file in line or "no registered image" in line, line
+    assert digest(m) == before and not out.exists() and leftovers(tmp_path) == []

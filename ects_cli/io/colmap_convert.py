@@ -145,6 +145,9 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
     I = img_ids.size
     cam_of = a.img_camera_ids[img_order]
     cpos = np.minimum(np.searchsorted(cam_ids, cam_of), max(cam_ids.size - 1, 0))
+    if I and cam_ids.size == 0:
+        raise ModelError(f_cam, f"holds no camera, but {Path(str(f_img)).name} has {I} "
+                                "images")
     if I and (cam_ids.size == 0 or np.any(cam_ids[cpos] != cam_of)):
         j = int(np.flatnonzero((cam_ids[cpos] != cam_of) if cam_ids.size else np.ones(I, bool))[0])
         raise ModelError(f_img, f"image {int(img_ids[j])} refers to camera {int(cam_of[j])}, "

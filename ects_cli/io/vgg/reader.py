@@ -50,6 +50,8 @@ def _within(path: Path, values: np.ndarray, lines: np.ndarray, limit: float,
             what: str) -> np.ndarray:
     """``values`` (rows of a file, ``lines`` their line numbers) when every |value| is at
     most ``limit`` (``scene.MAX_PIXEL`` / ``MAX_COORDINATE``); else ModelError at the line."""
+    if values.size == 0:
+        return values
     rows = values.reshape(values.shape[0], -1)
     far = np.abs(rows) > limit
     if far.any():
