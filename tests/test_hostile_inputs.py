@@ -477,6 +477,7 @@ def test_runs_on_one_and_two_workers_write_the_same_bytes(tmp_path, capsys):
             assert (outs[0] / rel).read_bytes() == (other / rel).read_bytes(), rel
 
 
+@pytest.mark.slow
 def test_two_real_runs_to_one_output(tmp_path):
     """Two ``ects`` processes to one OUT, neither with --overwrite, both writing at once:
     exactly one wins; the other fails in one line and leaves nothing."""
