@@ -232,6 +232,22 @@ def _focal_lengths(model: str, params: np.ndarray) -> np.ndarray:
     return params[:2]
 
 
+def _median_by_group(values: np.ndarray, group: np.ndarray, num_groups: int) -> np.ndarray:
+    """(num_groups,) the (upper) median of the finite ``values`` >= 0 of each group (0 for
+    an empty group): one sort of ``group + values / (max + 1)`` (a float key: the group
+    in the integer part, the value's rank in the fraction)."""
+    ok = np.isfinite(values)
+    values, group = values[ok], group[ok]
+    counts = np.bincount(group, minlength=num_groups)
+    if values.size == 0:
+        return np.zeros(num_groups)
+    scale = float(values.max()) * (1.0 + 1e-9) + 1e-300
+    key = np.sort(group + values / scale)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    mid = key[np.minimum(starts + counts // 2, key.size - 1)]
+    return np.where(counts > 0, (mid - np.floor(mid)) * scale, 0.0)
+
+
 def _radial_problem(scene: "Scene") -> tuple[int, str] | None:
     """(camera index, why) of the first SIMPLE_RADIAL / RADIAL camera whose distortion the
     undistortion of ``camera`` (its own Newton iteration) cannot invert at every radius up
@@ -248,11 +264,7 @@ def _radial_problem(scene: "Scene") -> tuple[int, str] | None:
     # the median observed radius per camera: real models hold a few observations beyond
     # the polynomial's maximum at the very edge (those tracks fail alone); a distortion
     # that cannot be inverted over half of what the camera saw is no lens
-    order = np.lexsort((rho, cam))
-    counts = np.bincount(cam, minlength=scene.num_cameras)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rho_max = np.where(counts > 0, rho[order][np.minimum(starts + counts // 2, rho.size - 1)],
-                       0.0)
+    rho_max = _median_by_group(rho, cam, scene.num_cameras)
     c_idx = np.repeat(np.asarray(radial), _RADII)
     radii = (rho_max[radial][:, None] * np.linspace(0, 1, _RADII + 1)[1:]).ravel()
     k = np.array([_radial_coeffs(scene.cam_model[c], scene.cam_params[c]) for c in radial])
@@ -318,11 +330,16 @@ def _refuse_repeated_observations(scene: "Scene", where: object) -> None:
     has_kp = scene.obs_keypoint >= 0
     if not has_kp.any():
         return
-    key = np.stack([scene.obs_track[has_kp], scene.obs_image[has_kp],
-                    scene.obs_keypoint[has_kp]], axis=1)
-    key = key[np.lexsort(key.T[::-1])]
-    same = np.all(key[1:] == key[:-1], axis=1)
+    track, image, kp = scene.obs_track[has_kp], scene.obs_image[has_kp], scene.obs_keypoint[has_kp]
+    span = (int(image.max()) + 1) * (int(kp.max()) + 1)
+    if span * (int(track.max()) + 1) < 2**62:       # one int64 key: a plain sort finds repeats
+        key = np.sort((track * span + image * (int(kp.max()) + 1) + kp).astype(np.int64))
+        if not np.any(key[1:] == key[:-1]):
+            return
+    rows = np.stack([track, image, kp], axis=1)
+    rows = rows[np.lexsort(rows.T[::-1])]
+    same = np.all(rows[1:] == rows[:-1], axis=1)
     if same.any():
-        t, i, k = (int(v) for v in key[int(np.argmax(same))])
+        t, i, k = (int(v) for v in rows[int(np.argmax(same))])
         raise ModelError(where, f"point {int(scene.point_ids[t])} lists the observation "
                                 f"(image {scene.img_names[i]!r}, keypoint {k}) twice")
