@@ -8,6 +8,7 @@ temporary folder and moves it into place.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -36,12 +37,16 @@ def detect_format(path: str | os.PathLike) -> str:
             return "bal"
         if name.endswith((".xy", ".mat", ".nview-corners")) or name == "nview-corners":
             return "vgg"
+        if name in {f"{n}{e}" for n in ("cameras", "images", "points3d")
+                    for e in (".bin", ".txt")}:
+            return "colmap"     # one file of a COLMAP model: the reader takes its folder
         raise ModelError(path, "unknown model format (expected a COLMAP folder, a Bundler "
                                ".out, a VGG folder or a BAL .txt); use --input-format")
     names = {q.name for q in p.iterdir()}
     if {"cameras.bin", "images.bin", "points3D.bin"} <= names or \
-            {"cameras.txt", "images.txt", "points3D.txt"} <= names:
-        return "colmap"
+            {"cameras.txt", "images.txt", "points3D.txt"} <= names or \
+            "cameras.bin" in names or "cameras.txt" in names:
+        return "colmap"        # an incomplete model: the COLMAP reader names what is missing
     for sub in ("sparse/0", "sparse"):
         q = p / sub
         if q.is_dir() and ({"cameras.bin", "cameras.txt"} & {x.name for x in q.iterdir()}):
@@ -77,8 +82,54 @@ def load_model(path: str | os.PathLike, input_format: str | None = None, **optio
     else:
         raise ModelError(path, f"unknown input format {fmt!r} (one of {', '.join(INPUT_FORMATS)})")
     scene = mod.read(path, **options)
+    scene.meta["read_paths"] = list(dict.fromkeys([str(path), *scene.meta.get("read_paths", ())]))
     scene.validate()
+    from ..scene import check_values
+
+    check_values(scene)
     return scene
+
+
+def would_read(path: str | os.PathLike, input_format: str | None = None) -> tuple[str, ...]:
+    """The files and folders a reader of ``path`` will read, found without reading it (for
+    the output check before reading): ``path``; for COLMAP and VGG the model's folder
+    (the folder of a file named, a VGG ``2D/``'s parent), COLMAP's model folder (e.g.
+    ``sparse/0``) and VGG's ``2D/`` and ``3D/``; a Bundler model's ``.out``, ``list.txt``
+    and the images it names. The readers report the full list after reading (``input_paths``)."""
+    p = Path(path)
+    paths = [str(p)]
+    try:
+        fmt = input_format or detect_format(p)
+    except ModelError:
+        return tuple(paths)
+    if fmt == "bundler":
+        from .bundler import would_read as bundler_reads
+
+        paths += bundler_reads(p)
+        return tuple(paths)
+    root = p.parent if p.is_file() else p
+    if fmt == "vgg" and root.name == "2D":
+        root = root.parent
+    paths.append(str(root))
+    if fmt == "colmap":
+        from .colmap import find_model_dir
+
+        with contextlib.suppress(ModelError):
+            paths.append(str(find_model_dir(p)[0]))     # e.g. sparse/0
+    elif fmt == "vgg":
+        paths += [str(root / d) for d in ("2D", "3D") if (root / d).is_dir()]
+    return tuple(paths)
+
+
+def input_paths(scene: Scene) -> tuple[str, ...]:
+    """Every file and folder the reader of ``scene`` read (``meta["read_paths"]``, set by
+    each reader: the model folder, e.g. ``sparse/0``, VGG's ``2D/`` and ``3D/``, Bundler's
+    ``list.txt`` and images), or the path it was read from; ``()`` for a scene not read
+    from files. The output rule (``atomic.input_conflict``) is checked against these."""
+    paths = list(scene.meta.get("read_paths") or ())
+    if scene.meta.get("path"):
+        paths.insert(0, str(scene.meta["path"]))
+    return tuple(dict.fromkeys(paths))
 
 
 def write_model(scene: Scene, folder: str | os.PathLike, fmt: str, **options) -> None:
@@ -100,6 +151,27 @@ def write_model(scene: Scene, folder: str | os.PathLike, fmt: str, **options) ->
         raise ModelError(folder, f"unknown output format {fmt!r} (one of {', '.join(OUTPUT_FORMATS)})")
 
 
+def check_writable(scene: Scene, fmt: str | None, out: str | os.PathLike) -> None:
+    """Refuse, before any computing, a scene that ``fmt`` cannot hold (``--format vgg`` on
+    a distorted model, Bundler without a single focal length): ModelError naming ``out``.
+    The writers check the same again when writing."""
+    fmt = fmt or default_output_format(scene)
+    try:
+        if fmt == "vgg":
+            from .vgg.writer import _file_P
+
+            _file_P(scene, Path(out))
+        elif fmt == "bundler":
+            from .bundler import _bundler_intrinsics
+
+            _bundler_intrinsics(scene, Path(out))
+        elif fmt not in OUTPUT_FORMATS:
+            raise ModelError(out, f"unknown output format {fmt!r} (one of "
+                                  f"{', '.join(OUTPUT_FORMATS)})")
+    except ModelError as err:
+        raise ModelError(out, f"--format {fmt}: {err.problem}") from None
+
+
 def default_output_format(scene: Scene) -> str:
     """The output format of the input's family: VGG stays VGG, Bundler/BAL become Bundler."""
     src = scene.meta.get("format", "colmap")
@@ -110,7 +182,7 @@ def save_model(scene: Scene, out: str | os.PathLike, fmt: str | None = None,
                overwrite: bool = False, **options) -> Path:
     """Write a Scene to a new folder ``out`` atomically; returns the folder."""
     fmt = fmt or default_output_format(scene)
-    inputs = (scene.meta["path"],) if scene.meta.get("path") else ()
-    with atomic_output_dir(out, overwrite=overwrite, inputs=inputs) as tmp:
+    check_writable(scene, fmt, out)
+    with atomic_output_dir(out, overwrite=overwrite, inputs=input_paths(scene)) as tmp:
         write_model(scene, tmp, fmt, **options)
     return Path(out)

@@ -185,6 +185,41 @@ def _walk_points(v: np.ndarray, pos: int, P: int, starts: np.ndarray,
     return 0, P, pos
 
 
+def refuse_far_pixels(ns: NumberStream, xy: np.ndarray, x_index: np.ndarray) -> None:
+    """An observation beyond ``scene.MAX_PIXEL`` (x = 1e308) is no image point: ModelError
+    at its line, before any size or error is computed from it. ``x_index``: (M,) the
+    number index of each observation's x (y follows it)."""
+    from ..scene import MAX_PIXEL
+
+    far = np.abs(xy) > MAX_PIXEL
+    if far.any():
+        m, k = (int(i) for i in np.argwhere(far)[0])
+        ns.fail(int(x_index[m]) + k, f"an observation at ({xy[m, 0]:.6g}, {xy[m, 1]:.6g}) "
+                                     f"lies beyond any image (|x|, |y| <= {MAX_PIXEL:.0e} px)")
+
+
+def _check_camera_lines(ns: NumberStream, C: int) -> None:
+    """Each camera is five lines of three numbers (f k1 k2, the rows of R, t): a line with
+    a number too many or too few is named here, not where the count goes wrong later."""
+    n = 2 + 15 * C
+    starts = ns._token_starts()[:n + 1]
+    newlines = np.flatnonzero(np.frombuffer(ns.body, dtype=np.uint8) == 10)
+    line = ns.first_line + np.searchsorted(newlines, starts)
+    first = 2 + 3 * np.arange(5 * C + 1)          # the first number of each triple (+ point 0)
+    first = first[first < line.size]
+    split = (line[first[:-1]] != line[first[:-1] + 2]) if first.size > 1 else np.zeros(0, bool)
+    joined = line[first[1:]] == line[first[1:] - 1]   # a triple starts on the line before ends
+    bad = np.flatnonzero(np.concatenate([split | joined, [False]]))
+    if bad.size:
+        k = int(bad[0])
+        c, j = divmod(k, 5)
+        what = ("f k1 k2", "row 1 of R", "row 2 of R", "row 3 of R", "t")[j]
+        at = int(line[first[k]])
+        how = "fewer than 3 numbers" if split[k] else "more than 3 numbers"
+        raise ModelError(ns.path, f"camera {c}: the line of {what} holds {how} (each camera "
+                                  "is 5 lines of 3 numbers)", line=at)
+
+
 def find_bundle_file(path: str | os.PathLike) -> Path:
     """The ``.out`` file: ``path`` itself, or the one ``.out`` in the folder ``path``."""
     p = Path(path)
@@ -204,6 +239,27 @@ def find_bundle_file(path: str | os.PathLike) -> Path:
     if not outs:
         raise ModelError(p, "no Bundler .out file in this folder")
     return outs[0]
+
+
+def would_read(path: str | os.PathLike) -> list[str]:
+    """The files a read of ``path`` opens, found without parsing the model: the ``.out``,
+    its ``list.txt`` and the image files that names ([] when there is no ``.out``)."""
+    try:
+        bundle = find_bundle_file(path)
+    except ModelError:
+        return []
+    found = [str(bundle)]
+    for lst in (bundle.parent / "list.txt", bundle.parent.parent / "list.txt"):
+        if lst.is_file():
+            found.append(str(lst))
+            try:
+                with open(lst, encoding="utf-8-sig", errors="replace") as fh:
+                    names = [ln.split()[0] for ln in fh if ln.strip()]
+            except OSError:
+                break
+            found += [str(lst.parent / n) for n in names if (lst.parent / n).is_file()]
+            break
+    return found
 
 
 def _read_list(bundle: Path, num: int) -> tuple[list[str], list[Path | None] | None, str]:
@@ -243,6 +299,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
         raise ModelError(bundle, f"header claims {C} cameras and {P} points, which needs at least "
                                  f"{need} numbers, but the file holds only {T} (truncated, or a "
                                  "wrong header)", line=first_line)
+    _check_camera_lines(ns, C)
     ns.check_finite()
     cams = v[2:2 + 15 * C].reshape(C, 15)
     f, k = cams[:, 0].copy(), cams[:, 1:3].copy()
@@ -270,6 +327,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     obs_cam = ns.check_integers(ob, "a camera index", lo=0, hi=C)
     obs_key = ns.check_integers(ob + 1, "a key index")
     xy_b = np.stack([v[ob + 2], v[ob + 3]], axis=1)
+    refuse_far_pixels(ns, xy_b, ob + 2)
     pts = v[starts[:, None] + np.arange(3)]
     rgb = v[starts[:, None] + np.arange(3, 6)]
 
@@ -281,6 +339,10 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     scene.meta["bundler_file"] = str(bundle)
     scene.meta["bundler_header"] = header
     scene.meta["bundler_names_source"] = names_src
+    scene.meta["source_files"] = dict.fromkeys(("cameras", "images", "points"), str(bundle))
+    scene.meta["read_paths"] = [str(path), str(bundle)] + \
+        ([names_src] if names_src != "generated" else []) + \
+        [str(q) for q in (files or []) if q is not None]
     return scene
 
 
