@@ -1,4 +1,19 @@
-"""The linear start of known-rotation SfM: a convex QP over all translations and points."""
+"""The linear start of known-rotation SfM: a convex QP over all translations and points,
+by a primal-dual interior point whose Newton systems eliminate the points.
+
+The QP (docs/method.md, section 9) is
+
+    min_x  sum_m w_m^2 |N_m x|^2 + 1e-8 mean_m(D_m x)   s.t.  D_m x >= 1  for all m,
+
+x = (t_1..t_{I-1}, X_1..X_P) (t_0 = 0), N_m the two numerator rows and D_m the depth row
+of observation m, w_m = 1 / focal length. Its Newton matrix ``H + D' diag(z / s) D`` has
+the structure of a bundle adjustment's normal equations (three rows per observation, on
+one image's t and one point's X), so each Mehrotra predictor-corrector iteration is one
+pass over the observations plus one factorisation of the reduced camera system
+(``reduced_camera``): time near-linear in the observations plus that system, where a
+general sparse QP solver over every unknown grows about as the cube of the scene. The
+same QP by clarabel is ``solvers.reference.linear_known_rotation_qp``.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +21,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import NumericalError
 from ..problems.known_rotation import KnownRotationSystem
+from .reduced_camera import assemble, camera_pattern, normal_apply
 
 
 @dataclass
@@ -23,62 +38,237 @@ class LinearInit:
     qp_iterations: int
 
 
-def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0) -> LinearInit:
-    """Translations and points from the rotations alone: a sparse convex QP.
+@dataclass
+class IpmOptions:
+    """Stopping rule of the interior point (relative to the problem's scale)."""
 
-    The linear system ``c_mj . (R_i X_p + t_i) = 0`` (2 rows per observation, t_0 = 0) is
-    homogeneous; its plain least-squares solution under a norm constraint can put many
-    points behind cameras on real data (docs/method.md, section 9). We solve instead
+    tol_gap: float = 1e-8
+    """Stop when s'z <= tol_gap * max(1, objective) (the duality gap bounds the
+    objective's distance to the optimum) ..."""
+    tol_feas: float = 1e-8
+    """... and the primal and dual residuals are below tol_feas relative (clarabel's
+    defaults). Tighter is not better: past a gap of about 1e-10 the active rows' weights
+    z / s pass 1e12, the reduced camera system subtracts them back out, and the Newton
+    directions lose the dual residual's digits."""
+    almost: float = 1e-6
+    """Where the strict rule is never met, the iterate with the smallest max(gap,
+    residuals), if within this, is returned as 'AlmostSolved'."""
+    max_iterations: int = 60
 
-        min_x  sum_mj w_m^2 (N_mj x)^2 + 1e-8 mean_m(D_m x)   s.t.  D_m x >= 1  for all m,
 
-    with clarabel (interior point, sparse), w_m = 1 / focal length: the depth constraints
-    keep every point in front and fix the scale (the nearest observations sit at depth 1).
-    ``reweight`` further passes use w_m / depth_m of the previous pass, which turns the
-    algebraic error into (nearly) the pixel error, as in Hartley & Sturm's iterative
-    linear method.
+def _gather_t(sys_: KnownRotationSystem, v: np.ndarray) -> np.ndarray:
+    """(I, 3) sums over each image's observations of the rows ``v`` (M, 3)."""
+    I = sys_.num_images
+    return np.stack([np.bincount(sys_.image, weights=v[:, a], minlength=I) for a in range(3)],
+                    axis=1)
+
+
+def _gather_X(sys_: KnownRotationSystem, v: np.ndarray) -> np.ndarray:
+    """(P, 3) sums over each point's observations of the rows ``v`` (M, 3)."""
+    return np.add.reduceat(v, sys_.track_offsets[:-1], axis=0)
+
+
+class _DepthQP:
+    """The QP's pieces on (t (I, 3), X (P, 3)) with t_0 = 0, objective scaled by ``c``."""
+
+    def __init__(self, sys_: KnownRotationSystem, w: np.ndarray, c: float) -> None:
+        self.sys_ = sys_
+        self.w2 = 2.0 * c * w * w                 # Hessian weight of each numerator row
+        M = sys_.num_observations
+        self.qX = c * 1e-8 / M * _gather_X(sys_, sys_.BX)
+        self.qt = c * 1e-8 / M * _gather_t(sys_, sys_.Bt)
+        self.qt[0] = 0.0
+        self.c = c
+
+    def objective_grad(self, t: np.ndarray, X: np.ndarray):
+        """Objective (scaled), gradient (t part, X part) and the depths."""
+        num, depth = self.sys_.numerators_depths(t, X)
+        f = 0.5 * float(np.sum(self.w2[:, None] * num * num))
+        f += float(np.sum(self.qt * t) + np.sum(self.qX * X))
+        wn = self.w2[:, None] * num                                    # (M, 2)
+        gX = _gather_X(self.sys_, np.einsum("mj,mjk->mk", wn, self.sys_.AX)) + self.qX
+        gt = _gather_t(self.sys_, np.einsum("mj,mjk->mk", wn, self.sys_.At)) + self.qt
+        gt[0] = 0.0
+        return f, gt, gX, depth
+
+    def GT(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """D' z as (t part, X part)."""
+        gt = _gather_t(self.sys_, self.sys_.Bt * z[:, None])
+        gt[0] = 0.0
+        return gt, _gather_X(self.sys_, self.sys_.BX * z[:, None])
+
+    def G(self, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+        s = self.sys_
+        return np.sum(s.BX * X[s.track], axis=1) + np.sum(s.Bt * t[s.image], axis=1)
+
+    def rows(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobian-like rows (M, 3, 3) of the Newton matrix H + D' diag(sigma) D."""
+        s = self.sys_
+        a = np.sqrt(self.w2)[:, None, None]
+        b = np.sqrt(sigma)[:, None]
+        JX = np.empty((s.num_observations, 3, 3))
+        Jt = np.empty((s.num_observations, 3, 3))
+        np.multiply(a, s.AX, out=JX[:, :2])
+        np.multiply(b, s.BX, out=JX[:, 2])
+        np.multiply(a, s.At, out=Jt[:, :2])
+        np.multiply(b, s.Bt, out=Jt[:, 2])
+        return JX, Jt
+
+
+def _max_step(v: np.ndarray, dv: np.ndarray) -> float:
+    """Largest alpha in (0, 1] with v + alpha dv >= 0."""
+    neg = dv < 0
+    if not np.any(neg):
+        return 1.0
+    return float(min(1.0, np.min(-v[neg] / dv[neg])))
+
+
+#: Marquardt-like shifts (``lam * diag`` on U and V) tried, in order, when the Newton
+#: matrix's elimination is not positive definite in floating point: near the optimum the
+#: active depth rows' weights z / s reach 1e10 and more, and the reduced camera system
+#: subtracts them back out (the refinement steps then restore the unshifted solution)
+_SHIFTS = (0.0, 1e-13, 1e-11, 1e-9, 1e-7)
+#: iterative-refinement steps against the unshifted Newton matrix per solve
+_REFINE = 2
+
+
+def _newton_solver(qp: _DepthQP, sigma: np.ndarray, pattern, free: np.ndarray):
+    """``solve(b_t, b_X)`` for the Newton matrix ``H + D' diag(sigma) D``: the reduced
+    camera system's factor (shifted where it must be), refined against the matrix itself;
+    None where no shift of ``_SHIFTS`` makes it positive definite."""
+    sys_ = qp.sys_
+    JX, Jt = qp.rows(sigma)
+    for lam in _SHIFTS:
+        rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pattern, lam)
+        base = rs.factor(free) if rs is not None else None
+        if base is not None:
+            break
+    else:
+        return None
+
+    def apply(vt: np.ndarray, vX: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        kt, kX = normal_apply(JX, Jt, sys_.image, sys_.track_offsets, vt, vX)
+        kt[0] = 0.0
+        return kt, kX
+
+    def solve(bt: np.ndarray, bX: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        bt = bt.copy()
+        bt[0] = 0.0
+        dt, dX = base(bt, bX)
+        for _ in range(_REFINE):
+            kt, kX = apply(dt, dX)
+            et, eX = base(bt - kt, bX - kX)
+            dt, dX = dt + et, dX + eX
+        return dt, dX
+    return solve
+
+
+def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, str, int]:
+    """The depth-constrained QP with weights ``w`` (M,): t (I, 3), X (P, 3), status, and
+    iterations. Mehrotra's predictor-corrector, one step length for primal and dual."""
+    o = options or IpmOptions()
+    I, P, M = sys_.num_images, sys_.num_points, sys_.num_observations
+    pattern = sys_._cache.get("camera_pattern")
+    if pattern is None:
+        pattern = sys_._cache["camera_pattern"] = camera_pattern(
+            sys_.image, sys_.track_offsets, I)
+    free = np.ones(3 * I, dtype=bool)
+    free[:3] = False
+    img, trk, off = sys_.image, sys_.track, sys_.track_offsets
+    # the start: min 1/2 x'Hx + 1/2 |D x - 2|^2 (depths near 2), unscaled weights
+    qp = _DepthQP(sys_, w, 1.0)
+    solve = _newton_solver(qp, np.ones(M), pattern, free)
+    if solve is None:
+        raise NumericalError("the linear known-rotation system is singular (the start's "
+                             "Newton matrix is not positive definite)")
+    bt, bX = qp.GT(np.full(M, 2.0))
+    t, X = solve(bt, bX)
+    # scale the objective to about 1 per observation: the duals are then O(1)
+    f0 = qp.objective_grad(t, X)[0]
+    qp = _DepthQP(sys_, w, M / max(f0, 1e-12 * M))
+    s = np.maximum(qp.G(t, X) - 1.0, 1e-2)
+    z = np.ones(M)
+    status = "max_iterations"
+    almost, best = None, np.inf
+    it = 0
+    for it in range(1, o.max_iterations + 1):
+        f, gt, gX, depth = qp.objective_grad(t, X)
+        Gzt, GzX = qp.GT(z)
+        rdt, rdX = gt - Gzt, gX - GzX
+        rp = depth - s - 1.0
+        mu = float(s @ z) / M
+        scale_d = 1.0 + max(np.abs(gt).max(), np.abs(gX).max(), np.abs(GzX).max())
+        gap = M * mu / max(1.0, abs(f))
+        feas = max(np.abs(rp).max() / 2.0,
+                   max(np.abs(rdt).max(), np.abs(rdX).max()) / scale_d)
+        if gap <= o.tol_gap and feas <= o.tol_feas:
+            status = "Solved"
+            break
+        if max(gap, feas) <= min(o.almost, best):
+            almost, best = (t, X), max(gap, feas)
+        elif almost is not None and feas > 1e3 * best:
+            break                     # the directions have lost their digits: stop
+        sig = z / s
+        solve = _newton_solver(qp, sig, pattern, free)
+        if solve is None:
+            status = "singular"
+            break
+
+        def direction(rc: np.ndarray):
+            # (H + D' S D) dx = -r_d + D' (rc / s - sig r_p); dz, ds from dx
+            vt, vX = qp.GT(rc / s - sig * rp)
+            dt, dX = solve(vt - rdt, vX - rdX)
+            Gdx = qp.G(dt, dX)
+            dz = rc / s - sig * (Gdx + rp)
+            ds = Gdx + rp
+            return dt, dX, ds, dz
+
+        dt, dX, ds, dz = direction(-s * z)
+        a_aff = min(_max_step(s, ds), _max_step(z, dz))
+        mu_aff = float((s + a_aff * ds) @ (z + a_aff * dz)) / M
+        sigma = (mu_aff / mu) ** 3
+        dt, dX, ds, dz = direction(sigma * mu - s * z - ds * dz)
+        alpha = min(1.0, 0.99 * min(_max_step(s, ds), _max_step(z, dz)))
+        t, X, s, z = t + alpha * dt, X + alpha * dX, s + alpha * ds, z + alpha * dz
+        t[0] = 0.0
+    if status != "Solved" and almost is not None:
+        (t, X), status = almost, "AlmostSolved"
+    return t, X, status, it
+
+
+def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0,
+                          options: IpmOptions | None = None) -> LinearInit:
+    """Translations and points from the rotations alone: the depth-constrained QP.
+
+    The linear system ``c_mj . (R_i X_p + t_i) = 0`` is homogeneous; its plain
+    least-squares solution under a norm constraint can put many points behind cameras on
+    real data (docs/method.md, section 9). The depth constraints keep every point in front
+    and fix the scale (the nearest observations sit at depth 1); the tiny cost on the mean
+    depth makes the minimiser unique on noise-free data (without it every scale with depths
+    >= 1 is optimal). ``reweight`` further passes use w_m / depth_m of the previous pass,
+    which turns the algebraic error into (nearly) the pixel error, as in Hartley & Sturm's
+    iterative linear method.
     """
-    import clarabel
-
     t0 = time.perf_counter()
-    N1, N2, D = sys_.linear_rows(0)
-    M, n = D.shape
     # rows in units of the normalised image (divided by the focal length: c_m1[0] = fx,
-    # c_m2[1] = fy), so that the QP's objective is O(depth^2 * angle^2) whatever the pixels
+    # c_m2[1] = fy), so that the objective is O(depth^2 * angle^2) whatever the pixels
     f = np.sqrt(np.abs(sys_.At[:, 0, 0] * sys_.At[:, 1, 1]))
-    f = np.where(f > 0, f, 1.0)
-    w0 = 1.0 / f
+    w0 = 1.0 / np.where(f > 0, f, 1.0)
     w = w0.copy()
-    # A tiny cost on the mean depth makes the minimiser unique: without it, noise-free data
-    # has a whole ray of optimal solutions (every scale with depths >= 1 gives E = 0) and the
-    # interior-point iterates drift along it without converging. It only presses the scale
-    # down onto the depth >= 1 constraints, which the quadratic term does anyway.
-    q = 1e-8 * np.asarray(D.sum(axis=0)).ravel() / M
-    x = None
-    status = "unsolved"
-    iters = 0
-    A = (-D).tocsc()
-    b = -np.ones(M)
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    t = X = None
+    status, iters = "unsolved", 0
     for _ in range(1 + max(0, int(reweight))):
-        Wd = sp.diags(w)
-        N1w, N2w = Wd @ N1, Wd @ N2
-        # the factor 2: clarabel minimises 1/2 x^T P x
-        Pm = sp.triu(2.0 * (N1w.T @ N1w + N2w.T @ N2w)).tocsc()
-        solver = clarabel.DefaultSolver(Pm, q, A, b, [clarabel.NonnegativeConeT(M)], settings)
-        sol = solver.solve()
-        status = str(sol.status)
-        iters += int(sol.iterations)
+        tt, XX, status, it = solve_depth_qp(sys_, w, options)
+        iters += it
         if status not in ("Solved", "AlmostSolved"):
             break
-        x = np.array(sol.x)
-        d = D @ x
+        t, X = tt, XX
+        d = sys_.numerators_depths(t, X)[1]
         w = w0 / np.maximum(d, 1e-12)
         w *= w0.sum() / w.sum()   # keep the objective's scale (only relative weights matter)
-    if x is None:
+    if t is None:
         raise NumericalError(f"the linear known-rotation QP found no solution with every point "
                              f"in front (status {status})")
-    t, X = sys_.unpack(x, 0)
     return LinearInit(t=t, X=X, time_s=time.perf_counter() - t0, status=status,
                       qp_iterations=iters)
