@@ -49,8 +49,15 @@ def warm_up() -> float:
     polish_l2(prob, x0, lo, hi, max_iterations=2)
     from .local import polish_full_model, polish_linf
     polish_linf(prob, x0, lo, hi, max_iterations=2)
-    from .schur_lm import _dense_cholesky_solve
-    _dense_cholesky_solve(np.eye(2), np.ones(2))
+    # the reduced camera system of the SfM solvers (two images sharing two points)
+    from .reduced_camera import assemble, camera_pattern, normal_apply
+    im2 = np.array([0, 1, 0, 1])
+    off2 = np.array([0, 2, 4])
+    pat = camera_pattern(im2, off2, 2)
+    J = np.tile(np.eye(3), (4, 1, 1))
+    rs = assemble(J, J, im2, np.array([0, 0, 1, 1]), off2, pat, 0.1)
+    rs.factor(np.ones(6, dtype=bool))(np.ones((2, 3)), np.ones((2, 3)))
+    normal_apply(J, J, im2, off2, np.ones((2, 3)), np.ones((2, 3)))
     from .certificate import (_depth_lp_kernel, _inner_depth_kernel, _interval_vertex_kernel,
                               _pair_depth_kernel, _vertex_test_listed, certify_minima)
     certify_minima(prob, x0)
