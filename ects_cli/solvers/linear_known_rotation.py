@@ -50,9 +50,11 @@ class IpmOptions:
     defaults). Tighter is not better: past a gap of about 1e-10 the active rows' weights
     z / s pass 1e12, the reduced camera system subtracts them back out, and the Newton
     directions lose the dual residual's digits."""
-    almost: float = 1e-6
+    almost: float = 1e-5
     """Where the strict rule is never met, the iterate with the smallest max(gap,
-    residuals), if within this, is returned as 'AlmostSolved'."""
+    residuals), if within this, is returned as 'AlmostSolved' (the search ends once the
+    gap is below ``tol_gap`` and two iterations have not bettered that iterate: the
+    primal iterate has converged and the dual residual only measures rounding)."""
     max_iterations: int = 60
 
 
@@ -190,7 +192,7 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
     s = np.maximum(qp.G(t, X) - 1.0, 1e-2)
     z = np.ones(M)
     status = "max_iterations"
-    almost, best = None, np.inf
+    best_iterate, best, best_it = None, np.inf, 0
     it = 0
     for it in range(1, o.max_iterations + 1):
         f, gt, gX, depth = qp.objective_grad(t, X)
@@ -205,10 +207,10 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
         if gap <= o.tol_gap and feas <= o.tol_feas:
             status = "Solved"
             break
-        if max(gap, feas) <= min(o.almost, best):
-            almost, best = (t, X), max(gap, feas)
-        elif almost is not None and feas > 1e3 * best:
-            break                     # the directions have lost their digits: stop
+        if max(gap, feas) < best:
+            best_iterate, best, best_it = (t, X), max(gap, feas), it
+        elif gap <= o.tol_gap and it - best_it >= 2:
+            break
         sig = z / s
         solve = _newton_solver(qp, sig, pattern, free)
         if solve is None:
@@ -232,8 +234,8 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
         alpha = min(1.0, 0.99 * min(_max_step(s, ds), _max_step(z, dz)))
         t, X, s, z = t + alpha * dt, X + alpha * dX, s + alpha * ds, z + alpha * dz
         t[0] = 0.0
-    if status != "Solved" and almost is not None:
-        (t, X), status = almost, "AlmostSolved"
+    if status != "Solved" and best <= o.almost:
+        (t, X), status = best_iterate, "AlmostSolved"
     return t, X, status, it
 
 

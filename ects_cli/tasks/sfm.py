@@ -42,7 +42,9 @@ from ..scene import Scene
 from ..solvers.ects import EctsOptions
 from ..solvers.linear_known_rotation import linear_initialization
 from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
+from ..solvers.full_camera_sfm import FullCameraModel
 from ..solvers.schur_lm import schur_lm
+from ..camera import POLISH_MODELS, projection_table
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
 from .sfm_robust import SceneStart, known_rotation_inliers
@@ -193,14 +195,17 @@ def _camera_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, option
 
 def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray,
                          options: SfmOptions | None = None,
-                         progress: ProgressFn | None = None) -> EctsSfmRun:
+                         progress: ProgressFn | None = None,
+                         full_model: FullCameraModel | None = None) -> EctsSfmRun:
     """ECTS for the joint known-rotation problem (docs/method.md, section 9).
 
     A cycle is ``rounds`` (first cycle) or ``check_rounds`` (later cycles) block rounds,
     each a batched per-track ECTS (n = 3, cameras held) then a batched per-camera ECTS
     (n = 3, points held), every block problem searched inside its own box Omega (section
     3.1) and finished by LM; then a joint Schur-complement LM over all unknowns. A later
-    cycle that finds no block improvement above ``cycle_tol`` ends the search.
+    cycle that finds no block improvement above ``cycle_tol`` ends the search. With
+    ``full_model`` (cameras with lens distortion) a last joint LM through the full camera
+    model ends at the minimum of what the report states (``_full_polish``).
 
     Args:
         sys_: the system; t0, X0: (I, 3), (P, 3) the start, all depths positive, problem
@@ -211,7 +216,7 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
     """
     o = options or SfmOptions()
     t_start = time.perf_counter()
-    stages = {"box": 0.0, "ects": 0.0, "polish_block": 0.0, "joint": 0.0}
+    stages = {"box": 0.0, "ects": 0.0, "polish_block": 0.0, "joint": 0.0, "full_polish": 0.0}
     t = np.array(t0, dtype=np.float64)
     X = np.array(X0, dtype=np.float64)
     E = sys_.cost(t, X)
@@ -219,7 +224,7 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
     gauge = sys_.default_gauge(t, 0)
     polish_status = "not_run"
     rnd = 0
-    total = o.rounds + (o.cycles - 1) * o.check_rounds + o.cycles
+    total = o.rounds + (o.cycles - 1) * o.check_rounds + o.cycles + (full_model is not None)
     done = 0
     for cycle in range(o.cycles):
         E_cycle = E
@@ -249,10 +254,45 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
         done += 1
         if progress:
             progress("ects", done, total)
+    if full_model is not None:
+        t, X, E, polish_status = _full_polish(sys_, t, X, E, gauge, full_model, o, stages,
+                                              history)
     if progress:
         progress("ects", total, total)
     return EctsSfmRun(t=t, X=X, cost=E, time_s=time.perf_counter() - t_start, stages=stages,
                       history=history, gauge=gauge, polish_status=polish_status)
+
+
+def _full_polish(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, E: float,
+                 gauge: Gauge, full_model: FullCameraModel, o: SfmOptions,
+                 stages: dict[str, float], history: list[dict[str, Any]]
+                 ) -> tuple[np.ndarray, np.ndarray, float, str]:
+    """The joint LM through the full camera model from ECTS's ideal-image optimum
+    (translations and points; rotations, intrinsics and the gauge held). It accepts only
+    steps that lower the full-model cost with every point in front. Returns t, X, the
+    ideal-image cost E there and the polish's status."""
+    tt = time.perf_counter()
+    res = schur_lm(sys_, t, X, gauge, max_iterations=o.polish_iterations, model=full_model)
+    stages["full_polish"] += time.perf_counter() - tt
+    E = sys_.cost(res.t, res.X)
+    history.append({"stage": "full_model_polish", "cost": E, "cost_full": res.cost,
+                    "cost_full_start": res.history[0], "time_s": res.time_s,
+                    "iterations": res.iterations, "status": res.status})
+    return res.t, res.X, E, res.status
+
+
+def full_camera_model(scene: Scene, prob: SfmProblem) -> FullCameraModel | None:
+    """The problem's residuals through the full camera model, where a problem image's
+    camera has lens distortion and every camera's model is one the compiled projection
+    reproduces (``camera.POLISH_MODELS``); None otherwise (the ideal image is the image)."""
+    table, distorted = projection_table(scene)
+    cams = scene.img_camera[prob.images]
+    if not distorted[cams].any() or any(scene.cam_model[c] not in POLISH_MODELS
+                                        for c in np.unique(cams)):
+        return None
+    sys_ = prob.system
+    return FullCameraModel(scene.img_R[prob.images], table[cams], sys_.image, sys_.track,
+                           scene.obs_xy[prob.obs])
 
 
 @dataclass
@@ -302,7 +342,10 @@ def method_entry(scene: Scene, prob: SfmProblem, run: SfmSolution, C_ref: np.nda
     entry = stats_entry(reprojection_stats(ps))
     C = prob.system.camera_centers(run.t)
     entry.update({
+        # the L2 objective in the ideal image, and the sum of squared errors that the
+        # statistics above state (through the full camera model; the same for pinholes)
         "time_s": run.time_s, "l2_cost": prob.system.cost(run.t, run.X),
+        "l2_cost_full": float(entry["rms_px"] ** 2 * entry["num_observations"]),
         "linf_coord_px": prob.system.linf_coordinate(run.t, run.X),
         "center_err": center_errors(C, C_ref),
     })
@@ -371,7 +414,7 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         progress("linear", 1, 1)
     runs: dict[str, SfmSolution] = {}
     with numba_threads(o.workers):
-        er = ects_known_rotations(sys_, t0, X0, o, progress)
+        er = ects_known_rotations(sys_, t0, X0, o, progress, full_camera_model(scene, prob))
     runs["ects"] = SfmSolution("ects", er.t, er.X, er.time_s, {
         "stage_time_s": er.stages, "history": er.history, "polish_status": er.polish_status,
         "gauge": asdict(er.gauge), "time_with_init_s": er.time_s + init["time_s"]})
