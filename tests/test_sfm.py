@@ -283,3 +283,109 @@ def test_output_frames():
 
     assert reprojection_stats(a.scene).rms_px == pytest.approx(reprojection_stats(g.scene).rms_px,
                                                                rel=1e-9)
+
+
+# ----------------------------------------------------------------------- the solvers at scale
+def _depth_qp_objective(sys_, lin) -> float:
+    """The linear start's QP objective (``linear_known_rotation``'s, first pass weights)."""
+    f = np.sqrt(np.abs(sys_.At[:, 0, 0] * sys_.At[:, 1, 1]))
+    num, depth = sys_.numerators_depths(lin.t, lin.X)
+    return float(np.sum((num / f[:, None]) ** 2) + 1e-8 * depth.mean())
+
+
+@pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello", "synthetic"])
+def test_linear_start_interior_point_agrees_with_clarabel(name, scenes):
+    from ects_cli.solvers.reference.linear_known_rotation_qp import (
+        linear_initialization_clarabel)
+
+    if name == "synthetic":
+        scene, _ = synthesized_scene(num_images=12, num_points=300, track_length=4,
+                                     noise_px=1.0, seed=2)
+    else:
+        scene = scenes(name)
+    sys_ = prepare_problem(scene).system
+    a = linear_initialization(sys_)
+    b = linear_initialization_clarabel(sys_)
+    assert a.status in ("Solved", "AlmostSolved") and b.status in ("Solved", "AlmostSolved")
+    fa, fb = _depth_qp_objective(sys_, a), _depth_qp_objective(sys_, b)
+    assert abs(fa - fb) <= 1e-6 * fb, (fa, fb)
+    # every depth >= 1 (to the interior point's feasibility tolerance), t_0 = 0
+    assert sys_.numerators_depths(a.t, a.X)[1].min() >= 1.0 - 1e-7
+    assert np.all(a.t[0] == 0)
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_reduced_camera_system_is_the_schur_complement(dense, monkeypatch):
+    """S = U - W V^-1 W' of an explicit sparse J'J (+ Marquardt damping), and its solve
+    solves the full normal equations over the free unknowns, on a sparse co-visibility
+    pattern (each point in 3 of 9 views) by SuperLU and by the dense Cholesky."""
+    import scipy.sparse as sp
+
+    from ects_cli.solvers import reduced_camera
+
+    monkeypatch.setattr(reduced_camera, "DENSE_FILL", 0.0 if dense else 1.0)
+    scene, _ = paper_scene(num_points=120, num_views=9, noise=0.01, seed=3, views_per_point=9)
+    # each track on 3 consecutive images (cyclically): images 4 apart share no point
+    scene = _keep_observations(scene, (scene.obs_image - scene.obs_track) % 9 < 3)
+    sys_ = prepare_problem(scene).system
+    M, I, P = sys_.num_observations, sys_.num_images, sys_.num_points
+    rng = np.random.default_rng(0)
+    JX, Jt = rng.normal(size=(M, 3, 3)), rng.normal(size=(M, 3, 3))
+    pat = reduced_camera.camera_pattern(sys_.image, sys_.track_offsets, I)
+    assert pat.num_blocks < I * I           # the pattern is sparse here
+    rs = reduced_camera.assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pat, 0.1)
+    ct = 3 * sys_.image[:, None] + np.arange(3)
+    cx = 3 * I + 3 * sys_.track[:, None] + np.arange(3)
+    rows = np.repeat(np.arange(3 * M), 3)
+    J = sp.csr_matrix((np.concatenate([Jt.ravel(), JX.ravel()]),
+                       (np.concatenate([rows, rows]),
+                        np.concatenate([np.broadcast_to(ct[:, None, :], (M, 3, 3)).ravel(),
+                                        np.broadcast_to(cx[:, None, :], (M, 3, 3)).ravel()]))),
+                      shape=(3 * M, 3 * I + 3 * P))
+    H = (J.T @ J).tocsr()
+    H = H + 0.1 * sp.diags(H.diagonal())
+    U, W, V = H[:3 * I, :3 * I].toarray(), H[:3 * I, 3 * I:], H[3 * I:, 3 * I:].tocsc()
+    S_ref = U - (W @ sp.linalg.spsolve(V, W.T.tocsc())).toarray()
+    assert np.abs(rs.matrix().toarray() - S_ref).max() <= 1e-10 * np.abs(S_ref).max()
+    free = np.ones(3 * I, dtype=bool)
+    free[[0, 1, 2, 5]] = False
+    bt, bX = rng.normal(size=(I, 3)), rng.normal(size=(P, 3))
+    dt, dX = rs.factor(free)(bt, bX)
+    assert np.all(dt.ravel()[~free] == 0)
+    keep = np.concatenate([free, np.ones(3 * P, dtype=bool)])
+    x = np.concatenate([dt.ravel(), dX.ravel()])[keep]
+    b = np.concatenate([bt.ravel(), bX.ravel()])[keep]
+    assert np.abs(H[keep][:, keep] @ x - b).max() <= 1e-9 * np.abs(b).max()
+
+
+def test_full_camera_model_polish_reaches_bundle_adjustment():
+    """On distorted cameras ECTS ends through the full camera model: its full-model L2 is
+    no higher than pycolmap's BA (rotations and intrinsics held, the same start), every
+    point in front, and the report states both costs."""
+    from ects_cli.synthetic import colmap_scene
+
+    scene, _ = colmap_scene(num_images=10, num_points=300, noise_px=1.0, seed=4,
+                            track_length=4, camera_model="SIMPLE_RADIAL",
+                            camera_params=[600.0, 320.0, 240.0, -0.08])
+    res = sfm_known_rotations_model(scene, None, SfmOptions(ba="pycolmap"), compare=("ba",))
+    m = res.report["methods"]
+    e, b = m["ects"], m["ba"]
+    assert e["num_behind"] == 0
+    assert e["l2_cost_full"] <= b["l2_cost_full"] * (1 + 1e-7), (e["l2_cost_full"],
+                                                                  b["l2_cost_full"])
+    full = [h for h in e["history"] if h["stage"] == "full_model_polish"]
+    assert len(full) == 1 and full[0]["cost_full"] < full[0]["cost_full_start"]
+    assert e["stage_time_s"]["full_polish"] > 0
+    # the ideal-image cost is no longer the one minimised: ECTS's is the (P0) optimum's or
+    # above it, and l2_cost_full is what rms_px states
+    assert e["l2_cost_full"] == pytest.approx(e["rms_px"] ** 2 * e["num_observations"],
+                                              rel=1e-12)
+
+
+def test_pinhole_scenes_skip_the_full_model_polish():
+    scene, _ = synthesized_scene(num_images=8, num_points=200, track_length=4, noise_px=1.0,
+                                 seed=6)
+    res = sfm_known_rotations_model(scene, None, SfmOptions(), compare=())
+    e = res.report["methods"]["ects"]
+    assert not any(h["stage"] == "full_model_polish" for h in e["history"])
+    assert e["l2_cost_full"] == pytest.approx(e["l2_cost"], rel=1e-9)
