@@ -47,9 +47,8 @@ class CameraPattern:
     """(nnzb,) int64 column image of each block."""
     diag: np.ndarray
     """(I,) int64 slot of block (i, i)."""
-    pair_slot: np.ndarray
-    """(sum_p k_p (k_p + 1) / 2, 2) int64 slots of blocks (i_a, i_b) and (i_b, i_a) of every
-    pair a <= b of observations of a track, in track order (``_assemble_kernel``'s)."""
+    slot_map: np.ndarray
+    """(I, I) int32 slot of block (i, j), -1 where images i and j share no point."""
 
     @property
     def num_blocks(self) -> int:
@@ -57,38 +56,34 @@ class CameraPattern:
 
 
 @nb.njit(cache=True)
-def _pair_keys(image, offsets, num_images):
-    """Keys i_a * I + i_b and i_b * I + i_a of every pair a <= b of observations inside a
-    track, in track order."""
-    P = offsets.shape[0] - 1
-    n = 0
-    for p in range(P):
-        k = offsets[p + 1] - offsets[p]
-        n += k * (k + 1) // 2
-    keys = np.empty((n, 2), dtype=np.int64)
-    pos = 0
-    for p in range(P):
+def _covisible(image, offsets, num_images):
+    """(I, I) bool: images i and j observe a common point (and every image itself)."""
+    seen = np.zeros((num_images, num_images), dtype=np.bool_)
+    for i in range(num_images):
+        seen[i, i] = True
+    for p in range(offsets.shape[0] - 1):
         for a in range(offsets[p], offsets[p + 1]):
-            for b in range(a, offsets[p + 1]):
-                keys[pos, 0] = image[a] * num_images + image[b]
-                keys[pos, 1] = image[b] * num_images + image[a]
-                pos += 1
-    return keys
+            for b in range(a + 1, offsets[p + 1]):
+                seen[image[a], image[b]] = True
+                seen[image[b], image[a]] = True
+    return seen
 
 
 def camera_pattern(image: np.ndarray, offsets: np.ndarray, num_images: int) -> CameraPattern:
-    """The co-visibility pattern of S for observations ``image`` (M,) CSR by track (every
-    image has at least one observation)."""
-    pairs = _pair_keys(np.ascontiguousarray(image, dtype=np.int64),
-                       np.ascontiguousarray(offsets, dtype=np.int64), int(num_images))
-    keys = np.unique(pairs)             # (i, j) and (j, i), and every (i, i) (a == b)
-    rows = keys // num_images
-    cols = keys % num_images
+    """The co-visibility pattern of S for observations ``image`` (M,) CSR by track.
+
+    The (I, I) slot map is 4 I^2 bytes (16 MB at 2000 images): the lookup the assembly
+    does for each pair of observations of a track is one read, with no per-pair index
+    array (which at 8 views per point would take 288 bytes per observation)."""
+    seen = _covisible(np.ascontiguousarray(image, dtype=np.int64),
+                      np.ascontiguousarray(offsets, dtype=np.int64), int(num_images))
+    rows, cols = np.nonzero(seen)                 # row-major: sorted by row, then column
+    slot_map = np.full((num_images, num_images), -1, dtype=np.int32)
+    slot_map[rows, cols] = np.arange(rows.size, dtype=np.int32)
     indptr = np.searchsorted(rows, np.arange(num_images + 1)).astype(np.int64)
-    diag = np.searchsorted(keys, np.arange(num_images) * (num_images + 1)).astype(np.int64)
-    slots = np.searchsorted(keys, pairs).astype(np.int64)
-    return CameraPattern(indptr=indptr, indices=np.ascontiguousarray(cols, dtype=np.int64),
-                         diag=diag, pair_slot=slots)
+    diag = slot_map[np.arange(num_images), np.arange(num_images)].astype(np.int64)
+    return CameraPattern(indptr=indptr, indices=cols.astype(np.int64), diag=diag,
+                         slot_map=slot_map)
 
 
 @nb.njit(cache=True)
@@ -158,8 +153,8 @@ def _point_blocks(JX, Jt, offsets, image, diag, lam, S, Vinv, W, dV, dU, p):
 
 
 @nb.njit(cache=True, parallel=True)
-def _assemble_kernel(JX, Jt, offsets, image, pair_start, pair_slot, diag, lam, nblocks,
-                     Vinv, W, dV, dU, chunks):
+def _assemble_kernel(JX, Jt, offsets, image, slot_map, diag, lam, nblocks, Vinv, W, dV, dU,
+                     chunks):
     """S (nnzb, 3, 3) = U - W V^-1 W' (damped) over the pattern, and Vinv (P, 3, 3),
     W (M, 3, 3), dV (P, 3), dU (I, 3) (the diagonals before damping); S is None unless
     every damped V block is positive definite. ``chunks`` ranges of tracks are summed into
@@ -177,15 +172,14 @@ def _assemble_kernel(JX, Jt, offsets, image, pair_start, pair_slot, diag, lam, n
                 okc[c] = False
                 break
             s, e = offsets[p], offsets[p + 1]
-            q = pair_start[p]
             for m in range(s, e):
                 for a in range(3):              # Y = W_m V_p^-1
                     for b in range(3):
                         Y[a, b] = (W[m, a, 0] * Vinv[p, 0, b] + W[m, a, 1] * Vinv[p, 1, b]
                                    + W[m, a, 2] * Vinv[p, 2, b])
                 for n in range(m, e):
-                    q1, q2 = pair_slot[q, 0], pair_slot[q, 1]
-                    q += 1
+                    q1 = slot_map[image[m], image[n]]
+                    q2 = slot_map[image[n], image[m]]
                     for a in range(3):
                         for b in range(3):
                             v = Y[a, 0] * W[n, b, 0] + Y[a, 1] * W[n, b, 1] + Y[a, 2] * W[n, b, 2]
@@ -347,8 +341,8 @@ def assemble(JX: np.ndarray, Jt: np.ndarray, image: np.ndarray, track: np.ndarra
     chunks = np.searchsorted(pair_start, np.linspace(0, pair_start[-1], nchunk + 1))
     chunks[0], chunks[-1] = 0, P
     S, ok = _assemble_kernel(np.ascontiguousarray(JX), np.ascontiguousarray(Jt), offsets, image,
-                             pair_start, pattern.pair_slot, pattern.diag, float(lam),
-                             pattern.num_blocks, Vinv, W, dV, dU, chunks.astype(np.int64))
+                             pattern.slot_map, pattern.diag, float(lam), pattern.num_blocks,
+                             Vinv, W, dV, dU, chunks.astype(np.int64))
     if not ok:
         return None
     return ReducedSystem(S=S, Vinv=Vinv, W=W, dV=dV, dU=dU, pattern=pattern, image=image,
