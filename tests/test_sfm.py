@@ -389,3 +389,18 @@ def test_pinhole_scenes_skip_the_full_model_polish():
     e = res.report["methods"]["ects"]
     assert not any(h["stage"] == "full_model_polish" for h in e["history"])
     assert e["l2_cost_full"] == pytest.approx(e["l2_cost"], rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["dubrovnik-3-7-pre.txt", "dubrovnik-3-7-18-pre.txt"])
+def test_bal_fixtures_full_model_cost_at_most_ba(name):
+    """The BAL fixtures (radial distortion k1, k2): ECTS's full-model L2 is no higher than
+    pycolmap BA's from the same start, to 1e-7 relative, every point in front."""
+    from conftest import shared_path
+
+    res = sfm_known_rotations_model(shared_path("bal_dubrovnik_tiny") / name, None,
+                                    SfmOptions(ba="pycolmap"), compare=("ba",))
+    e, b = res.report["methods"]["ects"], res.report["methods"]["ba"]
+    assert e["num_behind"] == 0
+    assert e["l2_cost_full"] <= b["l2_cost_full"] * (1 + 1e-7), (e["l2_cost_full"],
+                                                                  b["l2_cost_full"])
+    assert any(h["stage"] == "full_model_polish" for h in e["history"])
