@@ -297,12 +297,13 @@ class ReducedSystem:
                 return None
             return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False), free)
         try:
-            lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A",
+            lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})
         except RuntimeError:
             return None
-        # an LU does not check definiteness: U's diagonal (no pivoting across the
-        # symmetric ordering in symmetric mode) has the signs of the pivots
+        # an LU does not check definiteness; with diagonal pivots only (threshold 0) and a
+        # symmetric ordering it is P' L D L' P, and U's diagonal is D: positive iff S is
+        # positive definite
         if not np.all(lu.U.diagonal() > 0):
             return None
         return self._solver(lu.solve, free)

@@ -12,10 +12,12 @@ Pipeline (docs/method.md, section 9 gives the reasons):
    components (an error unless ``largest_component``), the ``KnownRotationSystem``.
 2. ``linear_initialization``: the linear known-rotation system (numerators
    ``c_mj . (R_i X_p + t_i) = 0``) as a convex QP: minimise the sum of squared numerators
-   subject to every depth >= 1 (clarabel, sparse), optionally re-weighted by 1 / depth.
+   subject to every depth >= 1 (an interior point over the reduced camera system),
+   optionally re-weighted by 1 / depth.
 3. ``ects_known_rotations``: cycles of block ECTS (batched per-track ECTS, n = 3, points
-   given cameras; batched per-camera ECTS, n = 3, a translation given the points), each
-   followed by a joint Schur-complement Levenberg-Marquardt polish over all unknowns.
+   given cameras; batched per-camera ECTS, n = 3, a translation given the points) and a
+   joint Schur-complement Levenberg-Marquardt polish over all unknowns; with lens
+   distortion, a last joint polish through the full camera model.
 4. Baselines: Bisect-II (``ects_cli.solvers.bisection.known_rotations``) and bundle adjustment from
    the same start (pycolmap with rotations and intrinsics held, or, for cameras pycolmap
    cannot hold (skew), ``scipy_bundle_adjust``).
@@ -62,8 +64,12 @@ class SfmOptions(TaskOptions):
     init: str = "linear"
     """'linear' (translations and points from the rotations alone) or 'input' (start from
     the input model's translations and points, for comparison)."""
-    rounds: int = 2
-    """Block-ECTS rounds (tracks, then cameras) before the first joint polish."""
+    rounds: int = 0
+    """Block-ECTS rounds (tracks, then cameras) before the first joint polish. 0: the
+    joint polish first, from the linear start, then the block rounds of the later cycles
+    from its solution. On the shared video model (short baselines) two block rounds from
+    the linear start led the joint polish into a worse basin than the one it reaches from
+    the start itself; on the sample scenes both orders end at the same optimum."""
     check_rounds: int = 1
     """Block-ECTS rounds in each later cycle (started from the polished solution)."""
     cycles: int = 3
