@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..problems.known_rotation import KnownRotationSystem
-from .reduced_camera import assemble, camera_pattern, normal_apply
+from .reduced_camera import assemble, normal_apply, system_pattern
 
 
 @dataclass
@@ -171,10 +171,7 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
     iterations. Mehrotra's predictor-corrector, one step length for primal and dual."""
     o = options or IpmOptions()
     I, P, M = sys_.num_images, sys_.num_points, sys_.num_observations
-    pattern = sys_._cache.get("camera_pattern")
-    if pattern is None:
-        pattern = sys_._cache["camera_pattern"] = camera_pattern(
-            sys_.image, sys_.track_offsets, I)
+    pattern = system_pattern(sys_)
     free = np.ones(3 * I, dtype=bool)
     free[:3] = False
     img, trk, off = sys_.image, sys_.track, sys_.track_offsets

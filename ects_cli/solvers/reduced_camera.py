@@ -86,6 +86,16 @@ def camera_pattern(image: np.ndarray, offsets: np.ndarray, num_images: int) -> C
                          slot_map=slot_map)
 
 
+def system_pattern(sys_) -> CameraPattern:
+    """The co-visibility pattern of a ``KnownRotationSystem`` (its image, track_offsets and
+    num_images), cached on the system: the linear start and every joint polish share it."""
+    pattern = sys_._cache.get("camera_pattern")
+    if pattern is None:
+        pattern = sys_._cache["camera_pattern"] = camera_pattern(
+            sys_.image, sys_.track_offsets, sys_.num_images)
+    return pattern
+
+
 @nb.njit(cache=True)
 def _inv3_spd(V, out):
     """Inverse of a symmetric 3x3 matrix into ``out`` by its Cholesky factor; False unless

@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from ..problems.known_rotation import Gauge, KnownRotationSystem
-from .reduced_camera import assemble, camera_pattern
+from .reduced_camera import assemble, system_pattern
 
 
 @dataclass
@@ -71,15 +71,6 @@ class IdealModel:
         return r, JX, Jt
 
 
-def pattern_of(sys_: KnownRotationSystem):
-    """The system's co-visibility pattern (``reduced_camera.camera_pattern``), cached."""
-    pattern = sys_._cache.get("camera_pattern")
-    if pattern is None:
-        pattern = sys_._cache["camera_pattern"] = camera_pattern(
-            sys_.image, sys_.track_offsets, sys_.num_images)
-    return pattern
-
-
 def _gradient(sys_: KnownRotationSystem, r: np.ndarray, JX: np.ndarray, Jt: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
     """J' r as its t part (I, 3) and X part (P, 3)."""
@@ -120,7 +111,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     model = model or IdealModel(sys_)
     t = np.array(t0, dtype=np.float64)
     X = np.array(X0, dtype=np.float64)
-    pattern = pattern_of(sys_)
+    pattern = system_pattern(sys_)
     free = np.ones(3 * I, dtype=bool)
     free[3 * gauge.fixed_image:3 * gauge.fixed_image + 3] = False
     free[3 * gauge.scale_image + gauge.scale_axis] = False
@@ -158,7 +149,8 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
         E_new = model.cost(t_new, X_new)
         evals += 1
         # the decrease the Gauss-Newton model predicts, for Nielsen's damping update
-        pred = float(np.sum(dt * (lam * rs.dU * dt - gt_free)) + np.sum(dX * (lam * rs.dV * dX - gX)))
+        pred = float(np.sum(dt * (lam * rs.dU * dt - gt_free))
+                     + np.sum(dX * (lam * rs.dV * dX - gX)))
         xnorm = float(np.sqrt(np.sum(t * t) + np.sum(X * X)))
         snorm = float(np.sqrt(np.sum(dt * dt) + np.sum(dX * dX)))
         if np.isfinite(E_new) and E_new < E:
