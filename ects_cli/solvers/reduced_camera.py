@@ -34,6 +34,11 @@ import scipy.sparse.linalg as spla
 #: above this share of non-zero 3x3 blocks (of the free unknowns' matrix) S is factored
 #: dense: a sparse LU of a nearly full matrix does the same arithmetic with more overhead
 DENSE_FILL = 0.25
+#: ``ReducedSystem.factor(truncate=True)``: eigenvalues of S below this share of the largest
+#: are left out of the step. On the shared video model (short baselines) Cholesky failed on
+#: about half of the joint LM's iterations, and the LM crawled at the larger damping where
+#: it succeeds; with the truncated steps it stops at the same cost in far fewer iterations
+TRUNCATE = 1e-13
 
 
 @dataclass
@@ -290,22 +295,33 @@ class ReducedSystem:
         return sp.bsr_matrix((self.S, self.pattern.indices, self.pattern.indptr),
                              shape=(3 * I, 3 * I)).tocsr()
 
-    def factor(self, free: np.ndarray) -> "Callable[[np.ndarray, np.ndarray], tuple] | None":
+    def factor(self, free: np.ndarray, truncate: bool = False
+               ) -> "Callable[[np.ndarray, np.ndarray], tuple] | None":
         """Factor S over the free camera unknowns ``free`` (3I,) bool; returns
         ``solve(b_t (I, 3), b_X (P, 3)) -> (dt (I, 3), dX (P, 3))``, or None where S is not
-        positive definite (the caller raises its damping)."""
+        positive definite (the caller raises its damping). ``truncate`` (dense S only):
+        where Cholesky fails, solve in the eigenvectors of S with eigenvalues above
+        ``TRUNCATE`` times the largest (an LM step that leaves the numerically flat
+        directions alone; the caller's cost test still accepts or rejects it)."""
         Sf = self.matrix()[free][:, free]
         n = Sf.shape[0]
         if n == 0:
             return self._solver(lambda r: r, free)
         if Sf.nnz > DENSE_FILL * n * n:
+            Sd = Sf.toarray()
             try:
-                cf = sla.cho_factor(Sf.toarray(), lower=True, check_finite=False)
+                cf = sla.cho_factor(Sd, lower=True, check_finite=False)
+                if np.all(np.isfinite(cf[0].diagonal())):
+                    return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False),
+                                        free)
             except (np.linalg.LinAlgError, ValueError):
+                pass
+            if not truncate or not np.all(np.isfinite(Sd)):
                 return None
-            if not np.all(np.isfinite(cf[0].diagonal())):
-                return None
-            return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False), free)
+            w, Q = np.linalg.eigh(Sd)
+            keep = w > TRUNCATE * w[-1]
+            inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+            return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
         try:
             lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})

@@ -136,7 +136,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 break
             need_jac = False
         rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pattern, lam)
-        solve = rs.factor(free) if rs is not None else None
+        solve = rs.factor(free, truncate=True) if rs is not None else None
         if solve is None:
             lam *= nu
             nu *= 2.0
