@@ -79,8 +79,7 @@ class SfmOptions(TaskOptions):
     polish_iterations: int = 1000
     """At most this many joint Levenberg-Marquardt iterations per polish (each stops
     earlier at its ftol / xtol / gtol). On the shared video model (SIMPLE_RADIAL, short
-    baselines) the first joint polish needs about 150 and the full-model polish about 170:
-    a cap of 100 left both short of their minimum."""
+    baselines) a cap of 100 stopped the joint polishes short of their minimum."""
     linear_reweight: int = 0
     """Re-weighted QP passes after the first (weights 1 / depth of the previous pass)."""
     bisect_solver: str = "highs"
