@@ -1,7 +1,7 @@
 """Where ``--certify-first``'s certificate comes from, and why the video model stays slow.
 
 For the sample scenes and the shared scenes (where present) it runs
-``triangulate_tracks(scene, TriangulateOptions(certify_first=True))`` and counts, in the
+``triangulate_tracks(scene, TriangulateOptions())`` and counts, in the
 fast path's certificate, the tracks the LP-free pair bounds certify, the own boxes and the
 exact-LP problems. For the COLMAP video model it also measures what docs/certificates.md
 says of it: the points at a cluster of camera centres, the tracks not certified in and out
@@ -65,7 +65,7 @@ def _counted(scene):
     cert_mod._pair_pass, cert_mod.bounding_boxes = pair_pass, own_boxes
     cert_mod._depth_lp_kernel, pipeline_mod.certify_minima = depth_lps, certify_once
     try:
-        sol = triangulate_tracks(scene, TriangulateOptions(certify_first=True))
+        sol = triangulate_tracks(scene, TriangulateOptions())
     finally:
         cert_mod._pair_pass, cert_mod.bounding_boxes = pair, boxes
         cert_mod._depth_lp_kernel, pipeline_mod.certify_minima = lps, certify

@@ -273,16 +273,19 @@ def test_tracks_csv_one_row_per_written_point(tmp_path):
     assert all(float(r["cost_ideal_px2"]) >= 0 for r in rows)
 
 
-@pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello", "balbianello_colmap"])
-def test_certify_first_has_full_ects_cost_on_every_certified_track(name):
-    """``--certify-first`` on the sample scenes: the fast path takes nearly every track, and
-    every track it certifies ends at the full pipeline's cost (1e-9 relative), through the
-    full camera model and in the ideal image; the report counts both paths."""
+@pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello", "balbianello_colmap",
+                                  "vgg_dinosaur"])
+def test_default_certify_first_has_full_search_cost_on_every_certified_track(name):
+    """The default (certify first) on the sample scenes: the fast path takes nearly every
+    track, and every track it certifies ends at ``--full-search``'s cost (1e-9 relative),
+    through the full camera model and in the ideal image; the report counts both paths,
+    and ``--full-search`` reports every point as searched."""
     from ects_cli.io import load_model
 
     scene = load_model(SAMPLE_DATA / name)
-    full = triangulate_tracks(scene, TriangulateOptions())
-    first = triangulate_tracks(scene, TriangulateOptions(certify_first=True))
+    full = triangulate_tracks(scene, TriangulateOptions(full_search=True))
+    first = triangulate_tracks(scene, TriangulateOptions())
+    assert full.fast_path is None and first.fast_path is not None
     assert np.array_equal(full.solved, first.solved)
     fast = first.fast_path & first.solved
     assert fast.sum() >= 0.99 * first.solved.sum()
@@ -291,7 +294,10 @@ def test_certify_first_has_full_ects_cost_on_every_certified_track(name):
     assert np.all(np.abs(a - b) <= 1e-9 * a + 1e-15)
     ia, ib = full.cost_ideal[cert], first.cost_ideal[cert]
     assert np.all(np.abs(ia - ib) <= 1e-9 * ia + 1e-15)
-    res = triangulate_model(SAMPLE_DATA / name, None, TriangulateOptions(certify_first=True))
-    block = res.report["methods"]["ects"]["certify_first"]
-    assert block["fast_path"] == int(first.fast_path.sum())
-    assert block["fast_path"] + block["full_search"] == int(first.solved.sum())
+    res = triangulate_model(SAMPLE_DATA / name, None, TriangulateOptions())
+    block = res.report["methods"]["ects"]["paths"]
+    assert block["certified_first"] == int(fast.sum())
+    assert block["certified_first"] + block["searched"] == int(first.solved.sum())
+    res = triangulate_model(SAMPLE_DATA / name, None, TriangulateOptions(full_search=True))
+    assert res.report["methods"]["ects"]["paths"] == {"certified_first": 0,
+                                                       "searched": int(full.solved.sum())}

@@ -66,9 +66,13 @@ def triangulate_options(compare_default: str = DEFAULT_COMPARE,
         click.option("--picture/--no-picture", default=_T.picture, show_default=True,
                      help="Render the refined points and the cameras into report.html "
                           "(open3d, offscreen; skipped with a note where it cannot load)."),
-        click.option("--certify-first", is_flag=True, default=_T.certify_first,
-                     help="Local polish and certificate first; the box and tabu search only "
-                          "for the points it does not certify (faster, same certified cost)."),
+        click.option("--full-search", is_flag=True, default=_T.full_search,
+                     help="Run the box and the tabu search on every track (the paper's "
+                          "procedure). By default each point is polished and certified "
+                          "first, and only those not certified are searched (same certified "
+                          "cost, faster)."),
+        # the default since --full-search exists; still accepted so that scripts run
+        click.option("--certify-first", "certify_first", is_flag=True, hidden=True),
         click.option("--bisect-solver", type=click.Choice(["socp", "lp"]),
                      default=_T.bisect_solver, show_default=True,
                      help="Bisect-I feasibility test."),
@@ -111,7 +115,7 @@ def options_from(kw: dict[str, Any]) -> TriangulateOptions:
                               bisect_solver=kw["bisect_solver"], bisect_tol=kw["bisect_tol"],
                               dask=kw["dask_address"], robust=kw["robust"],
                               inlier_threshold=kw["inlier_threshold"], certify=kw["certify"],
-                              certify_first=kw["certify_first"], picture=kw["picture"])
+                              full_search=kw["full_search"], picture=kw["picture"])
 
 
 def run(model: str, out: str, fmt: str | None, write_model_files: bool,

@@ -27,6 +27,11 @@ def _notes(report: dict) -> list[str]:
         lines.append(f"baselines ran on a seeded sample of {cs['num_tracks']} of {cs['of']} tracks; "
                      f"{report['primary']} took {report['methods'][report['primary']]['time_s']:.3f} s "
                      "on every track (the table: on the sample)")
+    paths = report.get("methods", {}).get(report.get("primary"), {}).get("paths")
+    if task == "triangulate" and paths:
+        lines.append(f"{report['primary']} paths: {paths['certified_first']} points certified "
+                     f"after the local polish, {paths['searched']} through the box and the "
+                     "tabu search")
     if report.get("failed"):
         lines.append(f"kept unchanged (failed): {report['failed']}")
     if any((report.get("filtered") or {}).values()):

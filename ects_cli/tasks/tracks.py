@@ -73,9 +73,12 @@ class TriangulateOptions(TaskOptions):
     certify: bool = True
     """Certify each track's ideal-image L2 optimum as the global one (Hartley-Seo); the
     full-camera-model polish of distorted tracks starts from it (objective 'l2')."""
-    certify_first: bool = False
-    """Local polish from the linear start, then the certificate; only the tracks it does not
-    certify run the box and the tabu search."""
+    full_search: bool = False
+    """Run the box and the tabu search on every track (the paper's procedure). By default
+    (False) each track is polished from its linear start and certified first, and only the
+    tracks the certificate does not prove run the box and the search (the same certified
+    cost, docs/certificates.md); that needs ``certify`` and the L2 objective, and without
+    them every track is searched."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -100,7 +103,13 @@ class TriangulateOptions(TaskOptions):
                                  robust=RobustOptions(self.inlier_threshold) if self.robust
                                  else None,
                                  certify=self.certify and self.method == "ects",
-                                 certify_first=self.certify_first and self.method == "ects")
+                                 certify_first=self.certify_first)
+
+    @property
+    def certify_first(self) -> bool:
+        """The pipeline certifies first and searches only the tracks not certified."""
+        return (not self.full_search and self.certify and self.method == "ects"
+                and self.objective == "l2")
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -135,7 +144,7 @@ class TrackSolution:
     cost_ideal: np.ndarray | None = None
     """(P,) px^2, the ideal-image L2 cost at the point the certificate is about (NaN: none)."""
     fast_path: np.ndarray | None = None
-    """(P,) bool, ``certify_first``: certified after the local polish (no search)."""
+    """(P,) bool, certify-first (the default): certified after the local polish, no search."""
     outlier_counts: dict[str, int] | None = None
     """``robust``: observations removed (by reason), points touched and dropped."""
 
@@ -384,9 +393,12 @@ def solution_run(name: str, sol: TrackSolution, elapsed: float) -> TrackRun:
     if sol.certified is not None:
         extra["certificates"] = certificate_block(sol.certified & sol.solved,
                                                   np.where(sol.solved, sol.certificate_reason, -1))
-        if sol.fast_path is not None:
-            extra["certify_first"] = {"fast_path": int(sol.fast_path.sum()),
-                                      "full_search": int((sol.solved & ~sol.fast_path).sum())}
+    if name == "ects":
+        # which path each solved point took: certified after the local polish (no search),
+        # or the box and the tabu search (every point under --full-search)
+        fast = sol.fast_path if sol.fast_path is not None else np.zeros_like(sol.solved)
+        extra["paths"] = {"certified_first": int((fast & sol.solved).sum()),
+                          "searched": int((sol.solved & ~fast).sum())}
     if sol.outlier_counts is not None:
         extra["outliers"] = dict(sol.outlier_counts)
     return TrackRun(name, sol.xyz, sol.solved, elapsed, sol.failure_counts(), extra,

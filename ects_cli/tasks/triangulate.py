@@ -144,12 +144,18 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     Returns:
         The TriangulationResult record.
     """
-    from ..solvers import warm_up
+    from ..camera import projection_table
+    from ..solvers.compile import prepare_kernels, triangulate_groups
 
     o = options or TriangulateOptions()
     t_start = time.perf_counter()
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
-    compile_s = warm_up()
+    # only the kernels this run's path needs (the first run after an install compiles
+    # them, side by side in a pool of processes)
+    groups = triangulate_groups(o.method, o.objective, o.certify, o.full_search,
+                                o.robust,
+                                bool(projection_table(scene)[1].any()))
+    compile_s = prepare_kernels(groups, progress, o.workers)
     primary, sol = run_ects(scene, o, progress)
     runs = {primary.name: primary}
     comparison_scene = scene

@@ -21,7 +21,7 @@ def table1(cfg: dict, seed: int, tol: float, repeats: int) -> dict:
     from ects_cli.tasks.triangulate import TriangulateOptions
 
     paper = table(1)
-    o = TriangulateOptions(seed=seed, bisect_tol=tol)
+    o = TriangulateOptions(seed=seed, bisect_tol=tol, full_search=True)
     rows = []
     for v in cfg["views"]:
         t0 = time.perf_counter()
@@ -49,7 +49,7 @@ def figure3(cfg: dict, seed: int, tol: float) -> dict:
     from ects_cli.synthetic import paper_scene
     from ects_cli.tasks.triangulate import TriangulateOptions
 
-    o = TriangulateOptions(seed=seed, bisect_tol=tol)
+    o = TriangulateOptions(seed=seed, bisect_tol=tol, full_search=True)
     rows = []
     for s in cfg["noise"]:
         scene, truth = paper_scene(num_points=cfg["points"], num_views=cfg["views"], noise=s,
@@ -79,7 +79,7 @@ def table3(cfg: dict, data: Path, seed: int, tol_synthetic: float, repeats: int,
             nd_views, nd_noise = paper["notre_dame"]["images"], 0.01
             scene, truth = paper_scene(num_points=n, num_views=nd_views, noise=nd_noise,
                                        seed=seed + nd_views, views_per_point=nd_views_per_track)
-            o = TriangulateOptions(seed=seed, bisect_tol=tol_synthetic)
+            o = TriangulateOptions(seed=seed, bisect_tol=tol_synthetic, full_search=True)
             row = ects_and_bisect(scene, o, repeats, None, truth.points_xyz)
             row["source"] = (f"paper_scene({n} points, {nd_views} views, noise {nd_noise}, seed "
                              f"{seed + nd_views}, views_per_point={nd_views_per_track})")
@@ -88,7 +88,7 @@ def table3(cfg: dict, data: Path, seed: int, tol_synthetic: float, repeats: int,
         else:
             path = data / SCENE_DIRS[key]
             scene = load_model(path)
-            o = TriangulateOptions(seed=seed)
+            o = TriangulateOptions(seed=seed, full_search=True)
             row = ects_and_bisect(scene, o, repeats)
             row["source"] = str(path)
             row["units"] = "pixels"

@@ -1,0 +1,231 @@
+"""The compiled kernels a command needs, compiled (first run) or loaded (later runs).
+
+numba caches each kernel's machine code on disk (``cache=True``), so only the first run
+after an install compiles; that run used to compile every kernel of every command in one
+process (minutes on two cores). Here the kernels are split into groups, each with a warm
+function that calls its kernels once on a tiny problem (the argument types of the real
+calls, so the solve itself finds them compiled). A command asks for the groups its path
+needs (``triangulate_groups``); ``prepare_kernels``:
+
+* loads the groups already in the cache, in this process;
+* compiles the missing ones in a pool of processes, one group per task, as many
+  processes as cores: the cache is per kernel file, so the processes fill it side by
+  side, and this process then loads what they wrote;
+* reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
+  shows as "compiling kernels, first run after install: k of n".
+
+Where no pool can start (or one group is missing), the groups compile in this process.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Iterable
+
+import numpy as np
+
+#: the progress callback's stage name: the CLI shows it as the progress line's text
+COMPILE_STAGE = "compiling kernels, first run after install"
+
+#: group -> the kernels (module, name) it compiles; the cache is checked on these
+GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
+    "linear": (("problems.triangulation", "_gather_kernel"), ("solvers.linear", "_linear_kernel"),
+               ("solvers.kernels", "min_depths")),
+    "camera": (("camera", "_normalized_kernel"), ("camera", "_project_kernel"),
+               ("camera", "_observation_errors_kernel")),
+    "polish_l2": (("solvers.local", "_lm_kernel"),),
+    "certificate_state": (("solvers.certificate", "_point_state_kernel"),),
+    "certificate_pair": (("solvers.certificate", "_pair_depth_kernel"),),
+    "certificate_vertex": (("solvers.certificate", "_vertex_test_listed"),),
+    "certificate_interval": (("solvers.certificate", "_interval_vertex_kernel"),),
+    "certificate_inner": (("solvers.certificate", "_inner_depth_kernel"),),
+    "certificate_lp": (("solvers.certificate", "_depth_lp_kernel"),),
+    "box": (("solvers.box", "_boxes_kernel"),),
+    "ects": (("solvers.ects", "_ects_kernel"),),
+    "polish_linf": (("solvers.local", "_slp_kernel"),),
+    "polish_full": (("solvers.local", "_full_lm_kernel"),),
+    "slack_lp": (("solvers.outliers.slack_simplex", "_slack_simplex_kernel"),),
+    "schur": (("solvers.schur_lm", "_dense_cholesky_solve"),),
+}
+
+CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
+                      "certificate_interval", "certificate_inner", "certificate_lp", "box")
+ALL_GROUPS = tuple(GROUP_KERNELS)
+
+
+def _tiny():
+    """A two-view triangulation problem, its point and a box around it."""
+    from ..problems import triangulation_problems
+
+    P = np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                  [[1.0, 0, 0, -1], [0, 1, 0, 0], [0, 0, 1, 0]]])
+    uv = np.array([[0.1, 0.1], [-0.2, 0.1]])
+    prob = triangulation_problems(P, uv, np.array([0, 2]))
+    x0 = np.array([[0.1, 0.1, 1.0]])
+    lo, hi = x0 - 10.0, x0 + 10.0
+    return P, uv, prob, x0, lo, hi
+
+
+def warm_group(name: str) -> None:
+    """Call the kernels of group ``name`` once on a tiny problem (compile or load them)."""
+    P, uv, prob, x0, lo, hi = _tiny()
+    one = np.zeros(1, dtype=np.int64)
+    if name == "linear":
+        from ..problems import gathered_triangulation_problems
+        from .linear import linear_solve
+        gathered_triangulation_problems(P, np.array([0, 1]), uv, np.array([0, 1]),
+                                        np.array([0, 2]))
+        linear_solve(prob)
+        prob.min_depth(x0)
+    elif name == "camera":
+        from ..camera import _normalized_kernel, _observation_errors_kernel, _project_kernel
+        table = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.0]])
+        _normalized_kernel(uv[:1].copy(), one, np.eye(3)[None].copy(), np.array([[0.1, 0.0]]),
+                           np.ones(1, dtype=bool), 2)
+        _project_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one, x0.copy())
+        _observation_errors_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one,
+                                   one, x0.copy(), uv[:1].copy())
+    elif name == "polish_l2":
+        from .local import polish_l2
+        polish_l2(prob, x0, lo, hi, max_iterations=2)
+    elif name.startswith("certificate_"):
+        _warm_certificate(name, prob, x0, lo, hi, one)
+    elif name == "box":
+        from .box import bounding_boxes
+        bounding_boxes(prob, x0, np.array([10.0]))
+    elif name == "ects":
+        from .ects import EctsOptions, ects_intensify
+        for objective in ("l2", "linf"):
+            ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))
+    elif name == "polish_linf":
+        from .local import polish_linf
+        polish_linf(prob, x0, lo, hi, max_iterations=2)
+    elif name == "polish_full":
+        from .local import polish_full_model
+        polish_full_model(np.stack([np.eye(3)] * 2), np.zeros((2, 3)),
+                          np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), np.array([0, 1]),
+                          uv, np.array([0, 2]), x0, max_iterations=2)
+    elif name == "slack_lp":
+        from .outliers.slack_simplex import solve_slack_lps
+        solve_slack_lps(np.ones((1, 4, 3)), np.ones((1, 4)), np.array([0, 1]))
+    elif name == "schur":
+        from .schur_lm import _dense_cholesky_solve
+        _dense_cholesky_solve(np.eye(2), np.ones(2))
+    else:
+        raise ValueError(f"unknown kernel group {name!r}")
+
+
+def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
+    from . import certificate as c
+    if name == "certificate_state":
+        c.certify_minima(prob, x0)
+    elif name == "certificate_pair":
+        c._pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one,
+                             1e-6, 3)
+    elif name == "certificate_vertex":
+        c._vertex_test_listed(prob.A, prob.B, prob.offsets, one, np.ones(1), np.ones(2),
+                              np.ones(2))
+    elif name == "certificate_interval":
+        c._interval_vertex_kernel(prob.A, prob.B, prob.b, prob.offsets, one, lo, hi,
+                                  np.ones(1), 1e-6)
+    elif name == "certificate_inner":
+        c._inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
+    else:
+        c._depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
+                           np.zeros(1, dtype=np.int64), 1e-10)
+
+
+def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
+                       robust: bool, distorted: bool) -> tuple[str, ...]:
+    """The groups ``ects triangulate`` may need with these options (and a scene with a
+    distorted camera or not); the box and the search even when certifying first, since a
+    track the certificate does not prove goes through them."""
+    groups = ["linear", "camera"]
+    if method == "ects":
+        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box", "ects"]
+        if objective == "l2" and certify:
+            groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
+        if objective == "l2" and distorted:
+            groups.append("polish_full")
+    if robust:
+        groups += [g for g in ("polish_l2", "box", "ects", "slack_lp") if g not in groups]
+    del full_search  # the same kernels: certify-first only changes which tracks use them
+    return tuple(groups)
+
+
+def _dispatcher(module: str, name: str):
+    return getattr(importlib.import_module(f"{__package__.rsplit('.', 1)[0]}.{module}"), name)
+
+
+def is_cached(group: str) -> bool:
+    """Every kernel of ``group`` has machine code in numba's cache for this source (a
+    kernel whose cache cannot be inspected counts as cached: it then compiles lazily)."""
+    for module, name in GROUP_KERNELS[group]:
+        try:
+            index = _dispatcher(module, name)._cache._cache_file._load_index()
+        except (AttributeError, OSError, EOFError, ValueError):
+            continue
+        if not index:
+            return False
+    return True
+
+
+ProgressFn = Callable[[str, int, int], None]
+
+
+def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
+                    workers: int | None = None) -> float:
+    """Make every kernel of ``groups`` ready in this process (see the module docstring).
+
+    Args:
+        groups: names of ``GROUP_KERNELS``.
+        progress: ``progress(COMPILE_STAGE, done, total)`` over the groups compiled (not
+            called when everything was in the cache).
+        workers: processes compiling side by side (default: the usable cores).
+    Returns:
+        The seconds it took (what the reports give as compile/load time).
+    """
+    t = time.perf_counter()
+    groups = list(dict.fromkeys(groups))
+    missing = [g for g in groups if not is_cached(g)]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    n_proc = min(workers or cores or 1, len(missing))
+    if missing and progress:
+        progress(COMPILE_STAGE, 0, len(missing))
+    if n_proc >= 2:
+        try:
+            _compile_in_pool(missing, n_proc, progress)
+        except (OSError, RuntimeError, ImportError):
+            pass  # no pool here (no fork/spawn, a sandbox): what is left compiles below
+    left = [g for g in missing if not is_cached(g)]
+    done = len(missing) - len(left)
+    for g in groups:
+        warm_group(g)  # loads what the pool wrote; compiles what is left
+        if g in left:
+            done += 1
+            if progress:
+                progress(COMPILE_STAGE, done, len(missing))
+    return time.perf_counter() - t
+
+
+#: rough share of the compile time per group (scripts/bench_compile.py), to hand the
+#: longest ones out first so that the processes finish together
+_COST_ORDER = ("ects", "linear", "certificate_pair", "certificate_vertex", "box", "polish_l2",
+               "certificate_inner", "polish_linf", "slack_lp", "certificate_state",
+               "certificate_interval", "polish_full", "certificate_lp", "camera", "schur")
+
+
+def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
+    import multiprocessing
+
+    order = sorted(missing, key=lambda g: _COST_ORDER.index(g) if g in _COST_ORDER else 0)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=n_proc, mp_context=ctx) as pool:
+        futures = [pool.submit(warm_group, g) for g in order]
+        for k, f in enumerate(as_completed(futures), start=1):
+            f.result()
+            if progress:
+                progress(COMPILE_STAGE, k, len(missing))

@@ -1,0 +1,168 @@
+"""Benchmark: what each compiled (numba) kernel costs to compile, and the first run's wall.
+
+Two measurements, each in fresh processes with an empty ``NUMBA_CACHE_DIR`` (numba's
+on-disk cache is what a second run loads; an empty one is the first run after an install):
+
+* ``kernels``: one process runs ``ects_cli.solvers.warm_up`` (every kernel of every
+  command, on tiny problems) and records numba's own ``numba:compile`` events: per kernel
+  (dispatcher) the seconds of its compile including the kernels it calls and compiles
+  (``inclusive_s``), without them (``self_s``), and its signatures compiled. A second
+  process then loads the same kernels from the cache just written (``load_s``).
+* ``cli``: ``ects triangulate sample_data/vgg_dinosaur -o OUT`` run as a user runs it,
+  first with an empty cache, then twice more on the cache it filled; the ratio of the
+  first run's wall time to the second's is the issue's figure (<= 3).
+
+Writes docs/bench_compile.json and docs/bench_compile.md.
+
+    python scripts/bench_compile.py              # both (a few minutes on 2 cores)
+    python scripts/bench_compile.py --no-kernels # only the CLI's first / second run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from tools.machine import machine_info  # noqa: E402
+
+#: the child that compiles everything and reports numba's compile events as JSON
+_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numba.core.event as ev
+import ects_cli.solvers as solvers
+t_import = time.perf_counter() - t0
+with ev.install_recorder("numba:compile") as rec:
+    t = time.perf_counter()
+    solvers.warm_up(pool=False)
+    total = time.perf_counter() - t
+stack, rows = [], {}
+for ts, e in rec.buffer:
+    if e.status == ev.EventStatus.START:
+        stack.append([ts, 0.0])
+        continue
+    start, nested = stack.pop()
+    dur = ts - start
+    if stack:
+        stack[-1][1] += dur
+    d = e.data["dispatcher"]
+    key = d.py_func.__module__ + "." + d.py_func.__qualname__
+    r = rows.setdefault(key, {"kernel": key, "inclusive_s": 0.0, "self_s": 0.0,
+                              "signatures": 0, "top_level_s": 0.0,
+                              "parallel": bool(d.targetoptions.get("parallel"))})
+    r["inclusive_s"] += dur
+    r["self_s"] += dur - nested
+    r["signatures"] += 1
+    if not stack:
+        r["top_level_s"] += dur
+json.dump({"import_s": t_import, "warm_up_s": total, "kernels": list(rows.values())},
+          sys.stdout)
+"""
+
+#: the child that loads every kernel from a filled cache
+_LOAD = r"""
+import json, sys, time
+import ects_cli.solvers as solvers
+t = time.perf_counter()
+solvers.warm_up(pool=False)
+json.dump({"load_s": time.perf_counter() - t}, sys.stdout)
+"""
+
+
+def _python(code: str, cache: str) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, check=True,
+                         capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def kernel_costs() -> dict:
+    """Per-kernel compile seconds (empty cache), then the load of all from the cache."""
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+        rec = _python(_CHILD, cache)
+        rec.update(_python(_LOAD, cache))
+    rec["kernels"].sort(key=lambda r: -r["self_s"])
+    return rec
+
+
+def cli_runs(repeats: int = 2) -> dict:
+    """Wall seconds of ``ects triangulate`` on the Dinosaur: first run, then ``repeats``."""
+    ects = str(Path(sys.executable).with_name("ects"))
+    walls, compile_lines = [], []
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache, \
+            tempfile.TemporaryDirectory(prefix="ects-out-") as outdir:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for k in range(1 + repeats):
+            out = os.path.join(outdir, f"run{k}")
+            t = time.perf_counter()
+            p = subprocess.run([ects, "triangulate", "sample_data/vgg_dinosaur", "-o", out],
+                               env=env, cwd=REPO, check=True, capture_output=True, text=True)
+            walls.append(time.perf_counter() - t)
+            compile_lines.append([ln for ln in p.stdout.splitlines() + p.stderr.splitlines()
+                                  if "compil" in ln][-1:])
+    second = sorted(walls[1:])[len(walls[1:]) // 2]
+    return {"command": "ects triangulate sample_data/vgg_dinosaur -o OUT",
+            "first_s": walls[0], "later_s": walls[1:], "ratio_first_to_second":
+            walls[0] / second, "compile_lines": compile_lines}
+
+
+def write_markdown(rec: dict, path: Path) -> None:
+    """docs/bench_compile.md from the JSON record."""
+    m = rec["machine"]
+    lines = ["# Compile time of the kernels (scripts/bench_compile.py)", "",
+             f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, load average "
+             f"{m.get('load_average', '?')} at the start (shared: other jobs ran). "
+             "Figures from `python scripts/bench_compile.py`; docs/bench_compile.json "
+             "holds them all.", ""]
+    if "cli" in rec:
+        c = rec["cli"]
+        later = ", ".join(f"{s:.2f}" for s in c["later_s"])
+        lines += ["## First run after an install", "",
+                  f"`{c['command']}` with an empty `NUMBA_CACHE_DIR`: **{c['first_s']:.2f} s**;"
+                  f" then on the cache it filled: {later} s; first / second = "
+                  f"**{c['ratio_first_to_second']:.2f}x**.", ""]
+    if "kernels" in rec:
+        k = rec["kernels"]
+        lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
+                  f"Import of `ects_cli.solvers`: {k['import_s']:.2f} s; compile of every "
+                  f"kernel: {k['warm_up_s']:.2f} s; the same loaded from the cache: "
+                  f"{k['load_s']:.2f} s.", "",
+                  "`self` excludes the kernels it calls (compiled within it, counted on "
+                  "their own rows); `inclusive` includes them.", "",
+                  "| kernel | parallel | signatures | self s | inclusive s |",
+                  "|---|---|---:|---:|---:|"]
+        for r in k["kernels"]:
+            lines.append(f"| `{r['kernel'].removeprefix('ects_cli.')}` | "
+                         f"{'yes' if r['parallel'] else ''} | {r['signatures']} | "
+                         f"{r['self_s']:.2f} | {r['inclusive_s']:.2f} |")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-kernels", action="store_true", help="skip the per-kernel table")
+    ap.add_argument("--no-cli", action="store_true", help="skip the CLI's first/second run")
+    ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
+    args = ap.parse_args()
+    rec: dict = {"machine": machine_info()}
+    if not args.no_kernels:
+        rec["kernels"] = kernel_costs()
+    if not args.no_cli:
+        rec["cli"] = cli_runs()
+    out = Path(args.out)
+    out.write_text(json.dumps(rec, indent=1) + "\n")
+    write_markdown(rec, out.with_suffix(".md"))
+    print(out.with_suffix(".md").read_text())
+
+
+if __name__ == "__main__":
+    main()
