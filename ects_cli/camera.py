@@ -105,24 +105,24 @@ def _project_one(R, t, table, c, X0, X1, X2):
             z)
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy")
 def _project_kernel(R, t, table, img_camera, image, xyz):
     M = image.shape[0]
     uv = np.empty((M, 2))
     depth = np.empty(M)
-    for m in nb.prange(M):
+    for m in range(M):
         i = image[m]
         uv[m, 0], uv[m, 1], depth[m] = _project_one(R[i], t[i], table, img_camera[i],
                                                     xyz[m, 0], xyz[m, 1], xyz[m, 2])
     return uv, depth
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy")
 def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
     M = image.shape[0]
     err = np.empty(M)
     depth = np.empty(M)
-    for m in nb.prange(M):
+    for m in range(M):
         i = image[m]
         p = track[m]
         u, v, depth[m] = _project_one(R[i], t[i], table, img_camera[i],
@@ -290,7 +290,7 @@ def _newton_radius(rd, ru, k1, k2):
     return ru - step, step
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy")
 def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
     """The numpy-model rows of ``_normalized``: K^-1 (x, y, 1), then ``_undistort_radial``
     on the rows with distortion, compiled, with its very arithmetic and its stopping rule:
@@ -302,7 +302,7 @@ def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
     ru = np.zeros(B)
     steps = np.zeros(B, dtype=np.int64)
     needs = np.zeros(B, dtype=np.bool_)
-    for m in nb.prange(B):
+    for m in range(B):
         c = cam[m]
         if not is_np[c]:
             continue
@@ -327,7 +327,7 @@ def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
     for m in range(B):
         if needs[m] and steps[m] > total:
             total = steps[m]
-    for m in nb.prange(B):
+    for m in range(B):
         if not needs[m]:
             continue
         c = cam[m]

@@ -122,12 +122,137 @@ def _end_to_end(scene, tmp: Path, repeats: int) -> tuple[float, float]:
     return float(np.median(times)), float(max(rss))
 
 
+def _long_scenes():
+    """The long-track scenes: pycolmap-synthesized (100 frames, 3000 points seen in 60 frames
+    each; 300 frames, 1000 points seen in all 300), 1 px noise, and the shared video model."""
+    from ects_cli.io import load_model
+    from ects_cli.synthetic import colmap_scene
+
+    yield "synthetic_60view", lambda: colmap_scene(100, 3000, 1.0, seed=0, track_length=60)[0]
+    yield "synthetic_300view", lambda: colmap_scene(300, 1000, 1.0, seed=0, track_length=300)[0]
+    p = shared_data() / "colmap_video_sfm"
+    if p.exists():
+        yield "colmap_video_sfm", lambda: load_model(p)
+
+
+def _with_outliers(scene, share: float, seed: int):
+    """``scene`` with ``share`` of its observations displaced by 30-200 px in a random
+    direction (seeded), and the mask of the displaced ones."""
+    rng = np.random.default_rng(seed)
+    m = scene.num_observations
+    bad = np.zeros(m, dtype=bool)
+    bad[rng.choice(m, size=int(round(share * m)), replace=False)] = True
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=int(bad.sum()))
+    length = rng.uniform(30.0, 200.0, size=int(bad.sum()))
+    out = scene.with_points(scene.points_xyz)
+    out.obs_xy = scene.obs_xy.copy()
+    out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
+    return out, bad
+
+
+def long_track_rows(repeats: int) -> list[dict]:
+    """The default, --full-search and --robust (5 % outliers) against pycolmap's loop on the
+    long-track scenes, medians of ``repeats`` runs in this process."""
+    from ects_cli.metrics import observation_errors
+    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks
+
+    rows = []
+    for name, make in _long_scenes():
+        scene = make()
+        noisy, bad = _with_outliers(scene, 0.05, seed=1)
+        t_def, t_full, t_py, t_rob, t_plain = [], [], [], [], []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            default = triangulate_tracks(scene, TriangulateOptions())
+            t_def.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            full = triangulate_tracks(scene, TriangulateOptions(full_search=True))
+            t_full.append(time.perf_counter() - t)
+            t_py.append(_pycolmap_loop(scene)[0])
+            t = time.perf_counter()
+            plain = triangulate_tracks(noisy, TriangulateOptions())
+            t_plain.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            rob = triangulate_tracks(noisy, TriangulateOptions(robust=True))
+            t_rob.append(time.perf_counter() - t)
+        cert = default.certified & full.certified & default.solved & full.solved
+        a, b = default.cost_ideal[cert], full.cost_ideal[cert]
+        # clean observations: not displaced and within 2 px at the clean scene's optimum
+        err, _ = observation_errors(scene, default.xyz)
+        clean = ~bad & (err <= 2.0)
+        removed = rob.detached
+        row = {
+            "scene": name, "num_points": scene.num_points,
+            "num_observations": scene.num_observations,
+            "max_track_length": int(scene.track_lengths.max()),
+            "default_s": float(np.median(t_def)), "full_search_s": float(np.median(t_full)),
+            "pycolmap_s": float(np.median(t_py)),
+            "default_over_pycolmap": float(np.median(np.array(t_def) / np.array(t_py))),
+            "full_search_over_pycolmap": float(np.median(np.array(t_full) / np.array(t_py))),
+            "default_paths": {"certified_first": int(default.fast_path.sum()),
+                              "searched": int((default.solved & ~default.fast_path).sum())},
+            "default_stage_s": default.timings, "full_search_stage_s": full.timings,
+            "certified_both": int(cert.sum()),
+            "certified_cost_mismatches": int(np.sum(np.abs(a - b) > 1e-9 * np.abs(a) + 1e-15)),
+            "robust_s": float(np.median(t_rob)), "plain_with_outliers_s": float(np.median(t_plain)),
+            "robust_over_plain": float(np.median(np.array(t_rob) / np.array(t_plain))),
+            "robust_stage_s": rob.timings,
+            "outliers_injected": int(bad.sum()),
+            "outlier_recall": float(np.mean(removed[bad])) if bad.any() else None,
+            "clean_observations": int(clean.sum()),
+            "clean_removed_share": float(np.mean(removed[clean])) if clean.any() else None,
+        }
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    return rows
+
+
+def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
+    """docs/bench_long_tracks.json and .md."""
+    machine = machine_info()
+    meta = {"machine": machine, "repeats": repeats, "date": time.strftime("%Y-%m-%d"),
+            "command": "python scripts/bench_triangulate.py --long-tracks"}
+    (out / "bench_long_tracks.json").write_text(json.dumps({"meta": meta, "rows": rows},
+                                                           indent=2) + "\n")
+    lines = [
+        "# Long tracks: the default, --full-search and --robust against pycolmap", "",
+        f"Written by `{meta['command']}` on {meta['date']} ({machine['cpu']}, "
+        f"{machine['cores']} cores, load average {machine['load_average']} at the end: a "
+        f"shared machine); medians of {repeats} runs in one process; ratios are medians of "
+        "the per-repeat ratios. pycolmap = `estimate_triangulation` per track. --robust: 5 % "
+        "of the observations displaced by 30-200 px (seeded); recall = share of those "
+        "removed; clean removed = share of the other observations within 2 px at the clean "
+        "scene's optimum that were removed; --robust / plain = against the default run on "
+        "the same scene with outliers.", "",
+        "| scene | points | observations | longest track | default s | --full-search s | "
+        "pycolmap s | default / pycolmap | --full-search / pycolmap | certified first | "
+        "searched | cost mismatches | --robust / plain | recall | clean removed |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(
+            f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | "
+            f"{r['max_track_length']} | {r['default_s']:.3f} | {r['full_search_s']:.3f} | "
+            f"{r['pycolmap_s']:.3f} | {r['default_over_pycolmap']:.2f} | "
+            f"{r['full_search_over_pycolmap']:.2f} | {r['default_paths']['certified_first']} | "
+            f"{r['default_paths']['searched']} | {r['certified_cost_mismatches']} | "
+            f"{r['robust_over_plain']:.2f} | {r['outlier_recall']:.4f} | "
+            f"{r['clean_removed_share']:.4f} |")
+    (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--long-tracks", action="store_true",
+                    help="only the long-track scenes (docs/bench_long_tracks.md)")
     ap.add_argument("--out", default=str(REPO / "docs"))
     args = ap.parse_args()
+    if args.long_tracks:
+        from ects_cli.solvers import warm_up
+        warm_up()
+        write_long_tracks(long_track_rows(args.repeats), args.repeats, Path(args.out))
+        return
 
     from ects_cli.metrics import reprojection_stats
     from ects_cli.solvers import warm_up
@@ -140,14 +265,14 @@ def main() -> None:
         ects_t, py_t, cert_t, first_t, cert_s = [], [], [], [], []
         for _ in range(args.repeats):
             t = time.perf_counter()
-            sol = triangulate_tracks(scene, TriangulateOptions(certify=False))
+            sol = triangulate_tracks(scene, TriangulateOptions(certify=False, full_search=True))
             ects_t.append(time.perf_counter() - t)
             t = time.perf_counter()
-            full = triangulate_tracks(scene, TriangulateOptions())
+            full = triangulate_tracks(scene, TriangulateOptions(full_search=True))
             cert_t.append(time.perf_counter() - t)
             cert_s.append(full.timings.get("certify", 0.0))
             t = time.perf_counter()
-            first = triangulate_tracks(scene, TriangulateOptions(certify_first=True))
+            first = triangulate_tracks(scene, TriangulateOptions())
             first_t.append(time.perf_counter() - t)
             dt, py_xyz, py_ok = _pycolmap_loop(scene)
             py_t.append(dt)

@@ -271,6 +271,42 @@ def test_kernels_independent_of_thread_count(mixed_views):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
+def test_chunked_kernels_equal_one_chunk_bit_for_bit(mixed_views):
+    """The serial kernels run over chunks of problems on threads (``kernels.over_problems``,
+    ``over_listed``, ``over_chunks``): on a set large enough to be cut into several chunks,
+    every stage (linear start, box, ECTS, LM, the certificate, the slack LPs) gives, bit for
+    bit, what one chunk in one thread gives."""
+    from ects_cli.solvers import numba_threads
+    from ects_cli.solvers.certificate import certify_minima
+    from ects_cli.solvers.kernels import chunk_bounds
+    from ects_cli.solvers.linear import linear_solve
+    from ects_cli.solvers.outliers.lp import _scaling, _slack_lp_coefficients
+    from ects_cli.solvers.outliers.slack_simplex import solve_slack_lps
+
+    prob, x0, lo, hi = mixed_views
+    reps = -(-2000 // prob.num_problems)
+    idx = np.tile(np.arange(prob.num_problems), reps)
+    big, x0, lo, hi = prob.subset(idx), x0[idx], lo[idx], hi[idx]
+    results = []
+    for threads in (1, 2):
+        with numba_threads(threads):
+            if threads > 1:
+                assert chunk_bounds(big.num_problems).size > 2
+            xl, okl = linear_solve(big)
+            e2 = ects_intensify(big, x0, lo, hi, EctsOptions(objective="l2"), seed=2)
+            box = bounding_boxes(big, x0, np.full(big.num_problems, 100.0))
+            lm = polish_l2(big, e2.x, lo, hi)
+            cert = certify_minima(big, lm[0])
+            U, u0, D, dd0, _ = _scaling(big, lm[0])
+            G, h = _slack_lp_coefficients(U, u0, D, dd0, 2.0)
+            slack = solve_slack_lps(G, h, big.offsets)
+            results.append((xl, okl, e2.x, e2.evaluations, box[0], box[1], box[2], lm[0],
+                            lm[1], cert.certified, cert.reason, cert.cost, *slack))
+    for a, b in zip(*results):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_linear_kernel_equals_numpy_reference(mixed_views):
     from ects_cli.solvers.linear import linear_solve, linear_solve_numpy
 

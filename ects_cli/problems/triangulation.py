@@ -42,14 +42,14 @@ def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np
     return QuotientProblems(A, a, B, b, offsets)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def _gather_kernel(P_img, image, uv, rows):
     M = rows.shape[0]
     A = np.empty((M, 2, 3))
     a = np.empty((M, 2))
     B = np.empty((M, 3))
     b = np.empty(M)
-    for m in nb.prange(M):
+    for m in range(M):
         r = rows[m]
         P = P_img[image[r]]
         for k in range(3):

@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from .kernels import over_problems
 
 #: status codes per problem (bit flags)
 BOX_OK = 0
@@ -228,7 +229,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     return 4
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
@@ -239,7 +240,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     for q in range(Q):
         longest = max(longest, offsets[q + 1] - offsets[q])
     # blocks of problems share their scratch (allocations cost as much as an LP here)
-    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+    for blk in range((Q + _BLOCK - 1) // _BLOCK):
         G_buf = np.empty((5 * longest, n))
         h_buf = np.empty(5 * longest)
         xs = np.empty(n)
@@ -331,10 +332,10 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
     """
     if delta is None:
         delta = diversification_delta(prob, x0)
-    return _boxes_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                         np.ascontiguousarray(x0, dtype=np.float64),
-                         np.ascontiguousarray(delta, dtype=np.float64),
-                         np.ascontiguousarray(fallback_radius, dtype=np.float64), tol)
+    return over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                         (np.ascontiguousarray(x0, dtype=np.float64),
+                          np.ascontiguousarray(delta, dtype=np.float64),
+                          np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol,))
 
 
 def bounding_box_highs(prob: QuotientProblems, q: int, delta: float) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -46,6 +46,7 @@ import numpy as np
 from ..csr import group_rows
 from ..problems import QuotientProblems
 from .box import bounding_boxes, delta_from_cost, lp_minimize, polytope_rows
+from .kernels import over_listed
 
 
 #: the best-case pre-test skips a problem only when it fails by more than this (relative
@@ -206,7 +207,7 @@ def _interval_depths(prob: QuotientProblems, lo: np.ndarray, hi: np.ndarray
     return mid - rad - err, mid + rad + err
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
     """min and max of every depth over S of the given problems, by the exact simplex."""
     M = A.shape[0]
@@ -214,7 +215,7 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
     w_lo = np.full(M, np.nan)
     w_hi = np.full(M, np.nan)
     status = np.zeros(problems.shape[0], dtype=np.int64)
-    for p in nb.prange(problems.shape[0]):
+    for p in range(problems.shape[0]):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
         G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
@@ -391,7 +392,7 @@ def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, i
                 w_hi[k] = min(w_hi[k], hi_t[k - s])
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     """Sound depth bounds of triangulation problems (n = 3) without an LP: S lies in the
     intersection of any two of its views' cones, a polytope whose vertices are where one
@@ -412,7 +413,7 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     for pi in range(P):
         longest = max(longest, offsets[problems[pi] + 1] - offsets[problems[pi]])
     # blocks of problems share their scratch (allocations cost as much as the arithmetic)
-    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         lo_t = np.empty(longest)
         hi_t = np.empty(longest)
         G = np.empty((8, 3))
@@ -445,7 +446,7 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     return w_lo, w_hi, ok
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     """Depth ranges that every sound depth bound over S contains: each depth's min and max
     over x_q and 2n points of S, found from x_q along +-each eigenvector of M at x_q's own
@@ -455,7 +456,7 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     n = A.shape[2]
     w_lo = np.full(M, np.nan)
     w_hi = np.full(M, np.nan)
-    for p in nb.prange(problems.shape[0]):
+    for p in range(problems.shape[0]):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
         G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
@@ -518,10 +519,11 @@ def _hessian_test_of(prob: QuotientProblems, problems: np.ndarray, delta: np.nda
     if form != "vertex":
         rows = _problem_rows(prob.offsets, problems)
         return _hessian_test(prob.subset(problems), delta, w_lo[rows], w_hi[rows], form)
-    rel, lam_min = _vertex_test_listed(prob.A, prob.B, prob.offsets, problems.astype(np.int64),
-                                       np.ascontiguousarray(delta, dtype=np.float64),
-                                       np.ascontiguousarray(w_lo, dtype=np.float64),
-                                       np.ascontiguousarray(w_hi, dtype=np.float64))
+    rel, lam_min = over_listed(_vertex_test_listed, prob.offsets, (
+        prob.A, prob.B, prob.offsets, problems.astype(np.int64),
+        np.ascontiguousarray(delta, dtype=np.float64),
+        np.ascontiguousarray(w_lo, dtype=np.float64),
+        np.ascontiguousarray(w_hi, dtype=np.float64)), sliced=(3, 4))
     return rel, np.where(rel > 0, rel, 0.0) * lam_min
 
 
@@ -652,7 +654,7 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     return r, lam[0]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     """The vertex form of ``_hessian_test`` for the listed problems (compiled: no (M, n, n)
     arrays; delta (P,) for them, w_lo and w_hi (M,) over all the terms): the relative
@@ -661,7 +663,7 @@ def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     n = A.shape[2]
     rel = np.full(P, -np.inf)
     lam_min = np.zeros(P)
-    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         M = np.empty((n, n))
         V = np.empty((n, n))
         lam = np.empty(n)
@@ -672,7 +674,7 @@ def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     return rel, lam_min
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
     """``_interval_test`` with the vertex form, compiled and fused, over the listed problems
     of the arrays (no subset copies): each box [lo_p, hi_p] (P, n) widened as ``_widen``,
@@ -689,7 +691,7 @@ def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
     depth_ok = np.zeros(P, dtype=np.bool_)
     rel = np.full(P, -np.inf)
     lam_min = np.zeros(P)
-    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         Ms = np.empty((n, n))
         V = np.empty((n, n))
         lam = np.empty(n)
@@ -932,8 +934,9 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin) & ~hopeless & ~done)
             if retry.size:
                 t = time.perf_counter()
-                lw, hw, lst = _depth_lp_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
-                                               delta, retry.astype(np.int64), 1e-10)
+                lw, hw, lst = over_listed(_depth_lp_kernel, sub.offsets, (
+                    sub.A, sub.a, sub.B, sub.b, sub.offsets, xs, delta,
+                    retry.astype(np.int64), 1e-10), sliced=(7,), term_outputs=(0, 1))
                 good = retry[lst == 0]
                 rows = _problem_rows(sub.offsets, good)
                 lw_r, hw_r = _widen(lw[rows], hw[rows], o.lp_slack)
@@ -1001,10 +1004,10 @@ def _pair_pass(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray, pend: n
                r_sub: np.ndarray, mu: np.ndarray, pairs: int) -> None:
     """The test on ``_pair_depth_kernel``'s bounds (over ``pairs`` pairs of views) for the
     problems ``pend`` of ``sub`` (n = 3); accepted (done) where it certifies."""
-    pl, ph, ok = _pair_depth_kernel(
+    pl, ph, ok = over_listed(_pair_depth_kernel, sub.offsets, (
         sub.A, sub.a, sub.B, sub.b, sub.offsets, np.ascontiguousarray(xs, dtype=np.float64),
         np.ascontiguousarray(delta, dtype=np.float64), pend.astype(np.int64),
-        float(o.lp_slack), int(pairs))
+        float(o.lp_slack), int(pairs)), sliced=(7,), term_outputs=(0, 1))
     use = np.flatnonzero(ok)
     if not use.size:
         return
@@ -1077,9 +1080,10 @@ def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
     ``_BEST_CASE_SLACK``) at the inner depth ranges of ``_inner_depth_kernel``, and that
     test's relative eigenvalue. A problem whose inner range reaches depth 0 is not decided
     here (the exact LPs say DEPTH_NOT_BOUNDED)."""
-    wl, wh = _inner_depth_kernel(sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
-                                 np.ascontiguousarray(delta, dtype=np.float64),
-                                 problems.astype(np.int64))
+    wl, wh = over_listed(_inner_depth_kernel, sub.offsets, (
+        sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
+        np.ascontiguousarray(delta, dtype=np.float64), problems.astype(np.int64)),
+        sliced=(7,), term_outputs=(0, 1))
     rows, off = group_rows(sub.offsets, problems)
     positive = np.minimum.reduceat(np.where(np.isfinite(wl[rows]), wl[rows], -1.0),
                                    off[:-1]) > 0
@@ -1142,7 +1146,7 @@ def _affine_row(c0, row, x, q, n, compensated, g1):
     return s, g1 * mag
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
     """At each listed problem's point, in one compiled pass: every term's depth (M,; nan
     outside the listed problems), the L2 cost (P,; inf where x is not finite or a depth is
@@ -1166,7 +1170,7 @@ def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g
     grad = np.zeros((P, n))
     err_c = np.full(P, np.inf)
     err_g = np.full((P, n), np.inf)
-    for blk in nb.prange((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         eg = np.empty(n)
         gq = np.empty(n)
         for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
@@ -1231,11 +1235,11 @@ def _point_state(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray | N
     (Q, n) for all): depth (M,), cost (P,), grad (P, n), cost and gradient error bounds."""
     n = prob.n
     problems = np.arange(prob.num_problems) if problems is None else problems
-    return _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                               np.ascontiguousarray(x, dtype=np.float64),
-                               np.asarray(problems, dtype=np.int64), compensated,
-                               _gamma(n + 1) ** 2 if compensated else _gamma(n + 1),
-                               _gamma(3), _gamma(5))
+    return over_listed(_point_state_kernel, prob.offsets, (
+        prob.A, prob.a, prob.B, prob.b, prob.offsets, np.ascontiguousarray(x, dtype=np.float64),
+        np.asarray(problems, dtype=np.int64), compensated,
+        _gamma(n + 1) ** 2 if compensated else _gamma(n + 1), _gamma(3), _gamma(5)),
+        sliced=(6,), term_outputs=(0,))
 
 
 def _rounding_bounds(prob: QuotientProblems, x: np.ndarray, problems: np.ndarray,
@@ -1350,10 +1354,11 @@ def _interval_pass(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray, hi: n
     if o.form != "vertex":
         return _interval_test(sub.subset(use), lo, hi, np.ones(use.size, dtype=bool), delta,
                               o), False
-    wl, wh, ok, rel, lam_min = _interval_vertex_kernel(
+    wl, wh, ok, rel, lam_min = over_listed(_interval_vertex_kernel, sub.offsets, (
         sub.A, sub.B, sub.b, sub.offsets, use.astype(np.int64),
         np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
-        np.ascontiguousarray(delta, dtype=np.float64), float(o.lp_slack))
+        np.ascontiguousarray(delta, dtype=np.float64), float(o.lp_slack)),
+        sliced=(4, 5, 6, 7), term_outputs=(0, 1))
     return (wl, wh, ok, rel, np.where(rel > 0, rel, 0.0) * lam_min), True
 
 

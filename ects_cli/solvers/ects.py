@@ -1,7 +1,7 @@
 """Enhanced Continuous Tabu Search, intensification phase (sections 3.2-4), batched.
 
-Every problem runs its own tabu search inside its box Omega, in parallel over problems
-(numba ``prange``); a problem leaves the loop as soon as it meets the termination rule,
+Every problem runs its own tabu search inside its box Omega, over chunks of problems on
+threads (``kernels.over_problems``); a problem leaves the loop as soon as it meets the termination rule,
 so converged problems cost nothing further. The choices the paper leaves open are the
 fields of ``EctsOptions``; docs/method.md justifies each against the paper's equations.
 
@@ -36,8 +36,8 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import (costs, gauss_newton_step, rng_normal, rng_seed, rng_uniform,
-                      term_cost_and_gradient)
+from .kernels import (costs, gauss_newton_step, over_problems, rng_normal, rng_seed,
+                      rng_uniform, term_cost_and_gradient)
 
 
 @dataclass
@@ -142,7 +142,7 @@ def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_
     return fy, 1
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                  max_iter, window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after,
                  num_gauss, num_worst, tabu_size, tabu_radius, newton):
@@ -158,7 +158,7 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
     for q in range(Q):
         longest = max(longest, offsets[q + 1] - offsets[q])
     # blocks of problems share their scratch (allocations cost as much as a few iterations)
-    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+    for blk in range((Q + _BLOCK - 1) // _BLOCK):
         vec = np.empty((8, n))
         tabu = np.empty((tabu_size, n))
         fview_buf = np.empty(longest)
@@ -313,12 +313,12 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
         raise ValueError(f"problem_ids must have shape ({Q},)")
     options.__post_init__()
     o = options
-    x, l2, linf, it, ne = _ects_kernel(
-        prob.A, prob.a, prob.B, prob.b, prob.offsets,
-        np.ascontiguousarray(np.clip(x0, lo, hi), dtype=np.float64),
-        np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
-        np.ascontiguousarray(problem_ids, dtype=np.int64), np.int64(seed),
-        o.objective == "linf", o.max_iterations, o.window, o.epsilon, o.sigma0, o.decay,
-        o.sigma_min, o.stall_shrink, o.restart_after, o.num_gaussian, o.num_worst,
-        o.tabu_size, o.tabu_radius, bool(o.newton_candidates))
+    x, l2, linf, it, ne = over_problems(
+        _ects_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+        (np.ascontiguousarray(np.clip(x0, lo, hi), dtype=np.float64),
+         np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
+         np.ascontiguousarray(problem_ids, dtype=np.int64)),
+        (np.int64(seed), o.objective == "linf", o.max_iterations, o.window, o.epsilon,
+         o.sigma0, o.decay, o.sigma_min, o.stall_shrink, o.restart_after, o.num_gaussian,
+         o.num_worst, o.tabu_size, o.tabu_radius, bool(o.newton_candidates)))
     return EctsResult(x, l2, linf, it, ne)

@@ -1,12 +1,19 @@
 """Compiled per-problem primitives shared by the ECTS and local-polish kernels.
 
-Everything here works on one problem's slice of the (P0) arrays and is called from
-``numba.prange`` loops over problems. The random generator is splitmix64, seeded from
+Everything compiled here works on one problem's slice of the (P0) arrays. The batched
+kernels are serial (``nogil``) and run over chunks of problems on threads
+(``over_problems``, ``over_chunks``): a ``parallel=True`` kernel costs two to three times
+as long to compile (scripts/bench_compile.py), and each problem's result is the same
+whichever chunk or thread computes it. The random generator is splitmix64, seeded from
 (seed, global problem id), so a problem's draws do not depend on how problems are chunked
 over workers or threads.
 """
 
 from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, Sequence
 
 import numba as nb
 import numpy as np
@@ -61,13 +68,13 @@ def term_depth(B, b, x, i):
     return d
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def min_depths(B, b, offsets, x):
     """(Q,) the smallest depth B_i . x_q + b_i over each problem's terms (NaN if any is)."""
     Q = offsets.shape[0] - 1
     n = B.shape[1]
     out = np.empty(Q)
-    for q in nb.prange(Q):
+    for q in range(Q):
         m = np.inf
         for i in range(offsets[q], offsets[q + 1]):
             acc = 0.0
@@ -231,3 +238,97 @@ def cholesky_pivot_solve(H, g, out):
 def cholesky_solve(H, g, out):
     """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
     return cholesky_pivot_solve(H, g, out) >= 0.0
+
+
+#: problems (or rows) below which a batched kernel runs in the calling thread alone
+_MIN_CHUNK = 256
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _thread_pool() -> ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=max(1, nb.config.NUMBA_NUM_THREADS),
+                                       thread_name_prefix="ects-kernel")
+        return _POOL
+
+
+def chunk_bounds(count: int) -> np.ndarray:
+    """The chunk boundaries ``over_chunks`` uses for ``count`` items (a pure function of
+    ``count`` and the thread count): several chunks per thread, for items of unequal cost."""
+    threads = nb.get_num_threads()
+    chunks = min(4 * threads, count // _MIN_CHUNK) if threads > 1 else 1
+    return np.linspace(0, count, max(chunks, 1) + 1).astype(np.int64)
+
+
+def over_chunks(count: int, call: Callable[[int, int], Any]) -> list[Any]:
+    """``call(i0, i1)`` over the contiguous chunks ``chunk_bounds(count)`` of
+    ``range(count)``, on the threads that ``solvers.numba_threads`` allows
+    (``numba.get_num_threads()``); the results in chunk order."""
+    bounds = chunk_bounds(count)
+    if bounds.size <= 2:
+        return [call(0, count)]
+    pool = _thread_pool()
+    futures = [pool.submit(call, int(bounds[k]), int(bounds[k + 1]))
+               for k in range(bounds.size - 1)]
+    return [f.result() for f in futures]
+
+
+def concat_parts(parts: list[Any]) -> Any:
+    """The outputs of ``over_chunks``'s calls joined along their first axis (a tuple of
+    arrays element by element, or one array)."""
+    if len(parts) == 1:
+        return parts[0]
+    if isinstance(parts[0], tuple):
+        return tuple(np.concatenate(col) for col in zip(*parts))
+    return np.concatenate(parts)
+
+
+def over_problems(kernel: Callable[..., Any], A: np.ndarray, a: np.ndarray, B: np.ndarray,
+                  b: np.ndarray, offsets: np.ndarray, per_problem: Sequence[np.ndarray],
+                  scalars: Sequence[Any] = ()) -> Any:
+    """``kernel(A, a, B, b, offsets, *per_problem, *scalars)`` (a serial kernel over every
+    problem of a CSR set, returning per-problem arrays) over chunks of problems on
+    threads: each chunk gets its terms' rows, its offsets from 0 and its rows of the
+    per-problem arrays; the outputs are joined in problem order."""
+    def call(q0: int, q1: int) -> Any:
+        s, e = int(offsets[q0]), int(offsets[q1])
+        return kernel(A[s:e], a[s:e], B[s:e], b[s:e], offsets[q0:q1 + 1] - s,
+                      *(p[q0:q1] for p in per_problem), *scalars)
+    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
+
+
+def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[Any],
+                sliced: Sequence[int], term_outputs: Sequence[int] = ()) -> tuple:
+    """``kernel(*args)`` for a serial kernel over a list of problems, over chunks of that
+    list on threads. ``args[i]`` for i in ``sliced`` are per listed problem (the first of
+    them the list itself) and are cut per chunk; the outputs at ``term_outputs`` are (M,)
+    over all terms, of which a call writes only its problems' terms (merged here), the
+    others per listed problem (joined)."""
+    from ..csr import group_rows
+
+    problems = args[sliced[0]]
+
+    def call(p0: int, p1: int) -> tuple:
+        cut = list(args)
+        for i in sliced:
+            cut[i] = args[i][p0:p1]
+        return kernel(*cut)
+
+    parts = over_chunks(problems.shape[0], call)
+    if len(parts) == 1:
+        return parts[0]
+    bounds = chunk_bounds(problems.shape[0])
+    out = []
+    for j, col in enumerate(zip(*parts)):
+        if j not in term_outputs:
+            out.append(np.concatenate(col))
+            continue
+        acc = col[0]
+        for k in range(1, len(col)):
+            rows = group_rows(offsets, problems[bounds[k]:bounds[k + 1]])[0]
+            acc[rows] = col[k][rows]
+        out.append(acc)
+    return tuple(out)

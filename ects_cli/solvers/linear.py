@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .kernels import cholesky_pivot_solve, costs
+from .kernels import cholesky_pivot_solve, costs, over_problems
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -57,7 +57,7 @@ def _weighted_solve(A, a, w, H, g, x):
     return pmin > DEGENERATE_RATIO * hmax
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _linear_kernel(A, a, B, b, offsets, reweight):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
@@ -67,7 +67,7 @@ def _linear_kernel(A, a, B, b, offsets, reweight):
     for q in range(Q):
         longest = max(longest, offsets[q + 1] - offsets[q])
     # blocks of problems share their scratch (allocations cost as much as a small solve)
-    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+    for blk in range((Q + _BLOCK - 1) // _BLOCK):
         H = np.empty((n, n))
         g = np.empty(n)
         xn = np.empty(n)
@@ -124,7 +124,8 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
     Returns:
         x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
     """
-    return _linear_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, int(reweight))
+    return over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets, (),
+                         (int(reweight),))
 
 
 def _normal_equations(prob: QuotientProblems, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

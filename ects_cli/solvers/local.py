@@ -13,8 +13,8 @@ import numpy as np
 
 from ..problems import QuotientProblems
 from .box import lp_minimize
-from .kernels import (cholesky_pivot_solve_into, cholesky_solve, costs, residual_jacobian,
-                      term_cost_and_gradient)
+from .kernels import (cholesky_pivot_solve_into, cholesky_solve, concat_parts, costs,
+                      over_chunks, over_problems, residual_jacobian, term_cost_and_gradient)
 
 
 #: problems per block of a parallel kernel's scratch buffers
@@ -122,7 +122,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
     return x, f, it
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _lm_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, ftol, predicted_stop):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
@@ -133,7 +133,7 @@ def _lm_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, ftol, predicted_stop):
     for q in range(Q):
         longest = max(longest, offsets[q + 1] - offsets[q])
     # blocks of problems share their scratch (allocations cost as much as a small LM)
-    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+    for blk in range((Q + _BLOCK - 1) // _BLOCK):
         r_buf = np.empty(2 * longest)
         J_buf = np.empty((2 * longest, n))
         buf = np.empty((5, n))
@@ -171,11 +171,11 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
         lo = np.full((Q, n), -np.inf)
     if hi is None:
         hi = np.full((Q, n), np.inf)
-    return _lm_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                      np.ascontiguousarray(x0, dtype=np.float64),
-                      np.ascontiguousarray(lo, dtype=np.float64),
-                      np.ascontiguousarray(hi, dtype=np.float64), max_iterations, ftol,
-                      bool(predicted_stop))
+    return over_problems(_lm_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                         (np.ascontiguousarray(x0, dtype=np.float64),
+                          np.ascontiguousarray(lo, dtype=np.float64),
+                          np.ascontiguousarray(hi, dtype=np.float64)),
+                         (max_iterations, ftol, bool(predicted_stop)))
 
 
 def polish_l2_numpy(prob: QuotientProblems, x0: np.ndarray, max_iterations: int = 50
@@ -268,12 +268,12 @@ def _full_cost(R, t, cam, img, xy, X, s, e, uv, J, H, g):
     return f
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     Q = offsets.shape[0] - 1
     X = X0.copy()
     fout = np.empty(Q)
-    for blk in nb.prange((Q + _BLOCK - 1) // _BLOCK):
+    for blk in range((Q + _BLOCK - 1) // _BLOCK):
         uv = np.empty(2)
         J = np.empty((2, 3))
         H = np.empty((3, 3))
@@ -365,13 +365,17 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.n
     Returns:
         points (Q, 3) and their sum of squared errors (Q,).
     """
-    return _full_lm_kernel(np.ascontiguousarray(R, dtype=np.float64),
-                           np.ascontiguousarray(t, dtype=np.float64),
-                           np.ascontiguousarray(cam, dtype=np.float64),
-                           np.ascontiguousarray(image, dtype=np.int64),
-                           np.ascontiguousarray(xy, dtype=np.float64),
-                           np.ascontiguousarray(offsets, dtype=np.int64),
-                           np.ascontiguousarray(x0, dtype=np.float64), max_iterations, ftol)
+    R, t, cam = (np.ascontiguousarray(v, dtype=np.float64) for v in (R, t, cam))
+    image = np.ascontiguousarray(image, dtype=np.int64)
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+    x0 = np.ascontiguousarray(x0, dtype=np.float64)
+
+    def call(q0: int, q1: int) -> tuple[np.ndarray, np.ndarray]:
+        s, e = int(offsets[q0]), int(offsets[q1])
+        return _full_lm_kernel(R, t, cam, image[s:e], xy[s:e], offsets[q0:q1 + 1] - s,
+                               x0[q0:q1], max_iterations, ftol)
+    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
 
 
 # ------------------------------------------------------------------ L-infinity polish
@@ -469,13 +473,13 @@ def _slp_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, tol_px):
     return x, emax * emax, it
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _slp_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, tol_px):
     Q = offsets.shape[0] - 1
     x = x0.copy()
     f = np.empty(Q)
     iters = np.zeros(Q, dtype=np.int64)
-    for q in nb.prange(Q):
+    for q in range(Q):
         s, e = offsets[q], offsets[q + 1]
         xq, fq, it = _slp_one(A[s:e], a[s:e], B[s:e], b[s:e], x0[q].copy(), lo[q], hi[q],
                               max_iter, tol_px)
@@ -499,7 +503,8 @@ def polish_linf(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.n
     Returns:
         x (Q, n), max_i f_i(x) (Q,), iterations (Q,).
     """
-    return _slp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets,
-                       np.ascontiguousarray(x0, dtype=np.float64),
-                       np.ascontiguousarray(lo, dtype=np.float64),
-                       np.ascontiguousarray(hi, dtype=np.float64), max_iterations, tol_px)
+    return over_problems(_slp_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                         (np.ascontiguousarray(x0, dtype=np.float64),
+                          np.ascontiguousarray(lo, dtype=np.float64),
+                          np.ascontiguousarray(hi, dtype=np.float64)),
+                         (max_iterations, tol_px))

@@ -9,7 +9,8 @@ s = 0 nonbasic, reduced costs 0 (y) and 1 (s) >= 0. The dual simplex then only h
 restore primal feasibility (t_r >= 0, s_i >= 0), and the free y never leave the basis once
 in (a free basic variable is never infeasible). The tableau is the condensed (Tucker) one,
 4N rows by n + N nonbasic columns: 68 x 20 for a 17-view track, so one problem is a few
-microseconds and a ``prange`` over problems replaces one HiGHS call per block.
+microseconds and a compiled loop over problems (chunks of them on threads,
+``kernels.over_chunks``) replaces one HiGHS call per block.
 
 It returns what HiGHS returns to ``lp.outlier_candidates``: the point, each term's slack
 and each term's dual (the reduced costs of its nonbasic row slacks, summed; in [0, 1]).
@@ -27,6 +28,8 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+
+from ..kernels import concat_parts, over_chunks
 
 #: primal feasibility tolerance on the basic values (pixels, in the scaled LP)
 FEAS_TOL = 1e-9
@@ -155,7 +158,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
     return status, it
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _slack_simplex_kernel(G, h, offsets, n, max_cells, iter_factor):
     Q = offsets.size - 1
     M = G.shape[0]
@@ -164,7 +167,7 @@ def _slack_simplex_kernel(G, h, offsets, n, max_cells, iter_factor):
     y = np.zeros((Q, n))
     slack = np.zeros(M)
     dual = np.zeros((M, 4))
-    for q in nb.prange(Q):
+    for q in range(Q):
         a = offsets[q]
         b = offsets[q + 1]
         N = b - a
@@ -190,5 +193,9 @@ def solve_slack_lps(G: np.ndarray, h: np.ndarray, offsets: np.ndarray,
     h = np.ascontiguousarray(h, dtype=np.float64)
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     max_cells = MAX_CELLS if max_cells is None else max_cells
-    return _slack_simplex_kernel(G, h, offsets, int(G.shape[2]), int(max_cells),
-                                 int(iter_factor))
+    def call(q0: int, q1: int) -> tuple:
+        # a chunk of problems: its terms' rows (the CSR order), its offsets from 0
+        s, e = int(offsets[q0]), int(offsets[q1])
+        return _slack_simplex_kernel(G[s:e], h[s:e], offsets[q0:q1 + 1] - s, int(G.shape[2]),
+                                     int(max_cells), int(iter_factor))
+    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
