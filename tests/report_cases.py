@@ -131,12 +131,23 @@ def _sfm(scene: str, compare=("bisect", "ba"), **kw) -> Callable[[], dict]:
 BISECT_CHANGED = {"resect_house_compare": "methods.bisect.",
                   "resect_balbianello_pose_compare": "methods.bisect."}
 
+#: The triangulation cases recorded before certify-first became the default run the box and
+#: the tabu search on every track (``full_search``), the procedure they recorded; the
+#: default (certify first: the polish from the linear start, the search only where the
+#: certificate fails) has cases of its own (``*_default``), recorded when it became the
+#: default. Its figures differ from the full search's in the last digits (1e-9 relative
+#: and below: another path to the same certified optimum, docs/certificates.md), and its
+#: path counters (iterations, box counts) by construction.
 CASES: dict[str, Callable[[], dict]] = {
     "triangulate_house_l2_compare": _triangulate("vgg_model_house", objective="l2",
-                                                 compare=("bisect", "colmap")),
+                                                 compare=("bisect", "colmap"),
+                                                 full_search=True),
     "triangulate_house_linf": _triangulate("vgg_model_house", objective="linf"),
-    "triangulate_dinosaur_l2": _triangulate("vgg_dinosaur", objective="l2"),
+    "triangulate_dinosaur_l2": _triangulate("vgg_dinosaur", objective="l2", full_search=True),
     "triangulate_balbianello_colmap_l2_compare": _triangulate(
+        "balbianello_colmap", objective="l2", compare=("bisect", "colmap"), full_search=True),
+    "triangulate_dinosaur_l2_default": _triangulate("vgg_dinosaur", objective="l2"),
+    "triangulate_balbianello_colmap_l2_default": _triangulate(
         "balbianello_colmap", objective="l2", compare=("bisect", "colmap")),
     "triangulate_bundler_linf": _triangulate("bundler_balbianello", objective="linf"),
     "resect_house_compare": _resect("vgg_model_house", compare=("bisect", "dlt")),
