@@ -43,8 +43,10 @@ import ects_cli.solvers as solvers
 t_import = time.perf_counter() - t0
 with ev.install_recorder("numba:compile") as rec:
     t = time.perf_counter()
+    c = time.process_time()
     solvers.warm_up(pool=False)
     total = time.perf_counter() - t
+    cpu = time.process_time() - c
 stack, rows = [], {}
 for ts, e in rec.buffer:
     if e.status == ev.EventStatus.START:
@@ -64,7 +66,8 @@ for ts, e in rec.buffer:
     r["signatures"] += 1
     if not stack:
         r["top_level_s"] += dur
-json.dump({"import_s": t_import, "warm_up_s": total, "kernels": list(rows.values())},
+json.dump({"import_s": t_import, "warm_up_s": total, "warm_up_cpu_s": cpu,
+           "kernels": list(rows.values())},
           sys.stdout)
 """
 
@@ -97,22 +100,29 @@ def kernel_costs() -> dict:
 def cli_runs(repeats: int = 2) -> dict:
     """Wall seconds of ``ects triangulate`` on the Dinosaur: first run, then ``repeats``."""
     ects = str(Path(sys.executable).with_name("ects"))
-    walls, compile_lines = [], []
+    import resource
+
+    walls, cpus, compile_lines = [], [], []
     with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache, \
             tempfile.TemporaryDirectory(prefix="ects-out-") as outdir:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for k in range(1 + repeats):
             out = os.path.join(outdir, f"run{k}")
             t = time.perf_counter()
+            ru = resource.getrusage(resource.RUSAGE_CHILDREN)
             p = subprocess.run([ects, "triangulate", "sample_data/vgg_dinosaur", "-o", out],
                                env=env, cwd=REPO, check=True, capture_output=True, text=True)
             walls.append(time.perf_counter() - t)
+            rn = resource.getrusage(resource.RUSAGE_CHILDREN)
+            # CPU seconds of the run and of the processes it spawned (the compile pool)
+            cpus.append(rn.ru_utime + rn.ru_stime - ru.ru_utime - ru.ru_stime)
             compile_lines.append([ln for ln in p.stdout.splitlines() + p.stderr.splitlines()
                                   if "compil" in ln][-1:])
     second = sorted(walls[1:])[len(walls[1:]) // 2]
     return {"command": "ects triangulate sample_data/vgg_dinosaur -o OUT",
             "first_s": walls[0], "later_s": walls[1:], "ratio_first_to_second":
-            walls[0] / second, "compile_lines": compile_lines}
+            walls[0] / second, "first_cpu_s": cpus[0], "later_cpu_s": cpus[1:],
+            "compile_lines": compile_lines, "load_average_after": list(os.getloadavg())}
 
 
 def write_markdown(rec: dict, path: Path) -> None:
@@ -129,12 +139,16 @@ def write_markdown(rec: dict, path: Path) -> None:
         lines += ["## First run after an install", "",
                   f"`{c['command']}` with an empty `NUMBA_CACHE_DIR`: **{c['first_s']:.2f} s**;"
                   f" then on the cache it filled: {later} s; first / second = "
-                  f"**{c['ratio_first_to_second']:.2f}x**.", ""]
+                  f"**{c['ratio_first_to_second']:.2f}x** (CPU seconds, this process and the "
+                  f"compile pool: {c['first_cpu_s']:.1f} first, "
+                  f"{', '.join(f'{v:.1f}' for v in c['later_cpu_s'])} later; load average "
+                  f"{[round(v, 1) for v in c['load_average_after']]} after).", ""]
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
                   f"Import of `ects_cli.solvers`: {k['import_s']:.2f} s; compile of every "
-                  f"kernel: {k['warm_up_s']:.2f} s; the same loaded from the cache: "
+                  f"kernel in one process: {k['warm_up_s']:.2f} s wall, "
+                  f"{k['warm_up_cpu_s']:.2f} s CPU; the same loaded from the cache: "
                   f"{k['load_s']:.2f} s.", "",
                   "`self` excludes the kernels it calls (compiled within it, counted on "
                   "their own rows); `inclusive` includes them.", "",

@@ -12,7 +12,9 @@ One run measures every table and figure that our data allows and writes, into ``
   number of points (resection) and the noise level (both), Bisect-I and ECTS, both RMS
   statistics.
 
-What is run (``ects_cli`` APIs only; the methods are the product's, not re-implemented):
+What is run (``ects_cli`` APIs only; the methods are the product's, not re-implemented;
+ECTS triangulates with ``full_search=True``, the paper's procedure of the box and the tabu
+search on every track, not the CLI's default of certifying first):
 
 * Table 1 / Figure 1: ``synthetic.paper_scene`` (section 5.1: points in [-1, 1]^3,
   normalised image points, Gaussian noise 0.01), 1000 points seen by every one of N views;

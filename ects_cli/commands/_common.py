@@ -195,6 +195,9 @@ class Progress:
     def __call__(self, stage: str, done: int, total: int) -> None:
         if self._bar is None:
             return
+        if stage.startswith("compiling kernels") and not console.is_terminal:
+            # no live bar off a terminal (CI logs): the first run's compile as lines
+            console.print(f"{stage}: {done} of {total}")
         if stage not in self._tasks:
             self._tasks[stage] = self._bar.add_task(stage, total=max(total, 1))
         self._bar.update(self._tasks[stage], completed=done, total=max(total, 1))

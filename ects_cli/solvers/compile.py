@@ -8,9 +8,10 @@ calls, so the solve itself finds them compiled). A command asks for the groups i
 needs (``triangulate_groups``); ``prepare_kernels``:
 
 * loads the groups already in the cache, in this process;
-* compiles the missing ones in a pool of processes, one group per task, as many
-  processes as cores: the cache is per kernel file, so the processes fill it side by
-  side, and this process then loads what they wrote;
+* compiles the missing ones in spawned processes, as many as cores (on two, one per
+  family of groups that share callees, so that each callee compiles once): the cache is
+  per kernel file, so the processes fill it side by side, and this process then loads
+  what they wrote;
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n".
 
@@ -211,21 +212,33 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
     return time.perf_counter() - t
 
 
-#: rough share of the compile time per group (scripts/bench_compile.py), to hand the
-#: longest ones out first so that the processes finish together
-_COST_ORDER = ("ects", "linear", "certificate_pair", "certificate_vertex", "box", "polish_l2",
-               "certificate_inner", "polish_linf", "slack_lp", "certificate_state",
-               "certificate_interval", "polish_full", "certificate_lp", "camera", "schur")
+#: groups whose kernels share callees (the certificate's and the box's simplex, polytope
+#: rows and eigen-solver; the search's and the polishes' costs, Cholesky and Jacobians):
+#: a process that compiles a family compiles each shared callee once
+_FAMILIES = (("certificate_pair", "certificate_vertex", "certificate_inner", "certificate_lp",
+              "certificate_interval", "certificate_state", "box", "slack_lp"),
+             ("ects", "polish_l2", "linear", "polish_linf", "polish_full", "camera", "schur"))
 
 
 def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
+    """The ``missing`` groups compiled in ``n_proc`` spawned processes: with two, one per
+    family of ``_FAMILIES`` (each its groups in turn); with more, a group per task."""
     import multiprocessing
 
-    order = sorted(missing, key=lambda g: _COST_ORDER.index(g) if g in _COST_ORDER else 0)
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n_proc, mp_context=ctx) as pool:
-        futures = [pool.submit(warm_group, g) for g in order]
+    if n_proc == 2:
+        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
+        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
+    else:
+        queues = [missing]
+    pools = [ProcessPoolExecutor(max_workers=1 if n_proc == 2 else n_proc, mp_context=ctx)
+             for _ in queues]
+    try:
+        futures = [pool.submit(warm_group, g) for pool, q in zip(pools, queues) for g in q]
         for k, f in enumerate(as_completed(futures), start=1):
             f.result()
             if progress:
                 progress(COMPILE_STAGE, k, len(missing))
+    finally:
+        for pool in pools:
+            pool.shutdown()
