@@ -8,7 +8,7 @@ calls, so the solve itself finds them compiled). A command asks for the groups i
 needs (``triangulate_groups``); ``prepare_kernels``:
 
 * loads the groups already in the cache, in this process;
-* compiles the missing ones in spawned processes, as many as cores (on two, one per
+* compiles the missing ones in fresh interpreters, as many as cores (on two, one per
   family of groups that share callees, so that each callee compiles once): the cache is
   per kernel file, so the processes fill it side by side, and this process then loads
   what they wrote;
@@ -23,7 +23,6 @@ from __future__ import annotations
 import importlib
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Iterable
 
 import numpy as np
@@ -199,8 +198,8 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
     if n_proc >= 2:
         try:
             _compile_in_pool(missing, n_proc, progress)
-        except (OSError, RuntimeError, ImportError):
-            pass  # no pool here (no fork/spawn, a sandbox): what is left compiles below
+        except OSError:
+            pass  # no process could start here: what is left compiles below
     left = [g for g in missing if not is_cached(g)]
     done = len(missing) - len(left)
     for g in groups:
@@ -221,24 +220,51 @@ _FAMILIES = (("certificate_pair", "certificate_vertex", "certificate_inner", "ce
 
 
 def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
-    """The ``missing`` groups compiled in ``n_proc`` spawned processes: with two, one per
-    family of ``_FAMILIES`` (each its groups in turn); with more, a group per task."""
-    import multiprocessing
+    """The ``missing`` groups compiled in ``n_proc`` fresh interpreters (``python -c``: no
+    re-import of the caller's ``__main__``, whatever script called this): with two, one
+    per family of ``_FAMILIES`` (each its groups in turn); with more, the groups dealt
+    round-robin. Each child prints a group's name when it is compiled (the progress)."""
+    import queue
+    import subprocess
+    import sys
+    import threading
 
-    ctx = multiprocessing.get_context("spawn")
     if n_proc == 2:
         queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
         queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
     else:
-        queues = [missing]
-    pools = [ProcessPoolExecutor(max_workers=1 if n_proc == 2 else n_proc, mp_context=ctx)
-             for _ in queues]
-    try:
-        futures = [pool.submit(warm_group, g) for pool, q in zip(pools, queues) for g in q]
-        for k, f in enumerate(as_completed(futures), start=1):
-            f.result()
-            if progress:
-                progress(COMPILE_STAGE, k, len(missing))
-    finally:
-        for pool in pools:
-            pool.shutdown()
+        queues = [missing[k::n_proc] for k in range(n_proc)]
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    code = f"from {__name__} import _child_main; _child_main()"
+    children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                for q in queues if q]
+    done: queue.Queue = queue.Queue()
+
+    def read(child: subprocess.Popen) -> None:
+        for line in child.stdout:
+            done.put(line.strip())
+        child.wait()
+        done.put(None)
+
+    for child in children:
+        threading.Thread(target=read, args=(child,), daemon=True).start()
+    finished, k = 0, 0
+    while finished < len(children):
+        item = done.get()
+        if item is None:
+            finished += 1
+        elif progress:
+            k += 1
+            progress(COMPILE_STAGE, k, len(missing))
+
+
+def _child_main() -> None:
+    """A compile process: warm the groups named on its command line, printing each."""
+    import sys
+
+    for name in sys.argv[1:]:
+        warm_group(name)
+        print(name, flush=True)
