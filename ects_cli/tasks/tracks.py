@@ -77,8 +77,8 @@ class TriangulateOptions(TaskOptions):
     """Run the box and the tabu search on every track (the paper's procedure). By default
     (False) each track is polished from its linear start and certified first, and only the
     tracks the certificate does not prove run the box and the search (the same certified
-    cost, docs/certificates.md); that needs ``certify`` and the L2 objective, and without
-    them every track is searched."""
+    cost, docs/certificates.md); that needs ``certify``, ``polish`` and the L2 objective,
+    and without them every track is searched."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -108,8 +108,8 @@ class TriangulateOptions(TaskOptions):
     @property
     def certify_first(self) -> bool:
         """The pipeline certifies first and searches only the tracks not certified."""
-        return (not self.full_search and self.certify and self.method == "ects"
-                and self.objective == "l2")
+        return (not self.full_search and self.certify and self.polish
+                and self.method == "ects" and self.objective == "l2")
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
