@@ -177,6 +177,11 @@ def long_track_rows(repeats: int) -> list[dict]:
             t_rob.append(time.perf_counter() - t)
         cert = default.certified & full.certified & default.solved & full.solved
         a, b = default.cost_ideal[cert], full.cost_ideal[cert]
+        # as in the main table: a cost that differs at the same point (to 1e-12 of the
+        # scene's size) is rounding (points at a camera centre), counted apart
+        differs = np.abs(a - b) > 1e-9 * np.abs(a) + 1e-15
+        extent = float(np.linalg.norm(np.ptp(scene.points_xyz, axis=0))) or 1.0
+        same = np.linalg.norm(default.xyz[cert] - full.xyz[cert], axis=1) <= 1e-12 * extent
         # clean observations: not displaced and within 2 px at the clean scene's optimum
         err, _ = observation_errors(scene, default.xyz)
         clean = ~bad & (err <= 2.0)
@@ -193,7 +198,8 @@ def long_track_rows(repeats: int) -> list[dict]:
                               "searched": int((default.solved & ~default.fast_path).sum())},
             "default_stage_s": default.timings, "full_search_stage_s": full.timings,
             "certified_both": int(cert.sum()),
-            "certified_cost_mismatches": int(np.sum(np.abs(a - b) > 1e-9 * np.abs(a) + 1e-15)),
+            "certified_cost_mismatches": int(np.sum(differs & ~same)),
+            "certified_rounding_only": int(np.sum(differs & same)),
             "robust_s": float(np.median(t_rob)), "plain_with_outliers_s": float(np.median(t_plain)),
             "robust_over_plain": float(np.median(np.array(t_rob) / np.array(t_plain))),
             "robust_stage_s": rob.timings,
@@ -223,11 +229,13 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
         "of the observations displaced by 30-200 px (seeded); recall = share of those "
         "removed; clean removed = share of the other observations within 2 px at the clean "
         "scene's optimum that were removed; --robust / plain = against the default run on "
-        "the same scene with outliers.", "",
+        "the same scene with outliers. Cost mismatches = tracks certified by both whose "
+        "cost differs by more than 1e-9 relative at a different point; rounding only = at "
+        "the same point (to 1e-12 of the scene's size: points at a camera centre).", "",
         "| scene | points | observations | longest track | default s | --full-search s | "
         "pycolmap s | default / pycolmap | --full-search / pycolmap | certified first | "
-        "searched | cost mismatches | --robust / plain | recall | clean removed |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        "searched | cost mismatches | rounding only | --robust / plain | recall | clean removed |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(
             f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | "
@@ -235,6 +243,7 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
             f"{r['pycolmap_s']:.3f} | {r['default_over_pycolmap']:.2f} | "
             f"{r['full_search_over_pycolmap']:.2f} | {r['default_paths']['certified_first']} | "
             f"{r['default_paths']['searched']} | {r['certified_cost_mismatches']} | "
+            f"{r['certified_rounding_only']} | "
             f"{r['robust_over_plain']:.2f} | {r['outlier_recall']:.4f} | "
             f"{r['clean_removed_share']:.4f} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")

@@ -29,9 +29,9 @@ def _notes(report: dict) -> list[str]:
                      "on every track (the table: on the sample)")
     paths = report.get("methods", {}).get(report.get("primary"), {}).get("paths")
     if task == "triangulate" and paths:
-        lines.append(f"{report['primary']} paths: {paths['certified_first']} points certified "
-                     f"after the local polish, {paths['searched']} through the box and the "
-                     "tabu search")
+        lines.append(f"paths of {report['primary']}: {paths['certified_first']} points "
+                     f"certified after the local polish, {paths['searched']} through the box "
+                     "and the tabu search")
     if report.get("failed"):
         lines.append(f"kept unchanged (failed): {report['failed']}")
     if any((report.get("filtered") or {}).values()):
