@@ -1,0 +1,60 @@
+"""The kernels a command's path needs (``solvers.compile``): which groups, the first run's
+compile in side-by-side processes with its progress, and the load on later runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from ects_cli.solvers.compile import (ALL_GROUPS, CERTIFICATE_GROUPS, GROUP_KERNELS,
+                                      triangulate_groups)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_triangulate_groups_follow_the_options():
+    default = triangulate_groups("ects", "l2", True, False, False, False)
+    # certify first still needs the box and the search for the tracks it does not prove
+    assert {"linear", "camera", "polish_l2", "box", "ects"} <= set(default)
+    assert set(CERTIFICATE_GROUPS) <= set(default)
+    assert "polish_full" not in default and "slack_lp" not in default
+    assert "polish_full" in triangulate_groups("ects", "l2", True, False, False, True)
+    assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)
+    linf = triangulate_groups("ects", "linf", True, False, False, False)
+    assert "polish_linf" in linf and not set(CERTIFICATE_GROUPS[:-1]) & set(linf)
+    assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear",
+                                                                              "camera"}
+    assert set(ALL_GROUPS) == set(GROUP_KERNELS)
+
+
+_CHILD = r"""
+import json, sys
+from ects_cli.solvers.compile import is_cached, prepare_kernels
+groups, workers = sys.argv[1].split(","), int(sys.argv[2])
+calls = []
+before = [is_cached(g) for g in groups]
+prepare_kernels(groups, lambda stage, k, n: calls.append([stage, k, n]), workers)
+json.dump({"before": before, "after": [is_cached(g) for g in groups], "calls": calls},
+          sys.stdout)
+"""
+
+
+def _run(cache: Path, groups: str, workers: int) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "-c", _CHILD, groups, str(workers)], env=env,
+                         cwd=REPO, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def test_first_run_compiles_in_processes_with_progress_then_loads(tmp_path):
+    """An empty cache: the two groups compile in two processes, with the progress line's
+    calls 0, 1, 2 of 2; then a fresh process finds both cached and reports nothing."""
+    first = _run(tmp_path, "schur,camera", 2)
+    assert first["before"] == [False, False] and first["after"] == [True, True]
+    stage = "compiling kernels, first run after install"
+    assert first["calls"] == [[stage, 0, 2], [stage, 1, 2], [stage, 2, 2]]
+    again = _run(tmp_path, "schur,camera", 2)
+    assert again["before"] == [True, True] and again["calls"] == []
