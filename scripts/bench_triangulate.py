@@ -3,13 +3,14 @@
 For each scene (the shared real scenes, and pycolmap-synthesized scenes of about 5k, 50k
 and 500k observations) it times, medians of ``--repeats`` runs:
   * ``ects_solve_s``   ECTS from the Scene's arrays to the points (undistortion, linear
-                       start, box LPs, tabu search, polish), without the certificate: the
-                       configuration of the earlier runs, for their ratios;
-  * ``ects_certified_s`` the same with the certificate stage (the default), its
+                       start, box LPs, tabu search, polish) on every track, without the
+                       certificate: the configuration of the earlier runs, for their ratios;
+  * ``ects_certified_s`` the same with the certificate stage (``--full-search``), its
                        ``certify_s`` and the fraction certified;
-  * ``certify_first_s`` ``--certify-first`` (local polish + certificate first; the search
-                       only where that fails), and how many certified tracks differ in cost
-                       from the full run by more than 1e-9 relative (must be 0);
+  * ``certify_first_s`` the default (local polish + certificate first; the search only
+                       where that fails; ``--certify-first`` before it was the default),
+                       and how many certified tracks differ in cost from ``--full-search``
+                       by more than 1e-9 relative (must be 0);
   * ``pycolmap_s``     pycolmap's ``estimate_triangulation`` called per track on the same
                        tracks (what a COLMAP user's per-track loop costs; single-threaded,
                        no nonlinear refinement);
@@ -17,8 +18,15 @@ and 500k observations) it times, medians of ``--repeats`` runs:
                        solve, write the model, points.ply and the reports; with its peak RSS.
 and the RMS of each. Writes docs/bench_triangulate.json and docs/bench_triangulate.md.
 
-    python scripts/bench_triangulate.py            # everything (several minutes)
-    python scripts/bench_triangulate.py --quick    # small scenes only
+``--long-tracks`` instead runs the long-track scenes (pycolmap-synthesized: 100 frames,
+3000 points in 60 frames each; 300 frames, 1000 points in all 300; 1 px noise; and the
+shared video model): the default, ``--full-search`` and ``--robust`` (5 % of the
+observations displaced by 30-200 px) against pycolmap's loop, in one run; it writes
+docs/bench_long_tracks.json and docs/bench_long_tracks.md.
+
+    python scripts/bench_triangulate.py                # everything (several minutes)
+    python scripts/bench_triangulate.py --quick        # small scenes only
+    python scripts/bench_triangulate.py --long-tracks  # the long-track scenes
 """
 
 from __future__ import annotations
@@ -354,9 +362,9 @@ def main() -> None:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     cert_lines = [
-        "", "## The certificate and --certify-first", "",
-        "ECTS + certificate = the default pipeline; certificate share = certify time / the rest"
-        " of that solve; --certify-first ratio = its time / pycolmap's loop on the same tracks,"
+        "", "## The certificate and certify-first (the default)", "",
+        "ECTS + certificate = --full-search; certificate share = certify time / the rest"
+        " of that solve; --certify-first (the default since) ratio = its time / pycolmap's loop on the same tracks,"
         " the median over the repeats of (its time / the pycolmap loop's, run right after it);"
         " cost mismatches = certified tracks whose cost differs from the full run's by more than"
         " 1e-9 relative (+ 1e-15 px²) at a different point; rounding only = the same point (to 1e-12 of the"

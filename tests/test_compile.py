@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from ects_cli.solvers.compile import (ALL_GROUPS, CERTIFICATE_GROUPS, GROUP_KERNELS,
                                       triangulate_groups)
 
@@ -49,6 +51,7 @@ def _run(cache: Path, groups: str, workers: int) -> dict:
     return json.loads(out.stdout)
 
 
+@pytest.mark.slow
 def test_first_run_compiles_in_processes_with_progress_then_loads(tmp_path):
     """An empty cache: the two groups compile in two processes, with the progress line's
     calls 0, 1, 2 of 2; then a fresh process finds both cached and reports nothing."""
