@@ -302,16 +302,16 @@ def test_dask_peer_that_is_no_scheduler(tmp_path, capsys, peer):
 #: changes), and, while writing, the id of the forked writer
 _INSTRUMENTED = r"""
 import os, sys, time
-import ects_cli.solvers as solvers
+import ects_cli.solvers.compile as compile_
 import ects_cli.io.outputs as outputs
 import ects_cli.io.child_writes as child_writes
 
-warm_up = solvers.warm_up
-def announced_warm_up(*a, **k):
-    r = warm_up(*a, **k)
+prepare_kernels = compile_.prepare_kernels
+def announced_prepare_kernels(*a, **k):
+    r = prepare_kernels(*a, **k)
     print("SOLVING", file=sys.stderr, flush=True)
     return r
-solvers.warm_up = announced_warm_up
+compile_.prepare_kernels = announced_prepare_kernels
 
 class Announced(child_writes.ChildWrites):
     def __init__(self, jobs, *a, **k):
