@@ -50,20 +50,14 @@ def pycolmap_capable(scene: Scene, prob: SfmProblem) -> bool:
     return all(_pycolmap_model(scene.cam_model[c], scene.cam_params[c]) is not None for c in cams)
 
 
-def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray,
-                           max_iterations: int = 200) -> BaRun:
-    """pycolmap (Ceres) bundle adjustment with rotations and intrinsics held.
-
-    The residuals are pycolmap's: through the full camera model (distortion included) on
-    the observed pixels. ``constant_rig_from_world_rotation`` holds every rotation,
-    the first problem image's pose is constant (the translation gauge); the scale is a
-    null direction that Ceres' Levenberg-Marquardt damping leaves where it is. Tolerances
-    are tightened (gradient 1e-10, function and parameter 1e-12) so that BA converges
-    as far as it can; Ceres' default gradient tolerance (1e-4) stops earlier.
-    """
+def build_reconstruction(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray,
+                         points: np.ndarray | None = None):
+    """A pycolmap Reconstruction of the problem: its cameras (COLMAP models), one image per
+    problem image (id k + 1, rotation R_k, translation t0[k], every observation a
+    keypoint) and, for each problem point p in ``points`` (default: all), point id p + 1 at
+    X0[p] with its track. Returns (rec, camera indices of the problem)."""
     import pycolmap
 
-    ts = time.perf_counter()
     sys_ = prob.system
     rec = pycolmap.Reconstruction()
     cams = np.unique(scene.img_camera[prob.images])
@@ -89,18 +83,63 @@ def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: n
     img_ids = (sys_.image + 1).tolist()
     kps = kp_index.tolist()
     off = sys_.track_offsets.tolist()
-    for p in range(sys_.num_points):
+    # pycolmap takes tracks one by one (no batched constructor): a setup cost, timed apart
+    for p in (range(sys_.num_points) if points is None else np.asarray(points).tolist()):
         a, b = off[p], off[p + 1]
         track = pycolmap.Track([TE(img_ids[m], kps[m]) for m in range(a, b)])
         rec.add_point3D_with_id(p + 1, pycolmap.Point3D(xyz=np.asarray(X0[p], dtype=np.float64),
                                                         track=track))
-    opts = fixed_camera_ba_options(refine_poses=True, constant_rotation=True)
-    opts.refine_points3D = True
+    return rec, cams
+
+
+def read_solution(rec, num_images: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t (num_images, 3), X (len(points), 3)) of ``rec``'s images 1..num_images and of its
+    point ids ``points + 1``."""
+    t = np.stack([np.asarray(rec.image(k + 1).cam_from_world().translation, dtype=np.float64)
+                  for k in range(num_images)])
+    X = np.stack([np.asarray(rec.point3D(int(p) + 1).xyz, dtype=np.float64)
+                  for p in points]) if len(points) else np.zeros((0, 3))
+    return t, X
+
+
+def ceres_iterations(summary) -> int:
+    """Ceres' iterations (successful + unsuccessful steps) of a pycolmap BA summary, or -1."""
+    try:
+        cs = summary.ceres_summary
+        return int(cs.num_successful_steps) + int(cs.num_unsuccessful_steps)
+    except AttributeError:
+        return -1
+
+
+def tight_tolerances(opts, max_iterations: int) -> None:
+    """Ceres' stopping rules tightened (gradient 1e-10, function and parameter 1e-12) so
+    that BA converges as far as it can; Ceres' default gradient tolerance (1e-4) stops
+    earlier."""
     so = opts.ceres.solver_options
     so.max_num_iterations = int(max_iterations)
     so.gradient_tolerance = 1e-10
     so.function_tolerance = 1e-12
     so.parameter_tolerance = 1e-12
+
+
+def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray,
+                           max_iterations: int = 200) -> BaRun:
+    """pycolmap (Ceres) bundle adjustment with rotations and intrinsics held.
+
+    The residuals are pycolmap's: through the full camera model (distortion included) on
+    the observed pixels. ``constant_rig_from_world_rotation`` holds every rotation,
+    the first problem image's pose is constant (the translation gauge); the scale is a
+    null direction that Ceres' Levenberg-Marquardt damping leaves where it is. Tolerances
+    are tightened (``tight_tolerances``).
+    """
+    import pycolmap
+
+    ts = time.perf_counter()
+    sys_ = prob.system
+    rec, cams = build_reconstruction(scene, prob, t0, X0)
+    opts = fixed_camera_ba_options(refine_poses=True, constant_rotation=True)
+    opts.refine_points3D = True
+    tight_tolerances(opts, max_iterations)
     config = pycolmap.BundleAdjustmentConfig()
     for k in range(prob.images.size):
         config.add_image(k + 1)
@@ -111,18 +150,10 @@ def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: n
     tt = time.perf_counter()
     summary = pycolmap.create_default_bundle_adjuster(opts, config, rec).solve()
     solve = time.perf_counter() - tt
-    t = np.stack([np.asarray(rec.image(k + 1).cam_from_world().translation, dtype=np.float64)
-                  for k in range(prob.images.size)])
-    X = np.stack([np.asarray(rec.point3D(p + 1).xyz, dtype=np.float64)
-                  for p in range(sys_.num_points)]) if sys_.num_points else np.zeros((0, 3))
+    t, X = read_solution(rec, prob.images.size, np.arange(sys_.num_points))
     status = str(getattr(summary, "termination_type", "")).split(".")[-1].lower() or "done"
-    try:
-        cs = summary.ceres_summary
-        iters = int(cs.num_successful_steps) + int(cs.num_unsuccessful_steps)
-    except AttributeError:
-        iters = -1
     return BaRun(t=t, X=X, time_s=solve, setup_s=setup, backend="pycolmap", status=status,
-                 iterations=iters)
+                 iterations=ceres_iterations(summary))
 
 
 def bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray,

@@ -174,12 +174,21 @@ def finish(report: dict, out: str | None, *, as_json: bool, quiet: bool,
 
 class Progress:
     """A rich progress bar fed by the tasks' ``progress(stage, done, total)`` callback;
-    silent when ``quiet``."""
+    silent when ``quiet``.
 
-    def __init__(self, quiet: bool) -> None:
+    ``chains`` maps a bar's name to the stages it runs through in order (known-rotation
+    SfM: the shared linear start, then the ECTS cycles and joint polishes): those stages
+    share that one bar, each one a segment of it, labelled with the stage now running, so
+    that a long first stage shows as part of the method's run, not as a bar of its own.
+    Every other stage gets a bar of its own."""
+
+    def __init__(self, quiet: bool, chains: dict[str, tuple[str, ...]] | None = None) -> None:
         self.quiet = quiet
         self._bar: Any = None
         self._tasks: dict[str, Any] = {}
+        self._chain_of = {stage: (name, k, len(stages))
+                          for name, stages in (chains or {}).items()
+                          for k, stage in enumerate(stages)}
 
     def __enter__(self) -> "Progress":
         if not self.quiet:
@@ -187,17 +196,27 @@ class Progress:
             from rich.progress import Progress as RichProgress
 
             self._bar = RichProgress(TextColumn("{task.description}"), BarColumn(),
-                                     TextColumn("{task.completed}/{task.total}"),
+                                     TextColumn("{task.fields[count]}"),
                                      TimeElapsedColumn(), console=console, transient=True)
             self._bar.__enter__()
         return self
 
+    def position(self, stage: str, done: int, total: int) -> tuple[str, float, int, str]:
+        """(bar, completed, total, count text) of a progress call: a chained stage's
+        ``done / total`` is its share of its segment of the chain's bar."""
+        total = max(total, 1)
+        if stage not in self._chain_of:
+            return stage, float(done), total, f"{done}/{total}"
+        name, k, n = self._chain_of[stage]
+        return name, k + min(done, total) / total, n, f"{stage} {done}/{total}"
+
     def __call__(self, stage: str, done: int, total: int) -> None:
         if self._bar is None:
             return
-        if stage not in self._tasks:
-            self._tasks[stage] = self._bar.add_task(stage, total=max(total, 1))
-        self._bar.update(self._tasks[stage], completed=done, total=max(total, 1))
+        bar, completed, n, count = self.position(stage, done, total)
+        if bar not in self._tasks:
+            self._tasks[bar] = self._bar.add_task(bar, total=n, count=count)
+        self._bar.update(self._tasks[bar], completed=completed, total=n, count=count)
 
     def __exit__(self, *exc: object) -> bool:
         if self._bar is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import click
 
 from .. import SfmOptions, sfm_known_rotations_model
+from ..tasks.sfm import SFM_BASELINES
 from ..report.terminal import print_table
 from ._common import (COUNT, NON_NEGATIVE_INT, POSITIVE, Progress, check_out, default_compare,
                       finish, out_option, parse_methods, robust_options, task_output_options)
@@ -15,7 +16,9 @@ from ._common import (COUNT, NON_NEGATIVE_INT, POSITIVE, Progress, check_out, de
 _S = SfmOptions()  # every default shown by --help comes from the options dataclass
 
 #: baselines ``--compare`` can name
-COMPARE_METHODS = ("bisect", "ba")
+COMPARE_METHODS = SFM_BASELINES
+#: the stages that share ECTS's one progress bar (the shared start, then the cycles)
+ECTS_PROGRESS = ("linear", "ects")
 
 
 @click.command(name="sfm")
@@ -28,8 +31,9 @@ COMPARE_METHODS = ("bisect", "ba")
               show_default=True, help="Start: the linear known-rotation solution (input "
                                       "translations and points discarded) or the input model.")
 @click.option("--compare", default=default_compare(sfm_known_rotations_model), show_default=True,
-              help="Baselines to run too: bisect (Bisect-II), ba (bundle adjustment); "
-                   "'none' for none.")
+              help="Baselines to run too: bisect (Bisect-II), ba (bundle adjustment), "
+                   "glomap (GLOMAP's global positioning + BA, rotations held); 'none' for "
+                   "none.")
 @click.option("--ba", "ba", type=click.Choice(["auto", "pycolmap", "scipy"]), default=_S.ba,
               show_default=True, help="BA backend (auto: pycolmap unless a camera is skewed).")
 @click.option("--bisect-solver", type=click.Choice(["highs", "clarabel"]),
@@ -43,6 +47,10 @@ COMPARE_METHODS = ("bisect", "ba")
 @click.option("--bisect-time-limit", type=POSITIVE, default=_S.bisect_time_limit,
               metavar="SECONDS",
               help="Stop Bisect-II after this many seconds (best point so far reported).")
+@click.option("--bisect-max-observations", type=COUNT, default=_S.bisect_max_observations,
+              show_default=True, metavar="N",
+              help="Skip Bisect-II (with a note) above N observations: its whole-scene LPs "
+                   "grow much faster than ECTS.")
 @click.option("--rounds", type=NON_NEGATIVE_INT, default=_S.rounds, show_default=True,
               help="Block-ECTS rounds before the first joint polish.")
 @click.option("--cycles", type=COUNT, default=_S.cycles, show_default=True,
@@ -57,17 +65,19 @@ COMPARE_METHODS = ("bisect", "ba")
 @task_output_options(_S.seed)
 def command(model: str, known_rotations: bool, out: str, init: str, compare: str, ba: str,
             bisect_solver: str, bisect_norm: str, bisect_tol: float,
-            bisect_time_limit: float | None, rounds: int, cycles: int, largest_component: bool,
+            bisect_time_limit: float | None, bisect_max_observations: int, rounds: int, cycles: int, largest_component: bool,
             frame: str, robust: bool, inlier_threshold: float, fmt: str | None, input_format: str | None, seed: int,
             workers: int | None, overwrite: bool, as_json: bool, quiet: bool) -> None:
     """Structure from motion with known rotations: keep MODEL's rotations and intrinsics,
     re-estimate every camera translation and 3-D point with ECTS, side by side with
-    Bisect-II and bundle adjustment; write the new model and report.json to OUT.
+    Bisect-II and bundle adjustment (and GLOMAP with --compare glomap); write the new
+    model and report.json to OUT.
 
     \b
     Examples:
       ects sfm --known-rotations sample_data/vgg_dinosaur -o out/dino_sfm
       ects sfm --known-rotations sample_data/vgg_model_house -o out/house_sfm --compare ba
+      ects sfm --known-rotations colmap_model/ -o out/ --compare ba,glomap
       ects sfm --known-rotations model/ -o out/ --init input --json --quiet
     """
     if not known_rotations:
@@ -78,11 +88,12 @@ def command(model: str, known_rotations: bool, out: str, init: str, compare: str
                                  param_hint="'--bisect-norm'")
     options = SfmOptions(init=init, seed=seed, workers=workers, rounds=rounds, cycles=cycles,
                          bisect_solver=bisect_solver, bisect_norm=bisect_norm,
-                         bisect_tol=bisect_tol, bisect_time_limit=bisect_time_limit, ba=ba,
+                         bisect_tol=bisect_tol, bisect_time_limit=bisect_time_limit,
+                         bisect_max_observations=bisect_max_observations, ba=ba,
                          largest_component=largest_component, output_frame=frame,
                          robust=robust, inlier_threshold=inlier_threshold)
     check_out(out, overwrite, model)
-    with Progress(quiet or as_json) as progress:
+    with Progress(quiet or as_json, chains={"ects": ECTS_PROGRESS}) as progress:
         result = sfm_known_rotations_model(model, out, options, compare=names,
                                            output_format=fmt, overwrite=overwrite,
                                            input_format=input_format, progress=progress)

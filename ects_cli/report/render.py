@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .table import (INPUT_ROW, TABLE_COLUMNS, columns, method_rows, method_time, outlier_note,
-                    table_rows)
+                    sfm_start_note, sfm_time_notes, table_rows)
 
 #: the plots of every report with methods over points or images
 PLOT_FILES = {"hist": "errors_hist.png", "per_image": "per_image_rms.png", "times": "times.png"}
@@ -34,7 +34,8 @@ SFM_PLOT_FILES = {"centres": "centre_errors.png"}
 _FILES = {**PLOT_FILES, **SFM_PLOT_FILES, **ROBUST_PLOT_FILES, "picture": "cloud.png"}
 
 _COLOURS = {INPUT_ROW: "#7f7f7f", "ects": "#1f77b4", "bisect": "#d62728", "colmap": "#2ca02c",
-            "dlt": "#9467bd", "ba": "#ff7f0e"}
+            "dlt": "#9467bd", "ba": "#ff7f0e", "glomap": "#8c564b",
+            "glomap_replaced": "#e377c2"}
 
 
 # ----------------------------------------------------------------------------- plot data
@@ -52,6 +53,9 @@ class MethodErrors:
     time_s: float | None
     image_centre_err: np.ndarray | None = None
     """(I,) camera-centre error after alignment, relative to the scene's extent (SfM)."""
+    start_s: float = 0.0
+    """Seconds of a start shared with other methods, before ``time_s`` (SfM's linear
+    start); the time plot draws it as the first segment of the method's bar."""
 
 
 def _floats(values) -> np.ndarray:
@@ -63,7 +67,8 @@ def _errors_of(name: str, e: dict, time_s: float | None) -> MethodErrors:
     img = plot.get("image_rms_px", e.get("image_rms_px"))
     ce = e.get("image_center_err_rel")
     return MethodErrors(name, plot.get("track_rms_hist"), plot.get("track_rms_median_px"),
-                        _floats(img), time_s, _floats(ce) if ce is not None else None)
+                        _floats(img), time_s, _floats(ce) if ce is not None else None,
+                        float(e.get("start_time_s") or 0.0))
 
 
 def method_errors(report: dict) -> list[MethodErrors]:
@@ -161,23 +166,44 @@ def plot_per_image(errors: list[MethodErrors], title: str = "") -> bytes:
     return _png(fig)
 
 
-def plot_times(errors: list[MethodErrors], title: str = "") -> bytes:
-    """Time per method (horizontal bars, log x, labelled in seconds)."""
-    fig = _figure(8, 0.6 * max(len(errors), 1) + 1.5)
+def plot_times(errors: list[MethodErrors], title: str = "",
+               wall_s: float | None = None) -> bytes:
+    """Time per method (horizontal bars, log x, labelled in seconds). A method's shared
+    start (``start_s``) is the bar's first, grey hatched segment, its own time the coloured
+    rest; ``wall_s``: one more bar, the run end to end."""
+    fig = _figure(8, 0.6 * (max(len(errors), 1) + (wall_s is not None)) + 1.5)
     ax = fig.add_subplot(111)
     errors = [e for e in errors if e.time_s is not None]
     names = [e.name for e in errors]
-    t = np.array([max(e.time_s, 1e-6) for e in errors])
+    own = np.array([max(e.time_s, 1e-6) for e in errors])
+    start = np.array([max(e.start_s, 0.0) for e in errors])
     y = np.arange(len(errors))
-    ax.barh(y, t, color=[_colour(n, k) for k, n in enumerate(names)])
-    for yi, ti in zip(y, t):
-        ax.text(ti, yi, f" {ti:.3g} s", va="center", fontsize=9)
+    if start.any():
+        ax.barh(y, np.where(start > 0, start, np.nan), color="#d9d9d9", hatch="//",
+                edgecolor="#7f7f7f", label="shared start")
+    ax.barh(y, own, left=start, color=[_colour(n, k) for k, n in enumerate(names)])
+    total = start + own
+    for yi, si, oi in zip(y, start, own):
+        text = f" {si:.3g} + {oi:.3g} = {si + oi:.3g} s" if si > 0 else f" {oi:.3g} s"
+        ax.text(si + oi, yi, text, va="center", fontsize=9)
+    if wall_s is not None:
+        y = np.append(y, len(errors))
+        names.append("end to end")
+        total = np.append(total, max(wall_s, 1e-6))
+        ax.barh(y[-1], total[-1], color="#4d4d4d")
+        ax.text(total[-1], y[-1], f" {total[-1]:.3g} s", va="center", fontsize=9)
     ax.set_yticks(y, names)
     ax.invert_yaxis()
-    if t.size:
+    if total.size:
+        lo = min(own.min() if own.size else total.min(), total.min())
         ax.set_xscale("log")
-        ax.set_xlim(t.min() / 3, t.max() * 8)
-    ax.set_xlabel("time (s, log scale; same tracks, same scope: from the scene to the points)")
+        ax.set_xlim(lo / 3, total.max() * 8)
+    if start.any():
+        ax.legend(fontsize=8, loc="lower right")
+        ax.set_xlabel("time (s, log scale): the shared start, then each method's own time")
+    else:
+        ax.set_xlabel("time (s, log scale; same tracks, same scope: from the scene to the "
+                      "points)")
     ax.set_title(title or "Time per method")
     ax.grid(True, axis="x", which="both", alpha=0.3)
     return _png(fig)
@@ -236,6 +262,10 @@ def _notes(report: dict) -> list[str]:
                          f"mean {e.get('mean_steps', 0):.1f} steps")
         if parts:
             notes.append(f"{name}: " + "; ".join(str(p) for p in parts))
+    if report.get("task") == "sfm_known_rotations":
+        notes.extend((report.get("skipped") or {}).values())
+        notes.append(sfm_start_note(report))
+        notes.extend(f"Time, {n}" for n in sfm_time_notes(report))
     t = report.get("timings", {})
     if "compile_s" in t:
         notes.append(f"Kernel load/compile {t['compile_s']:.2f} s and reading "
@@ -365,7 +395,8 @@ def plot_specs(report: dict) -> dict[str, Callable[[], bytes]]:
     if any(e.image_rms.size for e in errors):
         specs["per_image"] = lambda: plot_per_image(errors, "Per-image RMS per method" + scope)
     if any(e.time_s is not None for e in errors):
-        specs["times"] = lambda: plot_times(errors, "Time per method" + scope)
+        specs["times"] = lambda: plot_times(errors, "Time per method" + scope,
+                                            report.get("run_time_s"))
     if any(e.image_centre_err is not None for e in errors):
         specs["centres"] = lambda: plot_centre_errors(errors)
     if (report.get("outliers") or {}).get("error_hist"):

@@ -16,7 +16,8 @@ COLUMNS = {
     "resect": ("method", "RMS px", "max px", "image-RMS px", "L∞ max px", "rot err °",
                "centre err rel", "time s", "speedup", "cert", "solved"),
     "sfm_known_rotations": ("method", "RMS px", "max px", "track-RMS px", "L∞ max px",
-                            "L2 cost px²", "centre err rel", "time s", "points"),
+                            "L2 cost px²", "centre err rel", "behind", "start s", "own s",
+                            "total s", "points"),
 }
 #: the triangulation columns (the default table)
 TABLE_COLUMNS = COLUMNS["triangulate"]
@@ -78,6 +79,10 @@ def _time(e: dict) -> str:
     return f"{e.get('on_sample', e)['time_s']:.3f}"
 
 
+def _seconds(v: Any) -> str:
+    return "–" if v is None else f"{float(v):.3f}"
+
+
 def _certified(e: dict) -> str:
     """The share of checked points whose L2 optimum is certified global."""
     c = e.get("certificates") or {}
@@ -100,7 +105,9 @@ def _row(report: dict, name: str, e: dict) -> list[str]:
         ce = e.get("center_err") or {}
         return [name, fmt(e.get("rms_px")), fmt(e.get("max_px"), 3),
                 fmt(e.get("mean_track_rms_px")), fmt(linf.get("max"), 3),
-                fmt(e.get("l2_cost"), 2), sci(ce.get("mean_rel")), _time(e),
+                fmt(e.get("l2_cost"), 2), sci(ce.get("mean_rel")), fmt(e.get("num_behind")),
+                _seconds(e.get("start_time_s")), _seconds(e.get("time_s")),
+                _seconds(e.get("total_time_s")),
                 fmt(e.get("num_points", report.get("num_points")))]
     return head + [fmt(e.get("mean_track_rms_px")), fmt(linf.get("max"), 3), _time(e),
                    _speedup(report, name), _certified(e), fmt(e.get("num_points"))]
@@ -131,3 +138,47 @@ def outlier_note(report: dict) -> str | None:
             f"{unit}, {dropped} ({ob['time_s']:.3f} s); every "
             "method is measured on its own inliers (COLMAP: its LO-RANSAC inliers at the "
             "same threshold)")
+
+
+#: the stage-time fields of each known-rotation SfM method's entry besides ``stage_time_s``
+_SFM_STAGE_FIELDS = {"ba": (("setup", "setup_s"), ("solve", "time_s")),
+                     "bisect": (("LPs", "lp_time_s"),)}
+
+
+def _stage_text(stages: dict) -> str:
+    return ", ".join(f"{k} {float(v):.3f}" for k, v in stages.items() if v is not None)
+
+
+def sfm_time_notes(report: dict) -> list[str]:
+    """Known-rotation SfM: where the run's time went, one line per method (the shared
+    start beside each method's own stages) and the end-to-end wall time, from the record."""
+    init = report.get("init") or {}
+    start = float(init.get("time_s", 0.0))
+    lines = []
+    for name, e in method_rows(report):
+        stages = dict(e.get("stage_time_s") or {})
+        for label, key in _SFM_STAGE_FIELDS.get(name, ()):
+            if e.get(key) is not None:
+                stages[label] = e[key]
+        head = (f"shared start {start:.3f} s + " if e.get("start_time_s") else
+                "own start (no shared start) + " if name.startswith("glomap") else "")
+        parts = f" ({_stage_text(stages)})" if stages else ""
+        lines.append(f"{name}: {head}own {float(e['time_s']):.3f} s{parts} = "
+                     f"{float(e.get('total_time_s', e['time_s'])):.3f} s")
+    t = report.get("timings") or {}
+    wall = t.get("total_s", report.get("run_time_s"))
+    if wall is not None:
+        lines.append(f"end to end {float(wall):.3f} s (reading {t.get('read_s', 0):.3f} s, "
+                     f"kernel load/compile {t.get('compile_s', 0):.3f} s, the shared start "
+                     f"{start:.3f} s, every method"
+                     + (", the writes" if "total_s" in t else "") + ")")
+    return lines
+
+
+def sfm_start_note(report: dict) -> str:
+    """Known-rotation SfM: the start every method but GLOMAP began from."""
+    init = report["init"]
+    return (f"start: {init['kind']} ({init.get('method', 'the input model')}, "
+            f"{init['time_s']:.3f} s, RMS {init['rms_ideal_px']:.4f} px), shared by ECTS, "
+            "Bisect-II and BA (the table's start s; own s is each method's time after it; "
+            "GLOMAP positions from its own random start)")

@@ -7,7 +7,7 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from .table import columns, outlier_note, table_rows
+from .table import columns, method_rows, outlier_note, sfm_start_note, sfm_time_notes, table_rows
 
 _TITLES = {
     "triangulate": lambda r: f"{r['num_points']} points, {r['num_observations']} observations",
@@ -47,10 +47,12 @@ def _notes(report: dict) -> list[str]:
             b = m["bisect"]
             lines.append(f"Bisect-II: {b['solver']}, {b['norm']} norm, gamma = "
                          f"{b['gamma_px']:.4f} px after {b['num_steps']} LPs ({b['status']})")
-        init = report["init"]
-        lines.append(f"start: {init['kind']} ({init.get('method', 'the input model')}, "
-                     f"{init['time_s']:.3f} s, RMS {init['rms_ideal_px']:.4f} px); ECTS time "
-                     "excludes it")
+        for name, e in method_rows(report):
+            if name.startswith("glomap"):
+                lines.extend(f"{name}: {n}" for n in e.get("notes", []))
+        lines.extend((report.get("skipped") or {}).values())
+        lines.append(sfm_start_note(report))
+        lines.extend(sfm_time_notes(report))
         lines.append("centre errors after the scale + translation alignment onto the input's "
                      "camera centres, relative to the largest distance between two of them")
         dropped = {k: v for k, v in report.get("dropped_tracks", {}).items() if v}

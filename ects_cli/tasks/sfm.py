@@ -48,8 +48,11 @@ from .base import ProgressFn, TaskOptions, finish, open_model, report_header
 from .sfm_robust import SceneStart, known_rotation_inliers
 
 
-#: methods of ``ects sfm`` (the primary first)
-SFM_METHODS = ("ects", "bisect", "ba")
+#: methods of ``ects sfm`` (the primary first); 'glomap_replaced' is GLOMAP's re-placed
+#: variant (``baselines.glomap``), run with 'glomap' where its BA left points behind
+SFM_METHODS = ("ects", "bisect", "ba", "glomap", "glomap_replaced")
+#: what ``compare`` can name
+SFM_BASELINES = ("bisect", "ba", "glomap")
 
 
 @dataclass
@@ -81,6 +84,9 @@ class SfmOptions(TaskOptions):
     bisect_max_steps: int = 60
     bisect_time_limit: float | None = None
     """Stop bisecting after this many seconds (the best point so far is reported)."""
+    bisect_max_observations: int | None = 20_000
+    """Above this many observations Bisect-II (one LP over every unknown per step, which
+    grows much faster than ECTS) is skipped with a note; None: always run it."""
     ba: str = "auto"
     """'auto' (pycolmap where every camera fits a COLMAP model, else scipy), 'pycolmap' or
     'scipy'."""
@@ -118,6 +124,8 @@ class SfmOptions(TaskOptions):
                              "number of pixels")
         if self.outlier_route not in ("blocks", "joint"):
             raise UsageError("outlier_route must be 'blocks' or 'joint'")
+        if self.bisect_max_observations is not None and self.bisect_max_observations < 1:
+            raise UsageError("bisect_max_observations must be >= 1 (or None)")
         if self.rounds < 0 or self.check_rounds < 0 or self.cycles < 1:
             raise UsageError("rounds, check_rounds >= 0 and cycles >= 1")
 
@@ -332,8 +340,8 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
 
     o = options or SfmOptions()
     for c in compare:
-        if c not in ("bisect", "ba"):
-            raise UsageError(f"unknown comparison method {c!r} (bisect, ba)")
+        if c not in SFM_BASELINES:
+            raise UsageError(f"unknown comparison method {c!r} ({', '.join(SFM_BASELINES)})")
     prob = prepare_problem(scene, o.largest_component)
     sys_ = prob.system
     if progress:
@@ -386,7 +394,9 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         runs["ba"] = SfmSolution("ba", ba.t, ba.X, ba.time_s, extra)
         if progress:
             progress("ba", 1, 1)
-    if "bisect" in compare:
+    if "glomap" in compare:
+        runs.update(_glomap_solutions(scene, prob, o, progress))
+    if "bisect" in compare and bisect_skip_note(o, sys_.num_observations) is None:
         from ..solvers.bisection.known_rotations import bisect_known_rotations
 
         res = bisect_known_rotations(sys_, t0, X0, 0, tol=o.bisect_tol,
@@ -401,6 +411,54 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
             "steps": [asdict(s) for s in res.steps]})
     start = SfmSolution("start", t0, X0, float(init["time_s"]))
     return prob, runs, init, start
+
+
+def bisect_skip_note(options: SfmOptions, num_observations: int) -> str | None:
+    """Why Bisect-II is not run on a problem of this size, or None where it is."""
+    cap = options.bisect_max_observations
+    if cap is None or num_observations <= cap:
+        return None
+    return (f"Bisect-II skipped: {num_observations} observations > --bisect-max-observations "
+            f"{cap} (its whole-scene LPs would take many times ECTS's time)")
+
+
+def _glomap_solutions(scene: Scene, prob: SfmProblem, o: SfmOptions,
+                      progress: ProgressFn | None) -> dict[str, SfmSolution]:
+    """GLOMAP + BA and, where that BA left points behind, its re-placed variant."""
+    from ..baselines.bundle_adjust import pycolmap_capable
+    from ..baselines.glomap import GlomapOptions, run_glomap
+
+    if not pycolmap_capable(scene, prob):
+        raise ModelError(scene.meta.get("path"), "--compare glomap: pycolmap's camera models "
+                                                 "cannot hold a skewed pinhole")
+    if progress:
+        progress("glomap", 0, 1)
+    first, second = run_glomap(scene, prob, GlomapOptions(seed=o.seed))
+    out = {}
+    for name, run in (("glomap", first), ("glomap_replaced", second)):
+        if run is None:
+            continue
+        extra = {k: v for k, v in asdict(run).items() if k not in ("t", "X", "time_s")}
+        extra["best"] = second is None or name == "glomap_replaced"
+        extra["notes"] = list(run.notes) + [_glomap_note(name, run, extra["best"])]
+        out[name] = SfmSolution(name, run.t, run.X, run.time_s, extra)
+    if progress:
+        progress("glomap", 1, 1)
+    return out
+
+
+def _glomap_note(name: str, run: Any, best: bool) -> str:
+    """The report's line on a GLOMAP run: points behind, re-placing, which is the best."""
+    if name == "glomap_replaced":
+        left = (f", {run.num_behind} observations still behind" if run.num_behind
+                else ", none behind")
+        return (f"the {run.points_replaced} points GLOMAP's BA left behind a camera re-placed "
+                f"in front and BA run again ({run.replace_rounds} rounds{left}); GLOMAP's best "
+                "figure")
+    if run.num_behind:
+        return (f"GLOMAP's BA left {run.num_behind} observations of {run.points_behind} "
+                "points behind their camera (COLMAP's residual is zero there)")
+    return "GLOMAP's BA left no point behind a camera" + ("; GLOMAP's best figure" if best else "")
 
 
 def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str,
@@ -476,6 +534,10 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     C_ref = solved.camera_centers()[prob.images]
     entries = {name: method_entry(solved, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}
+    for name, e in entries.items():
+        # every method but GLOMAP (its own random start) began from the shared start
+        e["start_time_s"] = 0.0 if name.startswith("glomap") else float(init["time_s"])
+        e["total_time_s"] = e["start_time_s"] + float(e["time_s"])
     in_run = SfmSolution("input", *prob.system.to_gauge(solved.img_t[prob.images],
                                                         solved.points_xyz[prob.tracks], 0), 0.0)
     input_entry = method_entry(solved, prob, in_run, C_ref)
@@ -516,7 +578,14 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
                                   scene, replace(scene, img_t=new.img_t,
                                                  points_xyz=new.points_xyz),
                                   detached, o.inlier_threshold, placed=prob.tracks)}
+    skipped = bisect_skip_note(o, sys_.num_observations)
+    if "bisect" in compare and skipped:
+        report["skipped"] = {"bisect": skipped}
+    if "glomap" in entries:
+        report["glomap_best"] = "glomap_replaced" if "glomap_replaced" in entries else "glomap"
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
+    # to the solutions, before the writes (the plots cannot read timings.total_s)
+    report["run_time_s"] = time.perf_counter() - t_start
     result = SfmResult(refined, report, runs, input_scene=scene, problem=prob, start=start)
     return finish(result, out, output_format, overwrite, t_start, progress=progress)
