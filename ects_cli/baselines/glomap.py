@@ -40,7 +40,9 @@ class GlomapOptions:
     """How the GLOMAP baseline runs."""
 
     seed: int = 0
-    """GLOMAP's ``random_seed`` (its random start) and the placing triangulation's seed."""
+    """GLOMAP's ``random_seed`` (its random start) and the placing triangulation's seed.
+    The positioner's Ceres runs on threads (pycolmap 4.2.1 exposes no thread count), so
+    two runs with one seed agree to about 1e-10 relative, not bit for bit."""
     min_views: int = 3
     """GLOMAP's ``min_num_view_per_track``: shorter tracks are placed afterwards."""
     ba_iterations: int = 200
@@ -82,20 +84,53 @@ def behind_points(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray
     return int(bad.sum()), np.unique(sys_.track[bad])
 
 
+def _in_front_point(B: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray | None:
+    """A point x with every depth ``B x + b`` >= 1 inside |x_k| <= radius, or None (an LP,
+    HiGHS: maximise s subject to B x + b >= s, s <= 1)."""
+    from scipy.optimize import linprog
+
+    n = B.shape[1]
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    A_ub = np.hstack([-B, np.ones((B.shape[0], 1))])
+    res = linprog(c, A_ub=A_ub, b_ub=b, bounds=[(-radius, radius)] * n + [(None, 1.0)],
+                  method="highs")
+    if res.status != 0 or -res.fun <= 0:
+        return None
+    return res.x[:n]
+
+
 def place_points(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, points: np.ndarray,
                  seed: int) -> tuple[np.ndarray, int]:
-    """X with ``points`` re-triangulated at the cameras t (linear start, ECTS, LM: the
-    project's triangulation; every solved point in front). Returns (X, points not solved:
-    they keep their value)."""
+    """X with ``points`` re-triangulated at the cameras t (the project's triangulation:
+    linear start, ECTS, LM; every solved point in front). Where the linear start lies
+    behind a camera, a point in front of every camera of the track (an LP) starts it
+    instead. Returns (X, points not solved: they keep their value)."""
     X = np.array(X, dtype=np.float64)
     points = np.asarray(points, dtype=np.int64)
     if points.size == 0:
         return X, 0
     prob = sys_.track_problems(t).subset(points)
-    est = estimate(prob, ("linear",), EstimationOptions(method="ects", objective="l2", seed=seed),
-                   problem_ids=points)
+    opts = EstimationOptions(method="ects", objective="l2", seed=seed)
+    est = estimate(prob, ("linear",), opts, problem_ids=points)
     X[points] = np.where(est.solved[:, None], est.x, X[points])
-    return X, int(points.size - np.count_nonzero(est.solved))
+    failed = np.flatnonzero(~est.solved)
+    if failed.size:
+        # the rare tracks whose linear point is behind a camera (a few per model): one
+        # tiny LP each, then the same triangulation from that start
+        radius = 10.0 * float(np.abs(sys_.camera_centers(t)).max() + np.abs(X).max()) + 10.0
+        x0 = np.zeros((failed.size, 3))
+        ok = np.zeros(failed.size, dtype=bool)
+        off = prob.offsets
+        for k, q in enumerate(failed.tolist()):
+            x = _in_front_point(prob.B[off[q]:off[q + 1]], prob.b[off[q]:off[q + 1]], radius)
+            if x is not None:
+                x0[k], ok[k] = x, True
+        sub = prob.subset(failed)
+        est2 = estimate(sub, ((x0, ok),), opts, problem_ids=points[failed])
+        X[points[failed]] = np.where(est2.solved[:, None], est2.x, X[points[failed]])
+        failed = failed[~est2.solved]
+    return X, int(failed.size)
 
 
 def _ba_options(max_iterations: int):
