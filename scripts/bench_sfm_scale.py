@@ -20,6 +20,9 @@ Then the shared distorted models (../shared/data/colmap_video_sfm, bal_dubrovnik
 the full-model L2 (sum of squared reprojection errors through the camera model) of ects
 and of GLOMAP + BA's best (``glomap_best``), with their behind counts.
 
+And Bisect-II's time over ECTS's on small scenes around the default
+``--bisect-max-observations`` (the size above which ``ects sfm`` skips it).
+
 Writes docs/bench_sfm_scale.json and docs/bench_sfm_scale.md.
 
     python scripts/bench_sfm_scale.py                    # 50 and 200 images
@@ -137,6 +140,32 @@ def run_distorted(path: Path) -> dict:
     return row
 
 
+#: Bisect-II beside ECTS around the default --bisect-max-observations: (name, images,
+#: points) of a synthetic scene as above, or a sample scene's folder with images = None
+BISECT_SCENES = (("vgg_model_house", None, None), ("synthetic_30x500", 30, 500),
+                 ("synthetic_30x1500", 30, 1500))
+
+
+def run_bisect_ratio(name: str, images: int | None, points: int | None) -> dict:
+    """Bisect-II's time (from the shared start) over ECTS's, both with the shared start."""
+    from ects_cli.synthetic import colmap_scene
+    from ects_cli.tasks.sfm import SfmOptions, sfm_known_rotations_model
+
+    if images is None:
+        scene = REPO / "sample_data" / name
+    else:
+        scene, _ = colmap_scene(images, points, 1.0, seed=0, track_length=8,
+                                camera_model="PINHOLE",
+                                camera_params=[800.0, 800.0, 512.0, 384.0],
+                                keypoints_without_point=0)
+    rep = sfm_known_rotations_model(scene, None, SfmOptions(bisect_max_observations=None),
+                                    compare=("bisect",)).report
+    e, b = rep["methods"]["ects"], rep["methods"]["bisect"]
+    return {"num_observations": rep["num_observations"], "ects_total_s": e["total_time_s"],
+            "bisect_total_s": b["total_time_s"], "bisect_status": b["status"],
+            "ratio": b["total_time_s"] / e["total_time_s"]}
+
+
 def _fmt(v, digits=1):
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else \
         f"{v:.{digits}f}"
@@ -195,7 +224,33 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
                 f"{d['ects']['num_behind']} / {b['num_behind']} | "
                 f"{d['glomap']['num_behind']} |")
         lines.append("")
+    if meta.get("bisect"):
+        from ects_cli.tasks.sfm import SfmOptions
+
+        lines += ["## Bisect-II beside ECTS (the default `--bisect-max-observations "
+                  f"{SfmOptions().bisect_max_observations}`)", "",
+                  "`sfm_known_rotations_model(scene, compare=('bisect',))` with the cap lifted; "
+                  "both times include the shared linear start.", "",
+                  "| scene | observations | ECTS s | Bisect-II s | Bisect-II / ECTS |",
+                  "|---|---:|---:|---:|---:|"]
+        for name, d in meta["bisect"].items():
+            lines.append(f"| {name} | {d['num_observations']} | {d['ects_total_s']:.2f} | "
+                         f"{d['bisect_total_s']:.2f} | {d['ratio']:.1f} |")
+        lines.append("")
     return "\n".join(lines)
+
+
+def _shown_args() -> list[str]:
+    """The command line's options, without ``--out`` (where the files went)."""
+    args, skip = [], False
+    for a in sys.argv[1:]:
+        if skip:
+            skip = False
+        elif a == "--out":
+            skip = True
+        elif not a.startswith("--out="):
+            args.append(a)
+    return args
 
 
 def main() -> None:
@@ -205,6 +260,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--no-distorted", action="store_true",
                     help="leave out the shared distorted models")
+    ap.add_argument("--no-bisect", action="store_true",
+                    help="leave out the Bisect-II / ECTS ratios")
     ap.add_argument("--out", default=str(REPO / "docs"))
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
@@ -228,13 +285,14 @@ def main() -> None:
         for name, rel in DISTORTED:
             if (data / rel).exists():
                 distorted[name] = run_distorted(data / rel)
+    bisect = {} if args.no_bisect else {name: run_bisect_ratio(name, n, p)
+                                        for name, n, p in BISECT_SCENES}
     machine = machine_info()
     meta = {"machine": machine, "repeats": args.repeats, "compile_s": compile_s,
             "date": time.strftime("%Y-%m-%d"),
-            "command": "python scripts/bench_sfm_scale.py" + (
-                f" --sizes {args.sizes}" if args.sizes != "50,200" else "")
-            + (f" --repeats {args.repeats}" if args.repeats != 1 else ""),
-            "load": load_text(load0, load_average(), machine.get("usable_cores"))}
+            "command": " ".join(["python scripts/bench_sfm_scale.py", *_shown_args()]),
+            "load": load_text(load0, load_average(), machine.get("usable_cores")),
+            "bisect": bisect}
     out = Path(args.out)
     record = {"meta": meta, "sizes": rows, "distorted": distorted}
     (out / "bench_sfm_scale.json").write_text(json.dumps(record, indent=1) + "\n")

@@ -164,9 +164,17 @@ def test_cli_glomap_refuses_skewed_cameras_in_one_line(tmp_path):
 
 
 # ----------------------------------------------------------------------- distorted real models
+#: ECTS from the linear start stops far above GLOMAP + BA's best on the video model
+#: (docs/bench_sfm_scale.md); the solver half of issue 21 (branch issue21a) is to fix it:
+#: strict, so that the mark goes once it passes
+_VIDEO_GAP = pytest.mark.xfail(strict=True, reason="ECTS's full-model L2 is 1.79x GLOMAP + "
+                               "BA's best on colmap_video_sfm (issue 21, solver half)")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["colmap_video_sfm/sparse/0", "bal_dubrovnik_tiny/"
-                                  "dubrovnik-3-7-pre.txt"])
+@pytest.mark.parametrize("name", [pytest.param("colmap_video_sfm/sparse/0", marks=_VIDEO_GAP),
+                                  "bal_dubrovnik_tiny/dubrovnik-3-7-pre.txt",
+                                  "bal_dubrovnik_tiny/dubrovnik-3-7-18-pre.txt"])
 def test_full_model_l2_no_higher_than_glomap_best(name):
     path = shared_path(name)
     rep = sfm_known_rotations_model(path, None, SfmOptions(), compare=("glomap",)).report

@@ -84,9 +84,11 @@ class SfmOptions(TaskOptions):
     bisect_max_steps: int = 60
     bisect_time_limit: float | None = None
     """Stop bisecting after this many seconds (the best point so far is reported)."""
-    bisect_max_observations: int | None = 20_000
+    bisect_max_observations: int | None = 5_000
     """Above this many observations Bisect-II (one LP over every unknown per step, which
-    grows much faster than ECTS) is skipped with a note; None: always run it."""
+    grows much faster than ECTS) is skipped with a note, so that no default baseline takes
+    10x ECTS's time (scripts/bench_sfm_scale.py measures the ratio at sizes around it);
+    None: always run it."""
     ba: str = "auto"
     """'auto' (pycolmap where every camera fits a COLMAP model, else scipy), 'pycolmap' or
     'scipy'."""

@@ -76,7 +76,7 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
     t0 = time.perf_counter()
     big = scene.num_observations > 10_000
     compare = ("ba",) if (quick and big) else ("bisect", "ba")
-    opts = SfmOptions()
+    opts = SfmOptions(bisect_max_observations=None)   # the paper's Table 5: at every size
     res = sfm_known_rotations_model(scene, None, opts, compare=compare)
     rep = res.report
     prob, start = res.problem, res.start
