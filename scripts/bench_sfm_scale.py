@@ -109,7 +109,7 @@ def run_glomap_entry(scene) -> dict:
     first, second = run_glomap(scene, prob)
     C_ref = scene.camera_centers()[prob.images]
     out = {}
-    for name, run in (("glomap", first), ("glomap_replaced", second)):
+    for name, run in (("glomap", first), ("glomap+", second)):
         if run is None:
             continue
         e = method_entry(scene, prob, SfmSolution(name, run.t, run.X, run.time_s), C_ref)
@@ -118,7 +118,7 @@ def run_glomap_entry(scene) -> dict:
                      "stage_s": run.stage_time_s,
                      "positioning_plus_ba_s": run.stage_time_s["positioning"]
                      + run.stage_time_s["ba"]}
-    out["best"] = "glomap_replaced" if second is not None else "glomap"
+    out["best"] = "glomap+" if second is not None else "glomap"
     return out
 
 

@@ -248,7 +248,9 @@ def test_cli_defaults_are_the_options_dataclass_defaults():
         "sfm": {
             "init": s.init, "ba": s.ba, "bisect_solver": s.bisect_solver,
             "bisect_norm": s.bisect_norm, "bisect_tol": s.bisect_tol,
-            "bisect_time_limit": s.bisect_time_limit, "rounds": s.rounds, "cycles": s.cycles,
+            "bisect_time_limit": s.bisect_time_limit,
+            "bisect_max_observations": s.bisect_max_observations, "rounds": s.rounds,
+            "cycles": s.cycles,
             "largest_component": s.largest_component, "frame": s.output_frame,
             "seed": s.seed, "workers": s.workers},
     }

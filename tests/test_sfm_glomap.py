@@ -42,7 +42,7 @@ def report30(scene30):
 def test_glomap_and_ects_agree_on_a_30_image_scene(report30):
     m = report30["methods"]
     best = report30["glomap_best"]
-    assert best in ("glomap", "glomap_replaced") and m[best]["best"]
+    assert best in ("glomap", "glomap+") and m[best]["best"]
     assert m["ects"]["num_observations"] == 1500 * 8
     for name in ("ects", best):
         assert m[name]["num_behind"] == 0, name
@@ -59,7 +59,7 @@ def test_glomap_entry_has_its_stage_times_and_notes(report30):
     own = g["stage_time_s"]["positioning"] + g["stage_time_s"]["place"] + g["stage_time_s"]["ba"]
     assert g["time_s"] == pytest.approx(own, rel=1e-12)
     assert g["positioned"] and g["num_placed"] == 0       # every track has 8 views
-    assert g["start_time_s"] == 0.0 and g["total_time_s"] == g["time_s"]
+    assert g["start_time_s"] is None and g["total_time_s"] == g["time_s"]
     assert any("behind" in n for n in g["notes"])
     e = report30["methods"]["ects"]
     assert e["start_time_s"] == report30["init"]["time_s"]
@@ -149,7 +149,7 @@ def test_cli_compare_glomap_writes_every_stage_time(tmp_path, scene30):
     rep = json.loads((out / "report.json").read_text())
     md = (out / "report.md").read_text()
     html = (out / "report.html").read_text()
-    assert "| start s | own s | total s |" in md
+    assert "| behind | start s | own s |" in md
     for name in ("ects", "ba", "glomap"):
         assert f"Time, {name}: " in md and f"Time, {name}: " in html
     assert "positioning" in md and "joint" in md

@@ -35,7 +35,7 @@ _FILES = {**PLOT_FILES, **SFM_PLOT_FILES, **ROBUST_PLOT_FILES, "picture": "cloud
 
 _COLOURS = {INPUT_ROW: "#7f7f7f", "ects": "#1f77b4", "bisect": "#d62728", "colmap": "#2ca02c",
             "dlt": "#9467bd", "ba": "#ff7f0e", "glomap": "#8c564b",
-            "glomap_replaced": "#e377c2"}
+            "glomap+": "#e377c2"}
 
 
 # ----------------------------------------------------------------------------- plot data

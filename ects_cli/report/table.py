@@ -15,9 +15,11 @@ COLUMNS = {
                     "time s", "speedup", "cert", "points"),
     "resect": ("method", "RMS px", "max px", "image-RMS px", "L∞ max px", "rot err °",
                "centre err rel", "time s", "speedup", "cert", "solved"),
-    "sfm_known_rotations": ("method", "RMS px", "max px", "track-RMS px", "L∞ max px",
-                            "L2 cost px²", "centre err rel", "behind", "start s", "own s",
-                            "total s", "points"),
+    # so that the table fits 80 columns: SfM's largest coordinate error is its max px (no
+    # L∞ column), every method places the same points (the title's count), and each
+    # method's total time (start + own) is in the notes
+    "sfm_known_rotations": ("method", "RMS px", "max px", "track-RMS px", "L2 cost px²",
+                            "centre err rel", "behind", "start s", "own s"),
 }
 #: the triangulation columns (the default table)
 TABLE_COLUMNS = COLUMNS["triangulate"]
@@ -104,11 +106,9 @@ def _row(report: dict, name: str, e: dict) -> list[str]:
     if task == "sfm_known_rotations":
         ce = e.get("center_err") or {}
         return [name, fmt(e.get("rms_px")), fmt(e.get("max_px"), 3),
-                fmt(e.get("mean_track_rms_px")), fmt(linf.get("max"), 3),
-                fmt(e.get("l2_cost"), 2), sci(ce.get("mean_rel")), fmt(e.get("num_behind")),
-                _seconds(e.get("start_time_s")), _seconds(e.get("time_s")),
-                _seconds(e.get("total_time_s")),
-                fmt(e.get("num_points", report.get("num_points")))]
+                fmt(e.get("mean_track_rms_px")), fmt(e.get("l2_cost"), 2),
+                sci(ce.get("mean_rel")), fmt(e.get("num_behind")),
+                _seconds(e.get("start_time_s")), _seconds(e.get("time_s"))]
     return head + [fmt(e.get("mean_track_rms_px")), fmt(linf.get("max"), 3), _time(e),
                    _speedup(report, name), _certified(e), fmt(e.get("num_points"))]
 

@@ -48,9 +48,9 @@ from .base import ProgressFn, TaskOptions, finish, open_model, report_header
 from .sfm_robust import SceneStart, known_rotation_inliers
 
 
-#: methods of ``ects sfm`` (the primary first); 'glomap_replaced' is GLOMAP's re-placed
+#: methods of ``ects sfm`` (the primary first); 'glomap+' is GLOMAP's re-placed
 #: variant (``baselines.glomap``), run with 'glomap' where its BA left points behind
-SFM_METHODS = ("ects", "bisect", "ba", "glomap", "glomap_replaced")
+SFM_METHODS = ("ects", "bisect", "ba", "glomap", "glomap+")
 #: what ``compare`` can name
 SFM_BASELINES = ("bisect", "ba", "glomap")
 
@@ -437,11 +437,11 @@ def _glomap_solutions(scene: Scene, prob: SfmProblem, o: SfmOptions,
         progress("glomap", 0, 1)
     first, second = run_glomap(scene, prob, GlomapOptions(seed=o.seed))
     out = {}
-    for name, run in (("glomap", first), ("glomap_replaced", second)):
+    for name, run in (("glomap", first), ("glomap+", second)):
         if run is None:
             continue
         extra = {k: v for k, v in asdict(run).items() if k not in ("t", "X", "time_s")}
-        extra["best"] = second is None or name == "glomap_replaced"
+        extra["best"] = second is None or name == "glomap+"
         extra["notes"] = list(run.notes) + [_glomap_note(name, run, extra["best"])]
         out[name] = SfmSolution(name, run.t, run.X, run.time_s, extra)
     if progress:
@@ -451,7 +451,7 @@ def _glomap_solutions(scene: Scene, prob: SfmProblem, o: SfmOptions,
 
 def _glomap_note(name: str, run: Any, best: bool) -> str:
     """The report's line on a GLOMAP run: points behind, re-placing, which is the best."""
-    if name == "glomap_replaced":
+    if name == "glomap+":
         left = (f", {run.num_behind} observations still behind" if run.num_behind
                 else ", none behind")
         return (f"the {run.points_replaced} points GLOMAP's BA left behind a camera re-placed "
@@ -537,9 +537,9 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     entries = {name: method_entry(solved, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}
     for name, e in entries.items():
-        # every method but GLOMAP (its own random start) began from the shared start
-        e["start_time_s"] = 0.0 if name.startswith("glomap") else float(init["time_s"])
-        e["total_time_s"] = e["start_time_s"] + float(e["time_s"])
+        # every method but GLOMAP (its own random start: None) began from the shared start
+        e["start_time_s"] = None if name.startswith("glomap") else float(init["time_s"])
+        e["total_time_s"] = (e["start_time_s"] or 0.0) + float(e["time_s"])
     in_run = SfmSolution("input", *prob.system.to_gauge(solved.img_t[prob.images],
                                                         solved.points_xyz[prob.tracks], 0), 0.0)
     input_entry = method_entry(solved, prob, in_run, C_ref)
@@ -584,7 +584,7 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     if "bisect" in compare and skipped:
         report["skipped"] = {"bisect": skipped}
     if "glomap" in entries:
-        report["glomap_best"] = "glomap_replaced" if "glomap_replaced" in entries else "glomap"
+        report["glomap_best"] = "glomap+" if "glomap+" in entries else "glomap"
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
     # to the solutions, before the writes (the plots cannot read timings.total_s)
