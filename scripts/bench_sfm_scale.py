@@ -171,6 +171,10 @@ def _fmt(v, digits=1):
         f"{v:.{digits}f}"
 
 
+def _runs(n: int) -> str:
+    return "one run" if n == 1 else f"median of {n} runs"
+
+
 def render(meta: dict, rows: list[dict], distorted: dict) -> str:
     """docs/bench_sfm_scale.md from the record."""
     m = meta["machine"]
@@ -181,7 +185,7 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
         f"{meta['load']}. The machine was shared with other jobs: times are ±40 %.", "",
         "Synthetic scenes from `pycolmap.synthesize_dataset` (one PINHOLE camera, f = 800 px, "
         "every point in 8 frames, 1 px noise). ects: `ects sfm --known-rotations MODEL -o OUT "
-        f"--compare none` in a fresh process, median of {meta['repeats']} runs, end to end "
+        f"--compare none` in a fresh process ({_runs(meta['repeats'])}), end to end "
         "(read, kernel load, solve, write) with its peak RSS; the linear start and ECTS "
         "(block rounds + joint polishes) from its report.json. GLOMAP: pycolmap's "
         "`run_global_positioning` (rotations held, seed 0) then BA (rotations and "
@@ -205,22 +209,22 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
             f"{e['num_behind']} / {g['num_behind']} |")
     lines += ["", "ratio: ects end to end over GLOMAP's positioning + BA (the issue's goal: "
               "≤ 0.5). Peak RSS is the whole child process (Python, numba, pycolmap "
-              "included).", ""]
+              "included); the issue's bound is 2 GiB per million observations + 0.5 GiB.", ""]
     if distorted:
         lines += ["## Distorted real models: full-model L2", "",
                   "`sfm_known_rotations_model(path, compare=('glomap',))`: the sum of squared "
                   "reprojection errors through the full camera model (distortion included) of "
                   "ects and of GLOMAP + BA's best, with the observations behind a camera.", "",
                   "| model | images | observations | ects full L2 px² | GLOMAP best | GLOMAP "
-                  "best full L2 px² | ects / GLOMAP best | behind ects / GLOMAP best | "
+                  "best full L2 px² | (ects − best) / best | behind ects / GLOMAP best | "
                   "GLOMAP + BA behind (before re-placing) |",
                   "|---|---:|---:|---:|---|---:|---:|---:|---:|"]
         for name, d in distorted.items():
             b = d[d["glomap_best"]]
             lines.append(
                 f"| {name} | {d['num_images']} | {d['num_observations']} | "
-                f"{d['ects']['full_l2']:.6f} | {d['glomap_best']} | {b['full_l2']:.6g} | "
-                f"{d['full_l2_ratio_ects_over_glomap_best']:.9g} | "
+                f"{d['ects']['full_l2']:.6f} | {d['glomap_best']} | {b['full_l2']:.6f} | "
+                f"{d['full_l2_ratio_ects_over_glomap_best'] - 1.0:+.2e} | "
                 f"{d['ects']['num_behind']} / {b['num_behind']} | "
                 f"{d['glomap']['num_behind']} |")
         lines.append("")

@@ -440,7 +440,9 @@ def _glomap_solutions(scene: Scene, prob: SfmProblem, o: SfmOptions,
     for name, run in (("glomap", first), ("glomap+", second)):
         if run is None:
             continue
-        extra = {k: v for k, v in asdict(run).items() if k not in ("t", "X", "time_s")}
+        # the entry's own statistics count the observations behind (num_behind)
+        extra = {k: v for k, v in asdict(run).items()
+                 if k not in ("t", "X", "time_s", "num_behind")}
         extra["best"] = second is None or name == "glomap+"
         extra["notes"] = list(run.notes) + [_glomap_note(name, run, extra["best"])]
         out[name] = SfmSolution(name, run.t, run.X, run.time_s, extra)
