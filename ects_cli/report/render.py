@@ -188,7 +188,7 @@ def plot_times(errors: list[MethodErrors], title: str = "",
         ax.text(si + oi, yi, text, va="center", fontsize=9)
     if wall_s is not None:
         y = np.append(y, len(errors))
-        names.append("end to end")
+        names.append("end to end\n(before writes)")
         total = np.append(total, max(wall_s, 1e-6))
         ax.barh(y[-1], total[-1], color="#4d4d4d")
         ax.text(total[-1], y[-1], f" {total[-1]:.3g} s", va="center", fontsize=9)

@@ -146,7 +146,9 @@ _SFM_STAGE_FIELDS = {"ba": (("setup", "setup_s"), ("solve", "time_s")),
 
 
 def _stage_text(stages: dict) -> str:
-    return ", ".join(f"{k} {float(v):.3f}" for k, v in stages.items() if v is not None)
+    # building pycolmap's reconstruction ('setup') is timed apart from the method's own time
+    return ", ".join(f"{k} {float(v):.3f}" + (" apart" if k == "setup" else "")
+                     for k, v in stages.items() if v is not None)
 
 
 def sfm_time_notes(report: dict) -> list[str]:
@@ -160,11 +162,14 @@ def sfm_time_notes(report: dict) -> list[str]:
         for label, key in _SFM_STAGE_FIELDS.get(name, ()):
             if e.get(key) is not None:
                 stages[label] = e[key]
-        head = (f"shared start {start:.3f} s + " if e.get("start_time_s") else
-                "own start (no shared start) + " if name.startswith("glomap") else "")
         parts = f" ({_stage_text(stages)})" if stages else ""
-        lines.append(f"{name}: {head}own {float(e['time_s']):.3f} s{parts} = "
-                     f"{float(e.get('total_time_s', e['time_s'])):.3f} s")
+        own = f"own {float(e['time_s']):.3f} s{parts}"
+        if e.get("start_time_s"):
+            lines.append(f"{name}: shared start {start:.3f} s + {own} = "
+                         f"{float(e['total_time_s']):.3f} s")
+        else:
+            lines.append(f"{name}: {own}" + (", from its own random start"
+                                             if name.startswith("glomap") else ""))
     t = report.get("timings") or {}
     wall = t.get("total_s", report.get("run_time_s"))
     if wall is not None:
