@@ -69,9 +69,6 @@ def build_reconstruction(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.
                                                         params=params, camera_id=int(c) + 1))
     order, img_off = sys_.image_order
     xy = scene.obs_xy[prob.obs]
-    # keypoint index of every observation inside its image (its rank in image order)
-    kp_index = np.empty(sys_.num_observations, dtype=np.int64)
-    kp_index[order] = np.arange(order.size) - np.repeat(img_off[:-1], np.diff(img_off))
     for k, i in enumerate(prob.images):
         rows = order[img_off[k]:img_off[k + 1]]
         im = pycolmap.Image(name=f"im{k}", keypoints=np.ascontiguousarray(xy[rows]),
@@ -79,17 +76,33 @@ def build_reconstruction(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.
         pose = pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(sys_.R[k], dtype=np.float64)),
                                 np.asarray(t0[k], dtype=np.float64))
         rec.add_image_with_trivial_frame(im, pose)
+    add_points(rec, sys_, X0, np.arange(sys_.num_points) if points is None else points)
+    return rec, cams
+
+
+def _keypoint_index(sys_: KnownRotationSystem) -> np.ndarray:
+    """Keypoint index of every observation inside its image (its rank in image order)."""
+    order, img_off = sys_.image_order
+    kp_index = np.empty(sys_.num_observations, dtype=np.int64)
+    kp_index[order] = np.arange(order.size) - np.repeat(img_off[:-1], np.diff(img_off))
+    return kp_index
+
+
+def add_points(rec, sys_: KnownRotationSystem, X: np.ndarray, points: np.ndarray) -> None:
+    """Problem points ``points`` into ``rec`` (a ``build_reconstruction``): id p + 1 at X[p]
+    with its track."""
+    import pycolmap
+
     TE = pycolmap.TrackElement
     img_ids = (sys_.image + 1).tolist()
-    kps = kp_index.tolist()
+    kps = _keypoint_index(sys_).tolist()
     off = sys_.track_offsets.tolist()
     # pycolmap takes tracks one by one (no batched constructor): a setup cost, timed apart
-    for p in (range(sys_.num_points) if points is None else np.asarray(points).tolist()):
+    for p in np.asarray(points).tolist():
         a, b = off[p], off[p + 1]
         track = pycolmap.Track([TE(img_ids[m], kps[m]) for m in range(a, b)])
-        rec.add_point3D_with_id(p + 1, pycolmap.Point3D(xyz=np.asarray(X0[p], dtype=np.float64),
+        rec.add_point3D_with_id(p + 1, pycolmap.Point3D(xyz=np.asarray(X[p], dtype=np.float64),
                                                         track=track))
-    return rec, cams
 
 
 def read_solution(rec, num_images: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -30,8 +30,8 @@ import numpy as np
 from ..problems.known_rotation import KnownRotationSystem, SfmProblem
 from ..scene import Scene
 from ..solvers.pipeline import EstimationOptions, estimate
-from .bundle_adjust import (build_reconstruction, ceres_iterations, read_solution,
-                            tight_tolerances)
+from .bundle_adjust import (add_points, build_reconstruction, ceres_iterations,
+                            read_solution, tight_tolerances)
 from .colmap_triangulation import fixed_camera_ba_options
 
 
@@ -208,16 +208,7 @@ def _position(scene: Scene, prob: SfmProblem, o: GlomapOptions, stages: dict[str
     X = np.zeros((P, 3))
     X[long_] = X_long
     X, unsolved = place_points(sys_, t, X, short, o.seed)
-    # the placed tracks join the reconstruction for the BA
-    TE = pycolmap.TrackElement
-    order, img_off = sys_.image_order
-    kp = np.empty(sys_.num_observations, dtype=np.int64)
-    kp[order] = np.arange(order.size) - np.repeat(img_off[:-1], np.diff(img_off))
-    off = sys_.track_offsets
-    for p in short.tolist():
-        rows = range(int(off[p]), int(off[p + 1]))
-        track = pycolmap.Track([TE(int(sys_.image[m]) + 1, int(kp[m])) for m in rows])
-        rec.add_point3D_with_id(p + 1, pycolmap.Point3D(xyz=X[p], track=track))
+    add_points(rec, sys_, X, short)       # the placed tracks join the BA
     stages["place"] = time.perf_counter() - tt
     return rec, cams, t, X, positioned, short.size, unsolved
 

@@ -45,6 +45,7 @@ from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
 from ..solvers.schur_lm import schur_lm
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
+from .sfm_baselines import bisect_skip_note, glomap_solutions
 from .sfm_robust import SceneStart, known_rotation_inliers
 
 
@@ -397,8 +398,11 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         if progress:
             progress("ba", 1, 1)
     if "glomap" in compare:
-        runs.update(_glomap_solutions(scene, prob, o, progress))
-    if "bisect" in compare and bisect_skip_note(o, sys_.num_observations) is None:
+        for name, (t, X, time_s, extra) in glomap_solutions(scene, prob, o.seed,
+                                                             progress).items():
+            runs[name] = SfmSolution(name, t, X, time_s, extra)
+    if "bisect" in compare and bisect_skip_note(o.bisect_max_observations,
+                                                sys_.num_observations) is None:
         from ..solvers.bisection.known_rotations import bisect_known_rotations
 
         res = bisect_known_rotations(sys_, t0, X0, 0, tol=o.bisect_tol,
@@ -413,56 +417,6 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
             "steps": [asdict(s) for s in res.steps]})
     start = SfmSolution("start", t0, X0, float(init["time_s"]))
     return prob, runs, init, start
-
-
-def bisect_skip_note(options: SfmOptions, num_observations: int) -> str | None:
-    """Why Bisect-II is not run on a problem of this size, or None where it is."""
-    cap = options.bisect_max_observations
-    if cap is None or num_observations <= cap:
-        return None
-    return (f"Bisect-II skipped: {num_observations} observations > --bisect-max-observations "
-            f"{cap} (its whole-scene LPs would take many times ECTS's time)")
-
-
-def _glomap_solutions(scene: Scene, prob: SfmProblem, o: SfmOptions,
-                      progress: ProgressFn | None) -> dict[str, SfmSolution]:
-    """GLOMAP + BA and, where that BA left points behind, its re-placed variant."""
-    from ..baselines.bundle_adjust import pycolmap_capable
-    from ..baselines.glomap import GlomapOptions, run_glomap
-
-    if not pycolmap_capable(scene, prob):
-        raise ModelError(scene.meta.get("path"), "--compare glomap: pycolmap's camera models "
-                                                 "cannot hold a skewed pinhole")
-    if progress:
-        progress("glomap", 0, 1)
-    first, second = run_glomap(scene, prob, GlomapOptions(seed=o.seed))
-    out = {}
-    for name, run in (("glomap", first), ("glomap+", second)):
-        if run is None:
-            continue
-        # the entry's own statistics count the observations behind (num_behind)
-        extra = {k: v for k, v in asdict(run).items()
-                 if k not in ("t", "X", "time_s", "num_behind")}
-        extra["best"] = second is None or name == "glomap+"
-        extra["notes"] = list(run.notes) + [_glomap_note(name, run, extra["best"])]
-        out[name] = SfmSolution(name, run.t, run.X, run.time_s, extra)
-    if progress:
-        progress("glomap", 1, 1)
-    return out
-
-
-def _glomap_note(name: str, run: Any, best: bool) -> str:
-    """The report's line on a GLOMAP run: points behind, re-placing, which is the best."""
-    if name == "glomap+":
-        left = (f", {run.num_behind} observations still behind" if run.num_behind
-                else ", none behind")
-        return (f"the {run.points_replaced} points GLOMAP's BA left behind a camera re-placed "
-                f"in front and BA run again ({run.replace_rounds} rounds{left}); GLOMAP's best "
-                "figure")
-    if run.num_behind:
-        return (f"GLOMAP's BA left {run.num_behind} observations of {run.points_behind} "
-                "points behind their camera (COLMAP's residual is zero there)")
-    return "GLOMAP's BA left no point behind a camera" + ("; GLOMAP's best figure" if best else "")
 
 
 def _output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str,
@@ -582,7 +536,7 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
                                   scene, replace(scene, img_t=new.img_t,
                                                  points_xyz=new.points_xyz),
                                   detached, o.inlier_threshold, placed=prob.tracks)}
-    skipped = bisect_skip_note(o, sys_.num_observations)
+    skipped = bisect_skip_note(o.bisect_max_observations, sys_.num_observations)
     if "bisect" in compare and skipped:
         report["skipped"] = {"bisect": skipped}
     if "glomap" in entries:
