@@ -171,6 +171,11 @@ def _fmt(v, digits=1):
         f"{v:.{digits}f}"
 
 
+def _rss_bound(e: dict) -> float:
+    """The issue's memory bound in bytes: 2 GiB per million observations + 0.5 GiB."""
+    return 2 * 2**30 * e["num_observations"] / 1e6 + 0.5 * 2**30
+
+
 def _runs(n: int) -> str:
     return "one run" if n == 1 else f"median of {n} runs"
 
@@ -193,8 +198,9 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
         "variant where BA left points behind.", "",
         "| images | observations | ects linear start s | ects ECTS s | ects end to end s | "
         "peak RSS MiB | bytes / obs | GLOMAP positioning s | GLOMAP BA s | ratio ects / GLOMAP | "
-        "ects RMS px | GLOMAP best RMS px | behind ects / GLOMAP |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        "ects RMS px | GLOMAP best RMS px | RMS (ects − GLOMAP) / GLOMAP | "
+        "behind ects / GLOMAP |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         e, g = r["ects"], r["glomap"][r["glomap"]["best"]]
         g0 = r["glomap"]["glomap"]
@@ -202,10 +208,11 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
         lines.append(
             f"| {e['num_images']} | {e['num_observations']} | {_fmt(e['linear_start_s'])} | "
             f"{_fmt(e['ects_s'])} | {_fmt(e['end_to_end_s'])} | "
-            f"{e['peak_rss_bytes'] / 2**20:.0f} | "
+            f"{e['peak_rss_bytes'] / 2**20:.0f} (bound {_rss_bound(e) / 2**20:.0f}) | "
             f"{e['peak_rss_bytes'] / e['num_observations']:.0f} | "
             f"{_fmt(g0['stage_s']['positioning'])} | {_fmt(g0['stage_s']['ba'])} | "
             f"{ratio:.2f} | {e['rms_px']:.6f} | {g['rms_px']:.6f} | "
+            f"{(e['rms_px'] - g['rms_px']) / g['rms_px']:+.1e} | "
             f"{e['num_behind']} / {g['num_behind']} |")
     lines += ["", "ratio: ects end to end over GLOMAP's positioning + BA (the issue's goal: "
               "≤ 0.5). Peak RSS is the whole child process (Python, numba, pycolmap "
