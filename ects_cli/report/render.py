@@ -282,10 +282,13 @@ _LEGEND = {
               "each image's largest error, mean and max over images; rotation and centre "
               "errors against the input cameras (centre relative to the mean distance to the "
               "image's points). 'input' is the model as it was read.",
-    "sfm_known_rotations": "RMS: over observations, through the full camera model; L∞: the "
+    "sfm_known_rotations": "RMS: over observations, through the full camera model; max: the "
                            "largest error; L2 cost: the (P0) objective in the ideal image; "
                            "centre error: after the aligning similarity, relative to the "
-                           "scene's extent. 'input' is the model as it was read.",
+                           "scene's extent; behind: observations behind their camera; start "
+                           "s: the shared start the method began from, own s: its time after "
+                           "it. glomap+: GLOMAP + BA with the points BA left behind re-placed "
+                           "in front and BA run again. 'input' is the model as it was read.",
 }
 
 
