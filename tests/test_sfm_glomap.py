@@ -96,6 +96,20 @@ def test_short_tracks_are_placed_from_the_positioned_cameras(scene30):
                                                                rel=1e-6)
 
 
+def test_two_view_tracks_only_glomap_fails_in_its_notes_and_is_re_placed(capfd):
+    # no track of GLOMAP's 3 views: its positioning has nothing to work on
+    scene, _ = colmap_scene(2, 200, 1.0, seed=0, track_length=2, camera_model="PINHOLE",
+                            camera_params=[800.0, 800.0, 512.0, 384.0],
+                            keypoints_without_point=0)
+    rep = sfm_known_rotations_model(scene, None, SfmOptions(), compare=("glomap",)).report
+    m = rep["methods"]
+    assert not m["glomap"]["positioned"] and m["glomap"]["num_placed"] == 200
+    assert any("failed" in n for n in m["glomap"]["notes"])
+    assert rep["glomap_best"] == "glomap+" and m["glomap+"]["num_behind"] == 0
+    assert m["glomap+"]["rms_px"] == pytest.approx(m["ects"]["rms_px"], rel=1e-6)
+    assert capfd.readouterr().err == ""       # COLMAP's log lines held back
+
+
 def test_place_points_puts_a_point_behind_back_in_front_at_its_optimum(scene30):
     prob = prepare_problem(scene30, False)
     sys_ = prob.system

@@ -154,20 +154,22 @@ def _bundle_adjust(rec, num_images: int, cams: np.ndarray, max_iterations: int):
     for c in cams:
         config.set_constant_cam_intrinsics(int(c) + 1)
     config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
-    summary = pycolmap.create_default_bundle_adjuster(_ba_options(max_iterations), config,
-                                                      rec).solve()
+    with _quiet_glog():     # Ceres' gauge fallback warnings
+        summary = pycolmap.create_default_bundle_adjuster(_ba_options(max_iterations), config,
+                                                          rec).solve()
     status = str(getattr(summary, "termination_type", "")).split(".")[-1].lower() or "done"
     return status, ceres_iterations(summary)
 
 
 @contextmanager
 def _quiet_glog() -> Iterator[None]:
-    """COLMAP's INFO log lines (the positioner prints its Ceres report to stderr) held
-    back: library code prints nothing."""
+    """COLMAP's log lines (the positioner prints its Ceres report to stderr, and an error
+    line where it has no track) held back: library code prints nothing, and a failed
+    positioning is in the run's notes."""
     import pycolmap
 
     level = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = max(int(level), 1)
+    pycolmap.logging.minloglevel = max(int(level), 3)
     try:
         yield
     finally:
