@@ -16,7 +16,8 @@ image, 120 per image from 500 images on, as in the issue's scenes):
   * the RMS (through the camera model) and the observations behind a camera of both, and
     ects's end-to-end time over GLOMAP's positioning + BA.
 
-Then the shared distorted models (../shared/data/colmap_video_sfm, bal_dubrovnik_tiny):
+Then the distorted models (sample_data/bundler_balbianello, ../shared/data's
+colmap_video_sfm and bal_dubrovnik_tiny):
 the full-model L2 (sum of squared reprojection errors through the camera model) of ects
 and of GLOMAP + BA's best (``glomap_best``), with their behind counts.
 
@@ -49,8 +50,9 @@ sys.path.insert(0, str(REPO))  # ects_cli and tools/ from this checkout
 from tools.data import shared_data  # noqa: E402
 from tools.machine import load_average, load_text, machine_info, versions_text  # noqa: E402
 
-#: the shared distorted models: (name, path under ../shared/data)
-DISTORTED = (("colmap_video_sfm", "colmap_video_sfm/sparse/0"),
+#: the distorted models: (name, path under sample_data/ or else ../shared/data)
+DISTORTED = (("bundler_balbianello", "bundler_balbianello"),
+             ("colmap_video_sfm", "colmap_video_sfm/sparse/0"),
              ("dubrovnik-3-7", "bal_dubrovnik_tiny/dubrovnik-3-7-pre.txt"),
              ("dubrovnik-3-7-18", "bal_dubrovnik_tiny/dubrovnik-3-7-18-pre.txt"))
 
@@ -292,10 +294,11 @@ def main() -> None:
         print(f"{n} images done", file=sys.stderr, flush=True)
     distorted = {}
     if not args.no_distorted:
-        data = shared_data()
         for name, rel in DISTORTED:
-            if (data / rel).exists():
-                distorted[name] = run_distorted(data / rel)
+            path = next((d / rel for d in (REPO / "sample_data", shared_data())
+                         if (d / rel).exists()), None)
+            if path is not None:
+                distorted[name] = run_distorted(path)
     bisect = {} if args.no_bisect else {name: run_bisect_ratio(name, n, p)
                                         for name, n, p in BISECT_SCENES}
     machine = machine_info()
