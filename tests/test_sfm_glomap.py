@@ -185,13 +185,8 @@ _VIDEO_GAP = pytest.mark.xfail(strict=True, reason="ECTS's full-model L2 is 1.79
                                "BA's best on colmap_video_sfm (issue 21, solver half)")
 
 
-#: ECTS minimises the ideal-image cost; BA the full-model one, 8.8e-5 lower on Balbianello
-_FULL_MODEL_GAP = pytest.mark.xfail(strict=True, reason="no full-model polish yet (issue 21, "
-                                    "solver half): ECTS 253.8759 px² against BA's 253.8534")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("bundler_balbianello", marks=_FULL_MODEL_GAP),
+@pytest.mark.parametrize("name", ["bundler_balbianello",
                                   pytest.param("colmap_video_sfm/sparse/0", marks=_VIDEO_GAP),
                                   "bal_dubrovnik_tiny/dubrovnik-3-7-pre.txt",
                                   "bal_dubrovnik_tiny/dubrovnik-3-7-18-pre.txt"])
