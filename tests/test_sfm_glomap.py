@@ -181,8 +181,8 @@ def test_cli_glomap_refuses_skewed_cameras_in_one_line(tmp_path):
 #: ECTS from the linear start stops far above GLOMAP + BA's best on the video model
 #: (docs/bench_sfm_scale.md); the solver half of issue 21 (branch issue21a) is to fix it:
 #: strict, so that the mark goes once it passes
-_VIDEO_GAP = pytest.mark.xfail(strict=True, reason="ECTS's full-model L2 is 1.79x GLOMAP + "
-                               "BA's best on colmap_video_sfm (issue 21, solver half)")
+_VIDEO_GAP = pytest.mark.xfail(strict=True, reason="ECTS's full-model L2 is 22 % above GLOMAP "
+                               "+ BA's best on colmap_video_sfm (docs/bench_sfm_scale.md)")
 
 
 @pytest.mark.slow
