@@ -49,11 +49,15 @@ from ..solvers.schur_lm import schur_lm
 from ..camera import POLISH_MODELS, projection_table
 from ..errors import ModelError, UsageError
 from .base import ProgressFn, TaskOptions, finish, open_model, report_header
+from .sfm_baselines import bisect_skip_note, glomap_solutions
 from .sfm_robust import SceneStart, known_rotation_inliers
 
 
-#: methods of ``ects sfm`` (the primary first)
-SFM_METHODS = ("ects", "bisect", "ba")
+#: methods of ``ects sfm`` (the primary first); 'glomap+' is GLOMAP's re-placed
+#: variant (``baselines.glomap``), run with 'glomap' where its BA left points behind
+SFM_METHODS = ("ects", "bisect", "ba", "glomap", "glomap+")
+#: what ``compare`` can name
+SFM_BASELINES = ("bisect", "ba", "glomap")
 
 
 @dataclass
@@ -91,6 +95,11 @@ class SfmOptions(TaskOptions):
     bisect_max_steps: int = 60
     bisect_time_limit: float | None = None
     """Stop bisecting after this many seconds (the best point so far is reported)."""
+    bisect_max_observations: int | None = 5_000
+    """Above this many observations Bisect-II (one LP over every unknown per step, which
+    grows much faster than ECTS) is skipped with a note, so that no default baseline takes
+    10x ECTS's time (scripts/bench_sfm_scale.py measures the ratio at sizes around it);
+    None: always run it."""
     ba: str = "auto"
     """'auto' (pycolmap where every camera fits a COLMAP model, else scipy), 'pycolmap' or
     'scipy'."""
@@ -128,6 +137,8 @@ class SfmOptions(TaskOptions):
                              "number of pixels")
         if self.outlier_route not in ("blocks", "joint"):
             raise UsageError("outlier_route must be 'blocks' or 'joint'")
+        if self.bisect_max_observations is not None and self.bisect_max_observations < 1:
+            raise UsageError("bisect_max_observations must be >= 1 (or None)")
         if self.rounds < 0 or self.check_rounds < 0 or self.cycles < 1:
             raise UsageError("rounds, check_rounds >= 0 and cycles >= 1")
 
@@ -383,8 +394,8 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
 
     o = options or SfmOptions()
     for c in compare:
-        if c not in ("bisect", "ba"):
-            raise UsageError(f"unknown comparison method {c!r} (bisect, ba)")
+        if c not in SFM_BASELINES:
+            raise UsageError(f"unknown comparison method {c!r} ({', '.join(SFM_BASELINES)})")
     prob = prepare_problem(scene, o.largest_component)
     sys_ = prob.system
     if progress:
@@ -437,7 +448,12 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         runs["ba"] = SfmSolution("ba", ba.t, ba.X, ba.time_s, extra)
         if progress:
             progress("ba", 1, 1)
-    if "bisect" in compare:
+    if "glomap" in compare:
+        for name, (t, X, time_s, extra) in glomap_solutions(scene, prob, o.seed,
+                                                             progress).items():
+            runs[name] = SfmSolution(name, t, X, time_s, extra)
+    if "bisect" in compare and bisect_skip_note(o.bisect_max_observations,
+                                                sys_.num_observations) is None:
         from ..solvers.bisection.known_rotations import bisect_known_rotations
 
         res = bisect_known_rotations(sys_, t0, X0, 0, tol=o.bisect_tol,
@@ -528,6 +544,10 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
     C_ref = solved.camera_centers()[prob.images]
     entries = {name: method_entry(solved, prob, runs[name], C_ref) for name in SFM_METHODS
                if name in runs}
+    for name, e in entries.items():
+        # every method but GLOMAP (its own random start: None) began from the shared start
+        e["start_time_s"] = None if name.startswith("glomap") else float(init["time_s"])
+        e["total_time_s"] = (e["start_time_s"] or 0.0) + float(e["time_s"])
     in_run = SfmSolution("input", *prob.system.to_gauge(solved.img_t[prob.images],
                                                         solved.points_xyz[prob.tracks], 0), 0.0)
     input_entry = method_entry(solved, prob, in_run, C_ref)
@@ -568,7 +588,14 @@ def sfm_known_rotations_model(model: str | os.PathLike | Scene,
                                   scene, replace(scene, img_t=new.img_t,
                                                  points_xyz=new.points_xyz),
                                   detached, o.inlier_threshold, placed=prob.tracks)}
+    skipped = bisect_skip_note(o.bisect_max_observations, sys_.num_observations)
+    if "bisect" in compare and skipped:
+        report["skipped"] = {"bisect": skipped}
+    if "glomap" in entries:
+        report["glomap_best"] = "glomap+" if "glomap+" in entries else "glomap"
     if "ba" in entries and "ects" in entries:
         report["rms_gap_vs_ba_px"] = entries["ects"]["rms_px"] - entries["ba"]["rms_px"]
+    # to the solutions, before the writes (the plots cannot read timings.total_s)
+    report["run_time_s"] = time.perf_counter() - t_start
     result = SfmResult(refined, report, runs, input_scene=scene, problem=prob, start=start)
     return finish(result, out, output_format, overwrite, t_start, progress=progress)
