@@ -27,6 +27,9 @@ COMPARE_METHODS = ("bisect", "ba")
 @click.option("--init", "init", type=click.Choice(["linear", "input"]), default=_S.init,
               show_default=True, help="Start: the linear known-rotation solution (input "
                                       "translations and points discarded) or the input model.")
+@click.option("--starts", "starts", default=",".join(_S.starts), show_default=True,
+              help="ECTS's starts, comma-separated (linear, input): ECTS runs from each and "
+                   "keeps the lowest full-model cost; 'linear' alone uses the rotations only.")
 @click.option("--compare", default=default_compare(sfm_known_rotations_model), show_default=True,
               help="Baselines to run too: bisect (Bisect-II), ba (bundle adjustment); "
                    "'none' for none.")
@@ -55,7 +58,7 @@ COMPARE_METHODS = ("bisect", "ba")
                    "(first camera at the origin).")
 @robust_options(_S.inlier_threshold, "kept observation")
 @task_output_options(_S.seed)
-def command(model: str, known_rotations: bool, out: str, init: str, compare: str, ba: str,
+def command(model: str, known_rotations: bool, out: str, init: str, starts: str, compare: str, ba: str,
             bisect_solver: str, bisect_norm: str, bisect_tol: float,
             bisect_time_limit: float | None, rounds: int, cycles: int, largest_component: bool,
             frame: str, robust: bool, inlier_threshold: float, fmt: str | None, input_format: str | None, seed: int,
@@ -76,7 +79,8 @@ def command(model: str, known_rotations: bool, out: str, init: str, compare: str
     if bisect_norm == "l2" and bisect_solver != "clarabel":
         raise click.BadParameter("the L2-norm Bisect-II (SOCP) needs --bisect-solver clarabel",
                                  param_hint="'--bisect-norm'")
-    options = SfmOptions(init=init, seed=seed, workers=workers, rounds=rounds, cycles=cycles,
+    start_names = tuple(k.strip() for k in starts.split(",") if k.strip())
+    options = SfmOptions(init=init, starts=start_names, seed=seed, workers=workers, rounds=rounds, cycles=cycles,
                          bisect_solver=bisect_solver, bisect_norm=bisect_norm,
                          bisect_tol=bisect_tol, bisect_time_limit=bisect_time_limit, ba=ba,
                          largest_component=largest_component, output_frame=frame,

@@ -62,8 +62,16 @@ class SfmOptions(TaskOptions):
     ``ects`` holds the per-track and per-camera block problems' tabu search parameters."""
 
     init: str = "linear"
-    """'linear' (translations and points from the rotations alone) or 'input' (start from
-    the input model's translations and points, for comparison)."""
+    """The baselines' start (and ``report.json``'s ``init``): 'linear' (translations and
+    points from the rotations alone) or 'input' (the input model's translations and
+    points)."""
+    starts: tuple[str, ...] = ("linear", "input")
+    """ECTS's starts: ECTS runs (block rounds, joint polishes, full-model polish) from each
+    and keeps the lowest full-model cost (a tie, 1e-12 relative, keeps the earlier start).
+    'input' is skipped, with a note, where the input model is not a valid start (a kept
+    observation behind its camera, or a coordinate not finite). ('linear',) is the
+    from-rotations-only run that GLOMAP's positioner also is; on the shared video model the
+    linear start's basin is 23 % above the input's (docs/method.md, section 9.4)."""
     rounds: int = 0
     """Block-ECTS rounds (tracks, then cameras) before the first joint polish. 0: the
     joint polish first, from the linear start, then the block rounds of the later cycles
@@ -128,6 +136,11 @@ class SfmOptions(TaskOptions):
                              "number of pixels")
         if self.outlier_route not in ("blocks", "joint"):
             raise UsageError("outlier_route must be 'blocks' or 'joint'")
+        self.starts = tuple(self.starts)
+        if (not self.starts or len(set(self.starts)) != len(self.starts)
+                or any(k not in ("linear", "input") for k in self.starts)):
+            raise UsageError(f"starts: {','.join(self.starts) or '(none)'} is not a list of "
+                             "distinct starts from linear, input")
         if self.rounds < 0 or self.check_rounds < 0 or self.cycles < 1:
             raise UsageError("rounds, check_rounds >= 0 and cycles >= 1")
 
@@ -303,6 +316,87 @@ def full_camera_model(scene: Scene, prob: SfmProblem) -> FullCameraModel | None:
                            scene.obs_xy[prob.obs])
 
 
+def input_start(scene: Scene, prob: SfmProblem) -> tuple[np.ndarray, np.ndarray, int]:
+    """The input model's translations and points over the problem, in the gauge (problem
+    image 0 at the origin), and how many kept observations are not in front of their camera
+    at them (a coordinate that is not finite counts as every observation)."""
+    sys_ = prob.system
+    t, X = scene.img_t[prob.images], scene.points_xyz[prob.tracks]
+    if not (np.isfinite(t).all() and np.isfinite(X).all()):
+        return t, X, sys_.num_observations
+    t0, X0 = sys_.to_gauge(t, X, 0)
+    _, d = sys_.residuals(t0, X0)
+    return t0, X0, int(np.sum(~(d > 0)))
+
+
+def _full_cost(sys_: KnownRotationSystem, full_model: FullCameraModel | None,
+               t: np.ndarray, X: np.ndarray) -> float:
+    """The cost the report states: through the full camera model, or the ideal image's."""
+    return float(full_model.cost(t, X)) if full_model is not None else sys_.cost(t, X)
+
+
+def _start_progress(progress: ProgressFn | None, k: int, n: int) -> ProgressFn | None:
+    """Start k of n's ECTS progress as a part of one bar over every start."""
+    if progress is None:
+        return None
+    return lambda stage, done, total: progress(stage, k * total + done, n * total)
+
+
+def ects_from_starts(scene: Scene, prob: SfmProblem, o: SfmOptions,
+                     shared: tuple[str, np.ndarray, np.ndarray],
+                     progress: ProgressFn | None = None
+                     ) -> tuple[EctsSfmRun, list[dict[str, Any]]]:
+    """ECTS from every start of ``o.starts``; the lowest full-model cost wins.
+
+    ``shared`` (kind, t0, X0) is the baselines' start, already made and timed outside.
+    A start made here for ECTS alone (the linear one under ``init`` 'input') is timed as
+    ECTS's. The returned run holds the winner's solution and history, and the stage times
+    and seconds of every start together (each start's search is part of ECTS's time).
+    Returns the run and one record per start (costs before and after, seconds, the winner
+    marked ``won``; a skipped start has ``skipped``, why).
+    """
+    sys_ = prob.system
+    full_model = full_camera_model(scene, prob)
+    made: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+    records: list[dict[str, Any]] = []
+    for kind in o.starts:
+        tt = time.perf_counter()
+        if kind == shared[0]:
+            made.append((kind, shared[1], shared[2], 0.0))
+        elif kind == "linear":
+            lin = linear_initialization(sys_, o.linear_reweight)
+            made.append((kind, lin.t, lin.X, time.perf_counter() - tt))
+        else:
+            t0, X0, behind = input_start(scene, prob)
+            if behind:
+                records.append({"start": kind, "skipped": f"{behind} observations behind "
+                                "their camera or not finite"})
+                continue
+            made.append((kind, t0, X0, time.perf_counter() - tt))
+    best: EctsSfmRun | None = None
+    best_cost, best_k = np.inf, -1
+    stages: dict[str, float] = {}
+    total_s = 0.0
+    for k, (kind, t0, X0, make_s) in enumerate(made):
+        run = ects_known_rotations(sys_, t0, X0, o, _start_progress(progress, k, len(made)),
+                                   full_model)
+        cost = _full_cost(sys_, full_model, run.t, run.X)
+        records.append({"start": kind, "cost_start": sys_.cost(t0, X0),
+                        "cost_full_start": _full_cost(sys_, full_model, t0, X0),
+                        "cost": run.cost, "cost_full": cost, "time_s": make_s + run.time_s})
+        total_s += make_s + run.time_s
+        for name, sec in run.stages.items():
+            stages[name] = stages.get(name, 0.0) + sec
+        # a later start wins only by more than a numerical tie (the same minimum)
+        if best is None or cost < best_cost * (1.0 - 1e-12):
+            best, best_cost, best_k = run, cost, len(records) - 1
+    if best is None:
+        raise ModelError(scene.meta.get("path"), "no valid start: " + "; ".join(
+            f"{r['start']}: {r['skipped']}" for r in records))
+    records[best_k]["won"] = True
+    return replace(best, time_s=total_s, stages=stages), records
+
+
 @dataclass
 class SfmSolution:
     """One method's translations and points over the problem (problem image order)."""
@@ -410,11 +504,10 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
                 "status": lin.status, "qp_iterations": lin.qp_iterations,
                 "reweight": o.linear_reweight}
     else:
-        t0, X0 = sys_.to_gauge(scene.img_t[prob.images], scene.points_xyz[prob.tracks], 0)
-        r, d = sys_.residuals(t0, X0)
-        if not np.all(d > 0):
-            raise ModelError(scene.meta.get("path"), f"--init input: {int(np.sum(d <= 0))} "
-                                                     "observations lie behind their camera")
+        t0, X0, behind = input_start(scene, prob)
+        if behind:
+            raise ModelError(scene.meta.get("path"), f"--init input: {behind} observations "
+                                                     "lie behind their camera or not finite")
         init = {"kind": "input", "time_s": 0.0}
     init["cost"] = sys_.cost(t0, X0)
     init["rms_ideal_px"] = float(np.sqrt(init["cost"] / max(sys_.num_observations, 1)))
@@ -422,10 +515,11 @@ def sfm_known_rotations(scene: Scene, options: SfmOptions | None = None,
         progress("linear", 1, 1)
     runs: dict[str, SfmSolution] = {}
     with numba_threads(o.workers):
-        er = ects_known_rotations(sys_, t0, X0, o, progress, full_camera_model(scene, prob))
+        er, starts = ects_from_starts(scene, prob, o, (init["kind"], t0, X0), progress)
     runs["ects"] = SfmSolution("ects", er.t, er.X, er.time_s, {
         "stage_time_s": er.stages, "history": er.history, "polish_status": er.polish_status,
-        "gauge": asdict(er.gauge), "time_with_init_s": er.time_s + init["time_s"]})
+        "gauge": asdict(er.gauge), "time_with_init_s": er.time_s + init["time_s"],
+        "start_won": next(s["start"] for s in starts if s.get("won")), "starts": starts})
     if "ba" in compare:
         if progress:
             progress("ba", 0, 1)
