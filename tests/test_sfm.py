@@ -404,3 +404,90 @@ def test_bal_fixtures_full_model_cost_at_most_ba(name):
     assert e["l2_cost_full"] <= b["l2_cost_full"] * (1 + 1e-7), (e["l2_cost_full"],
                                                                   b["l2_cost_full"])
     assert any(h["stage"] == "full_model_polish" for h in e["history"])
+
+
+# ----------------------------------------------------------------------- ECTS's starts
+def test_second_start_lowest_cost_wins_and_times_add():
+    """Default starts (linear, input): ECTS runs from both, the winner has the lowest
+    full-model cost, its solution is the reported one, and ECTS's time is both starts'."""
+    scene, _ = synthesized_scene(num_images=8, num_points=200, track_length=4, noise_px=1.0,
+                                 seed=6)
+    res = sfm_known_rotations_model(scene, None, SfmOptions(), compare=())
+    e = res.report["methods"]["ects"]
+    starts = e["starts"]
+    assert [s["start"] for s in starts] == ["linear", "input"]
+    won = [s for s in starts if s.get("won")]
+    assert len(won) == 1 and won[0]["start"] == e["start_won"]
+    # the lowest cost, where a later start's numerical tie (1e-12) keeps the earlier one
+    assert won[0]["cost_full"] <= min(s["cost_full"] for s in starts) * (1 + 1e-12)
+    assert e["l2_cost_full"] == pytest.approx(won[0]["cost_full"], rel=1e-12)
+    assert e["time_s"] == pytest.approx(sum(s["time_s"] for s in starts), rel=1e-12)
+    assert sum(e["stage_time_s"].values()) <= e["time_s"]
+    for s in starts:     # the search never raises the cost it started from
+        assert s["cost_full"] <= s["cost_full_start"]
+    one = sfm_known_rotations_model(scene, None, SfmOptions(starts=("linear",)), compare=())
+    o = one.report["methods"]["ects"]
+    assert [s["start"] for s in o["starts"]] == ["linear"] and o["start_won"] == "linear"
+    assert o["l2_cost_full"] == pytest.approx(starts[0]["cost_full"], rel=1e-12)
+
+
+def test_input_start_behind_a_camera_is_skipped_with_a_note():
+    scene, _ = synthesized_scene(num_images=8, num_points=200, track_length=4, noise_px=1.0,
+                                 seed=6)
+    bad = scene.copy()
+    p = 0      # mirror one point through its first camera's centre: behind that camera
+    C = bad.camera_centers()[bad.obs_image[bad.track_offsets[p]]]
+    bad.points_xyz[p] = 2 * C - bad.points_xyz[p]
+    res = sfm_known_rotations_model(bad, None, SfmOptions(), compare=())
+    e = res.report["methods"]["ects"]
+    skipped = [s for s in e["starts"] if "skipped" in s]
+    assert [s["start"] for s in skipped] == ["input"] and "behind" in skipped[0]["skipped"]
+    assert e["start_won"] == "linear" and e["num_behind"] == 0
+    with pytest.raises(ModelError, match="no valid start"):
+        sfm_known_rotations_model(bad, None, SfmOptions(starts=("input",)), compare=())
+
+
+@pytest.mark.parametrize("starts", [(), ("linear", "linear"), ("glomap",)])
+def test_bad_starts_are_a_usage_error(starts):
+    from ects_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match="starts"):
+        SfmOptions(starts=starts)
+
+
+def test_cli_starts_flag(tmp_path, capsys):
+    from click.testing import CliRunner
+
+    from ects_cli.cli import cli
+
+    args = ["sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o",
+            str(tmp_path / "out"), "--compare", "none", "--json", "--quiet"]
+    r = CliRunner().invoke(cli, args + ["--starts", "linear"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    assert [s["start"] for s in json.loads(r.output)["methods"]["ects"]["starts"]] == ["linear"]
+    from ects_cli.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(args + ["--starts", "linear,colmap", "--overwrite"])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and "starts" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_video_model_full_cost_at_most_the_input_polish_and_ba():
+    """The shared video model (SIMPLE_RADIAL, short baselines, several L2 basins): ECTS's
+    full-model L2 is no higher, to 1e-7 relative, than pycolmap BA's from the input model
+    (rotations and intrinsics held) and than the polish from either start alone, with every
+    point in front. (GLOMAP + BA is not on this branch: issue21b adds it.)"""
+    from conftest import shared_path
+
+    res = sfm_known_rotations_model(shared_path("colmap_video_sfm"), None,
+                                    SfmOptions(init="input", ba="pycolmap"), compare=("ba",))
+    e, b = res.report["methods"]["ects"], res.report["methods"]["ba"]
+    assert e["num_behind"] == 0
+    assert e["l2_cost_full"] <= b["l2_cost_full"] * (1 + 1e-7), (e["l2_cost_full"],
+                                                                  b["l2_cost_full"])
+    starts = {s["start"]: s for s in e["starts"]}
+    assert set(starts) == {"linear", "input"}
+    for s in starts.values():
+        assert e["l2_cost_full"] <= s["cost_full"] * (1 + 1e-12)
