@@ -418,13 +418,19 @@ def test_second_start_lowest_cost_wins_and_times_add():
     assert [s["start"] for s in starts] == ["linear", "input"]
     won = [s for s in starts if s.get("won")]
     assert len(won) == 1 and won[0]["start"] == e["start_won"]
+    finished = [s for s in starts if "cost_full" in s]
     # the lowest cost, where a later start's numerical tie (1e-12) keeps the earlier one
-    assert won[0]["cost_full"] <= min(s["cost_full"] for s in starts) * (1 + 1e-12)
+    assert won[0]["cost_full"] <= min(s["cost_full"] for s in finished) * (1 + 1e-12)
     assert e["l2_cost_full"] == pytest.approx(won[0]["cost_full"], rel=1e-12)
     assert e["time_s"] == pytest.approx(sum(s["time_s"] for s in starts), rel=1e-12)
     assert sum(e["stage_time_s"].values()) <= e["time_s"]
     for s in starts:     # the search never raises the cost it started from
-        assert s["cost_full"] <= s["cost_full_start"]
+        assert s["cost_first_polish"] <= s["cost_start"]
+        if "cost_full" in s:
+            assert s["cost_full"] <= s["cost_full_start"]
+        else:            # stopped at an earlier start's minimum (the same polished cost)
+            same = next(r for r in starts if r["start"] == s["same_minimum_as"])
+            assert s["cost_first_polish"] == pytest.approx(same["cost_first_polish"], rel=1e-12)
     one = sfm_known_rotations_model(scene, None, SfmOptions(starts=("linear",)), compare=())
     o = one.report["methods"]["ects"]
     assert [s["start"] for s in o["starts"]] == ["linear"] and o["start_won"] == "linear"
@@ -489,5 +495,6 @@ def test_video_model_full_cost_at_most_the_input_polish_and_ba():
                                                                   b["l2_cost_full"])
     starts = {s["start"]: s for s in e["starts"]}
     assert set(starts) == {"linear", "input"}
+    assert "cost_full" in starts["linear"] and "cost_full" in starts["input"]
     for s in starts.values():
         assert e["l2_cost_full"] <= s["cost_full"] * (1 + 1e-12)

@@ -217,7 +217,9 @@ def _camera_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, option
 def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray,
                          options: SfmOptions | None = None,
                          progress: ProgressFn | None = None,
-                         full_model: FullCameraModel | None = None) -> EctsSfmRun:
+                         full_model: FullCameraModel | None = None,
+                         first_cycle_only: bool = False,
+                         resume: EctsSfmRun | None = None) -> EctsSfmRun:
     """ECTS for the joint known-rotation problem (docs/method.md, section 9).
 
     A cycle is ``rounds`` (first cycle) or ``check_rounds`` (later cycles) block rounds,
@@ -231,23 +233,31 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
     Args:
         sys_: the system; t0, X0: (I, 3), (P, 3) the start, all depths positive, problem
             image 0 at the origin.
+        first_cycle_only: stop after the first cycle (no full-model polish either).
+        resume: a ``first_cycle_only`` run to go on from, with the later cycles and the
+            full-model polish (t0, X0 unused): the two calls do what one call does.
     Returns:
         EctsSfmRun (gauge: problem image 0 at the origin, the scale coordinate of the
         start held).
     """
     o = options or SfmOptions()
     t_start = time.perf_counter()
-    stages = {"box": 0.0, "ects": 0.0, "polish_block": 0.0, "joint": 0.0, "full_polish": 0.0}
-    t = np.array(t0, dtype=np.float64)
-    X = np.array(X0, dtype=np.float64)
-    E = sys_.cost(t, X)
-    history: list[dict[str, Any]] = [{"stage": "start", "cost": E, "time_s": 0.0}]
-    gauge = sys_.default_gauge(t, 0)
-    polish_status = "not_run"
-    rnd = 0
     total = o.rounds + (o.cycles - 1) * o.check_rounds + o.cycles + (full_model is not None)
-    done = 0
-    for cycle in range(o.cycles):
+    if resume is None:
+        stages = {"box": 0.0, "ects": 0.0, "polish_block": 0.0, "joint": 0.0,
+                  "full_polish": 0.0}
+        t = np.array(t0, dtype=np.float64)
+        X = np.array(X0, dtype=np.float64)
+        E = sys_.cost(t, X)
+        history: list[dict[str, Any]] = [{"stage": "start", "cost": E, "time_s": 0.0}]
+        gauge = sys_.default_gauge(t, 0)
+        polish_status, rnd, done, first, spent = "not_run", 0, 0, 0, 0.0
+    else:
+        stages, history = dict(resume.stages), list(resume.history)
+        t, X, E, gauge = resume.t.copy(), resume.X.copy(), resume.cost, resume.gauge
+        polish_status, rnd, first, spent = resume.polish_status, o.rounds, 1, resume.time_s
+        done = o.rounds + 1
+    for cycle in range(first, 1 if first_cycle_only else o.cycles):
         E_cycle = E
         for _ in range(o.rounds if cycle == 0 else o.check_rounds):
             tt = time.perf_counter()
@@ -275,13 +285,13 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
         done += 1
         if progress:
             progress("ects", done, total)
-    if full_model is not None:
+    if full_model is not None and not first_cycle_only:
         t, X, E, polish_status = _full_polish(sys_, t, X, E, gauge, full_model, o, stages,
                                               history)
-    if progress:
+    if progress and not first_cycle_only:
         progress("ects", total, total)
-    return EctsSfmRun(t=t, X=X, cost=E, time_s=time.perf_counter() - t_start, stages=stages,
-                      history=history, gauge=gauge, polish_status=polish_status)
+    return EctsSfmRun(t=t, X=X, cost=E, time_s=spent + time.perf_counter() - t_start,
+                      stages=stages, history=history, gauge=gauge, polish_status=polish_status)
 
 
 def _full_polish(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, E: float,
@@ -342,58 +352,82 @@ def _start_progress(progress: ProgressFn | None, k: int, n: int) -> ProgressFn |
     return lambda stage, done, total: progress(stage, k * total + done, n * total)
 
 
+def _make_starts(scene: Scene, prob: SfmProblem, o: SfmOptions,
+                 shared: tuple[str, np.ndarray, np.ndarray]
+                 ) -> tuple[list[tuple[str, np.ndarray, np.ndarray, float]], list[dict[str, Any]]]:
+    """Every valid start of ``o.starts`` as (kind, t0, X0, seconds to make it), and a record
+    for each skipped one. ``shared`` (kind, t0, X0) is made outside (free here)."""
+    made: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+    skipped: list[dict[str, Any]] = []
+    for kind in o.starts:
+        tt = time.perf_counter()
+        if kind == shared[0]:
+            made.append((kind, shared[1], shared[2], 0.0))
+        elif kind == "linear":
+            lin = linear_initialization(prob.system, o.linear_reweight)
+            made.append((kind, lin.t, lin.X, time.perf_counter() - tt))
+        else:
+            t0, X0, behind = input_start(scene, prob)
+            if behind:
+                skipped.append({"start": kind, "skipped": f"{behind} observations behind "
+                                "their camera or not finite"})
+                continue
+            made.append((kind, t0, X0, time.perf_counter() - tt))
+    if not made:
+        raise ModelError(scene.meta.get("path"), "no valid start: " + "; ".join(
+            f"{r['start']}: {r['skipped']}" for r in skipped))
+    return made, skipped
+
+
 def ects_from_starts(scene: Scene, prob: SfmProblem, o: SfmOptions,
                      shared: tuple[str, np.ndarray, np.ndarray],
                      progress: ProgressFn | None = None
                      ) -> tuple[EctsSfmRun, list[dict[str, Any]]]:
     """ECTS from every start of ``o.starts``; the lowest full-model cost wins.
 
-    ``shared`` (kind, t0, X0) is the baselines' start, already made and timed outside.
-    A start made here for ECTS alone (the linear one under ``init`` 'input') is timed as
-    ECTS's. The returned run holds the winner's solution and history, and the stage times
-    and seconds of every start together (each start's search is part of ECTS's time).
-    Returns the run and one record per start (costs before and after, seconds, the winner
-    marked ``won``; a skipped start has ``skipped``, why).
+    Each start gets the first cycle (the joint polish). A start whose polished cost ties
+    an earlier start's (1e-12 relative: the same minimum) stops there; every other one goes
+    on through the later cycles and the full-model polish, and the lowest full-model cost
+    wins (a tie keeps the earlier start). ``shared`` (kind, t0, X0) is the baselines' start,
+    made and timed outside; a start made here for ECTS alone (the linear one under
+    ``init`` 'input') is timed as ECTS's. The run returned holds the winner's solution and
+    history, and every start's seconds and stage times together.
+    Returns the run and one record per start (costs, seconds; the winner ``won``; a start
+    stopped at an earlier one's minimum ``same_minimum_as``; a skipped one ``skipped``).
     """
     sys_ = prob.system
     full_model = full_camera_model(scene, prob)
-    made: list[tuple[str, np.ndarray, np.ndarray, float]] = []
-    records: list[dict[str, Any]] = []
-    for kind in o.starts:
-        tt = time.perf_counter()
-        if kind == shared[0]:
-            made.append((kind, shared[1], shared[2], 0.0))
-        elif kind == "linear":
-            lin = linear_initialization(sys_, o.linear_reweight)
-            made.append((kind, lin.t, lin.X, time.perf_counter() - tt))
-        else:
-            t0, X0, behind = input_start(scene, prob)
-            if behind:
-                records.append({"start": kind, "skipped": f"{behind} observations behind "
-                                "their camera or not finite"})
-                continue
-            made.append((kind, t0, X0, time.perf_counter() - tt))
+    made, records = _make_starts(scene, prob, o, shared)
+    first = [ects_known_rotations(sys_, t0, X0, o, None, full_model, first_cycle_only=True)
+             for _, t0, X0, _ in made]
+    goes_on = [k for k in range(len(made))
+               if not any(abs(first[k].cost - first[j].cost) <= 1e-12 * first[j].cost
+                          for j in range(k))]
     best: EctsSfmRun | None = None
-    best_cost, best_k = np.inf, -1
-    stages: dict[str, float] = {}
-    total_s = 0.0
+    best_cost, best_rec, stages, total_s = np.inf, {}, {}, 0.0
     for k, (kind, t0, X0, make_s) in enumerate(made):
-        run = ects_known_rotations(sys_, t0, X0, o, _start_progress(progress, k, len(made)),
-                                   full_model)
-        cost = _full_cost(sys_, full_model, run.t, run.X)
-        records.append({"start": kind, "cost_start": sys_.cost(t0, X0),
-                        "cost_full_start": _full_cost(sys_, full_model, t0, X0),
-                        "cost": run.cost, "cost_full": cost, "time_s": make_s + run.time_s})
+        rec = {"start": kind, "cost_start": sys_.cost(t0, X0),
+               "cost_full_start": _full_cost(sys_, full_model, t0, X0),
+               "cost_first_polish": first[k].cost}
+        run = first[k]
+        if k in goes_on:
+            run = ects_known_rotations(sys_, t0, X0, o,
+                                       _start_progress(progress, goes_on.index(k), len(goes_on)),
+                                       full_model, resume=first[k])
+            cost = _full_cost(sys_, full_model, run.t, run.X)
+            rec.update({"cost": run.cost, "cost_full": cost})
+            if best is None or cost < best_cost * (1.0 - 1e-12):
+                best, best_cost, best_rec = run, cost, rec
+        else:
+            rec["same_minimum_as"] = next(made[j][0] for j in goes_on if abs(
+                first[k].cost - first[j].cost) <= 1e-12 * first[j].cost)
+        rec.update({"time_s": make_s + run.time_s, "start_time_s": make_s,
+                    "stage_time_s": run.stages, "history": run.history})
+        records.append(rec)
         total_s += make_s + run.time_s
         for name, sec in run.stages.items():
             stages[name] = stages.get(name, 0.0) + sec
-        # a later start wins only by more than a numerical tie (the same minimum)
-        if best is None or cost < best_cost * (1.0 - 1e-12):
-            best, best_cost, best_k = run, cost, len(records) - 1
-    if best is None:
-        raise ModelError(scene.meta.get("path"), "no valid start: " + "; ".join(
-            f"{r['start']}: {r['skipped']}" for r in records))
-    records[best_k]["won"] = True
+    best_rec["won"] = True
     return replace(best, time_s=total_s, stages=stages), records
 
 
