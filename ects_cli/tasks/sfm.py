@@ -17,7 +17,8 @@ Pipeline (docs/method.md, section 9 gives the reasons):
 3. ``ects_known_rotations``: cycles of block ECTS (batched per-track ECTS, n = 3, points
    given cameras; batched per-camera ECTS, n = 3, a translation given the points) and a
    joint Schur-complement Levenberg-Marquardt polish over all unknowns; with lens
-   distortion, a last joint polish through the full camera model.
+   distortion, a last joint polish through the full camera model; from every start of
+   ``starts`` (the linear one and the input model), the lowest full-model cost winning.
 4. Baselines: Bisect-II (``ects_cli.solvers.bisection.known_rotations``) and bundle adjustment from
    the same start (pycolmap with rotations and intrinsics held, or, for cameras pycolmap
    cannot hold (skew), ``scipy_bundle_adjust``).
@@ -70,8 +71,8 @@ class SfmOptions(TaskOptions):
     and keeps the lowest full-model cost (a tie, 1e-12 relative, keeps the earlier start).
     'input' is skipped, with a note, where the input model is not a valid start (a kept
     observation behind its camera, or a coordinate not finite). ('linear',) is the
-    from-rotations-only run that GLOMAP's positioner also is; on the shared video model the
-    linear start's basin is 23 % above the input's (docs/method.md, section 9.4)."""
+    from-rotations-only run that GLOMAP's positioner also is; on the shared video model it
+    ends 23 % above the run from the input (docs/method.md, section 9.3, "Two starts")."""
     rounds: int = 0
     """Block-ECTS rounds (tracks, then cameras) before the first joint polish. 0: the
     joint polish first, from the linear start, then the block rounds of the later cycles
