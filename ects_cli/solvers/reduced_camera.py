@@ -309,19 +309,30 @@ class ReducedSystem:
             return self._solver(lambda r: r, free)
         if Sf.nnz > DENSE_FILL * n * n:
             Sd = Sf.toarray()
+            if not np.all(np.isfinite(Sd)):
+                return None
+            # Jacobi scaling D^-1/2 S D^-1/2 (unit diagonal): the same step, but the factor
+            # and the truncation see every camera on one scale. Where a point lies near a
+            # camera its coordinates' curvature is many orders above the others' (1e26
+            # against 1e9 on the video model), and a truncation relative to the largest
+            # unscaled eigenvalue dropped nearly every direction, gradient and all
+            d = np.sqrt(np.maximum(Sd.diagonal(), 0.0))
+            if not np.all(d > 0):
+                return None
+            Ss = Sd / d[:, None] / d[None, :]
             try:
-                cf = sla.cho_factor(Sd, lower=True, check_finite=False)
+                cf = sla.cho_factor(Ss, lower=True, check_finite=False)
                 if np.all(np.isfinite(cf[0].diagonal())):
-                    return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False),
-                                        free)
+                    return self._solver(
+                        lambda r: sla.cho_solve(cf, r / d, check_finite=False) / d, free)
             except (np.linalg.LinAlgError, ValueError):
                 pass
-            if not truncate or not np.all(np.isfinite(Sd)):
+            if not truncate:
                 return None
-            w, Q = np.linalg.eigh(Sd)
+            w, Q = np.linalg.eigh(Ss)
             keep = w > TRUNCATE * w[-1]
             inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-            return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
+            return self._solver(lambda r: Q @ (inv * (Q.T @ (r / d))) / d, free)
         try:
             lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})

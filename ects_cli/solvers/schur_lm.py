@@ -34,6 +34,8 @@ class LocalResult:
     """Why it stopped: 'ftol', 'xtol', 'gtol', 'max_iterations', 'no_progress', ..."""
     history: list[float] = field(default_factory=list)
     """E after every accepted step."""
+    lambdas: list[float] = field(default_factory=list)
+    """The damping of every solve tried (accepted or not)."""
 
 
 class ResidualModel(Protocol):
@@ -117,6 +119,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     free[3 * gauge.scale_image + gauge.scale_axis] = False
     E = model.cost(t, X)
     history = [E]
+    lambdas: list[float] = []
     if not np.isfinite(E):
         return LocalResult(t, X, E, 0, 1, time.perf_counter() - t_start, "infeasible_start",
                            history)
@@ -144,6 +147,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 status = "singular"
                 break
             continue
+        lambdas.append(lam)
         dt, dX = solve(-gt_free, -gX)
         t_new, X_new = t + dt, X + dX
         E_new = model.cost(t_new, X_new)
@@ -177,4 +181,5 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
             if lam > 1e16:
                 status = "no_progress"
                 break
-    return LocalResult(t, X, E, it, evals, time.perf_counter() - t_start, status, history)
+    return LocalResult(t, X, E, it, evals, time.perf_counter() - t_start, status, history,
+                       lambdas)

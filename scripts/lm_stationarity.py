@@ -1,0 +1,90 @@
+"""Is the joint LM's end point stationary? (issue 21)
+
+From the linear start of a known-rotation model (default: the shared video model), run the
+joint LM (``schur_lm``, ideal image) and print at its end point: status, iterations, cost,
+the free gradient's norm and largest entry, the damping history, and the reduced camera
+system at lambda = 0: its eigenvalue range (condition), how many eigenvalues the truncated
+solve drops and how much of the reduced gradient lies in the dropped directions.
+
+Usage: python scripts/lm_stationarity.py [MODEL] [MAX_ITERATIONS]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ects_cli import load_model
+from ects_cli.problems.known_rotation import prepare_problem
+from ects_cli.solvers.linear_known_rotation import linear_initialization
+from ects_cli.solvers.reduced_camera import TRUNCATE, _reduce_rhs, assemble, system_pattern
+from ects_cli.solvers.schur_lm import _gradient, _jacobians, schur_lm
+
+VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "colmap_video_sfm"
+
+
+def free_mask(sys_, gauge) -> np.ndarray:
+    free = np.ones(3 * sys_.num_images, dtype=bool)
+    free[3 * gauge.fixed_image:3 * gauge.fixed_image + 3] = False
+    free[3 * gauge.scale_image + gauge.scale_axis] = False
+    return free
+
+
+def report(sys_, t, X, gauge, label: str) -> None:
+    """Gradient and reduced-system facts at (t, X)."""
+    I = sys_.num_images
+    free = free_mask(sys_, gauge)
+    r, _, JX, Jt = _jacobians(sys_, t, X)
+    gt, gX = _gradient(sys_, r, JX, Jt)
+    gt = np.where(free.reshape(I, 3), gt, 0.0)
+    g = np.concatenate([gt.ravel(), gX.ravel()])
+    print(f"[{label}] E {sys_.cost(t, X):.4f}  |g| {np.linalg.norm(g):.4e}  "
+          f"max|g| {np.abs(g).max():.4e}  |g_t| {np.linalg.norm(gt):.4e}  "
+          f"|g_X| {np.linalg.norm(gX):.4e}")
+    rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, system_pattern(sys_), 0.0)
+    if rs is None:
+        print(f"[{label}] a point block is singular at lambda 0")
+        return
+    Sd = rs.matrix()[free][:, free].toarray()
+    w, Q = np.linalg.eigh(Sd)
+    red = _reduce_rhs(rs.W, rs.Vinv, np.ascontiguousarray(gX), sys_.image, sys_.track_offsets,
+                      gt.copy()).ravel()[free]
+    c = Q.T @ red
+    drop = w <= TRUNCATE * w[-1]
+    print(f"[{label}] S (lambda 0): eig min {w[0]:.3e} max {w[-1]:.3e}, "
+          f"negative {int(np.sum(w < 0))}, dropped by truncation {int(drop.sum())}; "
+          f"|reduced g| {np.linalg.norm(red):.4e}, in dropped {np.linalg.norm(c[drop]):.4e}")
+    d = np.sqrt(np.abs(Sd.diagonal()))
+    ws = np.linalg.eigvalsh(Sd / d[:, None] / d[None, :])
+    print(f"[{label}] Jacobi-scaled S: eig min {ws[0]:.3e} max {ws[-1]:.3e}, dropped by "
+          f"truncation {int(np.sum(ws <= TRUNCATE * ws[-1]))}; diag range {d.min()**2:.2e} "
+          f"to {d.max()**2:.2e}; min depth {sys_.residuals(t, X)[1].min():.3e}")
+    order = np.argsort(w)[:8]
+    print(f"[{label}] 8 smallest eig: " + " ".join(f"{w[k]:.2e}" for k in order))
+    print(f"[{label}] their |reduced g| part: " + " ".join(f"{abs(c[k]):.2e}" for k in order))
+    # Newton decrease predicted by the full step at lambda 0 (in kept directions)
+    keep = w > max(TRUNCATE * w[-1], 0)
+    print(f"[{label}] predicted GN decrease (kept dirs) {0.5 * np.sum(c[keep] ** 2 / w[keep]):.4e}")
+
+
+def main() -> None:
+    scene = load_model(sys.argv[1] if len(sys.argv) > 1 else VIDEO)
+    iters = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
+    prob = prepare_problem(scene, True)
+    sys_ = prob.system
+    lin = linear_initialization(sys_, 0)
+    gauge = sys_.default_gauge(lin.t, 0)
+    res = schur_lm(sys_, lin.t, lin.X, gauge, max_iterations=iters)
+    print(f"schur_lm from linear: status {res.status}, iterations {res.iterations}, "
+          f"evaluations {res.evaluations}, E {res.cost:.4f}, {res.time_s:.1f} s")
+    lam = np.asarray(res.lambdas)
+    print("lambda history (every 10th solve): " + " ".join(f"{x:.1e}" for x in lam[::10]))
+    print("last 10 lambdas: " + " ".join(f"{x:.1e}" for x in lam[-10:]))
+    print("last 10 dE: " + " ".join(f"{x:.2e}" for x in -np.diff(res.history[-11:])))
+    report(sys_, res.t, res.X, gauge, "end")
+
+
+if __name__ == "__main__":
+    main()
