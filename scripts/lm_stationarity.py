@@ -20,22 +20,16 @@ from ects_cli import load_model
 from ects_cli.problems.known_rotation import prepare_problem
 from ects_cli.solvers.linear_known_rotation import linear_initialization
 from ects_cli.solvers.reduced_camera import TRUNCATE, _reduce_rhs, assemble, system_pattern
-from ects_cli.solvers.schur_lm import _gradient, _jacobians, schur_lm
+from ects_cli.solvers.schur_lm import (_gradient, _jacobians, free_camera_mask, schur_lm,
+                                      scaled_gradient)
 
 VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "colmap_video_sfm"
-
-
-def free_mask(sys_, gauge) -> np.ndarray:
-    free = np.ones(3 * sys_.num_images, dtype=bool)
-    free[3 * gauge.fixed_image:3 * gauge.fixed_image + 3] = False
-    free[3 * gauge.scale_image + gauge.scale_axis] = False
-    return free
 
 
 def report(sys_, t, X, gauge, label: str) -> None:
     """Gradient and reduced-system facts at (t, X)."""
     I = sys_.num_images
-    free = free_mask(sys_, gauge)
+    free = free_camera_mask(I, gauge)
     r, _, JX, Jt = _jacobians(sys_, t, X)
     gt, gX = _gradient(sys_, r, JX, Jt)
     gt = np.where(free.reshape(I, 3), gt, 0.0)
@@ -43,6 +37,8 @@ def report(sys_, t, X, gauge, label: str) -> None:
     print(f"[{label}] E {sys_.cost(t, X):.4f}  |g| {np.linalg.norm(g):.4e}  "
           f"max|g| {np.abs(g).max():.4e}  |g_t| {np.linalg.norm(gt):.4e}  "
           f"|g_X| {np.linalg.norm(gX):.4e}")
+    print(f"[{label}] scaled gradient (largest |g_j| / (|J_j| |r|), MINPACK's gtol "
+          f"measure): {scaled_gradient(sys_, t, X, gauge):.3e}")
     rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, system_pattern(sys_), 0.0)
     if rs is None:
         print(f"[{label}] a point block is singular at lambda 0")

@@ -498,3 +498,19 @@ def test_video_model_full_cost_at_most_the_input_polish_and_ba():
     assert "cost_full" in starts["linear"] and "cost_full" in starts["input"]
     for s in starts.values():
         assert e["l2_cost_full"] <= s["cost_full"] * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur"])
+def test_schur_lm_stops_on_ftol_or_xtol_only_at_a_stationary_point(name):
+    """Issue 21: where the joint LM says it converged (ftol, xtol), its end point is
+    stationary by the scale-free measure (largest cosine between the residual vector and
+    a free Jacobian column), from the linear start of a real sample scene."""
+    from ects_cli.solvers.schur_lm import scaled_gradient
+
+    sys_ = prepare_problem(load_model(SAMPLE_DATA / name), True).system
+    lin = linear_initialization(sys_)
+    g = sys_.default_gauge(lin.t, 0)
+    res = schur_lm(sys_, lin.t, lin.X, g, max_iterations=1000)
+    assert res.status in ("ftol", "xtol", "gtol")
+    assert scaled_gradient(sys_, res.t, res.X, g) <= 1e-6
+    assert len(res.lambdas) >= res.iterations - 1

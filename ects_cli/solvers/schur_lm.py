@@ -84,6 +84,35 @@ def _gradient(sys_: KnownRotationSystem, r: np.ndarray, JX: np.ndarray, Jt: np.n
     return gt, gX
 
 
+def free_camera_mask(num_images: int, gauge: Gauge) -> np.ndarray:
+    """(3I,) bool: the camera coordinates the gauge leaves free."""
+    free = np.ones(3 * num_images, dtype=bool)
+    free[3 * gauge.fixed_image:3 * gauge.fixed_image + 3] = False
+    free[3 * gauge.scale_image + gauge.scale_axis] = False
+    return free
+
+
+def scaled_gradient(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, gauge: Gauge,
+                    model: ResidualModel | None = None) -> float:
+    """Largest cosine between the residual vector and a free Jacobian column (MINPACK's
+    gtol measure): zero at a stationary point, whatever each unknown's scale. The raw
+    gradient is no such test: a point near a camera centre (depth 1e-11 on the shared
+    video model) has columns 1e11 long, and its gradient entries dwarf every other."""
+    model = model or IdealModel(sys_)
+    I = sys_.num_images
+    r, JX, Jt = model.residuals_jacobians(t, X)
+    gt, gX = _gradient(sys_, r, JX, Jt)
+    ct = np.stack([np.bincount(sys_.image, weights=np.sum(Jt[:, :, a] ** 2, axis=1),
+                               minlength=I) for a in range(3)], axis=1)
+    cX = np.add.reduceat(np.sum(JX ** 2, axis=1), sys_.track_offsets[:-1], axis=0)
+    rn = float(np.sqrt(np.sum(r * r)))
+    if rn == 0.0:
+        return 0.0
+    cos_t = (np.abs(gt) / np.sqrt(np.maximum(ct, 1e-300))).ravel()[free_camera_mask(I, gauge)]
+    cos_X = np.abs(gX) / np.sqrt(np.maximum(cX, 1e-300))
+    return float(max(cos_t.max(initial=0.0), cos_X.max(initial=0.0)) / rn)
+
+
 def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: Gauge,
              max_iterations: int = 100, ftol: float = 1e-13, xtol: float = 1e-12,
              gtol: float = 1e-12, model: ResidualModel | None = None) -> LocalResult:
@@ -114,9 +143,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     t = np.array(t0, dtype=np.float64)
     X = np.array(X0, dtype=np.float64)
     pattern = system_pattern(sys_)
-    free = np.ones(3 * I, dtype=bool)
-    free[3 * gauge.fixed_image:3 * gauge.fixed_image + 3] = False
-    free[3 * gauge.scale_image + gauge.scale_axis] = False
+    free = free_camera_mask(I, gauge)
     E = model.cost(t, X)
     history = [E]
     lambdas: list[float] = []
