@@ -355,7 +355,8 @@ def _scaled_dense_solve(Sd: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | 
     eigenvalues above ``TRUNCATE`` times the largest. The scaling puts every camera on one
     scale: where a point lies near a camera centre its coordinates' curvature is many orders
     above the others' (diagonal 2e5 to 3e25 on the video model), and a truncation relative
-    to the largest unscaled eigenvalue dropped 402 of 407 directions, gradient and all."""
+    to the largest unscaled eigenvalue dropped 402 of 407 directions, gradient and all
+    (``scripts/lm_stationarity.py``)."""
     d = np.sqrt(np.maximum(Sd.diagonal(), 0.0))
     if not np.all(d > 0):
         return None
