@@ -4,7 +4,9 @@ From the linear start of a known-rotation model (default: the shared video model
 joint LM (``schur_lm``, ideal image) and print at its end point: status, iterations, cost,
 the free gradient's norm and largest entry, the damping history, and the reduced camera
 system at lambda = 0: its eigenvalue range (condition), how many eigenvalues the truncated
-solve drops and how much of the reduced gradient lies in the dropped directions.
+solve drops and how much of the reduced gradient lies in the dropped directions; then one
+damped step with a stable (QR) Schur complement for the points near a camera, in the LM's
+gauge and in the gauge picked again at the end point, and the LM restarted from its end.
 
 Usage: python scripts/lm_stationarity.py [MODEL] [MAX_ITERATIONS]
 """
@@ -19,7 +21,8 @@ import numpy as np
 from ects_cli import load_model
 from ects_cli.problems.known_rotation import prepare_problem
 from ects_cli.solvers.linear_known_rotation import linear_initialization
-from ects_cli.solvers.reduced_camera import TRUNCATE, _reduce_rhs, assemble, system_pattern
+from ects_cli.solvers.reduced_camera import (TRUNCATE, _back_substitute, _reduce_rhs, assemble,
+                                             system_pattern)
 from ects_cli.solvers.schur_lm import (_gradient, _jacobians, free_camera_mask, schur_lm,
                                       scaled_gradient)
 
@@ -65,6 +68,58 @@ def report(sys_, t, X, gauge, label: str) -> None:
     print(f"[{label}] predicted GN decrease (kept dirs) {0.5 * np.sum(c[keep] ** 2 / w[keep]):.4e}")
 
 
+def stable_schur_step(sys_, t, X, gauge, lam: float, near: float = 1e-3) -> float:
+    """E after one damped Gauss-Newton step whose reduced camera system takes the points
+    with an observation at depth below ``near`` out of the compiled Schur complement
+    (U - W V^-1 W' cancels to rounding there: V and U are ~1e25 on the video model) and
+    adds theirs as C'C, C = Q_perp' Jt from a QR of the point's damped rows (exact,
+    positive semidefinite, no cancellation). An experiment for issue 21, dense, a Python
+    loop over those few points: not the solver."""
+    I = sys_.num_images
+    free = free_camera_mask(I, gauge)
+    r, d, JX, Jt = _jacobians(sys_, t, X)
+    near_pt = np.zeros(sys_.num_points, dtype=bool)
+    near_pt[sys_.track[d < near]] = True
+    rows = near_pt[sys_.track]
+    JXn, Jtn, rn = (np.where(rows[:, None, None], 0.0, JX), np.where(rows[:, None, None], 0.0, Jt),
+                    np.where(rows[:, None], 0.0, r))
+    gt, gX = _gradient(sys_, rn, JXn, Jtn)
+    rs = assemble(JXn, Jtn, sys_.image, sys_.track, sys_.track_offsets, system_pattern(sys_), lam)
+    S = rs.matrix().toarray()
+    red = _reduce_rhs(rs.W, rs.Vinv, np.ascontiguousarray(-gX), sys_.image, sys_.track_offsets,
+                      -gt).ravel()
+    parts = {}
+    for p in np.flatnonzero(near_pt):
+        ms = np.arange(sys_.track_offsets[p], sys_.track_offsets[p + 1])
+        k = ms.size
+        A = np.vstack([JX[ms].reshape(2 * k, 3),
+                       np.diag(np.sqrt(lam * np.sum(JX[ms] ** 2, axis=(0, 1))))])
+        B = np.zeros((2 * k + 3, 3 * I))
+        for j, m in enumerate(ms):
+            i = sys_.image[m]
+            B[2 * j:2 * j + 2, 3 * i:3 * i + 3] = Jt[m]
+            S[3 * i:3 * i + 3, 3 * i:3 * i + 3] += lam * np.diag(np.sum(Jt[m] ** 2, axis=0))
+        c = np.concatenate([r[ms].ravel(), np.zeros(3)])
+        Q, R = np.linalg.qr(A, mode="complete")
+        C, cc = Q[:, 3:].T @ B, Q[:, 3:].T @ c
+        S += C.T @ C
+        red -= C.T @ cc
+        parts[p] = (Q[:, :3], R[:3], B, c)
+    dt = np.zeros(3 * I)
+    dt[free] = np.linalg.solve(S[np.ix_(free, free)], red[free])
+    dt = dt.reshape(I, 3)
+    dX = _back_substitute(rs.W, rs.Vinv, np.ascontiguousarray(-gX), dt, sys_.image,
+                          sys_.track_offsets)
+    for p, (Q1, R1, B, c) in parts.items():
+        dX[p] = np.linalg.solve(R1, Q1.T @ (-c - B @ dt.ravel()))
+    Sf = S[np.ix_(free, free)]
+    dd = np.sqrt(np.diag(Sf))
+    print(f"[stable step] lambda {lam:g}: {int(near_pt.sum())} points near a camera, "
+          f"Jacobi-scaled S eig min {np.linalg.eigvalsh(Sf / np.outer(dd, dd))[0]:.3e}, "
+          f"E {sys_.cost(t, X):.2f} -> {sys_.cost(t + dt, X + dX):.2f}")
+    return sys_.cost(t + dt, X + dX)
+
+
 def main() -> None:
     scene = load_model(sys.argv[1] if len(sys.argv) > 1 else VIDEO)
     iters = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
@@ -80,6 +135,15 @@ def main() -> None:
     print("last 10 lambdas: " + " ".join(f"{x:.1e}" for x in lam[-10:]))
     print("last 10 dE: " + " ".join(f"{x:.2e}" for x in -np.diff(res.history[-11:])))
     report(sys_, res.t, res.X, gauge, "end")
+    regauge = sys_.default_gauge(res.t, 0)
+    print(f"gauge held by the LM {gauge}; picked again at its end point {regauge}")
+    for g in (gauge, regauge):
+        for lam in (1e-6, 1e-4, 1e-2, 1.0):
+            stable_schur_step(sys_, res.t, res.X, g, lam)
+    again = schur_lm(sys_, res.t, res.X, regauge, max_iterations=iters)
+    print(f"schur_lm again from its end point, gauge picked again: status {again.status}, "
+          f"iterations {again.iterations}, E {again.cost:.4f}, scaled gradient "
+          f"{scaled_gradient(sys_, again.t, again.X, regauge):.3e}")
 
 
 if __name__ == "__main__":

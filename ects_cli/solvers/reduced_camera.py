@@ -309,10 +309,19 @@ class ReducedSystem:
             return self._solver(lambda r: r, free)
         if Sf.nnz > DENSE_FILL * n * n:
             Sd = Sf.toarray()
-            solve = _dense_cholesky(Sd)
-            if solve is None and truncate and np.all(np.isfinite(Sd)):
-                solve = _scaled_dense_solve(Sd)
-            return None if solve is None else self._solver(solve, free)
+            try:
+                cf = sla.cho_factor(Sd, lower=True, check_finite=False)
+                if np.all(np.isfinite(cf[0].diagonal())):
+                    return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False),
+                                        free)
+            except (np.linalg.LinAlgError, ValueError):
+                pass
+            if not truncate or not np.all(np.isfinite(Sd)):
+                return None
+            w, Q = np.linalg.eigh(Sd)
+            keep = w > TRUNCATE * w[-1]
+            inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+            return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
         try:
             lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})
@@ -337,38 +346,6 @@ class ReducedSystem:
             return dtm, _back_substitute(self.W, self.Vinv, np.ascontiguousarray(b_X), dtm,
                                          self.image, self.offsets)
         return solve
-
-def _dense_cholesky(Sd: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | None:
-    """``r -> Sd^-1 r`` by Cholesky; None where ``Sd`` is not (numerically) positive definite."""
-    try:
-        cf = sla.cho_factor(Sd, lower=True, check_finite=False)
-    except (np.linalg.LinAlgError, ValueError):
-        return None
-    if not np.all(np.isfinite(cf[0].diagonal())):
-        return None
-    return lambda r: sla.cho_solve(cf, r, check_finite=False)
-
-
-def _scaled_dense_solve(Sd: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | None:
-    """Where Cholesky of ``Sd`` failed: the same solve after Jacobi scaling
-    ``D^-1/2 Sd D^-1/2`` (unit diagonal), by Cholesky or else in the eigenvectors with
-    eigenvalues above ``TRUNCATE`` times the largest. The scaling puts every camera on one
-    scale: where a point lies near a camera centre its coordinates' curvature is many orders
-    above the others' (diagonal 2e5 to 3e25 on the video model), and a truncation relative
-    to the largest unscaled eigenvalue dropped 402 of 407 directions, gradient and all
-    (``scripts/lm_stationarity.py``)."""
-    d = np.sqrt(np.maximum(Sd.diagonal(), 0.0))
-    if not np.all(d > 0):
-        return None
-    Ss = Sd / d[:, None] / d[None, :]
-    chol = _dense_cholesky(Ss)
-    if chol is not None:
-        return lambda r: chol(r / d) / d
-    w, Q = np.linalg.eigh(Ss)
-    keep = w > TRUNCATE * w[-1]
-    inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-    return lambda r: Q @ (inv * (Q.T @ (r / d))) / d
-
 
 
 def assemble(JX: np.ndarray, Jt: np.ndarray, image: np.ndarray, track: np.ndarray,
