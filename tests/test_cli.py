@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import ast
 import errno
-import hashlib
 import json
 import os
 import shutil
@@ -18,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from conftest import SAMPLE_DATA, scene_path, shared_path
+from hostile_cases import digest
 
 
 def ects(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -262,16 +262,6 @@ def test_cli_defaults_are_the_options_dataclass_defaults():
 
 
 # ---------------------------------------------------------------- bad options and outputs
-def _digest(path: Path) -> str:
-    """One hash over every file's name and bytes under ``path`` (or of the file)."""
-    h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for f in files:
-        h.update(str(f.relative_to(path) if f != path else f.name).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
-
-
 def _run_main(args: list[str], capsys) -> tuple[int, str, str]:
     """``ects ARGS`` in this process (exit code, stdout, stderr)."""
     from ects_cli.cli import main
@@ -338,14 +328,14 @@ BAD_OPTIONS = [
 def test_bad_option_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys, command,
                                                     option, value):
     _no_computing(monkeypatch)
-    before = _digest(HOUSE)
+    before = digest(HOUSE)
     out = tmp_path / "out"
     extra = ["--known-rotations"] if command == "sfm" else []
     code, stdout, err = _run_main([command, str(HOUSE), *extra, "-o", str(out),
                                    f"{option}={value}"], capsys)
     _assert_refused(code, stdout, err, option)
     assert not out.exists() and list(tmp_path.iterdir()) == []
-    assert _digest(HOUSE) == before
+    assert digest(HOUSE) == before
 
 
 @pytest.mark.parametrize("option,value", [("--workers", "0"), ("--max-reproj-error", "-1"),
