@@ -158,11 +158,21 @@ def _with_outliers(scene, share: float, seed: int):
     return out, bad
 
 
+def _timed_tracks(scene, options, times: list) -> object:
+    """``triangulate_tracks(scene, options)``, its wall time appended to ``times``."""
+    from ects_cli.tasks.triangulate import triangulate_tracks
+
+    t = time.perf_counter()
+    sol = triangulate_tracks(scene, options)
+    times.append(time.perf_counter() - t)
+    return sol
+
+
 def long_track_rows(repeats: int) -> list[dict]:
     """The default, --full-search and --robust (5 % outliers) against pycolmap's loop on the
     long-track scenes, medians of ``repeats`` runs in this process."""
     from ects_cli.metrics import observation_errors
-    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks
+    from ects_cli.tasks.triangulate import TriangulateOptions
 
     rows = []
     for name, make in _long_scenes():
@@ -170,19 +180,11 @@ def long_track_rows(repeats: int) -> list[dict]:
         noisy, bad = _with_outliers(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain = [], [], [], [], []
         for _ in range(repeats):
-            t = time.perf_counter()
-            default = triangulate_tracks(scene, TriangulateOptions())
-            t_def.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            full = triangulate_tracks(scene, TriangulateOptions(full_search=True))
-            t_full.append(time.perf_counter() - t)
+            default = _timed_tracks(scene, TriangulateOptions(), t_def)
+            full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
             t_py.append(_pycolmap_loop(scene)[0])
-            t = time.perf_counter()
-            plain = triangulate_tracks(noisy, TriangulateOptions())
-            t_plain.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            rob = triangulate_tracks(noisy, TriangulateOptions(robust=True))
-            t_rob.append(time.perf_counter() - t)
+            _timed_tracks(noisy, TriangulateOptions(), t_plain)
+            rob = _timed_tracks(noisy, TriangulateOptions(robust=True), t_rob)
         cert = default.certified & full.certified & default.solved & full.solved
         a, b = default.cost_ideal[cert], full.cost_ideal[cert]
         # as in the main table: a cost that differs at the same point (to 1e-12 of the

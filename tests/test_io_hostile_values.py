@@ -293,16 +293,21 @@ BUNDLER_CASES = {
 }
 
 
+def _refused_untouched(tmp_path: Path, capsys, command: str, make, words) -> None:
+    """``ects info`` or ``ects triangulate`` on the case ``make(tmp_path)`` builds: refused in
+    one line holding ``words``, the input's bytes unchanged, nothing written."""
+    model = make(tmp_path)
+    before = digest(model)
+    out = tmp_path / "out"
+    args = ["info", model] if command == "info" else ["triangulate", model, "-o", out, *F]
+    refused(args, capsys, *words)
+    assert digest(model) == before and not out.exists() and leftovers(tmp_path) == []
+
+
 @pytest.mark.parametrize("case", sorted(BUNDLER_CASES))
 @pytest.mark.parametrize("command", ["info", "triangulate"])
 def test_bad_bundler_value_is_one_line(tmp_path, capsys, case, command):
-    make, words = BUNDLER_CASES[case]
-    b = make(tmp_path)
-    before = digest(b)
-    out = tmp_path / "out"
-    args = ["info", b] if command == "info" else ["triangulate", b, "-o", out, *F]
-    refused(args, capsys, *words)
-    assert digest(b) == before and not out.exists() and leftovers(tmp_path) == []
+    _refused_untouched(tmp_path, capsys, command, *BUNDLER_CASES[case])
 
 
 def _house_edit(pattern: str, edit):
@@ -340,13 +345,7 @@ VGG_CASES = {
 @pytest.mark.parametrize("case", sorted(VGG_CASES))
 @pytest.mark.parametrize("command", ["info", "triangulate"])
 def test_bad_vgg_value_is_one_line(tmp_path, capsys, case, command):
-    make, words = VGG_CASES[case]
-    h = make(tmp_path)
-    before = digest(h)
-    out = tmp_path / "out"
-    args = ["info", h] if command == "info" else ["triangulate", h, "-o", out, *F]
-    refused(args, capsys, *words)
-    assert digest(h) == before and not out.exists() and leftovers(tmp_path) == []
+    _refused_untouched(tmp_path, capsys, command, *VGG_CASES[case])
 
 
 def _emptied(scene: Path, pattern: str, text: bool = False):

@@ -235,6 +235,17 @@ def cholesky_pivot_solve(H, g, out):
 
 
 @nb.njit(cache=True)
+def marquardt_damped(H, lam, Hd):
+    """Hd = H with Marquardt's damping ``lam * diag(H)`` on its diagonal (a tiny floor, so
+    that a zero diagonal entry is damped too): the LM polishes' damped normal matrix."""
+    n = H.shape[0]
+    for a in range(n):
+        for b in range(n):
+            Hd[a, b] = H[a, b]
+        Hd[a, a] += lam * (H[a, a] + 1e-300)
+
+
+@nb.njit(cache=True)
 def cholesky_solve(H, g, out):
     """Solve H out = g for a small SPD H by Cholesky; False if H is not positive definite."""
     return cholesky_pivot_solve(H, g, out) >= 0.0

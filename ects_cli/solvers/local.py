@@ -14,7 +14,8 @@ import numpy as np
 from ..problems import QuotientProblems
 from .box import lp_minimize
 from .kernels import (cholesky_pivot_solve_into, cholesky_solve, concat_parts, costs,
-                      over_chunks, over_problems, residual_jacobian, term_cost_and_gradient)
+                      marquardt_damped, over_chunks, over_problems, residual_jacobian,
+                      term_cost_and_gradient)
 
 
 #: problems per block of a parallel kernel's scratch buffers
@@ -302,10 +303,7 @@ def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, g
             break
         accepted = False
         for _try in range(30):
-            for a in range(3):
-                for b in range(3):
-                    Hd[a, b] = H[a, b]
-                Hd[a, a] += lam * (H[a, a] + 1e-300)
+            marquardt_damped(H, lam, Hd)
             if cholesky_solve(Hd, g, dx):
                 if _try == 0 and _predicted_gain(H, g, dx) <= ftol * f:
                     # the Gauss-Newton model says the step gains under ftol: converged,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .kernels import cholesky_solve
+from .kernels import cholesky_solve, marquardt_damped
 
 
 def pose_costs(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray,
@@ -183,10 +183,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
     for _ in range(max_iter):
         if not np.isfinite(f):
             break
-        for a in range(6):
-            for b in range(6):
-                Hd[a, b] = H[a, b]
-            Hd[a, a] += lam * (H[a, a] + 1e-300)
+        marquardt_damped(H, lam, Hd)
         if cholesky_solve(Hd, g, dx):
             if predicted_stop and fresh and _predicted_gain(H, g, dx) <= ftol * f:
                 # the Gauss-Newton model says the step gains at most ftol: converged,
