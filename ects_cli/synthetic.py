@@ -223,3 +223,31 @@ def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,
     kp[kp_offsets[image] + rank] = scene.obs_xy
     scene.kp_xy, scene.kp_offsets = kp, kp_offsets
     return scene, SyntheticTruth(X.copy(), clean, R.copy(), t.copy())
+
+
+def inject_outliers(scene: Scene, share: float = 0.05, lo_px: float = 30.0, hi_px: float = 200.0,
+                    seed: int = 0, min_track_length: int = 3) -> tuple[Scene, np.ndarray]:
+    """A copy of ``scene`` where ``share`` of the tracks (with >= ``min_track_length``
+    observations) have one observation displaced by U(lo_px, hi_px) pixels in a uniform
+    direction (seeded).
+
+    Two-view tracks are left out by default: there the displaced view may lie along the
+    epipolar line, where no method can see it.
+
+    Returns:
+        (scene, injected): the copy, and (M,) bool marking the displaced observations.
+    """
+    rng = np.random.default_rng(seed)
+    lengths = scene.track_lengths
+    eligible = np.flatnonzero(lengths >= min_track_length)
+    k = min(int(round(share * scene.num_points)), eligible.size)
+    tracks = np.sort(rng.choice(eligible, size=k, replace=False))
+    pick = scene.track_offsets[tracks] + rng.integers(0, lengths[tracks])
+    ang = rng.uniform(0.0, 2.0 * np.pi, size=k)
+    mag = rng.uniform(lo_px, hi_px, size=k)
+    out = scene.copy()
+    out.obs_xy = scene.obs_xy.copy()
+    out.obs_xy[pick] += mag[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    injected = np.zeros(scene.num_observations, dtype=bool)
+    injected[pick] = True
+    return out, injected

@@ -25,16 +25,6 @@ SAMPLE_DATA = REPO / "sample_data"
 SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "balbianello_colmap")
 
 
-def load_script(name: str):
-    """``scripts/<name>.py`` as a module (the tests share the scripts' measuring code)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def shared_path(name: str) -> Path:
     """Path of a scene under ../shared/data only, or skip the test when it is not there.
 

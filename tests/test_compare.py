@@ -15,7 +15,7 @@ from conftest import scene_path
 from ects_cli import TriangulateOptions, triangulate_model
 from ects_cli.camera import intrinsic_matrix
 from ects_cli.synthetic import colmap_scene
-from ects_cli.baselines.colmap_triangulation import _pycolmap_cameras, colmap_observations
+from ects_cli.baselines.colmap_triangulation import pycolmap_cameras, colmap_observations
 from ects_cli.tasks.compare import prepare_tracks, run_baselines
 from ects_cli.tasks.triangulate import method_entry, run_ects
 
@@ -120,7 +120,7 @@ def test_bisect_has_the_smallest_linf(compared):
 def test_skewed_cameras_give_pycolmap_the_same_rays(house_scene):
     """PINHOLE_SKEW: the observation mapped for pycolmap's PINHOLE is the same ray."""
     s = house_scene
-    cams, skew, notes = _pycolmap_cameras(s)
+    cams, skew, notes = pycolmap_cameras(s)
     assert np.any(skew != 0) and notes
     xy = colmap_observations(s, skew)
     K = np.stack([intrinsic_matrix(m, p) for m, p in zip(s.cam_model, s.cam_params)])

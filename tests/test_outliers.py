@@ -8,26 +8,28 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from conftest import SAMPLE_DATA, load_script
+from conftest import SAMPLE_DATA
 
 from ects_cli import load_model
+from ects_cli.baselines.colmap_lo_ransac import colmap_lo_ransac
+from ects_cli.problems import scene_track_problems
 from ects_cli.solvers.pipeline import EstimationOptions, l2_solver, resolve_l2
 from ects_cli.solvers.outliers import (LpStatus, Removal,
                                        known_rotation_outlier_candidates, outlier_candidates,
                                        remove_outliers, remove_outliers_known_rotations,
                                        residual_norms)
+from ects_cli.synthetic import inject_outliers
+from tools.experiments.robust import (clean_fit_within, kept_rms, point_error,
+                                      removal_figures, run_ects_robust)
 
 THRESHOLD = 4.0
-
-
-rr = load_script("results_robust")
 
 
 @pytest.fixture(scope="module")
 def dino_dirty():
     scene = load_model(SAMPLE_DATA / "vgg_dinosaur")
-    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=0)
-    prob, obs, tracks = rr.scene_problems(dirty)
+    dirty, injected = inject_outliers(scene, share=0.05, seed=0)
+    prob, obs, tracks = scene_track_problems(dirty)
     x = resolve_l2(prob, dirty.points_xyz[tracks], EstimationOptions())
     return scene, dirty, injected, prob, obs, x
 
@@ -158,7 +160,7 @@ def test_candidates_contain_an_injected_outlier(dino_dirty):
     that needs slack (tracks whose only error is the injected one)."""
     scene, dirty, injected, prob, obs, x = dino_dirty
     # tracks clean before injection: every error <= the threshold at the clean solution
-    cprob, cobs, _ = rr.scene_problems(scene)
+    cprob, cobs, _ = scene_track_problems(scene)
     cx = resolve_l2(cprob, scene.points_xyz[np.unique(scene.obs_track[cobs])], EstimationOptions())
     cn, _ = residual_norms(cprob, cx)
     clean_track = np.logical_and.reduceat(cn <= THRESHOLD, cprob.offsets[:-1])
@@ -176,16 +178,16 @@ def test_candidates_contain_an_injected_outlier(dino_dirty):
 # ----------------------------------------------------------------------------- the removal loop
 
 def _figures(scene, seed=0):
-    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=seed)
-    _, obs, _ = rr.scene_problems(scene)
+    dirty, injected = inject_outliers(scene, share=0.05, seed=seed)
+    _, obs, _ = scene_track_problems(scene)
     usable = np.zeros(scene.num_observations, dtype=bool)
     usable[obs] = True
-    fit2 = rr.clean_fit_within(scene, 2.0, seed)
-    run = rr.run_ects_robust(dirty, THRESHOLD, seed)
-    clean = rr.run_ects_robust(scene, THRESHOLD, seed)
-    fig = rr.removal_figures(run["kept"], injected, fit2, usable)
-    rms, mx = rr.kept_rms(dirty, run["xyz"], run["kept"])
-    rms_clean, _ = rr.kept_rms(scene, clean["xyz"], clean["kept"])
+    fit2 = clean_fit_within(scene, 2.0, seed)
+    run = run_ects_robust(dirty, THRESHOLD, seed)
+    clean = run_ects_robust(scene, THRESHOLD, seed)
+    fig = removal_figures(run["kept"], injected, fit2, usable)
+    rms, mx = kept_rms(dirty, run["xyz"], run["kept"])
+    rms_clean, _ = kept_rms(scene, clean["xyz"], clean["kept"])
     return fig, rms, mx, rms_clean, run, clean
 
 
@@ -206,14 +208,14 @@ def test_recall_and_false_removals_at_least_colmaps(name):
     """Issue 12: ECTS-robust's recall is at least COLMAP's LO-RANSAC's (same threshold) and
     its false removals at most COLMAP's, on the same injected model."""
     scene = load_model(SAMPLE_DATA / name)
-    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=0)
-    _, obs, _ = rr.scene_problems(scene)
+    dirty, injected = inject_outliers(scene, share=0.05, seed=0)
+    _, obs, _ = scene_track_problems(scene)
     usable = np.zeros(scene.num_observations, dtype=bool)
     usable[obs] = True
-    fit2 = rr.clean_fit_within(scene, 2.0, 0)
-    ours = rr.removal_figures(rr.run_ects_robust(dirty, THRESHOLD, 0)["kept"], injected, fit2,
+    fit2 = clean_fit_within(scene, 2.0, 0)
+    ours = removal_figures(run_ects_robust(dirty, THRESHOLD, 0)["kept"], injected, fit2,
                               usable)
-    colmap = rr.removal_figures(rr.run_colmap_ransac(dirty, THRESHOLD, 0)["kept"], injected,
+    colmap = removal_figures(colmap_lo_ransac(dirty, THRESHOLD, 0).kept, injected,
                                 fit2, usable)
     assert ours["injected"] >= 30
     assert ours["recall"] >= colmap["recall"], (ours, colmap)
@@ -240,8 +242,8 @@ def test_injected_outliers_on_synthetic_scene_with_truth():
     assert fig["false_removal_rate"] <= 0.01, fig
     assert abs(rms / rms_clean - 1.0) <= 0.05
     # against the truth: the robust points are as good as those of the clean model
-    e_dirty = rr.point_error(run["xyz"], truth.points_xyz)
-    e_clean = rr.point_error(clean["xyz"], truth.points_xyz)
+    e_dirty = point_error(run["xyz"], truth.points_xyz)
+    e_clean = point_error(clean["xyz"], truth.points_xyz)
     assert e_dirty["points"] >= 0.99 * scene.num_points
     assert e_dirty["median"] <= 1.05 * e_clean["median"], (e_dirty, e_clean)
 
@@ -268,7 +270,7 @@ def test_problem_without_outlier_is_untouched(dino_dirty):
 
 def test_all_clean_problem_set_needs_no_lp():
     scene = load_model(SAMPLE_DATA / "vgg_model_house")
-    prob, _, tracks = rr.scene_problems(scene)
+    prob, _, tracks = scene_track_problems(scene)
     x = resolve_l2(prob, scene.points_xyz[tracks], EstimationOptions())
     norm, _ = residual_norms(prob, x)
     keep = np.logical_and.reduceat(norm <= THRESHOLD, prob.offsets[:-1])
@@ -327,7 +329,7 @@ def kr_scene():
 
     scene, truth = synthesized_scene(num_images=10, num_points=300, track_length=5,
                                      noise_px=0.5, seed=2)
-    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=2)
+    dirty, injected = inject_outliers(scene, share=0.05, seed=2)
     prob = prepare_problem(dirty)
     return dirty, injected[prob.obs], prob.system
 

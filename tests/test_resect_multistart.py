@@ -10,7 +10,6 @@ the report (images.csv, the line of counts).
 from __future__ import annotations
 
 import csv
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,15 +17,13 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tools/
-
-from ects_cli.camera import projection_table  # noqa: E402
-from ects_cli.metrics import image_errors  # noqa: E402
-from ects_cli.solvers.minimal_pose import RansacOptions, p3p, ransac_poses  # noqa: E402
-from ects_cli.solvers.pose import polish_pose_full  # noqa: E402
-from ects_cli.tasks.resect import ResectOptions, resect_model  # noqa: E402
-from tools.data import SAMPLE_DATA, shared_data  # noqa: E402
-from tools.pose_optimality import narrow_field_scene, pose_minima  # noqa: E402
+from ects_cli.camera import projection_table
+from ects_cli.metrics import image_errors
+from ects_cli.solvers.minimal_pose import RansacOptions, p3p, ransac_poses
+from ects_cli.solvers.pose import polish_pose_full
+from ects_cli.tasks.resect import ResectOptions, resect_model
+from tools.data import SAMPLE_DATA, shared_data
+from tools.pose_optimality import narrow_field_scene, pose_minima
 
 RTOL = 1e-9
 SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "balbianello_colmap", "bundler_balbianello")

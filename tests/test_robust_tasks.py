@@ -10,14 +10,13 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DATA, load_script
+from conftest import SAMPLE_DATA
 
 from ects_cli import load_model
+from ects_cli.synthetic import inject_outliers
+from tools.experiments.robust import evaluate_resection, evaluate_sfm_task
 
 THRESHOLD = 4.0
-
-
-rr = load_script("results_robust")
 
 
 def _goals(e: dict) -> None:
@@ -33,7 +32,7 @@ def _goals(e: dict) -> None:
                                          ("vgg_model_house", "projective"),
                                          ("bundler_balbianello", "pose")])
 def test_resect_robust_removes_injected_outliers(name, camera):
-    res = rr.evaluate_resection(name, load_model(SAMPLE_DATA / name), THRESHOLD, 0, 0.05,
+    res = evaluate_resection(name, load_model(SAMPLE_DATA / name), THRESHOLD, 0, 0.05,
                                 camera=camera, repeats=1)
     e = res["ects_robust"]
     _goals(e)
@@ -55,7 +54,7 @@ def test_sfm_robust_removes_injected_outliers_and_keeps_every_point_in_front(nam
                                   noise_px=0.5, seed=0)[0]
     else:
         scene = load_model(SAMPLE_DATA / name)
-    e = rr.evaluate_sfm_task(name, scene, THRESHOLD, 0, 0.05, repeats=1)["ects_robust"]
+    e = evaluate_sfm_task(name, scene, THRESHOLD, 0, 0.05, repeats=1)["ects_robust"]
     _goals(e)
     assert e["all_kept_in_front"] and e["num_behind"] == 0
     assert e["max_kept_px"] <= THRESHOLD * 1.05     # full camera model vs the ideal image
@@ -68,7 +67,7 @@ def test_sfm_joint_route_agrees_on_a_synthetic_scene():
 
     scene = synthesized_scene(num_images=12, num_points=400, track_length=5, noise_px=0.5,
                               seed=0)[0]
-    e = rr.evaluate_sfm_task("synthetic", scene, THRESHOLD, 0, 0.05, route="joint", repeats=1)
+    e = evaluate_sfm_task("synthetic", scene, THRESHOLD, 0, 0.05, route="joint", repeats=1)
     _goals(e["ects_robust"])
     assert e["ects_robust"]["all_kept_in_front"]
 
@@ -103,7 +102,7 @@ def _run(args):
 @pytest.mark.parametrize("command", ["resect", "sfm"])
 def test_cli_robust_writes_the_outlier_block_and_detaches(tmp_path, command):
     scene = load_model(SAMPLE_DATA / "bundler_balbianello")
-    dirty, injected = rr.inject_outliers(scene, share=0.05, seed=0)
+    dirty, injected = inject_outliers(scene, share=0.05, seed=0)
     from ects_cli.io import save_model
 
     model = tmp_path / "model"

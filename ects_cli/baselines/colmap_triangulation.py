@@ -22,7 +22,7 @@ from ..status import TrackStatus, count_by_reason
 ProgressFn = Callable[[str, int, int], None]
 
 
-def _pycolmap_cameras(scene: Scene) -> tuple[list, np.ndarray, list[str]]:
+def pycolmap_cameras(scene: Scene) -> tuple[list, np.ndarray, list[str]]:
     """pycolmap cameras per scene camera, the skew per camera (0 where none), notes."""
     import pycolmap
 
@@ -84,7 +84,7 @@ def run_colmap(scene: Scene, progress: ProgressFn | None = None,
     import pycolmap
 
     t0 = time.perf_counter()
-    cams, skew, notes = _pycolmap_cameras(scene)
+    cams, skew, notes = pycolmap_cameras(scene)
     poses = [pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(scene.img_R[i], dtype=np.float64)),
                               np.asarray(scene.img_t[i], dtype=np.float64))
              for i in range(scene.num_images)]

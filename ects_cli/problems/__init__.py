@@ -5,6 +5,8 @@
 """
 
 from .quotient import QuotientProblems
-from .triangulation import gathered_triangulation_problems, triangulation_problems
+from .triangulation import (gathered_triangulation_problems, scene_track_problems,
+                            triangulation_problems)
 
-__all__ = ["QuotientProblems", "gathered_triangulation_problems", "triangulation_problems"]
+__all__ = ["QuotientProblems", "gathered_triangulation_problems", "scene_track_problems",
+           "triangulation_problems"]

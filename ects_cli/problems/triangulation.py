@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..camera import ideal_observations
+from ..scene import Scene
 from .quotient import QuotientProblems
 
 
@@ -61,3 +63,22 @@ def _gather_kernel(P_img, image, uv, rows):
                 A[m, j, k] = P[j, k] - u * P[2, k]
             a[m, j] = P[j, 3] - u * P[2, 3]
     return A, a, B, b
+
+
+def scene_track_problems(scene: Scene) -> tuple[QuotientProblems, np.ndarray, np.ndarray]:
+    """Triangulation problems of the tracks of ``scene`` with >= 2 observations that
+    undistort into the ideal image (finite pixels), in the scene's CSR order.
+
+    Returns:
+        (problems, obs, tracks): the problems; (M',) the scene's observation row of each
+        term; (Q,) the scene's track of each problem.
+    """
+    uv = ideal_observations(scene)
+    valid = np.isfinite(uv).all(axis=1)
+    track = scene.obs_track
+    n_valid = np.bincount(track[valid], minlength=scene.num_points)
+    tracks = np.flatnonzero(n_valid >= 2)
+    obs = np.flatnonzero(valid & (n_valid >= 2)[track])
+    off = np.concatenate([[0], np.cumsum(n_valid[tracks])]).astype(np.int64)
+    P = scene.projection_matrices()[scene.obs_image[obs]]
+    return triangulation_problems(P, uv[obs], off), obs, tracks
