@@ -1,5 +1,7 @@
-"""Shared fixtures: the real scenes, from sample_data/ (on every machine) first, then from
-../shared/data (developer machines and CI; skipped cleanly without it).
+"""Shared fixtures and helpers: the real scenes, from sample_data/ (on every machine) first,
+then from ../shared/data (developer machines and CI; skipped cleanly without it); running
+``ects`` (a child process or this one); the checks every refusal makes (one line, the exit
+code, the words it names) and every bad model file makes (one ModelError naming the file).
 
 ``ECTS_SHARED_DATA`` overrides where ../shared/data is looked for (``/nonexistent`` shows
 what a fresh clone runs).
@@ -7,8 +9,10 @@ what a fresh clone runs).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -23,6 +27,92 @@ SAMPLE_DATA = REPO / "sample_data"
 #: scenes bundled in sample_data/ (each a folder; bundler_balbianello's file is bundle.out,
 #: the same bytes as ../shared/data's Balbianello.out: tests name the folder, never the file)
 SAMPLE_SCENES = ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "balbianello_colmap")
+
+
+# ---------------------------------------------------------------- running ects, refusals
+def run_cli(*args, cwd: Path | None = None, timeout: float | None = None
+            ) -> subprocess.CompletedProcess:
+    """``ects ARGS`` in a child process (``python -m ects_cli.cli``), output as text."""
+    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def run_main(args: list, capsys) -> tuple[int, str, str]:
+    """``ects ARGS`` in this process: (exit code, stdout, stderr)."""
+    from ects_cli.cli import main
+
+    capsys.readouterr()
+    code = 0
+    try:
+        main([str(a) for a in args])
+    except SystemExit as ex:
+        code = ex.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def one_line(err: str) -> str:
+    """The one non-blank line of ``err`` (asserted: one, no traceback, no internal error)."""
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "internal error" not in err, err
+    return lines[0]
+
+
+def assert_refused(code: int, out: str, err: str, *words: str, expected: int = 2) -> str:
+    """A run that exited ``expected`` with one error line holding every one of ``words``."""
+    assert code == expected, (code, out, err)
+    line = one_line(err)
+    for w in words:
+        assert str(w) in line, (w, line)
+    return line
+
+
+def cli_refused(r: subprocess.CompletedProcess, *words: str, code: int = 2) -> str:
+    """``assert_refused`` on a ``run_cli`` result."""
+    return assert_refused(r.returncode, r.stdout, r.stderr, *words, expected=code)
+
+
+def refused(args: list, capsys, *words: str, code: int = 2) -> str:
+    """Run ``ects ARGS`` in this process; ``assert_refused`` on what it gave."""
+    return assert_refused(*run_main(args, capsys), *words, expected=code)
+
+
+def digest(path: Path) -> str:
+    """One hash over every file's relative name and bytes under ``path``."""
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        h.update(str(f.relative_to(path) if f != path else f.name).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------- bad model files
+#: ``model_error``'s default: the line of the error is not checked
+UNCHECKED = object()
+
+
+def model_error(read, path: Path, match: str = "", *, file: Path | None = None,
+                name: str | None = None, line=UNCHECKED):
+    """``read(path)`` raises a ModelError whose path is ``file`` (default ``path``; or any
+    path whose last part is ``name``), whose one-line message names it, whose line is
+    ``line`` (None: no line; unless UNCHECKED) and whose problem matches the regular
+    expression ``match``. Returns the error."""
+    from ects_cli.errors import ModelError
+
+    with pytest.raises(ModelError) as info:
+        read(path)
+    err = info.value
+    assert err.path is not None and err.path in str(err) and "\n" not in str(err), str(err)
+    if name is not None:
+        assert Path(err.path).name == name, str(err)
+    else:
+        assert err.path == str(file if file is not None else path), str(err)
+    if line is not UNCHECKED:
+        assert err.line == line, str(err)
+    assert re.search(match, err.problem), str(err)
+    return err
 
 
 def shared_path(name: str) -> Path:

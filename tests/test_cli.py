@@ -16,13 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SAMPLE_DATA, scene_path, shared_path
-from hostile_cases import digest
-
-
-def ects(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
-                          text=True, cwd=cwd)
+from conftest import (SAMPLE_DATA, assert_refused, cli_refused, digest, run_cli, run_main,
+                      scene_path, shared_path)
 
 
 COMMANDS = ("info", "convert", "triangulate", "compare", "sfm", "resect")
@@ -30,7 +25,7 @@ COMMANDS = ("info", "convert", "triangulate", "compare", "sfm", "resect")
 
 @pytest.mark.parametrize("cmd", [[]] + [[c] for c in COMMANDS])
 def test_help_shows_an_example(cmd):
-    r = ects(*cmd, "--help")
+    r = run_cli(*cmd, "--help")
     assert r.returncode == 0
     assert "Example" in r.stdout and "ects " in r.stdout
 
@@ -43,7 +38,7 @@ def test_help_shows_an_example(cmd):
     ("colmap_video_sfm", (137, 137, 3091, 32967)),
 ])
 def test_info_json_counts_match_provenance(name, counts):
-    r = ects("info", str(scene_path(name)), "--json")
+    r = run_cli("info", str(scene_path(name)), "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert (d["num_images"], d["num_cameras"], d["num_points"], d["num_observations"]) == counts
@@ -54,7 +49,7 @@ def test_info_json_counts_match_provenance(name, counts):
 
 def test_info_bal_counts():
     p = shared_path("bal_dubrovnik_tiny") / "dubrovnik-3-7-pre.txt"
-    d = json.loads(ects("info", str(p), "--json").stdout)
+    d = json.loads(run_cli("info", str(p), "--json").stdout)
     assert (d["num_images"], d["num_points"], d["num_observations"]) == (3, 7, 19)
     assert d["mean_px"] == pytest.approx(12.90, abs=0.005)
 
@@ -64,7 +59,7 @@ def test_info_colmap_mean_error_equals_pycolmap():
     import pycolmap
 
     path = shared_path("colmap_video_sfm") / "sparse" / "0"
-    d = json.loads(ects("info", str(path), "--json").stdout)
+    d = json.loads(run_cli("info", str(path), "--json").stdout)
     rec = pycolmap.Reconstruction(str(path))
     # pycolmap's projection, observation by observation (mean over observations)
     errs = []
@@ -80,24 +75,15 @@ def test_info_colmap_mean_error_equals_pycolmap():
 
 def test_convert_round_trip_keeps_every_observation(tmp_path):
     out = tmp_path / "colmap"
-    r = ects("convert", str(SAMPLE_DATA / "bundler_balbianello"), str(out), "--to", "colmap")
+    r = run_cli("convert", str(SAMPLE_DATA / "bundler_balbianello"), str(out), "--to", "colmap")
     assert r.returncode == 0, r.stderr
-    a = json.loads(ects("info", str(SAMPLE_DATA / "bundler_balbianello"), "--json").stdout)
-    b = json.loads(ects("info", str(out), "--json").stdout)
+    a = json.loads(run_cli("info", str(SAMPLE_DATA / "bundler_balbianello"), "--json").stdout)
+    b = json.loads(run_cli("info", str(out), "--json").stdout)
     assert a["num_observations"] == b["num_observations"] == 1417
     assert abs(a["rms_px"] - b["rms_px"]) < 1e-9
     # refuses to write over an existing folder
-    r = ects("convert", str(SAMPLE_DATA / "bundler_balbianello"), str(out), "--to", "colmap")
+    r = run_cli("convert", str(SAMPLE_DATA / "bundler_balbianello"), str(out), "--to", "colmap")
     assert r.returncode == 2 and "exists" in r.stderr
-
-
-def _assert_one_line_error(r, *words):
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1, r.stderr
-    assert "Traceback" not in r.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 def _bundle_with(tmp_path: Path, edit) -> Path:
@@ -123,17 +109,17 @@ def test_bad_bundler_input_one_line_exit_2_nothing_written(tmp_path, case, comma
     before = (src / "bundle.out").read_bytes()
     out = tmp_path / "out"
     args = [command, str(src)] + (["-o", str(out)] if command == "triangulate" else [])
-    r = ects(*args)
-    _assert_one_line_error(r, "bundle.out")
+    r = run_cli(*args)
+    cli_refused(r, "bundle.out")
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
     assert (src / "bundle.out").read_bytes() == before
 
 
 def test_missing_path_and_unknown_format(tmp_path):
-    _assert_one_line_error(ects("info", str(tmp_path / "nope")), "nope", "no such file")
+    cli_refused(run_cli("info", str(tmp_path / "nope")), "nope", "no such file")
     (tmp_path / "thing.xyz").write_text("hello\n")
-    _assert_one_line_error(ects("info", str(tmp_path / "thing.xyz")), "thing.xyz", "format")
+    cli_refused(run_cli("info", str(tmp_path / "thing.xyz")), "thing.xyz", "format")
 
 
 def test_corrupt_colmap_binary(tmp_path):
@@ -143,24 +129,24 @@ def test_corrupt_colmap_binary(tmp_path):
     data = (bad / "points3D.bin").read_bytes()
     (bad / "points3D.bin").write_bytes(data[: len(data) // 3])
     out = tmp_path / "out"
-    _assert_one_line_error(ects("triangulate", str(bad), "-o", str(out)), "points3D.bin")
+    cli_refused(run_cli("triangulate", str(bad), "-o", str(out)), "points3D.bin")
     assert not out.exists()
 
 
 def test_debug_shows_traceback(tmp_path):
-    r = ects("--debug", "info", str(tmp_path / "nope"))
+    r = run_cli("--debug", "info", str(tmp_path / "nope"))
     assert r.returncode == 2 and "Traceback" in r.stderr
 
 
 def test_output_never_overwrites_input(tmp_path):
     src = tmp_path / "house"
     shutil.copytree(SAMPLE_DATA / "vgg_model_house", src)
-    r = ects("triangulate", str(src), "-o", str(src), "--overwrite")
-    _assert_one_line_error(r, "input")
+    r = run_cli("triangulate", str(src), "-o", str(src), "--overwrite")
+    cli_refused(r, "input")
 
 
 def test_triangulate_json_and_quiet(tmp_path):
-    r = ects("triangulate", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(tmp_path / "o"),
+    r = run_cli("triangulate", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(tmp_path / "o"),
              "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
@@ -174,7 +160,7 @@ def test_triangulate_json_and_quiet(tmp_path):
 
 # ------------------------------------------------------------------------ the command modules
 def test_help_lists_every_command():
-    r = ects("--help")
+    r = run_cli("--help")
     assert r.returncode == 0, r.stderr
     listed = r.stdout.split("Commands:")[1].split()
     for name in COMMANDS:
@@ -262,17 +248,6 @@ def test_cli_defaults_are_the_options_dataclass_defaults():
 
 
 # ---------------------------------------------------------------- bad options and outputs
-def _run_main(args: list[str], capsys) -> tuple[int, str, str]:
-    """``ects ARGS`` in this process (exit code, stdout, stderr)."""
-    from ects_cli.cli import main
-
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as ex:
-        main(args)
-    captured = capsys.readouterr()
-    return ex.value.code, captured.out, captured.err
-
-
 def _no_computing(monkeypatch) -> None:
     """Make every task function fail the test if a command reaches it."""
     import ects_cli.api
@@ -284,15 +259,6 @@ def _no_computing(monkeypatch) -> None:
     for module, name in [(triangulate, "triangulate_model"), (resect, "resect_model"),
                          (sfm, "sfm_known_rotations_model"), (ects_cli.api, "load_model")]:
         monkeypatch.setattr(module, name, refuse)
-
-
-def _assert_refused(code: int, out: str, err: str, *words: str) -> None:
-    assert code == 2, (code, out, err)
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err and "internal error" not in err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 HOUSE = SAMPLE_DATA / "vgg_model_house"
@@ -331,9 +297,9 @@ def test_bad_option_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsy
     before = digest(HOUSE)
     out = tmp_path / "out"
     extra = ["--known-rotations"] if command == "sfm" else []
-    code, stdout, err = _run_main([command, str(HOUSE), *extra, "-o", str(out),
+    code, stdout, err = run_main([command, str(HOUSE), *extra, "-o", str(out),
                                    f"{option}={value}"], capsys)
-    _assert_refused(code, stdout, err, option)
+    assert_refused(code, stdout, err, option)
     assert not out.exists() and list(tmp_path.iterdir()) == []
     assert digest(HOUSE) == before
 
@@ -343,8 +309,8 @@ def test_bad_option_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsy
 def test_bad_option_through_the_installed_entry_point(tmp_path, option, value):
     """The same refusal from a fresh process (as a user runs it)."""
     out = tmp_path / "out"
-    r = ects("triangulate", str(HOUSE), "-o", str(out), option, value)
-    _assert_one_line_error(r, option)
+    r = run_cli("triangulate", str(HOUSE), "-o", str(out), option, value)
+    cli_refused(r, option)
     assert "internal error" not in r.stderr
     assert not out.exists()
 
@@ -365,8 +331,8 @@ def test_output_file_in_the_way(tmp_path, monkeypatch, capsys, command):
     out = tmp_path / "result"
     out.write_text("not a folder\n")
     for overwrite in ([], ["--overwrite"]):
-        code, stdout, err = _run_main(_task_args(command, out) + overwrite, capsys)
-        _assert_refused(code, stdout, err, str(out), "file is in the way")
+        code, stdout, err = run_main(_task_args(command, out) + overwrite, capsys)
+        assert_refused(code, stdout, err, str(out), "file is in the way")
         assert out.read_text() == "not a folder\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
 
@@ -377,8 +343,8 @@ def test_output_parent_is_a_file(tmp_path, monkeypatch, capsys, command):
     blocker = tmp_path / "blocker"
     blocker.write_text("x\n")
     out = blocker / "sub" / "result"
-    code, stdout, err = _run_main(_task_args(command, out), capsys)
-    _assert_refused(code, stdout, err, str(out), "blocker")
+    code, stdout, err = run_main(_task_args(command, out), capsys)
+    assert_refused(code, stdout, err, str(out), "blocker")
     assert blocker.read_text() == "x\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker"]
 
@@ -398,8 +364,8 @@ def test_output_folder_cannot_be_created(tmp_path, monkeypatch, capsys, command,
 
     monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp)
     out = tmp_path / "new" / "deeper" / "result"
-    code, stdout, err = _run_main(_task_args(command, out), capsys)
-    _assert_refused(code, stdout, err, str(out), os.strerror(failure))
+    code, stdout, err = run_main(_task_args(command, out), capsys)
+    assert_refused(code, stdout, err, str(out), os.strerror(failure))
     assert list(tmp_path.iterdir()) == []  # the parents made for the probe are gone
 
 
@@ -410,8 +376,8 @@ def test_output_folder_without_permission(tmp_path):
     locked.mkdir()
     locked.chmod(0o555)
     try:
-        r = ects("triangulate", str(HOUSE), "-o", str(locked / "out"))
-        _assert_one_line_error(r, str(locked / "out"), "ermission denied")
+        r = run_cli("triangulate", str(HOUSE), "-o", str(locked / "out"))
+        cli_refused(r, str(locked / "out"), "ermission denied")
         assert list(locked.iterdir()) == []
     finally:
         locked.chmod(0o755)
@@ -439,10 +405,8 @@ def test_usage_and_numerical_errors_are_one_line(monkeypatch, capsys, tmp_path):
         def fail(*args, exc=exc, **kwargs):
             raise exc
         monkeypatch.setattr(triangulate, "triangulate_model", fail)
-        got, stdout, err = _run_main(["triangulate", str(HOUSE), "-o", str(out)], capsys)
-        assert got == code, err
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and str(exc) in lines[0] and "internal error" not in lines[0]
+        got, stdout, err = run_main(["triangulate", str(HOUSE), "-o", str(out)], capsys)
+        assert_refused(got, stdout, err, str(exc), expected=code)
         assert not out.exists()
 
 
@@ -475,7 +439,7 @@ def test_jsonio_writes_null_for_missing_figures(tmp_path):
 ], ids=["triangulate", "resect", "sfm"])
 def test_report_json_and_json_output_are_strict(tmp_path, args):
     out = tmp_path / "out"
-    r = ects(*args, "-o", str(out), "--json", "--quiet")
+    r = run_cli(*args, "-o", str(out), "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     printed = _strict_loads(r.stdout)
     on_disk = _strict_loads((out / "report.json").read_text())
@@ -487,7 +451,7 @@ def test_report_json_and_json_output_are_strict(tmp_path, args):
 
 
 def test_info_json_is_strict():
-    r = ects("info", str(HOUSE), "--json")
+    r = run_cli("info", str(HOUSE), "--json")
     assert r.returncode == 0, r.stderr
     assert _strict_loads(r.stdout)["num_points"] == 672
 
@@ -500,7 +464,7 @@ def test_default_report_compares_with_bisect_and_the_model_as_read(tmp_path):
         return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
 
     house = SAMPLE_DATA / "vgg_model_house"
-    r = ects("triangulate", str(house), "-o", str(tmp_path / "t"), "-q")
+    r = run_cli("triangulate", str(house), "-o", str(tmp_path / "t"), "-q")
     assert r.returncode == 0, r.stderr
     rep = strict((tmp_path / "t" / "report.json").read_text())
     assert set(rep["methods"]) == {"ects", "bisect"}
@@ -510,7 +474,7 @@ def test_default_report_compares_with_bisect_and_the_model_as_read(tmp_path):
     assert abs(b["rms_px"] - 0.6248) < 5e-5  # the model as read (README, ects info)
     for cmd, extra in (("sfm", ["--known-rotations"]), ("resect", [])):
         out = tmp_path / cmd
-        r = ects(cmd, *extra, str(house), "-o", str(out), "-q")
+        r = run_cli(cmd, *extra, str(house), "-o", str(out), "-q")
         assert r.returncode == 0, r.stderr
         rep = strict((out / "report.json").read_text())
         assert "before" in rep

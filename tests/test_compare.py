@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from conftest import scene_path
+from conftest import run_cli, scene_path
 
 from ects_cli import TriangulateOptions, triangulate_model
 from ects_cli.camera import intrinsic_matrix
@@ -66,19 +64,14 @@ def test_every_method_covers_every_track(compared):
                                                                             rel=1e-9), k
 
 
-def test_ects_l2_rms_at_most_bisect(compared):
-    """ECTS (L2) has an RMS at most Bisect-I's, both statistics."""
+@pytest.mark.parametrize("baseline", ["bisect", "colmap"])
+def test_ects_l2_rms_at_most_the_baseline(compared, baseline):
+    """ECTS (L2) has an RMS at most Bisect-I's and the COLMAP baseline's, both statistics
+    (COLMAP's through the full camera model: on distorted cameras ECTS's last polish is on
+    the distorted image, as COLMAP's BA)."""
     name, _, _, e = compared
     for key in ("rms_px", "mean_track_rms_px"):
-        assert e["ects"][key] <= e["bisect"][key] + 1e-6, (name, key)
-
-
-def test_ects_l2_rms_at_most_colmap(compared):
-    """ECTS (L2) has an RMS at most the COLMAP baseline's (through the full camera model:
-    on distorted cameras ECTS's last polish is on the distorted image, as COLMAP's BA)."""
-    name, _, _, e = compared
-    for key in ("rms_px", "mean_track_rms_px"):
-        assert e["ects"][key] <= e["colmap"][key] + 1e-6, (name, key)
+        assert e["ects"][key] <= e[baseline][key] + 1e-6, (name, key)
 
 
 @pytest.mark.parametrize("compared", ["vgg_model_house", "vgg_dinosaur"], indirect=True)
@@ -168,15 +161,10 @@ def test_filters_apply_to_every_method_and_are_counted(dinosaur_scene):
         assert e["linf_px"]["max"] <= 2.0 + 1e-9, name
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
-                          text=True, timeout=600)
-
-
 def test_cli_triangulate_compare(tmp_path):
     out = tmp_path / "house"
-    p = _cli("triangulate", str(scene_path("vgg_model_house")), "-o", str(out),
-             "--compare", "bisect,colmap", "-q")
+    p = run_cli("triangulate", str(scene_path("vgg_model_house")), "-o", str(out),
+                "--compare", "bisect,colmap", "-q", timeout=600)
     assert p.returncode == 0, p.stderr
     rep = json.loads((out / "report.json").read_text())
     assert set(rep["methods"]) == {"ects", "bisect", "colmap"}
@@ -194,8 +182,8 @@ def test_cli_triangulate_compare(tmp_path):
 
 def test_cli_compare_writes_only_the_report_and_sample_is_stated(tmp_path):
     out = tmp_path / "dino"
-    p = _cli("compare", str(scene_path("vgg_dinosaur")), "-o", str(out),
-             "--compare-sample", "400", "--bisect-solver", "lp", "--json", "-q")
+    p = run_cli("compare", str(scene_path("vgg_dinosaur")), "-o", str(out),
+                "--compare-sample", "400", "--bisect-solver", "lp", "--json", "-q", timeout=600)
     assert p.returncode == 0, p.stderr
     rep = json.loads(p.stdout)  # stdout is the JSON alone: no solver banner leaks into it
     assert rep["compare_sample"] == {"num_tracks": 400, "seed": 0, "of": 4983}

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from hostile_cases import (BUNDLER, COLMAP, DINO, HOUSE, F, copy, digest, leftovers,
-                           one_line, refused, run_main)
+from conftest import digest, one_line, refused, run_main
+from hostile_cases import BUNDLER, COLMAP, DINO, HOUSE, F, copy, leftovers
 
 
 # ---------------------------------------------------------------- 1. where an output may go

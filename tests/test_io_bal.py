@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import read_under_memory_limit
+from conftest import UNCHECKED, model_error, read_under_memory_limit
 
 from ects_cli.camera import project
 from ects_cli.errors import ModelError
@@ -72,14 +72,11 @@ GOOD = ("2 2 3\n0 0 1.0 2.0\n1 0 -1.0 2.0\n1 1 5 6\n"
         + "0 0 0\n1 1 1\n")
 
 
-def _expect(tmp_path, text: str, pattern: str, line: int | None = None) -> None:
+def _expect(tmp_path, text: str, pattern: str, line=UNCHECKED) -> None:
+    """``text`` as a BAL file is refused (conftest.model_error)."""
     f = tmp_path / "bad.txt"
     f.write_text(text)
-    with pytest.raises(ModelError, match=pattern) as err:
-        bal.read(f)
-    assert err.value.path == str(f)
-    if line is not None:
-        assert err.value.line == line, str(err.value)
+    model_error(bal.read, f, pattern, line=line)
 
 
 def test_good_tiny_file(tmp_path):

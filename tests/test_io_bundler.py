@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import read_under_memory_limit, scene_path
+from conftest import UNCHECKED, model_error, read_under_memory_limit, scene_path
 
 from ects_cli.camera import project
 from ects_cli.errors import ModelError
@@ -234,15 +234,11 @@ def test_large_file_reads(tmp_path):
 
 
 # ---------------------------------------------------------------- bad input
-def _expect(tmp_path, text: str, pattern: str, line: int | None = None) -> ModelError:
+def _expect(tmp_path, text: str, pattern: str, line=UNCHECKED) -> ModelError:
+    """``text`` as a Bundler file is refused (conftest.model_error)."""
     f = tmp_path / "bad.out"
     f.write_text(text)
-    with pytest.raises(ModelError, match=pattern) as err:
-        bundler.read(f)
-    assert err.value.path == str(f) and str(f) in str(err.value)
-    if line is not None:
-        assert err.value.line == line, str(err.value)
-    return err.value
+    return model_error(bundler.read, f, pattern, line=line)
 
 
 def test_header_claims_too_much(tmp_path):

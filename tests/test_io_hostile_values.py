@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from hostile_cases import (BUNDLER, COLMAP, HOUSE, F, copy, digest, leftovers, refused,
-                           run_main)
+from conftest import digest, refused, run_main
+from hostile_cases import BUNDLER, COLMAP, HOUSE, F, copy, leftovers
 
 
 # ---------------------------------------------------------------- 3. values checked on reading

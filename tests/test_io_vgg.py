@@ -3,12 +3,13 @@ conversion to COLMAP and the errors on bad input."""
 
 from __future__ import annotations
 
-import re
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import model_error
 
 from ects_cli.camera import intrinsic_matrices, project
 from ects_cli.errors import ModelError
@@ -341,13 +342,8 @@ def edit_line(path: Path, line: int, text: str) -> None:
 
 
 def expect_error(path: Path, name: str, line: int | None = None, match: str = "") -> ModelError:
-    with pytest.raises(ModelError) as info:
-        vgg.read(path)
-    err = info.value
-    assert err.path is not None and Path(err.path).name == name, str(err)
-    assert err.line == line, str(err)
-    assert re.search(match, err.problem), str(err)
-    return err
+    """Reading the VGG model at ``path`` is refused naming the file ``name`` at ``line``."""
+    return model_error(vgg.read, path, match, name=name, line=line)
 
 
 @pytest.mark.parametrize("file,line,text,match", [

@@ -13,14 +13,12 @@ College I ``images/001.jpg``, ``2D/001.corners``, ``2D/001.P``, ``2D/nview-corne
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DATA, shared_path
+from conftest import SAMPLE_DATA, cli_refused, run_cli, shared_path
 from ects_cli.errors import ModelError
 from ects_cli.io import detect_format, load_model, vgg
 from ects_cli.metrics import reprojection_stats
@@ -355,8 +353,4 @@ def test_no_P_files(tmp_path: Path) -> None:
 def test_cli_refuses_an_ambiguous_folder_in_one_line(tmp_path: Path) -> None:
     folder = build(HOUSE, tmp_path / "two", LAYOUTS["house"])
     build(HOUSE, folder, LAYOUTS["merton"], lines=False)
-    r = subprocess.run([sys.executable, "-m", "ects_cli.cli", "info", str(folder)],
-                       capture_output=True, text=True)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    lines = [x for x in r.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and "ambiguous VGG folder" in lines[0], r.stderr
+    cli_refused(run_cli("info", folder), "ambiguous VGG folder")

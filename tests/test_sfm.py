@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DATA
+from conftest import SAMPLE_DATA, run_cli
 
 from ects_cli import ModelError, load_model
 from ects_cli.solvers.bisection.known_rotations import bisect_known_rotations
@@ -208,14 +206,9 @@ def test_tracks_with_one_view_are_left_out():
 
 
 # ----------------------------------------------------------------------- the CLI
-def _run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
-                          text=True, cwd=cwd)
-
-
 def test_cli_writes_model_and_report(tmp_path):
     out = tmp_path / "house_sfm"
-    p = _run_cli("sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(out),
+    p = run_cli("sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(out),
                  "--compare", "ba", "--json", "--quiet")
     assert p.returncode == 0, p.stderr
     rep = json.loads(p.stdout)
@@ -238,9 +231,9 @@ def test_cli_writes_model_and_report(tmp_path):
 
 
 def test_cli_needs_the_mode_and_reports_bad_input_in_one_line(tmp_path):
-    p = _run_cli("sfm", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(tmp_path / "x"))
+    p = run_cli("sfm", str(SAMPLE_DATA / "vgg_model_house"), "-o", str(tmp_path / "x"))
     assert p.returncode == 2 and "--known-rotations" in p.stderr
-    p = _run_cli("sfm", "--known-rotations", str(tmp_path / "missing"), "-o", str(tmp_path / "y"))
+    p = run_cli("sfm", "--known-rotations", str(tmp_path / "missing"), "-o", str(tmp_path / "y"))
     assert p.returncode == 2 and "error:" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 

@@ -4,14 +4,12 @@ the ECTS progress bar and the size rule of Bisect-II."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DATA, shared_path
+from conftest import SAMPLE_DATA, run_cli, shared_path
 
 from ects_cli.baselines.glomap import GlomapOptions, behind_points, place_points, run_glomap
 from ects_cli.commands._common import Progress
@@ -146,17 +144,12 @@ def test_ects_progress_is_one_bar_over_the_start_and_the_cycles():
     assert p.position("ba", 1, 1)[:3] == ("ba", 1.0, 1)
 
 
-def _run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args], capture_output=True,
-                          text=True)
-
-
 def test_cli_compare_glomap_writes_every_stage_time(tmp_path, scene30):
     from ects_cli.io import save_model
 
     model = save_model(scene30, tmp_path / "syn30", "colmap")
     out = tmp_path / "out"
-    p = _run_cli("sfm", "--known-rotations", str(model), "-o", str(out), "--compare",
+    p = run_cli("sfm", "--known-rotations", str(model), "-o", str(out), "--compare",
                  "ba,glomap", "--quiet")
     assert p.returncode == 0, p.stderr
     assert p.stderr == ""          # COLMAP's log lines held back
@@ -171,7 +164,7 @@ def test_cli_compare_glomap_writes_every_stage_time(tmp_path, scene30):
 
 
 def test_cli_glomap_refuses_skewed_cameras_in_one_line(tmp_path):
-    p = _run_cli("sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o",
+    p = run_cli("sfm", "--known-rotations", str(SAMPLE_DATA / "vgg_model_house"), "-o",
                  str(tmp_path / "x"), "--compare", "glomap")
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "skewed pinhole" in p.stderr

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import itertools
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DATA
+from conftest import SAMPLE_DATA, run_cli
 from tools.optimality import multistart_reference
 from tools.paper.tables import ects_rms_by_folder
 
@@ -154,17 +152,12 @@ def test_filters_remove_and_count():
     assert res.report["num_points"] == 200 - f["reprojection_error"] - f["low_angle"]
 
 
-def _run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "ects_cli.cli", *args],
-                          capture_output=True, text=True)
-
-
 def test_cli_same_seed_gives_byte_identical_output(tmp_path):
     src = SAMPLE_DATA / "vgg_model_house"
     outs = []
     for k in range(2):
         out = tmp_path / f"o{k}"
-        r = _run_cli("triangulate", str(src), "-o", str(out), "--seed", "5", "--quiet")
+        r = run_cli("triangulate", str(src), "-o", str(out), "--seed", "5", "--quiet")
         assert r.returncode == 0, r.stderr
         outs.append(out)
     files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file())
@@ -184,7 +177,7 @@ def test_cli_regression_against_committed_rms(name, tmp_path):
     """CI regression: RMS of every sample scene must not exceed its committed baseline."""
     baselines = json.loads(BASELINES.read_text())
     out = tmp_path / "out"
-    r = _run_cli("triangulate", str(SAMPLE_DATA / name), "-o", str(out), "--quiet")
+    r = run_cli("triangulate", str(SAMPLE_DATA / name), "-o", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     report = json.loads((out / "report.json").read_text())
     e = report["methods"]["ects"]
