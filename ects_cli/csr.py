@@ -32,11 +32,6 @@ def group_rows(offsets: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.
     return rows, new_off
 
 
-def row_group(offsets: np.ndarray) -> np.ndarray:
-    """(rows,) group index of every row."""
-    return np.repeat(np.arange(offsets.size - 1, dtype=np.int64), np.diff(offsets))
-
-
 def group_any(flags: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """(G,) bool: the group has at least one row where ``flags`` (rows,) holds (False if empty)."""
     counts = np.add.reduceat(np.asarray(flags, dtype=np.int64), offsets[:-1]) if flags.size \

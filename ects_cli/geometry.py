@@ -1,8 +1,7 @@
 """Batched camera geometry shared by I/O, problem builders and tasks.
 
 Every function takes stacks of Q matrices (leading axis) and returns stacks. Rotations are
-world-to-camera (``X_cam = R X + t``); rotation vectors go through
-``scipy.spatial.transform.Rotation``.
+world-to-camera (``X_cam = R X + t``).
 """
 
 from __future__ import annotations
@@ -79,46 +78,3 @@ def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     """
     d = np.linalg.norm(Ra - Rb, axis=(1, 2)) / (2.0 * np.sqrt(2.0))
     return np.degrees(2.0 * np.arcsin(np.clip(d, 0.0, 1.0)))
-
-
-def rotation_from_rotvec(w: np.ndarray) -> np.ndarray:
-    """(Q, 3, 3) rotation matrices exp([w]_x) of rotation vectors w (Q, 3), by Rodrigues'
-    formula (second order where the angle is below 1e-8, exact to rounding there).
-
-    Equal to ``scipy.spatial.transform.Rotation.from_rotvec(w).as_matrix()`` to rounding
-    (tests/test_geometry.py checks it); the closed form is kept because the pose LM's
-    iterates, and so every reported pose figure, depend on its last bits.
-    """
-    th = np.linalg.norm(w, axis=1)
-    small = th < 1e-8
-    k = w / np.where(small, 1.0, th)[:, None]
-    Kx = skew(k)
-    s = np.where(small, 1.0, np.sin(th))[:, None, None]
-    c1 = np.where(small, 0.0, 1.0 - np.cos(th))[:, None, None]
-    R = np.eye(3) + s * Kx + c1 * (Kx @ Kx)
-    W = skew(w)
-    R_small = np.eye(3) + W + 0.5 * (W @ W)
-    return np.where(small[:, None, None], R_small, R)
-
-
-def rotvec_from_rotation(R: np.ndarray) -> np.ndarray:
-    """(Q, 3) rotation vectors of rotation matrices R (Q, 3, 3) (through quaternions)."""
-    if R.shape[0] == 0:
-        return np.zeros((0, 3))
-    # scipy.spatial is imported here: it costs 0.2-0.3 s at start-up, and only the pose
-    # polish needs it
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()
-
-
-def camera_centers(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(Q, 3) camera centres ``-R^T t`` in world coordinates."""
-    return -np.einsum("nji,nj->ni", R, t)
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """(Q, 3, 3) cross-product matrices [v]_x of vectors v (Q, 3)."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    return S - np.swapaxes(S, -1, -2)

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 from ects_cli import SfmOptions, load_model
-from ects_cli.problems.known_rotation import prepare_problem
 from ects_cli.tasks.sfm import _track_step, full_camera_model, sfm_known_rotations
 from ects_cli.solvers.schur_lm import schur_lm
 

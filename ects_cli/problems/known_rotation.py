@@ -114,14 +114,6 @@ class KnownRotationSystem:
             self._cache["image_order"] = (order, np.concatenate([[0], np.cumsum(counts)]))
         return self._cache["image_order"]
 
-    def image_indicator(self) -> sp.csr_matrix:
-        """(I, M) sparse 0/1 matrix summing per-observation quantities per image."""
-        if "ind" not in self._cache:
-            M = self.num_observations
-            self._cache["ind"] = sp.csr_matrix((np.ones(M), (self.image, np.arange(M))),
-                                               shape=(self.num_images, M))
-        return self._cache["ind"]
-
     # ------------------------------------------------------------------ evaluation
     def numerators_depths(self, t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Numerators (M, 2) and depths (M,) at t (I, 3), X (P, 3)."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..csr import group_rows, offsets_from_lengths
+from ..csr import group_rows
 
 
 @dataclass
@@ -76,14 +76,6 @@ class QuotientProblems:
         rows, new_off = group_rows(self.offsets, problems)
         return QuotientProblems(self.A[rows], self.a[rows], self.B[rows], self.b[rows], new_off)
 
-    def subset_terms(self, keep: np.ndarray) -> "QuotientProblems":
-        """The same problems with only the terms where ``keep`` (M,) bool holds; every
-        problem must keep at least one term."""
-        keep = np.asarray(keep, dtype=bool)
-        lengths = np.add.reduceat(keep.astype(np.int64), self.offsets[:-1])
-        return QuotientProblems(self.A[keep], self.a[keep], self.B[keep], self.b[keep],
-                                offsets_from_lengths(lengths))
-
     # ------------------------------------------------------------ evaluation (numpy reference)
     def expand(self, x: np.ndarray) -> np.ndarray:
         """(M, n) the unknowns of each term's problem, from x (Q, n)."""
@@ -111,16 +103,6 @@ class QuotientProblems:
         """(Q,) max_i f_i per problem (the L-infinity objective, squared)."""
         return np.maximum.reduceat(self.term_costs(x), self.offsets[:-1])
 
-    def term_gradients(self, x: np.ndarray) -> np.ndarray:
-        """(M, n) gradient of each f_i with respect to its problem's x."""
-        xe = self.expand(x)
-        num = np.einsum("mjk,mk->mj", self.A, xe) + self.a
-        depth = np.einsum("mk,mk->m", self.B, xe) + self.b
-        r = num / depth[:, None]
-        # d r_j / dx = (A_j - r_j B) / depth
-        J = (self.A - r[:, :, None] * self.B[:, None, :]) / depth[:, None, None]
-        return 2.0 * np.einsum("mj,mjk->mk", r, J)
-
     def min_depth(self, x: np.ndarray) -> np.ndarray:
         """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled:
         one pass, no (M, n) gather; ``min_depth_numpy`` is its reference)."""
@@ -137,7 +119,3 @@ class QuotientProblems:
     def in_front(self, x: np.ndarray) -> np.ndarray:
         """(Q,) bool: x is finite and every term of the problem has a positive depth."""
         return (self.min_depth(x) > 0) & np.isfinite(x).all(axis=1)
-
-    def l2_gradient(self, x: np.ndarray) -> np.ndarray:
-        """(Q, n) gradient of E per problem."""
-        return np.add.reduceat(self.term_gradients(x), self.offsets[:-1], axis=0)

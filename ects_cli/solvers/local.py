@@ -350,8 +350,8 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.n
     distorted one. This last polish minimises exactly what is reported. It stops when a
     step lowers the cost by at most ``ftol`` relative (``CONVERGED_FTOL`` says why 1e-12),
     or when the Gauss-Newton model predicts that the next step would, before its
-    projection pass (with the kernels' shared scratch, the polish of the 20-view synthetic
-    scene of scripts/bench_triangulate.py went from 10.5 ms to 6.3 ms).
+    projection pass (so a step that cannot gain is not paid for; the stage's time:
+    scripts/bench_triangulate.py).
 
     Args:
         R (I, 3, 3), t (I, 3): world-to-camera pose of every image.

@@ -116,6 +116,6 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
         "source": source, "num_images": rep["num_images"], "num_points": rep["num_points"],
         "num_observations": rep["num_observations"], "num_unknowns": rep["num_unknowns"],
         "subset": scene.meta.get("subset"), "init": rep["init"], "methods": methods,
-        "input_model": slim(rep["input_model"]), "dropped_tracks": rep["dropped_tracks"],
+        "input_model": slim(rep["before"]), "dropped_tracks": rep["dropped_tracks"],
         "compile_s": rep["timings"]["compile_s"], "wall_s": time.perf_counter() - t0,
     }

@@ -179,8 +179,6 @@ def _savemat_fixed_header(path: Path, variables: dict) -> None:
 
 
 def _write_dinosaur(scene: Scene, folder: Path, P: np.ndarray, X_file: np.ndarray) -> None:
-    import scipy.io
-
     xy = scene.obs_xy - PIXEL_SHIFT
     if np.any((xy[:, 0] == -1.0) & (xy[:, 1] == -1.0)):
         raise ModelError(folder, "an observation lies at (-1, -1), which viff.xy reads as "

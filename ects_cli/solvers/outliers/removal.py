@@ -107,8 +107,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
     changed is solved globally by ``solve``; those that this leaves with a term outside the
     threshold go through more rounds (at most ``MAX_GLOBAL_PASSES`` global passes). So the
     final point of every touched problem is ``solve``'s, over its final kept terms, and one
-    global solve per problem replaces one per round (on Dinosaur resection with 5 %
-    injected: 4 calls of the projective ECTS, 1.2 s, became 1).
+    global solve per problem replaces one per round.
 
     Args:
         prob: Q problems, M terms (residuals in pixels).
