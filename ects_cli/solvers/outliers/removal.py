@@ -125,10 +125,9 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             candidate (the paper's step: fewer rounds, more inliers removed).
         refine_rounds: rounds that use 'refine' (None: all); later rounds (the few problems
             that still hold outliers after them: long tracks with several) take every
-            candidate. On the COLMAP video model with 5 % injected (recall 1.0 in each):
-            all rounds 0.19 s, 20 rounds, 2 false removals; 8: 0.15 s, 9 rounds, 3; 5:
-            0.13 s, 15; 3: 0.11 s, 24 (COLMAP's LO-RANSAC: 15). The sample scenes finish
-            within 5 rounds.
+            candidate. 8 holds the false removals near all rounds' in fewer rounds on
+            the COLMAP video model (scripts/results_refine_rounds.py,
+            docs/results-refine-rounds.json).
         solver, slack_tol, chunk_problems: as in ``outlier_candidates``.
         trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``: 10
             LM steps from the current point; the trials only rank the candidates).
