@@ -314,10 +314,10 @@ def lp_solver_timing(scene, threshold: float, seed: int) -> dict:
     return out
 
 
-def refine_rounds_sweep(scene, threshold: float, seed: int = 0,
-                        settings: tuple = (None, 8, 5, 3), repeats: int = 3) -> list[dict]:
-    """``remove_outliers`` at each ``refine_rounds`` setting (None: every round refines),
-    on the scene with 5 % of its tracks given an outlier (seeded), from one ECTS-L2 solve
+def removal_sweep(scene, threshold: float, settings: dict[str, dict], seed: int = 0,
+                  repeats: int = 3) -> list[dict]:
+    """``remove_outliers`` with each of ``settings`` (label -> its keyword arguments) on
+    the scene with 5 % of its tracks given an outlier (seeded), from one ECTS-L2 solve
     over every observation: rounds, the removal's time (median of ``repeats``) and
     ``removal_figures`` (recall; false removals = clean observations within 2 px at the
     clean scene's ECTS-L2 solution that were detached)."""
@@ -329,15 +329,15 @@ def refine_rounds_sweep(scene, threshold: float, seed: int = 0,
     opts = EstimationOptions(seed=seed)
     x = resolve_l2(prob, dirty.points_xyz[tracks], opts)
     rows = []
-    for setting in settings:
+    for label, kwargs in settings.items():
         times = []
         for _ in range(max(1, int(repeats))):
             t0 = time.perf_counter()
-            res = remove_outliers(prob, threshold, l2_solver(opts), x, refine_rounds=setting)
+            res = remove_outliers(prob, threshold, l2_solver(opts), x, **kwargs)
             times.append(time.perf_counter() - t0)
         kept = np.zeros(scene.num_observations, dtype=bool)
         kept[obs[res.kept]] = True
-        rows.append({"refine_rounds": setting, "rounds": res.rounds,
+        rows.append({"setting": label, "rounds": res.rounds,
                      "removal_s": float(np.median(times)), "removal_runs_s": times,
                      **removal_figures(kept, injected, fit2, usable)})
     return rows
