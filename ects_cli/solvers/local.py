@@ -334,9 +334,9 @@ def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, g
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
 #: a stop at 1e-15 the last steps only chase the cost's rounding. The full-model polish
-#: starts at the ideal-image optimum: on a 50-view synthetic scene (10000 tracks,
-#: SIMPLE_RADIAL) 2 steps reach the cost after 50 to 4e-14 relative, and the steps 3 to 8
-#: that a 1e-15 stop takes (each lowering it by ~1e-14) cost 3.7x the time of those 2
+#: starts at the ideal-image optimum, where a few steps reach the cost of 50 to rounding
+#: and the steps a 1e-15 stop adds only cost time (scripts/results_polish_stop.py,
+#: docs/results-polish-stop.json)
 CONVERGED_FTOL = 1e-12
 
 
