@@ -2,7 +2,8 @@
 import-linter: commands > tasks > solvers > problems > scene, solvers importing neither io
 nor scene, problems importing no solver, report importing no task, and no import cycle
 between the modules of any package. Imports inside functions count; the one known
-exception is an explicit, commented ``ignore_imports`` entry there.
+exception is an explicit, commented ``ignore_imports`` entry there. And no test imports
+a script.
 """
 
 from __future__ import annotations
@@ -61,3 +62,31 @@ def test_the_contracts_see_imports_inside_functions(tmp_path, monkeypatch, capsy
     assert rc == 1, report
     assert "ects_probe.low -> ects_probe.high (l.5)" in report, report
     assert "1 kept, 1 broken" in report, report
+
+
+#: calls that load a file as a module
+_FILE_LOADERS = {"spec_from_file_location", "run_path", "SourceFileLoader", "load_source"}
+
+
+def test_no_test_imports_a_script():
+    """Scripts are thin mains: what a test needs lives in ects_cli or tools/. No module of
+    tests/ imports one of scripts/ by name, loads a file as a module, or puts scripts/
+    on sys.path (running a script as a child process is fine)."""
+    import ast
+
+    scripts = {p.stem for p in (REPO / "scripts").glob("*.py")}
+    found = []
+    for f in sorted((REPO / "tests").glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            found += [f"{f.name}: import {n}" for n in names
+                      if n.split(".")[0] in scripts | {"scripts"}]
+            if isinstance(node, ast.Call):
+                fn = node.func
+                name = fn.attr if isinstance(fn, ast.Attribute) else getattr(fn, "id", "")
+                if name in _FILE_LOADERS:
+                    found.append(f"{f.name}:{node.lineno}: {name}")
+                if name == "insert" and "scripts" in ast.unparse(node):
+                    found.append(f"{f.name}:{node.lineno}: scripts/ on sys.path")
+    assert not found, found
