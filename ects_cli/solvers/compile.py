@@ -42,7 +42,8 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "certificate_vertex": (("solvers.certificate", "_vertex_test_listed"),),
     "certificate_interval": (("solvers.certificate", "_interval_vertex_kernel"),),
     "certificate_inner": (("solvers.certificate", "_inner_depth_kernel"),),
-    "certificate_lp": (("solvers.certificate", "_depth_lp_kernel"),),
+    "certificate_lp": (("solvers.certificate", "_depth_lp_kernel"),
+                       ("solvers.certificate", "_oriented_depth_kernel")),
     "box": (("solvers.box", "_boxes_kernel"),),
     "ects": (("solvers.ects", "_ects_kernel"),),
     "polish_linf": (("solvers.local", "_slp_kernel"),),
@@ -149,6 +150,8 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
     else:
         c._depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                            np.zeros(1, dtype=np.int64), 1e-10)
+        c._oriented_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
+                                 np.zeros(1, dtype=np.int64), 1e-10, 1e-6, 12)
 
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,

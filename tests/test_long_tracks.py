@@ -1,0 +1,97 @@
+"""Long tracks where the first certificate passes fail (issue 23, item 3): the depth bounds
+over an outer polytope of S (``certificate._oriented_depth_kernel``, 2n + 2K LPs where the
+exact bounds take 2N) hold the exact ranges, and certify exactly the tracks the exact LPs
+certify on long tracks with outliers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ects_cli.camera import ideal_observations
+from ects_cli.problems import gathered_triangulation_problems
+from ects_cli.solvers.box import delta_from_cost
+from ects_cli.solvers.certificate import (CertificateOptions, _highs_depth_bounds,
+                                          _oriented_depth_kernel, certify_minima)
+from ects_cli.solvers.linear import linear_solve
+from ects_cli.solvers.local import polish_l2
+
+
+def _displaced(scene, share: float, seed: int):
+    """``scene`` with ``share`` of its observations displaced by 30-200 px (seeded)."""
+    rng = np.random.default_rng(seed)
+    m = scene.num_observations
+    bad = np.zeros(m, dtype=bool)
+    bad[rng.choice(m, size=int(round(share * m)), replace=False)] = True
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=int(bad.sum()))
+    length = rng.uniform(30.0, 200.0, size=int(bad.sum()))
+    out = scene.with_points(scene.points_xyz)
+    out.obs_xy = scene.obs_xy.copy()
+    out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
+    return out
+
+
+def _outlier_tracks(views: int, points: int):
+    """``views``-view tracks with 5 % of the observations displaced, polished from the
+    linear start."""
+    pytest.importorskip("pycolmap")
+    from ects_cli.synthetic import colmap_scene
+
+    scene = _displaced(colmap_scene(views, points, 1.0, seed=3, track_length=views)[0], 0.05,
+                       seed=4)
+    uv = ideal_observations(scene)
+    prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image, uv,
+                                           np.arange(scene.num_observations),
+                                           scene.track_offsets)
+    x, _ = linear_solve(prob)
+    x, _, _ = polish_l2(prob, x)
+    return prob, x
+
+
+@pytest.fixture(scope="module")
+def long_outlier_tracks():
+    """40 tracks of 40 views (HiGHS affords the exact ranges of each)."""
+    return _outlier_tracks(40, 40)
+
+
+def test_outer_polytope_bounds_hold_the_exact_depth_ranges(long_outlier_tracks):
+    """Every usable bound of ``_oriented_depth_kernel`` contains the exact range of its
+    depth over S (HiGHS over all 4N rows), for several numbers of anchors; with as many
+    anchors as terms it is the exact range up to the widening."""
+    prob, x = long_outlier_tracks
+    delta = delta_from_cost(prob.l2_cost(x))
+    live = np.arange(12, dtype=np.int64)
+    checked = 0
+    for anchors in (0, 4, 12, 40):
+        wl, wh, ok = _oriented_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x,
+                                            delta, live, 1e-10, 1e-6, anchors)
+        for p, q in enumerate(live):
+            if not ok[p]:
+                continue
+            s, e = prob.offsets[q], prob.offsets[q + 1]
+            lo, hi, bounded = _highs_depth_bounds(prob.A[s:e], prob.a[s:e], prob.B[s:e],
+                                                  prob.b[s:e], float(delta[q]))
+            assert bounded, f"track {q}: usable bounds, but HiGHS finds S unbounded"
+            tol = 1e-9 * np.maximum(np.abs(lo), np.abs(hi)) + 1e-12
+            assert np.all(wl[s:e] <= lo + tol) and np.all(wh[s:e] >= hi - tol), (anchors, q)
+            if anchors >= e - s:
+                width = np.maximum(hi - lo, 1e-12 * np.abs(hi))
+                assert np.all(lo - wl[s:e] <= 1e-4 * width + tol), (anchors, q)
+                assert np.all(wh[s:e] - hi <= 1e-4 * width + tol), (anchors, q)
+            checked += 1
+    assert checked >= 40, checked
+
+
+def test_outer_polytope_pass_certifies_as_the_exact_lps():
+    """With the outer-polytope pass (the default) the certificate decides every track as
+    with the exact depth LPs alone, and most tracks need no exact LP (200-view tracks with
+    outliers: the pair and box passes leave 9 of 30 to the exact LPs)."""
+    prob, x = _outlier_tracks(200, 30)
+    fast = certify_minima(prob, x)
+    exact = certify_minima(prob, x, CertificateOptions(anchors=0))
+    assert exact.exact_lp.sum() >= 5, "the scene must reach the exact LPs to test this"
+    assert np.array_equal(fast.certified, exact.certified)
+    assert np.array_equal(fast.reason, exact.reason)
+    assert np.array_equal(fast.cost, exact.cost)
+    assert fast.exact_lp.sum() <= exact.exact_lp.sum() // 2, \
+        (int(fast.exact_lp.sum()), int(exact.exact_lp.sum()))
