@@ -28,7 +28,7 @@ def _displaced(scene, share: float, seed: int):
     out = scene.with_points(scene.points_xyz)
     out.obs_xy = scene.obs_xy.copy()
     out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
-    return out
+    return out, bad
 
 
 def _outlier_tracks(views: int, points: int):
@@ -37,8 +37,8 @@ def _outlier_tracks(views: int, points: int):
     pytest.importorskip("pycolmap")
     from ects_cli.synthetic import colmap_scene
 
-    scene = _displaced(colmap_scene(views, points, 1.0, seed=3, track_length=views)[0], 0.05,
-                       seed=4)
+    scene, _ = _displaced(colmap_scene(views, points, 1.0, seed=3, track_length=views)[0],
+                          0.05, seed=4)
     uv = ideal_observations(scene)
     prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image, uv,
                                            np.arange(scene.num_observations),
@@ -95,3 +95,28 @@ def test_outer_polytope_pass_certifies_as_the_exact_lps():
     assert np.array_equal(fast.cost, exact.cost)
     assert fast.exact_lp.sum() <= exact.exact_lp.sum() // 2, \
         (int(fast.exact_lp.sum()), int(exact.exact_lp.sum()))
+
+
+def test_robust_long_tracks_take_every_candidate():
+    """--robust on 60-view tracks with 5 % displaced by 30-200 px: a long track takes every
+    candidate of its slack LP each round (``RobustOptions.refine_max_terms``), so the rounds
+    are few (one candidate a round took about one per outlier), every displaced observation
+    is removed and at most 1 % of the others."""
+    pytest.importorskip("pycolmap")
+    from ects_cli.solvers.pipeline import EstimationOptions, RobustOptions, estimate
+    from ects_cli.synthetic import colmap_scene
+
+    scene, bad = _displaced(colmap_scene(60, 60, 1.0, seed=5, track_length=60)[0], 0.05, seed=6)
+    prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image,
+                                           ideal_observations(scene),
+                                           np.arange(scene.num_observations),
+                                           scene.track_offsets)
+    runs = {}
+    for limit in (20, None):
+        o = EstimationOptions(certify_first=True, robust=RobustOptions(refine_max_terms=limit))
+        est = estimate(prob, ("linear",), o)
+        removed = ~est.kept
+        runs[limit] = est.robust.rounds
+        assert removed[bad].all(), (limit, int((~removed[bad]).sum()))
+        assert removed[~bad].mean() <= 0.01, (limit, float(removed[~bad].mean()))
+    assert runs[20] <= 4 and runs[None] >= 2 * runs[20], runs

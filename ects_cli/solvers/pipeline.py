@@ -76,6 +76,9 @@ class RobustOptions:
     """'refine': one candidate per problem and round (what short tracks need: few spare
     terms); 'olsson': every candidate of the slack LP (cameras: hundreds of terms, many
     outliers each; readmission then returns the inliers taken with them)."""
+    refine_max_terms: int | None = 20
+    """'refine': a problem with more kept terms takes every candidate of its LP each round
+    (a long track: one candidate a round would re-solve it once per outlier); None: none."""
 
     def __post_init__(self) -> None:
         if self.strategy not in ("refine", "olsson"):
@@ -435,7 +438,7 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, sub: QuotientProblem
     ro = options.robust
     rr = remove_outliers(sub, ro.threshold_px, l2_solver(options, ids[good]), result.x[good],
                          min_terms=ro.min_terms, max_rounds=ro.max_rounds,
-                         strategy=ro.strategy)
+                         strategy=ro.strategy, refine_max_terms=ro.refine_max_terms)
     kept = np.ones(prob.num_terms, dtype=bool)
     kept[group_rows(prob.offsets, good)[0]] = rr.kept
     result.x[good] = rr.x

@@ -3,6 +3,7 @@ within the threshold (see the package docstring)."""
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass
@@ -91,7 +92,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
                     trial_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
                                           np.ndarray] | None = None,
                     local_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
-                                          np.ndarray] | None = None) -> RobustResult:
+                                          np.ndarray] | None = None,
+                    refine_max_terms: int | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
@@ -130,6 +132,12 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
             all rounds 0.19 s, 20 rounds, 2 false removals; 8: 0.15 s, 9 rounds, 3; 5:
             0.13 s, 15; 3: 0.11 s, 24 (COLMAP's LO-RANSAC: 15). The sample scenes finish
             within 5 rounds.
+        refine_max_terms: in the 'refine' rounds, a problem with more kept terms than this
+            takes every candidate of its LP (None: none does). A long track has the
+            redundancy the L1 fit needs, so its candidates are outliers but for a few
+            inliers near the threshold, which the readmission returns; one candidate a
+            round would re-solve it once per outlier (300-view tracks with 5 % displaced:
+            15 each).
         solver, slack_tol, chunk_problems: as in ``outlier_candidates``.
         trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``: 10
             LM steps from the current point; the trials only rank the candidates).
@@ -186,8 +194,14 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float,
         if not refine:
             return lp, lp.candidates
         t = time.perf_counter()
-        cand, n_trials = refine_candidates(prob, eps, x, kept, lp, trial_solve,
-                                           min_terms=min_terms)
+        every = np.zeros(M, dtype=bool)
+        if refine_max_terms is not None:
+            n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
+            every = lp.candidates & (n_kept > int(refine_max_terms))[tp]
+        cand, n_trials = refine_candidates(
+            prob, eps, x, kept, dataclasses.replace(lp, candidates=lp.candidates & ~every),
+            trial_solve, min_terms=min_terms)
+        cand |= every
         lp_counts["refine_trials"] += n_trials
         timings["refine"] += time.perf_counter() - t
         return lp, cand
