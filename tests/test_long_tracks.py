@@ -112,11 +112,13 @@ def test_robust_long_tracks_take_every_candidate():
                                            np.arange(scene.num_observations),
                                            scene.track_offsets)
     runs = {}
-    for limit in (20, None):
+    default = RobustOptions().refine_max_terms
+    assert default is not None and default < 60
+    for limit in (default, None):
         o = EstimationOptions(certify_first=True, robust=RobustOptions(refine_max_terms=limit))
         est = estimate(prob, ("linear",), o)
         removed = ~est.kept
         runs[limit] = est.robust.rounds
         assert removed[bad].all(), (limit, int((~removed[bad]).sum()))
         assert removed[~bad].mean() <= 0.01, (limit, float(removed[~bad].mean()))
-    assert runs[20] <= 4 and runs[None] >= 2 * runs[20], runs
+    assert runs[default] <= 4 and runs[None] >= 2 * runs[default], runs

@@ -106,8 +106,9 @@ class CertificateOptions:
     anchors: int = 12
     """Before the exact depth LPs (2N a problem), depth bounds over an outer polytope of S
     made of its extent along M's eigenvectors and the exact ranges of this many depths
-    (2n + 2 ``anchors`` LPs over S; ``_oriented_depth_kernel``); the exact LPs run only
-    where those do not certify. 0: straight to the exact LPs."""
+    (2n + 2 ``anchors`` LPs over S; ``_oriented_depth_kernel``), for problems of at least
+    2 (n + ``anchors``) terms, then with 4x as many anchors for those left; the exact LPs
+    run only where those do not certify. 0: straight to the exact LPs."""
 
     def __post_init__(self) -> None:
         if self.form not in ("vertex", "plain", "either"):
@@ -1116,15 +1117,18 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
 
         if o.exact_lp:
             retry = np.flatnonzero(boxed & ~(r_sub > o.eig_margin) & ~hopeless & ~done)
-            if retry.size and o.anchors > 0:
-                # bounds over an outer polytope of S first (2n + 2K LPs over S): where they
+            for anchors in ((o.anchors, 4 * o.anchors) if o.anchors > 0 else ()):
+                # bounds over an outer polytope of S first (2n + 2K LPs over S, worth it
+                # from 2N >= 4 (n + K)), K anchors, then 4K for those left: where they
                 # certify, the 2N exact depth LPs are not needed (looser bounds only make
                 # the test harder, so this certifies no problem the exact LPs would not)
-                t = time.perf_counter()
-                _oriented_pass(sub, xs, delta, retry, g_all, cost[idx], o,
-                               (done, boxed, depth_ok, wl, wh, r_sub, mu), o.anchors)
-                retry = retry[~done[retry]]
-                timings["oriented"] += time.perf_counter() - t
+                long = retry[np.diff(sub.offsets)[retry] >= 2 * (sub.n + anchors)]
+                if long.size:
+                    t = time.perf_counter()
+                    _oriented_pass(sub, xs, delta, long, g_all, cost[idx], o,
+                                   (done, boxed, depth_ok, wl, wh, r_sub, mu), anchors)
+                    retry = retry[~done[retry]]
+                    timings["oriented"] += time.perf_counter() - t
             if retry.size:
                 t = time.perf_counter()
                 lw, hw, lst = over_listed(_depth_lp_kernel, sub.offsets, (

@@ -76,9 +76,11 @@ class RobustOptions:
     """'refine': one candidate per problem and round (what short tracks need: few spare
     terms); 'olsson': every candidate of the slack LP (cameras: hundreds of terms, many
     outliers each; readmission then returns the inliers taken with them)."""
-    refine_max_terms: int | None = 20
+    refine_max_terms: int | None = 50
     """'refine': a problem with more kept terms takes every candidate of its LP each round
-    (a long track: one candidate a round would re-solve it once per outlier); None: none."""
+    (a long track: one candidate a round would re-solve it once per outlier); None: none.
+    On the COLMAP video model with 5 % displaced (tracks of up to 71 views) 20 doubled
+    the clean observations removed (2.2 % to 4.2 %, the same recall), 40 gave 2.6 %."""
 
     def __post_init__(self) -> None:
         if self.strategy not in ("refine", "olsson"):
