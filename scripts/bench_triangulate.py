@@ -213,6 +213,11 @@ def long_track_rows(repeats: int) -> list[dict]:
             "robust_s": float(np.median(t_rob)), "plain_with_outliers_s": float(np.median(t_plain)),
             "robust_over_plain": float(np.median(np.array(t_rob) / np.array(t_plain))),
             "robust_stage_s": rob.timings,
+            "robust_outlier_counts": rob.outlier_counts,
+            # slack LPs solved per track the removal touched: the rounds each went through
+            "robust_lps_per_touched_track":
+                rob.outlier_counts["lp_problems_compiled"]
+                / max(rob.outlier_counts["problems_touched"], 1),
             "outliers_injected": int(bad.sum()),
             "outlier_recall": float(np.mean(removed[bad])) if bad.any() else None,
             "clean_observations": int(clean.sum()),
@@ -241,11 +246,14 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
         "scene's optimum that were removed; --robust / plain = against the default run on "
         "the same scene with outliers. Cost mismatches = tracks certified by both whose "
         "cost differs by more than 1e-9 relative at a different point; rounding only = at "
-        "the same point (to 1e-12 of the scene's size: points at a camera centre).", "",
+        "the same point (to 1e-12 of the scene's size: points at a camera centre). "
+        "LPs / touched = --robust's slack LPs per track it touched (the rounds a track "
+        "went through).", "",
         "| scene | points | observations | longest track | default s | --full-search s | "
         "pycolmap s | default / pycolmap | --full-search / pycolmap | certified first | "
-        "searched | cost mismatches | rounding only | --robust / plain | recall | clean removed |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        "searched | cost mismatches | rounding only | --robust / plain | recall | clean removed "
+        "| LPs / touched |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(
             f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | "
@@ -255,7 +263,7 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
             f"{r['default_paths']['searched']} | {r['certified_cost_mismatches']} | "
             f"{r['certified_rounding_only']} | "
             f"{r['robust_over_plain']:.2f} | {r['outlier_recall']:.4f} | "
-            f"{r['clean_removed_share']:.4f} |")
+            f"{r['clean_removed_share']:.4f} | {r['robust_lps_per_touched_track']:.2f} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
 
 
