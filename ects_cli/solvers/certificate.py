@@ -605,33 +605,33 @@ def _support_rows(G, h, xq, tol, slack, C, Gp, hp, scratch):
     n = xq.shape[0]
     R = C.shape[0]
     for j in range(R - 1, -1, -1):
-        for m in range(n):
-            c[m] = C[j, m]
-        ext = np.empty(2)
-        for t in range(2):
-            sgn = 1.0 if t == 0 else -1.0
+        lo, hi = 0.0, 0.0
+        for sgn in (1.0, -1.0):
             for m in range(n):
-                d[m] = sgn * c[m]
-            cc = d.copy()
-            if lp_minimize(G, h, cc, xq, tol, xo, active, W, r, d) != 0:
+                c[m] = sgn * C[j, m]
+            if lp_minimize(G, h, c, xq, tol, xo, active, W, r, d) != 0:
                 return False
             v = 0.0
             for m in range(n):
-                v += c[m] * xo[m]
-            ext[t] = v
-        lo, hi = ext[0], ext[1]
+                v += C[j, m] * xo[m]
+            if sgn > 0:
+                lo = v
+            else:
+                hi = v
         mag = 0.0
         nrm = 0.0
         for m in range(n):
-            mag += abs(c[m]) * abs(xq[m])
-            nrm += c[m] * c[m]
+            mag += abs(C[j, m]) * abs(xq[m])
+            nrm += C[j, m] * C[j, m]
         nrm = np.sqrt(nrm)
         pad = slack * (hi - lo) + 1e-12 * max(abs(lo), abs(hi)) + 1e-300 + 1e-12 * mag
         if not (nrm > 0.0 and np.isfinite(lo) and np.isfinite(hi)):
             return False
         for m in range(n):
-            Gp[2 * j, m] = c[m] / nrm
-            Gp[2 * j + 1, m] = -c[m] / nrm
+            c[m] = C[j, m] / nrm
+        for m in range(n):
+            Gp[2 * j, m] = c[m]
+            Gp[2 * j + 1, m] = -c[m]
         hp[2 * j] = (hi + pad) / nrm
         hp[2 * j + 1] = -(lo - pad) / nrm
     return True
