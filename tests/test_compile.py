@@ -61,3 +61,47 @@ def test_first_run_compiles_in_processes_with_progress_then_loads(tmp_path):
     assert first["calls"] == [[stage, 0, 2], [stage, 1, 2], [stage, 2, 2]]
     again = _run(tmp_path, "slack_lp,camera", 2)
     assert again["before"] == [True, True] and again["calls"] == []
+
+
+_ON_DEMAND_CHILD = r"""
+import json, sys
+import numpy as np
+from ects_cli.solvers import certificate as c
+from ects_cli.solvers.compile import _tiny, is_cached, prepare_kernels
+from ects_cli.solvers.kernels import over_listed
+calls = []
+prepare_kernels(["linear", "certificate_lp"], lambda stage, k, n: calls.append([stage, k, n]),
+                1)
+deferred = is_cached("certificate_lp")
+P, uv, prob, x0, lo, hi = _tiny()
+args = (prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
+        np.zeros(1, dtype=np.int64), 1e-10)
+first = over_listed(c._depth_lp_kernel, prob.offsets, args, (7,), (0, 1))[2].tolist()
+n_first = len(calls)
+again = over_listed(c._depth_lp_kernel, prob.offsets, args, (7,), (0, 1))[2].tolist()
+json.dump({"deferred_cached": deferred, "after": is_cached("certificate_lp"), "calls": calls,
+           "n_first": n_first, "status": [first, again]}, sys.stdout)
+"""
+
+
+@pytest.mark.slow
+def test_on_demand_group_compiles_at_its_first_call_with_progress(tmp_path):
+    """``certificate_lp`` is left to its first call: ``prepare_kernels`` compiles only
+    ``linear`` (1 of 1); the first LP call then compiles its group, shown as 2 of 2, and a
+    second call or a later process reports nothing more."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+
+    def run() -> dict:
+        out = subprocess.run([sys.executable, "-c", _ON_DEMAND_CHILD], env=env, cwd=REPO,
+                             check=True, capture_output=True, text=True)
+        return json.loads(out.stdout)
+
+    first = run()
+    stage = "compiling kernels, first run after install"
+    assert first["deferred_cached"] is False and first["after"] is True
+    assert first["calls"] == [[stage, 0, 1], [stage, 1, 1], [stage, 1, 2], [stage, 2, 2]]
+    # the LP's status of the one listed problem: the same from either call
+    assert first["n_first"] == 4 and first["status"][0] == first["status"][1]
+    again = run()
+    assert again["deferred_cached"] is True and again["calls"] == []
+    assert again["status"] == first["status"]

@@ -30,4 +30,4 @@ def warm_up(pool: bool = True) -> float:
     """
     from .compile import ALL_GROUPS, prepare_kernels
 
-    return prepare_kernels(ALL_GROUPS, workers=None if pool else 1)
+    return prepare_kernels(ALL_GROUPS, workers=None if pool else 1, defer=False)

@@ -13,7 +13,10 @@ needs (``triangulate_groups``); ``prepare_kernels``:
   per kernel file, so the processes fill it side by side, and this process then loads
   what they wrote;
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
-  shows as "compiling kernels, first run after install: k of n".
+  shows as "compiling kernels, first run after install: k of n";
+* leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
+  default path never calls them) to their first call: ``kernels.first_call_hook`` then
+  compiles the group in this process, with the progress line (one more of n + 1).
 
 Where no pool can start (or one group is missing), the groups compile in this process.
 """
@@ -52,6 +55,10 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
                        ("solvers.reduced_camera", "_assemble_kernel"),
                        ("solvers.reduced_camera", "normal_apply")),
 }
+
+#: groups compiled on their first call instead of up front (``prepare_kernels``): the
+#: certificate's exact depth LPs run only where its cheaper bounds fail to decide
+ON_DEMAND_GROUPS = ("certificate_lp",)
 
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
                       "certificate_interval", "certificate_inner", "certificate_lp", "box")
@@ -190,7 +197,7 @@ ProgressFn = Callable[[str, int, int], None]
 
 
 def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
-                    workers: int | None = None) -> float:
+                    workers: int | None = None, defer: bool = True) -> float:
     """Make every kernel of ``groups`` ready in this process (see the module docstring).
 
     Args:
@@ -198,11 +205,16 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         progress: ``progress(COMPILE_STAGE, done, total)`` over the groups compiled (not
             called when everything was in the cache).
         workers: processes compiling side by side (default: the usable cores).
+        defer: leave the groups of ``ON_DEMAND_GROUPS`` to their first call.
     Returns:
         The seconds it took (what the reports give as compile/load time).
     """
     t = time.perf_counter()
     groups = list(dict.fromkeys(groups))
+    if defer:
+        later = [g for g in groups if g in ON_DEMAND_GROUPS]
+        groups = [g for g in groups if g not in ON_DEMAND_GROUPS]
+        _defer(later, progress)
     missing = [g for g in groups if not is_cached(g)]
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     n_proc = min(workers or cores or 1, len(missing))
@@ -221,7 +233,60 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
             done += 1
             if progress:
                 progress(COMPILE_STAGE, done, len(missing))
+    _ON_DEMAND.compiled = len(missing)
     return time.perf_counter() - t
+
+
+class _OnDemand:
+    """The groups left to their first call, and the progress line they report to."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.lock = threading.Lock()
+        self.pending: dict[tuple[str, str], str] = {}  # (module, kernel name) -> group
+        self.progress: ProgressFn | None = None
+        self.compiled = 0  # groups compiled by the last prepare_kernels (the n of k of n)
+
+
+_ON_DEMAND = _OnDemand()
+
+
+def _defer(later: list[str], progress: ProgressFn | None) -> None:
+    """Register ``later`` with ``kernels.first_call_hook`` (see ``_compile_on_demand``)."""
+    from . import kernels
+
+    package = __package__.rsplit(".", 1)[0]
+    with _ON_DEMAND.lock:
+        _ON_DEMAND.progress = progress
+        for g in later:
+            for module, name in GROUP_KERNELS[g]:
+                _ON_DEMAND.pending[(f"{package}.{module}", name)] = g
+    if later:
+        kernels.first_call_hook = _compile_on_demand
+
+
+def _compile_on_demand(kernel) -> None:
+    """Before a deferred kernel's first call: its group loaded from the cache, or compiled
+    here, shown as one more group on the progress line."""
+    func = getattr(kernel, "py_func", None)
+    key = (getattr(func, "__module__", ""), getattr(func, "__name__", ""))
+    with _ON_DEMAND.lock:
+        group = _ON_DEMAND.pending.get(key)
+        if group is None:
+            return
+        for k in [k for k, g in _ON_DEMAND.pending.items() if g == group]:
+            del _ON_DEMAND.pending[k]
+        progress = _ON_DEMAND.progress
+        cached = is_cached(group)
+        if not cached:
+            _ON_DEMAND.compiled += 1
+        n = _ON_DEMAND.compiled
+    if not cached and progress:
+        progress(COMPILE_STAGE, n - 1, n)
+    warm_group(group)
+    if not cached and progress:
+        progress(COMPILE_STAGE, n, n)
 
 
 #: groups whose kernels share callees (the certificate's and the box's simplex, polytope

@@ -257,6 +257,18 @@ _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
 
 
+#: ``hook(kernel)`` before a batched kernel's first call in this process, while it has no
+#: machine code loaded (``solvers.compile`` sets it: a group compiled on demand, on the
+#: first input that reaches it, shows the progress line before it compiles)
+first_call_hook: Callable[[Any], None] | None = None
+
+
+def _before_call(kernel: Any) -> None:
+    hook = first_call_hook
+    if hook is not None and not getattr(kernel, "signatures", True):
+        hook(kernel)
+
+
 def _thread_pool() -> ThreadPoolExecutor:
     global _POOL
     with _POOL_LOCK:
@@ -304,6 +316,8 @@ def over_problems(kernel: Callable[..., Any], A: np.ndarray, a: np.ndarray, B: n
     problem of a CSR set, returning per-problem arrays) over chunks of problems on
     threads: each chunk gets its terms' rows, its offsets from 0 and its rows of the
     per-problem arrays; the outputs are joined in problem order."""
+    _before_call(kernel)
+
     def call(q0: int, q1: int) -> Any:
         s, e = int(offsets[q0]), int(offsets[q1])
         return kernel(A[s:e], a[s:e], B[s:e], b[s:e], offsets[q0:q1 + 1] - s,
@@ -321,6 +335,7 @@ def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[
     from ..csr import group_rows
 
     problems = args[sliced[0]]
+    _before_call(kernel)
 
     def call(p0: int, p1: int) -> tuple:
         cut = list(args)
