@@ -16,6 +16,8 @@ Writes docs/bench_compile.json and docs/bench_compile.md.
 
     python scripts/bench_compile.py              # both (a few minutes on 2 cores)
     python scripts/bench_compile.py --no-kernels # only the CLI's first / second run
+    python scripts/bench_compile.py --no-kernels --no-cli --opt-levels 3,1 \
+        --out docs/bench_compile_opt.json       # the path's compile at NUMBA_OPT 3 and 1
 """
 
 from __future__ import annotations
@@ -41,12 +43,22 @@ t0 = time.perf_counter()
 import numba.core.event as ev
 import ects_cli.solvers as solvers
 t_import = time.perf_counter() - t0
-with ev.install_recorder("numba:compile") as rec:
+with ev.install_recorder("numba:compile") as rec, \
+        ev.install_recorder("numba:llvm_lock") as llvm:
     t = time.perf_counter()
     c = time.process_time()
     solvers.warm_up(pool=False)
     total = time.perf_counter() - t
     cpu = time.process_time() - c
+# seconds inside LLVM (optimisation and machine code): the outermost llvm_lock spans
+depth, t_llvm, llvm_s = 0, 0.0, 0.0
+for ts, e in llvm.buffer:
+    if e.status == ev.EventStatus.START:
+        depth += 1
+        t_llvm = ts if depth == 1 else t_llvm
+    else:
+        depth -= 1
+        llvm_s += ts - t_llvm if depth == 0 else 0.0
 stack, rows = [], {}
 for ts, e in rec.buffer:
     if e.status == ev.EventStatus.START:
@@ -67,7 +79,7 @@ for ts, e in rec.buffer:
     if not stack:
         r["top_level_s"] += dur
 json.dump({"import_s": t_import, "warm_up_s": total, "warm_up_cpu_s": cpu,
-           "kernels": list(rows.values())},
+           "llvm_s": llvm_s, "kernels": list(rows.values())},
           sys.stdout)
 """
 
@@ -81,8 +93,23 @@ json.dump({"load_s": time.perf_counter() - t}, sys.stdout)
 """
 
 
-def _python(code: str, cache: str) -> dict:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+#: the child that compiles the Dinosaur default path's groups, one by one, in this process
+_PATH = r"""
+import json, sys, time
+from ects_cli.solvers.compile import ON_DEMAND_GROUPS, triangulate_groups, warm_group
+rows = {}
+for g in triangulate_groups("ects", "l2", True, False, False, False):
+    if g in ON_DEMAND_GROUPS:
+        continue
+    t, c = time.perf_counter(), time.process_time()
+    warm_group(g)
+    rows[g] = {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c}
+json.dump(rows, sys.stdout)
+"""
+
+
+def _python(code: str, cache: str, **env_extra: str) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache, **env_extra)
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, check=True,
                          capture_output=True, text=True)
     return json.loads(out.stdout)
@@ -95,6 +122,18 @@ def kernel_costs() -> dict:
         rec.update(_python(_LOAD, cache))
     rec["kernels"].sort(key=lambda r: -r["self_s"])
     return rec
+
+
+def opt_levels(levels: list[str]) -> dict:
+    """Compile seconds (wall, CPU) of the Dinosaur default path's groups, empty cache, at
+    each ``NUMBA_OPT`` level (LLVM's optimisation level; numba's default is 3)."""
+    out = {}
+    for level in levels:
+        with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+            rows = _python(_PATH, cache, NUMBA_OPT=level)
+        out[level] = {"groups": rows, "wall_s": sum(r["wall_s"] for r in rows.values()),
+                      "cpu_s": sum(r["cpu_s"] for r in rows.values())}
+    return out
 
 
 def cli_runs(repeats: int = 2) -> dict:
@@ -130,9 +169,10 @@ def write_markdown(rec: dict, path: Path) -> None:
     m = rec["machine"]
     lines = ["# Compile time of the kernels (scripts/bench_compile.py)", "",
              f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, load average "
-             f"{m.get('load_average', '?')} at the start (shared: other jobs ran). "
-             "Figures from `python scripts/bench_compile.py`; docs/bench_compile.json "
-             "holds them all.", ""]
+             f"{m.get('load_average', '?')} at the start of the last run (shared: other "
+             "jobs ran; each section gives the load at its own start). Figures from "
+             "`python scripts/bench_compile.py` (sections measured apart with "
+             "`--update`); docs/bench_compile.json holds them all.", ""]
     if "cli" in rec:
         c = rec["cli"]
         later = ", ".join(f"{s:.2f}" for s in c["later_s"])
@@ -142,14 +182,18 @@ def write_markdown(rec: dict, path: Path) -> None:
                   f"**{c['ratio_first_to_second']:.2f}x** (CPU seconds, this process and the "
                   f"compile pool: {c['first_cpu_s']:.1f} first, "
                   f"{', '.join(f'{v:.1f}' for v in c['later_cpu_s'])} later; load average "
+                  f"{[round(v, 1) for v in c.get('load_average_before') or []]} before, "
                   f"{[round(v, 1) for v in c['load_average_after']]} after).", ""]
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
                   f"Import of `ects_cli.solvers`: {k['import_s']:.2f} s; compile of every "
                   f"kernel in one process: {k['warm_up_s']:.2f} s wall, "
-                  f"{k['warm_up_cpu_s']:.2f} s CPU; the same loaded from the cache: "
-                  f"{k['load_s']:.2f} s.", "",
+                  f"{k['warm_up_cpu_s']:.2f} s CPU, of which {k['llvm_s']:.2f} s (wall) "
+                  "inside LLVM (numba's `llvm_lock`: optimisation and machine code; the "
+                  "rest is numba's own typing and lowering, in Python); the same loaded "
+                  f"from the cache: {k['load_s']:.2f} s (load average "
+                  f"{k.get('load_average_before')} before).", "",
                   "`self` excludes the kernels it calls (compiled within it, counted on "
                   "their own rows); `inclusive` includes them.", "",
                   "| kernel | parallel | signatures | self s | inclusive s |",
@@ -158,6 +202,15 @@ def write_markdown(rec: dict, path: Path) -> None:
             lines.append(f"| `{r['kernel'].removeprefix('ects_cli.')}` | "
                          f"{'yes' if r['parallel'] else ''} | {r['signatures']} | "
                          f"{r['self_s']:.2f} | {r['inclusive_s']:.2f} |")
+    if "opt_levels" in rec:
+        lines += ["## LLVM optimisation level (`NUMBA_OPT`)", "",
+                  "The Dinosaur default path's groups compiled in one process, empty cache, "
+                  "at each level (load average "
+                  f"{rec.get('opt_levels_load_average_before')} before):", "",
+                  "| NUMBA_OPT | wall s | CPU s |", "|---|---:|---:|"]
+        for level, r in rec["opt_levels"].items():
+            lines.append(f"| {level} | {r['wall_s']:.2f} | {r['cpu_s']:.2f} |")
+        lines.append("")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -165,14 +218,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-kernels", action="store_true", help="skip the per-kernel table")
     ap.add_argument("--no-cli", action="store_true", help="skip the CLI's first/second run")
+    ap.add_argument("--opt-levels", default="",
+                    help="also compile the Dinosaur path at these NUMBA_OPT levels (e.g. 3,1)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
+    ap.add_argument("--update", action="store_true",
+                    help="keep the sections of --out that this run does not measure")
     args = ap.parse_args()
-    rec: dict = {"machine": machine_info()}
+    out = Path(args.out)
+    rec: dict = json.loads(out.read_text()) if args.update and out.exists() else {}
+    rec["machine"] = machine_info()
+    if args.opt_levels:
+        rec["opt_levels"] = opt_levels(args.opt_levels.split(","))
+        rec["opt_levels_load_average_before"] = rec["machine"].get("load_average")
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
+        rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")
     if not args.no_cli:
         rec["cli"] = cli_runs()
-    out = Path(args.out)
+        rec["cli"]["load_average_before"] = rec["machine"].get("load_average")
     out.write_text(json.dumps(rec, indent=1) + "\n")
     write_markdown(rec, out.with_suffix(".md"))
     print(out.with_suffix(".md").read_text())

@@ -265,7 +265,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
 _BLOCK = 64
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
     """The box of one problem (rows G x <= h, feasible start xs) into lo, hi; its status
     bits. xo, active, W, r, d, c are scratch."""

@@ -364,7 +364,7 @@ def _pair_bounded(A, B, i, j, delta, G, H, d):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, inv, v3):
     """``_pair_depth_kernel`` for the problem of terms s..e-1 (the rest are scratch)."""
     N = e - s
@@ -704,7 +704,7 @@ def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
     return w_lo, w_hi, depth_ok, rel, lam_min
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _interval_vertex_one(A, B, b, s, e, lo_p, hi_p, delta_p, slack, eps4, w_lo, w_hi,
                          depth_ok, rel, lam_min, p, Ms, lam, V, c, r):
     """``_interval_vertex_kernel`` of problem p (terms s..e-1); the last five are scratch."""

@@ -19,6 +19,12 @@ needs (``triangulate_groups``); ``prepare_kernels``:
   compiles the group in this process, with the progress line (one more of n + 1).
 
 Where no pool can start (or one group is missing), the groups compile in this process.
+
+A helper with one caller (the ``_one`` of each batched ``_kernel``) is inlined at numba's
+level (``inline="always"``): as a kernel of its own it was optimised and turned into
+machine code twice, in its own library and again linked into its caller's (LLVM inlines
+it there anyway), 5-10 % of a group's compile (scripts/bench_compile.py; the arithmetic,
+and so every result, is the same).
 """
 
 from __future__ import annotations

@@ -178,7 +178,7 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
 _BLOCK = 64
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, max_iter,
               window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after, num_gauss,
               num_worst, tabu_size, tabu_radius, newton, ladder, vec, tabu, fview_buf,

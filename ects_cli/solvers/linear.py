@@ -82,7 +82,7 @@ def _linear_kernel(A, a, B, b, offsets, reweight):
 _BLOCK = 64
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _linear_one(A, a, B, b, s, e, reweight, x, H, g, xn, w_buf):
     """``_linear_kernel`` of the problem of terms s..e-1 into x; False where degenerate.
     H, g, xn and w_buf (>= e - s,) are scratch."""

@@ -57,7 +57,7 @@ def _predicted_gain(H, g, dx):
     return gain
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_buf, buf, H,
             Hd, L):
     """LM of one problem from x (updated in place): (x, E(x), iterations). r_buf (>= 2N,),
@@ -290,7 +290,7 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     return X, fout
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z):
     """``_full_lm_kernel`` of the track of observations s..e-1 from x (updated in place);
     returns its cost. The arrays after ftol are scratch."""
@@ -378,7 +378,7 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.n
 
 # ------------------------------------------------------------------ L-infinity polish
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _slp_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, tol_px):
     """Minimise max_i sqrt(f_i) by sequential LP with a trust region (one problem).
 

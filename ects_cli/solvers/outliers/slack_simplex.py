@@ -43,7 +43,7 @@ TOO_LARGE = 0
 FAILED = 2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
     """Dual simplex on terms a..b of G (M, 4, n), h (M, 4); returns (status, iterations)."""
     N = b - a
