@@ -105,3 +105,24 @@ def test_on_demand_group_compiles_at_its_first_call_with_progress(tmp_path):
     again = run()
     assert again["deferred_cached"] is True and again["calls"] == []
     assert again["status"] == first["status"]
+
+
+@pytest.mark.slow
+def test_pool_children_import_this_checkout_whatever_the_cwd(tmp_path):
+    """Started from a folder holding another ``ects_cli`` (here a decoy that leaves a mark
+    when imported), the compile processes still import this one: the groups they compile
+    are the ones this process then finds in the cache."""
+    cwd = tmp_path / "elsewhere"
+    (cwd / "ects_cli").mkdir(parents=True)
+    mark = tmp_path / "decoy_imported"
+    (cwd / "ects_cli" / "__init__.py").write_text(
+        f"open({str(mark)!r}, 'w').close()\nraise ImportError('decoy')\n")
+    script = tmp_path / "child.py"
+    script.write_text(_CHILD)  # a script, not -c: its own folder, not cwd, leads sys.path
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(REPO))
+    out = subprocess.run([sys.executable, str(script), "camera,linear", "2"], env=env,
+                         cwd=cwd, check=True, capture_output=True, text=True)
+    rec = json.loads(out.stdout)
+    assert not mark.exists()
+    assert rec["before"] == [False, False] and rec["after"] == [True, True]
+    assert len(rec["calls"]) == 3

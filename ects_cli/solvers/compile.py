@@ -322,7 +322,10 @@ def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | Non
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     code = f"from {__name__} import _child_main; _child_main()"
-    children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env,
+    # cwd=root: ``python -c`` puts its working directory first on sys.path, so a child
+    # started elsewhere could import another checkout's ects_cli (its cache entries are
+    # then not the ones this process looks up: this process compiles everything again)
+    children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env, cwd=root,
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
                 for q in queues if q]
     done: queue.Queue = queue.Queue()
