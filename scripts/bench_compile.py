@@ -203,7 +203,7 @@ def write_markdown(rec: dict, path: Path) -> None:
                          f"{'yes' if r['parallel'] else ''} | {r['signatures']} | "
                          f"{r['self_s']:.2f} | {r['inclusive_s']:.2f} |")
     if "opt_levels" in rec:
-        lines += ["## LLVM optimisation level (`NUMBA_OPT`)", "",
+        lines += ["", "## LLVM optimisation level (`NUMBA_OPT`)", "",
                   "The Dinosaur default path's groups compiled in one process, empty cache, "
                   "at each level (load average "
                   f"{rec.get('opt_levels_load_average_before')} before):", "",
