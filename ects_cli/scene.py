@@ -181,6 +181,28 @@ class Scene:
             obs_keypoint=self.obs_keypoint[keep],
             track_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
+    def observed_keypoints_only(self) -> "Scene":
+        """A copy whose images hold only the keypoints an observation uses, in their
+        order (``obs_keypoint`` renumbered; -1 stays -1). ``pycolmap.synthesize_dataset``
+        with a ``track_length`` keeps a keypoint in every image for every point (I x P
+        keypoints, 98 % of them observing nothing at 500 images): this is that scene as
+        a model with only its tracks' keypoints. Unchanged where there are no keypoint
+        lists (``kp_offsets`` None)."""
+        if self.kp_offsets is None:
+            return self._copy_with()
+        offs = np.asarray(self.kp_offsets, dtype=np.int64)
+        has = self.obs_keypoint >= 0
+        flat = offs[self.obs_image[has]] + self.obs_keypoint[has]
+        used = np.zeros(self.kp_xy.shape[0], dtype=bool)
+        used[flat] = True
+        new_index = np.cumsum(used) - 1          # the kept keypoints' new global index
+        owner = np.repeat(np.arange(self.num_images), np.diff(offs))
+        counts = np.bincount(owner[used], minlength=self.num_images)
+        new_offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        kp = self.obs_keypoint.copy()
+        kp[has] = new_index[flat] - new_offs[self.obs_image[has]]
+        return self._copy_with(kp_xy=self.kp_xy[used], kp_offsets=new_offs, obs_keypoint=kp)
+
     def validate(self) -> None:
         """Check shapes and index ranges; raise ``ModelError`` on inconsistency."""
         from .errors import ModelError

@@ -62,38 +62,149 @@ def points_for(num_images: int) -> int:
     return (120 if num_images >= 500 else 100) * int(num_images)
 
 
-def make_scene(num_images: int, seed: int = 0):
+def make_scene(num_images: int, seed: int = 0, generator: str = "auto"):
+    """The benchmark's scene of ``num_images``: pycolmap's (``generator`` 'pycolmap', the
+    default up to ``PYCOLMAP_MAX_IMAGES``) or its numpy replica (``sphere_scene``), with
+    only the keypoints its tracks use (see ``Scene.observed_keypoints_only``)."""
+    if generator == "auto":
+        generator = "pycolmap" if num_images <= PYCOLMAP_MAX_IMAGES else "numpy"
+    if generator == "numpy":
+        return sphere_scene(num_images, points_for(num_images), seed=seed)
     from ects_cli.synthetic import colmap_scene
 
     scene, _ = colmap_scene(num_images, points_for(num_images), 1.0, seed=seed, track_length=8,
                             camera_model="PINHOLE", camera_params=[800.0, 800.0, 512.0, 384.0],
                             keypoints_without_point=0)
-    return scene
+    # synthesize_dataset keeps a keypoint in every image for every point (I x P: 30 M at
+    # 500 images, a 720 MB images.bin; 480 M at 2000, more than this machine holds), of
+    # which 8 per point observe it; a global-SfM model holds its tracks' keypoints
+    return scene.observed_keypoints_only()
 
 
-_CHILD = ("import resource, sys, time; t = time.perf_counter()\n"
-          "from ects_cli.cli import main\n"
-          "sys.argv = ['ects', 'sfm', '--known-rotations', sys.argv[1], '-o', sys.argv[2],"
-          " '--compare', 'none', '--quiet']\n"
-          "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-          "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+#: above this many images the pycolmap scene's I x P keypoints (24 bytes each in pycolmap)
+#: do not fit in memory: ``sphere_scene`` makes the same geometry with numpy
+PYCOLMAP_MAX_IMAGES = 500
 
 
-def run_ects(model: Path, tmp: Path, repeats: int) -> dict:
-    """``ects sfm`` in fresh processes: median end to end, peak RSS, the last report."""
-    times, rss, report = [], [], None
+def sphere_scene(num_images: int, num_points: int, seed: int = 0, track_length: int = 8,
+                 noise_px: float = 1.0):
+    """A numpy replica of the pycolmap scene: camera centres uniform on the sphere of
+    radius 5, each looking at the origin (a seeded roll about its axis), points uniform in
+    [-1, 1]^3, each seen in ``track_length`` distinct images drawn uniformly, one PINHOLE
+    camera (f = 800 px, 1024 x 768), Gaussian pixel noise of ``noise_px``."""
+    from ects_cli.scene import Scene
+
+    rng = np.random.default_rng(seed)
+    I, P, L = int(num_images), int(num_points), int(track_length)
+    C = rng.normal(size=(I, 3))
+    C *= 5.0 / np.linalg.norm(C, axis=1, keepdims=True)
+    z = -C / 5.0
+    a = np.cross(z, rng.normal(size=(I, 3)))             # a random roll: any x axis _|_ z
+    x = a / np.linalg.norm(a, axis=1, keepdims=True)
+    R = np.stack([x, np.cross(z, x), z], axis=1)          # rows: the camera's axes
+    t = -np.einsum("nij,nj->ni", R, C)
+    X = rng.uniform(-1.0, 1.0, size=(P, 3))
+    views = rng.integers(0, I, size=(P, L))
+    while True:                                           # distinct images in each track
+        s = np.sort(views, axis=1)
+        bad = np.flatnonzero((s[:, 1:] == s[:, :-1]).any(axis=1))
+        if not bad.size:
+            break
+        views[bad] = rng.integers(0, I, size=(bad.size, L))
+    obs_image = views.ravel().astype(np.int64)
+    track = np.repeat(np.arange(P), L)
+    xc = np.einsum("mij,mj->mi", R[obs_image], X[track]) + t[obs_image]
+    f, cx, cy = 800.0, 512.0, 384.0
+    xy = np.stack([f * xc[:, 0] / xc[:, 2] + cx, f * xc[:, 1] / xc[:, 2] + cy], axis=1)
+    xy += rng.normal(scale=noise_px, size=xy.shape)
+    order = np.lexsort((track, obs_image))                # keypoints: by image, then point
+    counts = np.bincount(obs_image, minlength=I)
+    kp_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    kp = np.empty(obs_image.size, dtype=np.int64)
+    kp[order] = np.arange(order.size) - kp_offsets[obs_image[order]]
+    return Scene(cam_model=["PINHOLE"], cam_params=[np.array([f, f, cx, cy])],
+                 cam_width=np.array([1024]), cam_height=np.array([768]),
+                 cam_ids=np.array([1]), img_camera=np.zeros(I, dtype=np.int64), img_R=R,
+                 img_t=t, img_names=[f"image{i + 1:06d}.png" for i in range(I)],
+                 img_ids=np.arange(1, I + 1), obs_image=obs_image, obs_xy=xy, obs_keypoint=kp,
+                 track_offsets=np.arange(0, L * P + 1, L, dtype=np.int64), points_xyz=X,
+                 points_rgb=np.zeros((P, 3), dtype=np.uint8),
+                 point_ids=np.arange(1, P + 1), kp_xy=xy[order], kp_offsets=kp_offsets,
+                 meta={"format": "colmap", "path": None, "generator": "sphere_scene"})
+
+
+#: the ects child: the CLI in this process, its resident memory sampled every 20 ms by a
+#: thread, and the stages marked by wrapping the task's calls (read, kernel load, linear
+#: start, ECTS with its polishes, write); prints one JSON line
+_CHILD = r"""
+import json, os, resource, sys, threading, time
+t0 = time.perf_counter()
+PAGE = os.sysconf("SC_PAGE_SIZE")
+samples, stages, done = [], [], threading.Event()
+def rss():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * PAGE
+def sample():
+    while not done.is_set():
+        samples.append((time.perf_counter(), rss()))
+        time.sleep(0.02)
+threading.Thread(target=sample, daemon=True).start()
+import ects_cli.solvers as solvers, ects_cli.tasks.sfm as task
+def mark(mod, name, stage):
+    f = getattr(mod, name)
+    def marked(*a, **k):
+        s = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            stages.append((stage, s, time.perf_counter()))
+    setattr(mod, name, marked)
+mark(task, "open_model", "read"); mark(solvers, "warm_up", "kernel_load")
+mark(task, "linear_initialization", "linear_start"); mark(task, "ects_from_starts", "ects")
+mark(task, "finish", "write")
+from ects_cli.cli import main
+sys.argv = ["ects", "sfm", "--known-rotations", sys.argv[1], "-o", sys.argv[2],
+            "--compare", "none", "--quiet"]
+try:
+    main()
+except SystemExit as e:
+    assert not e.code, e.code
+t1 = time.perf_counter()
+done.set()
+out = {}
+for stage, s, e in stages:
+    inside = [r for t, r in samples if s <= t <= e] or [0]
+    out[stage] = {"s": e - s, "peak_rss_bytes": max(inside)}
+print(json.dumps({"end_to_end_s": t1 - t0, "stages": out,
+                  "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+"""
+
+
+def run_ects(model: Path, tmp: Path, repeats: int, timeout_s: float) -> dict:
+    """``ects sfm`` in fresh processes: median end to end, peak RSS (the whole child's and
+    by stage), the last report; ``{"failed": why}`` where a child ran past ``timeout_s``
+    or failed."""
+    times, rss, report, stages = [], [], None, None
     for k in range(repeats):
         out = tmp / f"out{k}"
-        r = subprocess.run([sys.executable, "-c", _CHILD, str(model), str(out)],
-                           capture_output=True, text=True, check=True)
-        t, kb = r.stdout.split()[-2:]
-        times.append(float(t))
-        rss.append(float(kb) * 1024.0)
+        try:
+            r = subprocess.run([sys.executable, "-c", _CHILD, str(model), str(out)],
+                               capture_output=True, text=True, timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return {"failed": f"ects ran past the {timeout_s:.0f} s timeout"}
+        if r.returncode:
+            tail = (r.stderr or "").strip().splitlines()[-1:] or [f"exit {r.returncode}"]
+            return {"failed": f"ects exited {r.returncode}: {tail[0][:200]}"}
+        child = json.loads(r.stdout.strip().splitlines()[-1])
+        times.append(child["end_to_end_s"])
+        rss.append(child["peak_rss_bytes"])
+        stages = child["stages"]
         report = json.loads((out / "report.json").read_text())
         shutil.rmtree(out)
     e = report["methods"]["ects"]
     return {"end_to_end_s": float(np.median(times)), "times_s": times,
-            "peak_rss_bytes": max(rss), "linear_start_s": report["init"]["time_s"],
+            "peak_rss_bytes": max(rss), "stages": stages,
+            "linear_start_s": report["init"]["time_s"],
             "ects_s": e["time_s"], "ects_stage_s": e["stage_time_s"],
             "read_s": report["timings"]["read_s"], "compile_s": report["timings"]["compile_s"],
             "write_s": report["timings"].get("write_s"),
@@ -122,6 +233,20 @@ def run_glomap_entry(scene) -> dict:
                      + run.stage_time_s["ba"]}
     out["best"] = "glomap+" if second is not None else "glomap"
     return out
+
+
+def run_glomap_child(model: Path, timeout_s: float) -> dict:
+    """``run_glomap_entry`` on the model's files in a fresh process (``--glomap-child``),
+    so that a size too large for it runs out its timeout, not the benchmark."""
+    try:
+        r = subprocess.run([sys.executable, __file__, "--glomap-child", str(model)],
+                           capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return {"failed": f"GLOMAP ran past the {timeout_s:.0f} s timeout"}
+    if r.returncode:
+        tail = (r.stderr or "").strip().splitlines()[-1:] or [f"exit {r.returncode}"]
+        return {"failed": f"GLOMAP exited {r.returncode}: {tail[0][:200]}"}
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def run_distorted(path: Path) -> dict:
@@ -182,6 +307,30 @@ def _runs(n: int) -> str:
     return "one run" if n == 1 else f"median of {n} runs"
 
 
+def _size_row(r: dict) -> str:
+    """One size's row of the table; a method that failed (timeout, memory) says so."""
+    e, gl = r["ects"], r["glomap"]
+    if "failed" in e or "failed" in gl:
+        why = "; ".join(d["failed"] for d in (e, gl) if "failed" in d)
+        obs = e.get("num_observations", r.get("num_observations", "?"))
+        ects_cells = (["–"] * 5 if "failed" in e else
+                      [_fmt(e["linear_start_s"]), _fmt(e["ects_s"]), _fmt(e["end_to_end_s"]),
+                       f"{e['peak_rss_bytes'] / 2**20:.0f} (bound {_rss_bound(e) / 2**20:.0f})",
+                       f"{e['peak_rss_bytes'] / e['num_observations']:.0f}"])
+        return (f"| {r['images']} | {obs} | " + " | ".join(ects_cells)
+                + f" | {why} | | | | | | |")
+    g, g0 = gl[gl["best"]], gl["glomap"]
+    ratio = e["end_to_end_s"] / g0["positioning_plus_ba_s"]
+    return (f"| {e['num_images']} | {e['num_observations']} | {_fmt(e['linear_start_s'])} | "
+            f"{_fmt(e['ects_s'])} | {_fmt(e['end_to_end_s'])} | "
+            f"{e['peak_rss_bytes'] / 2**20:.0f} (bound {_rss_bound(e) / 2**20:.0f}) | "
+            f"{e['peak_rss_bytes'] / e['num_observations']:.0f} | "
+            f"{_fmt(g0['stage_s']['positioning'])} | {_fmt(g0['stage_s']['ba'])} | "
+            f"{ratio:.2f} | {e['rms_px']:.6f} | {g['rms_px']:.6f} | "
+            f"{(e['rms_px'] - g['rms_px']) / g['rms_px']:+.1e} | "
+            f"{e['num_behind']} / {g['num_behind']} |")
+
+
 def render(meta: dict, rows: list[dict], distorted: dict) -> str:
     """docs/bench_sfm_scale.md from the record."""
     m = meta["machine"]
@@ -190,13 +339,16 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
         f"Written by `{meta['command']}` on {meta['date']} (measured: {m['cpu']}, "
         f"{m['cores']} cores, {versions_text(m, ('numpy', 'numba', 'pycolmap'))}); "
         f"{meta['load']}. The machine was shared with other jobs: times are ±40 %.", "",
-        "Synthetic scenes from `pycolmap.synthesize_dataset` (one PINHOLE camera, f = 800 px, "
-        "every point in 8 frames, 1 px noise). ects: `ects sfm --known-rotations MODEL -o OUT "
-        f"--compare none` in a fresh process ({_runs(meta['repeats'])}), end to end "
+        "Synthetic scenes (one PINHOLE camera, f = 800 px, every point in 8 frames, 1 px "
+        f"noise) from `pycolmap.synthesize_dataset` up to {PYCOLMAP_MAX_IMAGES} images, "
+        "from its numpy replica `sphere_scene` above (pycolmap keeps a keypoint in every "
+        "image for every point, I × P of them, which does not fit in memory there); each "
+        "model holds only its tracks' keypoints. ects: `ects sfm --known-rotations MODEL "
+        f"-o OUT --compare none` in a fresh process ({_runs(meta['repeats'])}), end to end "
         "(read, kernel load, solve, write) with its peak RSS; the linear start and ECTS "
         "(block rounds + joint polishes) from its report.json. GLOMAP: pycolmap's "
         "`run_global_positioning` (rotations held, seed 0) then BA (rotations and "
-        "intrinsics held, L2), one run in the benchmark's process; 'best' is the re-placed "
+        "intrinsics held, L2), one run in a fresh process; 'best' is the re-placed "
         "variant where BA left points behind.", "",
         "| images | observations | ects linear start s | ects ECTS s | ects end to end s | "
         "peak RSS MiB | bytes / obs | GLOMAP positioning s | GLOMAP BA s | ratio ects / GLOMAP | "
@@ -204,18 +356,26 @@ def render(meta: dict, rows: list[dict], distorted: dict) -> str:
         "behind ects / GLOMAP |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        e, g = r["ects"], r["glomap"][r["glomap"]["best"]]
-        g0 = r["glomap"]["glomap"]
-        ratio = e["end_to_end_s"] / g0["positioning_plus_ba_s"]
-        lines.append(
-            f"| {e['num_images']} | {e['num_observations']} | {_fmt(e['linear_start_s'])} | "
-            f"{_fmt(e['ects_s'])} | {_fmt(e['end_to_end_s'])} | "
-            f"{e['peak_rss_bytes'] / 2**20:.0f} (bound {_rss_bound(e) / 2**20:.0f}) | "
-            f"{e['peak_rss_bytes'] / e['num_observations']:.0f} | "
-            f"{_fmt(g0['stage_s']['positioning'])} | {_fmt(g0['stage_s']['ba'])} | "
-            f"{ratio:.2f} | {e['rms_px']:.6f} | {g['rms_px']:.6f} | "
-            f"{(e['rms_px'] - g['rms_px']) / g['rms_px']:+.1e} | "
-            f"{e['num_behind']} / {g['num_behind']} |")
+        lines.append(_size_row(r))
+    stage_rows = [r for r in rows if "stages" in r["ects"]]
+    if stage_rows:
+        lines += ["", "ects by stage (seconds, and the child's peak RSS in MiB within the stage, "
+                  "sampled every 20 ms): read = reading and checking the model, kernel = "
+                  "loading the compiled kernels, linear = the linear start, ECTS = block "
+                  "rounds and joint polishes from every start, write = every output file; "
+                  "other = the rest of the end-to-end time (imports, the problem, the "
+                  "report's entries).", "",
+                  "| images | read | kernel | linear | ECTS | write | other s |",
+                  "|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in stage_rows:
+            st, e = r["ects"]["stages"], r["ects"]
+            cells = []
+            for k in ("read", "kernel_load", "linear_start", "ects", "write"):
+                v = st.get(k)
+                cells.append("–" if v is None else
+                             f"{v['s']:.1f} s, {v['peak_rss_bytes'] / 2**20:.0f} MiB")
+            other = e["times_s"][-1] - sum(v["s"] for v in st.values())
+            lines.append(f"| {e['num_images']} | " + " | ".join(cells) + f" | {other:.1f} |")
     lines += ["", "ratio: ects end to end over GLOMAP's positioning + BA (the issue's goal: "
               "≤ 0.5). Peak RSS is the whole child process (Python, numba, pycolmap "
               "included); the issue's bound is 2 GiB per million observations + 0.5 GiB.", ""]
@@ -266,31 +426,57 @@ def _shown_args() -> list[str]:
     return args
 
 
+def _write(out: Path, meta: dict, rows: list, distorted: dict) -> None:
+    record = {"meta": meta, "sizes": rows, "distorted": distorted}
+    (out / "bench_sfm_scale.json").write_text(json.dumps(record, indent=1) + "\n")
+    (out / "bench_sfm_scale.md").write_text(render(meta, rows, distorted))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="50,200", help="image counts, comma-separated")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--timeout", type=float, default=900.0,
+                    help="seconds each ects or GLOMAP child may run (then: a failed cell)")
+    ap.add_argument("--generator", choices=("auto", "pycolmap", "numpy"), default="auto",
+                    help=f"the scenes' generator (auto: pycolmap up to {PYCOLMAP_MAX_IMAGES} "
+                         "images, sphere_scene above)")
     ap.add_argument("--no-distorted", action="store_true",
                     help="leave out the shared distorted models")
     ap.add_argument("--no-bisect", action="store_true",
                     help="leave out the Bisect-II / ECTS ratios")
+    ap.add_argument("--glomap-child", metavar="MODEL", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=str(REPO / "docs"))
     args = ap.parse_args()
+    if args.glomap_child:
+        from ects_cli.io import load_model
+
+        print(json.dumps(run_glomap_entry(load_model(args.glomap_child))))
+        return
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
 
     from ects_cli.io import save_model
     from ects_cli.solvers import warm_up
 
     load0 = load_average()
-    compile_s = warm_up()
-    rows = []
+    machine = machine_info()
+    meta = {"machine": machine, "repeats": args.repeats, "compile_s": warm_up(),
+            "date": time.strftime("%Y-%m-%d"),
+            "command": " ".join(["python scripts/bench_sfm_scale.py", *_shown_args()]),
+            "load": "", "bisect": {}, "generator": args.generator}
+    out = Path(args.out)
+    rows: list[dict] = []
     for n in sizes:
-        scene = make_scene(n)
+        scene = make_scene(n, generator=args.generator)
         with tempfile.TemporaryDirectory(prefix="ects-bench-sfm-") as tmp:
             model = save_model(scene, Path(tmp) / "model", "colmap")
-            ects = run_ects(model, Path(tmp), args.repeats)
-        rows.append({"images": n, "ects": ects, "glomap": run_glomap_entry(scene)})
+            del scene                       # the children read the model's files
+            ects = run_ects(model, Path(tmp), args.repeats, args.timeout)
+            glomap = run_glomap_child(model, args.timeout)
+        rows.append({"images": n, "ects": ects, "glomap": glomap})
+        meta["load"] = load_text(load0, load_average(), machine.get("usable_cores"))
+        _write(out, meta, rows, {})         # each size's row as it finishes
         print(f"{n} images done", file=sys.stderr, flush=True)
     distorted = {}
     if not args.no_distorted:
@@ -299,18 +485,10 @@ def main() -> None:
                          if (d / rel).exists()), None)
             if path is not None:
                 distorted[name] = run_distorted(path)
-    bisect = {} if args.no_bisect else {name: run_bisect_ratio(name, n, p)
-                                        for name, n, p in BISECT_SCENES}
-    machine = machine_info()
-    meta = {"machine": machine, "repeats": args.repeats, "compile_s": compile_s,
-            "date": time.strftime("%Y-%m-%d"),
-            "command": " ".join(["python scripts/bench_sfm_scale.py", *_shown_args()]),
-            "load": load_text(load0, load_average(), machine.get("usable_cores")),
-            "bisect": bisect}
-    out = Path(args.out)
-    record = {"meta": meta, "sizes": rows, "distorted": distorted}
-    (out / "bench_sfm_scale.json").write_text(json.dumps(record, indent=1) + "\n")
-    (out / "bench_sfm_scale.md").write_text(render(meta, rows, distorted))
+    meta["bisect"] = {} if args.no_bisect else {name: run_bisect_ratio(name, n, p)
+                                                for name, n, p in BISECT_SCENES}
+    meta["load"] = load_text(load0, load_average(), machine.get("usable_cores"))
+    _write(out, meta, rows, distorted)
 
 
 if __name__ == "__main__":
