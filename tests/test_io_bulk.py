@@ -338,3 +338,57 @@ def test_point_errors_do_not_depend_on_the_chunk_size(model_dir):
     whole = point_errors(s)
     for chunk in (1, 7, 1000):
         np.testing.assert_array_equal(point_errors(s, chunk_observations=chunk), whole)
+
+
+@pytest.fixture
+def mapped(monkeypatch):
+    """Every binary model file memory-mapped, as files above 16 MB are."""
+    from ects_cli.io import colmap_binary
+
+    monkeypatch.setattr(colmap_binary, "_MAP_BYTES", 0)
+
+
+def test_mapped_read_is_the_read(model_dir, tmp_path, monkeypatch):
+    from ects_cli.io import colmap_binary
+
+    whole = colmap.read(model_dir)
+    monkeypatch.setattr(colmap_binary, "_MAP_BYTES", 0)
+    mapped = colmap.read(model_dir)
+    for name in ("kp_xy", "kp_offsets", "obs_xy", "obs_keypoint", "obs_image", "img_R",
+                 "img_t", "points_xyz"):
+        assert np.array_equal(getattr(whole, name), getattr(mapped, name)), name
+    assert mapped.img_names == whole.img_names
+    out = tmp_path / "out"
+    out.mkdir()
+    colmap.write(mapped, out)
+    assert _same_files(model_dir, out) == []
+
+
+def test_mapped_truncated_images_names_the_file(mapped, tmp_path):
+    m = _copy(tmp_path)
+    data = (m / "images.bin").read_bytes()
+    for cut in (b"", data[:3], data[:len(data) // 2], data[:-1]):
+        (m / "images.bin").write_bytes(cut)
+        with pytest.raises(ModelError, match=r"images\.bin: .*(truncated|corrupt)"):
+            colmap.read(m)
+    (m / "images.bin").write_bytes(data + b"\0")
+    with pytest.raises(ModelError, match=r"images\.bin: corrupt file: 1 unexpected bytes"):
+        colmap.read(m)
+
+
+def test_observed_keypoints_only(tmp_path):
+    s = colmap.read(_synthesized(tmp_path))
+    t = s.observed_keypoints_only()
+    assert t.kp_xy.shape[0] == s.num_observations < s.kp_xy.shape[0]
+    assert np.array_equal(t.kp_xy[t.kp_offsets[t.obs_image] + t.obs_keypoint], s.obs_xy)
+    # each image keeps its used keypoints in their order
+    for i in (0, s.num_images - 1):
+        used = np.sort(s.obs_keypoint[s.obs_image == i])
+        assert np.array_equal(t.kp_xy[t.kp_offsets[i]:t.kp_offsets[i + 1]],
+                              s.kp_xy[s.kp_offsets[i] + used])
+    out = tmp_path / "observed"
+    out.mkdir()
+    colmap.write(t, out)
+    back = colmap.read(out)
+    assert np.array_equal(back.obs_xy, s.obs_xy) and np.array_equal(back.kp_xy, t.kp_xy)
+    assert back.meta["colmap_points2D_mismatch"] == 0

@@ -21,6 +21,8 @@ their fields gathered with numpy.
 
 from __future__ import annotations
 
+import contextlib
+import mmap
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -218,9 +220,47 @@ def read_cameras(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return as64(ids), as64(mids), as64(ws), as64(hs), params
 
 
+#: files above this size are mapped, not read whole (``_mapped``)
+_MAP_BYTES = 1 << 24
+
+
+@contextlib.contextmanager
+def _mapped(path: Path):
+    """The file's bytes: read whole when small, else memory-mapped read-only, so that
+    ``_release`` can drop the pages already copied out of it (a 720 MB images.bin of
+    30 M keypoints is then never resident at once beside the arrays it fills)."""
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise ModelError(path, f"cannot read: {exc.strerror or exc}") from exc
+    if size < max(_MAP_BYTES, 1):            # an empty file cannot be mapped
+        yield _read(path)
+        return
+    try:
+        with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as m:
+            yield m
+    except OSError as exc:
+        raise ModelError(path, f"cannot read: {exc.strerror or exc}") from exc
+
+
+def _release(buf, start: int, end: int) -> None:
+    """Drop the mapped pages wholly inside [start, end) from this process's memory (they
+    are the file's clean pages: read again from it if touched again)."""
+    if isinstance(buf, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
+        a = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+        b = end // mmap.PAGESIZE * mmap.PAGESIZE
+        if b > a:
+            buf.madvise(mmap.MADV_DONTNEED, a, b - a)
+
+
 def read_images(path: Path) -> dict:
     """images.bin as arrays (file order): ids, qvec, tvec, camera ids, names, keypoints."""
-    buf = _read(path)
+    with _mapped(path) as buf:
+        return _parse_images(path, buf)
+
+
+def _parse_images(path: Path, buf) -> dict:
+    """``read_images`` on the file's bytes (``bytes`` or a read-only ``mmap``)."""
     n = _count(path, buf, 73)  # 64-byte header, >= 1 byte name terminator, u64 count
     size = len(buf)
     heads, names, starts, counts = [], [], [], []
@@ -255,6 +295,8 @@ def read_images(path: Path) -> dict:
             kp_xy[a:b, 0] = rec["x"]
             kp_xy[a:b, 1] = rec["y"]
             kp_id[a:b] = rec["point3D_id"]
+            del rec                             # no view of the map left behind
+            _release(buf, starts[i], starts[i] + 24 * (b - a))
     if not (np.all(np.isfinite(h[:, 1:8]))):
         raise ModelError(path, "an image pose is NaN or infinite")
     if not np.all(np.isfinite(kp_xy)):
@@ -448,20 +490,23 @@ def write_cameras(path: Path, a: ColmapArrays) -> None:
 
 def write_images(path: Path, a: ColmapArrays) -> None:
     I = a.img_ids.shape[0]
-    kp = np.empty(a.kp_xy.shape[0], dtype=KEYPOINT_DTYPE)
-    kp["x"] = a.kp_xy[:, 0]
-    kp["y"] = a.kp_xy[:, 1]
-    kp["point3D_id"] = a.kp_point3D_ids
     offs = a.kp_offsets
+    counts = np.diff(offs)
+    kp = np.empty(int(counts.max()) if I else 0, dtype=KEYPOINT_DTYPE)  # one image's block
     with open(path, "wb") as fh:
         fh.write(struct.pack("<Q", I))
-        for i in range(I):  # one step per image
+        for i in range(I):  # one step per image: its keypoints as one block
             q, t = a.img_qvec[i], a.img_tvec[i]
             fh.write(_IMAGE_HEADER.pack(int(a.img_ids[i]), *q.tolist(), *t.tolist(),
                                         int(a.img_camera_ids[i])))
             fh.write(a.img_names[i].encode("utf-8", "surrogateescape") + b"\0")
-            fh.write(struct.pack("<Q", int(offs[i + 1] - offs[i])))
-            fh.write(memoryview(kp[offs[i]:offs[i + 1]]).cast("B"))
+            m, s = int(counts[i]), int(offs[i])
+            fh.write(struct.pack("<Q", m))
+            block = kp[:m]
+            block["x"] = a.kp_xy[s:s + m, 0]
+            block["y"] = a.kp_xy[s:s + m, 1]
+            block["point3D_id"] = a.kp_point3D_ids[s:s + m]
+            fh.write(memoryview(block).cast("B"))
 
 
 def write_rigs(path: Path, rigs: list[dict]) -> None:
