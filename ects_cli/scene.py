@@ -130,14 +130,16 @@ class Scene:
         return -np.einsum("nji,nj->ni", self.img_R, self.img_t)
 
     def copy(self) -> "Scene":
-        """A deep copy (arrays and meta)."""
-        return copy.deepcopy(self)
+        """A deep copy (arrays and meta); read-only arrays are shared (see ``_copy_with``)."""
+        return self._copy_with()
 
     def _copy_with(self, **new: Any) -> "Scene":
         """A deep copy in which the fields ``new`` names take the given values: those fields
         are never copied first (at tens of millions of observations, a copy thrown away
-        at once is hundreds of megabytes at the peak)."""
-        values = {f.name: new[f.name] if f.name in new else copy.deepcopy(getattr(self, f.name))
+        at once is hundreds of megabytes at the peak). An array marked read-only (the
+        readers' ``kp_xy``: every keypoint, most of a model's bytes where few observe a
+        point) is shared, not copied: nothing can change it in place."""
+        values = {f.name: new[f.name] if f.name in new else _deep_copy(getattr(self, f.name))
                   for f in fields(self)}
         return Scene(**values)
 
@@ -232,6 +234,13 @@ class Scene:
         for params in self.cam_params:
             if not np.all(np.isfinite(params)):
                 raise ModelError(src, "a camera parameter is NaN or infinite")
+
+
+def _deep_copy(value: Any) -> Any:
+    """``copy.deepcopy``, except that a read-only numpy array is itself (immutable)."""
+    if isinstance(value, np.ndarray) and not value.flags.writeable:
+        return value
+    return copy.deepcopy(value)
 
 
 # ---------------------------------------------------------------- values, checked on reading

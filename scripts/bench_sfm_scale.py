@@ -1,20 +1,27 @@
 """Benchmark: known-rotation SfM at the scale of global SfM, ects beside GLOMAP, one run.
 
 For each size of ``--sizes`` (images; default 50 and 200, the issue's 500 and 2000 on
-request) a synthetic scene from ``pycolmap.synthesize_dataset`` (one PINHOLE camera,
-f = 800 px, 1024 x 768, every point seen in 8 frames, 1 px noise, seed 0; points: 100 per
-image, 120 per image from 500 images on, as in the issue's scenes):
+request) a synthetic scene (one PINHOLE camera, f = 800 px, 1024 x 768, every point seen in
+8 frames, 1 px noise, seed 0; points: 100 per image, 120 per image from 500 images on, as
+in the issue's scenes): ``pycolmap.synthesize_dataset``'s up to 500 images, its numpy
+replica ``sphere_scene`` above (pycolmap keeps a keypoint in every image for every point,
+I x P of them: 480 M at 2000 images, more than the machine holds). Each model keeps only
+its tracks' keypoints (``Scene.observed_keypoints_only``). The model is written once, then:
 
   * ects: ``ects sfm --known-rotations MODEL -o OUT --compare none --quiet`` in a fresh
-    child process (medians of ``--repeats`` runs): end to end (read, solve, write) and
-    its peak RSS (the child's ``ru_maxrss``); each stage from its report.json (the shared
-    linear start, ECTS's block stages and joint polishes, reading, kernel load);
-  * GLOMAP in this process: ``baselines.glomap.run_glomap`` (pycolmap's global
-    positioning with the rotations held, seed 0, then BA with rotations and intrinsics
-    held), positioning and BA timed apart, and its re-placed variant where BA left points
-    behind;
+    child process (medians of ``--repeats`` runs): end to end (imports, read, kernel load,
+    solve, write) and its peak RSS (the child's ``ru_maxrss``); by stage (read, kernel
+    load, linear start, ECTS, write) its time and the peak of its RSS sampled every 20 ms;
+    each stage's figures from its report.json too;
+  * GLOMAP in a fresh process on the same files: ``baselines.glomap.run_glomap``
+    (pycolmap's global positioning with the rotations held, seed 0, then BA with rotations
+    and intrinsics held), positioning and BA timed apart, and its re-placed variant where
+    BA left points behind;
   * the RMS (through the camera model) and the observations behind a camera of both, and
     ects's end-to-end time over GLOMAP's positioning + BA.
+
+Every child is stopped after ``--timeout`` seconds (its cells then say so), and each
+size's row is written as soon as it is measured, so an interrupted run leaves its table.
 
 Then the distorted models (sample_data/bundler_balbianello, ../shared/data's
 colmap_video_sfm and bal_dubrovnik_tiny):
@@ -27,7 +34,7 @@ And Bisect-II's time over ECTS's on small scenes around the default
 Writes docs/bench_sfm_scale.json and docs/bench_sfm_scale.md.
 
     python scripts/bench_sfm_scale.py                    # 50 and 200 images
-    python scripts/bench_sfm_scale.py --sizes 500,2000   # the large scenes (minutes each)
+    python scripts/bench_sfm_scale.py --sizes 50,200,500,2000   # the issue's sizes
 """
 
 from __future__ import annotations

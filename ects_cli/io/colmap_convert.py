@@ -201,6 +201,10 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
     mismatch = int(np.count_nonzero(kp_pid[flat] != obs_pid)) + abs(n_ref - obs_pid.size)
 
     q = a.img_qvec[img_order]
+    # every keypoint: written back, never changed in place; read-only, so that copies of
+    # the scene share it (``Scene._copy_with``)
+    kp_xy = kp_xy if kp_xy.base is None else kp_xy.copy()
+    kp_xy.flags.writeable = False
     scene = Scene(
         cam_model=[CAMERA_MODELS[int(m)][0] for m in a.cam_model_ids[cam_order]],
         cam_params=[np.asarray(a.cam_params[c], dtype=np.float64) for c in cam_order],
