@@ -130,16 +130,18 @@ class Scene:
         return -np.einsum("nji,nj->ni", self.img_R, self.img_t)
 
     def copy(self) -> "Scene":
-        """A deep copy (arrays and meta); read-only arrays are shared (see ``_copy_with``)."""
+        """A deep copy (arrays and meta); a read-only ``kp_xy`` is shared (``_copy_with``)."""
         return self._copy_with()
 
     def _copy_with(self, **new: Any) -> "Scene":
         """A deep copy in which the fields ``new`` names take the given values: those fields
         are never copied first (at tens of millions of observations, a copy thrown away
-        at once is hundreds of megabytes at the peak). An array marked read-only (the
-        readers' ``kp_xy``: every keypoint, most of a model's bytes where few observe a
-        point) is shared, not copied: nothing can change it in place."""
-        values = {f.name: new[f.name] if f.name in new else _deep_copy(getattr(self, f.name))
+        at once is hundreds of megabytes at the peak). ``kp_xy`` marked read-only (by the
+        COLMAP reader: every keypoint, most of a model's bytes where few observe a point)
+        is shared, not copied: nothing can change it in place. Every other array is
+        copied, read-only or not (a copy is the caller's to change)."""
+        values = {f.name: new[f.name] if f.name in new else
+                  _deep_copy(getattr(self, f.name), f.name in _SHARED_WHEN_READ_ONLY)
                   for f in fields(self)}
         return Scene(**values)
 
@@ -236,9 +238,13 @@ class Scene:
                 raise ModelError(src, "a camera parameter is NaN or infinite")
 
 
-def _deep_copy(value: Any) -> Any:
-    """``copy.deepcopy``, except that a read-only numpy array is itself (immutable)."""
-    if isinstance(value, np.ndarray) and not value.flags.writeable:
+#: the fields a copy shares where they are read-only numpy arrays (``Scene._copy_with``)
+_SHARED_WHEN_READ_ONLY = frozenset({"kp_xy"})
+
+
+def _deep_copy(value: Any, share_read_only: bool) -> Any:
+    """``copy.deepcopy``; with ``share_read_only``, a read-only numpy array is itself."""
+    if share_read_only and isinstance(value, np.ndarray) and not value.flags.writeable:
         return value
     return copy.deepcopy(value)
 

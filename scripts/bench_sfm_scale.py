@@ -478,10 +478,12 @@ def main() -> None:
         scene = make_scene(n, generator=args.generator)
         with tempfile.TemporaryDirectory(prefix="ects-bench-sfm-") as tmp:
             model = save_model(scene, Path(tmp) / "model", "colmap")
+            num_observations = scene.num_observations
             del scene                       # the children read the model's files
             ects = run_ects(model, Path(tmp), args.repeats, args.timeout)
             glomap = run_glomap_child(model, args.timeout)
-        rows.append({"images": n, "ects": ects, "glomap": glomap})
+        rows.append({"images": n, "num_observations": num_observations, "ects": ects,
+                     "glomap": glomap})
         meta["load"] = load_text(load0, load_average(), machine.get("usable_cores"))
         _write(out, meta, rows, {})         # each size's row as it finishes
         print(f"{n} images done", file=sys.stderr, flush=True)

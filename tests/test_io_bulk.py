@@ -392,3 +392,17 @@ def test_observed_keypoints_only(tmp_path):
     back = colmap.read(out)
     assert np.array_equal(back.obs_xy, s.obs_xy) and np.array_equal(back.kp_xy, t.kp_xy)
     assert back.meta["colmap_points2D_mismatch"] == 0
+
+
+def test_copies_share_the_read_only_keypoints():
+    s = colmap.read(BALBIANELLO)
+    assert not s.kp_xy.flags.writeable
+    with pytest.raises(ValueError):
+        s.kp_xy[0, 0] = 0.0
+    c = s.copy()
+    assert c.kp_xy is s.kp_xy
+    for name in ("obs_xy", "img_t", "points_xyz", "obs_keypoint"):
+        assert not np.shares_memory(getattr(c, name), getattr(s, name)), name
+    c.points_xyz[0] += 1.0                      # the copy is still a copy
+    assert not np.array_equal(c.points_xyz[0], s.points_xyz[0])
+    assert s.subset_tracks(np.arange(3)).kp_xy is s.kp_xy
