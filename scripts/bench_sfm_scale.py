@@ -480,10 +480,12 @@ def main() -> None:
             model = save_model(scene, Path(tmp) / "model", "colmap")
             num_observations = scene.num_observations
             del scene                       # the children read the model's files
-            ects = run_ects(model, Path(tmp), args.repeats, args.timeout)
-            glomap = run_glomap_child(model, args.timeout)
-        rows.append({"images": n, "num_observations": num_observations, "ects": ects,
-                     "glomap": glomap})
+            row = {"images": n, "num_observations": num_observations,
+                   "ects": run_ects(model, Path(tmp), args.repeats, args.timeout),
+                   "glomap": {"failed": "GLOMAP not run yet"}}
+            rows.append(row)
+            _write(out, meta, rows, {})     # ects's figures while GLOMAP runs
+            row["glomap"] = run_glomap_child(model, args.timeout)
         meta["load"] = load_text(load0, load_average(), machine.get("usable_cores"))
         _write(out, meta, rows, {})         # each size's row as it finishes
         print(f"{n} images done", file=sys.stderr, flush=True)
