@@ -10,7 +10,8 @@ its tracks' keypoints (``Scene.observed_keypoints_only``). The model is written 
 
   * ects: ``ects sfm --known-rotations MODEL -o OUT --compare none --quiet`` in a fresh
     child process (medians of ``--repeats`` runs): end to end (imports, read, kernel load,
-    solve, write) and its peak RSS (the child's ``ru_maxrss``); by stage (read, kernel
+    solve, write) and its peak RSS (the child's ``VmHWM``: ``ru_maxrss`` would keep the
+    peak of this process, which it was forked from, across ``exec``); by stage (read, kernel
     load, linear start, ECTS, write) its time and the peak of its RSS sampled every 20 ms;
     each stage's figures from its report.json too;
   * GLOMAP in a fresh process on the same files: ``baselines.glomap.run_glomap``
@@ -144,7 +145,7 @@ def sphere_scene(num_images: int, num_points: int, seed: int = 0, track_length: 
 #: thread, and the stages marked by wrapping the task's calls (read, kernel load, linear
 #: start, ECTS with its polishes, write); prints one JSON line
 _CHILD = r"""
-import json, os, resource, sys, threading, time
+import json, os, sys, threading, time
 t0 = time.perf_counter()
 PAGE = os.sysconf("SC_PAGE_SIZE")
 samples, stages, done = [], [], threading.Event()
@@ -182,8 +183,9 @@ out = {}
 for stage, s, e in stages:
     inside = [r for t, r in samples if s <= t <= e] or [0]
     out[stage] = {"s": e - s, "peak_rss_bytes": max(inside)}
-print(json.dumps({"end_to_end_s": t1 - t0, "stages": out,
-                  "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+with open("/proc/self/status") as fh:   # VmHWM: this process's own peak (ru_maxrss
+    hwm = next(int(x.split()[1]) for x in fh if x.startswith("VmHWM"))  # keeps the parent's)
+print(json.dumps({"end_to_end_s": t1 - t0, "stages": out, "peak_rss_bytes": hwm * 1024}))
 """
 
 
