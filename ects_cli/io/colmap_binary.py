@@ -16,7 +16,9 @@ Arrays keep the file's order and values exactly (quaternions as stored, ids as s
 that writing them back reproduces the files byte for byte. cameras/images/rigs/frames are
 walked with one Python step per record (there are as many as images); the points3D records
 (one per point, each with a variable-length track) are walked by a small compiled loop and
-their fields gathered with numpy.
+their fields gathered with numpy. An images.bin above 16 MB is memory-mapped and each
+image's keypoint pages are dropped once copied; images.bin is written one image's
+keypoint block at a time: no second copy of every keypoint at either end.
 """
 
 from __future__ import annotations
