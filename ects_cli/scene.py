@@ -130,14 +130,18 @@ class Scene:
         return -np.einsum("nji,nj->ni", self.img_R, self.img_t)
 
     def copy(self) -> "Scene":
-        """A deep copy (arrays and meta)."""
-        return copy.deepcopy(self)
+        """A deep copy (arrays and meta); a read-only ``kp_xy`` is shared (``_copy_with``)."""
+        return self._copy_with()
 
     def _copy_with(self, **new: Any) -> "Scene":
         """A deep copy in which the fields ``new`` names take the given values: those fields
         are never copied first (at tens of millions of observations, a copy thrown away
-        at once is hundreds of megabytes at the peak)."""
-        values = {f.name: new[f.name] if f.name in new else copy.deepcopy(getattr(self, f.name))
+        at once is hundreds of megabytes at the peak). ``kp_xy`` marked read-only (by the
+        COLMAP reader: every keypoint, most of a model's bytes where few observe a point)
+        is shared, not copied: nothing can change it in place. Every other array is
+        copied, read-only or not (a copy is the caller's to change)."""
+        values = {f.name: new[f.name] if f.name in new else
+                  _deep_copy(getattr(self, f.name), f.name in _SHARED_WHEN_READ_ONLY)
                   for f in fields(self)}
         return Scene(**values)
 
@@ -181,6 +185,28 @@ class Scene:
             obs_keypoint=self.obs_keypoint[keep],
             track_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
+    def observed_keypoints_only(self) -> "Scene":
+        """A copy whose images hold only the keypoints an observation uses, in their
+        order (``obs_keypoint`` renumbered; -1 stays -1). ``pycolmap.synthesize_dataset``
+        with a ``track_length`` keeps a keypoint in every image for every point (I x P
+        keypoints, 98 % of them observing nothing at 500 images): this is that scene as
+        a model with only its tracks' keypoints. Unchanged where there are no keypoint
+        lists (``kp_offsets`` None)."""
+        if self.kp_offsets is None:
+            return self._copy_with()
+        offs = np.asarray(self.kp_offsets, dtype=np.int64)
+        has = self.obs_keypoint >= 0
+        flat = offs[self.obs_image[has]] + self.obs_keypoint[has]
+        used = np.zeros(self.kp_xy.shape[0], dtype=bool)
+        used[flat] = True
+        new_index = np.cumsum(used) - 1          # the kept keypoints' new global index
+        owner = np.repeat(np.arange(self.num_images), np.diff(offs))
+        counts = np.bincount(owner[used], minlength=self.num_images)
+        new_offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        kp = self.obs_keypoint.copy()
+        kp[has] = new_index[flat] - new_offs[self.obs_image[has]]
+        return self._copy_with(kp_xy=self.kp_xy[used], kp_offsets=new_offs, obs_keypoint=kp)
+
     def validate(self) -> None:
         """Check shapes and index ranges; raise ``ModelError`` on inconsistency."""
         from .errors import ModelError
@@ -210,6 +236,17 @@ class Scene:
         for params in self.cam_params:
             if not np.all(np.isfinite(params)):
                 raise ModelError(src, "a camera parameter is NaN or infinite")
+
+
+#: the fields a copy shares where they are read-only numpy arrays (``Scene._copy_with``)
+_SHARED_WHEN_READ_ONLY = frozenset({"kp_xy"})
+
+
+def _deep_copy(value: Any, share_read_only: bool) -> Any:
+    """``copy.deepcopy``; with ``share_read_only``, a read-only numpy array is itself."""
+    if share_read_only and isinstance(value, np.ndarray) and not value.flags.writeable:
+        return value
+    return copy.deepcopy(value)
 
 
 # ---------------------------------------------------------------- values, checked on reading
