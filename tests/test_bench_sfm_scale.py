@@ -1,4 +1,4 @@
-"""The scale benchmark's scenes (scripts/bench_sfm_scale.py): the numpy replica of
+"""The scale benchmark's scenes (tools/experiments/sfm_scale.py, used by scripts/bench_sfm_scale.py): the numpy replica of
 pycolmap's synthetic scene is a valid model of the same kind, and a row is written for a
 size whose child failed. Times are not checked (benchmarks in scripts/)."""
 
@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import load_script
 from ects_cli.camera import project
 from ects_cli.io import load_model, save_model
 from ects_cli.scene import check_values
+from tools.experiments import sfm_scale as bench
 
-bench = load_script("bench_sfm_scale")
 
 
 def test_sphere_scene_is_the_pycolmap_kind_of_scene(tmp_path):
@@ -38,6 +37,6 @@ def test_sphere_scene_is_the_pycolmap_kind_of_scene(tmp_path):
 def test_failed_size_keeps_its_row():
     row = {"images": 2000, "num_observations": 1920000, "ects": {"failed": "ects ran past the 900 s timeout"},
            "glomap": {"failed": "GLOMAP ran past the 900 s timeout"}}
-    line = bench._size_row(row)
+    line = bench.size_row(row)
     assert line.startswith("| 2000 | 1920000 |") and "ects ran past the 900 s timeout" in line
     assert line.count("|") == 15                    # the table's 14 columns
