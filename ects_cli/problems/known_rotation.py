@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
@@ -125,11 +126,10 @@ class KnownRotationSystem:
     # ------------------------------------------------------------------ evaluation
     def numerators_depths(self, t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Numerators (M, 2) and depths (M,) at t (I, 3), X (P, 3)."""
-        ti = t[self.image]
-        Xp = X[self.track]
-        # matmul on stacks of tiny matrices is several times faster than einsum here
-        num = (self.AX @ Xp[:, :, None])[:, :, 0] + (self.At @ ti[:, :, None])[:, :, 0]
-        depth = np.sum(self.BX * Xp, axis=1) + np.sum(self.Bt * ti, axis=1)
+        M = self.num_observations
+        num, depth = np.empty((M, 2)), np.empty(M)
+        _numerators_depths_kernel(self.AX, self.At, self.BX, self.Bt, self.image, self.track,
+                                  _f64(t), _f64(X), num, depth)
         return num, depth
 
     def residuals(self, t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,10 +140,8 @@ class KnownRotationSystem:
 
     def cost(self, t: np.ndarray, X: np.ndarray) -> float:
         """E = sum of squared residuals (the L2 objective); inf if a depth is <= 0."""
-        r, depth = self.residuals(t, X)
-        if not np.all(depth > 0):
-            return float("inf")
-        return float(np.einsum("mj,mj->", r, r))
+        return float(_cost_kernel(self.AX, self.At, self.BX, self.Bt, self.image, self.track,
+                                  _f64(t), _f64(X)))
 
     def linf_coordinate(self, t: np.ndarray, X: np.ndarray) -> float:
         """max_mj |r_mj| (the quantity Bisect-II's LP bounds); inf if a depth is <= 0."""
@@ -353,3 +351,48 @@ def prepare_problem(scene: Scene, largest_component: bool = False) -> SfmProblem
                       other_images=np.flatnonzero(~in_problem),
                       other_tracks=np.flatnonzero(usable & ~track_in),
                       num_components=int(comps.size))
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@nb.njit(cache=True, nogil=True)
+def _numerators_depths_kernel(AX, At, BX, Bt, image, track, t, X, num, depth):
+    """Numerators num (M, 2) and depths depth (M,) of every observation, into the buffers
+    (one pass; numpy's stacked 2x3 products took 0.2 s at 480 k observations)."""
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        for j in range(2):
+            num[m, j] = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
+                         + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1]
+                            + At[m, j, 2] * t[i, 2]))
+        depth[m] = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
+                    + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
+
+
+@nb.njit(cache=True, nogil=True)
+def _cost_kernel(AX, At, BX, Bt, image, track, t, X):
+    """Sum of squared residuals, inf if a depth is not > 0. The sum is compensated
+    (Neumaier): the joint LM's ftol compares cost differences of 1e-13 relative, and a
+    plain running sum over 10^6 terms has rounding errors of that size."""
+    total = 0.0
+    comp = 0.0
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        d = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
+             + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
+        if not d > 0.0:
+            return np.inf
+        for j in range(2):
+            n = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
+                 + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1] + At[m, j, 2] * t[i, 2]))
+            r = n / d
+            v = r * r
+            s = total + v
+            if abs(total) >= v:
+                comp += (total - s) + v
+            else:
+                comp += (v - s) + total
+            total = s
+    return total + comp

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ..errors import NumericalError
@@ -84,37 +85,97 @@ class _DepthQP:
 
     def objective_grad(self, t: np.ndarray, X: np.ndarray):
         """Objective (scaled), gradient (t part, X part) and the depths."""
-        num, depth = self.sys_.numerators_depths(t, X)
-        f = 0.5 * float(np.sum(self.w2[:, None] * num * num))
+        s = self.sys_
+        gt, gX = np.zeros((s.num_images, 3)), np.zeros((s.num_points, 3))
+        depth = np.empty(s.num_observations)
+        f = _objective_grad_kernel(s.AX, s.At, s.BX, s.Bt, s.image, s.track, _f64(t), _f64(X),
+                                   self.w2, gt, gX, depth)
         f += float(np.sum(self.qt * t) + np.sum(self.qX * X))
-        wn = self.w2[:, None] * num                                    # (M, 2)
-        gX = _gather_X(self.sys_, np.einsum("mj,mjk->mk", wn, self.sys_.AX)) + self.qX
-        gt = _gather_t(self.sys_, np.einsum("mj,mjk->mk", wn, self.sys_.At)) + self.qt
+        gX += self.qX
+        gt += self.qt
         gt[0] = 0.0
         return f, gt, gX, depth
 
     def GT(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """D' z as (t part, X part)."""
-        gt = _gather_t(self.sys_, self.sys_.Bt * z[:, None])
+        s = self.sys_
+        gt, gX = np.zeros((s.num_images, 3)), np.zeros((s.num_points, 3))
+        _depth_transpose_kernel(s.BX, s.Bt, s.image, s.track, _f64(z), gt, gX)
         gt[0] = 0.0
-        return gt, _gather_X(self.sys_, self.sys_.BX * z[:, None])
+        return gt, gX
 
     def G(self, t: np.ndarray, X: np.ndarray) -> np.ndarray:
         s = self.sys_
-        return np.sum(s.BX * X[s.track], axis=1) + np.sum(s.Bt * t[s.image], axis=1)
+        out = np.empty(s.num_observations)
+        _depth_kernel(s.BX, s.Bt, s.image, s.track, _f64(t), _f64(X), out)
+        return out
 
     def rows(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Jacobian-like rows (M, 3, 3) of the Newton matrix H + D' diag(sigma) D."""
         s = self.sys_
-        a = np.sqrt(self.w2)[:, None, None]
-        b = np.sqrt(sigma)[:, None]
         JX = np.empty((s.num_observations, 3, 3))
         Jt = np.empty((s.num_observations, 3, 3))
-        np.multiply(a, s.AX, out=JX[:, :2])
-        np.multiply(b, s.BX, out=JX[:, 2])
-        np.multiply(a, s.At, out=Jt[:, :2])
-        np.multiply(b, s.Bt, out=Jt[:, 2])
+        _newton_rows_kernel(s.AX, s.At, s.BX, s.Bt, self.w2, _f64(sigma), JX, Jt)
         return JX, Jt
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@nb.njit(cache=True, nogil=True)
+def _objective_grad_kernel(AX, At, BX, Bt, image, track, t, X, w2, gt, gX, depth):
+    """1/2 sum_m w2_m |N_m x|^2 (returned), its gradient added into gt (I, 3), gX (P, 3),
+    and the depths into depth (M,): one pass (the numpy version made six (M, 3) arrays)."""
+    f = 0.0
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        depth[m] = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
+                    + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
+        for j in range(2):
+            n = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
+                 + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1] + At[m, j, 2] * t[i, 2]))
+            wn = w2[m] * n
+            f += 0.5 * wn * n
+            for k in range(3):
+                gX[p, k] += wn * AX[m, j, k]
+                gt[i, k] += wn * At[m, j, k]
+    return f
+
+
+@nb.njit(cache=True, nogil=True)
+def _depth_kernel(BX, Bt, image, track, t, X, out):
+    """The depths D x (M,) into ``out``."""
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        out[m] = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
+                  + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
+
+
+@nb.njit(cache=True, nogil=True)
+def _depth_transpose_kernel(BX, Bt, image, track, z, gt, gX):
+    """D' z added into gt (I, 3) and gX (P, 3)."""
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        for k in range(3):
+            gX[p, k] += z[m] * BX[m, k]
+            gt[i, k] += z[m] * Bt[m, k]
+
+
+@nb.njit(cache=True, nogil=True)
+def _newton_rows_kernel(AX, At, BX, Bt, w2, sigma, JX, Jt):
+    """The rows sqrt(w2) N_m and sqrt(sigma_m) D_m of the Newton matrix into JX, Jt
+    (M, 3, 3)."""
+    for m in range(AX.shape[0]):
+        a = np.sqrt(w2[m])
+        b = np.sqrt(sigma[m])
+        for k in range(3):
+            JX[m, 0, k] = a * AX[m, 0, k]
+            JX[m, 1, k] = a * AX[m, 1, k]
+            JX[m, 2, k] = b * BX[m, k]
+            Jt[m, 0, k] = a * At[m, 0, k]
+            Jt[m, 1, k] = a * At[m, 1, k]
+            Jt[m, 2, k] = b * Bt[m, k]
 
 
 def _max_step(v: np.ndarray, dv: np.ndarray) -> float:

@@ -44,7 +44,8 @@ TRUNCATE = 1e-13
 @dataclass
 class CameraPattern:
     """Block-CSR pattern of S: the image pairs that share a point (both orders, and every
-    image with itself), column indices sorted within each row."""
+    image with itself), column indices sorted within each row; and, for the assembly, the
+    slot of every pair of observations of a track."""
 
     indptr: np.ndarray
     """(I + 1,) int64 row offsets into ``indices``."""
@@ -52,8 +53,15 @@ class CameraPattern:
     """(nnzb,) int64 column image of each block."""
     diag: np.ndarray
     """(I,) int64 slot of block (i, i)."""
-    slot_map: np.ndarray
-    """(I, I) int32 slot of block (i, j), -1 where images i and j share no point."""
+    transpose: np.ndarray
+    """(nnzb,) int64 slot of block (j, i) for the slot of block (i, j)."""
+    pair_start: np.ndarray
+    """(P + 1,) int64 offsets of each track's observation pairs in ``pair_slot``."""
+    pair_slot: np.ndarray
+    """(sum_p k_p (k_p - 1) / 2,) int32 slot of block (min(i, j), max(i, j)) of every pair
+    (a < b) of observations a, b of a track, in the order of ``_assemble_kernel``'s loop:
+    4 bytes a pair (3.5 pairs an observation at 8 views), where an (I, I) slot map is
+    4 I^2 bytes (16 MB at 2000 images, 400 MB at 10 000)."""
 
     @property
     def num_blocks(self) -> int:
@@ -61,34 +69,81 @@ class CameraPattern:
 
 
 @nb.njit(cache=True)
-def _covisible(image, offsets, num_images):
-    """(I, I) bool: images i and j observe a common point (and every image itself)."""
-    seen = np.zeros((num_images, num_images), dtype=np.bool_)
-    for i in range(num_images):
-        seen[i, i] = True
-    for p in range(offsets.shape[0] - 1):
+def _covisible(image, offsets, track, by_image, image_offsets, num_images):
+    """The block-CSR pattern of co-visibility (indptr, indices), every image with itself
+    included, rows sorted: each image's observations' track-mates marked in an (I,) array,
+    time linear in sum_p k_p^2, no (I, I) array."""
+    mark = np.full(num_images, -1, dtype=np.int64)
+    counts = np.zeros(num_images + 1, dtype=np.int64)
+    cols = np.empty(num_images, dtype=np.int64)
+    for sweep in range(2):
+        total = 0
+        if sweep == 1:
+            indices = np.empty(counts[num_images], dtype=np.int64)
+            mark[:] = -1
+        for i in range(num_images):
+            n = 1
+            cols[0] = i
+            mark[i] = i
+            for q in range(image_offsets[i], image_offsets[i + 1]):
+                p = track[by_image[q]]
+                for a in range(offsets[p], offsets[p + 1]):
+                    j = image[a]
+                    if mark[j] != i:
+                        mark[j] = i
+                        cols[n] = j
+                        n += 1
+            if sweep == 0:
+                counts[i + 1] = counts[i] + n
+            else:
+                row = np.sort(cols[:n])
+                indices[total:total + n] = row
+            total += n
+    return counts, indices
+
+
+@nb.njit(cache=True)
+def _pair_slots(image, offsets, indptr, indices, pair_start):
+    """``CameraPattern.pair_slot`` by a binary search of each pair's row, and the diagonal
+    and transpose slots."""
+    P = offsets.shape[0] - 1
+    I = indptr.shape[0] - 1
+    pair_slot = np.empty(pair_start[P], dtype=np.int32)
+    for p in range(P):
+        q = pair_start[p]
         for a in range(offsets[p], offsets[p + 1]):
             for b in range(a + 1, offsets[p + 1]):
-                seen[image[a], image[b]] = True
-                seen[image[b], image[a]] = True
-    return seen
+                i, j = image[a], image[b]
+                if i > j:
+                    i, j = j, i
+                pair_slot[q] = indptr[i] + np.searchsorted(indices[indptr[i]:indptr[i + 1]], j)
+                q += 1
+    diag = np.empty(I, dtype=np.int64)
+    transpose = np.empty(indices.shape[0], dtype=np.int64)
+    for i in range(I):
+        for s in range(indptr[i], indptr[i + 1]):
+            j = indices[s]
+            if j == i:
+                diag[i] = s
+            transpose[s] = indptr[j] + np.searchsorted(indices[indptr[j]:indptr[j + 1]], i)
+    return pair_slot, diag, transpose
 
 
 def camera_pattern(image: np.ndarray, offsets: np.ndarray, num_images: int) -> CameraPattern:
-    """The co-visibility pattern of S for observations ``image`` (M,) CSR by track.
-
-    The (I, I) slot map is 4 I^2 bytes (16 MB at 2000 images): the lookup the assembly
-    does for each pair of observations of a track is one read, with no per-pair index
-    array (which at 8 views per point would take 288 bytes per observation)."""
-    seen = _covisible(np.ascontiguousarray(image, dtype=np.int64),
-                      np.ascontiguousarray(offsets, dtype=np.int64), int(num_images))
-    rows, cols = np.nonzero(seen)                 # row-major: sorted by row, then column
-    slot_map = np.full((num_images, num_images), -1, dtype=np.int32)
-    slot_map[rows, cols] = np.arange(rows.size, dtype=np.int32)
-    indptr = np.searchsorted(rows, np.arange(num_images + 1)).astype(np.int64)
-    diag = slot_map[np.arange(num_images), np.arange(num_images)].astype(np.int64)
-    return CameraPattern(indptr=indptr, indices=cols.astype(np.int64), diag=diag,
-                         slot_map=slot_map)
+    """The co-visibility pattern of S for observations ``image`` (M,) CSR by track."""
+    image = np.ascontiguousarray(image, dtype=np.int64)
+    offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+    lengths = np.diff(offsets)
+    track = np.repeat(np.arange(lengths.size, dtype=np.int64), lengths)
+    by_image = np.argsort(image, kind="stable")
+    image_offsets = np.concatenate(
+        [[0], np.cumsum(np.bincount(image, minlength=num_images))]).astype(np.int64)
+    indptr, indices = _covisible(image, offsets, track, by_image, image_offsets,
+                                 int(num_images))
+    pair_start = np.concatenate([[0], np.cumsum(lengths * (lengths - 1) // 2)]).astype(np.int64)
+    pair_slot, diag, transpose = _pair_slots(image, offsets, indptr, indices, pair_start)
+    return CameraPattern(indptr=indptr, indices=indices, diag=diag, transpose=transpose,
+                         pair_start=pair_start, pair_slot=pair_slot)
 
 
 def system_pattern(sys_) -> CameraPattern:
@@ -167,52 +222,59 @@ def _point_blocks(JX, Jt, offsets, image, diag, lam, S, Vinv, W, dV, dU, p):
     return _inv3_spd(V, Vinv[p])
 
 
-@nb.njit(cache=True, parallel=True)
-def _assemble_kernel(JX, Jt, offsets, image, slot_map, diag, lam, nblocks, Vinv, W, dV, dU,
-                     chunks):
-    """S (nnzb, 3, 3) = U - W V^-1 W' (damped) over the pattern, and Vinv (P, 3, 3),
-    W (M, 3, 3), dV (P, 3), dU (I, 3) (the diagonals before damping); S is None unless
-    every damped V block is positive definite. ``chunks`` ranges of tracks are summed into
-    private copies of S (no two threads write one block), then added."""
-    P = offsets.shape[0] - 1
-    nchunk = chunks.shape[0] - 1
-    Sc = np.zeros((nchunk, nblocks, 3, 3))
-    dUc = np.zeros((nchunk, dU.shape[0], 3))
-    okc = np.ones(nchunk, dtype=np.bool_)
-    for c in nb.prange(nchunk):
-        S = Sc[c]
-        Y = np.empty((3, 3))
-        for p in range(chunks[c], chunks[c + 1]):
-            if not _point_blocks(JX, Jt, offsets, image, diag, lam, S, Vinv, W, dV, dUc[c], p):
-                okc[c] = False
-                break
-            s, e = offsets[p], offsets[p + 1]
-            for m in range(s, e):
-                for a in range(3):              # Y = W_m V_p^-1
+@nb.njit(cache=True, nogil=True)
+def _assemble_kernel(JX, Jt, offsets, image, pair_start, pair_slot, diag, lam, p0, p1, S,
+                     Vinv, W, dV, dU):
+    """Tracks p0..p1's part of S = U - W V^-1 W' (undamped U, damped V) into S (nnzb, 3, 3)
+    (blocks (i, j) with i <= j only: ``_mirror_damp`` fills the others) and dU (I, 3), and
+    their rows of Vinv (P, 3, 3), W (M, 3, 3), dV (P, 3); False (at once) unless every damped
+    V block is positive definite. Serial: each thread gets its own S and dU."""
+    Y = np.empty((3, 3))
+    B = np.empty((3, 3))
+    for p in range(p0, p1):
+        if not _point_blocks(JX, Jt, offsets, image, diag, lam, S, Vinv, W, dV, dU, p):
+            return False
+        s, e = offsets[p], offsets[p + 1]
+        q = pair_start[p]
+        for m in range(s, e):
+            for a in range(3):              # Y = W_m V_p^-1
+                for b in range(3):
+                    Y[a, b] = (W[m, a, 0] * Vinv[p, 0, b] + W[m, a, 1] * Vinv[p, 1, b]
+                               + W[m, a, 2] * Vinv[p, 2, b])
+            d = diag[image[m]]
+            for a in range(3):
+                for b in range(3):
+                    S[d, a, b] -= Y[a, 0] * W[m, b, 0] + Y[a, 1] * W[m, b, 1] + Y[a, 2] * W[m, b, 2]
+            for n in range(m + 1, e):
+                for a in range(3):
                     for b in range(3):
-                        Y[a, b] = (W[m, a, 0] * Vinv[p, 0, b] + W[m, a, 1] * Vinv[p, 1, b]
-                                   + W[m, a, 2] * Vinv[p, 2, b])
-                for n in range(m, e):
-                    q1 = slot_map[image[m], image[n]]
-                    q2 = slot_map[image[n], image[m]]
-                    for a in range(3):
-                        for b in range(3):
-                            v = Y[a, 0] * W[n, b, 0] + Y[a, 1] * W[n, b, 1] + Y[a, 2] * W[n, b, 2]
-                            S[q1, a, b] -= v
-                            if n != m:
-                                S[q2, b, a] -= v
-    S = Sc[0]
-    for c in range(1, nchunk):
-        S += Sc[c]
-    dU[:] = 0.0
-    for c in range(nchunk):
-        dU += dUc[c]
-        if not okc[c]:
-            return S, False
-    for i in range(diag.shape[0]):
+                        B[a, b] = Y[a, 0] * W[n, b, 0] + Y[a, 1] * W[n, b, 1] + Y[a, 2] * W[n, b, 2]
+                slot = pair_slot[q]
+                q += 1
+                i, j = image[m], image[n]
+                for a in range(3):
+                    for b in range(3):
+                        if i < j:
+                            S[slot, a, b] -= B[a, b]
+                        elif i > j:
+                            S[slot, a, b] -= B[b, a]
+                        else:
+                            S[slot, a, b] -= B[a, b] + B[b, a]
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _mirror_damp(S, indptr, indices, transpose, diag, dU, lam):
+    """Blocks (i, j), i > j, of S as the transposes of (j, i); ``lam * dU`` on the diagonal."""
+    for i in range(indptr.shape[0] - 1):
+        for s in range(indptr[i], indptr[i + 1]):
+            if indices[s] < i:
+                t = transpose[s]
+                for a in range(3):
+                    for b in range(3):
+                        S[s, a, b] = S[t, b, a]
         for a in range(3):
             S[diag[i], a, a] += lam * dU[i, a]
-    return S, True
 
 
 @nb.njit(cache=True)
@@ -270,6 +332,27 @@ def normal_apply(JX, Jt, image, offsets, vt, vX):
     return kt, kX
 
 
+@nb.njit(cache=True, nogil=True)
+def _dense_matrix(S, indptr, indices, free, out):
+    """S's blocks into the dense (3I, 3I) ``out``, the held unknowns' (``free`` False) rows
+    and columns those of the identity; False if an entry is not finite."""
+    out[:] = 0.0
+    for i in range(indptr.shape[0] - 1):
+        for s in range(indptr[i], indptr[i + 1]):
+            j = indices[s]
+            for a in range(3):
+                for b in range(3):
+                    v = S[s, a, b]
+                    if not np.isfinite(v):
+                        return False
+                    if free[3 * i + a] and free[3 * j + b]:
+                        out[3 * i + a, 3 * j + b] = v
+    for k in range(out.shape[0]):
+        if not free[k]:
+            out[k, k] = 1.0
+    return True
+
+
 @dataclass
 class ReducedSystem:
     """The assembled reduced camera system of one Jacobian (and damping)."""
@@ -303,25 +386,18 @@ class ReducedSystem:
         where Cholesky fails, solve in the eigenvectors of S with eigenvalues above
         ``TRUNCATE`` times the largest (an LM step that leaves the numerically flat
         directions alone; the caller's cost test still accepts or rejects it)."""
-        Sf = self.matrix()[free][:, free]
-        n = Sf.shape[0]
+        pat = self.pattern
+        I = pat.indptr.shape[0] - 1
+        n = int(np.count_nonzero(free))
         if n == 0:
             return self._solver(lambda r: r, free)
-        if Sf.nnz > DENSE_FILL * n * n:
-            Sd = Sf.toarray()
-            try:
-                cf = sla.cho_factor(Sd, lower=True, check_finite=False)
-                if np.all(np.isfinite(cf[0].diagonal())):
-                    return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False),
-                                        free)
-            except (np.linalg.LinAlgError, ValueError):
-                pass
-            if not truncate or not np.all(np.isfinite(Sd)):
-                return None
-            w, Q = np.linalg.eigh(Sd)
-            keep = w > TRUNCATE * w[-1]
-            inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-            return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
+        # the stored entries of S restricted to the free unknowns (blocks times their free
+        # rows and columns): the same count a CSR copy of that restriction would hold
+        nfree = free.reshape(I, 3).sum(axis=1)
+        rows = np.repeat(np.arange(I), np.diff(pat.indptr))
+        if float(np.dot(nfree[rows], nfree[pat.indices])) > DENSE_FILL * n * n:
+            return self._factor_dense(free, truncate)
+        Sf = self.matrix()[free][:, free]
         try:
             lu = spla.splu(Sf.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})
@@ -334,14 +410,53 @@ class ReducedSystem:
             return None
         return self._solver(lu.solve, free)
 
-    def _solver(self, solve_free: Callable[[np.ndarray], np.ndarray], free: np.ndarray):
+    def _factor_dense(self, free: np.ndarray, truncate: bool):
+        """``factor`` by a dense Cholesky of S in place: the held unknowns' rows and columns
+        are replaced by the identity's (their step is zero), which decouples them without a
+        copy of the free submatrix (288 MB at 2000 images)."""
+        pat = self.pattern
+        I = pat.indptr.shape[0] - 1
+        Sd = np.empty((3 * I, 3 * I))
+        if not _dense_matrix(self.S, pat.indptr, pat.indices, free, Sd):
+            return None
+        held = np.flatnonzero(~free)
+        try:
+            # Sd is symmetric: its transpose is the same matrix in Fortran order, which
+            # LAPACK factors in place
+            cf = sla.cho_factor(Sd.T, lower=True, overwrite_a=True, check_finite=False)
+            if np.all(np.isfinite(cf[0].diagonal())):
+                return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False), None,
+                                    held)
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+        del Sd
+        if not truncate:
+            return None
+        Sf = self.matrix()[free][:, free].toarray()
+        if not np.all(np.isfinite(Sf)):
+            return None
+        w, Q = np.linalg.eigh(Sf)
+        keep = w > TRUNCATE * w[-1]
+        inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+        return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
+
+    def _solver(self, solve_free: Callable[[np.ndarray], np.ndarray],
+                free: np.ndarray | None, held: np.ndarray | None = None):
+        """``solve`` from a solve of S: over the free unknowns' vector, or (``free`` None)
+        over the full vector, the ``held`` entries zero."""
         I = self.pattern.indptr.shape[0] - 1
 
         def solve(b_t: np.ndarray, b_X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             red = _reduce_rhs(self.W, self.Vinv, np.ascontiguousarray(b_X), self.image,
                               self.offsets, np.array(b_t, dtype=np.float64))
             dt = np.zeros(3 * I)
-            dt[free] = solve_free(red.ravel()[free])
+            if free is None:                    # a full-size solve, held entries zero
+                rhs = red.ravel()
+                rhs[held] = 0.0
+                dt = solve_free(rhs)
+                dt[held] = 0.0
+            else:
+                dt[free] = solve_free(red.ravel()[free])
             dtm = dt.reshape(I, 3)
             return dtm, _back_substitute(self.W, self.Vinv, np.ascontiguousarray(b_X), dtm,
                                          self.image, self.offsets)
@@ -354,23 +469,42 @@ def assemble(JX: np.ndarray, Jt: np.ndarray, image: np.ndarray, track: np.ndarra
     """The reduced camera system of Jacobian rows ``JX``, ``Jt`` (M, k, 3) (observations
     CSR by track) with Marquardt damping ``lam`` (``lam * diag`` added to U and V); None
     where a damped point block is not positive definite."""
+    from .kernels import _thread_pool
+
     M = JX.shape[0]
     P = offsets.shape[0] - 1
     I = pattern.indptr.shape[0] - 1
+    JX, Jt = np.ascontiguousarray(JX), np.ascontiguousarray(Jt)
     Vinv = np.empty((P, 3, 3))
     W = np.empty((M, 3, 3))
     dV = np.empty((P, 3))
-    dU = np.empty((I, 3))
-    lengths = np.diff(offsets)
-    pair_start = np.concatenate([[0], np.cumsum(lengths * (lengths + 1) // 2)]).astype(np.int64)
-    # chunks of about equal pair counts, one per thread
-    nchunk = max(1, min(nb.get_num_threads(), P))
-    chunks = np.searchsorted(pair_start, np.linspace(0, pair_start[-1], nchunk + 1))
+    # one chunk of tracks per thread, of about equal pair counts, each summed into its own
+    # copy of S (no two threads write one block)
+    work = pattern.pair_start + offsets
+    nchunk = max(1, min(nb.get_num_threads(), P // 256))
+    chunks = np.searchsorted(work, np.linspace(0, work[-1], nchunk + 1)).astype(np.int64)
     chunks[0], chunks[-1] = 0, P
-    S, ok = _assemble_kernel(np.ascontiguousarray(JX), np.ascontiguousarray(Jt), offsets, image,
-                             pattern.slot_map, pattern.diag, float(lam), pattern.num_blocks,
-                             Vinv, W, dV, dU, chunks.astype(np.int64))
-    if not ok:
+    nb_ = pattern.num_blocks
+
+    def part(c: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        S, dU = np.zeros((nb_, 3, 3)), np.zeros((I, 3))
+        ok = _assemble_kernel(JX, Jt, offsets, image, pattern.pair_start, pattern.pair_slot,
+                              pattern.diag, float(lam), int(chunks[c]), int(chunks[c + 1]), S,
+                              Vinv, W, dV, dU)
+        return S, dU, ok
+
+    if nchunk == 1:
+        parts = [part(0)]
+    else:
+        parts = list(_thread_pool().map(part, range(nchunk)))
+    if not all(ok for _, _, ok in parts):
         return None
+    S, dU = parts[0][0], parts[0][1]
+    for Sc, dUc, _ in parts[1:]:
+        S += Sc
+        dU += dUc
+    del parts
+    _mirror_damp(S, pattern.indptr, pattern.indices, pattern.transpose, pattern.diag, dU,
+                 float(lam))
     return ReducedSystem(S=S, Vinv=Vinv, W=W, dV=dV, dU=dU, pattern=pattern, image=image,
                          track=track, offsets=offsets)

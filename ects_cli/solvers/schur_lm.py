@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numba as nb
 import numpy as np
 
 from ..problems.known_rotation import Gauge, KnownRotationSystem
@@ -52,11 +53,33 @@ class ResidualModel(Protocol):
 def _jacobians(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """r (M, 2), depth (M,), dr/dX (M, 2, 3) and dr/dt (M, 2, 3)."""
-    r, depth = sys_.residuals(t, X)
-    inv = 1.0 / depth
-    JX = (sys_.AX - r[:, :, None] * sys_.BX[:, None, :]) * inv[:, None, None]
-    Jt = (sys_.At - r[:, :, None] * sys_.Bt[:, None, :]) * inv[:, None, None]
+    M = sys_.num_observations
+    r, depth = np.empty((M, 2)), np.empty(M)
+    JX, Jt = np.empty((M, 2, 3)), np.empty((M, 2, 3))
+    _ideal_jacobians_kernel(sys_.AX, sys_.At, sys_.BX, sys_.Bt, sys_.image, sys_.track,
+                            np.ascontiguousarray(t, dtype=np.float64),
+                            np.ascontiguousarray(X, dtype=np.float64), r, depth, JX, Jt)
     return r, depth, JX, Jt
+
+
+@nb.njit(cache=True, nogil=True)
+def _ideal_jacobians_kernel(AX, At, BX, Bt, image, track, t, X, r, depth, JX, Jt):
+    """r = num / depth and its derivatives (A - r B) / depth, into the buffers, one pass
+    (numpy's temporaries took 0.33 s at 480 k observations)."""
+    for m in range(image.shape[0]):
+        i, p = image[m], track[m]
+        d = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
+             + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
+        depth[m] = d
+        inv = 1.0 / d
+        for j in range(2):
+            n = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
+                 + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1] + At[m, j, 2] * t[i, 2]))
+            rj = n / d
+            r[m, j] = rj
+            for k in range(3):
+                JX[m, j, k] = (AX[m, j, k] - rj * BX[m, k]) * inv
+                Jt[m, j, k] = (At[m, j, k] - rj * Bt[m, k]) * inv
 
 
 class IdealModel:
