@@ -87,9 +87,12 @@ class _DepthQP:
         """Objective (scaled), gradient (t part, X part) and the depths."""
         s = self.sys_
         gt, gX = np.zeros((s.num_images, 3)), np.zeros((s.num_points, 3))
-        depth = np.empty(s.num_observations)
-        f = _objective_grad_kernel(s.AX, s.At, s.BX, s.Bt, s.image, s.track, _f64(t), _f64(X),
-                                   self.w2, gt, gX, depth)
+        depth, num = np.empty(s.num_observations), np.empty((s.num_observations, 2))
+        _objective_grad_kernel(s.AX, s.At, s.BX, s.Bt, s.image, s.track, _f64(t), _f64(X),
+                               self.w2, gt, gX, depth, num)
+        # numpy's pairwise sum, as before the kernel: the objective sets the QP's scale, and
+        # a last-bit change there moves the interior point's stopping iterate
+        f = 0.5 * float(np.sum(self.w2[:, None] * num * num))
         f += float(np.sum(self.qt * t) + np.sum(self.qX * X))
         gX += self.qX
         gt += self.qt
@@ -124,23 +127,22 @@ def _f64(a: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, nogil=True)
-def _objective_grad_kernel(AX, At, BX, Bt, image, track, t, X, w2, gt, gX, depth):
-    """1/2 sum_m w2_m |N_m x|^2 (returned), its gradient added into gt (I, 3), gX (P, 3),
-    and the depths into depth (M,): one pass (the numpy version made six (M, 3) arrays)."""
-    f = 0.0
+def _objective_grad_kernel(AX, At, BX, Bt, image, track, t, X, w2, gt, gX, depth, num):
+    """The gradient of 1/2 sum_m w2_m |N_m x|^2 added into gt (I, 3), gX (P, 3), the
+    numerators N_m x into num (M, 2) and the depths into depth (M,): one pass (the numpy
+    version made six (M, 3) arrays), its sums in the order of the numpy one's."""
     for m in range(image.shape[0]):
         i, p = image[m], track[m]
         depth[m] = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
                     + (Bt[m, 0] * t[i, 0] + Bt[m, 1] * t[i, 1] + Bt[m, 2] * t[i, 2]))
         for j in range(2):
-            n = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
-                 + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1] + At[m, j, 2] * t[i, 2]))
-            wn = w2[m] * n
-            f += 0.5 * wn * n
-            for k in range(3):
-                gX[p, k] += wn * AX[m, j, k]
-                gt[i, k] += wn * At[m, j, k]
-    return f
+            num[m, j] = ((AX[m, j, 0] * X[p, 0] + AX[m, j, 1] * X[p, 1] + AX[m, j, 2] * X[p, 2])
+                         + (At[m, j, 0] * t[i, 0] + At[m, j, 1] * t[i, 1]
+                            + At[m, j, 2] * t[i, 2]))
+        wn0, wn1 = w2[m] * num[m, 0], w2[m] * num[m, 1]
+        for k in range(3):
+            gX[p, k] += wn0 * AX[m, 0, k] + wn1 * AX[m, 1, k]
+            gt[i, k] += wn0 * At[m, 0, k] + wn1 * At[m, 1, k]
 
 
 @nb.njit(cache=True, nogil=True)

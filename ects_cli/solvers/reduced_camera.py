@@ -252,13 +252,17 @@ def _assemble_kernel(JX, Jt, offsets, image, pair_start, pair_slot, diag, lam, p
                 slot = pair_slot[q]
                 q += 1
                 i, j = image[m], image[n]
-                for a in range(3):
-                    for b in range(3):
-                        if i < j:
+                if i < j:
+                    for a in range(3):
+                        for b in range(3):
                             S[slot, a, b] -= B[a, b]
-                        elif i > j:
+                elif i > j:
+                    for a in range(3):
+                        for b in range(3):
                             S[slot, a, b] -= B[b, a]
-                        else:
+                else:
+                    for a in range(3):
+                        for b in range(3):
                             S[slot, a, b] -= B[a, b] + B[b, a]
     return True
 
@@ -333,23 +337,25 @@ def normal_apply(JX, Jt, image, offsets, vt, vX):
 
 
 @nb.njit(cache=True, nogil=True)
-def _dense_matrix(S, indptr, indices, free, out):
-    """S's blocks into the dense (3I, 3I) ``out``, the held unknowns' (``free`` False) rows
-    and columns those of the identity; False if an entry is not finite."""
+def _dense_matrix(S, indptr, indices, position, out):
+    """S restricted to the free unknowns, dense, into ``out`` (n, n): ``position`` (3I,)
+    the index of each unknown among the free ones, -1 where held. False if an entry is not
+    finite."""
     out[:] = 0.0
     for i in range(indptr.shape[0] - 1):
         for s in range(indptr[i], indptr[i + 1]):
             j = indices[s]
             for a in range(3):
+                r = position[3 * i + a]
+                if r < 0:
+                    continue
                 for b in range(3):
+                    c = position[3 * j + b]
                     v = S[s, a, b]
                     if not np.isfinite(v):
                         return False
-                    if free[3 * i + a] and free[3 * j + b]:
-                        out[3 * i + a, 3 * j + b] = v
-    for k in range(out.shape[0]):
-        if not free[k]:
-            out[k, k] = 1.0
+                    if c >= 0:
+                        out[r, c] = v
     return True
 
 
@@ -411,52 +417,40 @@ class ReducedSystem:
         return self._solver(lu.solve, free)
 
     def _factor_dense(self, free: np.ndarray, truncate: bool):
-        """``factor`` by a dense Cholesky of S in place: the held unknowns' rows and columns
-        are replaced by the identity's (their step is zero), which decouples them without a
-        copy of the free submatrix (288 MB at 2000 images)."""
+        """``factor`` by a dense Cholesky, in place, of S over the free unknowns, scattered
+        from the blocks (no sparse copy of S on the way)."""
         pat = self.pattern
-        I = pat.indptr.shape[0] - 1
-        Sd = np.empty((3 * I, 3 * I))
-        if not _dense_matrix(self.S, pat.indptr, pat.indices, free, Sd):
+        n = int(np.count_nonzero(free))
+        position = np.full(free.shape[0], -1, dtype=np.int64)
+        position[free] = np.arange(n)
+        Sd = np.empty((n, n))
+        if not _dense_matrix(self.S, pat.indptr, pat.indices, position, Sd):
             return None
-        held = np.flatnonzero(~free)
         try:
             # Sd is symmetric: its transpose is the same matrix in Fortran order, which
             # LAPACK factors in place
             cf = sla.cho_factor(Sd.T, lower=True, overwrite_a=True, check_finite=False)
             if np.all(np.isfinite(cf[0].diagonal())):
-                return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False), None,
-                                    held)
+                return self._solver(lambda r: sla.cho_solve(cf, r, check_finite=False), free)
         except (np.linalg.LinAlgError, ValueError):
             pass
-        del Sd
         if not truncate:
             return None
-        Sf = self.matrix()[free][:, free].toarray()
-        if not np.all(np.isfinite(Sf)):
-            return None
-        w, Q = np.linalg.eigh(Sf)
+        _dense_matrix(self.S, pat.indptr, pat.indices, position, Sd)   # potrf overwrote it
+        w, Q = np.linalg.eigh(Sd)
+        del Sd
         keep = w > TRUNCATE * w[-1]
         inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
         return self._solver(lambda r: Q @ (inv * (Q.T @ r)), free)
 
-    def _solver(self, solve_free: Callable[[np.ndarray], np.ndarray],
-                free: np.ndarray | None, held: np.ndarray | None = None):
-        """``solve`` from a solve of S: over the free unknowns' vector, or (``free`` None)
-        over the full vector, the ``held`` entries zero."""
+    def _solver(self, solve_free: Callable[[np.ndarray], np.ndarray], free: np.ndarray):
         I = self.pattern.indptr.shape[0] - 1
 
         def solve(b_t: np.ndarray, b_X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             red = _reduce_rhs(self.W, self.Vinv, np.ascontiguousarray(b_X), self.image,
                               self.offsets, np.array(b_t, dtype=np.float64))
             dt = np.zeros(3 * I)
-            if free is None:                    # a full-size solve, held entries zero
-                rhs = red.ravel()
-                rhs[held] = 0.0
-                dt = solve_free(rhs)
-                dt[held] = 0.0
-            else:
-                dt[free] = solve_free(red.ravel()[free])
+            dt[free] = solve_free(red.ravel()[free])
             dtm = dt.reshape(I, 3)
             return dtm, _back_substitute(self.W, self.Vinv, np.ascontiguousarray(b_X), dtm,
                                          self.image, self.offsets)
