@@ -358,6 +358,40 @@ def test_reduced_camera_system_is_the_schur_complement(dense, monkeypatch):
     assert np.abs(H[keep][:, keep] @ x - b).max() <= 1e-9 * np.abs(b).max()
 
 
+def test_camera_pattern_is_the_covisibility_without_an_image_square():
+    """The block pattern of S is exactly the co-visible image pairs (brute force over an
+    (I, I) table here), rows sorted; each pair of a track's observations has the slot of
+    its block (min, max), and the diagonal and transpose slots are right."""
+    from ects_cli.solvers import reduced_camera
+
+    rng = np.random.default_rng(5)
+    I, P = 30, 80
+    lengths = rng.integers(2, 6, P)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    image = np.concatenate([rng.choice(I, k, replace=False) for k in lengths])
+    pat = reduced_camera.camera_pattern(image, offsets, I)
+    seen = np.eye(I, dtype=bool)
+    for p in range(P):
+        ims = image[offsets[p]:offsets[p + 1]]
+        seen[np.ix_(ims, ims)] = True
+    rows, cols = np.nonzero(seen)
+    assert np.array_equal(pat.indices, cols)
+    assert np.array_equal(pat.indptr, np.searchsorted(rows, np.arange(I + 1)))
+    row_of = np.repeat(np.arange(I), np.diff(pat.indptr))
+    assert np.array_equal(pat.indices[pat.diag], np.arange(I))
+    assert np.array_equal(row_of[pat.transpose], pat.indices)
+    assert np.array_equal(pat.indices[pat.transpose], row_of)
+    q = 0
+    for p in range(P):
+        ims = image[offsets[p]:offsets[p + 1]]
+        for a in range(ims.size):
+            for b in range(a + 1, ims.size):
+                i, j = sorted((ims[a], ims[b]))
+                assert row_of[pat.pair_slot[q]] == i and pat.indices[pat.pair_slot[q]] == j
+                q += 1
+    assert q == pat.pair_slot.size
+
+
 def test_full_camera_model_polish_reaches_bundle_adjustment():
     """On distorted cameras ECTS ends through the full camera model: its full-model L2 is
     no higher than pycolmap's BA (rotations and intrinsics held, the same start), every
