@@ -13,21 +13,22 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .kernels import over_chunks
 from .local import _project_full
 
 
-@nb.njit(cache=True, parallel=True)
-def _full_residuals_jacobians(R, t, cam, image, track, X, xy, r, JX, Jt):
-    """Residuals r (M, 2) = projection - xy, dr/dX (M, 2, 3) and dr/dt (M, 2, 3) into the
-    buffers; False if a point is behind its camera."""
-    M = image.shape[0]
-    ok = np.ones(M, dtype=np.bool_)
-    for m in nb.prange(M):
+@nb.njit(cache=True, nogil=True)
+def _full_residuals_jacobians(R, t, cam, image, track, X, xy, m0, m1, r, JX, Jt):
+    """Residuals r (M, 2) = projection - xy, dr/dX (M, 2, 3) and dr/dt (M, 2, 3) of the
+    observations m0..m1 into the buffers; False if a point is behind its camera (serial:
+    run on threads over chunks of observations)."""
+    ok = True
+    uv = np.empty(2)
+    J = np.empty((2, 3))
+    for m in range(m0, m1):
         i = image[m]
-        uv = np.empty(2)
-        J = np.empty((2, 3))
         if not _project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
-            ok[m] = False
+            ok = False
             continue
         r[m, 0] = uv[0] - xy[m, 0]
         r[m, 1] = uv[1] - xy[m, 1]
@@ -38,25 +39,22 @@ def _full_residuals_jacobians(R, t, cam, image, track, X, xy, r, JX, Jt):
         for a in range(2):
             for k in range(3):
                 Jt[m, a, k] = J[a, 0] * R[i, k, 0] + J[a, 1] * R[i, k, 1] + J[a, 2] * R[i, k, 2]
-    return np.all(ok)
+    return ok
 
 
-@nb.njit(cache=True, parallel=True)
-def _full_cost(R, t, cam, image, track, X, xy):
-    """Sum of squared full-model errors; inf if a point is behind its camera."""
-    M = image.shape[0]
-    e = np.empty(M)
-    for m in nb.prange(M):
+@nb.njit(cache=True, nogil=True)
+def _full_errors(R, t, cam, image, track, X, xy, m0, m1, e):
+    """Squared full-model errors e[m0:m1] (inf where a point is behind its camera)."""
+    uv = np.empty(2)
+    J = np.empty((2, 3))
+    for m in range(m0, m1):
         i = image[m]
-        uv = np.empty(2)
-        J = np.empty((2, 3))
         if not _project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
             e[m] = np.inf
             continue
         du = uv[0] - xy[m, 0]
         dv = uv[1] - xy[m, 1]
         e[m] = du * du + dv * dv
-    return e.sum()
 
 
 class FullCameraModel:
@@ -80,9 +78,11 @@ class FullCameraModel:
         self.xy = np.ascontiguousarray(xy, dtype=np.float64)
 
     def cost(self, t: np.ndarray, X: np.ndarray) -> float:
-        return float(_full_cost(self.R, np.ascontiguousarray(t, dtype=np.float64), self.cam,
-                                self.image, self.track, np.ascontiguousarray(X, dtype=np.float64),
-                                self.xy))
+        e = np.empty(self.image.shape[0])
+        t, X = np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(X, dtype=np.float64)
+        over_chunks(e.shape[0], lambda m0, m1: _full_errors(
+            self.R, t, self.cam, self.image, self.track, X, self.xy, m0, m1, e))
+        return float(e.sum())
 
     def residuals_jacobians(self, t: np.ndarray, X: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,10 +90,9 @@ class FullCameraModel:
         r = np.empty((M, 2))
         JX = np.empty((M, 2, 3))
         Jt = np.empty((M, 2, 3))
-        ok = _full_residuals_jacobians(self.R, np.ascontiguousarray(t, dtype=np.float64),
-                                       self.cam, self.image, self.track,
-                                       np.ascontiguousarray(X, dtype=np.float64), self.xy,
-                                       r, JX, Jt)
-        if not ok:
+        t, X = np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(X, dtype=np.float64)
+        ok = over_chunks(M, lambda m0, m1: _full_residuals_jacobians(
+            self.R, t, self.cam, self.image, self.track, X, self.xy, m0, m1, r, JX, Jt))
+        if not all(ok):
             raise ValueError("a point is behind its camera at an accepted LM iterate")
         return r, JX, Jt

@@ -295,12 +295,10 @@ def _reduce_rhs(W, Vinv, bX, image, offsets, red):
     return red
 
 
-@nb.njit(cache=True, parallel=True)
-def _back_substitute(W, Vinv, bX, dt, image, offsets):
-    """dX (P, 3) = V^-1 (b_X - W' dt), point by point."""
-    P = offsets.shape[0] - 1
-    dX = np.empty((P, 3))
-    for p in nb.prange(P):
+@nb.njit(cache=True, nogil=True)
+def _back_substitute_kernel(W, Vinv, bX, dt, image, offsets, p0, p1, dX):
+    """dX[p] = V_p^-1 (b_X[p] - W_p' dt) for the points p0..p1 (serial: run on threads)."""
+    for p in range(p0, p1):
         r0, r1, r2 = bX[p, 0], bX[p, 1], bX[p, 2]
         for m in range(offsets[p], offsets[p + 1]):
             i = image[m]
@@ -309,6 +307,16 @@ def _back_substitute(W, Vinv, bX, dt, image, offsets):
             r2 -= W[m, 0, 2] * dt[i, 0] + W[m, 1, 2] * dt[i, 1] + W[m, 2, 2] * dt[i, 2]
         for a in range(3):
             dX[p, a] = Vinv[p, a, 0] * r0 + Vinv[p, a, 1] * r1 + Vinv[p, a, 2] * r2
+
+
+def _back_substitute(W, Vinv, bX, dt, image, offsets):
+    """dX (P, 3) = V^-1 (b_X - W' dt), point by point, over chunks of points on threads."""
+    from .kernels import over_chunks
+
+    dX = np.empty((offsets.shape[0] - 1, 3))
+    dt = np.ascontiguousarray(dt)
+    over_chunks(dX.shape[0], lambda p0, p1: _back_substitute_kernel(
+        W, Vinv, bX, dt, image, offsets, p0, p1, dX))
     return dX
 
 
