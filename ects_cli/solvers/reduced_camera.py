@@ -103,21 +103,28 @@ def _covisible(image, offsets, track, by_image, image_offsets, num_images):
 
 
 @nb.njit(cache=True)
-def _pair_slots(image, offsets, indptr, indices, pair_start):
-    """``CameraPattern.pair_slot`` by a binary search of each pair's row, and the diagonal
-    and transpose slots."""
+def _pair_slots(image, offsets, track, by_image, image_offsets, indptr, indices, pair_start):
+    """``CameraPattern.pair_slot``, row by row: row i's slots marked in an (I,) array, then
+    every pair whose lower image is i (reached from its observation in image i) looked up
+    in it (time linear in the pairs); and the diagonal and transpose slots."""
     P = offsets.shape[0] - 1
     I = indptr.shape[0] - 1
+    pos = np.full(I, -1, dtype=np.int64)
     pair_slot = np.empty(pair_start[P], dtype=np.int32)
-    for p in range(P):
-        q = pair_start[p]
-        for a in range(offsets[p], offsets[p + 1]):
-            for b in range(a + 1, offsets[p + 1]):
-                i, j = image[a], image[b]
-                if i > j:
-                    i, j = j, i
-                pair_slot[q] = indptr[i] + np.searchsorted(indices[indptr[i]:indptr[i + 1]], j)
-                q += 1
+    for i in range(I):
+        for s in range(indptr[i], indptr[i + 1]):
+            pos[indices[s]] = s
+        for q in range(image_offsets[i], image_offsets[i + 1]):
+            a = by_image[q]
+            p = track[a]
+            s0, e0 = offsets[p], offsets[p + 1]
+            k = e0 - s0
+            for b in range(s0, e0):
+                j = image[b]
+                if j > i or (j == i and b > a):
+                    lo, hi = min(a, b) - s0, max(a, b) - s0
+                    # pairs (lo, hi), lo < hi, enumerated lo-major
+                    pair_slot[pair_start[p] + lo * (2 * k - lo - 1) // 2 + hi - lo - 1] = pos[j]
     diag = np.empty(I, dtype=np.int64)
     transpose = np.empty(indices.shape[0], dtype=np.int64)
     for i in range(I):
@@ -141,7 +148,8 @@ def camera_pattern(image: np.ndarray, offsets: np.ndarray, num_images: int) -> C
     indptr, indices = _covisible(image, offsets, track, by_image, image_offsets,
                                  int(num_images))
     pair_start = np.concatenate([[0], np.cumsum(lengths * (lengths - 1) // 2)]).astype(np.int64)
-    pair_slot, diag, transpose = _pair_slots(image, offsets, indptr, indices, pair_start)
+    pair_slot, diag, transpose = _pair_slots(image, offsets, track, by_image, image_offsets,
+                                             indptr, indices, pair_start)
     return CameraPattern(indptr=indptr, indices=indices, diag=diag, transpose=transpose,
                          pair_start=pair_start, pair_slot=pair_slot)
 
