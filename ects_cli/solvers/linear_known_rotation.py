@@ -272,6 +272,9 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
         elif gap <= o.tol_gap and it - best_it >= 2:
             break
         sig = z / s
+        # the last Newton matrix's rows and reduced system go first (about 220 bytes an
+        # observation, and S, 288 MB at 2000 images)
+        solve = direction = None
         solve = _newton_solver(qp, sig, pattern, free)
         if solve is None:
             status = "singular"

@@ -180,6 +180,9 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     need_jac = True
     for it in range(1, max_iterations + 1):
         if need_jac:
+            # the last iterate's Jacobian and reduced system go before the new ones are made
+            # (each is about 170 bytes an observation, and S itself 288 MB at 2000 images)
+            r = JX = Jt = rs = solve = None
             r, JX, Jt = model.residuals_jacobians(t, X)
             gt, gX = _gradient(sys_, r, JX, Jt)
             gt_free = np.where(free.reshape(I, 3), gt, 0.0)
@@ -188,6 +191,7 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 status = "gtol"
                 break
             need_jac = False
+        rs = solve = None
         rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pattern, lam)
         solve = rs.factor(free, truncate=True) if rs is not None else None
         if solve is None:
