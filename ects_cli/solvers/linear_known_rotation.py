@@ -233,11 +233,10 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
     """The depth-constrained QP with weights ``w`` (M,): t (I, 3), X (P, 3), status, and
     iterations. Mehrotra's predictor-corrector, one step length for primal and dual."""
     o = options or IpmOptions()
-    I, P, M = sys_.num_images, sys_.num_points, sys_.num_observations
+    I, M = sys_.num_images, sys_.num_observations
     pattern = system_pattern(sys_)
     free = np.ones(3 * I, dtype=bool)
     free[:3] = False
-    img, trk, off = sys_.image, sys_.track, sys_.track_offsets
     # the start: min 1/2 x'Hx + 1/2 |D x - 2|^2 (depths near 2), unscaled weights
     qp = _DepthQP(sys_, w, 1.0)
     solve = _newton_solver(qp, np.ones(M), pattern, free)
