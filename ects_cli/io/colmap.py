@@ -32,8 +32,8 @@ import numpy as np
 
 from ..errors import ModelError
 from ..scene import Scene
-from .colmap_binary import (CAMERA_MODELS, ColmapArrays, quaternions_from_rotations,
-                            read_binary, rotations_from_quaternions, write_binary)
+from ..geometry import quaternions_from_rotations, rotations_from_quaternions
+from .colmap_binary import CAMERA_MODELS, ColmapArrays, read_binary, write_binary
 from .colmap_convert import (ExportNotes, arrays_from_scene, colmap_camera, default_image_size,
                              point_errors, scene_from_arrays, sheared_scene)
 from .colmap_text import read_text, write_text

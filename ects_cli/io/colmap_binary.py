@@ -33,6 +33,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import ModelError
+from ..geometry import QUATERNION_MIN_NORM
 
 #: COLMAP camera model id -> (name, number of parameters), as in colmap/sensor/models.h
 CAMERA_MODELS: dict[int, tuple[str, int]] = {
@@ -105,67 +106,6 @@ class ColmapArrays:
 
 
 # ---------------------------------------------------------------- rotations (Eigen's formulas)
-#: below this norm a stored quaternion is no rotation (a zero quaternion would silently
-#: become the identity)
-QUATERNION_MIN_NORM = 1e-6
-
-
-def rotations_from_quaternions(q: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), as Eigen computes them
-    (``Quaterniond::toRotationMatrix``, which is what pycolmap returns)."""
-    w, x, y, z = (q[:, k] for k in range(4))
-    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
-    twx, twy, twz = tx * w, ty * w, tz * w
-    txx, txy, txz = tx * x, ty * x, tz * x
-    tyy, tyz, tzz = ty * y, tz * y, tz * z
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1.0 - (tyy + tzz)
-    R[:, 0, 1] = txy - twz
-    R[:, 0, 2] = txz + twy
-    R[:, 1, 0] = txy + twz
-    R[:, 1, 1] = 1.0 - (txx + tzz)
-    R[:, 1, 2] = tyz - twx
-    R[:, 2, 0] = txz - twy
-    R[:, 2, 1] = tyz + twx
-    R[:, 2, 2] = 1.0 - (txx + tyy)
-    return R
-
-
-def quaternions_from_rotations(R: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (w, x, y, z) of (N, 3, 3) rotations, by Eigen's branch rule
-    (``Quaterniond(Matrix3d)``: the trace when positive, else the largest diagonal)."""
-    N = R.shape[0]
-    q = np.empty((N, 4))
-    tr = np.trace(R, axis1=1, axis2=2)
-    pos = tr > 0
-    if pos.any():
-        Rp = R[pos]
-        t = np.sqrt(tr[pos] + 1.0)
-        s = 0.5 / t
-        q[pos, 0] = 0.5 * t
-        q[pos, 1] = (Rp[:, 2, 1] - Rp[:, 1, 2]) * s
-        q[pos, 2] = (Rp[:, 0, 2] - Rp[:, 2, 0]) * s
-        q[pos, 3] = (Rp[:, 1, 0] - Rp[:, 0, 1]) * s
-    rest = np.flatnonzero(~pos)
-    if rest.size:
-        d = np.diagonal(R[rest], axis1=1, axis2=2)
-        i = np.zeros(rest.size, dtype=np.int64)
-        i[d[:, 1] > d[:, 0]] = 1
-        i[d[np.arange(rest.size), 2] > d[np.arange(rest.size), i]] = 2
-        j, k = (i + 1) % 3, (i + 2) % 3
-        Rr = R[rest]
-        n = np.arange(rest.size)
-        t = np.sqrt(Rr[n, i, i] - Rr[n, j, j] - Rr[n, k, k] + 1.0)
-        s = 0.5 / t
-        v = np.empty((rest.size, 3))
-        v[n, i] = 0.5 * t
-        v[n, j] = (Rr[n, j, i] + Rr[n, i, j]) * s
-        v[n, k] = (Rr[n, k, i] + Rr[n, i, k]) * s
-        q[rest, 0] = (Rr[n, k, j] - Rr[n, j, k]) * s
-        q[rest, 1:] = v
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
 # ---------------------------------------------------------------- errors
 def _count(path: Path, buf: bytes, min_record: int) -> int:
     if len(buf) < 8:
@@ -541,4 +481,4 @@ def write_binary(a: ColmapArrays, folder: Path) -> None:
 
 
 __all__ = ["CAMERA_MODELS", "MODEL_ID", "NUM_PARAMS", "INVALID_POINT3D_ID", "ColmapArrays",
-           "read_binary", "write_binary", "rotations_from_quaternions", "quaternions_from_rotations"]
+           "read_binary", "write_binary"]

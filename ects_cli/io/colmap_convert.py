@@ -28,8 +28,9 @@ import numpy as np
 
 from ..errors import ModelError
 from ..scene import Scene
-from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, SENSOR_CAMERA, ColmapArrays,
-                            quaternions_from_rotations, rotations_from_quaternions)
+from ..geometry import quaternions_from_rotations, rotations_from_quaternions
+from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, SENSOR_CAMERA,
+                            ColmapArrays)
 from .colmap_cameras import (SKEW_MODES, colmap_camera, default_image_size, sheared_scene,
                              skew_shift)
 

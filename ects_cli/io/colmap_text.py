@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelError
+from ..geometry import QUATERNION_MIN_NORM
 from .text import NumberStream, read_body
 from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, NUM_PARAMS,
-                            QUATERNION_MIN_NORM, ColmapArrays, assemble)
+                            ColmapArrays, assemble)
 from .colmap_check import diagnose_text
 
 _WS = np.zeros(256, dtype=bool)

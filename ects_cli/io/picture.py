@@ -151,13 +151,6 @@ class PictureJob:
         return None, f"no picture of the cloud (open3d): {why[:300]}"
 
 
-def render_cloud_isolated(scene: "Scene", folder: Path, timeout_s: float = 120.0
-                          ) -> tuple[Path | None, str | None]:
-    """``render_cloud`` in a child process, waited for: (the picture's path, None), or
-    (None, one line saying why there is no picture)."""
-    return PictureJob(scene, folder, timeout_s).finish()
-
-
 def _main(argv: list[str]) -> int:
     render_cloud(_PictureScene(np.load(argv[0])), argv[1])
     return 0
