@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ..csr import group_rows
@@ -106,8 +107,6 @@ class QuotientProblems:
     def min_depth(self, x: np.ndarray) -> np.ndarray:
         """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled:
         one pass, no (M, n) gather; ``min_depth_numpy`` is its reference)."""
-        from ..solvers.kernels import min_depths
-
         return min_depths(self.B, self.b, self.offsets,
                           np.ascontiguousarray(x, dtype=np.float64))
 
@@ -119,3 +118,25 @@ class QuotientProblems:
     def in_front(self, x: np.ndarray) -> np.ndarray:
         """(Q,) bool: x is finite and every term of the problem has a positive depth."""
         return (self.min_depth(x) > 0) & np.isfinite(x).all(axis=1)
+
+
+@nb.njit(cache=True)
+def min_depths(B, b, offsets, x):
+    """(Q,) the smallest depth B_i . x_q + b_i over each problem's terms (NaN if any is)."""
+    Q = offsets.shape[0] - 1
+    n = B.shape[1]
+    out = np.empty(Q)
+    for q in range(Q):
+        m = np.inf
+        for i in range(offsets[q], offsets[q + 1]):
+            acc = 0.0
+            for k in range(n):
+                acc += B[i, k] * x[q, k]
+            d = acc + b[i]
+            if d != d:
+                m = d
+                break
+            if d < m:
+                m = d
+        out[q] = m
+    return out

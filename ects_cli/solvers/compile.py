@@ -42,7 +42,7 @@ COMPILE_STAGE = "compiling kernels, first run after install"
 #: group -> the kernels (module, name) it compiles; the cache is checked on these
 GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "linear": (("problems.triangulation", "_gather_kernel"), ("solvers.linear", "_linear_kernel"),
-               ("solvers.kernels", "min_depths")),
+               ("problems.quotient", "min_depths")),
     "camera": (("camera", "_normalized_kernel"), ("camera", "_project_kernel"),
                ("camera", "_observation_errors_kernel")),
     "polish_l2": (("solvers.local", "_lm_kernel"),),

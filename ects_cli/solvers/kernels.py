@@ -68,28 +68,6 @@ def term_depth(B, b, x, i):
     return d
 
 
-@nb.njit(cache=True)
-def min_depths(B, b, offsets, x):
-    """(Q,) the smallest depth B_i . x_q + b_i over each problem's terms (NaN if any is)."""
-    Q = offsets.shape[0] - 1
-    n = B.shape[1]
-    out = np.empty(Q)
-    for q in range(Q):
-        m = np.inf
-        for i in range(offsets[q], offsets[q + 1]):
-            acc = 0.0
-            for k in range(n):
-                acc += B[i, k] * x[q, k]
-            d = acc + b[i]
-            if d != d:
-                m = d
-                break
-            if d < m:
-                m = d
-        out[q] = m
-    return out
-
-
 @nb.njit(cache=True, inline="always")
 def term_numerator(A, a, x, i, j):
     """Numerator a_ij . x + a~_ij of residual j of term i, summed coordinate by coordinate."""
