@@ -1,9 +1,9 @@
 """The layer contracts of ``ects_cli`` (pyproject.toml, ``[tool.importlinter]``), checked by
 import-linter: commands > tasks > solvers > problems > scene, solvers importing neither io
 nor scene, problems importing no solver, report importing no task, and no import cycle
-between the modules of any package. Imports inside functions count; the one known
-exception is an explicit, commented ``ignore_imports`` entry there. And no test imports
-a script.
+between the modules of any package. Imports inside functions count; an exception would
+be an explicit, commented ``ignore_imports`` entry there (none is needed now). And no test
+imports a script.
 """
 
 from __future__ import annotations
