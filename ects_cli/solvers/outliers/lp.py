@@ -319,8 +319,8 @@ def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | No
     """A few LM steps on every problem from ``x_start``: ``refine_candidates``' default
     trial solver. The trials only rank the removals (the kept one's problem is re-solved by
     the caller's global solver), and their start, the L2 point with the candidate still in,
-    is close to the rest's optimum; on the COLMAP video model with 5 % injected, 10 steps
-    give the same removals as 50 from the linear point (recall 1.0, 3 false removals)."""
+    is close to the rest's optimum, so a few steps rank as many do (10 against 50 steps:
+    scripts/results_refine_rounds.py, docs/results-refine-rounds.json)."""
     from ..local import polish_l2
 
     return polish_l2(prob, x_start, max_iterations=max_iterations)[0]
