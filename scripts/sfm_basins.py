@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ects_cli import SfmOptions, load_model
-from ects_cli.tasks.sfm import _track_step, full_camera_model, sfm_known_rotations
+from ects_cli.tasks.sfm import full_camera_model, sfm_known_rotations, track_step
 from ects_cli.solvers.schur_lm import schur_lm
 
 VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "colmap_video_sfm"
@@ -80,7 +80,7 @@ def main() -> None:
                 if np.any(d <= 0):
                     infeasible += 1      # neither start is in front of every camera
                     continue
-            X = _track_step(sys_, t, X0, o.ects, start, timings)
+            X = track_step(sys_, t, X0, o.ects, start, timings)
             dE = sys_.cost(t, X) - EL
             dEs.append(dE)
             if dE < best[0]:

@@ -1,5 +1,6 @@
-"""The baselines of known-rotation SfM that ``tasks.sfm`` runs beside ECTS besides BA:
-GLOMAP (``--compare glomap``, ``baselines.glomap``) and the size rule of Bisect-II."""
+"""The baselines of known-rotation SfM that ``tasks.sfm`` runs beside ECTS: bundle
+adjustment (``--compare ba``), Bisect-II (``--compare bisect``) and its size rule, and GLOMAP
+(``--compare glomap``, ``baselines.glomap``)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from ..baselines.bundle_adjust import bundle_adjust
 from ..errors import ModelError
 from ..problems.known_rotation import SfmProblem
 from ..scene import Scene
 from .base import ProgressFn
+from .sfm_options import SfmOptions
 
 #: one method's solution for ``tasks.sfm.SfmSolution``: (t, X, time_s, extra)
 Solution = tuple[np.ndarray, np.ndarray, float, dict[str, Any]]
@@ -24,6 +27,40 @@ def bisect_skip_note(cap: int | None, num_observations: int) -> str | None:
         return None
     return (f"Bisect-II skipped: {num_observations} observations > --bisect-max-observations "
             f"{cap} (its whole-scene LPs would take many times ECTS's time)")
+
+
+def ba_solution(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray, backend: str,
+                progress: ProgressFn | None = None) -> Solution:
+    """Bundle adjustment from the shared start (t0, X0), rotations and intrinsics held
+    (``backend``: ``SfmOptions.ba``); ``extra`` holds its backend, status and setup time."""
+    if progress:
+        progress("ba", 0, 1)
+    ba = bundle_adjust(scene, prob, t0, X0, backend)
+    extra = {"backend": ba.backend, "status": ba.status, "setup_s": ba.setup_s,
+             "iterations": ba.iterations}
+    if ba.note:
+        extra["note"] = ba.note
+    if progress:
+        progress("ba", 1, 1)
+    return ba.t, ba.X, ba.time_s, extra
+
+
+def bisect_solution(prob: SfmProblem, t0: np.ndarray, X0: np.ndarray, o: SfmOptions,
+                    progress: ProgressFn | None = None) -> Solution:
+    """Bisect-II from the shared start (t0, X0) with ``o``'s solver, norm, tolerance and
+    limits; ``extra`` holds its bracket, steps and LP size."""
+    from ..solvers.bisection.known_rotations import bisect_known_rotations
+
+    res = bisect_known_rotations(prob.system, t0, X0, 0, tol=o.bisect_tol,
+                                 max_steps=o.bisect_max_steps, solver=o.bisect_solver,
+                                 norm=o.bisect_norm, time_limit=o.bisect_time_limit,
+                                 progress=progress)
+    return res.t, res.X, res.time_s, {
+        "solver": res.solver, "norm": res.norm, "status": res.status,
+        "gamma_px": res.gamma, "lower_px": res.lower, "num_steps": len(res.steps),
+        "lp_time_s": res.lp_time_s, "uncertified_steps": res.uncertified,
+        "lp_size": {"variables": res.num_variables, "rows": res.num_rows},
+        "steps": [asdict(s) for s in res.steps]}
 
 
 def glomap_solutions(scene: Scene, prob: SfmProblem, seed: int,
