@@ -12,8 +12,8 @@ import pytest
 from certificate_cases import multistart_costs, scene_optimum, solve_tracks, synthetic_tracks
 
 from ects_cli.io import load_model
-from ects_cli.solvers.certificate import (CertificateOptions, CertificateReason, certify_minima,
-                                          certify_minima_reference)
+from ects_cli.solvers.certificate import CertificateOptions, CertificateReason, certify_minima
+from ects_cli.solvers.reference.certificate_highs import certify_minima_reference
 from ects_cli.solvers.local import polish_l2
 
 SCENES = ("vgg_model_house", "vgg_dinosaur", "bundler_balbianello", "balbianello_colmap")
@@ -429,7 +429,8 @@ def test_pair_bounds_hold_the_exact_depth_ranges(scene_cases, hard_cases):
     tracks (the pair polytope is S there) to the widening, and are never usable where a
     pair's polytope is unbounded (HiGHS over that pair's 8 rows)."""
     from ects_cli.solvers.box import delta_from_cost
-    from ects_cli.solvers.certificate import _highs_depth_bounds, _pair_depth_kernel
+    from ects_cli.solvers.certificate import _pair_depth_kernel
+    from ects_cli.solvers.reference.certificate_highs import _highs_depth_bounds
 
     checked = two_view = unbounded = 0
     for name, case in _pair_cases(scene_cases, hard_cases):

@@ -11,10 +11,11 @@ import pytest
 from ects_cli.camera import ideal_observations
 from ects_cli.problems import gathered_triangulation_problems
 from ects_cli.solvers.box import delta_from_cost
-from ects_cli.solvers.certificate import (CertificateOptions, _highs_depth_bounds,
-                                          _oriented_depth_kernel, certify_minima)
+from ects_cli.solvers.certificate import (CertificateOptions, _oriented_depth_kernel,
+                                          certify_minima)
 from ects_cli.solvers.linear import linear_solve
 from ects_cli.solvers.local import polish_l2
+from ects_cli.solvers.reference.certificate_highs import _highs_depth_bounds
 
 
 def _displaced(scene, share: float, seed: int):

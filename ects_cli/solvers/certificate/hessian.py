@@ -1,0 +1,277 @@
+"""The Hessian test of the certificate (steps 3 to 5): the plain and vertex forms, the
+fused interval-and-vertex kernel, a Jacobi eigensolver, and the gap bound."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ...problems import QuotientProblems
+from ..kernels import over_listed
+from .depth_bounds import _PAIR_BLOCK, _problem_rows
+from .result import CertificateOptions
+
+
+def _hessian_test_of(prob: QuotientProblems, problems: np.ndarray, delta: np.ndarray,
+                     w_lo: np.ndarray, w_hi: np.ndarray, form: str
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``_hessian_test`` of the listed problems of ``prob`` (delta (P,) for them; w_lo, w_hi
+    over all of ``prob``'s terms, only the listed problems' are read): the vertex form
+    without copying them out (``_vertex_test_listed``), the others on a subset."""
+    if form != "vertex":
+        rows = _problem_rows(prob.offsets, problems)
+        return _hessian_test(prob.subset(problems), delta, w_lo[rows], w_hi[rows], form)
+    rel, lam_min = over_listed(_vertex_test_listed, prob.offsets, (
+        prob.A, prob.B, prob.offsets, problems.astype(np.int64),
+        np.ascontiguousarray(delta, dtype=np.float64),
+        np.ascontiguousarray(w_lo, dtype=np.float64),
+        np.ascontiguousarray(w_hi, dtype=np.float64)), sliced=(3, 4))
+    return rel, np.where(rel > 0, rel, 0.0) * lam_min
+
+
+def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
+                  w_hi: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
+    """Relative smallest eigenvalue (Q,) of the tested matrix, and mu (Q,), a lower bound
+    on the absolute smallest eigenvalue of the Hessian bound (<= 0 where not PD).
+
+    Needs w_lo > 0 on every term of the problems it is asked about.
+    """
+    if form == "either":
+        rv, mv = _hessian_test(prob, delta, w_lo, w_hi, "vertex")
+        rp, mp = _hessian_test(prob, delta, w_lo, w_hi, "plain")
+        return np.maximum(rv, rp), np.maximum(mv, mp)
+    if form == "vertex":
+        return _hessian_test_of(prob, np.arange(prob.num_problems), delta, w_lo, w_hi, form)
+    return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
+
+
+@nb.njit(cache=True, inline="always")
+def _rotate_columns(X, p, q, c, sn):
+    """Columns p, q of X times the Jacobi rotation [[c, sn], [-sn, c]]."""
+    for k in range(X.shape[0]):
+        xkp = X[k, p]
+        xkq = X[k, q]
+        X[k, p] = c * xkp - sn * xkq
+        X[k, q] = sn * xkp + c * xkq
+
+
+@nb.njit(cache=True)
+def _symmetric_eig(M, lam, V):
+    """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
+    symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
+    per problem (numba's eigh costs microseconds of overhead per 3x3), and as accurate."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _sweep in range(60):
+        off = 0.0
+        diag = 0.0
+        for p in range(n):
+            diag += M[p, p] * M[p, p]
+            for q in range(p + 1, n):
+                off += M[p, q] * M[p, q]
+        if not off > 1e-34 * diag:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = M[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
+                if abs(theta) > 1e150:
+                    t = 0.5 / theta
+                else:
+                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    if theta < 0.0:
+                        t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                _rotate_columns(M, p, q, c, sn)
+                for k in range(n):
+                    mpk = M[p, k]
+                    mqk = M[q, k]
+                    M[p, k] = c * mpk - sn * mqk
+                    M[q, k] = sn * mpk + c * mqk
+                M[p, q] = 0.0
+                M[q, p] = 0.0
+                _rotate_columns(V, p, q, c, sn)
+    for i in range(n):
+        lam[i] = M[i, i]
+    # ascending, with their vectors (insertion sort: n is small)
+    for i in range(1, n):
+        j = i
+        while j > 0 and lam[j - 1] > lam[j]:
+            tmp = lam[j - 1]
+            lam[j - 1] = lam[j]
+            lam[j] = tmp
+            for k in range(n):
+                tmp = V[k, j - 1]
+                V[k, j - 1] = V[k, j]
+                V[k, j] = tmp
+            j -= 1
+
+
+@nb.njit(cache=True)
+def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
+    """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
+    eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
+    M, V (n, n) and lam (n,) are scratch."""
+    n = A.shape[2]
+    for k in range(n):
+        for m in range(n):
+            M[k, m] = 0.0
+    for i in range(s, e):
+        c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
+        for j in range(2):
+            for k in range(n):
+                ak = A[i, j, k] * c
+                for m in range(n):
+                    M[k, m] += ak * A[i, j, m]
+    for k in range(n):
+        for m in range(n):
+            if not np.isfinite(M[k, m]):
+                return -np.inf, 0.0
+    _symmetric_eig(M, lam, V)
+    if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
+        return -np.inf, 0.0
+    tmax = -np.inf
+    for i in range(s, e):
+        # ||y_i||^2 = b_i^T M^-1 b_i with y_i = Lambda^-1/2 V^T b_i
+        yy = 0.0
+        for k in range(n):
+            p = 0.0
+            for m in range(n):
+                p += V[m, k] * B[i, m]
+            yy += p * p / lam[k]
+        ratio = w_hi[i] / w_lo[i]
+        t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
+        if t > tmax:
+            tmax = t
+    r = 1.0 - tmax
+    if r > 1.0:
+        r = 1.0
+    if not np.isfinite(r):
+        return -np.inf, 0.0
+    return r, lam[0]
+
+
+@nb.njit(cache=True, nogil=True)
+def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
+    """The vertex form of ``_hessian_test`` for the listed problems (compiled: no (M, n, n)
+    arrays; delta (P,) for them, w_lo and w_hi (M,) over all the terms): the relative
+    smallest eigenvalue (P,) and the smallest eigenvalue of M (P,)."""
+    P = problems.shape[0]
+    n = A.shape[2]
+    rel = np.full(P, -np.inf)
+    lam_min = np.zeros(P)
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        M = np.empty((n, n))
+        V = np.empty((n, n))
+        lam = np.empty(n)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            q = problems[p]
+            rel[p], lam_min[p] = _vertex_one(A, B, offsets[q], offsets[q + 1],
+                                             delta[p] * delta[p], w_lo, w_hi, M, lam, V)
+    return rel, lam_min
+
+
+@nb.njit(cache=True, nogil=True)
+def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
+    """``_interval_test`` with the vertex form, compiled and fused, over the listed problems
+    of the arrays (no subset copies): each box [lo_p, hi_p] (P, n) widened as ``_widen``,
+    depth bounds by interval arithmetic as ``_interval_depths``, then the vertex test.
+
+    Returns w_lo, w_hi (M,) (nan outside the listed problems), depth_ok, rel, lam_min (P,).
+    """
+    M = A.shape[0]
+    n = A.shape[2]
+    P = problems.shape[0]
+    eps4 = 4.0 * np.finfo(np.float64).eps
+    w_lo = np.full(M, np.nan)
+    w_hi = np.full(M, np.nan)
+    depth_ok = np.zeros(P, dtype=np.bool_)
+    rel = np.full(P, -np.inf)
+    lam_min = np.zeros(P)
+    for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
+        Ms = np.empty((n, n))
+        V = np.empty((n, n))
+        lam = np.empty(n)
+        c = np.empty(n)
+        r = np.empty(n)
+        for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
+            _interval_vertex_one(A, B, b, offsets[problems[p]], offsets[problems[p] + 1],
+                                 lo[p], hi[p], delta[p], slack, eps4, w_lo, w_hi, depth_ok,
+                                 rel, lam_min, p, Ms, lam, V, c, r)
+    return w_lo, w_hi, depth_ok, rel, lam_min
+
+
+@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
+def _interval_vertex_one(A, B, b, s, e, lo_p, hi_p, delta_p, slack, eps4, w_lo, w_hi,
+                         depth_ok, rel, lam_min, p, Ms, lam, V, c, r):
+    """``_interval_vertex_kernel`` of problem p (terms s..e-1); the last five are scratch."""
+    n = A.shape[2]
+    for k in range(n):
+        l0, h0 = lo_p[k], hi_p[k]
+        pad = slack * (h0 - l0) + 1e-12 * max(abs(l0), abs(h0)) + 1e-300
+        l0, h0 = l0 - pad, h0 + pad
+        c[k] = 0.5 * (l0 + h0)
+        r[k] = 0.5 * (h0 - l0)
+    wmin = np.inf
+    for i in range(s, e):
+        mid = 0.0
+        rad = 0.0
+        mag = 0.0
+        for k in range(n):
+            mid += B[i, k] * c[k]
+            rad += abs(B[i, k]) * r[k]
+            mag += abs(B[i, k]) * (abs(c[k]) + r[k])
+        mid += b[i]
+        err = eps4 * (mag + abs(b[i]))
+        w_lo[i] = mid - rad - err
+        w_hi[i] = mid + rad + err
+        wmin = min(wmin, w_lo[i])
+    if not wmin > 0.0:
+        return
+    depth_ok[p] = True
+    rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta_p * delta_p, w_lo, w_hi, Ms, lam, V)
+
+
+def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
+                        w_hi: np.ndarray, form: str) -> tuple[np.ndarray, np.ndarray]:
+    """``_hessian_test`` in numpy (both forms; the reference of the vertex kernel)."""
+    off = prob.offsets[:-1]
+    tp = prob.term_problem
+    # M = sum_i 2 / (3 w_max^2) (A_i1^T A_i1 + A_i2^T A_i2)
+    AtA = np.einsum("mjk,mjl->mkl", prob.A, prob.A)
+    Mq = np.add.reduceat(AtA * (2.0 / (3.0 * w_hi * w_hi))[:, None, None], off, axis=0)
+    lam, V = np.linalg.eigh(Mq)
+    lam_min, lam_max = lam[:, 0], lam[:, -1]
+    pd_M = lam_min > 1e-12 * np.maximum(lam_max, 1e-300)
+    inv_sqrt = 1.0 / np.sqrt(np.where(pd_M[:, None], lam, 1.0))
+    # y_i = Lambda^-1/2 V^T b_i, so ||y_i||^2 = b_i^T M^-1 b_i
+    y = np.einsum("mkl,mk->ml", V[tp], prob.B) * inv_sqrt[tp]
+    d2 = (delta * delta)[tp]
+    if form == "vertex":
+        # M - c_k b_k b_k^T = M^1/2 (I - c_k y_k y_k^T) M^1/2: eigenvalues 1 and 1 - c_k |y_k|^2
+        ck = 6.0 * d2 * (w_hi / w_lo) ** 2 / (w_lo * w_lo)
+        t = ck * np.einsum("ml,ml->m", y, y)
+        rel = 1.0 - np.maximum.reduceat(t, off)
+        rel = np.minimum(rel, 1.0)
+    else:
+        ci = 6.0 * d2 / (w_lo * w_lo)
+        K = np.add.reduceat(np.einsum("mk,ml->mkl", y, y) * ci[:, None, None], off, axis=0)
+        rel = 1.0 - np.linalg.eigvalsh(K)[:, -1]
+    rel = np.where(pd_M & np.isfinite(rel), rel, -np.inf)
+    # Hess >= (lambda_min of the relative test) * M >= rel * lam_min(M) I
+    mu = np.where(rel > 0, rel * lam_min, 0.0)
+    return rel, mu
+
+
+def _stationary(g: np.ndarray, mu: np.ndarray, cost: np.ndarray, o: CertificateOptions
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The gap bound ||grad||^2 / (2 mu) (inf where mu <= 0) and whether it is within the
+    tolerance of the cost (step 5)."""
+    gap = np.where(mu > 0, np.einsum("qk,qk->q", g, g) / (2.0 * np.where(mu > 0, mu, 1.0)),
+                   np.inf)
+    return gap, gap <= o.gap_rtol * cost + o.gap_atol
