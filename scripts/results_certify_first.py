@@ -42,11 +42,11 @@ def _counted(scene):
     pair, boxes, lps = cert_mod._pair_pass, cert_mod.bounding_boxes, cert_mod._depth_lp_kernel
     certify = pipeline_mod.certify_minima
 
-    def pair_pass(sub, xs, delta, pend, grad, cost, o, done, *rest):
-        before = int(done.sum())
-        pair(sub, xs, delta, pend, grad, cost, o, done, *rest)
+    def pair_pass(st, pend, pairs):
+        before = int(st.done.sum())
+        pair(st, pend, pairs)
         if live["on"]:
-            counts["pair_certified"] += int(done.sum()) - before
+            counts["pair_certified"] += int(st.done.sum()) - before
 
     def own_boxes(prob, *a, **k):
         if live["on"]:

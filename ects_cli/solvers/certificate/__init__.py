@@ -58,9 +58,13 @@ from .hessian import (_hessian_test, _hessian_test_numpy, _hessian_test_of,  # n
 from .rounding import (_UNIT, _affine_row, _cost_checkable, _cost_error,  # noqa: F401
                        _covering_delta, _error_bounds, _gamma, _point_state,
                        _point_state_kernel, _rounding_bounds, _two_prod, _two_sum)
-from .certify import (PRIOR_RTOL, _accept_bounds, _apply_prior, _depth_rounding,  # noqa: F401
-                      _inner_test, _interval_pass, _interval_test, _oriented_pass,
-                      _pair_pass, _take, _take_rows, certify_minima)
+from .state import (PRIOR_RTOL, _CertifyState, _accept_bounds, _accept_box,  # noqa: F401
+                    _apply_prior, _interval_pass, _interval_test, _oriented_pass,
+                    _pair_pass, _take, _take_rows)
+from .certify import (_best_case_pass, _decide, _depth_rounding, _exact_lp_pass,  # noqa: F401
+                      _few_term_pass, _inner_pass, _inner_test, _outer_box_pass,
+                      _outer_polytope_pass, _own_box_pass, _prior_pass, _scatter,
+                      _start_state, _undecided, _view_pair_pass, certify_minima)
 from ..box import bounding_boxes, delta_from_cost, lp_minimize, polytope_rows  # noqa: F401,E402
 from ..kernels import over_listed  # noqa: F401,E402
 
