@@ -66,9 +66,14 @@ _ERROR_BLOCK = 1 << 18
 
 
 def track_rms(err: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """(P,) RMS of each track's errors (CSR offsets)."""
+    """(P,) RMS of each track's errors (CSR offsets); 0 for a track with no observation."""
     lengths = np.diff(offsets)
-    s = np.add.reduceat(err * err, offsets[:-1]) if err.size else np.zeros(0)
+    s = np.zeros(lengths.size)
+    seen = lengths > 0
+    if seen.any():
+        # reduceat over the starts of non-empty tracks only: an empty track's start repeats
+        # the next one's (reduceat would give it that observation) or is past the end
+        s[seen] = np.add.reduceat(err * err, offsets[:-1][seen])
     return np.sqrt(s / np.maximum(lengths, 1))
 
 
