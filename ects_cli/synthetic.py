@@ -251,3 +251,19 @@ def inject_outliers(scene: Scene, share: float = 0.05, lo_px: float = 30.0, hi_p
     injected = np.zeros(scene.num_observations, dtype=bool)
     injected[pick] = True
     return out, injected
+
+
+def displace_observations(scene: Scene, share: float, seed: int) -> tuple[Scene, np.ndarray]:
+    """A copy of ``scene`` with ``share`` of its observations (any track) displaced by
+    U(30, 200) pixels in a uniform direction (seeded), and the (M,) mask of the displaced
+    ones. ``inject_outliers`` displaces one observation in a share of the tracks instead."""
+    rng = np.random.default_rng(seed)
+    m = scene.num_observations
+    bad = np.zeros(m, dtype=bool)
+    bad[rng.choice(m, size=int(round(share * m)), replace=False)] = True
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=int(bad.sum()))
+    length = rng.uniform(30.0, 200.0, size=int(bad.sum()))
+    out = scene.with_points(scene.points_xyz)
+    out.obs_xy = scene.obs_xy.copy()
+    out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
+    return out, bad

@@ -143,21 +143,6 @@ def _long_scenes():
         yield "colmap_video_sfm", lambda: load_model(p)
 
 
-def _with_outliers(scene, share: float, seed: int):
-    """``scene`` with ``share`` of its observations displaced by 30-200 px in a random
-    direction (seeded), and the mask of the displaced ones."""
-    rng = np.random.default_rng(seed)
-    m = scene.num_observations
-    bad = np.zeros(m, dtype=bool)
-    bad[rng.choice(m, size=int(round(share * m)), replace=False)] = True
-    angle = rng.uniform(0.0, 2.0 * np.pi, size=int(bad.sum()))
-    length = rng.uniform(30.0, 200.0, size=int(bad.sum()))
-    out = scene.with_points(scene.points_xyz)
-    out.obs_xy = scene.obs_xy.copy()
-    out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
-    return out, bad
-
-
 def _timed_tracks(scene, options, times: list) -> object:
     """``triangulate_tracks(scene, options)``, its wall time appended to ``times``."""
     from ects_cli.tasks.triangulate import triangulate_tracks
@@ -172,12 +157,13 @@ def long_track_rows(repeats: int) -> list[dict]:
     """The default, --full-search and --robust (5 % outliers) against pycolmap's loop on the
     long-track scenes, medians of ``repeats`` runs in this process."""
     from ects_cli.metrics import observation_errors
+    from ects_cli.synthetic import displace_observations
     from ects_cli.tasks.triangulate import TriangulateOptions
 
     rows = []
     for name, make in _long_scenes():
         scene = make()
-        noisy, bad = _with_outliers(scene, 0.05, seed=1)
+        noisy, bad = displace_observations(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain = [], [], [], [], []
         for _ in range(repeats):
             default = _timed_tracks(scene, TriangulateOptions(), t_def)

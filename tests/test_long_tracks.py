@@ -16,20 +16,7 @@ from ects_cli.solvers.certificate import (CertificateOptions, _oriented_depth_ke
 from ects_cli.solvers.linear import linear_solve
 from ects_cli.solvers.local import polish_l2
 from ects_cli.solvers.reference.certificate_highs import _highs_depth_bounds
-
-
-def _displaced(scene, share: float, seed: int):
-    """``scene`` with ``share`` of its observations displaced by 30-200 px (seeded)."""
-    rng = np.random.default_rng(seed)
-    m = scene.num_observations
-    bad = np.zeros(m, dtype=bool)
-    bad[rng.choice(m, size=int(round(share * m)), replace=False)] = True
-    angle = rng.uniform(0.0, 2.0 * np.pi, size=int(bad.sum()))
-    length = rng.uniform(30.0, 200.0, size=int(bad.sum()))
-    out = scene.with_points(scene.points_xyz)
-    out.obs_xy = scene.obs_xy.copy()
-    out.obs_xy[bad] += np.c_[np.cos(angle), np.sin(angle)] * length[:, None]
-    return out, bad
+from ects_cli.synthetic import displace_observations
 
 
 def _outlier_tracks(views: int, points: int):
@@ -38,7 +25,7 @@ def _outlier_tracks(views: int, points: int):
     pytest.importorskip("pycolmap")
     from ects_cli.synthetic import colmap_scene
 
-    scene, _ = _displaced(colmap_scene(views, points, 1.0, seed=3, track_length=views)[0],
+    scene, _ = displace_observations(colmap_scene(views, points, 1.0, seed=3, track_length=views)[0],
                           0.05, seed=4)
     uv = ideal_observations(scene)
     prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image, uv,
@@ -107,7 +94,7 @@ def test_robust_long_tracks_take_every_candidate():
     from ects_cli.solvers.pipeline import EstimationOptions, RobustOptions, estimate
     from ects_cli.synthetic import colmap_scene
 
-    scene, bad = _displaced(colmap_scene(60, 60, 1.0, seed=5, track_length=60)[0], 0.05, seed=6)
+    scene, bad = displace_observations(colmap_scene(60, 60, 1.0, seed=5, track_length=60)[0], 0.05, seed=6)
     prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image,
                                            ideal_observations(scene),
                                            np.arange(scene.num_observations),
