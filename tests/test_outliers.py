@@ -14,7 +14,7 @@ from ects_cli import load_model
 from ects_cli.baselines.colmap_lo_ransac import colmap_lo_ransac
 from ects_cli.problems import scene_track_problems
 from ects_cli.solvers.pipeline import EstimationOptions, l2_solver, resolve_l2
-from ects_cli.solvers.outliers import (LpStatus, Removal,
+from ects_cli.solvers.outliers import (LpStatus, Removal, RemovalOptions,
                                        known_rotation_outlier_candidates, outlier_candidates,
                                        remove_outliers, remove_outliers_known_rotations,
                                        residual_norms)
@@ -298,7 +298,8 @@ def test_olsson_strategy_removes_every_injected_outlier(dino_dirty):
     """The paper's step (every candidate out) also reaches recall >= 99 %, at the price of
     more inliers: the 'refine' default removes fewer."""
     _, _, injected, prob, obs, x = dino_dirty
-    a = remove_outliers(prob, THRESHOLD, l2_solver(EstimationOptions()), x, strategy="olsson", readmit=False)
+    a = remove_outliers(prob, THRESHOLD, l2_solver(EstimationOptions()), x,
+                        options=RemovalOptions(strategy="olsson", readmit=False))
     b = remove_outliers(prob, THRESHOLD, l2_solver(EstimationOptions()), x)
     inj = injected[obs]
     assert np.mean(~a.kept[inj]) >= 0.99
@@ -315,9 +316,11 @@ def test_bad_values_are_refused(dino_dirty):
     with pytest.raises(ValueError):
         outlier_candidates(prob, 4.0, x, solver="dual")
     with pytest.raises(ValueError):
-        remove_outliers(prob, 4.0, l2_solver(EstimationOptions()), x, strategy="all")
+        remove_outliers(prob, 4.0, l2_solver(EstimationOptions()), x,
+                        options=RemovalOptions(strategy="all"))
     with pytest.raises(ValueError):
-        remove_outliers(prob, 4.0, l2_solver(EstimationOptions()), x, max_rounds=0)
+        remove_outliers(prob, 4.0, l2_solver(EstimationOptions()), x,
+                        options=RemovalOptions(max_rounds=0))
 
 
 # ----------------------------------------------------------------------------- known rotations

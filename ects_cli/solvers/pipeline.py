@@ -48,7 +48,7 @@ from .certificate import CertificateOptions, CertificateReason, CertificateResul
 from .ects import EctsOptions, ects_intensify
 from .linear import linear_solve
 from .local import CONVERGED_FTOL, polish_l2, polish_linf
-from .outliers import RobustResult, remove_outliers, term_centers
+from .outliers import RemovalOptions, RobustResult, remove_outliers, term_centers
 
 METHODS = ("ects", "dlt", "bisect")
 
@@ -439,8 +439,9 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, sub: QuotientProblem
     t = time.perf_counter()
     ro = options.robust
     rr = remove_outliers(sub, ro.threshold_px, l2_solver(options, ids[good]), result.x[good],
-                         min_terms=ro.min_terms, max_rounds=ro.max_rounds,
-                         strategy=ro.strategy, refine_max_terms=ro.refine_max_terms)
+                         options=RemovalOptions(min_terms=ro.min_terms, max_rounds=ro.max_rounds,
+                                                strategy=ro.strategy,
+                                                refine_max_terms=ro.refine_max_terms))
     kept = np.ones(prob.num_terms, dtype=bool)
     kept[group_rows(prob.offsets, good)[0]] = rr.kept
     result.x[good] = rr.x

@@ -20,7 +20,7 @@ from ects_cli.metrics import image_errors, observation_errors
 from ects_cli.problems import scene_track_problems
 from ects_cli.problems.known_rotation import prepare_problem
 from ects_cli.solvers.linear_known_rotation import linear_initialization
-from ects_cli.solvers.outliers import (outlier_candidates, remove_outliers,
+from ects_cli.solvers.outliers import (RemovalOptions, outlier_candidates, remove_outliers,
                                        remove_outliers_known_rotations, residual_norms)
 from ects_cli.solvers.pipeline import EstimationOptions, l2_solver, resolve_l2
 from ects_cli.solvers.schur_lm import schur_lm
@@ -43,7 +43,7 @@ def run_ects_robust(scene, threshold: float, seed: int = 0, solver: str = "compi
         x = resolve_l2(prob, scene.points_xyz[tracks], EstimationOptions(seed=seed))
         t1 = time.perf_counter()
         res = remove_outliers(prob, threshold, l2_solver(EstimationOptions(seed=seed)),
-                              x, solver=solver, strategy=strategy)
+                              x, options=RemovalOptions(solver=solver, strategy=strategy))
         t2 = time.perf_counter()
         runs.append((t1 - t0, t2 - t1, res))
     res = runs[-1][2]
@@ -333,7 +333,8 @@ def removal_sweep(scene, threshold: float, settings: dict[str, dict], seed: int 
         times = []
         for _ in range(max(1, int(repeats))):
             t0 = time.perf_counter()
-            res = remove_outliers(prob, threshold, l2_solver(opts), x, **kwargs)
+            res = remove_outliers(prob, threshold, l2_solver(opts), x,
+                                  options=RemovalOptions(**kwargs))
             times.append(time.perf_counter() - t0)
         kept = np.zeros(scene.num_observations, dtype=bool)
         kept[obs[res.kept]] = True

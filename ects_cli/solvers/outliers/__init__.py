@@ -50,15 +50,17 @@ readmission and one global (ECTS) solve per changed problem, and more rounds onl
 leaves a term outside the threshold.
 """
 
-from .known_rotations import (KnownRotationLpResult, KnownRotationRobustResult,
-                              known_rotation_outlier_candidates, known_rotation_subsystem,
+from .known_rotations import (KnownRotationLpResult, KnownRotationRemovalOptions,
+                              KnownRotationRobustResult, known_rotation_outlier_candidates, known_rotation_subsystem,
                               remove_outliers_known_rotations)
 from .lp import (LP_SOLVERS, SLACK_TOL, LpStatus, OutlierLpResult, masked_problems,
                  outlier_candidates, refine_candidates, residual_norms)
-from .removal import Removal, RobustResult, remove_outliers, term_centers
+from .removal import (Removal, RemovalOptions, RemovalOutcome, RobustResult, remove_outliers,
+                      term_centers)
 
-__all__ = ["KnownRotationLpResult", "KnownRotationRobustResult", "LP_SOLVERS", "LpStatus",
-           "OutlierLpResult", "Removal", "RobustResult", "SLACK_TOL",
+__all__ = ["KnownRotationLpResult", "KnownRotationRemovalOptions", "KnownRotationRobustResult",
+           "LP_SOLVERS", "LpStatus", "OutlierLpResult", "Removal", "RemovalOptions",
+           "RemovalOutcome", "RobustResult", "SLACK_TOL",
            "known_rotation_outlier_candidates", "known_rotation_subsystem", "masked_problems",
            "outlier_candidates", "refine_candidates", "remove_outliers",
            "remove_outliers_known_rotations", "residual_norms", "term_centers"]

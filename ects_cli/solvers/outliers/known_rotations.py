@@ -11,10 +11,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from ...csr import group_rows
-from ...problems import QuotientProblems
 from ...problems.known_rotation import KnownRotationSystem
+from ...timing import stage
 from .lp import SLACK_TOL, _highs_lp
-from .removal import Removal, remove_outliers
+from .removal import (Removal, RemovalOptions, RemovalOutcome, SolveFn, reason_counts,
+                      remove_outliers)
+
+#: ``solve(subsystem, t, X_sub) -> (t, X_sub)``: the joint L2 re-solve of the kept
+#: observations from the current solution
+KnownRotationSolveFn = Callable[[KnownRotationSystem, np.ndarray, np.ndarray],
+                                tuple[np.ndarray, np.ndarray]]
+
 
 @dataclass
 class KnownRotationLpResult:
@@ -109,8 +116,8 @@ def known_rotation_outlier_candidates(system: KnownRotationSystem, t: np.ndarray
         t_lp, X_lp = t_g, X_g
     in_lp = np.isin(np.arange(M), use)
     cand = in_lp & ((slack > slack_tol) | (dual > slack_tol))
-    return KnownRotationLpResult(candidates=cand, slack=slack, dual=dual, behind_input=behind, ok=bool(ok), t=t_lp, X=X_lp,
-                                 time_s=time.perf_counter() - t0, num_variables=nc,
+    return KnownRotationLpResult(candidates=cand, slack=slack, dual=dual, behind_input=behind,
+                                 ok=bool(ok), t=t_lp, X=X_lp, time_s=time.perf_counter() - t0, num_variables=nc,
                                  num_rows=4 * Ma)
 
 
@@ -133,10 +140,14 @@ def known_rotation_subsystem(system: KnownRotationSystem, keep: np.ndarray, min_
     return sub, obs, points
 
 
+def _norms(r: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(M,) error norms of residuals r (M, 2) at depths d (inf where behind the camera)."""
+    return np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
+
+
 def _track_round(sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray, norm: np.ndarray,
-                 threshold_px: float,
-                 solve_tracks: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray],
-                 min_terms: int) -> tuple[np.ndarray, np.ndarray]:
+                 threshold_px: float, solve_tracks: SolveFn, min_terms: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-point slack LPs with the cameras held at ``t``: the observations they detach
     from the points that hold one outside the threshold, and those points re-solved.
 
@@ -148,8 +159,8 @@ def _track_round(sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray, norm: n
     todo = np.flatnonzero(bad)
     prob = sub.track_problems(t).subset(todo)
     res = remove_outliers(prob, threshold_px, lambda part, x0, which:
-                          solve_tracks(part, x0, todo[which]), X[todo], min_terms=min_terms,
-                          strategy="refine")
+                          solve_tracks(part, x0, todo[which]), X[todo],
+                          options=RemovalOptions(min_terms=min_terms, strategy="refine"))
     rows, _ = group_rows(sub.track_offsets, todo)
     cand = np.zeros(sub.num_observations, dtype=bool)
     cand[rows[~res.kept]] = True
@@ -167,32 +178,174 @@ def _kr_removal(lp: KnownRotationLpResult, rule: str, slack_tol: float) -> np.nd
 
 
 @dataclass
-class KnownRotationRobustResult:
-    """Outcome of ``remove_outliers_known_rotations`` (M observations, P points)."""
+class KnownRotationRobustResult(RemovalOutcome):
+    """Outcome of ``remove_outliers_known_rotations`` (M observations, P points; ``dropped``
+    (P,): point left with fewer than ``min_terms`` observations)."""
 
-    kept: np.ndarray
-    """(M,) bool: attached at the end."""
-    reason: np.ndarray
-    """(M,) int8 ``Removal``."""
-    dropped: np.ndarray
-    """(P,) bool: point left with fewer than ``min_terms`` observations."""
     t: np.ndarray
     """(I, 3) translations of the final solution."""
     X: np.ndarray
     """(P, 3) its points (the input point where dropped)."""
-    rounds: int
-    counts: dict[str, int]
+
+
+@dataclass(frozen=True)
+class KnownRotationRemovalOptions:
+    """How ``remove_outliers_known_rotations`` runs."""
+
+    max_rounds: int = 10
+    """Rounds of candidates and re-solve at most."""
+    min_terms: int = 2
+    """A point left with fewer observations is dropped."""
+    solver: str = "ipm"
+    """The joint LP's solver (``known_rotation_outlier_candidates``)."""
+    slack_tol: float = SLACK_TOL
+    """A slack above this (pixels) makes a candidate."""
+    readmit: bool = True
+    """Try the detached observations that fit the final solution back."""
+    rule: str = "slack"
+    """The joint LP's step: 'slack' (the paper's: positive slack, else the dual support) or
+    'dual' (the whole dual support)."""
+
+
+@dataclass
+class _KnownRotationState:
+    """What the passes of ``remove_outliers_known_rotations`` read and change."""
+
+    system: KnownRotationSystem
+    threshold: float
+    options: KnownRotationRemovalOptions
+    solve: KnownRotationSolveFn
+    solve_tracks: SolveFn | None
+    t: np.ndarray
+    X: np.ndarray
+    kept: np.ndarray
+    reason: np.ndarray
     timings: dict[str, float]
+    lp_solves: int = 0
+    track_rounds: int = 0
+    readmitted: int = 0
+
+
+def _joint_lp_round(st: _KnownRotationState, sub: KnownRotationSystem, points: np.ndarray,
+                    norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint slack LP at the threshold, then at threshold / sqrt(2) where it finds
+    nothing, then the largest-error observation: the round's candidates (over ``sub``'s
+    observations) and the ``Removal`` code of each."""
+    o = st.options
+    with stage(st.timings, "lp"):
+        lp = known_rotation_outlier_candidates(sub, st.t, st.X[points], st.threshold,
+                                               solver=o.solver, slack_tol=o.slack_tol)
+        st.lp_solves += 1
+        cand = _kr_removal(lp, o.rule, o.slack_tol)
+        why = Removal.LP_CANDIDATE
+        if not cand.any():
+            lp = known_rotation_outlier_candidates(sub, st.t, st.X[points],
+                                                   st.threshold / np.sqrt(2.0),
+                                                   solver=o.solver, slack_tol=o.slack_tol)
+            st.lp_solves += 1
+            cand = _kr_removal(lp, o.rule, o.slack_tol)
+            why = Removal.INSCRIBED_LP
+        if not cand.any():
+            cand = np.zeros(sub.num_observations, dtype=bool)
+            cand[int(np.argmax(np.nan_to_num(norm, posinf=1e300)))] = True
+            why = Removal.WORST_TERM
+    codes = np.where(lp.behind_input[cand], Removal.BEHIND_CAMERA, why) \
+        if why != Removal.WORST_TERM else why
+    return cand, codes
+
+
+def _removal_rounds(st: _KnownRotationState, need_solve: bool) -> int:
+    """Rounds of re-solve and candidates until every kept observation is within the
+    threshold (or ``max_rounds``); returns the last round's number."""
+    M, o = st.system.num_observations, st.options
+    rounds = 0
+    for rounds in range(0, int(o.max_rounds) + 1):
+        sub, obs, points = known_rotation_subsystem(st.system, st.kept, o.min_terms)
+        gone = st.kept & ~np.isin(np.arange(M), obs)
+        st.reason[gone] = Removal.PROBLEM_DROPPED
+        st.kept &= ~gone
+        if need_solve:
+            with stage(st.timings, "solve"):
+                st.t, Xs = st.solve(sub, st.t, st.X[points])
+                st.X[points] = Xs
+            need_solve = False
+        norm = _norms(*sub.residuals(st.t, st.X[points]))
+        if np.all(norm <= st.threshold) or rounds == int(o.max_rounds):
+            break
+        cand = np.zeros(sub.num_observations, dtype=bool)
+        if st.solve_tracks is not None:
+            with stage(st.timings, "tracks"):
+                cand, X_new = _track_round(sub, st.t, st.X[points], norm, st.threshold,
+                                           st.solve_tracks, o.min_terms)
+            st.track_rounds += 1
+            if cand.any():
+                st.X[points] = X_new
+                st.reason[obs[cand]] = Removal.LP_CANDIDATE
+        if not cand.any():
+            cand, codes = _joint_lp_round(st, sub, points, norm)
+            st.reason[obs[cand]] = codes
+        st.kept[obs[cand]] = False
+        need_solve = True
+    return rounds
+
+
+def _replace_lost_points(st: _KnownRotationState, removable: np.ndarray, alive: np.ndarray,
+                         back: np.ndarray) -> None:
+    """A point dropped with its last views: placed again at the final cameras from the
+    views it lost; where they all fit, they are tried back too (``back`` is updated)."""
+    system, P, min_terms = st.system, st.system.num_points, st.options.min_terms
+    track = system.track
+    lost = ~alive & (np.bincount(track[removable], minlength=P) >= min_terms)
+    qs = np.flatnonzero(lost)
+    if qs.size:
+        trial = np.zeros(system.num_observations, dtype=bool)
+        trial[(removable | st.kept) & lost[track]] = True
+        sub_q, obs_q, pts_q = known_rotation_subsystem(system, trial, min_terms)
+        Xq = st.solve_tracks(sub_q.track_problems(st.t), st.X[pts_q], pts_q)
+        nq = _norms(*sub_q.residuals(st.t, Xq))
+        fits = np.logical_and.reduceat(nq <= st.threshold, sub_q.track_offsets[:-1])
+        st.X[pts_q[fits]] = Xq[fits]
+        back[obs_q[fits[sub_q.track]]] = True
+
+
+def _readmit(st: _KnownRotationState) -> None:
+    """The detached observations of live points that fit the final solution go back where
+    the re-solve with all of them keeps every observation within the threshold."""
+    system, min_terms = st.system, st.options.min_terms
+    _, _, points = known_rotation_subsystem(system, st.kept, min_terms)
+    alive = np.zeros(system.num_points, dtype=bool)
+    alive[points] = True
+    norm = _norms(*system.residuals(st.t, st.X))
+    removable = np.isin(st.reason, [Removal.LP_CANDIDATE, Removal.INSCRIBED_LP,
+                                    Removal.WORST_TERM, Removal.PROBLEM_DROPPED])
+    # detached by the LP, in a live point, fitting the final solution: try it back
+    back = ~st.kept & alive[system.track] & (norm <= st.threshold) & removable
+    if st.solve_tracks is not None:
+        _replace_lost_points(st, removable, alive, back)
+    # re-solve with them; those that then leave the threshold go out again (a few passes)
+    for _ in range(4):
+        if not back.any():
+            break
+        trial = st.kept | back
+        sub, obs, points = known_rotation_subsystem(system, trial, min_terms)
+        t2, Xs = st.solve(sub, st.t, st.X[points])
+        n2 = _norms(*sub.residuals(t2, Xs))
+        out = np.zeros(system.num_observations, dtype=bool)
+        out[obs[~(n2 <= st.threshold)]] = True
+        if not out.any() and np.array_equal(obs, np.flatnonzero(trial)):
+            st.t = t2
+            st.X[points] = Xs
+            st.kept = trial
+            st.reason[back] = Removal.KEPT
+            st.readmitted = int(back.sum())
+            break
+        back &= ~out
 
 
 def remove_outliers_known_rotations(
         system: KnownRotationSystem, t: np.ndarray, X: np.ndarray, threshold_px: float,
-        solve: Callable[[KnownRotationSystem, np.ndarray, np.ndarray],
-                        tuple[np.ndarray, np.ndarray]],
-        max_rounds: int = 10, min_terms: int = 2, solver: str = "ipm",
-        slack_tol: float = SLACK_TOL, readmit: bool = True, rule: str = "slack",
-        solve_tracks: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]
-        | None = None) -> KnownRotationRobustResult:
+        solve: KnownRotationSolveFn, options: KnownRotationRemovalOptions | None = None,
+        solve_tracks: SolveFn | None = None) -> KnownRotationRobustResult:
     """Detach observations until every kept one is within the threshold and in front.
 
     Observations behind their camera at the input are detached first; then each round: if
@@ -219,140 +372,53 @@ def remove_outliers_known_rotations(
     ``rule`` (joint LP): 'slack' (default) detaches the observations with positive slack
     (the paper's step; where there are none, the dual support); 'dual' detaches the whole
     dual support, which holds an outlier in every round but, in the joint problem, spreads
-    over many inliers (a synthetic scene: 108 candidates for 15 injected outliers, 12
-    points dropped).
+    over many inliers (far more candidates than outliers, and points dropped with them).
+
+    Args:
+        system, t, X: the known-rotation system and its current solution (I, 3), (P, 3).
+        threshold_px: the largest inlier error norm (pixels).
+        solve: the joint L2 re-solve ``solve(subsystem, t, X_sub) -> (t, X_sub)``.
+        options: ``KnownRotationRemovalOptions`` (default: its defaults).
+        solve_tracks: the triangulation L2 solver of the block route (None: the joint route).
     """
-    if rule not in ("slack", "dual"):
+    o = KnownRotationRemovalOptions() if options is None else options
+    if o.rule not in ("slack", "dual"):
         raise ValueError("rule must be 'slack' or 'dual'")
     if not (np.isfinite(threshold_px) and threshold_px > 0):
         raise ValueError("threshold_px must be a positive number")
-    t_start = time.perf_counter()
-    M, P = system.num_observations, system.num_points
-    kept = np.ones(M, dtype=bool)
-    reason = np.zeros(M, dtype=np.int8)
-    t = np.array(t, dtype=np.float64, copy=True)
-    X = np.array(X, dtype=np.float64, copy=True)
-    _, depth = system.residuals(t, X)
-    behind = ~(depth > 0)
-    reason[behind] = Removal.BEHIND_IN_INPUT
-    kept &= ~behind
     timings = {"lp": 0.0, "solve": 0.0, "tracks": 0.0}
-    lp_solves = 0
-    track_rounds = 0
-    rounds = 0
-    need_solve = bool(behind.any())
-    track = system.track
-    for rounds in range(0, int(max_rounds) + 1):
-        sub, obs, points = known_rotation_subsystem(system, kept, min_terms)
-        gone = kept & ~np.isin(np.arange(M), obs)
-        reason[gone] = Removal.PROBLEM_DROPPED
-        kept &= ~gone
-        if need_solve:
-            ts = time.perf_counter()
-            t, Xs = solve(sub, t, X[points])
-            X[points] = Xs
-            timings["solve"] += time.perf_counter() - ts
-            need_solve = False
-        r, d = sub.residuals(t, X[points])
-        norm = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
-        if np.all(norm <= threshold_px) or rounds == int(max_rounds):
-            break
-        cand = np.zeros(sub.num_observations, dtype=bool)
-        if solve_tracks is not None:
-            tt = time.perf_counter()
-            cand, X_new = _track_round(sub, t, X[points], norm, threshold_px, solve_tracks,
-                                       min_terms)
-            timings["tracks"] += time.perf_counter() - tt
-            track_rounds += 1
-            if cand.any():
-                X[points] = X_new
-                reason[obs[cand]] = Removal.LP_CANDIDATE
-        if not cand.any():
-            tl = time.perf_counter()
-            lp = known_rotation_outlier_candidates(sub, t, X[points], threshold_px,
-                                                   solver=solver, slack_tol=slack_tol)
-            lp_solves += 1
-            cand = _kr_removal(lp, rule, slack_tol)
-            why = Removal.LP_CANDIDATE
-            if not cand.any():
-                lp = known_rotation_outlier_candidates(sub, t, X[points],
-                                                       threshold_px / np.sqrt(2.0),
-                                                       solver=solver, slack_tol=slack_tol)
-                lp_solves += 1
-                cand = _kr_removal(lp, rule, slack_tol)
-                why = Removal.INSCRIBED_LP
-            if not cand.any():
-                cand = np.zeros(sub.num_observations, dtype=bool)
-                cand[int(np.argmax(np.nan_to_num(norm, posinf=1e300)))] = True
-                why = Removal.WORST_TERM
-            timings["lp"] += time.perf_counter() - tl
-            reason[obs[cand]] = np.where(lp.behind_input[cand], Removal.BEHIND_CAMERA, why) \
-                if why != Removal.WORST_TERM else why
-        kept[obs[cand]] = False
-        need_solve = True
-    readmitted = 0
-    if readmit and np.any(~kept):
-        ts = time.perf_counter()
-        _, _, points = known_rotation_subsystem(system, kept, min_terms)
-        alive = np.zeros(P, dtype=bool)
-        alive[points] = True
-        r, d = system.residuals(t, X)
-        norm = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
-        removable = np.isin(reason, [Removal.LP_CANDIDATE, Removal.INSCRIBED_LP,
-                                     Removal.WORST_TERM, Removal.PROBLEM_DROPPED])
-        # detached by the LP, in a live point, fitting the final solution: try it back
-        back = ~kept & alive[track] & (norm <= threshold_px) & removable
-        if solve_tracks is not None:
-            # a point dropped with its last views: placed again at the final cameras from
-            # the views it lost; where they all fit, they are tried back too
-            lost = ~alive & (np.bincount(track[removable], minlength=P) >= min_terms)
-            qs = np.flatnonzero(lost)
-            if qs.size:
-                trial = np.zeros(M, dtype=bool)
-                trial[(removable | kept) & lost[track]] = True
-                part = known_rotation_subsystem(system, trial, min_terms)
-                sub_q, obs_q, pts_q = part
-                Xq = solve_tracks(sub_q.track_problems(t), X[pts_q], pts_q)
-                rq, dq = sub_q.residuals(t, Xq)
-                nq = np.where(dq > 0, np.sqrt(np.einsum("mj,mj->m", rq, rq)), np.inf)
-                fits = np.logical_and.reduceat(nq <= threshold_px, sub_q.track_offsets[:-1])
-                X[pts_q[fits]] = Xq[fits]
-                back[obs_q[fits[sub_q.track]]] = True
-        # re-solve with them; those that then leave the threshold go out again (a few passes)
-        for _ in range(4):
-            if not back.any():
-                break
-            trial = kept | back
-            sub, obs, points = known_rotation_subsystem(system, trial, min_terms)
-            t2, Xs = solve(sub, t, X[points])
-            r2, d2 = sub.residuals(t2, Xs)
-            n2 = np.where(d2 > 0, np.sqrt(np.einsum("mj,mj->m", r2, r2)), np.inf)
-            out = np.zeros(M, dtype=bool)
-            out[obs[~(n2 <= threshold_px)]] = True
-            if not out.any() and np.array_equal(obs, np.flatnonzero(trial)):
-                t = t2
-                X[points] = Xs
-                kept = trial
-                reason[back] = Removal.KEPT
-                readmitted = int(back.sum())
-                break
-            back &= ~out
-        timings["solve"] += time.perf_counter() - ts
-    n_kept = np.bincount(track[kept], minlength=P)
-    dropped = n_kept < min_terms
+    with stage(timings, "total"):
+        M = system.num_observations
+        reason = np.zeros(M, dtype=np.int8)
+        t = np.array(t, dtype=np.float64, copy=True)
+        X = np.array(X, dtype=np.float64, copy=True)
+        _, depth = system.residuals(t, X)
+        behind = ~(depth > 0)
+        reason[behind] = Removal.BEHIND_IN_INPUT
+        st = _KnownRotationState(system, threshold_px, o, solve, solve_tracks, t, X, ~behind,
+                                 reason, timings)
+        rounds = _removal_rounds(st, bool(behind.any()))
+        if o.readmit and np.any(~st.kept):
+            with stage(timings, "solve"):
+                _readmit(st)
+    return _known_rotation_result(st, rounds)
+
+
+def _known_rotation_result(st: _KnownRotationState, rounds: int) -> KnownRotationRobustResult:
+    """The outcome, with the counts of each step."""
+    kept, reason = st.kept, st.reason
+    dropped = np.bincount(st.system.track[kept], minlength=st.system.num_points) \
+        < st.options.min_terms
     counts = {
         "observations_removed": int(np.sum(~kept)),
         "behind_in_input": int(np.sum(reason == Removal.BEHIND_IN_INPUT)),
-        "lp_candidates": int(np.sum(reason == Removal.LP_CANDIDATE)),
-        "behind_camera": int(np.sum(reason == Removal.BEHIND_CAMERA)),
-        "inscribed_lp": int(np.sum(reason == Removal.INSCRIBED_LP)),
-        "worst_term": int(np.sum(reason == Removal.WORST_TERM)),
+        **reason_counts(reason),
         "with_dropped_point": int(np.sum(reason == Removal.PROBLEM_DROPPED)),
         "points_dropped": int(np.sum(dropped)),
-        "lp_solves": lp_solves,
-        "track_rounds": track_rounds,
-        "readmitted": readmitted,
+        "lp_solves": st.lp_solves,
+        "track_rounds": st.track_rounds,
+        "readmitted": st.readmitted,
     }
-    timings["total"] = time.perf_counter() - t_start
-    return KnownRotationRobustResult(kept=kept, reason=reason, dropped=dropped, t=t, X=X,
-                                     rounds=int(rounds), counts=counts, timings=timings)
+    return KnownRotationRobustResult(kept=kept, reason=reason, dropped=dropped, t=st.t,
+                                     X=st.X, rounds=int(rounds), counts=counts,
+                                     timings=st.timings)

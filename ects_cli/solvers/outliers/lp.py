@@ -215,6 +215,81 @@ def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     return solved, slack, dual, x, int(its.sum())
 
 
+@dataclass
+class _LpTally:
+    """What ``outlier_candidates`` gathers over its chunks (M terms, Q problems)."""
+
+    slack: np.ndarray
+    dual: np.ndarray
+    status: np.ndarray
+    x: np.ndarray
+    solves: int = 0
+    compiled: int = 0
+    iterations: int = 0
+
+    def take(self, rows: np.ndarray, ids: np.ndarray, slack: np.ndarray, dual: np.ndarray,
+             x: np.ndarray) -> None:
+        """Record the solved problems ``ids`` (their terms are ``rows``)."""
+        self.slack[rows] = slack
+        self.dual[rows] = dual
+        self.x[ids] = x
+        self.status[ids] = LpStatus.OPTIMAL
+
+
+def _lp_inputs(prob: QuotientProblems, x_ref: np.ndarray | None, active: np.ndarray | None,
+               problems: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``outlier_candidates``' defaults and checks: active (M,), x_ref (Q, n) and the
+    problems to solve (those asked for that have an active term)."""
+    Q, M, n = prob.num_problems, prob.num_terms, prob.n
+    active = np.ones(M, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    if x_ref is None:
+        from ..linear import linear_solve
+
+        x_ref, _ = linear_solve(prob)
+    x_ref = np.asarray(x_ref, dtype=np.float64)
+    if x_ref.shape != (Q, n) or active.shape != (M,):
+        raise ValueError(f"x_ref must be ({Q}, {n}) and active ({M},)")
+    n_active = np.add.reduceat(active.astype(np.int64), prob.offsets[:-1])
+    if problems is None:
+        problems = np.flatnonzero(n_active > 0)
+    problems = np.asarray(problems, dtype=np.int64)
+    return active, x_ref, problems[n_active[problems] > 0]
+
+
+def _solve_chunk(prob: QuotientProblems, ids: np.ndarray, active: np.ndarray,
+                 x_ref: np.ndarray, eps: float, solver: str, tally: _LpTally) -> None:
+    """The LPs of problems ``ids``: compiled first (``solver='compiled'``), the rest as one
+    HiGHS block LP, and where that fails each problem on its own (a failure stays local)."""
+    sub, rows = masked_problems(prob, ids, active)
+    if solver == "compiled":
+        done, s, dl, xs, its = _solve_compiled(sub, x_ref[ids], eps)
+        tally.iterations += its
+        term_done = done[sub.term_problem]
+        tally.take(rows[term_done], ids[done], s[term_done], dl[term_done], xs[done])
+        tally.compiled += int(done.sum())
+        if done.all():
+            return
+        ids = ids[~done]
+        sub, rows = masked_problems(prob, ids, active)
+    ok, s, dl, xs, its = _solve_block(sub, x_ref[ids], eps,
+                                      "simplex" if solver == "compiled" else solver)
+    tally.solves += 1
+    tally.iterations += its
+    if ok:
+        tally.take(rows, ids, s, dl, xs)
+        return
+    term_of = np.repeat(np.arange(ids.size), np.diff(sub.offsets))
+    for k, q in enumerate(ids):
+        one = sub.subset(np.array([k]))
+        ok1, s1, d1, x1, its1 = _solve_block(one, x_ref[[q]], eps, solver)
+        tally.solves += 1
+        tally.iterations += its1
+        if ok1:
+            tally.take(rows[term_of == k], np.array([q]), s1, d1, x1)
+        else:
+            tally.status[q] = LpStatus.FAILED
+
+
 def outlier_candidates(prob: QuotientProblems, threshold_px: float,
                        x_ref: np.ndarray | None = None, active: np.ndarray | None = None,
                        problems: np.ndarray | None = None, solver: str = "compiled",
@@ -243,84 +318,30 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
     if solver not in LP_SOLVERS:
         raise ValueError(f"solver must be one of {LP_SOLVERS}")
     t0 = time.perf_counter()
-    Q, M, n = prob.num_problems, prob.num_terms, prob.n
-    active = np.ones(M, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    if x_ref is None:
-        from ..linear import linear_solve
-
-        x_ref, _ = linear_solve(prob)
-    x_ref = np.asarray(x_ref, dtype=np.float64)
-    if x_ref.shape != (Q, n) or active.shape != (M,):
-        raise ValueError(f"x_ref must be ({Q}, {n}) and active ({M},)")
-    n_active = np.add.reduceat(active.astype(np.int64), prob.offsets[:-1])
-    if problems is None:
-        problems = np.flatnonzero(n_active > 0)
-    problems = np.asarray(problems, dtype=np.int64)
-    problems = problems[n_active[problems] > 0]
-    slack = np.zeros(M)
-    dual = np.zeros(M)
-    status = np.zeros(Q, dtype=np.int8)
-    x = x_ref.copy()
-    solves = 0
-    compiled = 0
-    iters = 0
+    active, x_ref, problems = _lp_inputs(prob, x_ref, active, problems)
+    M = prob.num_terms
+    tally = _LpTally(np.zeros(M), np.zeros(M), np.zeros(prob.num_problems, dtype=np.int8),
+                     x_ref.copy())
     chunk = max(1, int(chunk_problems))
     for c0 in range(0, problems.size, chunk):
-        ids = problems[c0:c0 + chunk]
-        sub, rows = masked_problems(prob, ids, active)
-        if solver == "compiled":
-            done, s, dl, xs, its = _solve_compiled(sub, x_ref[ids], float(threshold_px))
-            iters += its
-            term_done = done[sub.term_problem]
-            slack[rows[term_done]] = s[term_done]
-            dual[rows[term_done]] = dl[term_done]
-            x[ids[done]] = xs[done]
-            status[ids[done]] = LpStatus.OPTIMAL
-            compiled += int(done.sum())
-            if done.all():
-                continue
-            ids = ids[~done]
-            sub, rows = masked_problems(prob, ids, active)
-        ok, s, dl, xs, its = _solve_block(sub, x_ref[ids], float(threshold_px),
-                                          "simplex" if solver == "compiled" else solver)
-        solves += 1
-        iters += its
-        if ok:
-            slack[rows] = s
-            dual[rows] = dl
-            x[ids] = xs
-            status[ids] = LpStatus.OPTIMAL
-            continue
-        # the block failed: each problem on its own (a failure stays local)
-        term_of = np.repeat(np.arange(ids.size), np.diff(sub.offsets))
-        for k, q in enumerate(ids):
-            one = sub.subset(np.array([k]))
-            ok1, s1, d1, x1, its1 = _solve_block(one, x_ref[[q]], float(threshold_px), solver)
-            solves += 1
-            iters += its1
-            if ok1:
-                slack[rows[term_of == k]] = s1
-                dual[rows[term_of == k]] = d1
-                x[q] = x1[0]
-                status[q] = LpStatus.OPTIMAL
-            else:
-                status[q] = LpStatus.FAILED
+        _solve_chunk(prob, problems[c0:c0 + chunk], active, x_ref, float(threshold_px), solver,
+                     tally)
     # the dual support (it holds every positive slack): a subset that no x fits within eps
-    candidates = active & ((slack > slack_tol) | (dual > slack_tol))
-    return OutlierLpResult(candidates=candidates, slack=slack, dual=dual, status=status, x=x,
-                           time_s=time.perf_counter() - t0, lp_solves=solves, compiled=compiled,
-                           iterations=iters)
+    candidates = active & ((tally.slack > slack_tol) | (tally.dual > slack_tol))
+    return OutlierLpResult(candidates=candidates, slack=tally.slack, dual=tally.dual,
+                           status=tally.status, x=tally.x, time_s=time.perf_counter() - t0,
+                           lp_solves=tally.solves, compiled=tally.compiled,
+                           iterations=tally.iterations)
 
-
-# ============================================================================ the removal loop
 
 def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | None = None,
              max_iterations: int = 10) -> np.ndarray:
     """A few LM steps on every problem from ``x_start``: ``refine_candidates``' default
     trial solver. The trials only rank the removals (the kept one's problem is re-solved by
     the caller's global solver), and their start, the L2 point with the candidate still in,
-    is close to the rest's optimum, so a few steps rank as many do (10 against 50 steps:
-    scripts/results_refine_rounds.py, docs/results-refine-rounds.json)."""
+    is close to the rest's optimum, so a few steps rank as many do
+    (scripts/results_refine_rounds.py compares 10 steps with 50 and writes
+    docs/results-refine-rounds.json)."""
     from ..local import polish_l2
 
     return polish_l2(prob, x_start, max_iterations=max_iterations)[0]

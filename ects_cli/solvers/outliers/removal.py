@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from ...csr import group_rows
 from ...problems import QuotientProblems
+from ...timing import stage
 from .lp import (SLACK_TOL, LpStatus, OutlierLpResult, local_l2, masked_problems,
                  outlier_candidates, refine_candidates, residual_norms)
 
@@ -60,266 +60,355 @@ class Removal(enum.IntEnum):
     """Known-rotation SfM: behind its camera in the input, detached before the LP."""
 
 
+SolveFn = Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]
+"""``solve(sub, x_start, which) -> x``: an L2 solver of the problems ``sub`` (Q', their
+kept terms; ``which`` (Q',) their indices in the full set, which seed their draws) from
+``x_start`` (Q', n), returning (Q', n)."""
+
+
 @dataclass
-class RobustResult:
-    """Outcome of ``remove_outliers`` (M terms, Q problems)."""
+class RemovalOutcome:
+    """What every outlier removal returns (M terms or observations)."""
 
     kept: np.ndarray
     """(M,) bool: the term is still attached (False also for every term of a dropped problem)."""
+    reason: np.ndarray
+    """(M,) int8 ``Removal``."""
+    dropped: np.ndarray
+    """Per problem (or point), bool: fewer than ``min_terms`` terms were left."""
+    rounds: int
+    counts: dict[str, int]
+    timings: dict[str, float]
+
+
+@dataclass
+class RobustResult(RemovalOutcome):
+    """Outcome of ``remove_outliers`` (M terms, Q problems); ``timings`` in seconds: 'lp'
+    (the slack LPs), 'refine' (``refine_candidates``' trials), 'local' (the rounds' local
+    re-solves and the readmission), 'solve' (the global re-solves), 'total'."""
+
     x: np.ndarray
     """(Q, n) solution of every problem over its kept terms (the input x where untouched)."""
-    dropped: np.ndarray
-    """(Q,) bool: fewer than ``min_terms`` terms were left."""
     touched: np.ndarray
     """(Q,) bool: at least one term was removed (x re-solved or the problem dropped)."""
     unresolved: np.ndarray
     """(Q,) bool: after ``max_rounds`` a kept term is still outside the threshold."""
+
+
+def reason_counts(reason: np.ndarray) -> dict[str, int]:
+    """How many terms each LP step of a removal detached (``Removal`` codes 1-4)."""
+    return {"lp_candidates": int(np.sum(reason == Removal.LP_CANDIDATE)),
+            "behind_camera": int(np.sum(reason == Removal.BEHIND_CAMERA)),
+            "inscribed_lp": int(np.sum(reason == Removal.INSCRIBED_LP)),
+            "worst_term": int(np.sum(reason == Removal.WORST_TERM))}
+
+
+@dataclass(frozen=True)
+class RemovalOptions:
+    """How ``remove_outliers`` runs (its defaults are the pipeline's)."""
+
+    max_rounds: int = 50
+    """Cap on LP rounds."""
+    min_terms: int = 2
+    """A problem with fewer kept terms is dropped (2 for triangulation)."""
+    strategy: str = "refine"
+    """'refine': per problem and round, one candidate, the one whose removal leaves the best
+    L2 fit of the rest (``refine_candidates``); 'olsson': every candidate (the paper's step:
+    fewer rounds, more inliers removed)."""
+    solver: str = "compiled"
+    """The LP solver (``outlier_candidates``)."""
+    slack_tol: float = SLACK_TOL
+    """As in ``outlier_candidates``."""
+    chunk_problems: int = 4000
+    """Problems per block LP (``outlier_candidates``)."""
+    readmit: bool = True
+    """Once the rounds are done, re-attach the detached terms that fit their problem's
+    solution (norm <= threshold) where the local re-solve with them keeps every term within
+    it (the global solve that follows checks it again)."""
+    refine_rounds: int | None = 8
+    """Rounds that use 'refine' (None: all); later rounds (the few problems that still hold
+    outliers after them: long tracks with several) take every candidate
+    (scripts/results_refine_rounds.py measures the choice, docs/results-refine-rounds.json)."""
+    refine_max_terms: int | None = None
+    """In the 'refine' rounds, a problem with more kept terms than this takes every candidate
+    of its LP (None: none does). A long track has the redundancy the L1 fit needs, so its
+    candidates are outliers but for a few inliers near the threshold, which the readmission
+    returns; one candidate a round would re-solve it once per outlier."""
+    trial_solve: SolveFn | None = None
+    """The L2 solver of ``refine_candidates``' trials (None: ``local_l2``, 10 LM steps from
+    the current point; the trials only rank the candidates)."""
+    local_solve: SolveFn | None = None
+    """The rounds' re-solve (None: LM from the current point and from the linear point of the
+    kept terms, 50 steps, the lower kept)."""
+
+
+@dataclass
+class _RemovalState:
+    """Everything the passes of ``remove_outliers`` read and change (M terms, Q problems)."""
+
+    prob: QuotientProblems
+    threshold: float
+    options: RemovalOptions
+    solve: SolveFn
+    x: np.ndarray
+    kept: np.ndarray
     reason: np.ndarray
-    """(M,) int8 ``Removal``."""
-    rounds: int
-    counts: dict[str, int]
+    dropped: np.ndarray
+    touched: np.ndarray
+    norm: np.ndarray
+    depth: np.ndarray
+    pending: np.ndarray
+    """(Q,) bool: re-solved locally since the problem's last global solve."""
     timings: dict[str, float]
-    """Seconds: 'lp' (the slack LPs), 'refine' (``refine_candidates``' trials), 'local' (the
-    rounds' local re-solves and the readmission), 'solve' (the global re-solves), 'total'."""
+    lp_counts: dict[str, int] = field(default_factory=lambda: {
+        "lp_solves": 0, "lp_problems_compiled": 0, "refine_trials": 0})
+    rounds: int = 0
+    readmitted: int = 0
+
+    @classmethod
+    def start(cls, prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
+              kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float]
+              ) -> "_RemovalState":
+        """The state before the first round: problems with too few kept terms dropped."""
+        Q, M = prob.num_problems, prob.num_terms
+        x = np.array(x, dtype=np.float64, copy=True)
+        kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
+        reason = np.zeros(M, dtype=np.int8)
+        tp = prob.term_problem
+        dropped = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1]) < options.min_terms
+        reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
+        kept &= ~dropped[tp]
+        norm, depth = residual_norms(prob, x)
+        return cls(prob, float(threshold_px), options, solve, x, kept, reason, dropped,
+                   dropped.copy(), norm, depth, np.zeros(Q, dtype=bool), timings)
+
+    def update_errors(self, qs: np.ndarray) -> None:
+        """Residual norms and depths of problems ``qs`` at their current x."""
+        rows, _ = group_rows(self.prob.offsets, qs)
+        self.norm[rows], self.depth[rows] = residual_norms(self.prob.subset(qs), self.x[qs])
+
+    def problems_outside(self) -> np.ndarray:
+        """The live problems with a kept term outside the threshold."""
+        bad = np.zeros(self.prob.num_problems, dtype=bool)
+        bad[self.prob.term_problem[self.kept & ~(self.norm <= self.threshold)]] = True
+        return np.flatnonzero(bad & ~self.dropped)
+
+    def kept_counts(self) -> np.ndarray:
+        """(Q,) kept terms per problem."""
+        return np.add.reduceat(self.kept.astype(np.int64), self.prob.offsets[:-1])
 
 
-def remove_outliers(prob: QuotientProblems, threshold_px: float,
-                    solve: Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray],
-                    x: np.ndarray, kept: np.ndarray | None = None, max_rounds: int = 50,
-                    min_terms: int = 2, strategy: str = "refine", solver: str = "compiled",
-                    slack_tol: float = SLACK_TOL, chunk_problems: int = 4000,
-                    readmit: bool = True, refine_rounds: int | None = 8,
-                    trial_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
-                                          np.ndarray] | None = None,
-                    local_solve: Callable[[QuotientProblems, np.ndarray, np.ndarray],
-                                          np.ndarray] | None = None,
-                    refine_max_terms: int | None = None) -> RobustResult:
+def _candidates_at(st: _RemovalState, eps: float, qs: np.ndarray, refine: bool
+                   ) -> tuple[OutlierLpResult, np.ndarray]:
+    """The slack LP at eps over the problems qs, and the terms to detach (its candidates,
+    or with ``refine`` one per problem by ``refine_candidates``)."""
+    o, prob = st.options, st.prob
+    with stage(st.timings, "lp"):
+        lp = outlier_candidates(prob, eps, st.x, st.kept, qs, o.solver, o.slack_tol,
+                                o.chunk_problems)
+        st.lp_counts["lp_solves"] += lp.lp_solves
+        st.lp_counts["lp_problems_compiled"] += lp.compiled
+    if not refine:
+        return lp, lp.candidates
+    with stage(st.timings, "refine"):
+        every = np.zeros(prob.num_terms, dtype=bool)
+        if o.refine_max_terms is not None:
+            every = lp.candidates & (st.kept_counts() > int(o.refine_max_terms))[prob.term_problem]
+        cand, n_trials = refine_candidates(
+            prob, eps, st.x, st.kept, dataclasses.replace(lp, candidates=lp.candidates & ~every),
+            local_l2 if o.trial_solve is None else o.trial_solve, min_terms=o.min_terms)
+        cand |= every
+        st.lp_counts["refine_trials"] += n_trials
+    return lp, cand
+
+
+def _inscribed_and_worst(st: _RemovalState, again: np.ndarray, refine: bool,
+                         cand: np.ndarray, has_cand: np.ndarray) -> np.ndarray:
+    """Problems whose box LP was feasible but whose point is outside the disc: the LP at
+    threshold / sqrt(2), then (where that is feasible too) the largest-error term. Returns
+    the round's candidates with theirs added (``has_cand`` is updated in place)."""
+    tp, reason = st.prob.term_problem, st.reason
+    _, cand2 = _candidates_at(st, st.threshold / np.sqrt(2.0), again, refine)
+    reason[cand2] = Removal.INSCRIBED_LP
+    cand = cand | cand2
+    has_cand[tp[cand2]] = True
+    worst_of = again[~has_cand[again]]
+    if worst_of.size:
+        in_w = np.zeros(st.prob.num_problems, dtype=bool)
+        in_w[worst_of] = True
+        w = np.where(st.kept & in_w[tp], np.nan_to_num(st.norm, posinf=1e300), -np.inf)
+        order = np.lexsort((-w, tp))       # by problem, then largest error first
+        first = order[np.searchsorted(tp[order], worst_of)]
+        reason[first] = Removal.WORST_TERM
+        cand = cand.copy()
+        cand[first] = True
+        has_cand[worst_of] = True
+    return cand
+
+
+def _detach_and_resolve(st: _RemovalState, cand: np.ndarray, has_cand: np.ndarray) -> None:
+    """Detach the round's candidates, drop the problems left with too few terms and
+    re-solve the rest locally (enough to find the next round's problems; each is solved
+    globally once its removals are settled)."""
+    tp = st.prob.term_problem
+    st.kept &= ~cand
+    changed = np.flatnonzero(has_cand)
+    st.touched[changed] = True
+    newly_dropped = changed[st.kept_counts()[changed] < st.options.min_terms]
+    st.dropped[newly_dropped] = True
+    st.pending[newly_dropped] = False
+    gone = st.kept & st.dropped[tp]
+    st.reason[gone] = Removal.PROBLEM_DROPPED
+    st.kept &= ~gone
+    resolve = changed[~st.dropped[changed]]
+    if resolve.size:
+        with stage(st.timings, "local"):
+            sub, _ = masked_problems(st.prob, resolve, st.kept)
+            local = _local_resolve if st.options.local_solve is None else st.options.local_solve
+            st.x[resolve] = local(sub, st.x[resolve], resolve)
+            st.pending[resolve] = True
+            st.update_errors(resolve)
+
+
+def _lp_round(st: _RemovalState, todo: np.ndarray) -> bool:
+    """One round over the problems ``todo`` (a kept term outside the threshold): the slack
+    LP, its candidates detached, the problems re-solved locally. Returns False where no
+    problem lost a term (a problem the LP failed on cannot progress: the rounds stop)."""
+    o, tp = st.options, st.prob.term_problem
+    st.rounds += 1
+    use_refine = o.strategy == "refine" and (o.refine_rounds is None
+                                             or st.rounds <= o.refine_rounds)
+    lp, cand = _candidates_at(st, st.threshold, todo, use_refine)
+    behind = cand & ~(st.depth > 0)
+    st.reason[cand & ~behind] = Removal.LP_CANDIDATE
+    st.reason[behind] = Removal.BEHIND_CAMERA
+    has_cand = np.zeros(st.prob.num_problems, dtype=bool)
+    has_cand[tp[cand]] = True
+    # box-feasible but outside the disc: the inscribed box, then the worst term
+    again = todo[~has_cand[todo] & (lp.status[todo] == LpStatus.OPTIMAL)]
+    if again.size:
+        cand = _inscribed_and_worst(st, again, use_refine, cand, has_cand)
+    _detach_and_resolve(st, cand, has_cand)
+    return bool(np.any(has_cand[todo]))
+
+
+def _readmit(st: _RemovalState) -> None:
+    """A detached term that fits its (kept) problem's solution goes back, where the local
+    re-solve with it keeps every term within the threshold."""
+    tp, thr = st.prob.term_problem, st.threshold
+    with stage(st.timings, "local"):
+        back = ~st.kept & (st.reason != Removal.PROBLEM_DROPPED) & ~st.dropped[tp] & \
+            (st.norm <= thr)
+        qs = np.unique(tp[back])
+        if qs.size:
+            trial = st.kept | back
+            sub, _ = masked_problems(st.prob, qs, trial)
+            local = _local_resolve if st.options.local_solve is None else st.options.local_solve
+            xq = local(sub, st.x[qs], qs)
+            nq, _ = residual_norms(sub, xq)
+            ok_q = np.logical_and.reduceat(nq <= thr, sub.offsets[:-1])
+            acc = qs[ok_q]
+            st.x[acc] = xq[ok_q]
+            take = back & np.isin(tp, acc)
+            st.kept |= take
+            st.reason[take] = Removal.KEPT
+            st.readmitted = int(take.sum())
+            st.pending[acc] = True
+            st.update_errors(acc)
+
+
+def _global_solve(st: _RemovalState) -> None:
+    """The global L2 solve of every problem whose terms changed since its last one."""
+    with stage(st.timings, "solve"):
+        ps = np.flatnonzero(st.pending)
+        st.pending[:] = False
+        sub, _ = masked_problems(st.prob, ps, st.kept)
+        st.x[ps] = st.solve(sub, st.x[ps], ps)
+        st.update_errors(ps)
+
+
+def _result(st: _RemovalState) -> RobustResult:
+    """The outcome, with the kept terms' final errors and the counts of each step."""
+    tp = st.prob.term_problem
+    norm, _ = residual_norms(st.prob, st.x)
+    unresolved = np.zeros(st.prob.num_problems, dtype=bool)
+    unresolved[tp[st.kept & ~(norm <= st.threshold)]] = True
+    unresolved &= ~st.dropped
+    removed = ~st.kept & (st.reason > 0)
+    counts = {
+        "observations_removed": int(np.sum(removed)),
+        **reason_counts(st.reason),
+        "with_dropped_problem": int(np.sum(st.reason == Removal.PROBLEM_DROPPED)),
+        "problems_touched": int(np.sum(st.touched)),
+        "problems_dropped": int(np.sum(st.dropped)),
+        "problems_unresolved": int(np.sum(unresolved)),
+        **st.lp_counts,
+        "readmitted": st.readmitted,
+    }
+    return RobustResult(kept=st.kept, x=st.x, dropped=st.dropped, touched=st.touched,
+                        unresolved=unresolved, reason=st.reason, rounds=int(st.rounds),
+                        counts=counts, timings=st.timings)
+
+
+def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
+                    kept: np.ndarray | None = None, options: RemovalOptions | None = None
+                    ) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
     ``threshold_px`` (and in front of its camera) are untouched (x bit-identical). The
-    others, each round: the slack LP at the threshold (``outlier_candidates``) over their
-    kept terms; its candidates are detached; a problem whose box LP was feasible but whose
-    point is not within the disc goes through the LP at threshold / sqrt(2), then (if that
-    is feasible too) loses its largest-error term; a problem left with fewer than
-    ``min_terms`` terms is dropped; the rest are re-solved locally (``local_solve``, LM from
-    their current point) on their kept terms, which is all the next round needs (the LP's
-    reference point only scales it). When no problem has a term outside the threshold, the
-    detached terms that fit are tried back (``readmit``), and every problem whose terms
-    changed is solved globally by ``solve``; those that this leaves with a term outside the
-    threshold go through more rounds (at most ``MAX_GLOBAL_PASSES`` global passes). So the
-    final point of every touched problem is ``solve``'s, over its final kept terms, and one
-    global solve per problem replaces one per round.
+    others, each round (``_lp_round``): the slack LP at the threshold
+    (``outlier_candidates``) over their kept terms; its candidates are detached; a problem
+    whose box LP was feasible but whose point is not within the disc goes through the LP at
+    threshold / sqrt(2), then (if that is feasible too) loses its largest-error term; a
+    problem left with fewer than ``min_terms`` terms is dropped; the rest are re-solved
+    locally (``local_solve``, LM from their current point) on their kept terms, which is all
+    the next round needs (the LP's reference point only scales it). When no problem has a
+    term outside the threshold, the detached terms that fit are tried back (``_readmit``),
+    and every problem whose terms changed is solved globally by ``solve``
+    (``_global_solve``); those that this leaves with a term outside the threshold go
+    through more rounds (at most ``MAX_GLOBAL_PASSES`` global passes). So the final point of
+    every touched problem is ``solve``'s, over its final kept terms, and one global solve per
+    problem replaces one per round.
 
     Args:
         prob: Q problems, M terms (residuals in pixels).
         threshold_px: the largest inlier reprojection error ||r_i|| (pixels).
-        solve: ``solve(sub, x_start, which) -> x`` the L2 solver (the pipeline's
-            ``l2_solver``: linear -> box -> ECTS -> polish) of the problems ``sub`` (Q',
-            terms = the kept ones; ``which`` (Q',) their indices in ``prob``, which seed
-            their draws) from x_start (Q', n), returning (Q', n).
+        solve: the global L2 solver (``SolveFn``; the pipeline's ``l2_solver``: linear ->
+            box -> ECTS -> polish).
         x: (Q, n) the L2 solution over all (kept) terms.
         kept: (M,) bool, the terms attached at the start (default all).
-        max_rounds: cap on LP rounds.
-        min_terms: a problem with fewer kept terms is dropped (2 for triangulation).
-        strategy: 'refine' (default): per problem and round, one candidate, the one whose
-            removal leaves the best L2 fit of the rest (``refine_candidates``); 'olsson': every
-            candidate (the paper's step: fewer rounds, more inliers removed).
-        refine_rounds: rounds that use 'refine' (None: all); later rounds (the few problems
-            that still hold outliers after them: long tracks with several) take every
-            candidate. 8 holds the false removals near all rounds' in fewer rounds on
-            the COLMAP video model (scripts/results_refine_rounds.py,
-            docs/results-refine-rounds.json).
-        refine_max_terms: in the 'refine' rounds, a problem with more kept terms than this
-            takes every candidate of its LP (None: none does). A long track has the
-            redundancy the L1 fit needs, so its candidates are outliers but for a few
-            inliers near the threshold, which the readmission returns; one candidate a
-            round would re-solve it once per outlier (300-view tracks with 5 % displaced:
-            15 each).
-        solver, slack_tol, chunk_problems: as in ``outlier_candidates``.
-        trial_solve: the L2 solver of ``refine_candidates``' trials (default ``local_l2``: 10
-            LM steps from the current point; the trials only rank the candidates).
-        local_solve: the rounds' re-solve (default: LM from the current point, 50 steps).
-        readmit: once the rounds are done, re-attach the detached terms that fit their
-            problem's solution (norm <= threshold) where the local re-solve with them keeps
-            every term within it (the global solve that follows checks it again).
+        options: ``RemovalOptions`` (default: its defaults).
     Returns:
         ``RobustResult``; removed terms are only masked, the input arrays are not changed.
     """
+    o = RemovalOptions() if options is None else options
     if not (np.isfinite(threshold_px) and threshold_px > 0):
         raise ValueError("threshold_px must be a positive number")
-    if int(max_rounds) < 1 or int(min_terms) < 1:
+    if int(o.max_rounds) < 1 or int(o.min_terms) < 1:
         raise ValueError("max_rounds and min_terms must be >= 1")
-    if strategy not in ("refine", "olsson"):
+    if o.strategy not in ("refine", "olsson"):
         raise ValueError("strategy must be 'refine' or 'olsson'")
-    t0 = time.perf_counter()
-    trial_solve = local_l2 if trial_solve is None else trial_solve
-    local_solve = _local_resolve if local_solve is None else local_solve
-    Q, M = prob.num_problems, prob.num_terms
-    x = np.array(x, dtype=np.float64, copy=True)
-    kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
-    reason = np.zeros(M, dtype=np.int8)
-    tp = prob.term_problem
-    dropped = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1]) < min_terms
-    reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
-    kept &= ~dropped[tp]
-    touched = dropped.copy()
     timings = {"lp": 0.0, "refine": 0.0, "local": 0.0, "solve": 0.0}
-    lp_counts = {"lp_solves": 0, "lp_problems_compiled": 0, "refine_trials": 0}
-    rounds = 0
-    inscribed = float(threshold_px) / np.sqrt(2.0)
-    norm, depth = residual_norms(prob, x)
-    # problems re-solved locally since their last global solve
-    pending = np.zeros(Q, dtype=bool)
-    readmit_done = not readmit
-    readmitted = 0
-    global_passes = 0
-    rounds_left = True
-
-    def update_errors(qs: np.ndarray) -> None:
-        rows, _ = group_rows(prob.offsets, qs)
-        norm[rows], depth[rows] = residual_norms(prob.subset(qs), x[qs])
-
-    def candidates_at(eps: float, qs: np.ndarray, refine: bool
-                      ) -> tuple[OutlierLpResult, np.ndarray]:
-        """The slack LP at eps over the problems qs, and the terms to detach (its
-        candidates, or with ``refine`` one per problem by ``refine_candidates``)."""
-        t = time.perf_counter()
-        lp = outlier_candidates(prob, eps, x, kept, qs, solver, slack_tol, chunk_problems)
-        lp_counts["lp_solves"] += lp.lp_solves
-        lp_counts["lp_problems_compiled"] += lp.compiled
-        timings["lp"] += time.perf_counter() - t
-        if not refine:
-            return lp, lp.candidates
-        t = time.perf_counter()
-        every = np.zeros(M, dtype=bool)
-        if refine_max_terms is not None:
-            n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
-            every = lp.candidates & (n_kept > int(refine_max_terms))[tp]
-        cand, n_trials = refine_candidates(
-            prob, eps, x, kept, dataclasses.replace(lp, candidates=lp.candidates & ~every),
-            trial_solve, min_terms=min_terms)
-        cand |= every
-        lp_counts["refine_trials"] += n_trials
-        timings["refine"] += time.perf_counter() - t
-        return lp, cand
-
-    while True:
-        bad_term = kept & ~(norm <= threshold_px)
-        bad_problem = np.zeros(Q, dtype=bool)
-        bad_problem[tp[bad_term]] = True
-        bad_problem &= ~dropped
-        todo = np.flatnonzero(bad_problem)
-        if todo.size and rounds_left and rounds < int(max_rounds):
-            rounds += 1
-            use_refine = strategy == "refine" and (refine_rounds is None
-                                                   or rounds <= refine_rounds)
-            lp, cand = candidates_at(float(threshold_px), todo, use_refine)
-            behind = cand & ~(depth > 0)
-            reason[cand & ~behind] = Removal.LP_CANDIDATE
-            reason[behind] = Removal.BEHIND_CAMERA
-            has_cand = np.zeros(Q, dtype=bool)
-            has_cand[tp[cand]] = True
-            # box-feasible but outside the disc: the inscribed box, then the worst term
-            again = todo[~has_cand[todo] & (lp.status[todo] == LpStatus.OPTIMAL)]
-            if again.size:
-                _, cand2 = candidates_at(inscribed, again, use_refine)
-                reason[cand2] = Removal.INSCRIBED_LP
-                cand = cand | cand2
-                has_cand[tp[cand2]] = True
-                worst_of = again[~has_cand[again]]
-                if worst_of.size:
-                    in_w = np.zeros(Q, dtype=bool)
-                    in_w[worst_of] = True
-                    w = np.where(kept & in_w[tp], np.nan_to_num(norm, posinf=1e300), -np.inf)
-                    order = np.lexsort((-w, tp))       # by problem, then largest error first
-                    first = order[np.searchsorted(tp[order], worst_of)]
-                    reason[first] = Removal.WORST_TERM
-                    cand = cand.copy()
-                    cand[first] = True
-                    has_cand[worst_of] = True
-            kept &= ~cand
-            changed = np.flatnonzero(has_cand)
-            touched[changed] = True
-            n_kept = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1])
-            newly_dropped = changed[n_kept[changed] < min_terms]
-            dropped[newly_dropped] = True
-            pending[newly_dropped] = False
-            gone = kept & dropped[tp]
-            reason[gone] = Removal.PROBLEM_DROPPED
-            kept &= ~gone
-            resolve = changed[~dropped[changed]]
-            if resolve.size:
-                # a local re-solve is enough to find the next round's problems; each is
-                # solved globally once its removals are settled (below)
-                t = time.perf_counter()
-                sub, _ = masked_problems(prob, resolve, kept)
-                x[resolve] = local_solve(sub, x[resolve], resolve)
-                pending[resolve] = True
-                update_errors(resolve)
-                timings["local"] += time.perf_counter() - t
-            # a problem the LP failed on and that lost nothing cannot progress: stop
-            if not np.any(has_cand[todo]):
-                rounds_left = False
-            continue
-        if not readmit_done:
-            readmit_done = True
-            t = time.perf_counter()
-            # a detached term that fits its (kept) problem's solution goes back, where the
-            # re-solve with it keeps every term within the threshold
-            back = ~kept & (reason != Removal.PROBLEM_DROPPED) & ~dropped[tp] & \
-                (norm <= threshold_px)
-            qs = np.unique(tp[back])
-            if qs.size:
-                trial = kept | back
-                sub, _ = masked_problems(prob, qs, trial)
-                xq = local_solve(sub, x[qs], qs)
-                nq, _ = residual_norms(sub, xq)
-                ok_q = np.logical_and.reduceat(nq <= threshold_px, sub.offsets[:-1])
-                acc = qs[ok_q]
-                x[acc] = xq[ok_q]
-                take = back & np.isin(tp, acc)
-                kept |= take
-                reason[take] = Removal.KEPT
-                readmitted = int(take.sum())
-                pending[acc] = True
-                update_errors(acc)
-            timings["local"] += time.perf_counter() - t
-        if pending.any():
-            # the global L2 solve of every problem whose terms changed; a problem it leaves
-            # with a term outside the threshold goes back to the rounds
-            t = time.perf_counter()
-            ps = np.flatnonzero(pending)
-            pending[:] = False
-            sub, _ = masked_problems(prob, ps, kept)
-            x[ps] = solve(sub, x[ps], ps)
-            update_errors(ps)
-            timings["solve"] += time.perf_counter() - t
-            global_passes += 1
-            if global_passes < MAX_GLOBAL_PASSES:
+    with stage(timings, "total"):
+        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings)
+        rounds_left, readmit_done, global_passes = True, not o.readmit, 0
+        while True:
+            todo = st.problems_outside()
+            if todo.size and rounds_left and st.rounds < int(o.max_rounds):
+                rounds_left = _lp_round(st, todo)
                 continue
-        break
-    norm, _ = residual_norms(prob, x)
-    unresolved = np.zeros(Q, dtype=bool)
-    unresolved[tp[kept & ~(norm <= threshold_px)]] = True
-    unresolved &= ~dropped
-    removed = ~kept & (reason > 0)
-    counts = {
-        "observations_removed": int(np.sum(removed)),
-        "lp_candidates": int(np.sum(reason == Removal.LP_CANDIDATE)),
-        "behind_camera": int(np.sum(reason == Removal.BEHIND_CAMERA)),
-        "inscribed_lp": int(np.sum(reason == Removal.INSCRIBED_LP)),
-        "worst_term": int(np.sum(reason == Removal.WORST_TERM)),
-        "with_dropped_problem": int(np.sum(reason == Removal.PROBLEM_DROPPED)),
-        "problems_touched": int(np.sum(touched)),
-        "problems_dropped": int(np.sum(dropped)),
-        "problems_unresolved": int(np.sum(unresolved)),
-        **lp_counts,
-        "readmitted": readmitted,
-    }
-    timings["total"] = time.perf_counter() - t0
-    return RobustResult(kept=kept, x=x, dropped=dropped, touched=touched, unresolved=unresolved,
-                        reason=reason, rounds=int(rounds), counts=counts, timings=timings)
+            if not readmit_done:
+                readmit_done = True
+                _readmit(st)
+            if st.pending.any():
+                # a problem the global solve leaves with a term outside goes back to the rounds
+                _global_solve(st)
+                global_passes += 1
+                if global_passes < MAX_GLOBAL_PASSES:
+                    continue
+            break
+    return _result(st)
 
 
 def term_centers(prob: QuotientProblems) -> np.ndarray:
