@@ -271,6 +271,115 @@ def run_method(scene: Scene, method: str, options: ResectOptions,
     return CameraRun(method, sol, time.perf_counter() - t)
 
 
+@dataclass
+class _MethodRuns:
+    """Every method's run on the same images, and what the report takes from each."""
+
+    runs: dict[str, CameraRun] = field(default_factory=dict)
+    scenes: dict[str, Scene] = field(default_factory=dict)
+    entries: dict[str, Any] = field(default_factory=dict)
+    costs: dict[str, ImageCosts] = field(default_factory=dict)
+    hist: dict[str, Any] | None = None
+    """The primary method's error histogram of the detached observations (``robust``)."""
+
+
+def _checked_kind(scene: Scene, o: ResectOptions, compare: tuple[str, ...]) -> str:
+    """The camera kind of the run; refuses the combinations that do not exist."""
+    kind = o.camera or default_camera_kind(scene)
+    if o.certify and kind != "projective":
+        raise UsageError("--certify: the certificate is for projective cameras (a pose, with "
+                         "its rotation unknown, is not a quotient-of-affine problem); use "
+                         "--camera projective")
+    if kind == "projective":
+        _check_projective_ok(scene)
+        if "colmap" in compare:
+            raise UsageError("--compare colmap: COLMAP estimates a pose with K fixed, not a "
+                             "projective camera; use --camera pose")
+    return kind
+
+
+def _run_methods(scene: Scene, obs: ImageObservations, o: ResectOptions,
+                 compare: tuple[str, ...], input_costs: ImageCosts,
+                 progress: ProgressFn | None) -> _MethodRuns:
+    """The primary method and the comparisons, each with its output scene and report entry."""
+    kind = o.camera
+    methods = [o.method] + [c for c in compare if c != o.method]
+    mr = _MethodRuns()
+    for k, name in enumerate(methods):
+        if progress:
+            progress("resect", k, len(methods))
+        # the outlier stage is the primary method's; Bisect-I and the DLT see every observation
+        run = run_method(scene, name, o if name in (o.method, "colmap")
+                         else dataclasses.replace(o, robust=False), obs)
+        mr.runs[name] = run
+        out_scene = scene_with_cameras(scene, run.solution, kind if name != "colmap" else "pose")
+        if run.solution.detached is not None:
+            if name == o.method:
+                P = run.solution.P if kind == "projective" else None
+                mr.hist = outlier_error_summary(scene, out_scene, run.solution.detached,
+                                                o.inlier_threshold,
+                                                after=image_errors(out_scene, P)[:2])
+            out_scene = out_scene.detach_observations(run.solution.detached)
+        mr.scenes[name] = out_scene
+        P_run = run.solution.P if (kind == "projective" and name != "colmap") else None
+        kept = None if run.solution.detached is None else ~run.solution.detached
+        mr.costs[name] = image_costs(out_scene, obs, P_run, kept)
+        mr.entries[name] = method_entry(scene, out_scene, run.solution, run.time_s,
+                                        kind if name != "colmap" else "pose", mr.costs[name],
+                                        None if o.robust else input_costs)
+    if progress:
+        progress("resect", len(methods), len(methods))
+    return mr
+
+
+def _image_rows(scene: Scene, obs: ImageObservations, primary: CameraSolution
+                ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The report's ``failed_images`` and ``images`` lists of the primary method."""
+    failed_images = [{"image": scene.img_names[i], "image_id": int(scene.img_ids[i]),
+                      "reason": ImageStatus(primary.reason[i]).name.lower() if primary.reason[i]
+                      else "mirror_not_written", "message": msg}
+                     for i, msg in sorted(primary.messages.items())]
+    images = [{"name": scene.img_names[i], "id": int(scene.img_ids[i]),
+               "num_points": int(obs.num_points[i]), "route": str(primary.route[i]),
+               "status": ImageStatus(primary.reason[i]).name.lower() if primary.reason[i]
+               else ("ok" if primary.written[i] else "mirror_not_written"),
+               "certified": None if primary.certified is None
+               or primary.certificate_reason[i] < 0 else bool(primary.certified[i])}
+              for i in range(scene.num_images)]
+    return failed_images, images
+
+
+def _resect_report(scene: Scene, obs: ImageObservations, o: ResectOptions, mr: _MethodRuns,
+                   input_costs: ImageCosts, header: dict[str, Any]) -> dict[str, Any]:
+    """report.json of ``ects resect`` (``header``: ``report_header``'s block)."""
+    kind, primary, entries = o.camera, mr.runs[o.method].solution, mr.entries
+    failed_images, images = _image_rows(scene, obs, primary)
+    report = header
+    report.update({
+        "camera": kind,
+        "unknowns_per_image": 11 if kind == "projective" else 6,
+        "num_points": scene.num_points,
+        "num_observations": scene.num_observations,
+        "num_usable_observations": int(obs.rows.size),
+        "methods": entries,
+        "failed": primary.failure_counts(),
+        "num_failed": int(np.sum(~primary.solved)),
+        "num_mirror_not_written": int(np.sum(primary.solved & ~primary.written)),
+        "failed_images": failed_images,
+        "images": images,
+    })
+    report["images_check"] = _images_check(primary, kind, mr.costs, input_costs, o)
+    if o.robust:
+        counts = primary.extra.get("outliers", {})
+        report["outliers"] = {"threshold_px": o.inlier_threshold, **counts,
+                              "scope": "per image, in the ideal (undistorted) image; every "
+                                       "method is measured on its own inliers",
+                              "error_hist": mr.hist}
+    if "bisect" in entries and entries[o.method]["time_s"] > 0:
+        report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / entries[o.method]["time_s"]
+    return report
+
+
 def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None = None,
                  options: ResectOptions | None = None, output_format: str | None = None,
                  overwrite: bool = False, input_format: str | None = None,
@@ -297,84 +406,17 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
             raise UsageError(f"unknown comparison method {c!r} (bisect, colmap, dlt)")
     t_start = time.perf_counter()
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
-    kind = o.camera or default_camera_kind(scene)
-    o = dataclasses.replace(o, camera=kind)
-    if o.certify and kind != "projective":
-        raise UsageError("--certify: the certificate is for projective cameras (a pose, with "
-                         "its rotation unknown, is not a quotient-of-affine problem); use "
-                         "--camera projective")
-    if kind == "projective":
-        _check_projective_ok(scene)
-        if "colmap" in compare:
-            raise UsageError("--compare colmap: COLMAP estimates a pose with K fixed, not a "
-                             "projective camera; use --camera pose")
+    o = dataclasses.replace(o, camera=_checked_kind(scene, o, compare))
     compile_s = warm_up() + warm_up_pose()
     obs = image_observations(scene)
-    methods = [o.method] + [c for c in compare if c != o.method]
-    runs: dict[str, CameraRun] = {}
-    scenes: dict[str, Scene] = {}
-    entries: dict[str, Any] = {}
-    costs: dict[str, ImageCosts] = {}
     input_costs = image_costs(scene, obs)
-    for k, name in enumerate(methods):
-        if progress:
-            progress("resect", k, len(methods))
-        # the outlier stage is the primary method's; Bisect-I and the DLT see every observation
-        run = run_method(scene, name, o if name in (o.method, "colmap")
-                         else dataclasses.replace(o, robust=False), obs)
-        runs[name] = run
-        scenes[name] = scene_with_cameras(scene, run.solution, kind if name != "colmap" else "pose")
-        if run.solution.detached is not None:
-            if name == o.method:
-                P = run.solution.P if kind == "projective" else None
-                hist = outlier_error_summary(scene, scenes[name], run.solution.detached,
-                                             o.inlier_threshold,
-                                             after=image_errors(scenes[name], P)[:2])
-            scenes[name] = scenes[name].detach_observations(run.solution.detached)
-        P_run = run.solution.P if (kind == "projective" and name != "colmap") else None
-        kept = None if run.solution.detached is None else ~run.solution.detached
-        costs[name] = image_costs(scenes[name], obs, P_run, kept)
-        entries[name] = method_entry(scene, scenes[name], run.solution, run.time_s,
-                                     kind if name != "colmap" else "pose", costs[name],
-                                     None if o.robust else input_costs)
-    if progress:
-        progress("resect", len(methods), len(methods))
-    primary = runs[o.method].solution
-    failed_images = [{"image": scene.img_names[i], "image_id": int(scene.img_ids[i]),
-                      "reason": ImageStatus(primary.reason[i]).name.lower() if primary.reason[i]
-                      else "mirror_not_written", "message": msg}
-                     for i, msg in sorted(primary.messages.items())]
-    report = report_header("resect", scene, o.method, o, t_read, compile_s)
-    report.update({
-        "camera": kind,
-        "unknowns_per_image": 11 if kind == "projective" else 6,
-        "num_points": scene.num_points,
-        "num_observations": scene.num_observations,
-        "num_usable_observations": int(obs.rows.size),
-        "methods": entries,
-        "failed": primary.failure_counts(),
-        "num_failed": int(np.sum(~primary.solved)),
-        "num_mirror_not_written": int(np.sum(primary.solved & ~primary.written)),
-        "failed_images": failed_images,
-        "images": [{"name": scene.img_names[i], "id": int(scene.img_ids[i]),
-                    "num_points": int(obs.num_points[i]), "route": str(primary.route[i]),
-                    "status": ImageStatus(primary.reason[i]).name.lower() if primary.reason[i]
-                    else ("ok" if primary.written[i] else "mirror_not_written"),
-                    "certified": None if primary.certified is None
-                    or primary.certificate_reason[i] < 0 else bool(primary.certified[i])}
-                   for i in range(scene.num_images)],
-    })
-    report["images_check"] = _images_check(primary, kind, costs, input_costs, o)
-    if o.robust:
-        counts = primary.extra.get("outliers", {})
-        report["outliers"] = {"threshold_px": o.inlier_threshold, **counts,
-                              "scope": "per image, in the ideal (undistorted) image; every "
-                                       "method is measured on its own inliers",
-                              "error_hist": hist}
-    if "bisect" in entries and entries[o.method]["time_s"] > 0:
-        report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / entries[o.method]["time_s"]
-    result = ResectionResult(scenes[o.method], report, runs, input_scene=scene, scenes=scenes)
-    result.tables["images"] = image_table(scene, scenes[o.method], primary, costs[o.method],
-                                          input_costs, kind)
+    mr = _run_methods(scene, obs, o, compare, input_costs, progress)
+    report = _resect_report(scene, obs, o, mr, input_costs,
+                            report_header("resect", scene, o.method, o, t_read, compile_s))
+    primary = mr.runs[o.method].solution
+    result = ResectionResult(mr.scenes[o.method], report, mr.runs, input_scene=scene,
+                             scenes=mr.scenes)
+    result.tables["images"] = image_table(scene, mr.scenes[o.method], primary,
+                                          mr.costs[o.method], input_costs, o.camera)
     # the 3-D points are the input's: no point cloud is written
     return finish(result, out, output_format, overwrite, t_start, ply=False, progress=progress)

@@ -215,25 +215,13 @@ def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     return solved, slack, dual, x, int(its.sum())
 
 
-@dataclass
-class _LpTally:
-    """What ``outlier_candidates`` gathers over its chunks (M terms, Q problems)."""
-
-    slack: np.ndarray
-    dual: np.ndarray
-    status: np.ndarray
-    x: np.ndarray
-    solves: int = 0
-    compiled: int = 0
-    iterations: int = 0
-
-    def take(self, rows: np.ndarray, ids: np.ndarray, slack: np.ndarray, dual: np.ndarray,
-             x: np.ndarray) -> None:
-        """Record the solved problems ``ids`` (their terms are ``rows``)."""
-        self.slack[rows] = slack
-        self.dual[rows] = dual
-        self.x[ids] = x
-        self.status[ids] = LpStatus.OPTIMAL
+def _take(res: OutlierLpResult, rows: np.ndarray, ids: np.ndarray, slack: np.ndarray,
+          dual: np.ndarray, x: np.ndarray) -> None:
+    """Record the LPs of the solved problems ``ids`` (their terms are ``rows``) in ``res``."""
+    res.slack[rows] = slack
+    res.dual[rows] = dual
+    res.x[ids] = x
+    res.status[ids] = LpStatus.OPTIMAL
 
 
 def _lp_inputs(prob: QuotientProblems, x_ref: np.ndarray | None, active: np.ndarray | None,
@@ -257,37 +245,37 @@ def _lp_inputs(prob: QuotientProblems, x_ref: np.ndarray | None, active: np.ndar
 
 
 def _solve_chunk(prob: QuotientProblems, ids: np.ndarray, active: np.ndarray,
-                 x_ref: np.ndarray, eps: float, solver: str, tally: _LpTally) -> None:
+                 x_ref: np.ndarray, eps: float, solver: str, res: OutlierLpResult) -> None:
     """The LPs of problems ``ids``: compiled first (``solver='compiled'``), the rest as one
     HiGHS block LP, and where that fails each problem on its own (a failure stays local)."""
     sub, rows = masked_problems(prob, ids, active)
     if solver == "compiled":
         done, s, dl, xs, its = _solve_compiled(sub, x_ref[ids], eps)
-        tally.iterations += its
+        res.iterations += its
         term_done = done[sub.term_problem]
-        tally.take(rows[term_done], ids[done], s[term_done], dl[term_done], xs[done])
-        tally.compiled += int(done.sum())
+        _take(res, rows[term_done], ids[done], s[term_done], dl[term_done], xs[done])
+        res.compiled += int(done.sum())
         if done.all():
             return
         ids = ids[~done]
         sub, rows = masked_problems(prob, ids, active)
     ok, s, dl, xs, its = _solve_block(sub, x_ref[ids], eps,
                                       "simplex" if solver == "compiled" else solver)
-    tally.solves += 1
-    tally.iterations += its
+    res.lp_solves += 1
+    res.iterations += its
     if ok:
-        tally.take(rows, ids, s, dl, xs)
+        _take(res, rows, ids, s, dl, xs)
         return
     term_of = np.repeat(np.arange(ids.size), np.diff(sub.offsets))
     for k, q in enumerate(ids):
         one = sub.subset(np.array([k]))
         ok1, s1, d1, x1, its1 = _solve_block(one, x_ref[[q]], eps, solver)
-        tally.solves += 1
-        tally.iterations += its1
+        res.lp_solves += 1
+        res.iterations += its1
         if ok1:
-            tally.take(rows[term_of == k], np.array([q]), s1, d1, x1)
+            _take(res, rows[term_of == k], np.array([q]), s1, d1, x1)
         else:
-            tally.status[q] = LpStatus.FAILED
+            res.status[q] = LpStatus.FAILED
 
 
 def outlier_candidates(prob: QuotientProblems, threshold_px: float,
@@ -320,18 +308,17 @@ def outlier_candidates(prob: QuotientProblems, threshold_px: float,
     t0 = time.perf_counter()
     active, x_ref, problems = _lp_inputs(prob, x_ref, active, problems)
     M = prob.num_terms
-    tally = _LpTally(np.zeros(M), np.zeros(M), np.zeros(prob.num_problems, dtype=np.int8),
-                     x_ref.copy())
+    res = OutlierLpResult(candidates=np.zeros(M, dtype=bool), slack=np.zeros(M),
+                          dual=np.zeros(M), status=np.zeros(prob.num_problems, dtype=np.int8),
+                          x=x_ref.copy())
     chunk = max(1, int(chunk_problems))
     for c0 in range(0, problems.size, chunk):
         _solve_chunk(prob, problems[c0:c0 + chunk], active, x_ref, float(threshold_px), solver,
-                     tally)
+                     res)
     # the dual support (it holds every positive slack): a subset that no x fits within eps
-    candidates = active & ((tally.slack > slack_tol) | (tally.dual > slack_tol))
-    return OutlierLpResult(candidates=candidates, slack=tally.slack, dual=tally.dual,
-                           status=tally.status, x=tally.x, time_s=time.perf_counter() - t0,
-                           lp_solves=tally.solves, compiled=tally.compiled,
-                           iterations=tally.iterations)
+    res.candidates = active & ((res.slack > slack_tol) | (res.dual > slack_tol))
+    res.time_s = time.perf_counter() - t0
+    return res
 
 
 def local_l2(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray | None = None,
