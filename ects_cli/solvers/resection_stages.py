@@ -1,8 +1,10 @@
 """The solver stages of resection that follow a step's ``estimate``: the mirror-image test
-(``estimate``'s ``reject_start`` hook), the projective certificate, and the pose stages
-(step 4's polish of (R, t) and, with outlier removal, step 5's translation check and the
-polish again of the images that lost observations). ``tasks.resection_route`` calls each
-once per step; it keeps the bookkeeping (which image failed, which observations are kept).
+(``estimate``'s ``reject_start`` hook), the projective certificate, the pose stages (step
+4's polish of (R, t) and, with outlier removal, step 5's translation check and the polish
+again of the images that lost observations) and the multi-start polish (``best_of_starts``:
+every start of every image in one batch, the lowest cost kept). ``tasks.resection_route``
+and ``tasks.pose_starts`` call each once per step; they keep the bookkeeping (which image
+failed, which observations are kept, which start is which).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from ..problems.resection import Normalisation, projective_from_x, projective_pr
 from ..timing import stage
 from .certificate import CertificateResult, certify_minima
 from .pipeline import Estimate, EstimationOptions, estimate
-from .pose import polish_pose
+from .local import CONVERGED_FTOL
+from .pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
 
 #: (xyz (M, 3), uv (M, 2), offsets (Q + 1,)): the ideal observations of Q images, CSR
 ImageRows = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -108,3 +111,98 @@ def refine_poses(R: np.ndarray, t: np.ndarray, K: np.ndarray, rows: ImageRows,
             inl = _kept_rows(rows, np.flatnonzero(keep)[sel], est.kept)
             R[sel], t[sel], _ = polish_pose(R[sel], t[sel], K[keep][sel], *inl, lm_iterations)
     return PoseRefinement(R, t, keep, est)
+
+
+@dataclass
+class FullModelRows:
+    """The observations of Q images through the full camera model, CSR by image."""
+
+    cameras: np.ndarray
+    """(Q, 9) each image's ``camera.projection_table`` row."""
+    usable: np.ndarray
+    """(Q,) bool: the camera's model is one the full-model polish projects
+    (``camera.POLISH_MODELS``); the others are polished in the ideal image."""
+    xyz: np.ndarray
+    """(M, 3) the observed points."""
+    xy: np.ndarray
+    """(M, 2) the observed (distorted) pixels."""
+    offsets: np.ndarray
+
+
+@dataclass
+class PoseChoice:
+    """The pose kept for each of Q images and what it costs."""
+
+    R: np.ndarray
+    t: np.ndarray
+    start: np.ndarray
+    """(Q,) index of the start that gave the kept pose."""
+    cost_full: np.ndarray
+    """(Q,) sum of squared errors through the full camera model (pixels^2)."""
+    cost_ideal: np.ndarray
+    """(Q,) sum of squared errors in the ideal (undistorted) image, same pose."""
+    full_model: np.ndarray
+    """(Q,) bool: the full camera model was minimised (False: the ideal image, the camera's
+    model being one the polish cannot project)."""
+
+
+def _stacked(positions: np.ndarray, off: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """``S`` copies of the CSR rows ``positions`` / ``off`` one after the other."""
+    counts = np.tile(np.diff(off), S)
+    return np.tile(positions, S), offsets_from_lengths(counts)
+
+
+def _polish_all_starts(R0: np.ndarray, t0: np.ndarray, K: np.ndarray, ideal: ImageRows,
+                       full: FullModelRows, max_iterations: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every start (S * Q, start-major) polished, through the full camera model where the
+    image's camera allows it, in the ideal image elsewhere: R, t and their costs."""
+    Q = K.shape[0]
+    S = R0.shape[0] // Q
+    R, t, cost = np.empty_like(R0), np.empty_like(t0), np.full(S * Q, np.inf)
+    for use_full in (True, False):
+        sel_q = np.flatnonzero(full.usable == use_full)
+        if sel_q.size == 0:
+            continue
+        sel = (np.arange(S)[:, None] * Q + sel_q[None, :]).ravel()
+        if use_full:
+            pos, off = _stacked(*group_rows(full.offsets, sel_q), S)
+            R[sel], t[sel], cost[sel] = polish_pose_full(
+                R0[sel], t0[sel], np.tile(full.cameras[sel_q], (S, 1)), full.xyz[pos],
+                full.xy[pos], off, max_iterations, ftol=CONVERGED_FTOL, predicted_stop=True)
+        else:
+            pos, off = _stacked(*group_rows(ideal[2], sel_q), S)
+            R[sel], t[sel], cost[sel] = polish_pose(
+                R0[sel], t0[sel], np.tile(K[sel_q], (S, 1, 1)), ideal[0][pos], ideal[1][pos],
+                off, max_iterations)
+    return R, t, cost
+
+
+def best_of_starts(R_starts: np.ndarray, t_starts: np.ndarray, K: np.ndarray,
+                   ideal: ImageRows, full: FullModelRows, max_iterations: int) -> PoseChoice:
+    """Polish every start of Q images and keep the lowest cost (ties: the first start).
+
+    Args:
+        R_starts, t_starts: (S, Q, 3, 3), (S, Q, 3) the candidate poses (NaN: no such start).
+        K: (Q, 3, 3) the images' intrinsics.
+        ideal: the images' kept ideal observations; full: their observations through the
+            full camera model.
+        max_iterations: LM iterations at most per start.
+    """
+    S, Q = R_starts.shape[:2]
+    R0 = R_starts.reshape(S * Q, 3, 3)
+    t0 = t_starts.reshape(S * Q, 3)
+    bad = ~(np.isfinite(R0).all(axis=(1, 2)) & np.isfinite(t0).all(axis=1))
+    R0 = np.where(bad[:, None, None], np.eye(3), R0)
+    t0 = np.where(bad[:, None], 0.0, t0)
+    R, t, cost = _polish_all_starts(R0, t0, K, ideal, full, max_iterations)
+    cost = np.where(bad | ~np.isfinite(cost), np.inf, cost).reshape(S, Q)
+    pick = np.argmin(cost, axis=0)  # the first of equal costs
+    flat = pick * Q + np.arange(Q)
+    Rb, tb = R[flat], t[flat]
+    ideal_cost, _ = pose_costs(Rb, tb, K, *ideal)
+    fcost = np.full(Q, np.nan)
+    if full.usable.any():
+        fcost_all, _ = pose_costs_full(Rb, tb, full.cameras, full.xyz, full.xy, full.offsets)
+        fcost = np.where(full.usable, fcost_all, np.nan)
+    return PoseChoice(Rb, tb, pick, fcost, ideal_cost, full.usable)

@@ -24,9 +24,8 @@ from ..camera import POLISH_MODELS, projection_table
 from ..csr import group_rows, offsets_from_lengths
 from ..problems.resection import ImageObservations
 from ..scene import Scene
-from ..solvers.local import CONVERGED_FTOL
 from ..solvers.minimal_pose import RansacOptions, ransac_poses
-from ..solvers.pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
+from ..solvers.resection_stages import FullModelRows, PoseChoice, best_of_starts
 
 #: the starts, in the order that breaks ties (the route's pose first)
 START_NAMES = ("route", "input", "ransac", "linear")
@@ -53,23 +52,6 @@ class PoseStarts:
                    np.stack([t, scene.img_t[ids], tr, linear[1][ids]]))
 
 
-@dataclass
-class PoseChoice:
-    """The pose kept for each of Q images and what it costs."""
-
-    R: np.ndarray
-    t: np.ndarray
-    start: np.ndarray
-    """(Q,) index into ``PoseStarts.names`` of the start that gave the kept pose."""
-    cost_full: np.ndarray
-    """(Q,) sum of squared errors through the full camera model (pixels^2)."""
-    cost_ideal: np.ndarray
-    """(Q,) sum of squared errors in the ideal (undistorted) image, same pose."""
-    full_model: np.ndarray
-    """(Q,) bool: the full camera model was minimised (False: the ideal image, the camera's
-    model being one the polish cannot project)."""
-
-
 def full_model_rows(scene: Scene, ids: np.ndarray, dropped: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray]:
     """The scene's observations of images ``ids`` (every observation, whether or not it
@@ -93,16 +75,11 @@ def ransac_starts(obs: ImageObservations, ids: np.ndarray, K: np.ndarray, seed: 
     return R, t
 
 
-def _stacked(rows: np.ndarray, off: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
-    """``S`` copies of the CSR rows ``rows`` / ``off`` one after the other."""
-    counts = np.tile(np.diff(off), S)
-    return np.tile(rows, S), offsets_from_lengths(counts)
-
-
 def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
               obs: ImageObservations, obs_rows: tuple[np.ndarray, np.ndarray],
               full_rows: tuple[np.ndarray, np.ndarray], max_iterations: int) -> PoseChoice:
-    """Polish every start of images ``ids`` and keep the lowest cost (ties: the first start).
+    """Polish every start of images ``ids`` and keep the lowest cost (ties: the first start;
+    ``solvers.resection_stages.best_of_starts`` on the scene's arrays).
 
     Args:
         scene: the scene (points, observed pixels, cameras).
@@ -112,48 +89,15 @@ def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
         full_rows: the scene observation rows / offsets of ``ids`` (``full_model_rows``).
         max_iterations: LM iterations at most per start.
     """
-    S, Q = starts.R.shape[:2]
     table, _ = projection_table(scene)
     cam_idx = scene.img_camera[ids]
-    full = np.array([m in POLISH_MODELS for m in scene.cam_model], dtype=bool)[cam_idx]
-    R0 = starts.R.reshape(S * Q, 3, 3)
-    t0 = starts.t.reshape(S * Q, 3)
-    bad = ~(np.isfinite(R0).all(axis=(1, 2)) & np.isfinite(t0).all(axis=1))
-    R0 = np.where(bad[:, None, None], np.eye(3), R0)
-    t0 = np.where(bad[:, None], 0.0, t0)
-    R = np.empty_like(R0)
-    t = np.empty_like(t0)
-    cost = np.full(S * Q, np.inf)
-    for use_full in (True, False):
-        sel_q = np.flatnonzero(full == use_full)
-        if sel_q.size == 0:
-            continue
-        sel = (np.arange(S)[:, None] * Q + sel_q[None, :]).ravel()
-        if use_full:
-            rows, off = group_rows(full_rows[1], sel_q)
-            rws, offs = _stacked(full_rows[0][rows], off, S)
-            cam = np.tile(table[cam_idx[sel_q]], (S, 1))
-            R[sel], t[sel], cost[sel] = polish_pose_full(
-                R0[sel], t0[sel], cam, scene.points_xyz[scene.obs_track[rws]],
-                scene.obs_xy[rws], offs, max_iterations, ftol=CONVERGED_FTOL, predicted_stop=True)
-        else:
-            rows, off = group_rows(obs_rows[1], sel_q)
-            rws, offs = _stacked(obs_rows[0][rows], off, S)
-            R[sel], t[sel], cost[sel] = polish_pose(
-                R0[sel], t0[sel], np.tile(K[sel_q], (S, 1, 1)), obs.xyz[rws], obs.uv[rws],
-                offs, max_iterations)
-    cost = np.where(bad | ~np.isfinite(cost), np.inf, cost).reshape(S, Q)
-    pick = np.argmin(cost, axis=0)  # the first of equal costs
-    flat = pick * Q + np.arange(Q)
-    Rb, tb = R[flat], t[flat]
-    ideal, _ = pose_costs(Rb, tb, K, obs.xyz[obs_rows[0]], obs.uv[obs_rows[0]], obs_rows[1])
     fr, fo = full_rows
-    fcost = np.full(Q, np.nan)
-    if full.any():
-        fcost_all, _ = pose_costs_full(Rb, tb, table[cam_idx],
-                                       scene.points_xyz[scene.obs_track[fr]], scene.obs_xy[fr], fo)
-        fcost = np.where(full, fcost_all, np.nan)
-    return PoseChoice(Rb, tb, pick, fcost, ideal, full)
+    full = FullModelRows(table[cam_idx],
+                         np.array([m in POLISH_MODELS for m in scene.cam_model],
+                                  dtype=bool)[cam_idx],
+                         scene.points_xyz[scene.obs_track[fr]], scene.obs_xy[fr], fo)
+    ideal = (obs.xyz[obs_rows[0]], obs.uv[obs_rows[0]], obs_rows[1])
+    return best_of_starts(starts.R, starts.t, K, ideal, full, max_iterations)
 
 
 def multistart_poses(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
