@@ -51,6 +51,8 @@ __all__ = ["CAMERA_KINDS", "METHODS", "MIN_POINTS_PLANAR", "MIN_POINTS_PROJECTIV
 
 CAMERA_KINDS = ("projective", "pose")
 METHODS = ("dlt", "ects", "bisect", "colmap")
+
+
 @dataclass
 class ResectOptions(TaskOptions):
     """Options of ``ects resect``; the CLI exposes the main ones. ``ects`` is the same for

@@ -58,7 +58,9 @@ def fallback_radius_x(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -
 
 
 def estimation_options(o: ResectOptions, method: str, rule: str = "first_in_front",
-                min_points: int = MIN_POINTS_PROJECTIVE) -> EstimationOptions:
+                       min_points: int = MIN_POINTS_PROJECTIVE) -> EstimationOptions:
+    """The pipeline's options of one step by ``method`` (with ``robust``, Olsson's outlier
+    stage at the inlier threshold, a camera dropped below ``min_points`` inliers)."""
     robust = RobustOptions(o.inlier_threshold, min_terms=min_points, strategy="olsson") \
         if o.robust and method in ("ects", "dlt") else None
     return EstimationOptions(method=method, objective="l2", polish=o.polish, ects=o.ects,
@@ -67,12 +69,14 @@ def estimation_options(o: ResectOptions, method: str, rule: str = "first_in_fron
                              start_rule=rule, start_requires_first=True, robust=robust)
 
 
-def add_stage_timings(timings: dict[str, float], stage: str, est: Estimate) -> None:
+def add_stage_timings(timings: dict[str, float], step: str, est: Estimate) -> None:
+    """Add one step's ``estimate`` timings to the route's, as '<step>_<stage>' (the linear
+    starts of every step but the translation's together, as 'linear')."""
     for k, v in est.timings.items():
         if v and k != "linear":
-            timings[f"{stage}_{k}"] = timings.get(f"{stage}_{k}", 0.0) + v
-    timings["linear" if stage != "translation" else "translation_linear"] = \
-        timings.get("linear" if stage != "translation" else "translation_linear", 0.0) + \
+            timings[f"{step}_{k}"] = timings.get(f"{step}_{k}", 0.0) + v
+    timings["linear" if step != "translation" else "translation_linear"] = \
+        timings.get("linear" if step != "translation" else "translation_linear", 0.0) + \
         est.timings["linear"]
 
 

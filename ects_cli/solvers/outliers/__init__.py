@@ -51,8 +51,8 @@ leaves a term outside the threshold.
 """
 
 from .known_rotations import (KnownRotationLpResult, KnownRotationRemovalOptions,
-                              KnownRotationRobustResult, known_rotation_outlier_candidates, known_rotation_subsystem,
-                              remove_outliers_known_rotations)
+                              KnownRotationRobustResult, known_rotation_outlier_candidates,
+                              known_rotation_subsystem, remove_outliers_known_rotations)
 from .lp import (LP_SOLVERS, SLACK_TOL, LpStatus, OutlierLpResult, masked_problems,
                  outlier_candidates, refine_candidates, residual_norms)
 from .removal import (Removal, RemovalOptions, RemovalOutcome, RobustResult, remove_outliers,

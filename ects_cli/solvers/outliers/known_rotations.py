@@ -117,8 +117,8 @@ def known_rotation_outlier_candidates(system: KnownRotationSystem, t: np.ndarray
     in_lp = np.isin(np.arange(M), use)
     cand = in_lp & ((slack > slack_tol) | (dual > slack_tol))
     return KnownRotationLpResult(candidates=cand, slack=slack, dual=dual, behind_input=behind,
-                                 ok=bool(ok), t=t_lp, X=X_lp, time_s=time.perf_counter() - t0, num_variables=nc,
-                                 num_rows=4 * Ma)
+                                 ok=bool(ok), t=t_lp, X=X_lp, time_s=time.perf_counter() - t0,
+                                 num_variables=nc, num_rows=4 * Ma)
 
 
 def known_rotation_subsystem(system: KnownRotationSystem, keep: np.ndarray, min_terms: int = 2
