@@ -146,7 +146,7 @@ def write_markdown(path: Path, results: dict, machine: dict, command: str) -> No
         L.append("| method | RMS px | track-RMS px | mean px | max px | L∞ coord. px | time s | "
                  "centre err mean | centre err max | max / extent | notes |")
         L.append("|---|---|---|---|---|---|---|---|---|---|---|")
-        rows = list(r["methods"].items()) + [("input", r["input_model"])]
+        rows = list(r["methods"].items()) + [("input", r["before"])]
         for name, e in rows:
             ce = e["center_err"]
             notes = []

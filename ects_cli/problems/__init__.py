@@ -5,8 +5,10 @@
 """
 
 from .quotient import QuotientProblems
-from .triangulation import (gathered_triangulation_problems, scene_track_problems,
+from .triangulation import (IdealTracks, TrackProblems, gathered_triangulation_problems,
+                            ideal_tracks, scene_track_problems, track_problems,
                             triangulation_problems)
 
-__all__ = ["QuotientProblems", "gathered_triangulation_problems", "scene_track_problems",
-           "triangulation_problems"]
+__all__ = ["IdealTracks", "QuotientProblems", "TrackProblems",
+           "gathered_triangulation_problems", "ideal_tracks", "scene_track_problems",
+           "track_problems", "triangulation_problems"]

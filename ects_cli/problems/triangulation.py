@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
 from ..camera import ideal_observations
+from ..csr import group_rows
 from ..scene import Scene
 from .quotient import QuotientProblems
 
@@ -65,20 +69,66 @@ def _gather_kernel(P_img, image, uv, rows):
     return A, a, B, b
 
 
-def scene_track_problems(scene: Scene) -> tuple[QuotientProblems, np.ndarray, np.ndarray]:
-    """Triangulation problems of the tracks of ``scene`` with >= 2 observations that
-    undistort into the ideal image (finite pixels), in the scene's CSR order.
+@dataclass(frozen=True)
+class IdealTracks:
+    """The observations of a scene that undistort into the ideal image (finite pixels),
+    track by track in the scene's CSR order: what every track problem is built from."""
 
-    Returns:
-        (problems, obs, tracks): the problems; (M',) the scene's observation row of each
-        term; (Q,) the scene's track of each problem.
-    """
+    uv: np.ndarray
+    """(M', 2) ideal pixel of each such observation."""
+    obs: np.ndarray
+    """(M',) its row among the scene's observations."""
+    image: np.ndarray
+    """(M',) its image."""
+    offsets: np.ndarray
+    """(P + 1,) CSR offsets of each track's such observations."""
+    P_img: np.ndarray
+    """(I, 3, 4) the ideal projection matrix of every image."""
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(P,) how many observations of each track undistort."""
+        return np.diff(self.offsets)
+
+
+def ideal_tracks(scene: Scene) -> IdealTracks:
+    """Every observation of ``scene`` that undistorts, with its ideal pixel (one pass)."""
     uv = ideal_observations(scene)
-    valid = np.isfinite(uv).all(axis=1)
-    track = scene.obs_track
-    n_valid = np.bincount(track[valid], minlength=scene.num_points)
-    tracks = np.flatnonzero(n_valid >= 2)
-    obs = np.flatnonzero(valid & (n_valid >= 2)[track])
-    off = np.concatenate([[0], np.cumsum(n_valid[tracks])]).astype(np.int64)
-    P = scene.projection_matrices()[scene.obs_image[obs]]
-    return triangulation_problems(P, uv[obs], off), obs, tracks
+    obs = np.flatnonzero(np.isfinite(uv).all(axis=1))
+    counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return IdealTracks(uv[obs], obs, scene.obs_image[obs], offsets, scene.projection_matrices())
+
+
+class TrackProblems(NamedTuple):
+    """Triangulation problems of tracks, and where their terms come from."""
+
+    problems: QuotientProblems
+    obs: np.ndarray
+    """(M',) the scene's observation row of each term."""
+    tracks: np.ndarray
+    """(Q,) the scene's track of each problem."""
+
+
+def track_problems(scene: Scene, tracks: np.ndarray | None = None,
+                   ideal: IdealTracks | None = None) -> TrackProblems:
+    """Triangulation problems of the tracks of ``scene`` (default all; the given order)
+    that have >= 2 observations undistorting into the ideal image, on those observations.
+
+    Args:
+        scene: the model.
+        tracks: (K,) candidate tracks; those with fewer than two such observations are left
+            out.
+        ideal: ``ideal_tracks(scene)``, where the caller builds several sets from one pass.
+    """
+    it = ideal_tracks(scene) if ideal is None else ideal
+    cand = np.arange(scene.num_points, dtype=np.int64) if tracks is None else \
+        np.asarray(tracks, dtype=np.int64)
+    kept = cand[it.counts[cand] >= 2]
+    rows, off = group_rows(it.offsets, kept)
+    prob = gathered_triangulation_problems(it.P_img, it.image, it.uv, rows, off)
+    return TrackProblems(prob, it.obs[rows], kept)
+
+
+#: the name the scripts and the LO-RANSAC baseline know it by
+scene_track_problems = track_problems

@@ -33,22 +33,21 @@ Tasks build their problems and call ``estimate``; no task sequences solver stage
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence, Union
+from typing import Callable, Protocol, Sequence, Union
 
 import numpy as np
 
 from ..csr import group_rows
 from ..problems import QuotientProblems
 from ..status import StartStatus
+from ..timing import stage
 from .bisection import BisectionOptions, BisectionResult, bisect_linf
-from .box import bounding_boxes, delta_from_cost, diversification_delta
-from .certificate import CertificateOptions, CertificateReason, CertificateResult, certify_minima
-from .ects import EctsOptions, ects_intensify
+from .certificate import CertificateOptions, CertificateResult
+from .ects import EctsOptions
 from .linear import linear_solve
-from .local import CONVERGED_FTOL, polish_l2, polish_linf
 from .outliers import RobustResult, remove_outliers, term_centers
+from .stages import Solve, cheirality_stage, ects_stages
 
 METHODS = ("ects", "dlt", "bisect")
 
@@ -56,10 +55,6 @@ METHODS = ("ects", "dlt", "bisect")
 Start = Union[str, np.ndarray, tuple]
 #: half-width of the box on an unbounded side, from the solved problems and their starts
 RadiusFn = Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]
-#: a polish replacing the default: (problems, x, lo, hi, indices, ideal_polished) -> (x, L2
-#: cost or None); ``ideal_polished``: x is already the LM optimum of the ideal-image problem
-PolishFn = Callable[[QuotientProblems, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool],
-                    tuple[np.ndarray, "np.ndarray | None"]]
 
 
 @dataclass(frozen=True)
@@ -173,20 +168,91 @@ class Estimate:
         return self.start_status == StartStatus.OK
 
 
+class PolishHook(Protocol):
+    """A task's last polish, declared by the task and run by the pipeline as its stages
+    ``task_polish`` (method 'ects', after the search and the certificate) and
+    ``refit_kept`` (after the outlier stage). Triangulation's is
+    ``solvers.track_polish.FullModelPolish`` (distorted tracks through the camera model)."""
+
+    def __call__(self, prob: QuotientProblems, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 indices: np.ndarray, ideal_polished: bool
+                 ) -> tuple[np.ndarray, "np.ndarray | None"]:
+        """The polished (S, n) x of the solved problems ``prob`` (rows ``indices`` of the
+        set) inside [lo, hi], and their L2 cost (None: not known); ``ideal_polished``: x
+        is already the LM optimum of the ideal-image problem."""
+
+    def refit_kept(self, x: np.ndarray, indices: np.ndarray, kept: np.ndarray) -> None:
+        """Polish again, in place in x (Q, n), the problems ``indices`` that lost terms to
+        the outlier stage, on their kept terms (``kept``: (M,) bool over the set's terms)."""
+
+
+def radius_from_start(x0: np.ndarray) -> np.ndarray:
+    """The box's half-width on an unbounded side from the start alone: 10x its largest
+    entry plus 10 (every unknown is a coordinate the start puts at that scale)."""
+    return 10.0 * (1.0 + np.abs(x0).max(axis=1))
+
+
+def radius_from_distances(prob: QuotientProblems, d: np.ndarray) -> np.ndarray:
+    """The half-width from ``d`` (one distance per term of ``prob``, CSR order): 10x each
+    problem's largest (a point cannot be resolved beyond 10x its farthest camera)."""
+    return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
+
+
+def radius_from_centres(prob: QuotientProblems, x0: np.ndarray, centres: np.ndarray
+                        ) -> np.ndarray:
+    """The half-width from the start and each term's centre (M, 3) (a triangulation
+    term's camera centre): 10x the largest distance from x0 to a centre of the problem."""
+    return radius_from_distances(prob, np.linalg.norm(centres - prob.expand(x0), axis=1))
+
+
+def _start_radius(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The default ``RadiusFn``: ``radius_from_start``."""
+    return radius_from_start(x0)
+
+
 def _candidate(prob: QuotientProblems, start: Start, timings: dict[str, float]
                ) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(start, str):
         if start != "linear":
             raise ValueError(f"unknown start {start!r}")
-        t = time.perf_counter()
-        x, ok = linear_solve(prob)
-        timings["linear"] += time.perf_counter() - t
+        with stage(timings, "linear"):
+            x, ok = linear_solve(prob)
         return x, ok
     if isinstance(start, tuple):
         x, ok = start
         return np.asarray(x, dtype=np.float64), np.asarray(ok, dtype=bool)
     x = np.asarray(start, dtype=np.float64)
     return x, np.isfinite(x).all(axis=1)
+
+
+@dataclass
+class _StartChoice:
+    """``choose_start``'s running state over the candidates."""
+
+    x0: np.ndarray
+    first_ok: np.ndarray
+    index: np.ndarray
+    best_cost: np.ndarray
+    refused: np.ndarray
+
+
+def _take_candidate(prob: QuotientProblems, c: _StartChoice, k: int, x: np.ndarray,
+                    ok: np.ndarray, rule: str,
+                    reject: Callable[[QuotientProblems, np.ndarray], np.ndarray] | None) -> None:
+    """Take candidate k (x, ok) where it is usable and preferred by ``rule``."""
+    usable = ok & prob.in_front(np.where(ok[:, None], x, 0.0))
+    if reject is not None and usable.any():
+        no = usable & reject(prob, np.where(usable[:, None], x, 0.0))
+        c.refused |= no
+        usable &= ~no
+    if rule == "first_in_front":
+        take = usable & (c.index < 0)
+    else:
+        cost = np.where(usable, prob.l2_cost(np.where(usable[:, None], x, 0.0)), np.inf)
+        take = usable & ((c.index < 0) | (cost < c.best_cost))
+        c.best_cost = np.where(take, cost, c.best_cost)
+    c.x0[take] = x[take]
+    c.index[take] = k
 
 
 def choose_start(prob: QuotientProblems, starts: Sequence[Start], rule: str,
@@ -197,60 +263,50 @@ def choose_start(prob: QuotientProblems, starts: Sequence[Start], rule: str,
     A candidate that ``reject`` refuses is passed over like one behind a camera; a problem
     whose only candidates in front were refused is ``REJECTED``."""
     Q = prob.num_problems
-    x0 = None
-    status = np.zeros(Q, dtype=np.int8)
-    index = np.full(Q, -1, dtype=np.int64)
-    best_cost = np.full(Q, np.inf)
-    first_ok = None
-    refused = np.zeros(Q, dtype=bool)
+    c: _StartChoice | None = None
     for k, start in enumerate(starts):
         x, ok = _candidate(prob, start, timings)
-        t = time.perf_counter()
-        if x0 is None:
-            x0 = x.copy()
-            first_ok = ok
-        elif requires_first:
-            ok = ok & first_ok
-        usable = ok & prob.in_front(np.where(ok[:, None], x, 0.0))
-        if reject is not None and usable.any():
-            no = usable & reject(prob, np.where(usable[:, None], x, 0.0))
-            refused |= no
-            usable &= ~no
-        if rule == "first_in_front":
-            take = usable & (index < 0)
-        else:
-            cost = np.where(usable, prob.l2_cost(np.where(usable[:, None], x, 0.0)), np.inf)
-            take = usable & ((index < 0) | (cost < best_cost))
-            best_cost = np.where(take, cost, best_cost)
-        x0[take] = x[take]
-        index[take] = k
-        timings["linear"] += time.perf_counter() - t
-    if x0 is None:
+        with stage(timings, "linear"):
+            if c is None:
+                c = _StartChoice(x.copy(), ok, np.full(Q, -1, dtype=np.int64),
+                                 np.full(Q, np.inf), np.zeros(Q, dtype=bool))
+            elif requires_first:
+                ok = ok & c.first_ok
+            _take_candidate(prob, c, k, x, ok, rule, reject)
+    if c is None:
         raise ValueError("estimate needs at least one start")
-    none = index < 0
-    status[none & ~first_ok] = StartStatus.DEGENERATE
-    status[none & first_ok] = StartStatus.BEHIND_CAMERA
-    status[none & first_ok & refused] = StartStatus.REJECTED
-    return x0, status, index
+    status = np.zeros(Q, dtype=np.int8)
+    none = c.index < 0
+    status[none & ~c.first_ok] = StartStatus.DEGENERATE
+    status[none & c.first_ok] = StartStatus.BEHIND_CAMERA
+    status[none & c.first_ok & c.refused] = StartStatus.REJECTED
+    return c.x0, status, c.index
 
 
 def estimate(prob: QuotientProblems, starts: Sequence[Start], options: EstimationOptions,
              fallback_radius: RadiusFn | None = None, problem_ids: np.ndarray | None = None,
-             polish: PolishFn | None = None,
+             polish: PolishHook | None = None,
              reject_start: Callable[[QuotientProblems, np.ndarray], np.ndarray] | None = None
              ) -> Estimate:
     """Run the pipeline of ``options.method`` on every problem of ``prob``.
+
+    The stages, in order: start (``choose_start``); method 'ects': fast path (polish and
+    certificate, ``certify_first``), box, tabu search, polish, certificate, the task's
+    polish hook; method 'bisect': Bisect-I; then cheirality (and ``never_worse``), and the
+    outlier stage (``robust``) with the hook's refit of the problems that lost terms.
 
     Args:
         prob: Q problems of n unknowns.
         starts: candidate starts in order of preference: "linear", x (Q, n) or (x, ok).
         options: the stages and their parameters.
         fallback_radius: ``(solved problems, their starts, their indices) -> (S,)``: the
-            box's half-width on an unbounded side (method 'ects'); default 10x the start's
-            largest entry plus 10.
+            box's half-width on an unbounded side (method 'ects'); default
+            ``radius_from_start``.
         problem_ids: (Q,) global ids seeding each problem's random draws (default 0..Q-1),
             so a problem's result does not depend on the chunk or worker that solved it.
-        polish: replaces the default polish of the objective (method 'ects').
+        polish: the task's ``PolishHook``: its last polish (method 'ects'; the default
+            polish of the objective is then not run unless certifying) and its refit after
+            the outlier stage.
         reject_start: ``(problems, starts) -> (Q,) bool``: candidate starts the task
             refuses (resection: a mirror-image camera); the next candidate is tried, and a
             problem left without one is ``StartStatus.REJECTED``.
@@ -264,151 +320,35 @@ def estimate(prob: QuotientProblems, starts: Sequence[Start], options: Estimatio
         np.asarray(problem_ids, dtype=np.int64)
     x0, status, index = choose_start(prob, starts, options.start_rule, timings,
                                      options.start_requires_first, reject_start)
-    x = x0.copy()
-    box_status = np.zeros(Q, dtype=np.int64)
-    iterations = np.zeros(Q, dtype=np.int64)
-    in_front = np.zeros(Q, dtype=bool)
     good = np.flatnonzero(status == StartStatus.OK)
-    result = Estimate(x, x0, status, index, in_front, box_status, iterations, timings,
+    result = Estimate(x0.copy(), x0, status, index, np.zeros(Q, dtype=bool),
+                      np.zeros(Q, dtype=np.int64), np.zeros(Q, dtype=np.int64), timings,
                       solved_index=good)
     if good.size == 0:
         return result
     sub = prob if good.size == Q else prob.subset(good)
-    xs = x0[good]
-    cost = None
+    st = Solve(sub, good, ids, x0[good], x0[good])
     if options.method == "ects":
-        certifying = (options.certify or options.certify_first) and options.objective == "l2"
-        todo = np.arange(good.size)
-        xn = xs.copy()
-        lo = np.full(xs.shape, -np.inf)
-        hi = np.full(xs.shape, np.inf)
-        cert = None
-        if options.certify_first and certifying:
-            # the fast path: a local polish from the start, then the certificate; only the
-            # tracks it does not certify go through the box and the tabu search
-            t = time.perf_counter()
-            # stopped where a step gains under 1e-12 of the cost: the steps after it only
-            # chase the cost's rounding (``local.CONVERGED_FTOL``), and the certificate is
-            # of the sublevel set at this point's cost, which holds the global optimum
-            xn, fast_cost, _ = polish_l2(sub, xs, ftol=CONVERGED_FTOL,
-                                         predicted_stop=sub.n == 3)
-            cost = fast_cost
-            timings["polish"] += time.perf_counter() - t
-            t = time.perf_counter()
-            cert = certify_minima(sub, xn, options.certificate)
-            timings["certify"] += time.perf_counter() - t
-            again = np.flatnonzero(cert.reason == CertificateReason.NOT_STATIONARY)
-            if again.size:
-                # convex but stopped short of the minimum: the polish to its end, then the
-                # test again on the depth bounds already found (the cost only went down)
-                t = time.perf_counter()
-                p_again = sub.subset(again)
-                xn[again], fast_cost[again], _ = polish_l2(p_again, xn[again])
-                timings["polish"] += time.perf_counter() - t
-                t = time.perf_counter()
-                cert = cert.merged(sub, again, certify_minima(
-                    p_again, xn[again], options.certificate, prior=cert.taken(sub, again)))
-                timings["certify"] += time.perf_counter() - t
-            todo = np.flatnonzero(~cert.certified)
-            result.fast_path = np.zeros(Q, dtype=bool)
-            result.fast_path[good[cert.certified]] = True
-        if todo.size:
-            part = sub if todo.size == good.size else sub.subset(todo)
-            t = time.perf_counter()
-            x_start = xs[todo]
-            delta0 = np.full(todo.size, np.nan)
-            lo_t = np.full(x_start.shape, np.nan)
-            hi_t = np.full(x_start.shape, np.nan)
-            if cert is not None:
-                # after the fast path the search starts from the polished point, in the
-                # box Omega of the polytope at its cost (Eq. (6)): it holds every point no
-                # worse, and the certificate computed it where it is bounded
-                polished = np.isfinite(cert.cost[todo])
-                x_start[polished] = xn[todo][polished]
-                delta0[polished] = delta_from_cost(cert.cost[todo][polished])
-                have = polished & np.isfinite(cert.box_lo[todo]).all(axis=1)
-                lo_t[have], hi_t[have] = cert.box_lo[todo][have], cert.box_hi[todo][have]
-            need = np.flatnonzero(~np.isfinite(lo_t).all(axis=1))
-            bst = np.zeros(todo.size, dtype=np.int64)
-            if need.size:
-                p_need = part if need.size == todo.size else part.subset(need)
-                radius = fallback_radius(p_need, x_start[need], good[todo[need]]) \
-                    if fallback_radius is not None \
-                    else 10.0 * (1.0 + np.abs(x_start[need]).max(axis=1))
-                delta0[need] = diversification_delta(p_need, x_start[need])
-                lo_t[need], hi_t[need], bst[need] = bounding_boxes(p_need, x_start[need],
-                                                                   radius, delta0[need])
-            timings["box"] += time.perf_counter() - t
-            box_status[good[todo]] = bst
-            t = time.perf_counter()
-            ects_opts = options.ects if options.ects.objective == options.objective else \
-                dataclasses.replace(options.ects, objective=options.objective)
-            res = ects_intensify(part, x_start, lo_t, hi_t, ects_opts, seed=options.seed,
-                                 problem_ids=ids[good[todo]])
-            timings["ects"] += time.perf_counter() - t
-            iterations[good[todo]] = res.iterations
-            xt = res.x
-            if options.polish:
-                t = time.perf_counter()
-                if certifying or (polish is None and options.objective == "l2"):
-                    xt, cost_t, _ = polish_l2(part, xt, lo_t, hi_t)
-                    if cert is not None:
-                        # where the search found no point below the fast path's, that
-                        # point stands and its certificate is known (compared by the cost
-                        # the certificate uses: on points near a camera centre the
-                        # compiled sum and numpy's differ by up to 1e-8 relative)
-                        stay = ~(part.l2_cost(xt) < cert.cost[todo])
-                        xt[stay], cost_t[stay] = xn[todo][stay], fast_cost[todo][stay]
-                elif polish is None:
-                    xt, _, _ = polish_linf(part, xt, lo_t, hi_t)
-                timings["polish"] += time.perf_counter() - t
-                if certifying:
-                    t = time.perf_counter()
-                    # the search's box holds the polytope at the start's delta: the
-                    # certificate tries it before computing its own
-                    ct = certify_minima(part, xt, options.certificate,
-                                        outer=(lo_t, hi_t, delta0, bst == 0),
-                                        prior=None if cert is None else cert.taken(sub, todo))
-                    timings["certify"] += time.perf_counter() - t
-                    cert = ct if cert is None else cert.merged(sub, todo, ct)
-            xn[todo], lo[todo], hi[todo] = xt, lo_t, hi_t
-            if polish is None and options.polish and options.objective == "l2":
-                cost = cost_t if todo.size == good.size else sub.l2_cost(xn)
-        result.certificate = cert
-        if polish is not None and options.polish:
-            # the task's last polish (triangulation: through the full camera model for
-            # distorted tracks), from the certified ideal-image point where there is one
-            t = time.perf_counter()
-            xn, cost = polish(sub, xn, lo, hi, good, certifying)
-            timings["polish"] += time.perf_counter() - t
+        ects_stages(st, result, options,
+                    _start_radius if fallback_radius is None else fallback_radius, polish)
     elif options.method == "bisect":
-        t = time.perf_counter()
-        result.bisection = bisect_linf(sub, xs, options.bisect)
-        timings["bisect"] += time.perf_counter() - t
-        xn = result.bisection.x
-    else:
-        xn = xs
-    front = sub.in_front(xn)
-    keep_new = front
-    if options.never_worse:
-        new_cost = cost if cost is not None else sub.l2_cost(xn)
-        keep_new = keep_new & (new_cost < sub.l2_cost(xs))
-    in_front[good] = front
-    x[good] = np.where(keep_new[:, None], xn, xs)
+        with stage(timings, "bisect"):
+            result.bisection = bisect_linf(sub, st.xs, options.bisect)
+        st.xn = result.bisection.x
+    cheirality_stage(st, result, options)
     if options.robust is not None:
-        _robust_stage(result, prob, sub, good, ids, options)
+        _robust_stage(result, prob, st, options, polish)
     return result
 
 
 def default_radius(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray | None = None
                    ) -> np.ndarray:
-    """The box's half-width on an unbounded side from the problems alone: for n = 3, 10x the
-    largest distance from x0 to a term's centre (the camera centre of a triangulation term,
-    the null point of its rows); otherwise 10x the start's largest entry plus 10."""
+    """The box's half-width on an unbounded side from the problems alone: for n = 3,
+    ``radius_from_centres`` at the terms' centres (the camera centre of a triangulation
+    term, the null point of its rows); otherwise ``radius_from_start``."""
     if prob.n == 3:
-        d = np.linalg.norm(term_centers(prob) - prob.expand(x0), axis=1)
-        return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
-    return 10.0 * (1.0 + np.abs(x0).max(axis=1))
+        return radius_from_centres(prob, x0, term_centers(prob))
+    return radius_from_start(x0)
 
 
 def resolve_l2(prob: QuotientProblems, x_start: np.ndarray, options: EstimationOptions,
@@ -423,27 +363,40 @@ def resolve_l2(prob: QuotientProblems, x_start: np.ndarray, options: EstimationO
     return np.where(est.solved[:, None], est.x, x_start)
 
 
-def l2_solver(options: EstimationOptions, problem_ids: np.ndarray | None = None
-              ) -> Callable[[QuotientProblems, np.ndarray, np.ndarray], np.ndarray]:
+@dataclass(frozen=True)
+class L2Resolve:
     """``solve(sub, x_start, which)`` for ``remove_outliers``: ``resolve_l2`` of the problems
-    ``which`` (indices into the set ``problem_ids`` numbers; default their own index)."""
-    def solve(part: QuotientProblems, x_start: np.ndarray, which: np.ndarray) -> np.ndarray:
-        ids = which if problem_ids is None else np.asarray(problem_ids)[which]
-        return resolve_l2(part, x_start, options, ids)
-    return solve
+    ``which`` (indices into the set ``problem_ids`` numbers; None: their own index)."""
+
+    options: EstimationOptions
+    problem_ids: np.ndarray | None = None
+
+    def __call__(self, part: QuotientProblems, x_start: np.ndarray, which: np.ndarray
+                 ) -> np.ndarray:
+        ids = which if self.problem_ids is None else np.asarray(self.problem_ids)[which]
+        return resolve_l2(part, x_start, self.options, ids)
 
 
-def _robust_stage(result: Estimate, prob: QuotientProblems, sub: QuotientProblems,
-                  good: np.ndarray, ids: np.ndarray, options: EstimationOptions) -> None:
-    """Run the outlier removal on the solved problems; fills result.kept / result.robust."""
-    t = time.perf_counter()
-    ro = options.robust
-    rr = remove_outliers(sub, ro.threshold_px, l2_solver(options, ids[good]), result.x[good],
-                         min_terms=ro.min_terms, max_rounds=ro.max_rounds,
-                         strategy=ro.strategy, refine_max_terms=ro.refine_max_terms)
-    kept = np.ones(prob.num_terms, dtype=bool)
-    kept[group_rows(prob.offsets, good)[0]] = rr.kept
-    result.x[good] = rr.x
-    result.kept = kept
-    result.robust = rr
-    result.timings["robust"] += time.perf_counter() - t
+def l2_solver(options: EstimationOptions, problem_ids: np.ndarray | None = None) -> L2Resolve:
+    """The outlier stage's re-solve (``L2Resolve``) with ``options``."""
+    return L2Resolve(options, problem_ids)
+
+
+def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
+                  options: EstimationOptions, polish: PolishHook | None) -> None:
+    """Run the outlier removal on the solved problems (fills result.kept / result.robust),
+    then the hook's refit of the problems that lost terms and were not dropped."""
+    good = st.good
+    with stage(result.timings, "robust"):
+        ro = options.robust
+        rr = remove_outliers(st.sub, ro.threshold_px, l2_solver(options, st.ids[good]),
+                             result.x[good], min_terms=ro.min_terms, max_rounds=ro.max_rounds,
+                             strategy=ro.strategy, refine_max_terms=ro.refine_max_terms)
+        kept = np.ones(prob.num_terms, dtype=bool)
+        kept[group_rows(prob.offsets, good)[0]] = rr.kept
+        result.x[good] = rr.x
+        result.kept = kept
+        result.robust = rr
+    if polish is not None:
+        with stage(result.timings, "polish"):
+            polish.refit_kept(result.x, good[rr.touched & ~rr.dropped], kept)

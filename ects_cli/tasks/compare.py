@@ -32,8 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..baselines.colmap_triangulation import run_colmap
-from ..camera import ideal_observations
-from ..problems import QuotientProblems, triangulation_problems
+from ..problems import QuotientProblems, track_problems
 from ..records import TrackRun
 from ..errors import UsageError
 from ..scene import Scene
@@ -95,15 +94,8 @@ def prepare_tracks(scene: Scene, options: TriangulateOptions | None = None) -> P
     o = replace(options or TriangulateOptions(), method="dlt", robust=False)
     t = time.perf_counter()
     start = triangulate_tracks(scene, o)
-    tracks = np.flatnonzero(start.solved)
-    uv = ideal_observations(scene)
-    valid = np.isfinite(uv).all(axis=1)
-    obs_track = scene.obs_track
-    rows = np.flatnonzero(valid & start.solved[obs_track])  # CSR order is kept
-    counts = np.bincount(obs_track[rows], minlength=scene.num_points)[tracks]
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    P = scene.projection_matrices()[scene.obs_image[rows]]
-    prob = triangulation_problems(P, uv[rows], offsets)
+    tracks = np.flatnonzero(start.solved)  # each has >= 2 undistortable observations
+    prob = track_problems(scene, tracks).problems
     return PreparedTracks(start, tracks, prob, time.perf_counter() - t)
 
 

@@ -44,7 +44,6 @@ import numpy as np
 from ..errors import ModelError, UsageError
 from ..problems.known_rotation import SfmProblem, prepare_problem
 from ..scene import Scene
-from ..solvers.linear_known_rotation import linear_initialization
 from .base import ProgressFn, finish, open_model, report_header
 from .sfm_baselines import ba_solution, bisect_skip_note, bisect_solution, glomap_solutions
 from .sfm_ects import EctsSfmRun, ects_known_rotations, track_step
@@ -52,7 +51,7 @@ from .sfm_entries import (comparison_notes, method_entries, method_entry, output
                           outliers_field, problem_fields)
 from .sfm_options import SFM_BASELINES, SFM_METHODS, SfmOptions, SfmResult, SfmSolution
 from .sfm_robust import SceneStart, known_rotation_inliers
-from .sfm_starts import ects_from_starts, full_camera_model, input_start
+from .sfm_starts import ects_from_starts, full_camera_model, input_start, make_start
 
 __all__ = ["SFM_BASELINES", "SFM_METHODS", "EctsSfmRun", "SfmOptions", "SfmResult",
            "SfmSolution", "ects_from_starts", "ects_known_rotations", "full_camera_model",
@@ -81,18 +80,13 @@ def _shared_start(scene: Scene, prob: SfmProblem, o: SfmOptions,
                 "over": "every observation (the outlier stage's start)",
                 "status": shared.status, "qp_iterations": shared.qp_iterations,
                 "reweight": o.linear_reweight}
-    elif o.init == "linear":
-        lin = linear_initialization(sys_, o.linear_reweight)
-        t0, X0 = lin.t, lin.X
-        init = {"kind": "linear", "method": "qp_depth_ge_1", "time_s": lin.time_s,
-                "status": lin.status, "qp_iterations": lin.qp_iterations,
-                "reweight": o.linear_reweight}
     else:
-        t0, X0, behind = input_start(scene, prob)
-        if behind:
-            raise ModelError(scene.meta.get("path"), f"--init input: {behind} observations "
-                                                     "lie behind their camera or not finite")
-        init = {"kind": "input", "time_s": 0.0}
+        made = make_start(scene, prob, o.init, o.linear_reweight)
+        if made.behind:
+            raise ModelError(scene.meta.get("path"), f"--init input: {made.behind} "
+                                                     "observations lie behind their camera "
+                                                     "or not finite")
+        t0, X0, init = made.t, made.X, made.record
     return t0, X0, init
 
 

@@ -16,8 +16,9 @@ from ..problems import QuotientProblems
 from ..problems.known_rotation import Gauge, KnownRotationSystem
 from ..solvers.ects import EctsOptions
 from ..solvers.full_camera_sfm import FullCameraModel
-from ..solvers.pipeline import Estimate, EstimationOptions, RadiusFn, estimate
+from ..solvers.pipeline import Estimate, EstimationOptions, estimate, radius_from_distances
 from ..solvers.schur_lm import schur_lm
+from ..timing import stage
 from .base import ProgressFn
 from .sfm_options import SfmOptions
 
@@ -44,12 +45,15 @@ def _block_options(options: EctsOptions, seed: int) -> EstimationOptions:
                              never_worse=True)
 
 
-def _farthest_point_radius(d: np.ndarray) -> RadiusFn:
-    """The box's fallback where a side is unbounded: 10x the farthest distance ``d`` (rows)
-    from a camera to a point of the problem."""
-    def radius(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
-    return radius
+@dataclass(frozen=True)
+class _FarthestPointRadius:
+    """The box's fallback where a side is unbounded: 10x the farthest distance ``d`` (one
+    per term of the block's problems) from a camera to a point of the problem."""
+
+    d: np.ndarray
+
+    def __call__(self, prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        return radius_from_distances(prob, self.d)
 
 
 def _add_stage_times(timings: dict[str, float], est: Estimate) -> None:
@@ -66,7 +70,7 @@ def track_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, options:
     centers = sys_.camera_centers(t)[sys_.image]
     d = np.linalg.norm(centers - X[sys_.track], axis=1)
     est = estimate(prob, (X,), _block_options(options, seed),
-                   fallback_radius=_farthest_point_radius(d),
+                   fallback_radius=_FarthestPointRadius(d),
                    problem_ids=np.arange(prob.num_problems, dtype=np.int64))
     _add_stage_times(timings, est)
     return np.where(est.solved[:, None], est.x, X)
@@ -80,7 +84,7 @@ def _camera_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, option
     x0 = t[free]
     d = np.linalg.norm(sys_.camera_centers(t)[sys_.image[rows]] - X[sys_.track[rows]], axis=1)
     est = estimate(prob, (x0,), _block_options(options, seed),
-                   fallback_radius=_farthest_point_radius(d), problem_ids=free)
+                   fallback_radius=_FarthestPointRadius(d), problem_ids=free)
     _add_stage_times(timings, est)
     out = t.copy()
     out[free] = np.where(est.solved[:, None], est.x, x0)
@@ -146,11 +150,10 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
                 progress("ects", done, total)
         if cycle > 0 and E_cycle - E <= o.cycle_tol * E_cycle:
             break           # the block search found nothing the polish had not
-        tt = time.perf_counter()
-        # the scale coordinate is held at its current value (the problem is homogeneous)
-        gauge = sys_.default_gauge(t, 0)
-        res = schur_lm(sys_, t, X, gauge, max_iterations=o.polish_iterations)
-        stages["joint"] += time.perf_counter() - tt
+        with stage(stages, "joint"):
+            # the scale coordinate is held at its current value (the problem is homogeneous)
+            gauge = sys_.default_gauge(t, 0)
+            res = schur_lm(sys_, t, X, gauge, max_iterations=o.polish_iterations)
         t, X, E = res.t, res.X, res.cost
         polish_status = res.status
         history.append({"stage": f"joint_polish_{cycle + 1}", "cost": E, "time_s": res.time_s,
@@ -175,9 +178,8 @@ def _full_polish(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, gauge:
     (translations and points; rotations, intrinsics and the gauge held). It accepts only
     steps that lower the full-model cost with every point in front. Returns t, X, the
     ideal-image cost E there and the polish's status."""
-    tt = time.perf_counter()
-    res = schur_lm(sys_, t, X, gauge, max_iterations=max_iterations, model=full_model)
-    stages["full_polish"] += time.perf_counter() - tt
+    with stage(stages, "full_polish"):
+        res = schur_lm(sys_, t, X, gauge, max_iterations=max_iterations, model=full_model)
     E = sys_.cost(res.t, res.X)
     history.append({"stage": "full_model_polish", "cost": E, "cost_full": res.cost,
                     "cost_full_start": res.history[0], "time_s": res.time_s,

@@ -110,7 +110,6 @@ def output_scene(scene: Scene, prob: SfmProblem, run: SfmSolution, frame: str,
     return out
 
 
-
 def problem_fields(scene: Scene, prob: SfmProblem, o: SfmOptions, init: dict[str, Any],
                    entries: dict[str, dict[str, Any]], input_entry: dict[str, Any],
                    compare: tuple[str, ...]) -> dict[str, Any]:
@@ -136,7 +135,6 @@ def problem_fields(scene: Scene, prob: SfmProblem, o: SfmOptions, init: dict[str
         "methods": entries,
         # the input model over the problem's images and tracks: the table's first row
         "before": input_entry,
-        "input_model": input_entry,
         "dropped_tracks": prob.dropped_tracks,
         "num_components": prob.num_components,
         "not_reestimated_images": [scene.img_names[i] for i in prob.other_images],

@@ -5,8 +5,7 @@ every start of ``SfmOptions.starts``, the lowest full-model cost winning."""
 
 from __future__ import annotations
 
-import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ from ..problems.known_rotation import KnownRotationSystem, SfmProblem
 from ..scene import Scene
 from ..solvers.full_camera_sfm import FullCameraModel
 from ..solvers.linear_known_rotation import linear_initialization
+from ..timing import stage
 from .base import ProgressFn
 from .sfm_ects import EctsSfmRun, ects_known_rotations
 from .sfm_options import SfmOptions
@@ -62,6 +62,39 @@ def _start_progress(progress: ProgressFn | None, k: int, n: int) -> ProgressFn |
     return lambda stage, done, total: progress(stage, k * total + done, n * total)
 
 
+@dataclass
+class MadeStart:
+    """One start of the known-rotation problem, in the gauge."""
+
+    kind: str
+    """'linear' (the QP with every depth >= 1) or 'input' (the input model)."""
+    t: np.ndarray
+    X: np.ndarray
+    seconds: float
+    """Wall-clock seconds to make it."""
+    record: dict[str, Any]
+    """report.json's ``init`` facts of it (without the cost)."""
+    behind: int = 0
+    """'input': kept observations not in front at it (not a valid start unless 0)."""
+
+
+def make_start(scene: Scene, prob: SfmProblem, kind: str, linear_reweight: int) -> MadeStart:
+    """The start ``kind`` of ``prob``: the linear QP or the input model (every start of
+    known-rotation SfM is made here)."""
+    timings: dict[str, float] = {}
+    with stage(timings, "start"):
+        if kind == "linear":
+            lin = linear_initialization(prob.system, linear_reweight)
+            t0, X0, behind = lin.t, lin.X, 0
+            record = {"kind": "linear", "method": "qp_depth_ge_1", "time_s": lin.time_s,
+                      "status": lin.status, "qp_iterations": lin.qp_iterations,
+                      "reweight": linear_reweight}
+        else:
+            t0, X0, behind = input_start(scene, prob)
+            record = {"kind": "input", "time_s": 0.0}
+    return MadeStart(kind, t0, X0, timings["start"], record, behind)
+
+
 def _make_starts(scene: Scene, prob: SfmProblem, o: SfmOptions,
                  shared: tuple[str, np.ndarray, np.ndarray]
                  ) -> tuple[list[tuple[str, np.ndarray, np.ndarray, float]], list[dict[str, Any]]]:
@@ -70,19 +103,15 @@ def _make_starts(scene: Scene, prob: SfmProblem, o: SfmOptions,
     made: list[tuple[str, np.ndarray, np.ndarray, float]] = []
     skipped: list[dict[str, Any]] = []
     for kind in o.starts:
-        tt = time.perf_counter()
         if kind == shared[0]:
             made.append((kind, shared[1], shared[2], 0.0))
-        elif kind == "linear":
-            lin = linear_initialization(prob.system, o.linear_reweight)
-            made.append((kind, lin.t, lin.X, time.perf_counter() - tt))
-        else:
-            t0, X0, behind = input_start(scene, prob)
-            if behind:
-                skipped.append({"start": kind, "skipped": f"{behind} observations behind "
-                                "their camera or not finite"})
-                continue
-            made.append((kind, t0, X0, time.perf_counter() - tt))
+            continue
+        ms = make_start(scene, prob, kind, o.linear_reweight)
+        if ms.behind:
+            skipped.append({"start": kind, "skipped": f"{ms.behind} observations behind "
+                            "their camera or not finite"})
+            continue
+        made.append((kind, ms.t, ms.X, ms.seconds))
     if not made:
         raise ModelError(scene.meta.get("path"), "no valid start: " + "; ".join(
             f"{r['start']}: {r['skipped']}" for r in skipped))

@@ -10,25 +10,25 @@ tracks seen by a distorted camera. ``tasks.triangulate`` is the task around it.
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..camera import ideal_observations, projection_table
-from ..csr import group_any, group_rows
+from ..camera import projection_table
+from ..csr import group_rows
 from ..errors import UsageError
-from ..problems import (QuotientProblems, gathered_triangulation_problems,
-                        triangulation_problems)
+from ..problems import QuotientProblems, ideal_tracks, track_problems
 from ..records import TrackRun
 from ..scene import Scene
 from ..solvers import numba_threads
 from ..solvers.certificate import CertificateReason, certify_minima
 from ..solvers.bisection import BisectionOptions, BisectionResult, concatenate_results
-from ..solvers.local import polish_full_model, polish_l2
-from ..solvers.pipeline import EstimationOptions, RobustOptions, estimate
+from ..solvers.pipeline import (Estimate, EstimationOptions, RobustOptions, estimate,
+                                radius_from_centres)
+from ..solvers.track_polish import FullModelObservations, FullModelPolish
 from ..status import BoxFlag, StartStatus, TrackStatus, count_by_reason
+from ..timing import stage
 from .base import ProgressFn, TaskOptions
 
 #: methods of the pipeline that triangulate a track
@@ -164,22 +164,121 @@ class TrackSolution:
                 "iteration_limit": int(np.sum(self.box_status & BoxFlag.ITERATION_LIMIT > 0))}
 
 
-def _track_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray, offsets: np.ndarray,
-                    tracks: np.ndarray) -> QuotientProblems:
-    """Problems of the given tracks from per-image P (I, 3, 4), each valid observation's
-    image and its ideal uv; per-observation matrices exist for one chunk at a time."""
-    rows, off = group_rows(offsets, tracks)
-    return gathered_triangulation_problems(P_img, image, uv, rows, off)
+@dataclass(frozen=True)
+class _ChunkRadius:
+    """The box's half-width on an unbounded side for a chunk's tracks: 10x the largest
+    distance from x0 to a camera of the track (the point cannot be resolved beyond that
+    anyway); ``centres`` (M, 3) is the camera centre of each term of the chunk."""
+
+    centres: np.ndarray
+    offsets: np.ndarray
+
+    def __call__(self, prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        return radius_from_centres(prob, x0, self.centres[group_rows(self.offsets, idx)[0]])
 
 
-def _fallback_radius(prob: QuotientProblems, x0: np.ndarray, rows: np.ndarray,
-                     centers: np.ndarray, image: np.ndarray) -> np.ndarray:
-    """Half-width used where the Eq. (6) polytope is unbounded: 10x the largest distance
-    from x0 to a camera of the track (the point cannot be resolved beyond that anyway);
-    ``rows`` are the problems' observations among the valid ones, ``image`` their images
-    and ``centers`` (I, 3) the camera centres."""
-    d = np.linalg.norm(centers[image[rows]] - prob.expand(x0), axis=1)
-    return 10.0 * np.maximum.reduceat(d, prob.offsets[:-1]) + 1e-9
+@dataclass
+class _Tracks:
+    """``triangulate_tracks``' state: every track's result so far, filled chunk by chunk."""
+
+    xyz: np.ndarray
+    reason: np.ndarray
+    box_status: np.ndarray
+    iterations: np.ndarray
+    timings: dict[str, float]
+    detached: np.ndarray | None
+    certified: np.ndarray | None = None
+    cert_reason: np.ndarray | None = None
+    cost_ideal: np.ndarray | None = None
+    fast: np.ndarray | None = None
+    bisections: list[BisectionResult] = field(default_factory=list)
+    bisected: list[np.ndarray] = field(default_factory=list)
+    outliers: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def start(cls, scene: Scene, reason: np.ndarray, est: EstimationOptions,
+              robust: bool, timings: dict[str, float]) -> "_Tracks":
+        """Before the first chunk: the stored points, and no certificate yet."""
+        P = scene.num_points
+        run = cls(scene.points_xyz.copy(), reason, np.zeros(P, dtype=np.int64),
+                  np.zeros(P, dtype=np.int64), timings,
+                  np.zeros(scene.num_observations, dtype=bool) if robust else None)
+        if est.certify or est.certify_first:
+            run.certified = np.zeros(P, dtype=bool)
+            run.cert_reason = np.full(P, -1, dtype=np.int8)
+            run.cost_ideal = np.full(P, np.nan)
+        if est.certify_first:
+            run.fast = np.zeros(P, dtype=bool)
+        return run
+
+    def add(self, ids: np.ndarray, est: Estimate, term_obs: np.ndarray) -> None:
+        """Record the estimate of the chunk's tracks ``ids`` (``term_obs``: the scene's
+        observation of each term of its problems)."""
+        for k in ("linear", "box", "ects", "polish", "certify", "bisect", "robust"):
+            if est.timings[k] or k in self.timings:
+                self.timings[k] = self.timings.get(k, 0.0) + est.timings[k]
+        if est.bisection is not None:
+            self.bisections.append(est.bisection)
+            self.bisected.append(ids[est.solved_index])
+        if est.certificate is not None:
+            tr = ids[est.solved_index]
+            self.certified[tr] = est.certificate.certified
+            self.cert_reason[tr] = est.certificate.reason
+            self.cost_ideal[tr] = est.certificate.cost
+        if est.fast_path is not None:
+            self.fast[ids] = est.fast_path
+        reason = self.reason
+        reason[ids[est.start_status == StartStatus.DEGENERATE]] = TrackStatus.DEGENERATE
+        reason[ids[est.start_status == StartStatus.BEHIND_CAMERA]] = TrackStatus.BEHIND_CAMERA
+        self.box_status[ids] = np.where(est.solved, est.box_status, self.box_status[ids])
+        self.iterations[ids] = np.where(est.solved, est.iterations, self.iterations[ids])
+        reason[ids[est.solved & ~est.in_front]] = TrackStatus.BEHIND_CAMERA
+        ok = est.solved & est.in_front
+        if est.robust is not None:
+            ok = self._detach(ids, est, ok, term_obs)
+        self.xyz[ids[ok]] = est.x[ok]
+
+    def _detach(self, ids: np.ndarray, est: Estimate, ok: np.ndarray, term_obs: np.ndarray
+                ) -> np.ndarray:
+        """Record the outlier stage of one chunk: detached observations (scene rows) and
+        dropped tracks (the pipeline refit the touched ones). Returns the chunk's tracks
+        whose point is written."""
+        rr = est.robust
+        self.detached[term_obs[~est.kept]] = True
+        for k, v in rr.counts.items():
+            self.outliers[k] = self.outliers.get(k, 0) + int(v)
+        dropped = est.solved_index[rr.dropped]
+        self.reason[ids[dropped]] = TrackStatus.OUTLIERS
+        ok = ok.copy()
+        ok[dropped] = False
+        return ok
+
+    def solution(self, robust: bool) -> TrackSolution:
+        """The TrackSolution after the last chunk."""
+        return TrackSolution(
+            xyz=self.xyz, reason=self.reason, box_status=self.box_status,
+            iterations=self.iterations, timings=self.timings,
+            bisection=concatenate_results(self.bisections) if self.bisections else None,
+            bisected=np.concatenate(self.bisected) if self.bisected else None,
+            detached=self.detached, outlier_counts=self.outliers if robust else None,
+            certified=self.certified, certificate_reason=self.cert_reason,
+            cost_ideal=self.cost_ideal, fast_path=self.fast)
+
+
+def _start_reasons(scene: Scene, counts: np.ndarray) -> np.ndarray:
+    """(P,) ``TrackStatus`` before any solve: one view, or under two that undistort."""
+    reason = np.zeros(scene.num_points, dtype=np.int8)
+    lengths = scene.track_lengths
+    reason[(lengths < 2)] = TrackStatus.ONE_VIEW
+    reason[(lengths >= 2) & (counts < 2)] = TrackStatus.UNDISTORTION
+    return reason
+
+
+def _full_model(scene: Scene) -> tuple[FullModelObservations, np.ndarray]:
+    """Every observation through its full camera model, and (C,) which cameras distort."""
+    cam_table, cam_distorted = projection_table(scene)
+    return FullModelObservations(scene.img_R, scene.img_t, cam_table[scene.img_camera],
+                                 scene.obs_image, scene.obs_xy), cam_distorted
 
 
 def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
@@ -199,159 +298,33 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     seed_ids = np.arange(scene.num_points, dtype=np.int64) if track_ids is None \
         else np.asarray(track_ids, dtype=np.int64)
     timings = {k: 0.0 for k in ("undistort", "linear", "box", "ects", "polish")}
-    P_tracks = scene.num_points
-    t = time.perf_counter()
-    uv = ideal_observations(scene)
-    valid_obs = np.isfinite(uv).all(axis=1)
-    timings["undistort"] = time.perf_counter() - t
-
-    reason = np.zeros(P_tracks, dtype=np.int8)
-    lengths = scene.track_lengths
-    n_valid = np.add.reduceat(valid_obs.astype(np.int64), scene.track_offsets[:-1]) \
-        if scene.num_observations else np.zeros(P_tracks, dtype=np.int64)
-    n_valid[lengths == 0] = 0
-    reason[(lengths < 2)] = TrackStatus.ONE_VIEW
-    reason[(lengths >= 2) & (n_valid < 2)] = TrackStatus.UNDISTORTION
-
-    # the problems hold only the observations that could be undistorted
-    obs_keep = np.flatnonzero(valid_obs)
-    new_off = np.concatenate([[0], np.cumsum(n_valid)]).astype(np.int64)
-    P_img = scene.projection_matrices()
-    img_keep = scene.obs_image[obs_keep]
-    uvk = uv[obs_keep]
-    del uv
-    centers = scene.camera_centers()
-
-    cam_table, cam_distorted = projection_table(scene)
-    obs_cam = scene.img_camera[scene.obs_image[obs_keep]]
-    # tracks with a distorted observation get the final polish through the camera model
-    full_obs = cam_distorted[obs_cam]
-
-    xyz = scene.points_xyz.copy()
-    box_status = np.zeros(P_tracks, dtype=np.int64)
-    iterations = np.zeros(P_tracks, dtype=np.int64)
-    todo = np.flatnonzero(reason == 0)
-    chunk = max(1, int(o.chunk_tracks))
+    with stage(timings, "undistort"):
+        ideal = ideal_tracks(scene)
     est_options = o.estimation()
-    bisections: list[BisectionResult] = []
-    bisected: list[np.ndarray] = []
-    detached = np.zeros(scene.num_observations, dtype=bool) if o.robust else None
-    outliers: dict[str, int] = {}
-    certifying = est_options.certify or est_options.certify_first
-    certified = np.zeros(P_tracks, dtype=bool) if certifying else None
-    cert_reason = np.full(P_tracks, -1, dtype=np.int8) if certifying else None
-    cost_ideal = np.full(P_tracks, np.nan) if certifying else None
-    fast = np.zeros(P_tracks, dtype=bool) if est_options.certify_first else None
+    run = _Tracks.start(scene, _start_reasons(scene, ideal.counts), est_options, o.robust,
+                        timings)
+    # tracks with a distorted observation get the final polish through the camera model
+    model, cam_distorted = _full_model(scene)
+    centers = scene.camera_centers()
+    todo = np.flatnonzero(run.reason == 0)
+    chunk = max(1, int(o.chunk_tracks))
     with numba_threads(o.workers):
         for c0 in range(0, todo.size, chunk):
             ids = todo[c0:c0 + chunk]
             if progress:
                 progress("triangulate", c0, todo.size)
-            prob = _track_problems(P_img, img_keep, uvk, new_off, ids)
-
-            def radius(sub: QuotientProblems, x0: np.ndarray, idx: np.ndarray,
-                       ids: np.ndarray = ids) -> np.ndarray:
-                return _fallback_radius(sub, x0, group_rows(new_off, ids[idx])[0], centers,
-                                        img_keep)
-
-            def polish(sub: QuotientProblems, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                       idx: np.ndarray, ideal_polished: bool,
-                       ids: np.ndarray = ids) -> tuple[np.ndarray, None]:
-                # a track seen by a distorted camera is polished on the distorted image
-                # (what is reported) from x* (or the certified ideal-image optimum); the
-                # others on the ideal one
-                gids = ids[idx]
-                full = group_any(full_obs[group_rows(new_off, gids)[0]],
-                                 group_rows(new_off, gids)[1])
-                if not full.all() and not ideal_polished:
-                    ideal = np.flatnonzero(~full)
-                    part = sub if ideal.size == full.size else sub.subset(ideal)
-                    x = x.copy()
-                    x[ideal], _, _ = polish_l2(part, x[ideal], lo[ideal], hi[ideal])
-                if full.any():
-                    x = _polish_through_camera(scene, x, gids, np.flatnonzero(full), new_off,
-                                               obs_keep, cam_table)
-                return x, None
-
-            est = estimate(prob, ("linear", scene.points_xyz[ids]), est_options,
-                           fallback_radius=radius, problem_ids=seed_ids[ids],
-                           polish=polish if o.objective == "l2" else None)
-            for k in ("linear", "box", "ects", "polish", "certify", "bisect", "robust"):
-                if est.timings[k] or k in timings:
-                    timings[k] = timings.get(k, 0.0) + est.timings[k]
-            if est.bisection is not None:
-                bisections.append(est.bisection)
-                bisected.append(ids[est.solved_index])
-            if est.certificate is not None:
-                tr = ids[est.solved_index]
-                certified[tr] = est.certificate.certified
-                cert_reason[tr] = est.certificate.reason
-                cost_ideal[tr] = est.certificate.cost
-            if est.fast_path is not None:
-                fast[ids] = est.fast_path
-            reason[ids[est.start_status == StartStatus.DEGENERATE]] = TrackStatus.DEGENERATE
-            reason[ids[est.start_status == StartStatus.BEHIND_CAMERA]] = TrackStatus.BEHIND_CAMERA
-            box_status[ids] = np.where(est.solved, est.box_status, box_status[ids])
-            iterations[ids] = np.where(est.solved, est.iterations, iterations[ids])
-            behind = est.solved & ~est.in_front
-            reason[ids[behind]] = TrackStatus.BEHIND_CAMERA
-            ok = est.solved & est.in_front
-            if est.robust is not None:
-                ok = _detach(est, ids, ok, reason, detached, outliers, scene, new_off,
-                             obs_keep, full_obs, cam_table)
-            xyz[ids[ok]] = est.x[ok]
+            tp = track_problems(scene, ids, ideal)
+            off = tp.problems.offsets
+            hook = FullModelPolish.of_terms(
+                model, tp.obs, off, cam_distorted[scene.img_camera[scene.obs_image[tp.obs]]])
+            est = estimate(tp.problems, ("linear", scene.points_xyz[ids]), est_options,
+                           fallback_radius=_ChunkRadius(centers[scene.obs_image[tp.obs]], off),
+                           problem_ids=seed_ids[ids],
+                           polish=hook if o.objective == "l2" else None)
+            run.add(ids, est, tp.obs)
     if progress:
         progress("triangulate", todo.size, todo.size)
-    return TrackSolution(xyz=xyz, reason=reason, box_status=box_status, iterations=iterations,
-                         timings=timings,
-                         bisection=concatenate_results(bisections) if bisections else None,
-                         bisected=np.concatenate(bisected) if bisected else None,
-                         detached=detached, outlier_counts=outliers if o.robust else None,
-                         certified=certified, certificate_reason=cert_reason,
-                         cost_ideal=cost_ideal, fast_path=fast)
-
-
-def _detach(est, ids: np.ndarray, ok: np.ndarray, reason: np.ndarray, detached: np.ndarray,
-            counts: dict[str, int], scene: Scene, offsets: np.ndarray, obs_keep: np.ndarray,
-            full_obs: np.ndarray, cam_table: np.ndarray) -> np.ndarray:
-    """Record the outlier stage of one chunk: detached observations (scene rows), dropped
-    tracks, and the full-model polish of touched distorted tracks on their inliers.
-    Returns the chunk's tracks whose point is written."""
-    rr = est.robust
-    rows, chunk_off = group_rows(offsets, ids)   # the chunk's problem terms, as obs_keep rows
-    detached[obs_keep[rows[~est.kept]]] = True
-    for k, v in rr.counts.items():
-        counts[k] = counts.get(k, 0) + int(v)
-    solved = est.solved_index
-    reason[ids[solved[rr.dropped]]] = TrackStatus.OUTLIERS
-    ok = ok.copy()
-    ok[solved[rr.dropped]] = False
-    touched = solved[rr.touched & ~rr.dropped]
-    full = touched[group_any(full_obs[rows], chunk_off)[touched]]
-    if full.size:
-        # a distorted track that lost observations is polished again through the camera
-        # model, on the observations it kept
-        terms, term_off = group_rows(chunk_off, full)
-        kmask = est.kept[terms]
-        obs = obs_keep[rows[terms[kmask]]]
-        off = np.r_[0, np.cumsum(np.add.reduceat(kmask.astype(np.int64), term_off[:-1]))]
-        est.x[full], _ = polish_full_model(scene.img_R, scene.img_t, cam_table[scene.img_camera],
-                                           scene.obs_image[obs], scene.obs_xy[obs],
-                                           off.astype(np.int64), est.x[full])
-    return ok
-
-
-def _polish_through_camera(scene: Scene, x: np.ndarray, gids: np.ndarray, sel: np.ndarray,
-                           offsets: np.ndarray, obs_keep: np.ndarray,
-                           cam_table: np.ndarray) -> np.ndarray:
-    """LM through the full camera model for the tracks ``gids[sel]`` (rows ``sel`` of x)."""
-    rows, off = group_rows(offsets, gids[sel])
-    obs = obs_keep[rows]
-    xp, _ = polish_full_model(scene.img_R, scene.img_t, cam_table[scene.img_camera],
-                              scene.obs_image[obs], scene.obs_xy[obs], off, x[sel])
-    out = x.copy()
-    out[sel] = xp
-    return out
+    return run.solution(o.robust)
 
 
 def certificate_block(certified: np.ndarray, reason: np.ndarray) -> dict[str, Any]:
@@ -369,20 +342,14 @@ def certify_points(scene: Scene, xyz: np.ndarray, solved: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The certificate of any method's points: (P,) certified, reason (-1: not checked) and
     ideal-image cost, for the solved tracks with two or more undistortable observations."""
-    uv = ideal_observations(scene)
-    valid = np.isfinite(uv).all(axis=1)
-    rows = np.flatnonzero(valid & solved[scene.obs_track])
-    counts = np.bincount(scene.obs_track[rows], minlength=scene.num_points)
-    tracks = np.flatnonzero(solved & (counts >= 2))
-    rows = rows[np.isin(scene.obs_track[rows], tracks)]
-    prob = triangulation_problems(scene.projection_matrices()[scene.obs_image[rows]], uv[rows],
-                                  np.r_[0, np.cumsum(counts[tracks])].astype(np.int64))
+    tp = track_problems(scene, np.flatnonzero(solved))
     certified = np.zeros(scene.num_points, dtype=bool)
     reason = np.full(scene.num_points, -1, dtype=np.int8)
     cost = np.full(scene.num_points, np.nan)
-    if tracks.size:
-        cert = certify_minima(prob, xyz[tracks])
-        certified[tracks], reason[tracks], cost[tracks] = cert.certified, cert.reason, cert.cost
+    if tp.tracks.size:
+        cert = certify_minima(tp.problems, xyz[tp.tracks])
+        certified[tp.tracks], reason[tp.tracks], cost[tp.tracks] = \
+            cert.certified, cert.reason, cert.cost
     return certified, reason, cost
 
 
