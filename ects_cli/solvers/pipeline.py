@@ -12,8 +12,9 @@
   task-given half-width on an unbounded side.
 * ECTS: the tabu search inside the box (sections 3.2-4), selection by the objective.
 * polish: Levenberg-Marquardt on the L2 cost, or sequential LPs for L-infinity, inside the
-  box; a task may replace it (triangulation polishes distorted tracks through the full
-  camera model).
+  box; a task may declare its own last polish, a ``PolishHook`` the pipeline runs
+  (triangulation's ``track_polish.FullModelPolish`` polishes distorted tracks through the
+  full camera model, and after the outlier stage refits those that lost observations).
 * A solution that leaves the cheirality region (a term at depth <= 0) is replaced by its
   start and flagged; ``never_worse`` also keeps the start where the solution's L2 cost is
   not lower.
@@ -28,6 +29,8 @@
   is within the threshold. Terms are detached in ``Estimate.kept``, never deleted.
 
 Tasks build their problems and call ``estimate``; no task sequences solver stages itself.
+``estimate`` composes the stages (``solvers.stages``: one function per stage over one state
+object, each timed by ``timing.stage``).
 """
 
 from __future__ import annotations

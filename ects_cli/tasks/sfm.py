@@ -26,9 +26,10 @@ Pipeline (docs/method.md, section 9 gives the reasons):
    problem's gauge (scale and translation; the rotations are known, so no rotation).
 
 This module composes the steps; each lives in a module of its own: ``sfm_options`` (the
-options, the method names and the records), ``sfm_ects`` (block ECTS from one start),
-``sfm_starts`` (every start and their comparison), ``sfm_baselines`` (BA, Bisect-II,
-GLOMAP), ``sfm_entries`` (the report's entries and the written model) and ``sfm_robust``
+options, the method names and the records), ``solvers.block_sfm`` (block ECTS from one
+start, a solver the task calls as one step), ``sfm_starts`` (every start, made once by
+``make_start``, and their comparison), ``sfm_baselines`` (BA, Bisect-II, GLOMAP),
+``sfm_entries`` (the report's entries and the written model) and ``sfm_robust``
 (``--robust``'s inliers). Their public names are importable from here too.
 """
 
@@ -44,9 +45,9 @@ import numpy as np
 from ..errors import ModelError, UsageError
 from ..problems.known_rotation import SfmProblem, prepare_problem
 from ..scene import Scene
+from ..solvers.block_sfm import EctsSfmRun, ects_known_rotations, track_step
 from .base import ProgressFn, finish, open_model, report_header
 from .sfm_baselines import ba_solution, bisect_skip_note, bisect_solution, glomap_solutions
-from .sfm_ects import EctsSfmRun, ects_known_rotations, track_step
 from .sfm_entries import (comparison_notes, method_entries, method_entry, output_scene,
                           outliers_field, problem_fields)
 from .sfm_options import SFM_BASELINES, SFM_METHODS, SfmOptions, SfmResult, SfmSolution

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError
-from ..problems.known_rotation import prepare_problem
+from ..problems.known_rotation import KnownRotationSystem, prepare_problem
 from ..scene import Scene
 from ..solvers.linear_known_rotation import linear_initialization
 from ..solvers.outliers import remove_outliers_known_rotations
@@ -40,6 +40,20 @@ from ..solvers.schur_lm import schur_lm
 #: moves no error norm near a pixel threshold
 STAGE_FTOL = 1e-9
 STAGE_XTOL = 1e-8
+
+
+@dataclass(frozen=True)
+class _StageResolve:
+    """The stage's joint re-solve ``(system, t, X) -> (t, X)``: Schur LM from the current
+    solution, converged to ``STAGE_FTOL`` / ``STAGE_XTOL``."""
+
+    max_iterations: int
+
+    def __call__(self, sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=self.max_iterations,
+                     ftol=STAGE_FTOL, xtol=STAGE_XTOL)
+        return r.t, r.X
 
 
 def input_depths(scene: Scene) -> np.ndarray:
@@ -92,11 +106,7 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
     start.points_xyz[prob.tracks] = lin.X
     t_lp = time.perf_counter()
 
-    def solve(sub, t, X):
-        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=polish_iterations,
-                     ftol=STAGE_FTOL, xtol=STAGE_XTOL)
-        return r.t, r.X
-
+    solve = _StageResolve(polish_iterations)
     t0, X0 = solve(sys_, lin.t, lin.X)
     res = remove_outliers_known_rotations(
         sys_, t0, X0, threshold_px, solve,

@@ -1,7 +1,8 @@
 """ECTS's starts for known-rotation SfM and their comparison: the input model as a start
 (``input_start``), the full camera model the report's cost is stated through
-(``full_camera_model``), and ``ects_from_starts``: block ECTS (``tasks.sfm_ects``) from
-every start of ``SfmOptions.starts``, the lowest full-model cost winning."""
+(``full_camera_model``), and ``ects_from_starts``: block ECTS (``solvers.block_sfm``) from
+every start of ``SfmOptions.starts``, the lowest full-model cost winning. Every start is
+made by ``make_start`` (``tasks.sfm``'s shared start too)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,11 @@ from ..camera import POLISH_MODELS, projection_table
 from ..errors import ModelError
 from ..problems.known_rotation import KnownRotationSystem, SfmProblem
 from ..scene import Scene
+from ..solvers.block_sfm import EctsSfmRun, ects_known_rotations
 from ..solvers.full_camera_sfm import FullCameraModel
 from ..solvers.linear_known_rotation import linear_initialization
 from ..timing import stage
 from .base import ProgressFn
-from .sfm_ects import EctsSfmRun, ects_known_rotations
 from .sfm_options import SfmOptions
 
 

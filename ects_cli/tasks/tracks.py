@@ -2,10 +2,11 @@
 the estimation pipeline -> points (no files, no report).
 
 ``triangulate_tracks`` chunks the tracks (progress and peak memory; results do not depend
-on the chunking), builds each chunk's ideal-image problems and calls
-``solvers.pipeline.estimate`` with the linear start, the stored point as the fall-back
-start, the box's fall-back radius, and the polish through the full camera model for
-tracks seen by a distorted camera. ``tasks.triangulate`` is the task around it.
+on the chunking), builds each chunk's ideal-image problems (``problems.track_problems``)
+and calls ``solvers.pipeline.estimate`` with the linear start, the stored point as the
+fall-back start, the box's fall-back radius, and the declared polish hook
+(``solvers.track_polish.FullModelPolish``: through the full camera model for tracks seen
+by a distorted camera). ``tasks.triangulate`` is the task around it.
 """
 
 from __future__ import annotations

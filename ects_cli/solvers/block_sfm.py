@@ -1,26 +1,46 @@
 """Block ECTS for the joint known-rotation problem (docs/method.md, section 9): cycles of
 batched per-track and per-camera ECTS (each block problem a stage run of the estimation
 pipeline), a joint Schur-complement LM, and, with lens distortion, a last joint LM through
-the full camera model. ``ects_known_rotations`` is one start's run; ``tasks.sfm_starts``
-runs it from every start."""
+the full camera model. ``ects_known_rotations`` is one start's run, a solver the task
+calls as one step; ``tasks.sfm_starts`` runs it from every start."""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
 from ..problems import QuotientProblems
 from ..problems.known_rotation import Gauge, KnownRotationSystem
-from ..solvers.ects import EctsOptions
-from ..solvers.full_camera_sfm import FullCameraModel
-from ..solvers.pipeline import Estimate, EstimationOptions, estimate, radius_from_distances
-from ..solvers.schur_lm import schur_lm
 from ..timing import stage
-from .base import ProgressFn
-from .sfm_options import SfmOptions
+from .ects import EctsOptions
+from .full_camera_sfm import FullCameraModel
+from .pipeline import Estimate, EstimationOptions, estimate, radius_from_distances
+from .schur_lm import schur_lm
+
+#: ``progress(stage, done, total)``
+ProgressFn = Callable[[str, int, int], None]
+
+
+class BlockSchedule(Protocol):
+    """What block ECTS reads of its options (``tasks.sfm_options.SfmOptions`` is one)."""
+
+    rounds: int
+    """Block rounds of the first cycle."""
+    check_rounds: int
+    """Block rounds of each later cycle."""
+    cycles: int
+    """Cycles at most (each ends with the joint polish)."""
+    cycle_tol: float
+    """A later cycle that lowers E by at most this (relative) ends the search."""
+    polish_iterations: int
+    """Iterations of each joint LM."""
+    ects: EctsOptions
+    """The tabu search of every block problem."""
+    seed: int
+    """Seed of every random draw."""
 
 
 @dataclass
@@ -92,7 +112,7 @@ def _camera_step(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, option
 
 
 def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray,
-                         options: SfmOptions | None = None,
+                         options: BlockSchedule,
                          progress: ProgressFn | None = None,
                          full_model: FullCameraModel | None = None,
                          first_cycle_only: bool = False,
@@ -117,7 +137,7 @@ def ects_known_rotations(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarr
         EctsSfmRun (gauge: problem image 0 at the origin, the scale coordinate of the
         start held).
     """
-    o = options or SfmOptions()
+    o = options
     t_start = time.perf_counter()
     total = o.rounds + (o.cycles - 1) * o.check_rounds + o.cycles + (full_model is not None)
     if resume is None:
