@@ -6,9 +6,10 @@ route, before the SfM pipeline itself runs on what is kept:
 
 1. Observations behind their camera in the input model (R, t, X as read) cannot be inliers
    of the cheirality-constrained problem: they are detached first, and counted.
-2. The linear known-rotation start and a joint Schur-complement LM over every remaining
-   observation: the L2 solution the slack LP is scaled at.
-3. ``remove_outliers_known_rotations``: slack LP at the threshold, detach its candidates,
+2. (``solvers.sfm_inliers.known_rotation_outliers``, one solver step) The linear
+   known-rotation start and a joint Schur-complement LM over every remaining
+   observation: the L2 solution the slack LP is scaled at;
+3. then ``remove_outliers_known_rotations``: slack LP at the threshold, detach its candidates,
    drop points left with fewer than 2 views, re-solve (Schur LM from the current
    solution), until every kept observation is within the threshold and in front; then
    the detached ones that fit are tried back.
@@ -27,33 +28,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError
-from ..problems.known_rotation import KnownRotationSystem, prepare_problem
+from ..problems.known_rotation import prepare_problem
 from ..scene import Scene
-from ..solvers.linear_known_rotation import linear_initialization
-from ..solvers.outliers import remove_outliers_known_rotations
-from ..solvers.pipeline import EstimationOptions, l2_solver
-from ..solvers.schur_lm import schur_lm
-
-
-#: the stage's joint re-solves only decide which observations are within the threshold (the
-#: methods then solve the kept ones to full precision): a cost converged to 1e-9 relative
-#: moves no error norm near a pixel threshold
-STAGE_FTOL = 1e-9
-STAGE_XTOL = 1e-8
-
-
-@dataclass(frozen=True)
-class _StageResolve:
-    """The stage's joint re-solve ``(system, t, X) -> (t, X)``: Schur LM from the current
-    solution, converged to ``STAGE_FTOL`` / ``STAGE_XTOL``."""
-
-    max_iterations: int
-
-    def __call__(self, sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=self.max_iterations,
-                     ftol=STAGE_FTOL, xtol=STAGE_XTOL)
-        return r.t, r.X
+from ..solvers.sfm_inliers import known_rotation_outliers
 
 
 def input_depths(scene: Scene) -> np.ndarray:
@@ -99,18 +76,14 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
     work = scene.detach_observations(behind) if behind.any() else scene
     prob = prepare_problem(work, largest_component)
     sys_ = prob.system
-    lin = linear_initialization(sys_, linear_reweight)
+    stage_s: dict[str, float] = {}
+    t_call = time.perf_counter()
+    lin, res = known_rotation_outliers(sys_, threshold_px, linear_reweight, polish_iterations,
+                                       route, seed, stage_s)
     start = SceneStart(np.full((scene.num_images, 3), np.nan),
                        np.full((scene.num_points, 3), np.nan), lin.status, lin.qp_iterations)
     start.img_t[prob.images] = lin.t
     start.points_xyz[prob.tracks] = lin.X
-    t_lp = time.perf_counter()
-
-    solve = _StageResolve(polish_iterations)
-    t0, X0 = solve(sys_, lin.t, lin.X)
-    res = remove_outliers_known_rotations(
-        sys_, t0, X0, threshold_px, solve,
-        solve_tracks=l2_solver(EstimationOptions(seed=seed)) if route == "blocks" else None)
     detached = behind.copy()
     # problem rows -> the scene's rows (detaching ``behind`` kept every other row's order)
     rows = np.flatnonzero(~behind)[prob.obs] if behind.any() else prob.obs
@@ -126,7 +99,7 @@ def known_rotation_inliers(scene: Scene, threshold_px: float, largest_component:
         "time_s": time.perf_counter() - t_start,
         "lp_s": res.timings.get("lp", 0.0),
         "resolve_s": res.timings.get("solve", 0.0),
-        "start_s": t_lp - t_start,
+        "start_s": t_call - t_start + stage_s["start"],
         "rounds": res.rounds,
         "route": route,
         "counts": dict(res.counts),
