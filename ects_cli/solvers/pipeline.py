@@ -151,7 +151,7 @@ class Estimate:
     iterations: np.ndarray
     """(Q,) ECTS iterations."""
     timings: dict[str, float]
-    """Seconds per stage: linear, box, ects, polish, bisect."""
+    """Seconds per stage: linear, box, ects, polish, certify, bisect, robust."""
     bisection: BisectionResult | None = None
     """Bisect-I's raw result over the solved problems (method 'bisect')."""
     kept: np.ndarray | None = None
