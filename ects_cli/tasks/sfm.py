@@ -26,9 +26,10 @@ Pipeline (docs/method.md, section 9 gives the reasons):
    problem's gauge (scale and translation; the rotations are known, so no rotation).
 
 This module composes the steps; each lives in a module of its own: ``sfm_options`` (the
-options, the method names and the records), ``sfm_ects`` (block ECTS from one start),
-``sfm_starts`` (every start and their comparison), ``sfm_baselines`` (BA, Bisect-II,
-GLOMAP), ``sfm_entries`` (the report's entries and the written model) and ``sfm_robust``
+options, the method names and the records), ``solvers.block_sfm`` (block ECTS from one
+start, a solver the task calls as one step), ``sfm_starts`` (every start, made once by
+``make_start``, and their comparison), ``sfm_baselines`` (BA, Bisect-II, GLOMAP),
+``sfm_entries`` (the report's entries and the written model) and ``sfm_robust``
 (``--robust``'s inliers). Their public names are importable from here too.
 """
 
@@ -44,15 +45,14 @@ import numpy as np
 from ..errors import ModelError, UsageError
 from ..problems.known_rotation import SfmProblem, prepare_problem
 from ..scene import Scene
-from ..solvers.linear_known_rotation import linear_initialization
+from ..solvers.block_sfm import EctsSfmRun, ects_known_rotations, track_step
 from .base import ProgressFn, finish, open_model, report_header
 from .sfm_baselines import ba_solution, bisect_skip_note, bisect_solution, glomap_solutions
-from .sfm_ects import EctsSfmRun, ects_known_rotations, track_step
 from .sfm_entries import (comparison_notes, method_entries, method_entry, output_scene,
                           outliers_field, problem_fields)
 from .sfm_options import SFM_BASELINES, SFM_METHODS, SfmOptions, SfmResult, SfmSolution
 from .sfm_robust import SceneStart, known_rotation_inliers
-from .sfm_starts import ects_from_starts, full_camera_model, input_start
+from .sfm_starts import ects_from_starts, full_camera_model, input_start, make_start
 
 __all__ = ["SFM_BASELINES", "SFM_METHODS", "EctsSfmRun", "SfmOptions", "SfmResult",
            "SfmSolution", "ects_from_starts", "ects_known_rotations", "full_camera_model",
@@ -81,18 +81,13 @@ def _shared_start(scene: Scene, prob: SfmProblem, o: SfmOptions,
                 "over": "every observation (the outlier stage's start)",
                 "status": shared.status, "qp_iterations": shared.qp_iterations,
                 "reweight": o.linear_reweight}
-    elif o.init == "linear":
-        lin = linear_initialization(sys_, o.linear_reweight)
-        t0, X0 = lin.t, lin.X
-        init = {"kind": "linear", "method": "qp_depth_ge_1", "time_s": lin.time_s,
-                "status": lin.status, "qp_iterations": lin.qp_iterations,
-                "reweight": o.linear_reweight}
     else:
-        t0, X0, behind = input_start(scene, prob)
-        if behind:
-            raise ModelError(scene.meta.get("path"), f"--init input: {behind} observations "
-                                                     "lie behind their camera or not finite")
-        init = {"kind": "input", "time_s": 0.0}
+        made = make_start(scene, prob, o.init, o.linear_reweight)
+        if made.behind:
+            raise ModelError(scene.meta.get("path"), f"--init input: {made.behind} "
+                                                     "observations lie behind their camera "
+                                                     "or not finite")
+        t0, X0, init = made.t, made.X, made.record
     return t0, X0, init
 
 
