@@ -25,7 +25,8 @@ from ..problems.resection import (ImageObservations, Normalisation, normalisatio
 from ..records import CameraSolution
 from ..scene import Scene
 from ..solvers.bisection import BisectionOptions
-from ..solvers.pipeline import Estimate, EstimationOptions, RobustOptions, estimate
+from ..solvers.pipeline import (Estimate, EstimationOptions, RobustOptions, estimate,
+                                radius_from_start)
 from ..solvers.resection_stages import (certify_cameras, refine_poses, reject_mirror_image,
                                         translation_radius)
 from ..status import ImageStatus, StartStatus
@@ -54,7 +55,7 @@ def default_camera_kind(scene: Scene) -> str:
 def fallback_radius_x(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Box half-width on an unbounded side: 10x the start's largest entry (normalised
     problems have entries of order one)."""
-    return 10.0 * (1.0 + np.abs(x0).max(axis=1))
+    return radius_from_start(x0)
 
 
 def estimation_options(o: ResectOptions, method: str, rule: str = "first_in_front",
