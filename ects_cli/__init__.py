@@ -8,12 +8,12 @@
 import os as _os
 
 # numba's OpenMP threads spin after each parallel region by default; on a shared machine that
-# steals the core the main thread needs between kernels (measured: Model House 4x slower
-# with 2 threads than 1 under load). Passive waiting costs nothing when the machine is idle.
+# steals the core the main thread needs between kernels. Passive waiting costs nothing when
+# the machine is idle.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # every dense system here is small (3x3 per track, a few hundred square in the SfM Schur
-# step): threaded BLAS only adds contention (measured: a 300x300 Cholesky 0.3-1.7 s under
-# load against 1 ms single-threaded). Takes effect when ects_cli is imported before numpy.
+# step): threaded BLAS only adds contention. Takes effect when ects_cli is imported before
+# numpy.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .api import convert_model, model_info
@@ -26,7 +26,7 @@ from .tasks.triangulate import TriangulateOptions, TriangulationResult, triangul
 
 __version__ = "0.1.0"
 
-__all__ = ["ModelError", "NumericalError", "UsageError", "ResectOptions", "ResectionResult", "Scene", "SfmOptions", "SfmResult",
-           "TriangulateOptions", "TriangulationResult", "convert_model", "load_model",
+__all__ = ["ModelError", "NumericalError", "UsageError", "ResectOptions", "ResectionResult",
+           "Scene", "SfmOptions", "SfmResult", "TriangulateOptions", "TriangulationResult", "convert_model", "load_model",
            "model_info", "resect_model", "save_model", "sfm_known_rotations_model",
            "triangulate_model", "__version__"]

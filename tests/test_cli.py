@@ -211,40 +211,111 @@ def test_commands_import_no_private_name_of_another_module():
                     assert not alias.name.startswith("_"), (path.name, module, alias.name)
 
 
-def test_cli_defaults_are_the_options_dataclass_defaults():
-    """Every default of a task option equals the field of the task's options dataclass."""
-    from ects_cli import ResectOptions, SfmOptions, TriangulateOptions
-    from ects_cli.cli import cli
+#: each task command and its options dataclass
+COMMAND_OPTIONS = {"triangulate": "TriangulateOptions", "compare": "TriangulateOptions",
+                   "resect": "ResectOptions", "sfm": "SfmOptions"}
 
-    t, r, s = TriangulateOptions(), ResectOptions(), SfmOptions()
-    expected = {
-        "triangulate": {
-            "method": t.method, "objective": t.objective, "polish": t.polish, "seed": t.seed,
-            "workers": t.workers, "dask_address": t.dask,
-            "max_reproj_error": t.max_reproj_error, "min_angle": t.min_angle,
-            "drop_failed": t.drop_failed, "bisect_solver": t.bisect_solver,
-            "bisect_tol": t.bisect_tol, "max_iterations": t.ects.max_iterations,
-            "window": t.ects.window, "epsilon": t.ects.epsilon, "sigma0": t.ects.sigma0,
-            "decay": t.ects.decay, "num_candidates": t.ects.num_gaussian,
-            "tabu_size": t.ects.tabu_size, "newton_candidates": t.ects.newton_candidates},
-        "resect": {
-            "camera": r.camera, "method": r.method, "polish": r.polish, "seed": r.seed,
-            "workers": r.workers, "bisect_tol": r.bisect_tol,
-            "max_iterations": r.ects.max_iterations},
-        "sfm": {
-            "init": s.init, "ba": s.ba, "bisect_solver": s.bisect_solver,
-            "bisect_norm": s.bisect_norm, "bisect_tol": s.bisect_tol,
-            "bisect_time_limit": s.bisect_time_limit,
-            "bisect_max_observations": s.bisect_max_observations, "rounds": s.rounds,
-            "cycles": s.cycles,
-            "largest_component": s.largest_component, "frame": s.output_frame,
-            "seed": s.seed, "workers": s.workers},
+
+def _default_at(options, path: str):
+    """The value at a dotted field path of an options instance ('ects.max_iterations')."""
+    for name in path.split("."):
+        options = getattr(options, name)
+    return options
+
+
+@pytest.mark.parametrize("command", sorted(COMMAND_OPTIONS))
+def test_cli_defaults_are_the_options_dataclass_defaults(command):
+    """Every flag a command offers is a field of its task's options dataclass (declared there,
+    ``tasks.flags``): the option's name, default (that of a fresh instance) and help are the
+    field's; a command offers every flag its dataclass declares except the ones listed."""
+    import ects_cli
+    from ects_cli.cli import cli
+    from ects_cli.tasks.flags import flag_fields
+
+    cls = getattr(ects_cli, COMMAND_OPTIONS[command])
+    fresh = cls()
+    params = {p.name: p for p in cli.commands[command].params}
+    flags = flag_fields(cls)
+    offered = {name: f for name, f in flags.items() if name in params}
+    not_offered = {"triangulate": set(),
+                   "compare": set(), "resect": {"window", "epsilon", "sigma0", "decay",
+                                                "num_candidates", "tabu_size",
+                                                "newton_candidates", "picture"},
+                   "sfm": {"max_iterations", "window", "epsilon", "sigma0", "decay",
+                           "num_candidates", "tabu_size", "newton_candidates", "picture"}}
+    assert set(flags) - set(offered) == not_offered[command]
+    for name, f in offered.items():
+        p = params[name]
+        want = _default_at(fresh, f.path)
+        if f.flag.kind == "names":
+            want = ",".join(want)
+        assert p.default == want, (command, name, p.default, want)
+        assert f.option in p.opts and p.help == f.flag.help, (command, name)
+    # the ECTS flags are fields of EctsOptions, the nested options
+    if "num_candidates" in offered:
+        assert params["num_candidates"].default == fresh.ects.num_gaussian == 8
+    assert params["seed"].default == fresh.seed == 0
+
+
+def test_cli_options_build_the_options_dataclass(monkeypatch, capsys, tmp_path):
+    """Every flag given on the command line reaches its field of the options the task gets
+    (a value other than the default for each), through the same declarations."""
+    import dataclasses
+
+    from ects_cli.commands import resect, sfm, triangulate
+    from ects_cli.tasks.flags import flag_fields
+
+    got = {}
+
+    def capture(name):
+        def task(model, out, options=None, **kwargs):
+            got[name] = options
+            raise SystemExit(0)
+        return task
+
+    for module, name in [(triangulate, "triangulate_model"), (resect, "resect_model"),
+                         (sfm, "sfm_known_rotations_model")]:
+        monkeypatch.setattr(module, name, capture(name))
+    given = {
+        "triangulate_model": (["triangulate"], {
+            "method": "dlt", "polish": False, "seed": 3, "workers": 2, "dask_timeout": 5.0,
+            "max_reproj_error": 2.0, "min_angle": 1.5, "drop_failed": True, "robust": True,
+            "inlier_threshold": 2.5, "certify": False, "picture": False, "full_search": True,
+            "bisect_solver": "lp", "bisect_tol": 0.01, "max_iterations": 7, "window": 3,
+            "epsilon": 0.1, "sigma0": 0.5, "decay": 0.99, "num_candidates": 5, "tabu_size": 4,
+            "newton_candidates": False}),
+        "resect_model": (["resect"], {
+            "camera": "projective", "method": "dlt", "polish": False, "bisect_tol": 0.5,
+            "max_iterations": 9, "multistart": False, "certify": True, "robust": True,
+            "inlier_threshold": 3.0, "seed": 4, "workers": 1}),
+        "sfm_known_rotations_model": (["sfm", "--known-rotations"], {
+            "init": "input", "starts": "input", "ba": "scipy", "bisect_solver": "clarabel",
+            "bisect_norm": "l2", "bisect_tol": 0.1, "bisect_time_limit": 5.0,
+            "bisect_max_observations": 100, "rounds": 2, "cycles": 4,
+            "largest_component": True, "frame": "gauge", "robust": True,
+            "inlier_threshold": 3.0, "seed": 2, "workers": 3}),
     }
-    expected["compare"] = expected["triangulate"]
-    for command, fields in expected.items():
-        defaults = {p.name: p.default for p in cli.commands[command].params}
-        for name, value in fields.items():
-            assert defaults[name] == value, (command, name, defaults[name], value)
+    from ects_cli import ResectOptions, SfmOptions, TriangulateOptions
+    classes = {"triangulate_model": TriangulateOptions, "resect_model": ResectOptions,
+               "sfm_known_rotations_model": SfmOptions}
+    for task, (head, values) in given.items():
+        flags = flag_fields(classes[task])
+        args = [*head[:1], str(HOUSE), *head[1:], "-o", str(tmp_path / "out")]
+        for name, value in values.items():
+            f = flags[name]
+            if isinstance(value, bool):
+                args.append(f.option if value else "--" + (f.flag.off or ""))
+            else:
+                args += [f.option, str(value)]
+        code, _, err = run_main(args, capsys)
+        assert code == 0, err
+        options = got[task]
+        for name, value in values.items():
+            have = _default_at(options, flags[name].path)
+            want = tuple(value.split(",")) if flags[name].flag.kind == "names" else value
+            assert have == want, (task, name, have, want)
+            assert want != _default_at(classes[task](), flags[name].path), (task, name)
+        assert dataclasses.replace(options) == options
 
 
 # ---------------------------------------------------------------- bad options and outputs

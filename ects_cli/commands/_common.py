@@ -12,6 +12,7 @@ from rich.console import Console
 from ..io import INPUT_FORMATS, would_read
 from ..io.atomic import check_output_dir, stale_temporaries
 from ..report.jsonio import dumps
+from ..tasks.flags import FlagField, flag_fields
 
 console = Console(stderr=True)
 """Messages, progress and errors (stderr)."""
@@ -89,29 +90,6 @@ def input_format_option() -> Decorator:
                         help="Override format detection.")
 
 
-def seed_option(default: int) -> Decorator:
-    """``--seed``: the seed of every random draw (default from the task's options)."""
-    return click.option("--seed", type=SEED, default=default, show_default=True,
-                        help="Seed of every random draw.")
-
-
-def workers_option(help: str = "Threads (default: all cores).") -> Decorator:
-    """``--workers`` (>= 1; default None: all cores)."""
-    return click.option("--workers", type=WORKERS, default=None, help=help)
-
-
-def robust_options(default_threshold: float, what: str = "kept one") -> Decorator:
-    """``--robust/--no-robust`` and ``--inlier-threshold PX`` (> 0)."""
-    return compose(
-        click.option("--robust/--no-robust", default=False, show_default=True,
-                     help="Detach outlier observations (exact L-infinity removal) until every "
-                          f"{what} is within --inlier-threshold; COLMAP's baseline then uses "
-                          "its LO-RANSAC at the same threshold."),
-        click.option("--inlier-threshold", type=POSITIVE, default=default_threshold,
-                     show_default=True, metavar="PX",
-                     help="Inlier threshold of --robust (pixels)."))
-
-
 def overwrite_option() -> Decorator:
     """``--overwrite``: replace an existing output folder."""
     return click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
@@ -127,13 +105,50 @@ def quiet_option() -> Decorator:
     return click.option("--quiet", "-q", is_flag=True, help="No progress bar, no table.")
 
 
-def task_output_options(default_seed: int,
-                        workers_help: str = "Threads (default: all cores).") -> Decorator:
+def task_output_options(options: type) -> Decorator:
     """The options every task command ends with: --format, --input-format, --seed,
-    --workers, --overwrite, --json, --quiet."""
-    return compose(format_option(), input_format_option(), seed_option(default_seed),
-                   workers_option(workers_help), overwrite_option(), json_option(),
+    --workers (the ``options`` dataclass's flags), --overwrite, --json, --quiet."""
+    return compose(format_option(), input_format_option(),
+                   flag_options(options, "seed", "workers"), overwrite_option(), json_option(),
                    quiet_option())
+
+
+#: the click type of each value kind a Flag names (``tasks.flags.KINDS``; 'names' is text)
+KINDS: dict[str, click.ParamType] = {
+    "positive": POSITIVE, "non_negative": NON_NEGATIVE, "count": COUNT,
+    "non_negative_int": NON_NEGATIVE_INT, "candidates": CANDIDATES, "tabu_size": TABU_SIZE,
+    "workers": WORKERS, "seed": SEED, "names": click.STRING}
+
+
+def flag_option(f: FlagField, callback: Callable[..., Any] | None = None) -> Decorator:
+    """The click option of one options field (its ``tasks.flags.Flag``): name, help, type
+    (kind, choices or bounds), default and negative switch, all from the field."""
+    fl = f.flag
+    how: dict[str, Any] = {"help": fl.help, "default": f.default,
+                           "show_default": fl.show_default, "metavar": fl.metavar,
+                           "callback": callback}
+    decl = f.option if fl.off is None else f"{f.option}/--{fl.off}"
+    if fl.kind is not None:
+        how["type"] = KINDS[fl.kind]
+    elif fl.choices is not None:
+        how["type"] = click.Choice(list(fl.choices))
+    elif fl.bounds is not None:
+        low, high, low_open, high_open = fl.bounds
+        how["type"] = Real(min=low, max=high, min_open=low_open, max_open=high_open)
+    elif fl.off is None and isinstance(f.default, bool):
+        how["is_flag"] = True
+    if fl.kind == "names":
+        how["default"] = ",".join(f.default)
+    return click.option(decl, f.param, **how)
+
+
+def flag_options(options: type, *params: str,
+                 callbacks: dict[str, Callable[..., Any]] | None = None) -> Decorator:
+    """The click options of the ``options`` dataclass's flags ``params`` (their parsed
+    names), in that order; ``callbacks``: a click callback per param (checks that need
+    the command line's vocabulary)."""
+    fields = flag_fields(options)
+    return compose(*(flag_option(fields[p], (callbacks or {}).get(p)) for p in params))
 
 
 def parse_methods(text: str | None, known: Iterable[str]) -> tuple[str, ...]:

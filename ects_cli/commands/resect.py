@@ -5,20 +5,20 @@ Parses, calls ``resect_model``, prints; no computing here.
 
 from __future__ import annotations
 
-import dataclasses
+from typing import Any
 
 import click
 from rich.markup import escape
 
 from .. import ResectOptions, resect_model
 from ..report.terminal import print_table
-from ._common import (NON_NEGATIVE_INT, Progress, Real, check_out, console, default_compare,
-                      finish, out_option, parse_methods, robust_options, task_output_options)
-
-_R = ResectOptions()  # every default shown by --help comes from the options dataclass
+from ..tasks.flags import options_from
+from ..tasks.resect_options import RESECT_BASELINES
+from ._common import (Progress, check_out, console, default_compare, finish, flag_options,
+                      out_option, parse_methods, task_output_options)
 
 #: baselines ``--compare`` can name
-COMPARE_METHODS = ("bisect", "colmap", "dlt")
+COMPARE_METHODS = RESECT_BASELINES
 
 
 def _failed_notes(report: dict, quiet: bool) -> None:
@@ -34,34 +34,14 @@ def _failed_notes(report: dict, quiet: bool) -> None:
 @click.command(name="resect")
 @click.argument("model", type=click.Path())
 @out_option()
-@click.option("--camera", type=click.Choice(["projective", "pose"]), default=_R.camera,
-              help="projective: P with 11 unknowns (the paper's Table 4); pose: R, t with the "
-                   "model's K fixed. Default: pose when every camera has a usable K.")
-@click.option("--method", type=click.Choice(["ects", "dlt"]), default=_R.method,
-              show_default=True, help="Primary method (the one written).")
+@flag_options(ResectOptions, "camera", "method")
 @click.option("--compare", default=default_compare(resect_model), show_default=True,
               help="Baselines to run too: bisect,colmap,dlt (colmap: pose only), or none.")
-@click.option("--polish/--no-polish", default=_R.polish, show_default=True,
-              help="Finish ECTS with Levenberg-Marquardt.")
-@click.option("--bisect-tol", type=Real(min=0, max=1, min_open=True, max_open=True),
-              default=_R.bisect_tol, show_default=True,
-              help="Bisect-I: relative width of the final bracket on the L∞ error.")
-@click.option("--max-iterations", type=NON_NEGATIVE_INT, default=_R.ects.max_iterations,
-              show_default=True, help="ECTS K (Step 3).")
-@click.option("--multistart/--single-start", default=_R.multistart, show_default=True,
-              help="Pose mode: polish from the input pose, a seeded P3P RANSAC hypothesis and "
-                   "the linear pose too, through the full camera model; keep the lowest cost.")
-@click.option("--certify/--no-certify", default=_R.certify, show_default=True,
-              help="Projective cameras: prove each image's L2 optimum global (Hartley-Seo "
-                   "certificate), for every method's cameras.")
-@robust_options(_R.inlier_threshold, "kept observation of a camera")
-@task_output_options(_R.seed)
-def command(model: str, out: str, camera: str | None, method: str, compare: str,
-            polish: bool, bisect_tol: float, max_iterations: int, multistart: bool,
-            certify: bool, robust: bool,
-            inlier_threshold: float, fmt: str | None,
-            input_format: str | None, seed: int, workers: int | None, overwrite: bool,
-            as_json: bool, quiet: bool) -> None:
+@flag_options(ResectOptions, "polish", "bisect_tol", "max_iterations", "multistart", "certify",
+              "robust", "inlier_threshold")
+@task_output_options(ResectOptions)
+def command(model: str, out: str, compare: str, fmt: str | None, input_format: str | None,
+            overwrite: bool, as_json: bool, quiet: bool, **flags: Any) -> None:
     """Re-estimate every registered camera of MODEL from its 3-D points (resection) with
     ECTS; write the model with the new cameras and report.json to OUT.
 
@@ -75,11 +55,7 @@ def command(model: str, out: str, camera: str | None, method: str, compare: str,
       ects resect model/ -o out/poses --compare bisect,colmap --json --quiet
     """
     methods = parse_methods(compare, COMPARE_METHODS)
-    options = ResectOptions(camera=camera, method=method, polish=polish, seed=seed,
-                            workers=workers, bisect_tol=bisect_tol, robust=robust,
-                            certify=certify, multistart=multistart,
-                            inlier_threshold=inlier_threshold,
-                            ects=dataclasses.replace(_R.ects, max_iterations=max_iterations))
+    options = options_from(ResectOptions, flags)
     check_out(out, overwrite, model, input_format)
     with Progress(quiet or as_json) as progress:
         result = resect_model(model, out, options, output_format=fmt, overwrite=overwrite,

@@ -14,28 +14,74 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable
 
+import numpy as np
+
+from ..errors import UsageError
 from ..metrics import before_entry
 from ..records import TaskResult
 from ..report.jsonio import jsonable
 from ..scene import Scene
 from ..solvers.ects import EctsOptions
+from ..solvers.pipeline import RobustOptions
+from .flags import NESTED, Flag, flag
 
 ProgressFn = Callable[[str, int, int], None]
 """``progress(stage, done, total)``: called between chunks of work."""
 
 
+#: the ECTS parameters a command exposes (fields of ``EctsOptions``; docs/method.md)
+ECTS_FLAGS = {
+    "max_iterations": Flag("ECTS K (Step 3).", kind="non_negative_int"),
+    "window": Flag("Stop after this many non-improving iterations (Step 3).", kind="count"),
+    "epsilon": Flag("Relative improvement below which an iteration is non-improving.",
+                    kind="non_negative"),
+    "sigma0": Flag("Initial sigma, relative to Omega's half-width.", kind="positive"),
+    "decay": Flag("The paper's d in [0.997, 0.999].", bounds=(0, 1, True, False)),
+    "num_gaussian": Flag("Gaussian candidates per iteration (Step 4).", name="num-candidates",
+                         param="num_candidates", kind="candidates"),
+    "tabu_size": Flag("Tabu list length L.", kind="tabu_size"),
+    "newton_candidates": Flag("L2: add the Gauss-Newton step of E to the guided candidates.",
+                              off="no-newton-candidates"),
+}
+
+
 @dataclass
 class TaskOptions:
-    """Options every task has."""
+    """Options every task has. The fields' ``Flag`` metadata (``tasks.flags``) is what the
+    command line shows; a command lists the flags it offers."""
 
-    seed: int = 0
+    seed: int = flag(0, "Seed of every random draw.", kind="seed")
     """Seed of every random draw."""
-    workers: int | None = None
+    workers: int | None = flag(None, "Parallel workers (default: all cores).", kind="workers",
+                               show_default=False)
     """Threads of the compiled kernels (None = all cores)."""
-    ects: EctsOptions = field(default_factory=EctsOptions)
+    ects: EctsOptions = field(default_factory=EctsOptions, metadata={NESTED: ECTS_FLAGS})
     """Parameters of the tabu search (docs/method.md)."""
-    picture: bool = True
+    picture: bool = flag(True, "Render the refined points and the cameras into report.html "
+                               "(open3d, offscreen; skipped with a note where it cannot load).",
+                         off="no-picture")
     """Render the points and cameras (open3d, offscreen) into report.html when writing."""
+    robust: bool = flag(False, "Detach outlier observations (exact L-infinity removal) until "
+                               "every kept observation is within --inlier-threshold; COLMAP's "
+                               "baseline then uses its LO-RANSAC at the same threshold.",
+                        off="no-robust")
+    """Detach outlier observations by the exact L-infinity removal of ``solvers.outliers``
+    (the pipeline's outlier stage, ``robust_stage``) until every kept observation is within
+    ``inlier_threshold``."""
+    inlier_threshold: float = flag(4.0, "Inlier threshold of --robust (pixels).",
+                                   kind="positive", metavar="PX")
+    """The inlier threshold of ``robust`` (pixels, in the ideal image; COLMAP's filter
+    default, ``RobustOptions.threshold_px``)."""
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
+            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
+                             "number of pixels")
+
+    def robust_stage(self, **how: Any) -> RobustOptions | None:
+        """The pipeline's outlier stage of ``robust`` at ``inlier_threshold`` (``how``: the
+        task's other RobustOptions fields), or None without ``robust``."""
+        return RobustOptions(self.inlier_threshold, **how) if self.robust else None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

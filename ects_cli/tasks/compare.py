@@ -40,10 +40,9 @@ from ..scene import Scene
 from ..solvers.bisection import BisectionResult
 from ..status import BisectStatus
 from .base import ProgressFn
-from .tracks import TrackSolution, TriangulateOptions, solution_run, triangulate_tracks
-
-#: the baselines ``run_baselines`` knows
-BASELINES = ("bisect", "colmap", "dlt")
+from .tracks import TrackSolution, solution_run, triangulate_tracks
+from .triangulate_options import TRIANGULATE_BASELINES as BASELINES
+from .triangulate_options import TriangulateOptions
 
 
 def run_baselines(scene: Scene, options: TriangulateOptions, compare: tuple[str, ...],

@@ -28,11 +28,11 @@ from ..solvers import numba_threads
 from ..status import ImageStatus
 from .base import ProgressFn, finish, open_model, report_header
 from .tracks import certificate_block
-from .resection_route import (CAMERA_KINDS, METHODS, ResectOptions, _check_projective_ok,
-                              default_camera_kind, resect_cameras)
+from .resect_options import CAMERA_KINDS, METHODS, RESECT_BASELINES, ResectOptions
+from .resection_route import _check_projective_ok, default_camera_kind, resect_cameras
 
-__all__ = ["CAMERA_KINDS", "METHODS", "ResectOptions", "ResectionResult", "default_camera_kind",
-           "method_entry", "resect_cameras", "resect_model", "run_method", "scene_with_cameras"]
+__all__ = ["CAMERA_KINDS", "METHODS", "RESECT_BASELINES", "ResectOptions", "ResectionResult",
+           "default_camera_kind", "method_entry", "resect_cameras", "resect_model", "run_method", "scene_with_cameras"]
 
 
 def scene_with_cameras(scene: Scene, sol: CameraSolution, kind: str) -> Scene:
@@ -293,8 +293,8 @@ def resect_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None
 
     o = options or ResectOptions()
     for c in compare:
-        if c not in ("bisect", "colmap", "dlt"):
-            raise UsageError(f"unknown comparison method {c!r} (bisect, colmap, dlt)")
+        if c not in RESECT_BASELINES:
+            raise UsageError(f"unknown comparison method {c!r} ({', '.join(RESECT_BASELINES)})")
     t_start = time.perf_counter()
     scene, t_read = open_model(model, out, overwrite, input_format, progress)
     kind = o.camera or default_camera_kind(scene)

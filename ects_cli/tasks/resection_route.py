@@ -32,13 +32,12 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import asdict, dataclass
 from typing import Any, Callable
 
 import numpy as np
 
 from ..camera import has_distortion, intrinsic_matrices
-from ..errors import ModelError, UsageError
+from ..errors import ModelError
 from ..csr import group_rows
 from ..geometry import pose_from_projective, rq_decompose
 from ..problems import QuotientProblems
@@ -55,63 +54,12 @@ from ..solvers.pose import polish_pose
 from .pose_starts import PoseStarts, multistart_poses, rescue_poses
 from .resection_inliers import Inliers
 from ..status import ImageStatus, StartStatus
-from .base import TaskOptions
+from .resect_options import ResectOptions
 
-CAMERA_KINDS = ("projective", "pose")
-METHODS = ("dlt", "ects", "bisect", "colmap")
 #: minimum number of distinct points: 11 unknowns / 2 equations per point -> 6; a plane
 #: homography has 8 -> 4
 MIN_POINTS_PROJECTIVE = 6
 MIN_POINTS_PLANAR = 4
-
-
-@dataclass
-class ResectOptions(TaskOptions):
-    """Options of ``ects resect``; the CLI exposes the main ones. ``ects`` is the same for
-    n = 11, 8 and 3."""
-
-    camera: str | None = None
-    """'projective' (P, 11 unknowns), 'pose' (R, t with K fixed) or None: pose when every
-    camera has a usable K (positive finite focal lengths), else projective."""
-    method: str = "ects"
-    """Primary method: 'ects' or 'dlt'."""
-    polish: bool = True
-    """Finish ECTS with Levenberg-Marquardt (L2 objective)."""
-    coplanar_tol: float = 1e-6
-    """Points whose spread off their best plane is below this fraction of their spread in
-    it count as coplanar (sqrt of the smallest / largest eigenvalue of their covariance)."""
-    bisect_tol: float = 1e-4
-    """Bisect-I stops when the bracket on the L-infinity error is narrower than this
-    (pixels; the one tolerance convention of ``solvers.bisection``)."""
-    lm_iterations: int = 100
-    """Levenberg-Marquardt iterations of the pose polish at most."""
-    colmap_max_error: float = 12.0
-    """RANSAC inlier threshold (pixels) of the COLMAP baseline (COLMAP's default; with
-    ``robust``, ``inlier_threshold`` instead)."""
-    robust: bool = False
-    """Detach outlier observations of the primary method (exact L-infinity removal, Olsson
-    et al.) until every kept one is within ``inlier_threshold`` (ideal image)."""
-    inlier_threshold: float = 4.0
-    """Inlier threshold of ``robust`` (pixels; COLMAP's filter default)."""
-    multistart: bool = True
-    """Pose mode, ECTS: polish from the input pose, the best P3P hypothesis of a seeded
-    RANSAC and the linear method's pose as well as the route's, through the full camera
-    model, and keep the lowest cost (``tasks.pose_starts``)."""
-    certify: bool = False
-    """Projective cameras: prove each image's L2 optimum global (the Hartley-Seo certificate
-    on the n = 11 problem, ``solvers.certificate``), for every method's cameras."""
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
-            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
-                             "number of pixels")
-        if self.camera is not None and self.camera not in CAMERA_KINDS:
-            raise UsageError("camera must be 'projective' or 'pose'")
-        if self.method not in ("ects", "dlt"):
-            raise UsageError("method must be 'ects' or 'dlt'")
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 def default_camera_kind(scene: Scene) -> str:

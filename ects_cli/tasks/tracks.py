@@ -11,112 +11,25 @@ tracks seen by a distorted camera. ``tasks.triangulate`` is the task around it.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..camera import ideal_observations, projection_table
 from ..csr import group_any, group_rows
-from ..errors import UsageError
 from ..problems import (QuotientProblems, gathered_triangulation_problems,
                         triangulation_problems)
 from ..records import TrackRun
 from ..scene import Scene
 from ..solvers import numba_threads
 from ..solvers.certificate import CertificateReason, certify_minima
-from ..solvers.bisection import BisectionOptions, BisectionResult, concatenate_results
+from ..solvers.bisection import BisectionResult, concatenate_results
 from ..solvers.local import polish_full_model, polish_l2
-from ..solvers.pipeline import EstimationOptions, RobustOptions, estimate
+from ..solvers.pipeline import estimate
 from ..status import BoxFlag, StartStatus, TrackStatus, count_by_reason
-from .base import ProgressFn, TaskOptions
-
-#: methods of the pipeline that triangulate a track
-METHODS = ("ects", "dlt", "bisect")
-
-
-@dataclass
-class TriangulateOptions(TaskOptions):
-    """Options of ``ects triangulate`` (the CLI's options carry the same names, with
-    ``ects`` spread over --max-iterations, --num-candidates, ...; ``chunk_tracks`` is the
-    API's only)."""
-
-    method: str = "ects"
-    """'ects' (the paper's method), 'dlt' (the linear method alone) or 'bisect' (Kahl's
-    L-infinity bisection, Bisect-I)."""
-    objective: str = "l2"
-    """'l2' (sum of squared errors, what RMS measures) or 'linf' (max error, Step 5)."""
-    polish: bool = True
-    """Finish ECTS with a local polish inside Omega: for L2, Levenberg-Marquardt, then (for
-    distorted cameras) LM on the error through the full camera model, what is reported;
-    for L-infinity, sequential exact LPs (minimax)."""
-    chunk_tracks: int = 50_000
-    """Tracks per chunk (progress granularity and peak memory; results do not depend on it)."""
-    max_reproj_error: float | None = None
-    """Remove tracks whose largest reprojection error exceeds this (pixels)."""
-    min_angle: float | None = None
-    """Remove tracks whose largest triangulation angle is below this (degrees)."""
-    drop_failed: bool = False
-    """Drop tracks that cannot be triangulated instead of keeping their stored point."""
-    bisect_solver: str = "socp"
-    """Bisect-I feasibility test when compared: 'socp' (Kahl's, the default) or 'lp'."""
-    bisect_tol: float = 1e-3
-    """Bisect-I tolerance on gamma, in pixels."""
-    dask: str | None = None
-    """Dask scheduler address ('tcp://host:8786'), or 'local' for a LocalCluster of
-    ``workers`` processes; None solves in this process."""
-    dask_timeout: float = 10.0
-    """Seconds to connect to the ``dask`` scheduler (and hear it answer as one)."""
-    robust: bool = False
-    """Detach outlier observations by the exact L-infinity removal of ``solvers.outliers``
-    until every kept observation is within ``inlier_threshold`` (L2 objective)."""
-    inlier_threshold: float = 4.0
-    """The inlier threshold of ``robust`` (pixels, in the ideal image; COLMAP's 4 px)."""
-    certify: bool = True
-    """Certify each track's ideal-image L2 optimum as the global one (Hartley-Seo); the
-    full-camera-model polish of distorted tracks starts from it (objective 'l2')."""
-    full_search: bool = False
-    """Run the box and the tabu search on every track (the paper's procedure). By default
-    (False) each track is polished from its linear start and certified first, and only the
-    tracks the certificate does not prove run the box and the search (the same certified
-    cost, docs/certificates.md); that needs ``certify``, ``polish`` and the L2 objective,
-    and without them every track is searched."""
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise UsageError(f"method must be one of {METHODS}")
-        if self.objective not in ("l2", "linf"):
-            raise UsageError("objective must be 'l2' or 'linf'")
-        if self.robust and (self.objective != "l2" or self.method == "bisect"):
-            raise UsageError("--robust: the outlier stage re-solves by L2 (objective 'l2', "
-                             "method 'ects' or 'dlt')")
-        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
-            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
-                             "number of pixels")
-
-    def estimation(self) -> EstimationOptions:
-        """The pipeline's options for the primary method (``ects.objective`` is replaced by
-        ``objective``; the caller's EctsOptions is not changed)."""
-        return EstimationOptions(method=self.method, objective=self.objective,
-                                 polish=self.polish, ects=self.ects, seed=self.seed,
-                                 bisect=BisectionOptions(solver=self.bisect_solver,
-                                                         tol=self.bisect_tol,
-                                                         threads=self.workers),
-                                 robust=RobustOptions(self.inlier_threshold) if self.robust
-                                 else None,
-                                 certify=self.certify and self.method == "ects",
-                                 certify_first=self.certify_first)
-
-    @property
-    def certify_first(self) -> bool:
-        """The pipeline certifies first and searches only the tracks not certified."""
-        return (not self.full_search and self.certify and self.polish
-                and self.method == "ects" and self.objective == "l2")
-
-    def as_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["ects"]["objective"] = self.objective  # the objective the search ran with
-        return d
+from .base import ProgressFn
+from .triangulate_options import TriangulateOptions
 
 
 @dataclass

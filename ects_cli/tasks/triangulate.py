@@ -21,8 +21,9 @@ from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
 from ..scene import Scene
 from .base import ProgressFn, finish, open_model, report_header
-from .tracks import (METHODS, TrackSolution, TriangulateOptions, certificate_block,
-                     certify_points, solution_run, triangulate_tracks)
+from .tracks import (TrackSolution, certificate_block, certify_points, solution_run,
+                     triangulate_tracks)
+from .triangulate_options import METHODS, TriangulateOptions
 
 __all__ = ["METHODS", "TrackSolution", "TriangulateOptions", "TriangulationResult",
            "method_entry", "run_ects", "triangulate_model", "triangulate_tracks"]
