@@ -12,6 +12,7 @@ import click
 
 from .. import TriangulateOptions, triangulate_model
 from ..report.terminal import print_table
+from ..tasks.base import ModelFiles
 from ..tasks.flags import options_from
 from ..tasks.triangulate_options import TRIANGULATE_BASELINES
 from ._common import (COUNT, Progress, check_out, compose, refuse_together, finish,
@@ -85,10 +86,11 @@ def run(model: str, out: str, fmt: str | None, write_model_files: bool,
     options = options_from(TriangulateOptions, kw)
     check_out(out, kw["overwrite"], model, kw["input_format"])
     with Progress(kw["quiet"] or kw["as_json"]) as progress:
-        result = triangulate_model(model, out, options, output_format=fmt,
-                                   overwrite=kw["overwrite"], input_format=kw["input_format"],
-                                   compare=compare, compare_sample=kw["compare_sample"],
-                                   write_model_files=write_model_files, progress=progress)
+        files = ModelFiles(input_format=kw["input_format"], output_format=fmt,
+                           overwrite=kw["overwrite"], model_files=write_model_files)
+        result = triangulate_model(model, out, options, compare=compare,
+                                   compare_sample=kw["compare_sample"], progress=progress,
+                                   files=files)
     finish(result.report, out, as_json=kw["as_json"], quiet=kw["quiet"],
            table=print_table)
 

@@ -87,6 +87,20 @@ class TaskOptions:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class ModelFiles:
+    """How a task reads its model and writes its folder: the arguments most calls leave."""
+
+    input_format: str | None = None
+    """Skip format detection (``io.INPUT_FORMATS``)."""
+    output_format: str | None = None
+    """The written model's format (default: the input's family)."""
+    overwrite: bool = False
+    """Replace an existing output folder (one ects wrote, ``io.atomic``)."""
+    model_files: bool = True
+    """False: write the report only (``ects compare``)."""
+
+
 def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
                overwrite: bool, input_format: str | None,
                progress: ProgressFn | None = None,

@@ -20,13 +20,14 @@ from ..csr import group_rows
 from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
 from ..scene import Scene
-from .base import ProgressFn, finish, open_model, report_header
+from .base import ModelFiles, ProgressFn, finish, open_model, report_header
 from .tracks import (TrackSolution, certificate_block, certify_points, solution_run,
                      triangulate_tracks)
 from .triangulate_options import METHODS, TriangulateOptions
 
-__all__ = ["METHODS", "TrackSolution", "TriangulateOptions", "TriangulationResult",
-           "method_entry", "run_ects", "triangulate_model", "triangulate_tracks"]
+__all__ = ["METHODS", "Comparison", "ModelFiles", "TrackSolution", "TriangulateOptions",
+           "TriangulationResult", "method_entry", "run_ects", "triangulate_model",
+           "triangulate_tracks"]
 
 
 @dataclass
@@ -125,81 +126,80 @@ def run_ects(scene: Scene, options: TriangulateOptions, progress: ProgressFn | N
     return solution_run(options.method, sol, time.perf_counter() - t), sol
 
 
-def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None = None,
-                      options: TriangulateOptions | None = None, output_format: str | None = None,
-                      overwrite: bool = False, input_format: str | None = None,
-                      compare: tuple[str, ...] = (), compare_sample: int | None = None,
-                      write_model_files: bool = True,
-                      progress: ProgressFn | None = None) -> TriangulationResult:
-    """Re-triangulate a model and (if ``out``) write the refined model and its report.
+@dataclass
+class Comparison:
+    """The baselines' side of a run: every method's TrackRun and the tracks they ran on."""
 
-    Args:
-        model: a model path (any input format) or a Scene.
-        out: output folder (refused if it exists, unless ``overwrite``); None writes nothing.
-        options: TriangulateOptions.
-        output_format: 'colmap', 'colmap-text', 'bundler' or 'vgg' (default: input's family).
-        compare: other methods to run on the same tracks ('bisect', 'colmap', 'dlt').
-        compare_sample: run the comparison on a seeded subset of this many tracks.
-        write_model_files: False writes only the report (``ects compare``).
-        progress: ``progress(stage, done, total)``.
-    Returns:
-        The TriangulationResult record.
-    """
-    from ..camera import projection_table
-    from ..solvers.compile import prepare_kernels, triangulate_groups
+    runs: dict[str, TrackRun]
+    """The primary's run first, then each baseline's."""
+    scene: Scene
+    """The tracks the baselines ran on (the input, or its ``compare_sample`` subset)."""
+    sample: np.ndarray | None = None
+    """Indices of the sampled tracks in the input (None: all)."""
+    note: dict | None = None
+    """report.json's ``compare_sample``, where a sample was drawn."""
 
-    o = options or TriangulateOptions()
-    t_start = time.perf_counter()
-    scene, t_read = open_model(model, out, overwrite, input_format, progress,
-                               output_format if write_model_files else "ply")
-    # only the kernels this run's path needs (the first run after an install compiles
-    # them, side by side in a pool of processes)
-    groups = triangulate_groups(o.method, o.objective, o.certify, o.full_search,
-                                o.robust,
-                                bool(projection_table(scene)[1].any()))
-    compile_s = prepare_kernels(groups, progress, o.workers)
-    primary, sol = run_ects(scene, o, progress)
-    runs = {primary.name: primary}
-    comparison_scene = scene
-    sample_note = None
-    sample_idx = None
-    if compare:
-        from .compare import run_baselines
-        if compare_sample is not None and compare_sample < scene.num_points:
-            rng = np.random.default_rng(o.seed)
-            sample_idx = np.sort(rng.choice(scene.num_points, size=compare_sample, replace=False))
-            sample_note = {"num_tracks": int(compare_sample), "seed": o.seed,
-                           "of": scene.num_points}
-            comparison_scene = scene.subset_tracks(sample_idx)
-        runs.update(run_baselines(comparison_scene, o, compare, primary, progress))
+
+def run_comparison(scene: Scene, o: TriangulateOptions, primary: TrackRun,
+                   compare: tuple[str, ...], compare_sample: int | None,
+                   progress: ProgressFn | None) -> Comparison:
+    """The baselines ``compare`` on the tracks of ``scene`` (a seeded sample of
+    ``compare_sample`` of them, when fewer than all), beside the primary's run."""
+    result = Comparison({primary.name: primary}, scene)
+    if not compare:
+        return result
+    from .compare import run_baselines
+    if compare_sample is not None and compare_sample < scene.num_points:
+        rng = np.random.default_rng(o.seed)
+        result.sample = np.sort(rng.choice(scene.num_points, size=compare_sample, replace=False))
+        result.note = {"num_tracks": int(compare_sample), "seed": o.seed, "of": scene.num_points}
+        result.scene = scene.subset_tracks(result.sample)
+    result.runs.update(run_baselines(result.scene, o, compare, primary, progress))
+    return result
+
+
+def method_entries(scene: Scene, cmp: Comparison, primary: TrackRun,
+                   o: TriangulateOptions) -> tuple[dict, np.ndarray, list]:
+    """Every method's report entry, the primary's kept-track mask and its measured errors
+    (``method_entry``'s ``errors_out``); the baselines' points are checked by the same
+    certificate, and with a sample the primary is timed again on exactly those tracks."""
     entries = {}
     keep_primary = None
     measured: list = []
-    for name, run in runs.items():
+    for name, run in cmp.runs.items():
         if name == primary.name:
             entry, keep_primary = method_entry(scene, run, o, measured)
         else:
-            entry, _ = method_entry(comparison_scene, run, o)
+            entry, _ = method_entry(cmp.scene, run, o)
             if o.certify:
                 # the other methods' points, checked by the same certificate: Bisect-I's
                 # and COLMAP's points are not, in general, the L2 optimum
-                c, r, _ = certify_points(comparison_scene, run.xyz, run.solved)
+                c, r, _ = certify_points(cmp.scene, run.xyz, run.solved)
                 entry["certificates"] = certificate_block(c, r)
         entries[name] = entry
-    if sample_note is not None:
+    if cmp.note is not None:
         # the primary method timed again on exactly the sampled tracks, for the speedup
-        sub_run, _ = run_ects(comparison_scene, o, track_ids=sample_idx)
-        runs[primary.name + "_on_sample"] = sub_run
-        entries[primary.name]["on_sample"], _ = method_entry(comparison_scene, sub_run, o)
-    if primary.detached is None and keep_primary.all():
+        sub_run, _ = run_ects(cmp.scene, o, track_ids=cmp.sample)
+        cmp.runs[primary.name + "_on_sample"] = sub_run
+        entries[primary.name]["on_sample"], _ = method_entry(cmp.scene, sub_run, o)
+    return entries, keep_primary, measured
+
+
+def refined_scene(scene: Scene, primary: TrackRun, keep: np.ndarray) -> Scene:
+    """The scene written: the primary's points of the tracks ``keep``, on its inliers."""
+    if primary.detached is None and keep.all():
         # every track written as it was observed: the result shares the input's arrays
         # (report figures and writers only read them)
-        refined = scene.with_points(primary.xyz, share=True)
-    else:
-        refined = scene if primary.detached is None else \
-            scene.detach_observations(primary.detached)
-        refined = refined.subset_tracks(keep_primary, xyz=primary.xyz)
-    report = report_header("triangulate", scene, primary.name, o, t_read, compile_s)
+        return scene.with_points(primary.xyz, share=True)
+    refined = scene if primary.detached is None else scene.detach_observations(primary.detached)
+    return refined.subset_tracks(keep, xyz=primary.xyz)
+
+
+def task_report(scene: Scene, refined: Scene, primary: TrackRun, entries: dict,
+                cmp: Comparison, o: TriangulateOptions, read_s: float,
+                compile_s: float) -> dict:
+    """report.json of ``ects triangulate`` (without the write and total times)."""
+    report = report_header("triangulate", scene, primary.name, o, read_s, compile_s)
     report.update({
         "num_points": refined.num_points,
         "num_observations": refined.num_observations,
@@ -209,8 +209,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         "filtered": entries[primary.name]["filtered"],
         "dropped_failed": bool(o.drop_failed),
     })
-    if sample_note is not None:
-        report["compare_sample"] = sample_note
+    if cmp.note is not None:
+        report["compare_sample"] = cmp.note
     if o.robust:
         report["outliers"] = outlier_block(primary, o.inlier_threshold)
         report["outliers"]["error_hist"] = outlier_error_summary(
@@ -219,9 +219,52 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
         ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
-    result = TriangulationResult(refined, report, runs, input_scene=scene,
-                                 comparison_scene=comparison_scene,
-                                 comparison_tracks=sample_idx if compare else None)
+    return report
+
+
+def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None = None,
+                      options: TriangulateOptions | None = None,
+                      compare: tuple[str, ...] = (), compare_sample: int | None = None,
+                      progress: ProgressFn | None = None,
+                      files: ModelFiles | None = None) -> TriangulationResult:
+    """Re-triangulate a model and (if ``out``) write the refined model and its report.
+
+    Args:
+        model: a model path (any input format) or a Scene.
+        out: output folder (refused if it exists, unless ``files.overwrite``); None writes
+            nothing.
+        options: TriangulateOptions.
+        compare: other methods to run on the same tracks ('bisect', 'colmap', 'dlt').
+        compare_sample: run the comparison on a seeded subset of this many tracks.
+        progress: ``progress(stage, done, total)``.
+        files: the input format, the output format ('colmap', 'colmap-text', 'bundler' or
+            'vgg'; default: the input's family), ``overwrite``, and whether to write the
+            model files (False: the report only, ``ects compare``).
+    Returns:
+        The TriangulationResult record.
+    """
+    from ..camera import projection_table
+    from ..solvers.compile import prepare_kernels, triangulate_groups
+
+    o = options or TriangulateOptions()
+    f = files or ModelFiles()
+    t_start = time.perf_counter()
+    scene, t_read = open_model(model, out, f.overwrite, f.input_format, progress,
+                               f.output_format if f.model_files else "ply")
+    # only the kernels this run's path needs (the first run after an install compiles
+    # them, side by side in a pool of processes)
+    groups = triangulate_groups(o.method, o.objective, o.certify, o.full_search,
+                                o.robust,
+                                bool(projection_table(scene)[1].any()))
+    compile_s = prepare_kernels(groups, progress, o.workers)
+    primary, sol = run_ects(scene, o, progress)
+    cmp = run_comparison(scene, o, primary, compare, compare_sample, progress)
+    entries, keep_primary, measured = method_entries(scene, cmp, primary, o)
+    refined = refined_scene(scene, primary, keep_primary)
+    report = task_report(scene, refined, primary, entries, cmp, o, t_read, compile_s)
+    result = TriangulationResult(refined, report, cmp.runs, input_scene=scene,
+                                 comparison_scene=cmp.scene,
+                                 comparison_tracks=cmp.sample if compare else None)
     result.tables["tracks"] = track_table(refined, scene, sol, keep_primary, measured)
-    return finish(result, out, output_format, overwrite, t_start,
-                  model_files=write_model_files, progress=progress)
+    return finish(result, out, f.output_format, f.overwrite, t_start,
+                  model_files=f.model_files, progress=progress)
