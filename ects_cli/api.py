@@ -41,7 +41,11 @@ def model_info(model: str | os.PathLike, input_format: str | None = None) -> dic
 
 def convert_model(model: str | os.PathLike, out: str | os.PathLike, to: str,
                   input_format: str | None = None, overwrite: bool = False) -> list[str]:
-    """Convert a model to another format in a new folder; returns notes worth showing."""
+    """Convert a model to another format in a new folder; returns notes worth showing. The
+    output folder is refused before the model is read (``tasks.base.check_output``)."""
+    from .tasks.base import check_output
+
+    check_output(out, overwrite, model, input_format)
     scene = load_model(model, input_format)
     save_model(scene, out, to, overwrite=overwrite)
     notes = []

@@ -320,16 +320,17 @@ def test_cli_options_build_the_options_dataclass(monkeypatch, capsys, tmp_path):
 
 # ---------------------------------------------------------------- bad options and outputs
 def _no_computing(monkeypatch) -> None:
-    """Make every task function fail the test if a command reaches it."""
+    """Make reading a model fail the test: a command refused must stop before its task
+    reads anything (the output folder is checked first, ``tasks.base.check_output``)."""
     import ects_cli.api
-    from ects_cli.commands import resect, sfm, triangulate
+    import ects_cli.io
 
     def refuse(*args, **kwargs):
-        raise AssertionError("the task ran although the command should have stopped first")
+        raise AssertionError("the model was read although the command should have stopped "
+                             "first")
 
-    for module, name in [(triangulate, "triangulate_model"), (resect, "resect_model"),
-                         (sfm, "sfm_known_rotations_model"), (ects_cli.api, "load_model")]:
-        monkeypatch.setattr(module, name, refuse)
+    for module in (ects_cli.io, ects_cli.api):
+        monkeypatch.setattr(module, "load_model", refuse)
 
 
 HOUSE = SAMPLE_DATA / "vgg_model_house"
@@ -452,6 +453,21 @@ def test_output_folder_without_permission(tmp_path):
         assert list(locked.iterdir()) == []
     finally:
         locked.chmod(0o755)
+
+
+@pytest.mark.parametrize("name", ["vgg_model_house", "vgg_dinosaur", "bundler_balbianello",
+                                  "balbianello_colmap"])
+def test_output_check_before_reading_covers_every_path_read(name):
+    """The output folder is checked once, before reading, against ``io.would_read``: every
+    path a reader then reports (``io.input_paths``) is one of those or lies in a folder
+    among them, so the rule (never at, above or inside an input) holds for the full list."""
+    from ects_cli.io import input_paths, load_model, would_read
+
+    model = SAMPLE_DATA / name
+    predicted = [Path(p).resolve() for p in would_read(model)]
+    folders = [p for p in predicted if p.is_dir()]
+    for path in map(lambda p: Path(p).resolve(), input_paths(load_model(model))):
+        assert path in predicted or any(path.is_relative_to(d) for d in folders), (name, path)
 
 
 def test_output_probe_leaves_nothing_behind(tmp_path):

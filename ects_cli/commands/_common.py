@@ -9,8 +9,8 @@ from typing import Any, Callable, Iterable
 import click
 from rich.console import Console
 
-from ..io import INPUT_FORMATS, would_read
-from ..io.atomic import check_output_dir, stale_temporaries
+from ..io import INPUT_FORMATS
+from ..io.atomic import stale_temporaries
 from ..report.jsonio import dumps
 from ..tasks.flags import FlagField, flag_fields
 
@@ -188,10 +188,10 @@ def refuse_together(kw: dict[str, Any],
             raise click.UsageError(why)
 
 
-def check_out(out: str, overwrite: bool, model: str, input_format: str | None = None) -> None:
-    """Refuse a bad output folder before reading or computing anything (ModelError); name
-    the temporary folders that killed runs left beside it (they may be deleted)."""
-    check_output_dir(out, overwrite, would_read(model, input_format))
+def note_stale(out: str) -> None:
+    """Name the temporary folders that killed runs left beside ``out`` (they may be
+    deleted). The output folder itself is checked by the task, before it reads anything
+    (``tasks.base.check_output``)."""
     for stale in stale_temporaries(out):
         console.print(f"[yellow]note:[/] {stale} is left over from a run that was killed "
                       "(its process is gone); it may be deleted", markup=True,

@@ -6,7 +6,7 @@ import click
 
 from ..api import convert_model
 from ..io import OUTPUT_FORMATS
-from ._common import check_out, console, input_format_option, overwrite_option
+from ._common import console, input_format_option, note_stale, overwrite_option
 
 
 @click.command(name="convert")
@@ -23,7 +23,7 @@ def command(model: str, out: str, to: str, input_format: str | None, overwrite: 
     Example:
       ects convert sample_data/bundler_balbianello out/bal_colmap --to colmap
     """
-    check_out(out, overwrite, model, input_format)
+    note_stale(out)
     notes = convert_model(model, out, to, input_format=input_format, overwrite=overwrite)
     for n in notes:
         console.print(f"[yellow]note:[/] {n}")

@@ -14,7 +14,7 @@ from .. import ResectOptions, resect_model
 from ..report.terminal import print_table
 from ..tasks.flags import options_from
 from ..tasks.resect_options import RESECT_BASELINES
-from ._common import (Progress, check_out, console, default_compare, finish, flag_options,
+from ._common import (Progress, console, default_compare, finish, flag_options, note_stale,
                       out_option, parse_methods, task_output_options)
 
 #: baselines ``--compare`` can name
@@ -56,7 +56,7 @@ def command(model: str, out: str, compare: str, fmt: str | None, input_format: s
     """
     methods = parse_methods(compare, COMPARE_METHODS)
     options = options_from(ResectOptions, flags)
-    check_out(out, overwrite, model, input_format)
+    note_stale(out)
     with Progress(quiet or as_json) as progress:
         result = resect_model(model, out, options, output_format=fmt, overwrite=overwrite,
                               input_format=input_format, compare=methods, progress=progress)

@@ -13,7 +13,7 @@ from .. import SfmOptions, sfm_known_rotations_model
 from ..report.terminal import print_table
 from ..tasks.flags import options_from
 from ..tasks.sfm_options import SFM_BASELINES
-from ._common import (Progress, check_out, default_compare, finish, flag_options, out_option,
+from ._common import (Progress, default_compare, finish, flag_options, note_stale, out_option,
                       parse_methods, task_output_options)
 
 #: baselines ``--compare`` can name
@@ -59,7 +59,7 @@ def command(model: str, known_rotations: bool, out: str, compare: str, fmt: str 
         raise click.BadParameter("the L2-norm Bisect-II (SOCP) needs --bisect-solver clarabel",
                                  param_hint="'--bisect-norm'")
     options = options_from(SfmOptions, flags)
-    check_out(out, overwrite, model, input_format)
+    note_stale(out)
     with Progress(quiet or as_json, chains={"ects": ECTS_PROGRESS}) as progress:
         result = sfm_known_rotations_model(model, out, options, compare=names,
                                            output_format=fmt, overwrite=overwrite,

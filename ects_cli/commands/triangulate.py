@@ -15,9 +15,9 @@ from ..report.terminal import print_table
 from ..tasks.base import ModelFiles
 from ..tasks.flags import options_from
 from ..tasks.triangulate_options import TRIANGULATE_BASELINES
-from ._common import (COUNT, Progress, check_out, compose, refuse_together, finish,
-                      flag_options, format_option, input_format_option, json_option,
-                      out_option, overwrite_option, parse_methods, quiet_option)
+from ._common import (COUNT, Progress, compose, finish, flag_options, format_option,
+                      input_format_option, json_option, note_stale, out_option, overwrite_option,
+                      parse_methods, quiet_option, refuse_together)
 
 #: baselines ``--compare`` can name
 COMPARE_METHODS = TRIANGULATE_BASELINES
@@ -84,7 +84,7 @@ def run(model: str, out: str, fmt: str | None, write_model_files: bool,
     compare = parse_methods(kw["compare"], COMPARE_METHODS)
     refuse_together(kw, CONTRADICTIONS)
     options = options_from(TriangulateOptions, kw)
-    check_out(out, kw["overwrite"], model, kw["input_format"])
+    note_stale(out)
     with Progress(kw["quiet"] or kw["as_json"]) as progress:
         files = ModelFiles(input_format=kw["input_format"], output_format=fmt,
                            overwrite=kw["overwrite"], model_files=write_model_files)

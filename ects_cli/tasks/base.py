@@ -105,13 +105,19 @@ def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
                overwrite: bool, input_format: str | None,
                progress: ProgressFn | None = None,
                output_format: str | None = None) -> tuple[Scene, float]:
-    """The scene (read, or as given) and the seconds reading took. Refused before any
-    computing: an output folder that exists (without ``overwrite``), is, holds or lies
-    inside anything the reader read, or cannot be created; an ``output_format`` that cannot
-    hold the scene (``io.check_writable``)."""
-    from ..io import check_writable, input_paths, load_model
-    from ..io.atomic import check_output_dir
+    """The scene (read, or as given) and the seconds reading took.
 
+    The output folder is checked here, once, before anything is read (the one check of
+    every task and of the CLI; ``io.atomic.check_output_dir`` holds the rule and its
+    messages): an output folder that exists (without ``overwrite``), is, holds or lies
+    inside anything the reader will read (``io.would_read``: every file a reader reads lies
+    in a folder it names; for a Scene, ``io.input_paths``), or cannot be created is
+    refused. After reading, an ``output_format`` that cannot hold the scene
+    (``io.check_writable``) is refused before any computing."""
+    from ..io import check_writable, load_model
+
+    if out is not None:
+        check_output(out, overwrite, model, input_format)
     t = time.perf_counter()
     if progress and not isinstance(model, Scene):
         progress("read", 0, 1)
@@ -119,10 +125,21 @@ def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
     if progress and not isinstance(model, Scene):
         progress("read", 1, 1)
     read_s = time.perf_counter() - t
-    if out is not None:  # every file and folder the reader read, not only the path given
-        check_output_dir(out, overwrite, input_paths(scene))
+    if out is not None:
         check_writable(scene, output_format, out)
     return scene, read_s
+
+
+def check_output(out: str | os.PathLike, overwrite: bool, model: str | os.PathLike | Scene,
+                 input_format: str | None = None) -> None:
+    """Refuse an output folder that could not be written, before ``model`` is read
+    (ModelError naming ``out``; the rule of ``io.atomic.check_output_dir``, against every
+    path the reader of ``model`` will read)."""
+    from ..io import input_paths, would_read
+    from ..io.atomic import check_output_dir
+
+    reads = input_paths(model) if isinstance(model, Scene) else would_read(model, input_format)
+    check_output_dir(out, overwrite, reads)
 
 
 def report_header(task: str, scene: Scene, primary: str, options: TaskOptions,
