@@ -20,13 +20,14 @@ from .api import convert_model, model_info
 from .errors import ModelError, NumericalError, UsageError
 from .io import load_model, save_model
 from .scene import Scene
+from .tasks.base import ModelFiles
 from .tasks.resect import ResectionResult, ResectOptions, resect_model
 from .tasks.sfm import SfmOptions, SfmResult, sfm_known_rotations_model
 from .tasks.triangulate import TriangulateOptions, TriangulationResult, triangulate_model
 
 __version__ = "0.1.0"
 
-__all__ = ["ModelError", "NumericalError", "UsageError", "ResectOptions", "ResectionResult",
-           "Scene", "SfmOptions", "SfmResult", "TriangulateOptions", "TriangulationResult", "convert_model", "load_model",
-           "model_info", "resect_model", "save_model", "sfm_known_rotations_model",
-           "triangulate_model", "__version__"]
+__all__ = ["ModelError", "ModelFiles", "NumericalError", "UsageError", "ResectOptions",
+           "ResectionResult", "Scene", "SfmOptions", "SfmResult", "TriangulateOptions",
+           "TriangulationResult", "convert_model", "load_model", "model_info", "resect_model",
+           "save_model", "sfm_known_rotations_model", "triangulate_model", "__version__"]
