@@ -23,6 +23,7 @@ from ..report.jsonio import jsonable
 from ..scene import Scene
 from ..solvers.ects import EctsOptions
 from ..solvers.pipeline import RobustOptions
+from ..timing import stage
 from .flags import NESTED, Flag, flag
 
 ProgressFn = Callable[[str, int, int], None]
@@ -118,13 +119,14 @@ def open_model(model: str | os.PathLike | Scene, out: str | os.PathLike | None,
 
     if out is not None:
         check_output(out, overwrite, model, input_format)
-    t = time.perf_counter()
-    if progress and not isinstance(model, Scene):
-        progress("read", 0, 1)
-    scene = model if isinstance(model, Scene) else load_model(model, input_format)
-    if progress and not isinstance(model, Scene):
-        progress("read", 1, 1)
-    read_s = time.perf_counter() - t
+    spent: dict[str, float] = {}
+    with stage(spent, "read"):
+        if progress and not isinstance(model, Scene):
+            progress("read", 0, 1)
+        scene = model if isinstance(model, Scene) else load_model(model, input_format)
+        if progress and not isinstance(model, Scene):
+            progress("read", 1, 1)
+    read_s = spent["read"]
     if out is not None:
         check_writable(scene, output_format, out)
     return scene, read_s

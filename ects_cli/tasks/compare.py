@@ -39,6 +39,7 @@ from ..errors import UsageError
 from ..scene import Scene
 from ..solvers.bisection import BisectionResult
 from ..status import BisectStatus
+from ..timing import stage
 from .base import ProgressFn
 from .tracks import TrackSolution, solution_run, triangulate_tracks
 from .triangulate_options import TRIANGULATE_BASELINES as BASELINES
@@ -61,9 +62,10 @@ def run_baselines(scene: Scene, options: TriangulateOptions, compare: tuple[str,
             runs[name] = run_colmap(scene, progress, options.inlier_threshold if options.robust
                                     else None, options.seed)
         elif name == "dlt":
-            t = time.perf_counter()
-            sol = triangulate_tracks(scene, replace(options, method="dlt", robust=False))
-            runs[name] = solution_run("dlt", sol, time.perf_counter() - t)
+            spent: dict[str, float] = {}
+            with stage(spent, "dlt"):
+                sol = triangulate_tracks(scene, replace(options, method="dlt", robust=False))
+            runs[name] = solution_run("dlt", sol, spent["dlt"])
         else:
             raise UsageError(f"unknown baseline {name!r} (known: {', '.join(BASELINES)})")
     return runs
@@ -111,9 +113,10 @@ def bisect_run(scene: Scene, options: TriangulateOptions | None = None
     """Bisect-I on every track of ``scene`` through the estimation pipeline (method
     'bisect', the same start as ECTS): the run and the pipeline's raw solution."""
     o = replace(options or TriangulateOptions(), method="bisect", robust=False)
-    t0 = time.perf_counter()
-    sol = triangulate_tracks(scene, o)
-    elapsed = time.perf_counter() - t0
+    spent: dict[str, float] = {}
+    with stage(spent, "bisect"):
+        sol = triangulate_tracks(scene, o)
+    elapsed = spent["bisect"]
     res = sol.bisection
     empty = np.zeros(0)
     gamma = res.gamma if res is not None else empty

@@ -13,6 +13,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
+from ..errors import UsageError
+
 #: the metadata key of a field's Flag
 FLAG = "flag"
 #: the metadata key of a nested options dataclass's flags: {its field name: Flag}
@@ -111,3 +113,14 @@ def options_from(cls: type, values: dict[str, Any]) -> Any:
     for outer, changes in nested.items():
         top[outer] = dataclasses.replace(getattr(defaults, outer), **changes)
     return cls(**top)
+
+
+def check_choices(options: Any, *names: str) -> None:
+    """Refuse a value of the fields ``names`` outside its Flag's choices, in that order
+    (UsageError naming the field and the choices; None passes: not given)."""
+    declared = {f.name: f.metadata[FLAG] for f in dataclasses.fields(options) if FLAG in f.metadata}
+    for name in names:
+        value, choices = getattr(options, name), declared[name].choices or ()
+        if value is not None and value not in choices:
+            *head, last = [repr(c) for c in choices]
+            raise UsageError(f"{name} must be {', '.join(head)} or {last}")

@@ -32,7 +32,8 @@ from .resect_options import CAMERA_KINDS, METHODS, RESECT_BASELINES, ResectOptio
 from .resection_route import _check_projective_ok, default_camera_kind, resect_cameras
 
 __all__ = ["CAMERA_KINDS", "METHODS", "RESECT_BASELINES", "ResectOptions", "ResectionResult",
-           "default_camera_kind", "method_entry", "resect_cameras", "resect_model", "run_method", "scene_with_cameras"]
+           "default_camera_kind", "method_entry", "resect_cameras", "resect_model", "run_method",
+           "scene_with_cameras"]
 
 
 def scene_with_cameras(scene: Scene, sol: CameraSolution, kind: str) -> Scene:

@@ -6,9 +6,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from ..errors import UsageError
 from .base import TaskOptions
-from .flags import flag
+from .flags import check_choices, flag
 
 CAMERA_KINDS = ("projective", "pose")
 #: every method ``resect_model`` runs (the primary 'ects' or 'dlt', and the baselines)
@@ -63,10 +62,7 @@ class ResectOptions(TaskOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.camera is not None and self.camera not in CAMERA_KINDS:
-            raise UsageError("camera must be 'projective' or 'pose'")
-        if self.method not in ("ects", "dlt"):
-            raise UsageError("method must be 'ects' or 'dlt'")
+        check_choices(self, "camera", "method")
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -12,7 +12,7 @@ from ..errors import UsageError
 from ..problems.known_rotation import SfmProblem
 from ..records import TaskResult
 from .base import TaskOptions
-from .flags import flag
+from .flags import check_choices, flag
 
 
 #: methods of ``ects sfm`` (the primary first); 'glomap+' is GLOMAP's re-placed
@@ -111,16 +111,7 @@ class SfmOptions(TaskOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.init not in ("linear", "input"):
-            raise UsageError("init must be 'linear' or 'input'")
-        if self.ba not in ("auto", "pycolmap", "scipy"):
-            raise UsageError("ba must be 'auto', 'pycolmap' or 'scipy'")
-        if self.output_frame not in ("input", "gauge"):
-            raise UsageError("output_frame must be 'input' or 'gauge'")
-        if self.bisect_solver not in ("highs", "clarabel"):
-            raise UsageError("bisect_solver must be 'highs' or 'clarabel'")
-        if self.bisect_norm not in ("linf", "l2"):
-            raise UsageError("bisect_norm must be 'linf' or 'l2'")
+        check_choices(self, "init", "ba", "output_frame", "bisect_solver", "bisect_norm")
         if self.bisect_norm == "l2" and self.bisect_solver != "clarabel":
             raise UsageError("bisect_norm 'l2' (SOCP) needs bisect_solver 'clarabel'")
         if self.outlier_route not in ("blocks", "joint"):

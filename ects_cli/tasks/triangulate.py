@@ -20,6 +20,7 @@ from ..csr import group_rows
 from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
 from ..scene import Scene
+from ..timing import stage
 from .base import ModelFiles, ProgressFn, finish, open_model, report_header
 from .tracks import (TrackSolution, certificate_block, certify_points, solution_run,
                      triangulate_tracks)
@@ -117,13 +118,14 @@ def outlier_block(run: TrackRun, threshold_px: float) -> dict:
 def run_ects(scene: Scene, options: TriangulateOptions, progress: ProgressFn | None = None,
              track_ids: np.ndarray | None = None) -> tuple[TrackRun, TrackSolution]:
     """Run the ECTS (or DLT) pipeline as a TrackRun (on Dask when ``options.dask`` is set)."""
-    t = time.perf_counter()
-    if options.dask:
-        from .distributed import triangulate_tracks_dask
-        sol = triangulate_tracks_dask(scene, options, progress, track_ids)
-    else:
-        sol = triangulate_tracks(scene, options, progress, track_ids)
-    return solution_run(options.method, sol, time.perf_counter() - t), sol
+    spent: dict[str, float] = {}
+    with stage(spent, "run"):
+        if options.dask:
+            from .distributed import triangulate_tracks_dask
+            sol = triangulate_tracks_dask(scene, options, progress, track_ids)
+        else:
+            sol = triangulate_tracks(scene, options, progress, track_ids)
+    return solution_run(options.method, sol, spent["run"]), sol
 
 
 @dataclass

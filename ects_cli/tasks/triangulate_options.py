@@ -10,7 +10,7 @@ from ..errors import UsageError
 from ..solvers.bisection import BisectionOptions
 from ..solvers.pipeline import METHODS, EstimationOptions
 from .base import TaskOptions
-from .flags import flag
+from .flags import check_choices, flag
 
 #: the baselines ``triangulate_model``'s ``compare`` (and ``--compare``) can name
 TRIANGULATE_BASELINES = ("bisect", "colmap", "dlt")
@@ -85,8 +85,7 @@ class TriangulateOptions(TaskOptions):
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise UsageError(f"method must be one of {METHODS}")
-        if self.objective not in ("l2", "linf"):
-            raise UsageError("objective must be 'l2' or 'linf'")
+        check_choices(self, "objective")
         if self.robust and (self.objective != "l2" or self.method == "bisect"):
             raise UsageError("--robust: the outlier stage re-solves by L2 (objective 'l2', "
                              "method 'ects' or 'dlt')")
