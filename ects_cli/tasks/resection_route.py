@@ -30,76 +30,21 @@ Images that cannot be solved keep their input camera and are reported with a rea
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
-
 import numpy as np
 
 from ..camera import has_distortion
-from ..errors import ModelError, UsageError
+from ..errors import ModelError
 from ..problems.resection import ImageObservations, image_observations
 from ..records import CameraSolution
 from ..scene import Scene
 from ..timing import stage
-from .base import TaskOptions
+from .resect_options import CAMERA_KINDS, METHODS, ResectOptions
 from .resection_steps import (MIN_POINTS_PLANAR, MIN_POINTS_PROJECTIVE, RouteState,
                               camera_solution, default_camera_kind, first_stage, pose_output,
                               projective_output, rescue_small_images, screen)
 
 __all__ = ["CAMERA_KINDS", "METHODS", "MIN_POINTS_PLANAR", "MIN_POINTS_PROJECTIVE",
            "ResectOptions", "default_camera_kind", "resect_cameras"]
-
-CAMERA_KINDS = ("projective", "pose")
-METHODS = ("dlt", "ects", "bisect", "colmap")
-
-
-@dataclass
-class ResectOptions(TaskOptions):
-    """Options of ``ects resect``; the CLI exposes the main ones. ``ects`` is the same for
-    n = 11, 8 and 3."""
-
-    camera: str | None = None
-    """'projective' (P, 11 unknowns), 'pose' (R, t with K fixed) or None: pose when every
-    camera has a usable K (positive finite focal lengths), else projective."""
-    method: str = "ects"
-    """Primary method: 'ects' or 'dlt'."""
-    polish: bool = True
-    """Finish ECTS with Levenberg-Marquardt (L2 objective)."""
-    coplanar_tol: float = 1e-6
-    """Points whose spread off their best plane is below this fraction of their spread in
-    it count as coplanar (sqrt of the smallest / largest eigenvalue of their covariance)."""
-    bisect_tol: float = 1e-4
-    """Bisect-I stops when the bracket on the L-infinity error is narrower than this
-    (pixels; the one tolerance convention of ``solvers.bisection``)."""
-    lm_iterations: int = 100
-    """Levenberg-Marquardt iterations of the pose polish at most."""
-    colmap_max_error: float = 12.0
-    """RANSAC inlier threshold (pixels) of the COLMAP baseline (COLMAP's default; with
-    ``robust``, ``inlier_threshold`` instead)."""
-    robust: bool = False
-    """Detach outlier observations of the primary method (exact L-infinity removal, Olsson
-    et al.) until every kept one is within ``inlier_threshold`` (ideal image)."""
-    inlier_threshold: float = 4.0
-    """Inlier threshold of ``robust`` (pixels; COLMAP's filter default)."""
-    multistart: bool = True
-    """Pose mode, ECTS: polish from the input pose, the best P3P hypothesis of a seeded
-    RANSAC and the linear method's pose as well as the route's, through the full camera
-    model, and keep the lowest cost (``tasks.pose_starts``)."""
-    certify: bool = False
-    """Projective cameras: prove each image's L2 optimum global (the Hartley-Seo certificate
-    on the n = 11 problem, ``solvers.certificate``), for every method's cameras."""
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.inlier_threshold) and self.inlier_threshold > 0):
-            raise UsageError(f"--inlier-threshold: {self.inlier_threshold} is not a positive "
-                             "number of pixels")
-        if self.camera is not None and self.camera not in CAMERA_KINDS:
-            raise UsageError("camera must be 'projective' or 'pose'")
-        if self.method not in ("ects", "dlt"):
-            raise UsageError("method must be 'ects' or 'dlt'")
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 def _check_projective_ok(scene: Scene) -> None:

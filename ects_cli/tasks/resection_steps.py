@@ -35,7 +35,7 @@ from .pose_starts import PoseStarts, multistart_poses, rescue_poses
 from .resection_inliers import Inliers
 
 if TYPE_CHECKING:
-    from .resection_route import ResectOptions
+    from .resect_options import ResectOptions
 
 #: minimum number of distinct points: 11 unknowns / 2 equations per point -> 6; a plane
 #: homography has 8 -> 4
