@@ -92,18 +92,30 @@ def paper_scene(num_points: int = 1000, num_views: int = 10, noise: float = 0.01
     return scene, SyntheticTruth(X, clean, R, t)
 
 
+@dataclass(frozen=True)
+class SyntheticCameras:
+    """The cameras and keypoints of :func:`colmap_scene` (pycolmap's defaults where None)."""
+
+    model: str | None = None
+    """A COLMAP camera model name (SIMPLE_RADIAL where None), with ``params``."""
+    params: list[float] | None = None
+    """Its parameters (pycolmap's order)."""
+    size: tuple[int, int] | None = None
+    """(width, height) of the images."""
+    keypoints_without_point: int | None = None
+    """pycolmap's ``num_points2D_without_point3D`` (keypoints that observe no point)."""
+
+
 def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float = 1.0,
                  seed: int = 0, track_length: int | None = None,
-                 camera_model: str | None = None, camera_params: list[float] | None = None,
-                 keypoints_without_point: int | None = None,
-                 camera_size: tuple[int, int] | None = None) -> tuple[Scene, SyntheticTruth]:
+                 cameras: SyntheticCameras = SyntheticCameras()
+                 ) -> tuple[Scene, SyntheticTruth]:
     """A COLMAP-like scene from ``pycolmap.synthesize_dataset`` (cameras on a sphere of
-    radius 5 looking at points in [-1, 1]^3; SIMPLE_RADIAL unless ``camera_model``), with
+    radius 5 looking at points in [-1, 1]^3; SIMPLE_RADIAL unless ``cameras.model``), with
     Gaussian pixel noise of ``noise_px`` added here (numpy, seeded).
 
-    ``track_length`` (if given) limits how many images see each point;
-    ``keypoints_without_point`` sets pycolmap's ``num_points2D_without_point3D``;
-    ``camera_size`` (width, height) the image size (pycolmap's default otherwise).
+    ``track_length`` (if given) limits how many images see each point; ``cameras`` sets
+    the camera model, the image size and the keypoints without a point.
     """
     import tempfile
 
@@ -118,13 +130,13 @@ def colmap_scene(num_images: int = 50, num_points: int = 5000, noise_px: float =
     opts.num_points3D = int(num_points)
     if track_length is not None:
         opts.track_length = int(track_length)
-    if keypoints_without_point is not None:
-        opts.num_points2D_without_point3D = int(keypoints_without_point)
-    if camera_model is not None:
-        opts.camera_model_id = getattr(pycolmap.CameraModelId, camera_model)
-        opts.camera_params = list(camera_params)
-    if camera_size is not None:
-        opts.camera_width, opts.camera_height = (int(v) for v in camera_size)
+    if cameras.keypoints_without_point is not None:
+        opts.num_points2D_without_point3D = int(cameras.keypoints_without_point)
+    if cameras.model is not None:
+        opts.camera_model_id = getattr(pycolmap.CameraModelId, cameras.model)
+        opts.camera_params = list(cameras.params)
+    if cameras.size is not None:
+        opts.camera_width, opts.camera_height = (int(v) for v in cameras.size)
     pycolmap.set_random_seed(int(seed))
     rec = pycolmap.synthesize_dataset(opts)
     with tempfile.TemporaryDirectory(prefix="ects-synth-") as tmp:
@@ -146,8 +158,8 @@ def synthesized_scene(num_images: int = 100, num_points: int = 5000, track_lengt
     """``colmap_scene`` with PINHOLE cameras (f = 1280 px, 1024 x 768) and every keypoint
     observing a point: the known-rotation SfM experiments' scene."""
     return colmap_scene(num_images, num_points, noise_px, seed, track_length,
-                        camera_model="PINHOLE", camera_params=[1280.0, 1280.0, 512.0, 384.0],
-                        keypoints_without_point=0)
+                        SyntheticCameras("PINHOLE", [1280.0, 1280.0, 512.0, 384.0],
+                                         keypoints_without_point=0))
 
 
 def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,

@@ -212,16 +212,15 @@ BISECT_SCENES = (("vgg_model_house", None, None), ("synthetic_30x500", 30, 500),
 
 def run_bisect_ratio(name: str, images: int | None, points: int | None) -> dict:
     """Bisect-II's time (from the shared start) over ECTS's, both with the shared start."""
-    from ects_cli.synthetic import colmap_scene
+    from ects_cli.synthetic import SyntheticCameras, colmap_scene
     from ects_cli.tasks.sfm import SfmOptions, sfm_known_rotations_model
 
     if images is None:
         scene = REPO / "sample_data" / name
     else:
         scene, _ = colmap_scene(images, points, 1.0, seed=0, track_length=8,
-                                camera_model="PINHOLE",
-                                camera_params=[800.0, 800.0, 512.0, 384.0],
-                                keypoints_without_point=0)
+                                cameras=SyntheticCameras("PINHOLE", [800.0, 800.0, 512.0, 384.0],
+                                                         keypoints_without_point=0))
     rep = sfm_known_rotations_model(scene, None, SfmOptions(bisect_max_observations=None),
                                     compare=("bisect",)).report
     e, b = rep["methods"]["ects"], rep["methods"]["bisect"]

@@ -389,11 +389,11 @@ def test_full_camera_model_polish_reaches_bundle_adjustment():
     """On distorted cameras ECTS ends through the full camera model: its full-model L2 is
     no higher than pycolmap's BA (rotations and intrinsics held, the same start), every
     point in front, and the report states both costs."""
-    from ects_cli.synthetic import colmap_scene
+    from ects_cli.synthetic import SyntheticCameras, colmap_scene
 
     scene, _ = colmap_scene(num_images=10, num_points=300, noise_px=1.0, seed=4,
-                            track_length=4, camera_model="SIMPLE_RADIAL",
-                            camera_params=[600.0, 320.0, 240.0, -0.08])
+                            track_length=4, cameras=SyntheticCameras(
+                                "SIMPLE_RADIAL", [600.0, 320.0, 240.0, -0.08]))
     res = sfm_known_rotations_model(scene, None, SfmOptions(ba="pycolmap"), compare=("ba",))
     m = res.report["methods"]
     e, b = m["ects"], m["ba"]

@@ -14,16 +14,19 @@ from conftest import SAMPLE_DATA, run_cli, shared_path
 from ects_cli.baselines.glomap import GlomapOptions, behind_points, place_points, run_glomap
 from ects_cli.commands._common import Progress
 from ects_cli.problems.known_rotation import prepare_problem
-from ects_cli.synthetic import colmap_scene
+from ects_cli.synthetic import SyntheticCameras, colmap_scene
 from ects_cli.tasks.sfm import SfmOptions, sfm_known_rotations, sfm_known_rotations_model
+
+
+#: one PINHOLE camera f = 800 px, every keypoint observing a point
+_PINHOLE_800 = SyntheticCameras("PINHOLE", [800.0, 800.0, 512.0, 384.0],
+                                keypoints_without_point=0)
 
 
 def _scene30(seed: int = 0):
     """The issue's synthetic scene, small: 30 images, one PINHOLE camera f = 800, every
     point seen in 8 frames, 1 px noise."""
-    scene, _ = colmap_scene(30, 1500, 1.0, seed=seed, track_length=8, camera_model="PINHOLE",
-                            camera_params=[800.0, 800.0, 512.0, 384.0],
-                            keypoints_without_point=0)
+    scene, _ = colmap_scene(30, 1500, 1.0, seed=seed, track_length=8, cameras=_PINHOLE_800)
     return scene
 
 
@@ -96,9 +99,7 @@ def test_short_tracks_are_placed_from_the_positioned_cameras(scene30):
 
 def test_two_view_tracks_only_glomap_fails_in_its_notes_and_is_re_placed(capfd):
     # no track of GLOMAP's 3 views: its positioning has nothing to work on
-    scene, _ = colmap_scene(2, 200, 1.0, seed=0, track_length=2, camera_model="PINHOLE",
-                            camera_params=[800.0, 800.0, 512.0, 384.0],
-                            keypoints_without_point=0)
+    scene, _ = colmap_scene(2, 200, 1.0, seed=0, track_length=2, cameras=_PINHOLE_800)
     rep = sfm_known_rotations_model(scene, None, SfmOptions(), compare=("glomap",)).report
     m = rep["methods"]
     assert not m["glomap"]["positioned"] and m["glomap"]["num_placed"] == 200

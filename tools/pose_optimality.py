@@ -124,9 +124,9 @@ def narrow_field_scene(seed: int = 0, noise_px: float = 1.5, num_images: int = 1
     SIMPLE_RADIAL camera, f = 5000 px on 640 x 480 (7.3 degrees across), k1 = -12, and
     Gaussian pixel noise of ``noise_px``. Points no image sees (most of them: the field is
     narrow) are left out."""
-    from ects_cli.synthetic import colmap_scene
+    from ects_cli.synthetic import SyntheticCameras, colmap_scene
 
     scene, _ = colmap_scene(num_images=num_images, num_points=num_points, noise_px=noise_px,
-                            seed=seed, camera_model="SIMPLE_RADIAL",
-                            camera_params=[5000.0, 320.0, 240.0, -12.0], camera_size=(640, 480))
+                            seed=seed, cameras=SyntheticCameras(
+                                "SIMPLE_RADIAL", [5000.0, 320.0, 240.0, -12.0], (640, 480)))
     return scene.subset_tracks(scene.track_lengths > 0)

@@ -13,6 +13,7 @@ from ..errors import ModelError
 from ..problems.known_rotation import Gauge, KnownRotationSystem, SfmProblem
 from ..scene import Scene
 from ..solvers.schur_lm import LocalResult, _jacobians
+from ..timing import stage
 from .colmap_triangulation import fixed_camera_ba_options
 
 
@@ -147,25 +148,25 @@ def pycolmap_bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: n
     """
     import pycolmap
 
-    ts = time.perf_counter()
+    stages: dict[str, float] = {}
     sys_ = prob.system
-    rec, cams = build_reconstruction(scene, prob, t0, X0)
-    opts = fixed_camera_ba_options(refine_poses=True, constant_rotation=True)
-    opts.refine_points3D = True
-    tight_tolerances(opts, max_iterations)
-    config = pycolmap.BundleAdjustmentConfig()
-    for k in range(prob.images.size):
-        config.add_image(k + 1)
-    for c in cams:
-        config.set_constant_cam_intrinsics(int(c) + 1)
-    config.set_constant_rig_from_world_pose(rec.image(1).frame_id)
-    setup = time.perf_counter() - ts
-    tt = time.perf_counter()
-    summary = pycolmap.create_default_bundle_adjuster(opts, config, rec).solve()
-    solve = time.perf_counter() - tt
+    with stage(stages, "setup"):
+        rec, cams = build_reconstruction(scene, prob, t0, X0)
+        opts = fixed_camera_ba_options(refine_poses=True, constant_rotation=True)
+        opts.refine_points3D = True
+        tight_tolerances(opts, max_iterations)
+        config = pycolmap.BundleAdjustmentConfig()
+        for k in range(prob.images.size):
+            config.add_image(k + 1)
+        for c in cams:
+            config.set_constant_cam_intrinsics(int(c) + 1)
+        config.set_constant_rig_from_world_pose(rec.image(1).frame_id)
+    with stage(stages, "solve"):
+        summary = pycolmap.create_default_bundle_adjuster(opts, config, rec).solve()
     t, X = read_solution(rec, prob.images.size, np.arange(sys_.num_points))
     status = str(getattr(summary, "termination_type", "")).split(".")[-1].lower() or "done"
-    return BaRun(t=t, X=X, time_s=solve, setup_s=setup, backend="pycolmap", status=status,
+    return BaRun(t=t, X=X, time_s=stages["solve"], setup_s=stages["setup"], backend="pycolmap",
+                 status=status,
                  iterations=ceres_iterations(summary))
 
 
@@ -178,28 +179,41 @@ def bundle_adjust(scene: Scene, prob: SfmProblem, t0: np.ndarray, X0: np.ndarray
                                                  "pinhole); use --ba scipy or auto")
     if backend == "pycolmap" or (backend == "auto" and capable):
         return pycolmap_bundle_adjust(scene, prob, t0, X0)
-    ts = time.perf_counter()
-    gauge = prob.system.default_gauge(t0, 0)
-    res = scipy_bundle_adjust(prob.system, t0, X0, gauge)
+    stages: dict[str, float] = {}
+    with stage(stages, "solve"):
+        gauge = prob.system.default_gauge(t0, 0)
+        res = scipy_bundle_adjust(prob.system, t0, X0, gauge)
     note = "" if capable else "pycolmap's camera models cannot hold a skewed pinhole"
-    return BaRun(t=res.t, X=res.X, time_s=time.perf_counter() - ts, setup_s=0.0,
+    return BaRun(t=res.t, X=res.X, time_s=stages["solve"], setup_s=0.0,
                  backend="scipy", status=res.status, note=note, iterations=res.iterations)
 
 
+@dataclass(frozen=True)
+class ScipyBaOptions:
+    """The settings of ``scipy.optimize.least_squares`` in :func:`scipy_bundle_adjust`."""
+
+    jac: str = "analytic"
+    """'analytic': the exact sparse Jacobian; '2-point': scipy differences it, with
+    ``jac_sparsity`` (column grouping)."""
+    ftol: float = 1e-12
+    xtol: float = 1e-12
+    gtol: float = 1e-12
+    max_nfev: int = 500
+
+
 def scipy_bundle_adjust(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: Gauge,
-                        jac: str = "analytic", ftol: float = 1e-12, xtol: float = 1e-12,
-                        gtol: float = 1e-12, max_nfev: int = 500) -> LocalResult:
+                        options: ScipyBaOptions = ScipyBaOptions()) -> LocalResult:
     """Bundle adjustment over translations and points with ``scipy.optimize.least_squares``.
 
     Method 'trf' with a sparse Jacobian and the LSMR trust-region solver, ``x_scale='jac'``,
     LSMR's tolerances tightened to 1e-12 so that each trust-region step is an accurate
-    Gauss-Newton step (with scipy's defaults the Dinosaur took 500 evaluations, 28 s, and
-    had not converged; with these, 5 evaluations).
+    Gauss-Newton step (scipy's default LSMR tolerances give inexact steps, and then far
+    more evaluations without converging).
     The residuals are the ideal-pinhole pixel residuals of ``sys_`` (rotations and
-    intrinsics held). ``jac='analytic'`` passes the exact sparse Jacobian; ``'2-point'``
-    lets scipy difference it with ``jac_sparsity`` (column grouping). The gauge's four
-    coordinates are not unknowns; a point that goes behind a camera is not prevented (the
-    residual is a plain quotient, as in classical BA) and shows up in the report.
+    intrinsics held); ``options`` chooses the Jacobian (``ScipyBaOptions.jac``) and the
+    stopping rules. The gauge's four coordinates are not unknowns; a point that goes
+    behind a camera is not prevented (the residual is a plain quotient, as in classical
+    BA) and shows up in the report.
     """
     from scipy.optimize import least_squares
 
@@ -242,15 +256,15 @@ def scipy_bundle_adjust(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarra
 
     x0 = np.concatenate([t_base.ravel()[free], np.asarray(X0, dtype=np.float64).ravel()])
     lsmr_tol = {"atol": 1e-12, "btol": 1e-12}
-    if jac == "analytic":
+    stop = {"ftol": options.ftol, "xtol": options.xtol, "gtol": options.gtol,
+            "max_nfev": options.max_nfev}
+    if options.jac == "analytic":
         res = least_squares(fun, x0, jac=jac_fn, method="trf", tr_solver="lsmr", x_scale="jac",
-                            ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
-                            tr_options=lsmr_tol)
-    elif jac == "2-point":
+                            tr_options=lsmr_tol, **stop)
+    elif options.jac == "2-point":
         sparsity = sp.csr_matrix((np.ones(pat_r.size), (pat_r, pat_c)), shape=(2 * M, n))
         res = least_squares(fun, x0, jac="2-point", jac_sparsity=sparsity, method="trf",
-                            tr_solver="lsmr", x_scale="jac", ftol=ftol, xtol=xtol, gtol=gtol,
-                            max_nfev=max_nfev, tr_options=lsmr_tol)
+                            tr_solver="lsmr", x_scale="jac", tr_options=lsmr_tol, **stop)
     else:
         raise ValueError("jac must be 'analytic' or '2-point'")
     t, X = unpack(res.x)

@@ -9,7 +9,6 @@ the threshold are detached, points left with < 2 dropped.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +17,7 @@ from ..problems import scene_track_problems
 from ..scene import Scene
 from ..solvers.local import polish_l2
 from ..solvers.outliers import masked_problems, residual_norms
+from ..timing import stage
 from .colmap_triangulation import colmap_observations, pycolmap_cameras
 
 
@@ -81,22 +81,23 @@ def colmap_lo_ransac(scene: Scene, threshold: float, seed: int = 0) -> RansacTri
     """pycolmap LO-RANSAC per track at ``threshold`` (pixels), L2 refinement on its
     inliers, then COLMAP's filter at the same threshold (seeded by ``seed``)."""
     prob, obs, tracks = scene_track_problems(scene)
-    t0 = time.perf_counter()
-    x, inlier, solved = _ransac_per_track(scene, obs, prob.offsets, threshold, seed)
-    t1 = time.perf_counter()
-    n_in = np.add.reduceat(inlier.astype(np.int64), prob.offsets[:-1])
-    ok = np.flatnonzero(solved & (n_in >= 2))
-    if ok.size:
-        sub, _ = masked_problems(prob, ok, inlier)
-        x[ok], _, _ = polish_l2(sub, x[ok])
-    norm, _ = residual_norms(prob, x)
-    keep = inlier & (norm <= threshold)
-    n_keep = np.add.reduceat(keep.astype(np.int64), prob.offsets[:-1])
-    good = solved & (n_keep >= 2)
-    keep &= good[prob.term_problem]
-    t2 = time.perf_counter()
+    stages: dict[str, float] = {}
+    with stage(stages, "ransac"):
+        x, inlier, solved = _ransac_per_track(scene, obs, prob.offsets, threshold, seed)
+    with stage(stages, "refine"):
+        n_in = np.add.reduceat(inlier.astype(np.int64), prob.offsets[:-1])
+        ok = np.flatnonzero(solved & (n_in >= 2))
+        if ok.size:
+            sub, _ = masked_problems(prob, ok, inlier)
+            x[ok], _, _ = polish_l2(sub, x[ok])
+        norm, _ = residual_norms(prob, x)
+        keep = inlier & (norm <= threshold)
+        n_keep = np.add.reduceat(keep.astype(np.int64), prob.offsets[:-1])
+        good = solved & (n_keep >= 2)
+        keep &= good[prob.term_problem]
     kept = np.zeros(scene.num_observations, dtype=bool)
     kept[obs[keep]] = True
     xyz = np.full((scene.num_points, 3), np.nan)
     xyz[tracks[good]] = x[good]
-    return RansacTriangulation(kept, xyz, t1 - t0, t2 - t1, int(np.sum(~solved)))
+    return RansacTriangulation(kept, xyz, stages["ransac"], stages["refine"],
+                               int(np.sum(~solved)))

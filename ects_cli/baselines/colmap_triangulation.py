@@ -9,7 +9,6 @@ cx, cy with the observations moved into that skew-free image (same rays).
 
 from __future__ import annotations
 
-import time
 from typing import Callable
 
 import numpy as np
@@ -18,6 +17,7 @@ from ..camera import intrinsic_matrix
 from ..records import TrackRun
 from ..scene import Scene
 from ..status import TrackStatus, count_by_reason
+from ..timing import stage
 
 ProgressFn = Callable[[str, int, int], None]
 
@@ -75,20 +75,26 @@ def fixed_camera_ba_options(refine_poses: bool, constant_rotation: bool = False)
     return ba
 
 
-def run_colmap(scene: Scene, progress: ProgressFn | None = None,
-               inlier_threshold: float | None = None, seed: int = 0) -> TrackRun:
-    """COLMAP's triangulation of every track, then points-only bundle adjustment.
-
-    Tracks that pycolmap cannot triangulate keep their stored point (``failed['colmap']``).
-    """
+def _triangulation_options(inlier_threshold: float | None, seed: int):
+    """pycolmap's EstimateTriangulationOptions: its defaults, or (``inlier_threshold``)
+    LO-RANSAC on the reprojection error at that threshold, seeded."""
     import pycolmap
 
-    t0 = time.perf_counter()
-    cams, skew, notes = pycolmap_cameras(scene)
-    poses = [pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(scene.img_R[i], dtype=np.float64)),
-                              np.asarray(scene.img_t[i], dtype=np.float64))
-             for i in range(scene.num_images)]
-    xy = colmap_observations(scene, skew)
+    opts = pycolmap.EstimateTriangulationOptions()
+    if inlier_threshold is not None:
+        # the robust comparison: LO-RANSAC on the reprojection error at the same threshold
+        opts.residual_type = pycolmap.TriangulationResidualType.REPROJECTION_ERROR
+        opts.ransac.max_error = float(inlier_threshold)
+        opts.ransac.random_seed = int(seed)
+    return opts
+
+
+def _estimate_tracks(scene: Scene, xy: np.ndarray, cams: list, poses: list, opts,
+                     progress: ProgressFn | None) -> tuple[np.ndarray, ...]:
+    """pycolmap's ``estimate_triangulation`` of every track: (xyz (P, 3), solved (P,),
+    inlier (M,), reason (P,): why a track was not tried)."""
+    import pycolmap
+
     obs_cam = scene.obs_camera.tolist()
     obs_img = scene.obs_image.tolist()
     off = scene.track_offsets.tolist()
@@ -97,13 +103,6 @@ def run_colmap(scene: Scene, progress: ProgressFn | None = None,
     solved = np.zeros(P, dtype=bool)
     inlier = np.zeros(scene.num_observations, dtype=bool)
     reason = np.zeros(P, dtype=np.int8)
-    t1 = time.perf_counter()
-    opts = pycolmap.EstimateTriangulationOptions()
-    if inlier_threshold is not None:
-        # the robust comparison: LO-RANSAC on the reprojection error at the same threshold
-        opts.residual_type = pycolmap.TriangulationResidualType.REPROJECTION_ERROR
-        opts.ransac.max_error = float(inlier_threshold)
-        opts.ransac.random_seed = int(seed)
     for p in range(P):
         a, b = off[p], off[p + 1]
         if b - a < 2:  # estimate_triangulation raises on fewer than two views
@@ -118,10 +117,14 @@ def run_colmap(scene: Scene, progress: ProgressFn | None = None,
         xyz[p] = r["xyz"]
         inlier[a:b] = r["inliers"]
         solved[p] = True
-    t2 = time.perf_counter()
-    n_est = int(solved.sum())
-    rec = _reconstruction(scene, cams, poses, xy, xyz, solved, inlier)
-    t3 = time.perf_counter()
+    return xyz, solved, inlier, reason
+
+
+def _points_only_ba(scene: Scene, rec, xyz: np.ndarray, solved: np.ndarray):
+    """Bundle adjustment of the Reconstruction's points, every camera held; the solved
+    tracks' points of ``xyz`` are replaced by its result. Returns Ceres' summary."""
+    import pycolmap
+
     ba = fixed_camera_ba_options(refine_poses=False)
     cfg = pycolmap.BundleAdjustmentConfig()
     for i in range(scene.num_images):
@@ -132,16 +135,40 @@ def run_colmap(scene: Scene, progress: ProgressFn | None = None,
     ids = np.flatnonzero(solved)
     if ids.size:
         xyz[ids] = np.array([rec.point3D(int(p) + 1).xyz for p in ids])
-    t4 = time.perf_counter()
+    return summary
+
+
+def run_colmap(scene: Scene, progress: ProgressFn | None = None,
+               inlier_threshold: float | None = None, seed: int = 0) -> TrackRun:
+    """COLMAP's triangulation of every track, then points-only bundle adjustment.
+
+    Tracks that pycolmap cannot triangulate keep their stored point (``failed['colmap']``).
+    """
+    import pycolmap
+
+    stages: dict[str, float] = {}
+    with stage(stages, "setup"):
+        cams, skew, notes = pycolmap_cameras(scene)
+        poses = [pycolmap.Rigid3d(pycolmap.Rotation3d(np.asarray(scene.img_R[i], dtype=np.float64)),
+                                  np.asarray(scene.img_t[i], dtype=np.float64))
+                 for i in range(scene.num_images)]
+        xy = colmap_observations(scene, skew)
+    with stage(stages, "estimate_triangulation"):
+        opts = _triangulation_options(inlier_threshold, seed)
+        xyz, solved, inlier, reason = _estimate_tracks(scene, xy, cams, poses, opts, progress)
+    with stage(stages, "build_reconstruction"):
+        rec = _reconstruction(scene, cams, poses, xy, xyz, solved, inlier)
+    n_est = int(solved.sum())
+    with stage(stages, "bundle_adjustment"):
+        summary = _points_only_ba(scene, rec, xyz, solved)
     if progress:
-        progress("colmap", P, P)
+        progress("colmap", scene.num_points, scene.num_points)
     failed = count_by_reason(reason, TrackStatus)
     n_fail = int(np.sum(~solved & (reason == 0)))
     if n_fail:
         failed["colmap_estimate"] = n_fail
     extra = {
-        "stage_time_s": {"setup": t1 - t0, "estimate_triangulation": t2 - t1,
-                         "build_reconstruction": t3 - t2, "bundle_adjustment": t4 - t3},
+        "stage_time_s": stages,
         "estimated": n_est,
         "ransac_outlier_observations": int(np.sum(~inlier & solved[scene.obs_track])),
         "ba_final_cost": float(getattr(summary, "final_cost", float("nan"))),
@@ -155,7 +182,8 @@ def run_colmap(scene: Scene, progress: ProgressFn | None = None,
         # COLMAP's robust result is its RANSAC inliers: the others are not its observations
         detached = ~inlier & solved[scene.obs_track]
         extra["ransac_threshold_px"] = float(inlier_threshold)
-    return TrackRun("colmap", xyz, solved, t4 - t0, failed, extra, detached=detached)
+    return TrackRun("colmap", xyz, solved, sum(stages.values()), failed, extra,
+                    detached=detached)
 
 
 def _reconstruction(scene: Scene, cams: list, poses: list, xy: np.ndarray, xyz: np.ndarray,

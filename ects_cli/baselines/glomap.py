@@ -20,7 +20,6 @@ front (the same triangulation, at BA's cameras) and runs BA again, until none is
 
 from __future__ import annotations
 
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Iterator
@@ -30,6 +29,7 @@ import numpy as np
 from ..problems.known_rotation import KnownRotationSystem, SfmProblem
 from ..scene import Scene
 from ..solvers.pipeline import EstimationOptions, estimate
+from ..timing import stage
 from .bundle_adjust import (add_points, build_reconstruction, ceres_iterations,
                             read_solution, tight_tolerances)
 from .colmap_triangulation import fixed_camera_ba_options
@@ -192,26 +192,22 @@ def _position(scene: Scene, prob: SfmProblem, o: GlomapOptions, stages: dict[str
     I, P = prob.images.size, sys_.num_points
     long_ = np.flatnonzero(np.diff(sys_.track_offsets) >= o.min_views)
     short = np.setdiff1d(np.arange(P), long_)
-    ts = time.perf_counter()
-    # GLOMAP's input: the rotations, every translation and point at zero
-    rec, cams = build_reconstruction(scene, prob, np.zeros((I, 3)), np.zeros((P, 3)), long_)
-    stages["setup"] = time.perf_counter() - ts
+    with stage(stages, "setup"):
+        # GLOMAP's input: the rotations, every translation and point at zero
+        rec, cams = build_reconstruction(scene, prob, np.zeros((I, 3)), np.zeros((P, 3)), long_)
     popt = pycolmap.GlobalPositionerOptions()
     popt.use_gpu = False
     popt.random_seed = int(o.seed)
     popt.refine_sensor_from_rig = False
     popt.min_num_view_per_track = int(o.min_views)
-    tt = time.perf_counter()
-    with _quiet_glog():
+    with stage(stages, "positioning"), _quiet_glog():
         positioned = bool(pycolmap.run_global_positioning(popt, pycolmap.PoseGraph(), rec))
-    stages["positioning"] = time.perf_counter() - tt
-    tt = time.perf_counter()
-    t, X_long = read_solution(rec, I, long_)
-    X = np.zeros((P, 3))
-    X[long_] = X_long
-    X, unsolved = place_points(sys_, t, X, short, o.seed)
-    add_points(rec, sys_, X, short)       # the placed tracks join the BA
-    stages["place"] = time.perf_counter() - tt
+    with stage(stages, "place"):
+        t, X_long = read_solution(rec, I, long_)
+        X = np.zeros((P, 3))
+        X[long_] = X_long
+        X, unsolved = place_points(sys_, t, X, short, o.seed)
+        add_points(rec, sys_, X, short)       # the placed tracks join the BA
     return rec, cams, t, X, positioned, short.size, unsolved
 
 
@@ -228,9 +224,8 @@ def run_glomap(scene: Scene, prob: SfmProblem, options: GlomapOptions | None = N
     all_points = np.arange(sys_.num_points)
     stages: dict[str, float] = {}
     rec, cams, t, X, positioned, num_placed, unsolved = _position(scene, prob, o, stages)
-    tt = time.perf_counter()
-    status, iters = _bundle_adjust(rec, I, cams, o.ba_iterations)
-    stages["ba"] = time.perf_counter() - tt
+    with stage(stages, "ba"):
+        status, iters = _bundle_adjust(rec, I, cams, o.ba_iterations)
     t, X = read_solution(rec, I, all_points)
     nb, pts = behind_points(sys_, t, X)
     notes = [] if positioned else ["run_global_positioning reported a failed optimisation"]
@@ -244,13 +239,11 @@ def run_glomap(scene: Scene, prob: SfmProblem, options: GlomapOptions | None = N
     rounds, replaced = 0, 0
     stages.update(replace=0.0, ba_again=0.0)
     while pts.size and rounds < o.max_replace_rounds:
-        tt = time.perf_counter()
-        X, _ = place_points(sys_, t, X, pts, o.seed + 1 + rounds)
-        _set_points(rec, X, pts)
-        stages["replace"] += time.perf_counter() - tt
-        tt = time.perf_counter()
-        status, n_it = _bundle_adjust(rec, I, cams, o.ba_iterations)
-        stages["ba_again"] += time.perf_counter() - tt
+        with stage(stages, "replace"):
+            X, _ = place_points(sys_, t, X, pts, o.seed + 1 + rounds)
+            _set_points(rec, X, pts)
+        with stage(stages, "ba_again"):
+            status, n_it = _bundle_adjust(rec, I, cams, o.ba_iterations)
         iters += n_it
         rounds += 1
         replaced += int(pts.size)

@@ -19,7 +19,8 @@ import numpy as np
 
 from ..errors import ModelError
 from ..scene import Scene
-from .bundler import build_scene, refuse_far_pixels
+from .bundler import BundlerCameras, build_scene, refuse_far_pixels
+from .file_tracks import FileTracks
 from .text import NumberStream, csr_from_rows, read_body
 
 
@@ -71,12 +72,11 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
 
     R_b = Rotation.from_rotvec(cams[:, 0:3]).as_matrix().reshape(C, 3, 3) if C else np.zeros((0, 3, 3))
     order, offsets = csr_from_rows(obs_pt, P)
-    scene = build_scene(
-        p, f=cams[:, 6].copy(), k=cams[:, 7:9].copy(), R_b=R_b, t_b=cams[:, 3:6].copy(),
-        points=pts, rgb=np.zeros((P, 3)), obs_cam=obs_cam[order],
-        obs_key=np.full(M, -1, dtype=np.int64), obs_xy_b=xy_b[order], track_offsets=offsets,
-        names=[f"{c:06d}.jpg" for c in range(C)], fmt="bal", image_size=image_size,
-        image_files=None)
+    cameras = BundlerCameras(cams[:, 6].copy(), cams[:, 7:9].copy(), R_b, cams[:, 3:6].copy(),
+                             [f"{c:06d}.jpg" for c in range(C)])
+    tracks = FileTracks(obs_cam[order], xy_b[order], np.full(M, -1, dtype=np.int64), offsets,
+                        pts, np.zeros((P, 3)))
+    scene = build_scene(p, cameras, tracks, "bal", image_size, None)
     scene.meta["path"] = str(path)
     scene.meta["bal_file"] = str(p)
     scene.meta["read_paths"] = [str(path), str(p)]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ..geometry import nearest_rotation
+from .file_tracks import FileTracks
 from .text import NumberStream, image_size_of, read_body
 from ..scene import Scene
 
@@ -82,17 +84,34 @@ def nearest_rotations(path: str | os.PathLike, R: np.ndarray,
     return Q, float(change.max())
 
 
-def build_scene(path: str | os.PathLike, *, f: np.ndarray, k: np.ndarray, R_b: np.ndarray,
-                t_b: np.ndarray, points: np.ndarray, rgb: np.ndarray, obs_cam: np.ndarray,
-                obs_key: np.ndarray, obs_xy_b: np.ndarray, track_offsets: np.ndarray,
-                names: list[str], fmt: str, image_size: tuple[int, int] | None,
+@dataclass
+class BundlerCameras:
+    """The C cameras of a Bundler / BAL file, in Bundler's convention (file order)."""
+
+    f: np.ndarray
+    """(C,) focal lengths (0: the camera is not registered)."""
+    k: np.ndarray
+    """(C, 2) radial distortion k1, k2."""
+    R: np.ndarray
+    """(C, 3, 3) rotations (Bundler's camera looks down -z)."""
+    t: np.ndarray
+    """(C, 3) translations."""
+    names: list[str]
+    """(C,) image names."""
+
+
+def build_scene(path: str | os.PathLike, cameras: BundlerCameras, tracks: FileTracks,
+                fmt: str, image_size: tuple[int, int] | None,
                 image_files: list[Path | None] | None) -> Scene:
     """A Scene from Bundler-convention arrays (C file cameras, P points, M observations).
 
-    f (C,), k (C, 2), R_b (C, 3, 3), t_b (C, 3), points (P, 3), rgb (P, 3), obs_* (M,)
-    with obs_xy_b (M, 2) centred, y up; observations grouped by track per ``track_offsets``.
+    ``tracks``: points (P, 3), rgb (P, 3), observations (M,) grouped by track, their
+    pixels (M, 2) centred, y up, ``obs_view`` the file's camera index.
     Cameras with f == 0 are skipped and their observations dropped.
     """
+    f, k, R_b, t_b, names = cameras.f, cameras.k, cameras.R, cameras.t, cameras.names
+    points, rgb, track_offsets = tracks.points, tracks.rgb, tracks.track_offsets
+    obs_cam, obs_key, obs_xy_b = tracks.obs_view, tracks.obs_keypoint, tracks.obs_xy
     C = f.shape[0]
     reg = f != 0
     img_ids = np.flatnonzero(reg).astype(np.int64)
@@ -332,9 +351,9 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     rgb = v[starts[:, None] + np.arange(3, 6)]
 
     names, files, names_src = _read_list(bundle, C)
-    scene = build_scene(bundle, f=f, k=k, R_b=R_b, t_b=t_b, points=pts, rgb=rgb,
-                        obs_cam=obs_cam, obs_key=obs_key, obs_xy_b=xy_b, track_offsets=offsets,
-                        names=names, fmt="bundler", image_size=image_size, image_files=files)
+    scene = build_scene(bundle, BundlerCameras(f, k, R_b, t_b, names),
+                        FileTracks(obs_cam, xy_b, obs_key, offsets, pts, rgb), "bundler",
+                        image_size, files)
     scene.meta["path"] = str(path)
     scene.meta["bundler_file"] = str(bundle)
     scene.meta["bundler_header"] = header

@@ -28,6 +28,7 @@ import mmap
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numba as nb
 import numpy as np
@@ -300,54 +301,61 @@ def read_points(path: Path) -> dict:
             "image_ids": tracks["image_id"].copy(), "point2D_idx": tracks["point2D_idx"].copy()}
 
 
-def read_rigs(path: Path) -> list[dict]:
-    """rigs.bin: per rig {id, sensors: [(type, id, pose or None)], the first is the reference}."""
+def _read_records(path: Path, min_record: int,
+                  parse: Callable[[bytes, int], tuple[dict, int]]) -> list[dict]:
+    """The records of a binary file that holds a uint64 count, then the records, each
+    read by ``parse(buf, pos) -> (record, next pos)``; a ModelError where one runs past
+    the end of the file or bytes follow the last."""
     buf = _read(path)
-    n = _count(path, buf, 8)
-    rigs, pos = [], 8
+    n = _count(path, buf, min_record)
+    records, pos = [], 8
     try:
         for _ in range(n):
-            rid, ns = struct.unpack_from("<II", buf, pos)
-            pos += 8
-            sensors = []
-            for j in range(ns):
-                st, sid = struct.unpack_from("<iI", buf, pos)
-                pos += 8
-                pose = None
-                if j > 0:
-                    has = buf[pos]
-                    pos += 1
-                    if has:
-                        pose = struct.unpack_from("<7d", buf, pos)
-                        pos += 56
-                sensors.append((st, sid, pose))
-            rigs.append({"id": rid, "sensors": sensors})
+            record, pos = parse(buf, pos)
+            records.append(record)
     except (struct.error, IndexError):
-        raise _truncated(path, len(rigs), n) from None
+        raise _truncated(path, len(records), n) from None
     _check_end(path, buf, pos)
-    return rigs
+    return records
+
+
+def _parse_rig(buf: bytes, pos: int) -> tuple[dict, int]:
+    rid, ns = struct.unpack_from("<II", buf, pos)
+    pos += 8
+    sensors = []
+    for j in range(ns):
+        st, sid = struct.unpack_from("<iI", buf, pos)
+        pos += 8
+        pose = None
+        if j > 0:
+            has = buf[pos]
+            pos += 1
+            if has:
+                pose = struct.unpack_from("<7d", buf, pos)
+                pos += 56
+        sensors.append((st, sid, pose))
+    return {"id": rid, "sensors": sensors}, pos
+
+
+def _parse_frame(buf: bytes, pos: int) -> tuple[dict, int]:
+    fid, rid = struct.unpack_from("<II", buf, pos)
+    pose = struct.unpack_from("<7d", buf, pos + 8)
+    nd = struct.unpack_from("<I", buf, pos + 64)[0]
+    pos += 68
+    if pos + 16 * nd > len(buf):
+        raise struct.error
+    data = [struct.unpack_from("<iIQ", buf, pos + 16 * j) for j in range(nd)]
+    return {"id": fid, "rig_id": rid, "pose": pose, "data": data}, pos + 16 * nd
+
+
+def read_rigs(path: Path) -> list[dict]:
+    """rigs.bin: per rig {id, sensors: [(type, id, pose or None)], the first is the reference}."""
+    return _read_records(path, 8, _parse_rig)
 
 
 def read_frames(path: Path) -> list[dict]:
     """frames.bin: per frame {id, rig_id, pose (7,), data: [(sensor type, sensor id, data id)]}."""
-    buf = _read(path)
-    n = _count(path, buf, 68)
-    frames, pos = [], 8
-    try:
-        for _ in range(n):
-            fid, rid = struct.unpack_from("<II", buf, pos)
-            pose = struct.unpack_from("<7d", buf, pos + 8)
-            nd = struct.unpack_from("<I", buf, pos + 64)[0]
-            pos += 68
-            if pos + 16 * nd > len(buf):
-                raise struct.error
-            data = [struct.unpack_from("<iIQ", buf, pos + 16 * j) for j in range(nd)]
-            pos += 16 * nd
-            frames.append({"id": fid, "rig_id": rid, "pose": pose, "data": data})
-    except struct.error:
-        raise _truncated(path, len(frames), n) from None
-    _check_end(path, buf, pos)
-    return frames
+    return _read_records(path, 68, _parse_frame)
 
 
 def read_binary(folder: Path) -> ColmapArrays:

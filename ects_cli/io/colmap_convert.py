@@ -31,6 +31,7 @@ from ..scene import Scene
 from ..geometry import quaternions_from_rotations, rotations_from_quaternions
 from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, SENSOR_CAMERA,
                             ColmapArrays)
+from .colmap_keypoints import image_keypoints
 from .colmap_cameras import (SKEW_MODES, colmap_camera, default_image_size, sheared_scene,
                              skew_shift)
 
@@ -129,22 +130,22 @@ def _is_identity(order: np.ndarray) -> bool:
 
 
 # ---------------------------------------------------------------- arrays -> Scene
-def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any,
-                      num_unregistered: int = 0) -> Scene:
-    """A Scene (cameras, images, points sorted by id) from raw model arrays."""
-    f_cam, f_img, f_pts = files
-    cam_order = np.argsort(a.cam_ids, kind="stable")
-    cam_ids = a.cam_ids[cam_order]
-    if np.any(np.diff(cam_ids) == 0):
-        raise ModelError(f_cam, f"camera id {int(cam_ids[np.flatnonzero(np.diff(cam_ids) == 0)[0]])} "
-                                "appears twice")
-    img_order = np.argsort(a.img_ids, kind="stable")
-    img_ids = a.img_ids[img_order]
-    if np.any(np.diff(img_ids) == 0):
-        raise ModelError(f_img, f"image id {int(img_ids[np.flatnonzero(np.diff(img_ids) == 0)[0]])} "
-                                "appears twice")
+def _sorted_ids(ids: np.ndarray, path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """(the stable order by id, the ids in that order); a ModelError naming the first id
+    that appears twice."""
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+    if np.any(np.diff(sorted_ids) == 0):
+        raise ModelError(path, f"{what} id {int(sorted_ids[np.flatnonzero(np.diff(sorted_ids) == 0)[0]])} "
+                               "appears twice")
+    return order, sorted_ids
+
+
+def _camera_of_images(cam_of: np.ndarray, cam_ids: np.ndarray, img_ids: np.ndarray,
+                      f_cam: Path, f_img: Path) -> np.ndarray:
+    """(I,) index into the sorted ``cam_ids`` of each image's camera (``cam_of``: its id);
+    a ModelError where one does not exist."""
     I = img_ids.size
-    cam_of = a.img_camera_ids[img_order]
     cpos = np.minimum(np.searchsorted(cam_ids, cam_of), max(cam_ids.size - 1, 0))
     if I and cam_ids.size == 0:
         raise ModelError(f_cam, f"holds no camera, but {Path(str(f_img)).name} has {I} "
@@ -153,31 +154,36 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
         j = int(np.flatnonzero((cam_ids[cpos] != cam_of) if cam_ids.size else np.ones(I, bool))[0])
         raise ModelError(f_img, f"image {int(img_ids[j])} refers to camera {int(cam_of[j])}, "
                                 "which does not exist")
+    return cpos
+
+
+def _keypoints_by_image(a: ColmapArrays, img_order: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every image's keypoints (xy, CSR offsets, 3-D point ids) in the images' id order."""
     if _is_identity(img_order):
-        kp_xy, kp_offsets, kp_pid = a.kp_xy, a.kp_offsets, a.kp_point3D_ids
-    else:
-        idx, kp_offsets = _csr_gather(a.kp_offsets, img_order)
-        kp_xy, kp_pid = a.kp_xy[idx], a.kp_point3D_ids[idx]
-    kp_counts = np.diff(kp_offsets)
+        return a.kp_xy, a.kp_offsets, a.kp_point3D_ids
+    idx, kp_offsets = _csr_gather(a.kp_offsets, img_order)
+    return a.kp_xy[idx], kp_offsets, a.kp_point3D_ids[idx]
 
-    pt_order = np.argsort(a.pt_ids, kind="stable")
-    point_ids_u = a.pt_ids[pt_order]
-    if np.any(np.diff(point_ids_u) == 0):
-        raise ModelError(f_pts, f"3-D point id {int(point_ids_u[np.flatnonzero(np.diff(point_ids_u) == 0)[0]])} "
-                                "appears twice")
-    if point_ids_u.size and point_ids_u[-1] > np.iinfo(np.int64).max:
-        raise ModelError(f_pts, f"3-D point id {int(point_ids_u[-1])} does not fit in 63 bits")
+
+def _points_by_id(a: ColmapArrays, pt_order: np.ndarray) -> tuple[np.ndarray, ...]:
+    """xyz, rgb, error, track offsets and the track elements' image ids and keypoint
+    indices, in the points' id order."""
     if _is_identity(pt_order):
-        xyz, rgb, err, offsets = a.pt_xyz, a.pt_rgb, a.pt_error, a.track_offsets
-        el_img, el_kp = a.track_image_ids, a.track_point2D_idx
-    else:
-        idx, offsets = _csr_gather(a.track_offsets, pt_order)
-        xyz, rgb, err = a.pt_xyz[pt_order], a.pt_rgb[pt_order], a.pt_error[pt_order]
-        el_img, el_kp = a.track_image_ids[idx], a.track_point2D_idx[idx]
-    P = point_ids_u.size
-    lengths = np.diff(offsets)
+        return (a.pt_xyz, a.pt_rgb, a.pt_error, a.track_offsets, a.track_image_ids,
+                a.track_point2D_idx)
+    idx, offsets = _csr_gather(a.track_offsets, pt_order)
+    return (a.pt_xyz[pt_order], a.pt_rgb[pt_order], a.pt_error[pt_order], offsets,
+            a.track_image_ids[idx], a.track_point2D_idx[idx])
 
-    # map image ids to indices; drop observations on unregistered / missing images
+
+def _observations(img_ids: np.ndarray, el_img: np.ndarray, el_kp: np.ndarray,
+                  lengths: np.ndarray, kp_counts: np.ndarray, f_pts: Path
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The track elements as observations: (image index, keypoint index, track lengths,
+    how many were dropped); those on unregistered / missing images are dropped, a
+    keypoint index past its image's keypoints is a ModelError."""
+    P = lengths.size
     pos_c, ok = _index_of(img_ids, el_img)
     dropped = int(el_img.size - np.count_nonzero(ok))
     if dropped:
@@ -191,6 +197,44 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
         raise ModelError(f_pts, f"a track refers to POINT2D_IDX {obs_kp[j]} of image "
                                 f"{img_ids[obs_image[j]]}, which has only {kp_counts[obs_image[j]]} "
                                 "points2D")
+    return obs_image, obs_kp, lengths, dropped
+
+
+def _write_back_meta(a: ColmapArrays, q: np.ndarray, err: np.ndarray,
+                     orders: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, Any]:
+    """What a byte-identical write needs (see the module docstring), but the digest."""
+    cam_order, img_order, pt_order = orders
+    meta: dict[str, Any] = {
+        "colmap_qvec": q,
+        "colmap_point_error": np.asarray(err, dtype=np.float64).copy(),
+        "colmap_file_order": {
+            "cameras": None if _is_identity(cam_order) else a.cam_ids.copy(),
+            "images": None if _is_identity(img_order) else a.img_ids.copy(),
+            "points": None if _is_identity(pt_order) else a.pt_ids.astype(np.int64),
+        },
+    }
+    rigs = _trivial_rig_ids(a)
+    if rigs is not None:
+        meta["colmap_rig_ids"] = rigs
+    elif a.rigs is not None:
+        meta["colmap_multi_camera_rigs"] = True
+    return meta
+
+
+def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any,
+                      num_unregistered: int = 0) -> Scene:
+    """A Scene (cameras, images, points sorted by id) from raw model arrays."""
+    f_cam, f_img, f_pts = files
+    cam_order, cam_ids = _sorted_ids(a.cam_ids, f_cam, "camera")
+    img_order, img_ids = _sorted_ids(a.img_ids, f_img, "image")
+    cpos = _camera_of_images(a.img_camera_ids[img_order], cam_ids, img_ids, f_cam, f_img)
+    kp_xy, kp_offsets, kp_pid = _keypoints_by_image(a, img_order)
+    pt_order, point_ids_u = _sorted_ids(a.pt_ids, f_pts, "3-D point")
+    if point_ids_u.size and point_ids_u[-1] > np.iinfo(np.int64).max:
+        raise ModelError(f_pts, f"3-D point id {int(point_ids_u[-1])} does not fit in 63 bits")
+    xyz, rgb, err, offsets, el_img, el_kp = _points_by_id(a, pt_order)
+    obs_image, obs_kp, lengths, dropped = _observations(
+        img_ids, el_img, el_kp, np.diff(offsets), np.diff(kp_offsets), f_pts)
     flat = kp_offsets[obs_image] + obs_kp
     obs_xy = kp_xy[flat]
     point_ids = point_ids_u.astype(np.int64)
@@ -218,29 +262,16 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
         points_rgb=np.ascontiguousarray(rgb), point_ids=point_ids, kp_xy=kp_xy,
         kp_offsets=kp_offsets,
     )
-    meta: dict[str, Any] = {
+    scene.meta = {
         "format": "colmap",
         "path": str(path),
         "num_unregistered_images": int(num_unregistered),
         # track elements on images that are not registered (COLMAP itself never writes any)
         "num_dropped_observations": dropped,
         "colmap_points2D_mismatch": mismatch,
-        # what a byte-identical write needs (see the module docstring)
-        "colmap_qvec": q,
-        "colmap_point_error": np.asarray(err, dtype=np.float64).copy(),
-        "colmap_file_order": {
-            "cameras": None if _is_identity(cam_order) else a.cam_ids.copy(),
-            "images": None if _is_identity(img_order) else a.img_ids.copy(),
-            "points": None if _is_identity(pt_order) else a.pt_ids.astype(np.int64),
-        },
+        **_write_back_meta(a, q, err, (cam_order, img_order, pt_order)),
     }
-    rigs = _trivial_rig_ids(a)
-    if rigs is not None:
-        meta["colmap_rig_ids"] = rigs
-    elif a.rigs is not None:
-        meta["colmap_multi_camera_rigs"] = True
-    scene.meta = meta
-    meta["colmap_error_digest"] = _digest(scene)
+    scene.meta["colmap_error_digest"] = _digest(scene)
     return scene
 
 
@@ -286,6 +317,80 @@ def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarr
     return values[order][pos]
 
 
+def _export_cameras(scene: Scene, skew: str, notes: ExportNotes
+                    ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]:
+    """Each camera's COLMAP model id, parameters, width and height (a default size where
+    it has none, noted in ``notes``)."""
+    C = scene.num_cameras
+    cam_mid = np.zeros(C, dtype=np.int64)
+    params, w_out, h_out = [], scene.cam_width.astype(np.int64).copy(), scene.cam_height.astype(np.int64).copy()
+    for c in range(C):
+        model, p = colmap_camera(scene.cam_model[c], scene.cam_params[c], skew)
+        cam_mid[c] = MODEL_ID[model]
+        params.append(p)
+        if w_out[c] <= 0 or h_out[c] <= 0:
+            w, h = default_image_size(scene.cam_model[c], scene.cam_params[c])
+            w_out[c] = w_out[c] if w_out[c] > 0 else w
+            h_out[c] = h_out[c] if h_out[c] > 0 else h
+            notes.default_size_cameras.append(int(scene.cam_ids[c]))
+    return cam_mid, params, w_out, h_out
+
+
+def _check_colmap_ids(scene: Scene) -> None:
+    """A ModelError where an id is out of COLMAP's range or repeats."""
+    for name, ids, hi in (("camera", scene.cam_ids, 2 ** 32 - 1), ("image", scene.img_ids, 2 ** 32 - 1),
+                          ("3-D point", scene.point_ids, 2 ** 63)):
+        if ids.size and (ids.min() < 0 or ids.max() >= hi):
+            raise ModelError(None, f"a {name} id is out of COLMAP's range: {int(ids.min())}..{int(ids.max())}")
+        if np.unique(ids).size != ids.size:
+            raise ModelError(None, f"{name} ids repeat, which COLMAP cannot hold")
+
+
+def _export_quaternions(scene: Scene, meta: dict) -> np.ndarray:
+    """(I, 4) quaternions: the stored ones where the rotation is still the one they give."""
+    I = scene.num_images
+    q = quaternions_from_rotations(scene.img_R) if I else np.zeros((0, 4))
+    qs = meta.get("colmap_qvec")
+    if isinstance(qs, np.ndarray) and qs.shape == (I, 4) and I:
+        same = np.all(rotations_from_quaternions(qs) == scene.img_R, axis=(1, 2))
+        q[same] = qs[same]
+    return q
+
+
+def _export_errors(scene: Scene, meta: dict, notes: ExportNotes) -> np.ndarray:
+    """(P,) per-point errors: the stored ones while everything they depend on is unchanged."""
+    err = meta.get("colmap_point_error")
+    if isinstance(err, np.ndarray) and err.shape == (scene.num_points,) and meta.get("colmap_error_digest") == _digest(scene):
+        notes.errors_recomputed = False
+        return err
+    return point_errors(scene)
+
+
+def _export_rigs(scene: Scene, q: np.ndarray, meta: dict) -> tuple[list[dict], list[dict]]:
+    """Rigs and frames: trivial, with the input's ids where it had only trivial rigs."""
+    C, I = scene.num_cameras, scene.num_images
+    cam_ids_sorted = np.sort(scene.cam_ids)
+    img_order = np.argsort(scene.img_ids, kind="stable")
+    rig_of = frame_of = None
+    known = meta.get("colmap_rig_ids")
+    if isinstance(known, dict):
+        rig_of = _lookup(known["camera_ids"], known["rig_ids"], cam_ids_sorted)
+        frame_of = _lookup(known["image_ids"], known["frame_ids"], scene.img_ids[img_order])
+    if rig_of is None or frame_of is None or np.unique(rig_of).size != C or np.unique(frame_of).size != I:
+        rig_of, frame_of = cam_ids_sorted, scene.img_ids[img_order]
+    ro = np.argsort(rig_of, kind="stable")
+    rigs = [{"id": int(rig_of[r]), "sensors": [(SENSOR_CAMERA, int(cam_ids_sorted[r]), None)]} for r in ro]
+    rig_by_cam = dict(zip(cam_ids_sorted.tolist(), rig_of.tolist()))
+    frames = []
+    for k in np.argsort(frame_of, kind="stable").tolist():
+        i = int(img_order[k])
+        cid = int(scene.cam_ids[scene.img_camera[i]])
+        frames.append({"id": int(frame_of[k]), "rig_id": rig_by_cam[cid],
+                       "pose": (*q[i].tolist(), *scene.img_t[i].tolist()),
+                       "data": [(SENSOR_CAMERA, cid, int(scene.img_ids[i]))]})
+    return rigs, frames
+
+
 def arrays_from_scene(scene: Scene, skew: str = "drop") -> tuple[ColmapArrays, ExportNotes]:
     """The COLMAP model arrays of a Scene (file order: the input's where it still applies,
     else by id), and notes on what had to change. Touches no file, does not edit ``scene``.
@@ -299,43 +404,15 @@ def arrays_from_scene(scene: Scene, skew: str = "drop") -> tuple[ColmapArrays, E
     meta = scene.meta
     if skew == "shear":
         scene, notes.sheared_cameras = sheared_scene(scene)
-    C, I, P = scene.num_cameras, scene.num_images, scene.num_points
     if skew == "drop" and any(m == "PINHOLE_SKEW" for m in scene.cam_model):
         notes.skew_shift_px = skew_shift(scene)
-    cam_mid = np.zeros(C, dtype=np.int64)
-    params, w_out, h_out = [], scene.cam_width.astype(np.int64).copy(), scene.cam_height.astype(np.int64).copy()
-    for c in range(C):
-        model, p = colmap_camera(scene.cam_model[c], scene.cam_params[c], skew)
-        cam_mid[c] = MODEL_ID[model]
-        params.append(p)
-        if w_out[c] <= 0 or h_out[c] <= 0:
-            w, h = default_image_size(scene.cam_model[c], scene.cam_params[c])
-            w_out[c] = w_out[c] if w_out[c] > 0 else w
-            h_out[c] = h_out[c] if h_out[c] > 0 else h
-            notes.default_size_cameras.append(int(scene.cam_ids[c]))
-    for name, ids, hi in (("camera", scene.cam_ids, 2 ** 32 - 1), ("image", scene.img_ids, 2 ** 32 - 1),
-                          ("3-D point", scene.point_ids, 2 ** 63)):
-        if ids.size and (ids.min() < 0 or ids.max() >= hi):
-            raise ModelError(None, f"a {name} id is out of COLMAP's range: {int(ids.min())}..{int(ids.max())}")
-        if np.unique(ids).size != ids.size:
-            raise ModelError(None, f"{name} ids repeat, which COLMAP cannot hold")
-
-    # quaternions: the stored ones where the rotation is still the one they give
-    q = quaternions_from_rotations(scene.img_R) if I else np.zeros((0, 4))
-    qs = meta.get("colmap_qvec")
-    if isinstance(qs, np.ndarray) and qs.shape == (I, 4) and I:
-        same = np.all(rotations_from_quaternions(qs) == scene.img_R, axis=(1, 2))
-        q[same] = qs[same]
-
-    # errors: the stored ones while everything they depend on is unchanged
-    err = meta.get("colmap_point_error")
-    if isinstance(err, np.ndarray) and err.shape == (P,) and meta.get("colmap_error_digest") == _digest(scene):
-        notes.errors_recomputed = False
-    else:
-        err = point_errors(scene)
+    cam_mid, params, w_out, h_out = _export_cameras(scene, skew, notes)
+    _check_colmap_ids(scene)
+    q = _export_quaternions(scene, meta)
+    err = _export_errors(scene, meta, notes)
 
     # keypoints per image and the point2D_idx of every observation
-    kp_xy, kp_offsets, p2d = _image_keypoints(scene)
+    kp_xy, kp_offsets, p2d = image_keypoints(scene)
     kp_pid = np.full(kp_xy.shape[0], INVALID_POINT3D_ID, dtype=np.uint64)
     kp_pid[kp_offsets[scene.obs_image] + p2d] = np.repeat(scene.point_ids, scene.track_lengths).astype(np.uint64)
     track_img = scene.img_ids[scene.obs_image].astype(np.uint32)
@@ -352,28 +429,8 @@ def arrays_from_scene(scene: Scene, skew: str = "drop") -> tuple[ColmapArrays, E
     if not _is_identity(po):
         idx, track_offsets = _csr_gather(scene.track_offsets, po)
         track_img, track_kp = track_img[idx], track_kp[idx]
-
-    # rigs and frames: trivial, with the input's ids where it had only trivial rigs
-    cam_ids_sorted = np.sort(scene.cam_ids)
-    img_order = np.argsort(scene.img_ids, kind="stable")
-    rig_of = frame_of = None
-    known = meta.get("colmap_rig_ids")
-    if isinstance(known, dict):
-        rig_of = _lookup(known["camera_ids"], known["rig_ids"], cam_ids_sorted)
-        frame_of = _lookup(known["image_ids"], known["frame_ids"], scene.img_ids[img_order])
-    if rig_of is None or frame_of is None or np.unique(rig_of).size != C or np.unique(frame_of).size != I:
-        rig_of, frame_of = cam_ids_sorted, scene.img_ids[img_order]
+    rigs, frames = _export_rigs(scene, q, meta)
     notes.rigs_flattened = bool(meta.get("colmap_multi_camera_rigs", False))
-    ro = np.argsort(rig_of, kind="stable")
-    rigs = [{"id": int(rig_of[r]), "sensors": [(SENSOR_CAMERA, int(cam_ids_sorted[r]), None)]} for r in ro]
-    rig_by_cam = dict(zip(cam_ids_sorted.tolist(), rig_of.tolist()))
-    frames = []
-    for k in np.argsort(frame_of, kind="stable").tolist():
-        i = int(img_order[k])
-        cid = int(scene.cam_ids[scene.img_camera[i]])
-        frames.append({"id": int(frame_of[k]), "rig_id": rig_by_cam[cid],
-                       "pose": (*q[i].tolist(), *scene.img_t[i].tolist()),
-                       "data": [(SENSOR_CAMERA, cid, int(scene.img_ids[i]))]})
 
     arrays = ColmapArrays(
         cam_ids=scene.cam_ids[co].astype(np.int64), cam_model_ids=cam_mid[co],
@@ -388,64 +445,6 @@ def arrays_from_scene(scene: Scene, skew: str = "drop") -> tuple[ColmapArrays, E
         track_offsets=track_offsets, track_image_ids=track_img, track_point2D_idx=track_kp,
         rigs=rigs, frames=frames)
     return arrays, notes
-
-
-def _image_keypoints(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Keypoints to write ((K', 2), CSR offsets (I + 1,)) and every observation's point2D_idx.
-
-    With ``kp_offsets``: all keypoints, observations keep their ``obs_keypoint`` (the
-    observed position overwrites its keypoint, so observations are authoritative); an
-    observation without a usable index (-1, out of range, or a keypoint already taken by
-    another track, which COLMAP cannot hold) gets a new keypoint appended to its image.
-    Without: only the observed points, in observation order, index = position.
-    """
-    I, M = scene.num_images, scene.num_observations
-    if scene.kp_offsets is not None:
-        offs = np.asarray(scene.kp_offsets, dtype=np.int64)
-        counts = np.diff(offs)
-        kp = scene.obs_keypoint.astype(np.int64)
-        usable = (kp >= 0) & (kp < counts[scene.obs_image])
-        every = bool(usable.all())
-        flat = offs[scene.obs_image] + kp if every else np.where(usable, offs[scene.obs_image] + kp, -1)
-        used = flat if every else flat[usable]
-        mark = np.zeros(scene.kp_xy.shape[0], dtype=bool)
-        mark[used] = True
-        if np.count_nonzero(mark) == used.size:  # no keypoint used twice
-            taken = usable
-        else:  # first use of each keypoint wins
-            order = np.flatnonzero(usable)
-            _, first = np.unique(flat[order], return_index=True)
-            taken = np.zeros(M, dtype=bool)
-            taken[order[first]] = True
-            every = False
-        f, xy = (flat, scene.obs_xy) if every else (flat[taken], scene.obs_xy[taken])
-        all_kp = np.asarray(scene.kp_xy, dtype=np.float64)
-        if not np.array_equal(all_kp[f], xy):  # an observation moved: it wins over its keypoint
-            all_kp = all_kp.copy()
-            all_kp[f] = xy
-        idx = kp if every else np.where(taken, kp, -1)
-        extra = np.flatnonzero(~taken)
-    else:
-        offs = np.zeros(I + 1, dtype=np.int64)
-        counts = np.zeros(I, dtype=np.int64)
-        all_kp = np.zeros((0, 2))
-        idx = np.full(M, -1, dtype=np.int64)
-        extra = np.arange(M)
-    if not extra.size:
-        return all_kp, offs, idx
-    # stable by image, so each image's new keypoints follow observation order
-    order = extra[np.argsort(scene.obs_image[extra], kind="stable")]
-    img = scene.obs_image[order]
-    n_extra = np.bincount(img, minlength=I)
-    starts = np.concatenate([[0], np.cumsum(n_extra)[:-1]])
-    rank = np.arange(order.size) - starts[img]
-    idx[order] = counts[img] + rank
-    new_offs = np.concatenate([[0], np.cumsum(counts + n_extra)]).astype(np.int64)
-    out = np.empty((int(new_offs[-1]), 2))
-    old_img = np.repeat(np.arange(I), counts)
-    out[new_offs[old_img] + (np.arange(all_kp.shape[0]) - offs[old_img])] = all_kp
-    out[new_offs[img] + counts[img] + rank] = scene.obs_xy[order]
-    return out, new_offs, idx
 
 
 __all__ = ["ExportNotes", "arrays_from_scene", "scene_from_arrays", "point_errors",

@@ -21,7 +21,7 @@ from ..geometry import QUATERNION_MIN_NORM
 from .text import NumberStream, read_body
 from .colmap_binary import (CAMERA_MODELS, INVALID_POINT3D_ID, MODEL_ID, NUM_PARAMS,
                             ColmapArrays, assemble)
-from .colmap_check import diagnose_text
+from .colmap_check import diagnose_text, image_records
 
 _WS = np.zeros(256, dtype=bool)
 _WS[[9, 10, 11, 12, 13, 32]] = True
@@ -97,12 +97,7 @@ def read_images(folder: Path) -> dict:
     path = folder / "images.txt"
     lines = _lines(path)
     heads, names, kps = [], [], []
-    no = 0
-    while no < len(lines):
-        tok = lines[no].split()
-        no += 1
-        if not tok or tok[0].startswith("#"):
-            continue
+    for no, tok in image_records(lines):
         if len(tok) < 10 or no >= len(lines):
             raise _fail(folder, path, "malformed image line")
         try:
@@ -113,7 +108,6 @@ def read_images(folder: Path) -> dict:
             raise ModelError(path, f"image {head[0]}: the quaternion (QW QX QY QZ) has norm "
                                    f"{math.hypot(*head[1:5]):.3g}; a rotation needs norm 1", no)
         v = _numbers(lines[no])
-        no += 1
         if v is None or v.size % 3 or not np.all(np.isfinite(v)):
             raise _fail(folder, path, "malformed POINTS2D line")
         heads.append(head)

@@ -1,19 +1,23 @@
-"""The output folder of a task, and its only writer: model files, points.ply, report.json
-and the rendered reports (report.md, report.html, PNGs), all written into a temporary
-folder that is then moved into place. Nothing is written after the move."""
+"""The output folder of a task, and its only writer: model files, points.ply, the tables,
+report.json and the rendered reports (report.md, report.html, PNGs), all written into a
+temporary folder that is then moved into place. Nothing is written after the move.
+
+The reports are rendered by the report layer (the caller hands in its ``ReportFiles``);
+this module writes bytes and text and imports nothing of ``report``."""
 
 from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Protocol
 
 import numpy as np
 
 from ..errors import ModelError
-from ..report.jsonio import write_json
-from ..report.render import plot_jobs, render_reports
 from ..scene import Scene
+from ..timing import stage
 from . import default_output_format, input_paths, write_model
 from .atomic import atomic_output_dir
 from .child_writes import ChildWrites
@@ -59,63 +63,119 @@ def _picture_entry(job, report: dict) -> dict:
     return report["picture"]
 
 
-def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
-                       output_format: str | None = None, overwrite: bool = False,
-                       model_files: bool = True, ply: bool = True,
-                       started: float | None = None,
-                       tables: dict[str, dict[str, np.ndarray]] | None = None,
-                       picture: bool = False) -> Path:
-    """Write ``scene`` (in ``output_format``, default the input's family), ``points.ply``,
-    report.json and the rendered reports into the new folder ``out``, atomically.
+class ReportFiles(Protocol):
+    """A report's files, rendered by the report layer (``report.render.ReportFiles``) from
+    the record that this module completes; here they are only written."""
 
-    ``picture``: a rendered view of the points and cameras (``io.picture``, open3d) for
-    report.html; where open3d cannot load or render, ``report['picture']['note']`` says so
-    in one line and everything else is written.
+    def plots(self) -> dict[str, Callable[[], bytes]]:
+        """File name -> a function drawing that PNG (reads no timings)."""
+
+    def documents(self, images: dict[str, bytes]) -> dict[str, str]:
+        """File name -> text of each document, showing ``images`` (file name -> PNG)."""
+
+    def record(self) -> str:
+        """report.json's text."""
+
+
+@dataclass
+class OutputOptions:
+    """What an output folder holds besides the report, and how it is put in place."""
+
+    output_format: str | None = None
+    """The model's format (None: the input's family, ``io.default_output_format``)."""
+    overwrite: bool = False
+    """Replace an earlier output folder (``io.atomic``)."""
+    model_files: bool = True
+    """Write the model files."""
+    ply: bool = True
+    """Write points.ply (with the model files)."""
+    picture: bool = False
+    """Render the points and cameras (``io.picture``, open3d) for report.html."""
+
+
+def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
+                       files: ReportFiles, options: OutputOptions,
+                       started: float | None = None,
+                       tables: dict[str, dict[str, np.ndarray]] | None = None) -> Path:
+    """Write ``scene``, ``points.ply``, the ``tables`` (CSV), the report's PNGs, documents
+    and report.json (``files``, rendered by the caller from ``report``) into the new folder
+    ``out``, atomically.
+
+    ``options.picture``: a rendered view of the points and cameras for report.html; where
+    open3d cannot load or render, ``report['picture']['note']`` says so in one line and
+    everything else is written.
 
     ``report`` gains ``output_format`` and, in ``timings``, ``write_s`` (the model and the
     point cloud) and ``total_s`` (from ``started``, a ``time.perf_counter()`` value, to the
-    end of those writes) before report.json and the rendered reports are made from it, so
+    end of those writes) before the documents and report.json are rendered from it, so
     every file of the folder comes from the same record. The plots (which read the methods'
     entries, not the timings) and the tables are written by a forked child
     (``child_writes.ChildWrites``) while the model and the PLY are written; the picture's
-    child process runs beside them; both are joined before report.md/html (``picture_s``).
+    child process runs beside them; both are joined before the documents (``picture_s``).
     ``write_s`` ends when the model, the PLY and the tables are all written.
     """
-    fmt = output_format or default_output_format(scene)
-    with atomic_output_dir(out, overwrite=overwrite, inputs=input_paths(scene)) as tmp:
-        t = time.perf_counter()
-        job = None
-        if picture:
-            from .picture import PictureJob
-
-            job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
-        # the plots (they read the methods' entries, not the timings) and the tables are
-        # written by a forked child while this process writes the model and the PLY
-        jobs = plot_jobs(report, tmp)
-        for name, table in (tables or {}).items():
-            jobs[tmp / f"{name}.csv"] = lambda path, table=table: write_csv(path, table)
-        child = ChildWrites(jobs)
+    with atomic_output_dir(out, overwrite=options.overwrite,
+                           inputs=input_paths(scene)) as tmp:
+        child = job = None
         try:
-            if model_files:
-                write_model(scene, tmp, fmt)
-                report["output_format"] = fmt
-                if ply:
-                    from .ply import write as write_ply
-                    write_ply(scene, tmp / "points.ply")
-            child.finish()
-            timings = report.setdefault("timings", {})
-            timings["write_s"] = time.perf_counter() - t
+            with stage(report.setdefault("timings", {}), "write_s"):
+                job, child = _start_side_writes(scene, tmp, files, options, tables)
+                _write_model_files(scene, tmp, report, options)
+                child.finish()
             if started is not None:
-                timings["total_s"] = time.perf_counter() - started
-            render_reports(report, tmp, picture=None if job is None else
-                           lambda: _picture_entry(job, report), plots_written=True)
+                report["timings"]["total_s"] = time.perf_counter() - started
+            _write_documents(tmp, report, files, job)
         except BaseException as err:
-            child.cancel()
+            if child is not None:
+                child.cancel()
             if job is not None:
                 job.cancel()
             if isinstance(err, ModelError) and err.path and Path(err.path) == tmp:
                 # a writer's refusal names the folder it writes; the user knows OUT
                 raise ModelError(out, err.problem, err.line) from None
             raise
-        write_json(tmp / "report.json", report)
+        with open(tmp / "report.json", "w") as fh:
+            fh.write(files.record())
     return Path(out)
+
+
+def _start_side_writes(scene: Scene, tmp: Path, files: ReportFiles, options: OutputOptions,
+                       tables: dict[str, dict[str, np.ndarray]] | None):
+    """Start the picture's process and the forked child writing the plots and the tables
+    (they read the methods' entries, not the timings), to run beside the model's writes."""
+    job = None
+    if options.picture:
+        from .picture import PictureJob
+
+        job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
+    jobs: dict[Path, Callable[[Path], None]] = {
+        tmp / name: lambda path, draw=draw: path.write_bytes(draw())
+        for name, draw in files.plots().items()}
+    for name, table in (tables or {}).items():
+        jobs[tmp / f"{name}.csv"] = lambda path, table=table: write_csv(path, table)
+    return job, ChildWrites(jobs)
+
+
+def _write_model_files(scene: Scene, tmp: Path, report: dict, options: OutputOptions) -> None:
+    """The model (``report['output_format']`` says in which format) and points.ply."""
+    if not options.model_files:
+        return
+    fmt = options.output_format or default_output_format(scene)
+    write_model(scene, tmp, fmt)
+    report["output_format"] = fmt
+    if options.ply:
+        from .ply import write as write_ply
+        write_ply(scene, tmp / "points.ply")
+
+
+def _write_documents(tmp: Path, report: dict, files: ReportFiles, job) -> None:
+    """report.md and report.html, once the picture's process is joined, showing the plots
+    the child wrote (read back) and the picture where it was drawn."""
+    images = {name: (tmp / name).read_bytes() for name in files.plots()}
+    if job is not None:
+        _picture_entry(job, report)
+    picture_file = (report.get("picture") or {}).get("file")
+    if picture_file and (tmp / picture_file).is_file():
+        images[picture_file] = (tmp / picture_file).read_bytes()
+    for name, text in files.documents(images).items():
+        (tmp / name).write_text(text, encoding="utf-8")

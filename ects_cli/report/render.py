@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .table import (INPUT_ROW, TABLE_COLUMNS, columns, images_note, method_rows, method_time,
-                    outlier_note, sfm_start_note, sfm_time_notes, table_rows)
+from .jsonio import dumps
+from .table import INPUT_ROW, TABLE_COLUMNS, Document, document, plotted_methods, table_rows
 
 #: the plots of every report with methods over points or images
 PLOT_FILES = {"hist": "errors_hist.png", "per_image": "per_image_rms.png", "times": "times.png"}
@@ -80,9 +80,7 @@ def method_errors(report: dict) -> list[MethodErrors]:
     out = []
     if report.get("before"):
         out.append(_errors_of(INPUT_ROW, report["before"], None))
-    for name, e in method_rows(report):
-        shown = e.get("on_sample", e)
-        out.append(_errors_of(name, shown, method_time(report, name)))
+    out.extend(_errors_of(name, shown, time_s) for name, shown, time_s in plotted_methods(report))
     return out
 
 
@@ -232,96 +230,24 @@ def plot_centre_errors(errors: list[MethodErrors], title: str = "") -> bytes:
 
 # ----------------------------------------------------------------------------- documents
 
-def _notes(report: dict) -> list[str]:
-    notes = []
-    if "compare_sample" in report:
-        cs = report["compare_sample"]
-        notes.append(f"The baselines ran on a seeded subset of {cs['num_tracks']} of {cs['of']} "
-                     f"tracks (seed {cs['seed']}); the primary method was timed again on exactly "
-                     "those tracks: the table's time, the speedup and the plots use that run on sample "
-                     f"(its time on every track: "
-                     f"{report['methods'][report['primary']]['time_s']:.3f} s).")
-    if (report.get("picture") or {}).get("note"):
-        notes.append(report["picture"]["note"])
-    if outlier_note(report):
-        note = outlier_note(report)
-        notes.append(note[0].upper() + note[1:] + ".")
-    if images_note(report):
-        note = images_note(report)
-        notes.append(note[0].upper() + note[1:] + ".")
-    if "speedup_vs_bisect" in report:
-        notes.append(f"Speedup vs Bisect-I: {report['speedup_vs_bisect']:.1f}× "
-                     "(time(bisect) / time(primary) on the same tracks).")
-    for name, e in method_rows(report):
-        parts = []
-        if e.get("failed"):
-            parts.append(f"kept unchanged (failed): {e['failed']}")
-        if any(e.get("filtered", {}).values()):
-            parts.append(f"removed by filters: {e['filtered']}")
-        if e.get("notes"):
-            parts.extend(e["notes"])
-        if name == "bisect":
-            parts.append(f"solver {e.get('solver')}, tolerance {e.get('tol_px')} px, "
-                         f"mean {e.get('mean_steps', 0):.1f} steps")
-        if parts:
-            notes.append(f"{name}: " + "; ".join(str(p) for p in parts))
-    if report.get("task") == "sfm_known_rotations":
-        notes.extend((report.get("skipped") or {}).values())
-        notes.append(sfm_start_note(report))
-        notes.extend(f"Time, {n}" for n in sfm_time_notes(report))
-    t = report.get("timings", {})
-    if "compile_s" in t:
-        notes.append(f"Kernel load/compile {t['compile_s']:.2f} s and reading "
-                     f"{t.get('read_s', 0):.2f} s are outside every method's time.")
-    return notes
-
-
-_LEGEND = {
-    "triangulate": "RMS: over observations; track-RMS: mean over tracks of each track's RMS (the "
-                   "statistic the paper's tables call RMS); L∞: each track's largest error, mean "
-                   "and max over tracks. All errors through the full camera model; 'input' is "
-                   "the model as it was read.",
-    "resect": "RMS: over observations; image-RMS: mean over images of each image's RMS; L∞: "
-              "each image's largest error, mean and max over images; rotation and centre "
-              "errors against the input cameras (centre relative to the mean distance to the "
-              "image's points). 'input' is the model as it was read.",
-    "sfm_known_rotations": "RMS: over observations, through the full camera model; max: the "
-                           "largest error; L2 cost: the (P0) objective in the ideal image; "
-                           "centre error: after the aligning similarity, relative to the "
-                           "scene's extent; behind: observations behind their camera; start "
-                           "s: the shared start the method began from, own s: its time after "
-                           "it. glomap+: GLOMAP + BA with the points BA left behind re-placed "
-                           "in front and BA run again. 'input' is the model as it was read.",
-}
-
-
-def _title(report: dict) -> str:
-    task = report.get("task", "triangulate")
-    if task == "triangulate":
-        what = f"{report.get('num_input_points', report.get('num_points'))} tracks"
-    else:
-        what = f"{report.get('num_points')} points"
-    return f"{task}: {report.get('input', '')} — {what}, {report.get('num_images')} images"
-
-
 _CAPTIONS = {"hist": "Per-point error per method", "per_image": "Per-image RMS per method",
              "outliers": "Per-observation error before and after --robust",
              "times": "Time per method", "centres": "Camera-centre error per image",
              "picture": "The refined points and the cameras (red)"}
 
 
-def render_markdown(report: dict, images: dict[str, str]) -> str:
+def render_markdown(doc: Document, images: dict[str, str]) -> str:
     """report.md: the table, notes and links to the PNGs (``images``: key -> file name)."""
-    cols = columns(report)
-    lines = [f"# {_title(report)}", ""]
+    cols = doc.columns
+    lines = [f"# {doc.title}", ""]
     lines.append("| " + " | ".join(cols) + " |")
     lines.append("|" + "|".join("---" if i == 0 else "---:" for i in range(len(cols))) + "|")
-    for row in table_rows(report):
+    for row in doc.rows:
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in row) + " |")
     lines.append("")
-    lines.append(_LEGEND.get(report.get("task", "triangulate"), ""))
+    lines.append(doc.legend)
     lines.append("")
-    for n in _notes(report):
+    for n in doc.notes:
         lines.append(f"- {n}")
     lines.append("")
     for key, fname in images.items():
@@ -330,13 +256,13 @@ def render_markdown(report: dict, images: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
-def render_html(report: dict, pngs: dict[str, bytes]) -> str:
+def render_html(doc: Document, pngs: dict[str, bytes]) -> str:
     """A self-contained report.html: the table, notes and the PNGs as data URIs."""
     esc = html.escape
-    head = "".join(f"<th>{esc(c)}</th>" for c in columns(report))
+    head = "".join(f"<th>{esc(c)}</th>" for c in doc.columns)
     body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>"
-                   for row in table_rows(report))
-    notes = "".join(f"<li>{esc(n)}</li>" for n in _notes(report))
+                   for row in doc.rows)
+    notes = "".join(f"<li>{esc(n)}</li>" for n in doc.notes)
     figs = "".join(
         f'<figure><img alt="{esc(_CAPTIONS.get(k, k))}" src="data:image/png;base64,'
         f'{base64.b64encode(v).decode("ascii")}"><figcaption>{esc(_CAPTIONS.get(k, k))}'
@@ -347,10 +273,10 @@ def render_html(report: dict, pngs: dict[str, bytes]) -> str:
            "tabular-nums}th{background:#eef}td:first-child,th:first-child{text-align:left}"
            "figure{margin:18px 0}img{max-width:100%;border:1px solid #ddd}"
            "figcaption{color:#555;font-size:90%}.small{color:#555;font-size:90%}")
-    legend = esc(_LEGEND.get(report.get("task", "triangulate"), ""))
+    legend = esc(doc.legend)
     return ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{esc(_title(report))}</title><style>{css}</style></head><body>"
-            f"<h1>{esc(_title(report))}</h1>"
+            f"<title>{esc(doc.title)}</title><style>{css}</style></head><body>"
+            f"<h1>{esc(doc.title)}</h1>"
             f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
             f"<p class=\"small\">{legend}</p>"
             f"<ul>{notes}</ul>{figs}</body></html>\n")
@@ -410,49 +336,70 @@ def plot_specs(report: dict) -> dict[str, Callable[[], bytes]]:
     return specs
 
 
+class ReportFiles:
+    """The files a report adds to its output folder, rendered here from the record; the
+    writer (``io.outputs.write_task_outputs``) only puts the bytes and text into place.
+
+    ``plots`` are drawn from the record before the writes (they read no timings);
+    ``documents`` and ``record`` are rendered when called, from the record as it is then
+    (after the writer has added ``output_format`` and the write times)."""
+
+    def __init__(self, report: dict) -> None:
+        self.report = report
+        self._specs = plot_specs(report)
+
+    def plots(self) -> dict[str, Callable[[], bytes]]:
+        """File name -> a function drawing that PNG."""
+        return {_FILES[key]: draw for key, draw in self._specs.items()}
+
+    def documents(self, images: dict[str, bytes]) -> dict[str, str]:
+        """report.md and report.html (file name -> text), with ``images`` (file name ->
+        PNG bytes: the plots, then the picture where there is one) shown in that order."""
+        key_of = {fname: key for key, fname in _FILES.items()}
+        keys = {fname: key_of.get(fname, "picture") for fname in images}
+        doc = document(self.report)
+        return {"report.md": render_markdown(doc, {keys[f]: f for f in images}),
+                "report.html": render_html(doc, {keys[f]: data for f, data in images.items()})}
+
+    def record(self) -> str:
+        """report.json's text: strict JSON, indented, with a final newline."""
+        return dumps(self.report) + "\n"
+
+
 def plot_jobs(report: dict, folder: str | Path) -> dict[Path, Callable[[Path], None]]:
     """``plot_specs`` as file writers into ``folder`` (for ``io.child_writes.ChildWrites``)."""
     def writer(draw: Callable[[], bytes]) -> Callable[[Path], None]:
         return lambda path: path.write_bytes(draw())
 
-    return {Path(folder) / _FILES[key]: writer(draw) for key, draw in plot_specs(report).items()}
+    return {Path(folder) / name: writer(draw)
+            for name, draw in ReportFiles(report).plots().items()}
 
 
-def render_reports(report: dict, folder: str | Path,
-                   picture: Callable[[], dict] | None = None,
-                   plots_written: bool = False) -> dict[str, Path]:
-    """Write report.md, report.html and the PNGs of ``report`` into ``folder``; returns
-    their paths. Any task's report; nothing but the record is read.
-
-    ``picture``: called once the plots are drawn, before the documents; it completes
-    ``report['picture']`` (the cloud's picture is drawn elsewhere meanwhile).
-    ``plots_written``: the PNGs of ``plot_jobs`` are in the folder already (drawn by a
-    child during the writes); they are read, not drawn again."""
+def render_reports(report: dict, folder: str | Path) -> dict[str, Path]:
+    """Write report.md, report.html and the PNGs of ``report`` into the existing ``folder``
+    (the cloud's picture is shown where ``report['picture']['file']`` is in it already);
+    returns their paths. Any task's report; nothing but the record is read. A task's
+    output folder is written by ``io.outputs.write_task_outputs`` from ``ReportFiles``;
+    this renders a record again, e.g. one read back from report.json."""
     folder = Path(folder)
-    pngs: dict[str, bytes] = {}
-    for key, draw in plot_specs(report).items():
-        path = folder / _FILES[key]
-        if plots_written:
-            pngs[key] = path.read_bytes()
-        else:
-            pngs[key] = draw()
-            path.write_bytes(pngs[key])
-    if picture is not None:
-        picture()
+    files = ReportFiles(report)
+    images: dict[str, bytes] = {}
+    for name, draw in files.plots().items():
+        images[name] = draw()
+        (folder / name).write_bytes(images[name])
     picture_file = (report.get("picture") or {}).get("file")
-    paths: dict[str, Path] = {key: folder / _FILES[key] for key in pngs}
     if picture_file and (folder / picture_file).is_file():
-        pngs["picture"] = (folder / picture_file).read_bytes()
-        paths["picture"] = folder / picture_file
-    (folder / "report.md").write_text(
-        render_markdown(report, {k: _FILES[k] for k in pngs}), encoding="utf-8")
-    (folder / "report.html").write_text(render_html(report, pngs), encoding="utf-8")
+        images[picture_file] = (folder / picture_file).read_bytes()
+    for name, text in files.documents(images).items():
+        (folder / name).write_text(text, encoding="utf-8")
+    key_of = {fname: key for key, fname in _FILES.items()}
+    paths = {key_of.get(name, name): folder / name for name in images}
     paths["md"] = folder / "report.md"
     paths["html"] = folder / "report.html"
     return paths
 
 
-__all__ = ["render_reports", "plot_specs", "plot_jobs", "render_markdown", "render_html", "table_rows", "method_errors",
-           "plot_histograms", "plot_per_image", "plot_times", "plot_centre_errors",
-           "plot_outlier_errors",
-           "TABLE_COLUMNS", "PLOT_FILES", "SFM_PLOT_FILES", "ROBUST_PLOT_FILES"]
+__all__ = ["ReportFiles", "render_reports", "plot_specs", "plot_jobs", "render_markdown",
+           "render_html", "table_rows", "method_errors", "plot_histograms", "plot_per_image",
+           "plot_times", "plot_centre_errors", "plot_outlier_errors", "TABLE_COLUMNS",
+           "PLOT_FILES", "SFM_PLOT_FILES", "ROBUST_PLOT_FILES"]

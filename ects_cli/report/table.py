@@ -1,12 +1,16 @@
-"""The per-method table of every task's report, from report.json alone.
+"""The per-method table of every task's report and the text of its documents, from
+report.json alone.
 
 The same rows go to the terminal, report.md and report.html. The first row is the model
 as it was read (``report['before']``), then the primary method, then the others.
+``document`` is everything report.md and report.html say in words (title, table, legend,
+notes), built in one call, so that rendering a report reads this module once.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 #: columns per task
@@ -207,3 +211,99 @@ def sfm_start_note(report: dict) -> str:
             f"{init['time_s']:.3f} s, RMS {init['rms_ideal_px']:.4f} px), shared by ECTS, "
             "Bisect-II and BA (the table's start s; own s is each method's time after it; "
             "GLOMAP positions from its own random start)")
+
+
+# ----------------------------------------------------------------------------- documents
+
+def _notes(report: dict) -> list[str]:
+    """The notes under the table of report.md and report.html."""
+    notes = []
+    if "compare_sample" in report:
+        cs = report["compare_sample"]
+        notes.append(f"The baselines ran on a seeded subset of {cs['num_tracks']} of {cs['of']} "
+                     f"tracks (seed {cs['seed']}); the primary method was timed again on exactly "
+                     "those tracks: the table's time, the speedup and the plots use that run on sample "
+                     f"(its time on every track: "
+                     f"{report['methods'][report['primary']]['time_s']:.3f} s).")
+    if (report.get("picture") or {}).get("note"):
+        notes.append(report["picture"]["note"])
+    for note in (outlier_note(report), images_note(report)):
+        if note:
+            notes.append(note[0].upper() + note[1:] + ".")
+    if "speedup_vs_bisect" in report:
+        notes.append(f"Speedup vs Bisect-I: {report['speedup_vs_bisect']:.1f}× "
+                     "(time(bisect) / time(primary) on the same tracks).")
+    for name, e in method_rows(report):
+        parts = []
+        if e.get("failed"):
+            parts.append(f"kept unchanged (failed): {e['failed']}")
+        if any(e.get("filtered", {}).values()):
+            parts.append(f"removed by filters: {e['filtered']}")
+        if e.get("notes"):
+            parts.extend(e["notes"])
+        if name == "bisect":
+            parts.append(f"solver {e.get('solver')}, tolerance {e.get('tol_px')} px, "
+                         f"mean {e.get('mean_steps', 0):.1f} steps")
+        if parts:
+            notes.append(f"{name}: " + "; ".join(str(p) for p in parts))
+    if report.get("task") == "sfm_known_rotations":
+        notes.extend((report.get("skipped") or {}).values())
+        notes.append(sfm_start_note(report))
+        notes.extend(f"Time, {n}" for n in sfm_time_notes(report))
+    t = report.get("timings", {})
+    if "compile_s" in t:
+        notes.append(f"Kernel load/compile {t['compile_s']:.2f} s and reading "
+                     f"{t.get('read_s', 0):.2f} s are outside every method's time.")
+    return notes
+
+
+_LEGEND = {
+    "triangulate": "RMS: over observations; track-RMS: mean over tracks of each track's RMS (the "
+                   "statistic the paper's tables call RMS); L∞: each track's largest error, mean "
+                   "and max over tracks. All errors through the full camera model; 'input' is "
+                   "the model as it was read.",
+    "resect": "RMS: over observations; image-RMS: mean over images of each image's RMS; L∞: "
+              "each image's largest error, mean and max over images; rotation and centre "
+              "errors against the input cameras (centre relative to the mean distance to the "
+              "image's points). 'input' is the model as it was read.",
+    "sfm_known_rotations": "RMS: over observations, through the full camera model; max: the "
+                           "largest error; L2 cost: the (P0) objective in the ideal image; "
+                           "centre error: after the aligning similarity, relative to the "
+                           "scene's extent; behind: observations behind their camera; start "
+                           "s: the shared start the method began from, own s: its time after "
+                           "it. glomap+: GLOMAP + BA with the points BA left behind re-placed "
+                           "in front and BA run again. 'input' is the model as it was read.",
+}
+
+
+def _title(report: dict) -> str:
+    task = report.get("task", "triangulate")
+    if task == "triangulate":
+        what = f"{report.get('num_input_points', report.get('num_points'))} tracks"
+    else:
+        what = f"{report.get('num_points')} points"
+    return f"{task}: {report.get('input', '')} — {what}, {report.get('num_images')} images"
+
+
+@dataclass
+class Document:
+    """The text of report.md and report.html: title, table, legend and notes."""
+
+    title: str
+    columns: tuple[str, ...]
+    rows: list[list[str]]
+    legend: str
+    notes: list[str]
+
+
+def document(report: dict) -> Document:
+    """The document text of ``report`` (any task), from the record as it is now."""
+    return Document(_title(report), columns(report), table_rows(report),
+                    _LEGEND.get(report.get("task", "triangulate"), ""), _notes(report))
+
+
+def plotted_methods(report: dict) -> list[tuple[str, dict, float]]:
+    """(name, the entry the plots show, its time) per method, primary first: the primary
+    on the comparison's tracks (its ``on_sample`` entry with ``--compare-sample``)."""
+    return [(name, e.get("on_sample", e), method_time(report, name))
+            for name, e in method_rows(report)]

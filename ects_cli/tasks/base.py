@@ -83,20 +83,23 @@ def report_header(task: str, scene: Scene, primary: str, options: TaskOptions,
 def finish(result: TaskResult, out: str | os.PathLike | None, output_format: str | None,
            overwrite: bool, started: float, model_files: bool = True,
            ply: bool = True, progress: ProgressFn | None = None) -> TaskResult:
-    """Write the record's folder (when ``out``) and stamp ``timings.total_s``."""
+    """Write the record's folder (when ``out``) and stamp ``timings.total_s``.
+
+    The report layer renders the record's files (``report.render.ReportFiles``); the I/O
+    layer writes them with the model into the folder (``io.outputs.write_task_outputs``)."""
     if out is None:
         result.report["timings"]["total_s"] = time.perf_counter() - started
         return result
-    from ..io.outputs import write_task_outputs
+    from ..io.outputs import OutputOptions, write_task_outputs
+    from ..report.render import ReportFiles
 
     if progress:
         progress("write", 0, 1)
-    result.output = write_task_outputs(result.scene, out, result.report, output_format,
-                                       overwrite, model_files=model_files, ply=ply,
-                                       started=started, tables=result.tables,
-                                       picture=ply and bool(
-                                           result.report.get("options", {}).get("picture",
-                                                                                True)))
+    picture = ply and bool(result.report.get("options", {}).get("picture", True))
+    options = OutputOptions(output_format, overwrite, model_files, ply, picture)
+    result.output = write_task_outputs(result.scene, out, result.report,
+                                       ReportFiles(result.report), options, started=started,
+                                       tables=result.tables)
     if progress:
         progress("write", 1, 1)
     return result

@@ -19,11 +19,11 @@ def make_scene(num_images: int, seed: int = 0, generator: str = "auto"):
         generator = "pycolmap" if num_images <= PYCOLMAP_MAX_IMAGES else "numpy"
     if generator == "numpy":
         return sphere_scene(num_images, points_for(num_images), seed=seed)
-    from ects_cli.synthetic import colmap_scene
+    from ects_cli.synthetic import SyntheticCameras, colmap_scene
 
     scene, _ = colmap_scene(num_images, points_for(num_images), 1.0, seed=seed, track_length=8,
-                            camera_model="PINHOLE", camera_params=[800.0, 800.0, 512.0, 384.0],
-                            keypoints_without_point=0)
+                            cameras=SyntheticCameras("PINHOLE", [800.0, 800.0, 512.0, 384.0],
+                                                     keypoints_without_point=0))
     # synthesize_dataset keeps a keypoint in every image for every point (I x P: 30 M at
     # 500 images, a 720 MB images.bin; 480 M at 2000, more than this machine holds), of
     # which 8 per point observe it; a global-SfM model holds its tracks' keypoints

@@ -3,6 +3,7 @@ has none."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,7 @@ import numpy as np
 from ...errors import ModelError
 from ...scene import Scene
 from ...geometry import rq_decompose
+from ..file_tracks import FileTracks
 from .constants import PIXEL_SHIFT, _DECOMPOSITION_TOL
 
 
@@ -104,13 +106,32 @@ def _refuse_singular(Ps: np.ndarray, p_paths: list[Path]) -> None:
 _RANK_TOL = 1e-12
 
 
-def _build_scene(Ps: np.ndarray, p_paths: list[Path], obs_image: np.ndarray,
-                 obs_xy: np.ndarray, obs_keypoint: np.ndarray, track_offsets: np.ndarray,
-                 points_file: np.ndarray | None, kp_xy: np.ndarray, kp_offsets: np.ndarray,
-                 width: np.ndarray, height: np.ndarray, names: list[str],
-                 view_numbers: np.ndarray, meta: dict[str, Any], source: Path) -> Scene:
+@dataclass
+class VggCameras:
+    """The V views of a VGG model, as its files give them."""
+
+    Ps: np.ndarray
+    """(V, 3, 4) projection matrices, in the file's pixel frame and world."""
+    p_paths: list[Path]
+    """(V,) the file each P was read from (named in errors)."""
+    width: np.ndarray
+    """(V,) image widths."""
+    height: np.ndarray
+    """(V,) image heights."""
+    names: list[str]
+    """(V,) image names."""
+    view_numbers: np.ndarray
+    """(V,) the views' numbers (the scene's image ids)."""
+
+
+def _build_scene(cameras: VggCameras, tracks: FileTracks, meta: dict[str, Any],
+                 source: Path) -> Scene:
     """Scene from VGG data in the file's pixel frame and world (conversions done here);
-    ``width``, ``height`` (V,) image sizes."""
+    ``tracks.points`` None: triangulated here (DLT); ``source`` is named where the views
+    disagree in handedness."""
+    Ps, p_paths = cameras.Ps, cameras.p_paths
+    obs_image, obs_xy, track_offsets = tracks.obs_view, tracks.obs_xy, tracks.track_offsets
+    points_file = tracks.points
     nv = Ps.shape[0]
     T = track_offsets.shape[0] - 1
     obs_track = np.repeat(np.arange(T, dtype=np.int64), np.diff(track_offsets))
@@ -154,18 +175,19 @@ def _build_scene(Ps: np.ndarray, p_paths: list[Path], obs_image: np.ndarray,
                 p_scale=[float(v) for v in lams * sign])
     scene = Scene(
         cam_model=["PINHOLE_SKEW"] * nv, cam_params=params,
-        cam_width=np.asarray(width, dtype=np.int64),
-        cam_height=np.asarray(height, dtype=np.int64),
+        cam_width=np.asarray(cameras.width, dtype=np.int64),
+        cam_height=np.asarray(cameras.height, dtype=np.int64),
         cam_ids=np.arange(nv, dtype=np.int64),
-        img_camera=np.arange(nv, dtype=np.int64), img_R=Rs, img_t=ts, img_names=names,
-        img_ids=np.asarray(view_numbers, dtype=np.int64),
+        img_camera=np.arange(nv, dtype=np.int64), img_R=Rs, img_t=ts, img_names=cameras.names,
+        img_ids=np.asarray(cameras.view_numbers, dtype=np.int64),
         obs_image=obs_image.astype(np.int64), obs_xy=obs_xy + PIXEL_SHIFT,
-        obs_keypoint=obs_keypoint.astype(np.int64),
+        obs_keypoint=tracks.obs_keypoint.astype(np.int64),
         track_offsets=track_offsets.astype(np.int64),
         points_xyz=np.ascontiguousarray(X, dtype=np.float64),
         points_rgb=np.zeros((T, 3), dtype=np.uint8),
         point_ids=np.arange(T, dtype=np.int64),
-        kp_xy=kp_xy + PIXEL_SHIFT, kp_offsets=kp_offsets.astype(np.int64), meta=meta)
+        kp_xy=tracks.kp_xy + PIXEL_SHIFT, kp_offsets=tracks.kp_offsets.astype(np.int64),
+        meta=meta)
     scene.validate()
     return scene
 

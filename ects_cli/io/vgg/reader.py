@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +11,8 @@ import numpy as np
 
 from ...errors import ModelError
 from ...scene import MAX_COORDINATE, MAX_PIXEL, Scene
-from .build import _build_scene, _csr_from_table
+from ..file_tracks import FileTracks
+from .build import VggCameras, _build_scene, _csr_from_table
 from .constants import DINOSAUR_IMAGE_SIZE, HOUSE_IMAGE_SIZE
 from .layout import _NVIEW_FILE, _refuse_several_stems, _sequence_files, _sizes, _view_name
 from .parse import _numbered, _parse_P, _parse_floats, _parse_nview, _read_text
@@ -61,9 +63,20 @@ def _within(path: Path, values: np.ndarray, lines: np.ndarray, limit: float,
     return values
 
 
-def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
-    stem = _NVIEW_FILE.match(nview_path.name).group(1) or ""
-    d3 = root / "3D" if (root / "3D").is_dir() and root / "3D" != d2 else None
+@dataclass
+class _HouseFiles:
+    """The files of a multi-view sequence: each view's P and corner files (by view number)."""
+
+    p_dir: Path
+    p_files: dict[int, Path]
+    corner_files: dict[int, Path]
+    views: list[int]
+    digits: int
+
+
+def _house_files(root: Path, d2: Path, d3: Path | None, stem: str) -> _HouseFiles:
+    """Each view's P file (in 2D/ or 3D/, not both) and corner file; a ModelError where a
+    view lacks one of them."""
     corner_files = _numbered(d2, stem, ".corners")
     p_in_2d = _numbered(d2, stem, ".P")
     p_in_3d = _numbered(d3, stem, ".P") if d3 is not None else {}
@@ -79,7 +92,6 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
             raise ModelError(root, f"no {pattern}.P files in {d2.name}/ or 3D/")
         raise ModelError(p_dir, f"no {pattern}.P files")
     views = sorted(p_files)
-    nv = len(views)
     digits = _digits(p_files[views[0]].name, stem)
     no_corners = sorted(set(p_files) - set(corner_files))
     if no_corners:
@@ -91,59 +103,81 @@ def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
         n = no_P[0]
         raise ModelError(p_dir / f"{_view_name(stem, n, digits)}.P",
                          f"file not found (view {n} has {corner_files[n].name})")
+    return _HouseFiles(p_dir, p_files, corner_files, views, digits)
 
-    nview_lines = _read_text(nview_path)
-    _check_view_count(nview_path, nview_lines, views, stem, digits, p_dir)
-    Ps = np.stack([_parse_P(p_files[n], _read_text(p_files[n])) for n in views])
-    corners = [_within(corner_files[n], *_parse_floats(
-        corner_files[n], _read_text(corner_files[n]), 2, "numbers (x y)"), MAX_PIXEL,
-        "a corner").reshape(-1, 2) for n in views]
+
+def _house_tracks(files: _HouseFiles, nview_path: Path, nview_lines: list[str]) -> FileTracks:
+    """The corners of every view (its keypoints) and the tracks of nview-corners over them
+    (points: None, filled in by the caller)."""
+    views = files.views
+    corners = [_within(files.corner_files[n], *_parse_floats(
+        files.corner_files[n], _read_text(files.corner_files[n]), 2, "numbers (x y)"),
+        MAX_PIXEL, "a corner").reshape(-1, 2) for n in views]
     counts = np.array([c.shape[0] for c in corners], dtype=np.int64)
     kp_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     kp_xy = np.concatenate(corners, axis=0)
 
-    idx, lines = _parse_nview(nview_path, nview_lines, nv)
+    idx, lines = _parse_nview(nview_path, nview_lines, len(views))
     over = idx >= counts[None, :]
     if over.any():
         r, c = np.argwhere(over)[0]
         raise ModelError(nview_path, f"view {c}: corner {idx[r, c]} is out of range "
-                                     f"({corner_files[views[c]].name} has {counts[c]} corners)",
-                         int(lines[r]))
+                                     f"({files.corner_files[views[c]].name} has {counts[c]} "
+                                     "corners)", int(lines[r]))
     track, view, offsets = _csr_from_table(idx)
     kp = idx[track, view]
     obs_xy = kp_xy[kp_offsets[view] + kp]
+    return FileTracks(view, obs_xy, kp, offsets, None, kp_xy=kp_xy, kp_offsets=kp_offsets)
 
-    p3d_dirs = list(dict.fromkeys([d for d in (d3, d2) if d is not None]))
-    p3d_names = ([f"{stem}.p3d"] if stem else []) + ["p3d"]
-    found = [d / n for d in p3d_dirs for n in p3d_names if (d / n).is_file()]
+
+def _house_points(root: Path, folders: list[Path], stem: str, nview_path: Path,
+                  num_tracks: int) -> tuple[np.ndarray | None, list[Path]]:
+    """The points of the one ``[<stem>.]p3d`` file in ``folders`` (None without one) and
+    the files found; a ModelError for several, or a count other than the tracks'."""
+    names = ([f"{stem}.p3d"] if stem else []) + ["p3d"]
+    found = [d / n for d in folders for n in names if (d / n).is_file()]
     if len(found) > 1:
         raise ModelError(root, "ambiguous VGG folder: several point files (" +
                                ", ".join(os.path.relpath(q, root) for q in found) +
                                "); keep one")
-    points = None
-    if found:
-        p3d_path = found[0]
-        points = _within(p3d_path, *_parse_floats(p3d_path, _read_text(p3d_path), 3,
-                                                  "numbers (x y z)"), MAX_COORDINATE, "a point")
-        if points.shape[0] != idx.shape[0]:
-            raise ModelError(p3d_path, f"{points.shape[0]} points, but {nview_path.name} "
-                                       f"has {idx.shape[0]} tracks")
-    flat = d2 == root
+    if not found:
+        return None, found
+    p3d_path = found[0]
+    points = _within(p3d_path, *_parse_floats(p3d_path, _read_text(p3d_path), 3,
+                                              "numbers (x y z)"), MAX_COORDINATE, "a point")
+    if points.shape[0] != num_tracks:
+        raise ModelError(p3d_path, f"{points.shape[0]} points, but {nview_path.name} "
+                                   f"has {num_tracks} tracks")
+    return points, found
+
+
+def _read_house(root: Path, d2: Path, nview_path: Path) -> Scene:
+    stem = _NVIEW_FILE.match(nview_path.name).group(1) or ""
+    d3 = root / "3D" if (root / "3D").is_dir() and root / "3D" != d2 else None
+    files = _house_files(root, d2, d3, stem)
+    views, p_files, p_dir, digits = files.views, files.p_files, files.p_dir, files.digits
+    nview_lines = _read_text(nview_path)
+    _check_view_count(nview_path, nview_lines, views, stem, digits, p_dir)
+    Ps = np.stack([_parse_P(p_files[n], _read_text(p_files[n])) for n in views])
+    tracks = _house_tracks(files, nview_path, nview_lines)
+    tracks.points, found = _house_points(root, list(dict.fromkeys(
+        [d for d in (d3, d2) if d is not None])), stem, nview_path, tracks.num_tracks)
     meta: dict[str, Any] = {
         "format": "vgg", "layout": "house", "path": str(root), "file_stem": stem,
-        "flat": flat, "p_folder": "." if p_dir == root else p_dir.name,
+        "flat": d2 == root, "p_folder": "." if p_dir == root else p_dir.name,
         "view_digits": digits, "view_start": views[0],
         "points_file": found[0].name if found else None,
         # every folder and file read: an output may not be, hold or lie inside one
         "read_paths": [str(q) for q in (root, d2, d3, nview_path, *p_files.values(),
-                                         *corner_files.values(), *found) if q is not None],
+                                         *files.corner_files.values(), *found)
+                       if q is not None],
     }
     width, height = _sizes([root / "images", root, d2], stem, views, root,
-                           HOUSE_IMAGE_SIZE if stem == "house" else None, kp_xy, meta)
+                           HOUSE_IMAGE_SIZE if stem == "house" else None, tracks.kp_xy, meta)
     names = [p_files[n].name[: -len(".P")] for n in views]
-    return _build_scene(Ps, [p_files[n] for n in views], view, obs_xy, kp, offsets, points,
-                        kp_xy, kp_offsets, width, height, names, np.array(views), meta,
-                        nview_path)
+    cameras = VggCameras(Ps, [p_files[n] for n in views], width, height, names,
+                         np.array(views))
+    return _build_scene(cameras, tracks, meta, nview_path)
 
 
 def _check_view_count(path: Path, lines: list[str], views: list[int], stem: str,
@@ -269,6 +303,6 @@ def _read_dinosaur(folder: Path, xy_path: Path | None) -> Scene:
     width, height = _sizes([folder / "images", folder], "viff", list(range(nv)), folder,
                            DINOSAUR_IMAGE_SIZE, kp_xy, meta)
     names = [f"viff.{i:03d}" for i in range(nv)]
-    p_paths = [P_src] * nv
-    return _build_scene(Ps, p_paths, view, obs_xy, kp, offsets, points, kp_xy, kp_offsets,
-                        width, height, names, np.arange(nv), meta, xy_path)
+    cameras = VggCameras(Ps, [P_src] * nv, width, height, names, np.arange(nv))
+    tracks = FileTracks(view, obs_xy, kp, offsets, points, kp_xy=kp_xy, kp_offsets=kp_offsets)
+    return _build_scene(cameras, tracks, meta, xy_path)
