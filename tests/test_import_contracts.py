@@ -1,7 +1,7 @@
 """The layer contracts of ``ects_cli`` (pyproject.toml, ``[tool.importlinter]``), checked by
 import-linter: commands > tasks > solvers > problems > scene, solvers importing neither io
-nor scene, problems importing no solver, report importing no task, and no import cycle
-between the modules of any package. Imports inside functions count; an exception would
+nor scene, problems importing no solver, report importing no task, io importing no
+report, and no import cycle between the modules of any package. Imports inside functions count; an exception would
 be an explicit, commented ``ignore_imports`` entry there (none is needed now). And no test
 imports a script.
 """
@@ -9,6 +9,7 @@ imports a script.
 from __future__ import annotations
 
 import textwrap
+import tomllib
 
 from importlinter.cli import lint_imports
 
@@ -24,7 +25,10 @@ def _lint(config, capsys) -> tuple[int, str]:
 def test_the_package_keeps_its_layer_contracts(capsys):
     rc, report = _lint(REPO / "pyproject.toml", capsys)
     assert rc == 0, report
-    assert "5 kept, 0 broken" in report, report
+    contracts = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"][
+        "contracts"]
+    assert "io-no-report" in {c["id"] for c in contracts}
+    assert f"{len(contracts)} kept, 0 broken" in report, report
 
 
 def test_the_contracts_see_imports_inside_functions(tmp_path, monkeypatch, capsys):
