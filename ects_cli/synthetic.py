@@ -166,8 +166,8 @@ def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,
                noise_px: float = 1.0, seed: int = 0, observed_share: float = 0.7,
                mean_track_length: float = 8.0, max_track_length: int = 40
                ) -> tuple[Scene, SyntheticTruth]:
-    """A large COLMAP-like scene made with numpy alone (seconds for tens of millions of
-    observations, where ``colmap_scene`` takes about a minute per million).
+    """A large COLMAP-like scene made with numpy alone, for the sizes where
+    ``colmap_scene`` (pycolmap's generator, one Python object per observation) is slow.
 
     ``num_images`` cameras on a circle of radius 10 looking at the origin (one
     SIMPLE_RADIAL camera, f = 1000 px, 2000 x 1500, k = -0.02), points uniform in the

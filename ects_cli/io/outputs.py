@@ -32,7 +32,8 @@ def write_csv(path: Path, table: dict[str, np.ndarray]) -> None:
     row = ",".join(["%s"] * len(cols))
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        # in blocks of rows: the text of a million rows as Python objects is ~0.5 GB
+        # in blocks of rows: the text of every row at once, as Python objects, would take many
+        # times the memory of the arrays
         for a in range(0, n, _CSV_ROWS):
             text = []
             for c in cols:

@@ -43,7 +43,7 @@ class NumberStream:
     def _parse(self) -> np.ndarray:
         body = self.body
         try:
-            vals = np.fromstring(body, sep=" ")  # C parser; ~0.5 s for 6.7M numbers
+            vals = np.fromstring(body, sep=" ")  # numpy's C parser (timed: docs/bench_io.md)
         except ValueError:
             vals = None
         # fromstring has quirks (a blank body gives [-1]); an exact token count keeps it honest
