@@ -120,7 +120,11 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
         child = job = None
         try:
             with stage(report.setdefault("timings", {}), "write_s"):
-                job, child = _start_side_writes(scene, tmp, files, options, tables)
+                if options.picture:
+                    from .picture import PictureJob
+
+                    job = PictureJob(scene, tmp)   # drawn while the model and plots are written
+                child = _start_child_writes(tmp, files, tables)
                 _write_model_files(scene, tmp, report, options)
                 child.finish()
             if started is not None:
@@ -140,21 +144,16 @@ def write_task_outputs(scene: Scene, out: str | os.PathLike, report: dict,
     return Path(out)
 
 
-def _start_side_writes(scene: Scene, tmp: Path, files: ReportFiles, options: OutputOptions,
-                       tables: dict[str, dict[str, np.ndarray]] | None):
-    """Start the picture's process and the forked child writing the plots and the tables
-    (they read the methods' entries, not the timings), to run beside the model's writes."""
-    job = None
-    if options.picture:
-        from .picture import PictureJob
-
-        job = PictureJob(scene, tmp)   # drawn while the model and the plots are written
+def _start_child_writes(tmp: Path, files: ReportFiles,
+                        tables: dict[str, dict[str, np.ndarray]] | None) -> ChildWrites:
+    """Start the forked child writing the plots and the tables (they read the methods'
+    entries, not the timings), to run beside the model's writes."""
     jobs: dict[Path, Callable[[Path], None]] = {
         tmp / name: lambda path, draw=draw: path.write_bytes(draw())
         for name, draw in files.plots().items()}
     for name, table in (tables or {}).items():
         jobs[tmp / f"{name}.csv"] = lambda path, table=table: write_csv(path, table)
-    return job, ChildWrites(jobs)
+    return ChildWrites(jobs)
 
 
 def _write_model_files(scene: Scene, tmp: Path, report: dict, options: OutputOptions) -> None:
