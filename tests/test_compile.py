@@ -19,9 +19,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
-    # certify first still needs the box and the search for the tracks it does not prove
-    assert {"linear", "camera", "polish_l2", "box", "ects"} <= set(default)
+    # certify first: the box (the certificate's own) but not the search, left to its
+    # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy...)
+    assert {"linear", "camera", "polish_l2", "box"} <= set(default)
+    assert "ects" not in default
     assert set(CERTIFICATE_GROUPS) <= set(default)
+    # every track through the search: --full-search, --robust, no certificate
+    assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)
+    assert "ects" in triangulate_groups("ects", "l2", True, False, True, False)
+    assert "ects" in triangulate_groups("ects", "l2", False, False, False, False)
     assert "polish_full" not in default and "slack_lp" not in default
     assert "polish_full" in triangulate_groups("ects", "l2", True, False, False, True)
     assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)

@@ -1,7 +1,7 @@
 """The compiled kernels against their readable numpy references, and their determinism.
 
 numba kernels (ects_cli/solvers/kernels.py, ects.py, box.py, local.py) against
-ects_reference.py, HiGHS and polish_l2_numpy; results independent of chunking and of the
+ects_numpy.py, HiGHS and polish_l2_numpy; results independent of chunking and of the
 number of numba threads. Fast: synthetic scenes of a few hundred tracks.
 """
 
@@ -15,8 +15,8 @@ from ects_cli.camera import ideal_observations
 from ects_cli.problems import QuotientProblems, triangulation_problems
 from ects_cli.solvers import kernels
 from ects_cli.solvers.box import BOX_OK, bounding_box_highs, bounding_boxes, diversification_delta
-from ects_cli.solvers.ects import EctsOptions, ects_intensify
-from ects_cli.solvers.ects_reference import _Streams, ects_intensify_numpy, rng_stream_numpy
+from ects_cli.solvers.ects import EctsOptions, ects_intensify, runs_in_numpy
+from ects_cli.solvers.ects_numpy import _Streams, rng_stream_numpy
 from ects_cli.solvers.linear import linear_solve
 from ects_cli.solvers.local import polish_l2, polish_l2_numpy
 from ects_cli.synthetic import paper_scene
@@ -126,8 +126,8 @@ def _compare_ects(setup, objective, seed, **opts):
     prob, x0, lo, hi = setup
     o = EctsOptions(objective=objective, **opts)
     ids = np.arange(prob.num_problems, dtype=np.int64) * 3 + 1000  # non-trivial global ids
-    kern = ects_intensify(prob, x0, lo, hi, o, seed=seed, problem_ids=ids)
-    ref = ects_intensify_numpy(prob, x0, lo, hi, o, seed=seed, problem_ids=ids)
+    kern = ects_intensify(prob, x0, lo, hi, o, seed=seed, problem_ids=ids, backend="compiled")
+    ref = ects_intensify(prob, x0, lo, hi, o, seed=seed, problem_ids=ids, backend="numpy")
     width = np.maximum(hi - lo, 1e-300)
     dx = np.max(np.abs(kern.x - ref.x) / width, axis=1)
     same = dx <= 1e-9
@@ -180,8 +180,9 @@ def test_ects_reference_on_edge_cases():
     assert prob.l2_cost(x0)[2] == 0.0
     for objective in ("l2", "linf"):
         o = EctsOptions(objective=objective, max_iterations=40, sigma0=1.0)
-        k = ects_intensify(prob, x0, lo, hi, o, seed=1)
-        r = ects_intensify_numpy(prob, x0, lo, hi, o, seed=1)
+        assert runs_in_numpy(prob)  # 'auto' searches this one in numpy
+        k = ects_intensify(prob, x0, lo, hi, o, seed=1, backend="compiled")
+        r = ects_intensify(prob, x0, lo, hi, o, seed=1)
         np.testing.assert_array_equal(k.x, r.x)
         np.testing.assert_array_equal(k.l2, r.l2)
         np.testing.assert_array_equal(k.linf, r.linf)

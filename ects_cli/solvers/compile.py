@@ -15,8 +15,10 @@ needs (``triangulate_groups``); ``prepare_kernels``:
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
-  default path never calls them) to their first call: ``kernels.first_call_hook`` then
-  compiles the group in this process, with the progress line (one more of n + 1).
+  default path never calls them), and every group not asked for (the search's, certifying
+  first: its few tracks are searched in numpy, ``ects.runs_in_numpy``), to their first
+  call: ``kernels.first_call_hook`` then compiles the group in this process, with the
+  progress line (one more of n + 1).
 
 Where no pool can start (or one group is missing), the groups compile in this process.
 
@@ -115,7 +117,8 @@ def warm_group(name: str) -> None:
     elif name == "ects":
         from .ects import EctsOptions, ects_intensify
         for objective in ("l2", "linf"):
-            ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))
+            ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2),
+                           backend="compiled")
     elif name == "polish_linf":
         from .local import polish_linf
         polish_linf(prob, x0, lo, hi, max_iterations=2)
@@ -169,19 +172,23 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
                        robust: bool, distorted: bool) -> tuple[str, ...]:
-    """The groups ``ects triangulate`` may need with these options (and a scene with a
-    distorted camera or not); the box and the search even when certifying first, since a
-    track the certificate does not prove goes through them."""
+    """The groups ``ects triangulate``'s path needs with these options (and a scene with a
+    distorted camera or not), compiled up front on a first run. Certifying first (the
+    default), the search's group is not among them: only the tracks the certificate does
+    not prove reach it, few enough on most scenes to be searched in numpy
+    (``ects.runs_in_numpy``); more of them compile it at its first call (every group left
+    out is registered for that by ``prepare_kernels``)."""
     groups = ["linear", "camera"]
     if method == "ects":
-        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box", "ects"]
+        certify_first = objective == "l2" and certify and not full_search
+        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box"]
+        groups += [] if certify_first else ["ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")
     if robust:
         groups += [g for g in ("polish_l2", "box", "ects", "slack_lp") if g not in groups]
-    del full_search  # the same kernels: certify-first only changes which tracks use them
     return tuple(groups)
 
 
@@ -214,14 +221,18 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         progress: ``progress(COMPILE_STAGE, done, total)`` over the groups compiled (not
             called when everything was in the cache).
         workers: processes compiling side by side (default: the usable cores).
-        defer: leave the groups of ``ON_DEMAND_GROUPS`` to their first call.
+        defer: leave the groups of ``ON_DEMAND_GROUPS``, and those not in ``groups``, to
+            their first call.
     Returns:
         The seconds it took (what the reports give as compile/load time).
     """
     t = time.perf_counter()
     groups = list(dict.fromkeys(groups))
     if defer:
+        # the groups left to their first call: those few inputs reach, and every group
+        # the path is not expected to need (it still compiles, with the progress line)
         later = [g for g in groups if g in ON_DEMAND_GROUPS]
+        later += [g for g in ALL_GROUPS if g not in groups]
         groups = [g for g in groups if g not in ON_DEMAND_GROUPS]
         _defer(later, progress)
     missing = [g for g in groups if not is_cached(g)]

@@ -36,6 +36,8 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from .ects_numpy import LADDER as _LADDER
+from .ects_numpy import ects_search_numpy
 from .kernels import (costs, gauss_newton_step, over_problems, rng_normal, rng_seed,
                       rng_uniform, term_cost_and_gradient)
 
@@ -109,7 +111,18 @@ class EctsResult:
     """(Q,) candidate evaluations."""
 
 
-_LADDER = (1.0, 0.25, 0.0625)
+#: the search runs in numpy (``ects_numpy``: the same draws and arithmetic, no compile)
+#: on at most this many problems of at most ``NUMPY_MAX_TERMS`` terms each: the default
+#: path's few uncertified tracks (one of the Dinosaur's 4983), where numpy's cost, a few
+#: milliseconds an iteration, is nothing beside the kernel's compile on the first run
+NUMPY_MAX_PROBLEMS = 8
+NUMPY_MAX_TERMS = 64
+
+
+def runs_in_numpy(prob: QuotientProblems) -> bool:
+    """Whether ``ects_intensify`` searches ``prob`` in numpy (a pure function of its size)."""
+    return prob.num_problems <= NUMPY_MAX_PROBLEMS and \
+        bool((np.diff(prob.offsets) <= NUMPY_MAX_TERMS).all())
 
 
 @nb.njit(cache=True)
@@ -291,7 +304,7 @@ def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, m
 
 def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                    options: EctsOptions, seed: int = 0,
-                   problem_ids: np.ndarray | None = None) -> EctsResult:
+                   problem_ids: np.ndarray | None = None, backend: str = "auto") -> EctsResult:
     """Run the tabu search of every problem inside its box.
 
     Args:
@@ -302,6 +315,8 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
         seed: the run's seed; with ``problem_ids`` it fixes every random draw.
         problem_ids: (Q,) global ids of the problems (default 0..Q-1), so that a problem's
             result does not depend on which chunk or worker solved it.
+        backend: 'compiled' (the kernel), 'numpy' (``ects_numpy``) or 'auto' (numpy where
+            ``runs_in_numpy``: a small input is searched without compiling the kernel).
     """
     if problem_ids is None:
         problem_ids = np.arange(prob.num_problems, dtype=np.int64)
@@ -312,6 +327,10 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
     if np.shape(problem_ids) != (Q,):
         raise ValueError(f"problem_ids must have shape ({Q},)")
     options.__post_init__()
+    if backend not in ("auto", "compiled", "numpy"):
+        raise ValueError(f"unknown backend {backend!r}")
+    if backend == "numpy" or (backend == "auto" and runs_in_numpy(prob)):
+        return EctsResult(*ects_search_numpy(prob, x0, lo, hi, options, seed, problem_ids))
     o = options
     x, l2, linf, it, ne = over_problems(
         _ects_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,

@@ -1,4 +1,4 @@
-"""The readable numpy reference of the ECTS intensification (``ects._ects_kernel``).
+"""The ECTS intensification in vectorized numpy (``ects._ects_kernel`` without a compile).
 
 Same algorithm, step for step, as the compiled kernel (see the module docstring of
 ``ects_cli.solvers.ects`` for the paper's Steps 3-7 and the choices the paper leaves open),
@@ -6,8 +6,11 @@ but written as plain vectorized numpy over all active problems at once: one Pyth
 iterations, none over problems. A problem that meets the termination rule leaves the active
 set; the others go on.
 
-It is the reference the tests compare the kernel against, so it reproduces the kernel's
-arithmetic exactly, not just its mathematics:
+Two uses: ``ects.ects_intensify`` runs the search here on small inputs (a few problems of
+few terms, ``ects.NUMPY_MAX_PROBLEMS``: the default path's uncertified tracks), so that the
+first run after an install does not compile the kernel for them; and the tests compare
+the kernel against it. So it reproduces the kernel's arithmetic exactly, not just its
+mathematics:
 
 * the random stream: splitmix64 seeded per (seed, global problem id), in numpy uint64
   arithmetic (which wraps on overflow, as the kernel's does), consumed in the same order
@@ -31,8 +34,15 @@ import math
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from ..problems import QuotientProblems
-from .ects import _LADDER, EctsOptions, EctsResult
+
+if TYPE_CHECKING:  # no import of .ects at run time: ects imports this module
+    from .ects import EctsOptions
+
+#: the step lengths of the gradient candidates, in sigma (the kernel's ladder too)
+LADDER = (1.0, 0.25, 0.0625)
 
 # splitmix64 constants (kernels.py)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -234,81 +244,50 @@ def _sum_squares_scaled(g: np.ndarray, half: np.ndarray) -> np.ndarray:
     return np.sqrt(gn)
 
 
-def ects_intensify_numpy(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                         options: EctsOptions, seed: int = 0,
-                         problem_ids: np.ndarray | None = None) -> EctsResult:
-    """``ects.ects_intensify`` in readable numpy, vectorized over the active problems.
+class _Search:
+    """The state of every active problem's search (the kernel's per-problem locals)."""
 
-    Same arguments and result; see ``ects_intensify``.
-    """
-    o = options
-    Q, n = prob.num_problems, prob.n
-    if problem_ids is None:
-        problem_ids = np.arange(Q, dtype=np.int64)
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
-    x0 = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
-    use_linf = o.objective == "linf"
-    L = o.tabu_size
-    ladder = np.array(_LADDER)
+    #: the per-problem arrays, cut together when problems leave the active set
+    FIELDS = ("idx", "half", "lo", "hi", "x", "best", "fbest", "tabu", "ntabu", "tpos",
+              "sigma", "stall", "it", "ne")
 
-    # the outputs, for all Q problems; the state below is for the active ones only
-    out_x = x0.copy()
-    out_it = np.zeros(Q, dtype=np.int64)
-    out_ne = np.zeros(Q, dtype=np.int64)
-    if Q == 0:
-        return EctsResult(out_x, np.zeros(0), np.zeros(0), out_it, out_ne)
+    def __init__(self, prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, options: "EctsOptions", rng: _Streams) -> None:
+        Q, n = x0.shape
+        self.o, self.rng, self.terms = options, rng, _Terms(prob)
+        self.use_linf = options.objective == "linf"
+        self.idx = np.arange(Q)                        # global index of each active problem
+        half = 0.5 * (hi - lo)
+        self.half = np.where(half > 0.0, half, 1e-12 * (1.0 + np.abs(x0)))
+        self.lo, self.hi = lo.copy(), hi.copy()
+        self.x = x0.copy()                             # x_k
+        self.best = x0.copy()                          # x*
+        l2, li = self.terms.costs(self.x[:, None, :])
+        self.fbest = (li if self.use_linf else l2)[:, 0]
+        self.tabu = np.zeros((Q, options.tabu_size, n))
+        self.ntabu = np.zeros(Q, dtype=np.int64)
+        self.tpos = np.zeros(Q, dtype=np.int64)
+        self.sigma = np.full(Q, float(options.sigma0))
+        self.stall = np.zeros(Q, dtype=np.int64)
+        self.it = np.zeros(Q, dtype=np.int64)
+        self.ne = np.zeros(Q, dtype=np.int64)
 
-    terms = _Terms(prob)
-    rng = _Streams(seed, problem_ids)
-    idx = np.arange(Q)                         # global index of each active problem
-    half = 0.5 * (hi - lo)
-    half = np.where(half > 0.0, half, 1e-12 * (1.0 + np.abs(x0)))
-    lo_a, hi_a = lo.copy(), hi.copy()
-    x = x0.copy()                              # x_k
-    best = x0.copy()                           # x*
-    l2, li = terms.costs(x[:, None, :])
-    fbest = (li if use_linf else l2)[:, 0]
-    tabu = np.zeros((Q, L, n))
-    ntabu = np.zeros(Q, dtype=np.int64)
-    tpos = np.zeros(Q, dtype=np.int64)
-    sigma = np.full(Q, float(o.sigma0))
-    stall = np.zeros(Q, dtype=np.int64)
-    it = np.zeros(Q, dtype=np.int64)
-    ne = np.zeros(Q, dtype=np.int64)
+    def running(self) -> np.ndarray:
+        """Step 3: the problems that go on (iteration cap, window, a finite start)."""
+        o = self.o
+        return (self.it < o.max_iterations) & (self.stall < o.window) & np.isfinite(self.fbest)
 
-    def still_running():
-        return (it < o.max_iterations) & (stall < o.window) & np.isfinite(fbest)
+    def keep(self, active: np.ndarray) -> None:
+        for name in self.FIELDS:
+            setattr(self, name, getattr(self, name)[active])
+        self.terms.keep(active)
+        self.rng.keep(active)
 
-    active = still_running()
-    while True:
-        # -- problems that met the termination rule leave the active set --
-        if not active.all():
-            done = ~active
-            out_x[idx[done]] = best[done]
-            out_it[idx[done]] = it[done]
-            out_ne[idx[done]] = ne[done]
-            (idx, half, lo_a, hi_a, x, best, fbest, tabu, ntabu, tpos, sigma, stall, it, ne) = (
-                v[active] for v in (idx, half, lo_a, hi_a, x, best, fbest, tabu, ntabu, tpos,
-                                    sigma, stall, it, ne))
-            terms.keep(active)
-            rng.keep(active)
-        Qa = idx.shape[0]
-        if Qa == 0:
-            break
+    def _gradient_candidates(self, cands: list, exists: list) -> None:
+        """Step 4: candidates along -grad f_i of the worst views, then -grad E (l2)."""
+        o, terms, x, half = self.o, self.terms, self.x, self.half
+        Qa, n = x.shape
         rows = np.arange(Qa)
-        it = it + 1
-
-        # -- Step 4: Gaussian candidates z^j ~ N(x^j, (sigma w_j)^2) --
-        cands: list[np.ndarray] = []          # each (Qa, n)
-        exists: list[np.ndarray] = []         # each (Qa,): the kernel made this candidate
-        # (the kernel draws them candidate by candidate, coordinate by coordinate)
-        noise = rng.normals(o.num_gaussian * n).reshape(Qa, o.num_gaussian, n)
-        for c in range(o.num_gaussian):
-            cands.append(x + sigma[:, None] * half * noise[:, c])
-            exists.append(np.ones(Qa, dtype=bool))
-
-        # -- Step 4: candidates along -grad f_i of the worst views, then -grad E (l2) --
         fview, grads = terms.term_costs_gradients(x)
         gsum = np.zeros((Qa, n))
         for i in range(terms.valid.shape[1]):
@@ -322,68 +301,118 @@ def ects_intensify_numpy(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray,
             found = eligible[rows, worst]
             used[rows[found], worst[found]] = True
             directions.append((found, grads[rows, worst]))
-        if not use_linf:
+        if not self.use_linf:
             directions.append((np.ones(Qa, dtype=bool), gsum))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for found, g in directions:
                 gn = _sum_squares_scaled(g, half)
                 live = found & (gn > 0.0)
-                for rung in ladder:
-                    step = sigma * rung * (0.5 + rng.uniform(live))
+                for rung in LADDER:
+                    step = self.sigma * rung * (0.5 + self.rng.uniform(live))
                     # steepest descent in coordinates scaled by Omega's half-widths
                     z = x - step[:, None] * half * (g * half) / gn[:, None]
                     cands.append(z)
                     exists.append(live)
-        if o.newton_candidates and not use_linf:
-            ok_gn, dgn = terms.gauss_newton_steps(x)
+
+    def candidates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Step 4: every candidate (Qa, C, n) and whether the kernel makes it (Qa, C), in
+        the kernel's order (the random draws are consumed in that order)."""
+        o, x = self.o, self.x
+        Qa, n = x.shape
+        cands: list[np.ndarray] = []          # each (Qa, n)
+        exists: list[np.ndarray] = []         # each (Qa,): the kernel made this candidate
+        # (the kernel draws them candidate by candidate, coordinate by coordinate)
+        noise = self.rng.normals(o.num_gaussian * n).reshape(Qa, o.num_gaussian, n)
+        for c in range(o.num_gaussian):
+            cands.append(x + self.sigma[:, None] * self.half * noise[:, c])
+            exists.append(np.ones(Qa, dtype=bool))
+        self._gradient_candidates(cands, exists)
+        if o.newton_candidates and not self.use_linf:
+            ok_gn, dgn = self.terms.gauss_newton_steps(x)
             for frac in (1.0, 0.5):
                 cands.append(x + frac * dgn)
                 exists.append(ok_gn)
         Z = np.stack(cands, axis=1) if cands else np.zeros((Qa, 0, n))         # (Qa, C, n)
         made = np.stack(exists, axis=1) if exists else np.zeros((Qa, 0), bool)  # (Qa, C)
+        return Z, made
 
-        # -- Step 4: reject candidates outside Omega or within tabu_radius of a tabu point --
-        outside = ((Z < lo_a[:, None, :]) | (Z > hi_a[:, None, :])).any(axis=2)
+    def evaluate(self, Z: np.ndarray, made: np.ndarray) -> np.ndarray:
+        """Step 4: the objective of each candidate (Qa, C), inf for one outside Omega,
+        within tabu_radius of a tabu point, or not made; counts the evaluations."""
+        o, half = self.o, self.half
+        L = o.tabu_size
+        outside = ((Z < self.lo[:, None, :]) | (Z > self.hi[:, None, :])).any(axis=2)
         dist = np.zeros(Z.shape[:2] + (L,))
         with np.errstate(invalid="ignore", over="ignore"):
-            for k in range(n):
-                v = (Z[:, :, None, k] - tabu[:, None, :, k]) / half[:, None, None, k]
+            for k in range(Z.shape[2]):
+                v = (Z[:, :, None, k] - self.tabu[:, None, :, k]) / half[:, None, None, k]
                 dist = dist + v * v
-        in_list = np.arange(L)[None, None, :] < ntabu[:, None, None]
+        in_list = np.arange(L)[None, None, :] < self.ntabu[:, None, None]
         is_tabu = ((dist < o.tabu_radius * o.tabu_radius) & in_list).any(axis=2)
         evaluated = made & ~outside & ~is_tabu
-        ne = ne + evaluated.sum(axis=1)
-        cl2, cli = terms.costs(Z)
-        fz = cli if use_linf else cl2
-        fz = np.where(evaluated & ~np.isnan(fz), fz, np.inf)
+        self.ne = self.ne + evaluated.sum(axis=1)
+        cl2, cli = self.terms.costs(Z)
+        fz = cli if self.use_linf else cl2
+        return np.where(evaluated & ~np.isnan(fz), fz, np.inf)
 
-        # -- Step 5: y = the candidate of least objective (the first one on ties) --
+    def move(self, Z: np.ndarray, fz: np.ndarray) -> None:
+        """Steps 5-6 and the sigma schedule: move to the best candidate y (the first one on
+        ties), keep x*, y enters the tabu ring; stall shrink and restart to x*."""
+        o = self.o
+        Qa, n = self.x.shape
+        rows = np.arange(Qa)
         if Z.shape[1] == 0:
             fz, Z = np.full((Qa, 1), np.inf), np.zeros((Qa, 1, n))
         jy = np.argmin(fz, axis=1)
         fy = fz[rows, jy]
         y = Z[rows, jy]
-
-        # -- Step 6: move to y, keep the best point, y enters the tabu ring --
         moved = fy < np.inf
-        new_best = moved & (fy <= fbest)
-        improved = new_best & (fbest - fy > o.epsilon * fbest)
-        fbest = np.where(new_best, fy, fbest)
-        best = np.where(new_best[:, None], y, best)
-        x = np.where(moved[:, None], y, x)
-        tabu[rows[moved], tpos[moved]] = y[moved]
-        tpos = np.where(moved, (tpos + 1) % L, tpos)
-        ntabu = np.where(moved, np.minimum(ntabu + 1, L), ntabu)
+        new_best = moved & (fy <= self.fbest)
+        improved = new_best & (self.fbest - fy > o.epsilon * self.fbest)
+        self.fbest = np.where(new_best, fy, self.fbest)
+        self.best = np.where(new_best[:, None], y, self.best)
+        self.x = np.where(moved[:, None], y, self.x)
+        self.tabu[rows[moved], self.tpos[moved]] = y[moved]
+        self.tpos = np.where(moved, (self.tpos + 1) % o.tabu_size, self.tpos)
+        self.ntabu = np.where(moved, np.minimum(self.ntabu + 1, o.tabu_size), self.ntabu)
+        self.sigma = np.maximum(self.sigma * o.decay, o.sigma_min)
+        self.stall = np.where(improved, 0, self.stall + 1)
+        self.sigma = np.where(improved, self.sigma,
+                              np.maximum(self.sigma * o.stall_shrink, o.sigma_min))
+        restart = ~improved & (self.stall % o.restart_after == 0)
+        self.x = np.where(restart[:, None], self.best, self.x)
 
-        # -- sigma schedule, stall shrink, restart to x* --
-        sigma = np.maximum(sigma * o.decay, o.sigma_min)
-        stall = np.where(improved, 0, stall + 1)
-        sigma = np.where(improved, sigma, np.maximum(sigma * o.stall_shrink, o.sigma_min))
-        restart = ~improved & (stall % o.restart_after == 0)
-        x = np.where(restart[:, None], best, x)
 
-        # -- Step 3: window termination --
-        active = still_running()
-
+def ects_search_numpy(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                      options: "EctsOptions", seed: int, problem_ids: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The tabu search of every problem inside its box (``ects.ects_intensify``'s
+    arguments, checked there): (x*, E(x*), max f_i(x*), iterations, evaluations)."""
+    Q = prob.num_problems
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    x0 = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
+    # the outputs, for all Q problems; the search's state is for the active ones only
+    out_x = x0.copy()
+    out_it = np.zeros(Q, dtype=np.int64)
+    out_ne = np.zeros(Q, dtype=np.int64)
+    if Q == 0:
+        return out_x, np.zeros(0), np.zeros(0), out_it, out_ne
+    st = _Search(prob, x0, lo, hi, options, _Streams(seed, problem_ids))
+    active = st.running()
+    while True:
+        # -- problems that met the termination rule leave the active set --
+        if not active.all():
+            done = ~active
+            out_x[st.idx[done]] = st.best[done]
+            out_it[st.idx[done]] = st.it[done]
+            out_ne[st.idx[done]] = st.ne[done]
+            st.keep(active)
+        if st.idx.shape[0] == 0:
+            break
+        st.it = st.it + 1
+        Z, made = st.candidates()
+        st.move(Z, st.evaluate(Z, made))
+        active = st.running()
     l2, li = _Terms(prob).costs(out_x[:, None, :])
-    return EctsResult(out_x, l2[:, 0], li[:, 0], out_it, out_ne)
+    return out_x, l2[:, 0], li[:, 0], out_it, out_ne
