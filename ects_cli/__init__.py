@@ -16,17 +16,31 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # load against 1 ms single-threaded). Takes effect when ects_cli is imported before numpy.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .api import convert_model, model_info
 from .errors import ModelError, NumericalError, UsageError
-from .io import load_model, save_model
-from .scene import Scene
-from .tasks.resect import ResectionResult, ResectOptions, resect_model
-from .tasks.sfm import SfmOptions, SfmResult, sfm_known_rotations_model
-from .tasks.triangulate import TriangulateOptions, TriangulationResult, triangulate_model
 
 __version__ = "0.1.0"
 
-__all__ = ["ModelError", "NumericalError", "UsageError", "ResectOptions", "ResectionResult", "Scene", "SfmOptions", "SfmResult",
-           "TriangulateOptions", "TriangulationResult", "convert_model", "load_model",
-           "model_info", "resect_model", "save_model", "sfm_known_rotations_model",
-           "triangulate_model", "__version__"]
+#: the public names and the modules that define them, imported at their first use (PEP 562):
+#: a process that needs only part of the package (a kernel-compile process of
+#: ``solvers.compile``) does not import every task, scipy and pycolmap for nothing
+_LAZY = {"convert_model": "api", "model_info": "api", "load_model": "io", "save_model": "io",
+         "Scene": "scene", "ResectionResult": "tasks.resect", "ResectOptions": "tasks.resect",
+         "resect_model": "tasks.resect", "SfmOptions": "tasks.sfm", "SfmResult": "tasks.sfm",
+         "sfm_known_rotations_model": "tasks.sfm", "TriangulateOptions": "tasks.triangulate",
+         "TriangulationResult": "tasks.triangulate", "triangulate_model": "tasks.triangulate"}
+
+__all__ = ["ModelError", "NumericalError", "UsageError", *_LAZY, "__version__"]
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -126,7 +126,8 @@ def test_pool_children_import_this_checkout_whatever_the_cwd(tmp_path):
     script = tmp_path / "child.py"
     script.write_text(_CHILD)  # a script, not -c: its own folder, not cwd, leads sys.path
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(REPO))
-    out = subprocess.run([sys.executable, str(script), "camera,linear", "2"], env=env,
+    # one group of each family: one compiles in a child (this process takes the other)
+    out = subprocess.run([sys.executable, str(script), "camera,slack_lp", "2"], env=env,
                          cwd=cwd, check=True, capture_output=True, text=True)
     rec = json.loads(out.stdout)
     assert not mark.exists()

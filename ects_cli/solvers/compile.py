@@ -311,27 +311,45 @@ def _compile_on_demand(kernel) -> None:
 
 #: groups whose kernels share callees (the certificate's and the box's simplex, polytope
 #: rows and eigen-solver; the search's and the polishes' costs, Cholesky and Jacobians):
-#: a process that compiles a family compiles each shared callee once
-_FAMILIES = (("certificate_pair", "certificate_vertex", "certificate_inner", "certificate_lp",
-              "certificate_interval", "certificate_state", "box", "slack_lp"),
-             ("ects", "polish_l2", "linear", "polish_linf", "polish_full", "camera", "reduced_camera"))
+#: a process that compiles a family compiles each shared callee once. The box comes
+#: first: its simplex and polytope rows are then in the cache for the others
+_FAMILIES = (("box", "certificate_pair", "certificate_vertex", "certificate_inner",
+              "certificate_lp", "certificate_interval", "certificate_state", "slack_lp"),
+             ("linear", "camera", "polish_l2", "ects", "polish_linf", "polish_full",
+              "reduced_camera"))
+
+#: a group of the first family that shares little with it (the polytope rows, by then in
+#: the cache): without the search to compile, it goes to the second family, which is
+#: lighter by then (scripts/bench_compile.py: the Dinosaur path's groups one by one)
+_MOVABLE = "certificate_inner"
+
+
+def _pool_queues(missing: list[str], n_proc: int) -> list[list[str]]:
+    """The ``missing`` groups dealt to ``n_proc`` compilers: with two, one per family of
+    ``_FAMILIES`` (each its groups in turn); with more, round-robin. The last queue is this
+    process's own."""
+    if n_proc == 2:
+        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
+        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
+        if _MOVABLE in queues[0] and "ects" not in missing:
+            queues[0].remove(_MOVABLE)
+            queues[1].append(_MOVABLE)
+        return queues
+    return [missing[k::n_proc] for k in range(n_proc)]
 
 
 def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
-    """The ``missing`` groups compiled in ``n_proc`` fresh interpreters (``python -c``: no
-    re-import of the caller's ``__main__``, whatever script called this): with two, one
-    per family of ``_FAMILIES`` (each its groups in turn); with more, the groups dealt
-    round-robin. Each child prints a group's name when it is compiled (the progress)."""
+    """The ``missing`` groups compiled by ``n_proc`` compilers side by side: this process
+    (the last queue of ``_pool_queues``: it has imported everything already, and keeps
+    what it compiles in memory) and fresh interpreters for the others (``python -c``: no
+    re-import of the caller's ``__main__``, whatever script called this). Each child
+    prints a group's name when it is compiled (the progress)."""
     import queue
     import subprocess
     import sys
     import threading
 
-    if n_proc == 2:
-        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
-        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
-    else:
-        queues = [missing[k::n_proc] for k in range(n_proc)]
+    *theirs, own = _pool_queues(missing, n_proc)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
@@ -341,7 +359,7 @@ def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | Non
     # then not the ones this process looks up: this process compiles everything again)
     children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env, cwd=root,
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-                for q in queues if q]
+                for q in theirs if q]
     done: queue.Queue = queue.Queue()
 
     def read(child: subprocess.Popen) -> None:
@@ -352,14 +370,27 @@ def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | Non
 
     for child in children:
         threading.Thread(target=read, args=(child,), daemon=True).start()
-    finished, k = 0, 0
-    while finished < len(children):
-        item = done.get()
-        if item is None:
-            finished += 1
-        elif progress:
-            k += 1
-            progress(COMPILE_STAGE, k, len(missing))
+    state = {"finished": 0, "k": 0}
+
+    def report(block: bool) -> None:
+        """The progress of what was compiled since the last report (this thread only)."""
+        while state["finished"] < len(children) + 1:
+            try:
+                item = done.get(block=block)
+            except queue.Empty:
+                return
+            if item is None:
+                state["finished"] += 1
+            elif progress:
+                state["k"] += 1
+                progress(COMPILE_STAGE, state["k"], len(missing))
+
+    for g in own:
+        warm_group(g)
+        done.put(g)
+        report(block=False)
+    done.put(None)
+    report(block=True)
 
 
 def _child_main() -> None:
