@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
     # certify first: the box (the certificate's own) but not the search, left to its
-    # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy...)
+    # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
     assert {"linear", "camera", "polish_l2", "box"} <= set(default)
     assert "ects" not in default
     assert set(CERTIFICATE_GROUPS) <= set(default)
@@ -36,6 +36,41 @@ def test_triangulate_groups_follow_the_options():
     assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear",
                                                                               "camera"}
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
+
+
+def test_small_search_in_numpy_without_the_kernel(monkeypatch):
+    """A few small problems (the default path's uncertified tracks) are searched in numpy,
+    the kernel never called (nothing to compile on a first run), with the kernel's result;
+    a problem over the term limit goes to the kernel."""
+    import numpy as np
+
+    from ects_cli.problems import triangulation_problems
+    from ects_cli.solvers import ects
+
+    rng = np.random.default_rng(3)
+    views = 5
+    P = np.concatenate([np.eye(3), -rng.normal(size=(3, 1)) * [[1.0], [1.0], [0.1]]], axis=1)
+    P = np.stack([P + 0.01 * rng.normal(size=(3, 4)) for _ in range(views * 3)])
+    uv = rng.normal(scale=0.2, size=(views * 3, 2))
+    prob = triangulation_problems(P, uv, np.arange(0, views * 3 + 1, views))
+    x0 = np.tile([0.0, 0.0, 4.0], (3, 1))
+    lo, hi = x0 - 2.0, x0 + 2.0
+    o = ects.EctsOptions()
+    compiled = ects.ects_intensify(prob, x0, lo, hi, o, seed=2, backend="compiled")
+    calls = []
+    monkeypatch.setattr(ects, "over_problems", lambda *a, **k: calls.append(a))
+    assert ects.runs_in_numpy(prob)
+    small = ects.ects_intensify(prob, x0, lo, hi, o, seed=2)
+    assert calls == []
+    for name in ("x", "l2", "linf", "iterations", "evaluations"):
+        np.testing.assert_array_equal(getattr(small, name), getattr(compiled, name))
+    assert np.all(small.l2 <= prob.l2_cost(x0))
+    many = np.arange(ects.NUMPY_MAX_PROBLEMS + 1) % 3
+    assert not ects.runs_in_numpy(prob.subset(many))
+    n_long = ects.NUMPY_MAX_TERMS + 1
+    long = triangulation_problems(np.resize(P, (n_long, 3, 4)), np.resize(uv, (n_long, 2)),
+                                  np.array([0, n_long]))
+    assert not ects.runs_in_numpy(long)
 
 
 _CHILD = r"""
