@@ -77,6 +77,16 @@ def term_numerator(A, a, x, i, j):
     return v
 
 
+@nb.njit(cache=True, inline="always")
+def residual_row(A, a, B, x, i, j, d, jrow):
+    """Residual r_ij at x (d: the depth of term i, > 0) and its gradient into ``jrow``
+    (n,): (a_ij - r_ij b_i) / d, the Jacobian's row (the Gauss-Newton step's and LM's)."""
+    r = term_numerator(A, a, x, i, j) / d
+    for k in range(A.shape[2]):
+        jrow[k] = (A[i, j, k] - r * B[i, k]) / d
+    return r
+
+
 @nb.njit(cache=True)
 def costs(A, a, B, b, x):
     """(L2, L-infinity) objective of one problem at x: sum and max of f_i; inf if behind."""
@@ -135,10 +145,7 @@ def gauss_newton_step(A, a, B, b, x, H, g, step):
         if not d > 0.0:
             return False
         for j in range(2):
-            v = term_numerator(A, a, x, i, j)
-            r = v / d
-            for k in range(n):
-                jrow[k] = (A[i, j, k] - r * B[i, k]) / d
+            r = residual_row(A, a, B, x, i, j, d, jrow)
             for k in range(n):
                 g[k] += jrow[k] * r
                 for l in range(n):
@@ -156,17 +163,12 @@ def gauss_newton_step(A, a, B, b, x, H, g, step):
 def residual_jacobian(A, a, B, b, x, r, J):
     """Residuals r (2N,) and Jacobian J (2N, n) at x; returns False if a depth is <= 0."""
     N = A.shape[0]
-    n = A.shape[2]
     for i in range(N):
         d = term_depth(B, b, x, i)
         if not d > 0.0:
             return False
         for j in range(2):
-            v = term_numerator(A, a, x, i, j)
-            rij = v / d
-            r[2 * i + j] = rij
-            for k in range(n):
-                J[2 * i + j, k] = (A[i, j, k] - rij * B[i, k]) / d
+            r[2 * i + j] = residual_row(A, a, B, x, i, j, d, J[2 * i + j])
     return True
 
 
