@@ -38,6 +38,26 @@ def test_triangulate_groups_follow_the_options():
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
 
 
+def test_pool_queues_deal_every_group_once_this_process_last():
+    """Two compilers: a family each (the certificate's and the box's to the child, this
+    process the other), certificate_inner moved to this process when the search is not
+    compiled; one family alone is shared by both; every group exactly once."""
+    from ects_cli.solvers.compile import _pool_queues
+
+    default = [g for g in triangulate_groups("ects", "l2", True, False, False, False)
+               if g != "certificate_lp"]
+    child, own = _pool_queues(default, 2)
+    assert sorted(child + own) == sorted(default)
+    assert child[0] == "box" and "linear" in own and "certificate_inner" in own
+    full = list(triangulate_groups("ects", "l2", True, True, False, False))
+    child, own = _pool_queues(full, 2)
+    assert "certificate_inner" in child and "ects" in own and sorted(child + own) == sorted(full)
+    child, own = _pool_queues(["linear", "camera", "polish_l2"], 2)
+    assert child and own and sorted(child + own) == ["camera", "linear", "polish_l2"]
+    three = _pool_queues(default, 3)
+    assert len(three) == 3 and sorted(sum(three, [])) == sorted(default)
+
+
 def test_small_search_in_numpy_without_the_kernel(monkeypatch):
     """A few small problems (the default path's uncertified tracks) are searched in numpy,
     the kernel never called (nothing to compile on a first run), with the kernel's result;

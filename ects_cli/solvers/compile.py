@@ -334,7 +334,9 @@ def _pool_queues(missing: list[str], n_proc: int) -> list[list[str]]:
         if _MOVABLE in queues[0] and "ects" not in missing:
             queues[0].remove(_MOVABLE)
             queues[1].append(_MOVABLE)
-        return queues
+        if all(queues):
+            return queues
+        missing = queues[0] + queues[1]  # one family alone: both compilers share it
     return [missing[k::n_proc] for k in range(n_proc)]
 
 
