@@ -183,7 +183,14 @@ def write_markdown(rec: dict, path: Path) -> None:
                   f"compile pool: {c['first_cpu_s']:.1f} first, "
                   f"{', '.join(f'{v:.1f}' for v in c['later_cpu_s'])} later; load average "
                   f"{[round(v, 1) for v in c.get('load_average_before') or []]} before, "
-                  f"{[round(v, 1) for v in c['load_average_after']]} after).", ""]
+                  f"{[round(v, 1) for v in c['load_average_after']]} after).", "",
+                  "The run compiles the groups of its path (`solvers.compile."
+                  "triangulate_groups`): this process one family, a child process the other "
+                  "(`_pool_queues`); the search's group is not among them when certifying "
+                  "first: the few uncertified tracks are searched in numpy "
+                  "(`ects.runs_in_numpy`). The second run loads everything from the cache. "
+                  "On a machine shared with other jobs the wall times stretch with the load "
+                  "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",

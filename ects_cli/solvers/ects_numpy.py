@@ -24,17 +24,19 @@ mathematics:
   numpy's own SIMD ``log`` differs from it by one unit in the last place on about 0.3 % of
   arguments.
 
-With that, reference and kernel return the same x* on the same input, up to the rare
-cost comparison that floating-point rounding decides differently.
+With that, numpy and kernel return the same x* on the same input, up to the rare cost
+comparison that floating-point rounding decides differently (test_kernels: at least 99 %
+of a few hundred synthetic tracks to 1e-9 of the box; the Dinosaur's outputs byte for
+byte). So a track's search may round differently, rarely, with the number of tracks that
+reach it in one call (``ects.runs_in_numpy``); its seed and draws do not change.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-
-from typing import TYPE_CHECKING
 
 from ..problems import QuotientProblems
 
