@@ -19,9 +19,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
-    # certify first still needs the box and the search for the tracks it does not prove
-    assert {"linear", "camera", "polish_l2", "box", "ects"} <= set(default)
+    # certify first: the box (the certificate's own) but not the search, left to its
+    # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
+    assert {"linear", "camera", "polish_l2", "box"} <= set(default)
+    assert "ects" not in default
     assert set(CERTIFICATE_GROUPS) <= set(default)
+    # every track through the search: --full-search, --robust, no certificate
+    assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)
+    assert "ects" in triangulate_groups("ects", "l2", True, False, True, False)
+    assert "ects" in triangulate_groups("ects", "l2", False, False, False, False)
     assert "polish_full" not in default and "slack_lp" not in default
     assert "polish_full" in triangulate_groups("ects", "l2", True, False, False, True)
     assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)
@@ -30,6 +36,61 @@ def test_triangulate_groups_follow_the_options():
     assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear",
                                                                               "camera"}
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
+
+
+def test_pool_queues_deal_every_group_once_this_process_last():
+    """Two compilers: a family each (the certificate's and the box's to the child, this
+    process the other), certificate_inner moved to this process when the search is not
+    compiled; one family alone is shared by both; every group exactly once."""
+    from ects_cli.solvers.compile import _pool_queues
+
+    default = [g for g in triangulate_groups("ects", "l2", True, False, False, False)
+               if g != "certificate_lp"]
+    child, own = _pool_queues(default, 2)
+    assert sorted(child + own) == sorted(default)
+    assert child[0] == "box" and "linear" in own and "certificate_inner" in own
+    full = list(triangulate_groups("ects", "l2", True, True, False, False))
+    child, own = _pool_queues(full, 2)
+    assert "certificate_inner" in child and "ects" in own and sorted(child + own) == sorted(full)
+    child, own = _pool_queues(["linear", "camera", "polish_l2"], 2)
+    assert child and own and sorted(child + own) == ["camera", "linear", "polish_l2"]
+    three = _pool_queues(default, 3)
+    assert len(three) == 3 and sorted(sum(three, [])) == sorted(default)
+
+
+def test_small_search_in_numpy_without_the_kernel(monkeypatch):
+    """A few small problems (the default path's uncertified tracks) are searched in numpy,
+    the kernel never called (nothing to compile on a first run), with the kernel's result;
+    a problem over the term limit goes to the kernel."""
+    import numpy as np
+
+    from ects_cli.problems import triangulation_problems
+    from ects_cli.solvers import ects
+
+    rng = np.random.default_rng(3)
+    views = 5
+    P = np.concatenate([np.eye(3), -rng.normal(size=(3, 1)) * [[1.0], [1.0], [0.1]]], axis=1)
+    P = np.stack([P + 0.01 * rng.normal(size=(3, 4)) for _ in range(views * 3)])
+    uv = rng.normal(scale=0.2, size=(views * 3, 2))
+    prob = triangulation_problems(P, uv, np.arange(0, views * 3 + 1, views))
+    x0 = np.tile([0.0, 0.0, 4.0], (3, 1))
+    lo, hi = x0 - 2.0, x0 + 2.0
+    o = ects.EctsOptions()
+    compiled = ects.ects_intensify(prob, x0, lo, hi, o, seed=2, backend="compiled")
+    calls = []
+    monkeypatch.setattr(ects, "over_problems", lambda *a, **k: calls.append(a))
+    assert ects.runs_in_numpy(prob)
+    small = ects.ects_intensify(prob, x0, lo, hi, o, seed=2)
+    assert calls == []
+    for name in ("x", "l2", "linf", "iterations", "evaluations"):
+        np.testing.assert_array_equal(getattr(small, name), getattr(compiled, name))
+    assert np.all(small.l2 <= prob.l2_cost(x0))
+    many = np.arange(ects.NUMPY_MAX_PROBLEMS + 1) % 3
+    assert not ects.runs_in_numpy(prob.subset(many))
+    n_long = ects.NUMPY_MAX_TERMS + 1
+    long = triangulation_problems(np.resize(P, (n_long, 3, 4)), np.resize(uv, (n_long, 2)),
+                                  np.array([0, n_long]))
+    assert not ects.runs_in_numpy(long)
 
 
 _CHILD = r"""
@@ -120,7 +181,8 @@ def test_pool_children_import_this_checkout_whatever_the_cwd(tmp_path):
     script = tmp_path / "child.py"
     script.write_text(_CHILD)  # a script, not -c: its own folder, not cwd, leads sys.path
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(REPO))
-    out = subprocess.run([sys.executable, str(script), "camera,linear", "2"], env=env,
+    # one group of each family: one compiles in a child (this process takes the other)
+    out = subprocess.run([sys.executable, str(script), "camera,slack_lp", "2"], env=env,
                          cwd=cwd, check=True, capture_output=True, text=True)
     rec = json.loads(out.stdout)
     assert not mark.exists()

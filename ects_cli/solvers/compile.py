@@ -15,8 +15,10 @@ needs (``triangulate_groups``); ``prepare_kernels``:
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
-  default path never calls them) to their first call: ``kernels.first_call_hook`` then
-  compiles the group in this process, with the progress line (one more of n + 1).
+  default path never calls them), and every group not asked for (the search's, certifying
+  first: its few tracks are searched in numpy, ``ects.runs_in_numpy``), to their first
+  call: ``kernels.first_call_hook`` then compiles the group in this process, with the
+  progress line (one more of n + 1).
 
 Where no pool can start (or one group is missing), the groups compile in this process.
 
@@ -115,7 +117,8 @@ def warm_group(name: str) -> None:
     elif name == "ects":
         from .ects import EctsOptions, ects_intensify
         for objective in ("l2", "linf"):
-            ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2))
+            ects_intensify(prob, x0, lo, hi, EctsOptions(objective=objective, max_iterations=2),
+                           backend="compiled")
     elif name == "polish_linf":
         from .local import polish_linf
         polish_linf(prob, x0, lo, hi, max_iterations=2)
@@ -169,19 +172,23 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
                        robust: bool, distorted: bool) -> tuple[str, ...]:
-    """The groups ``ects triangulate`` may need with these options (and a scene with a
-    distorted camera or not); the box and the search even when certifying first, since a
-    track the certificate does not prove goes through them."""
+    """The groups ``ects triangulate``'s path needs with these options (and a scene with a
+    distorted camera or not), compiled up front on a first run. Certifying first (the
+    default), the search's group is not among them: only the tracks the certificate does
+    not prove reach it, few enough on most scenes to be searched in numpy
+    (``ects.runs_in_numpy``); more of them compile it at its first call (every group left
+    out is registered for that by ``prepare_kernels``)."""
     groups = ["linear", "camera"]
     if method == "ects":
-        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box", "ects"]
+        certify_first = objective == "l2" and certify and not full_search
+        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box"]
+        groups += [] if certify_first else ["ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")
     if robust:
         groups += [g for g in ("polish_l2", "box", "ects", "slack_lp") if g not in groups]
-    del full_search  # the same kernels: certify-first only changes which tracks use them
     return tuple(groups)
 
 
@@ -214,14 +221,18 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         progress: ``progress(COMPILE_STAGE, done, total)`` over the groups compiled (not
             called when everything was in the cache).
         workers: processes compiling side by side (default: the usable cores).
-        defer: leave the groups of ``ON_DEMAND_GROUPS`` to their first call.
+        defer: leave the groups of ``ON_DEMAND_GROUPS``, and those not in ``groups``, to
+            their first call.
     Returns:
         The seconds it took (what the reports give as compile/load time).
     """
     t = time.perf_counter()
     groups = list(dict.fromkeys(groups))
     if defer:
+        # the groups left to their first call: those few inputs reach, and every group
+        # the path is not expected to need (it still compiles, with the progress line)
         later = [g for g in groups if g in ON_DEMAND_GROUPS]
+        later += [g for g in ALL_GROUPS if g not in groups]
         groups = [g for g in groups if g not in ON_DEMAND_GROUPS]
         _defer(later, progress)
     missing = [g for g in groups if not is_cached(g)]
@@ -300,27 +311,47 @@ def _compile_on_demand(kernel) -> None:
 
 #: groups whose kernels share callees (the certificate's and the box's simplex, polytope
 #: rows and eigen-solver; the search's and the polishes' costs, Cholesky and Jacobians):
-#: a process that compiles a family compiles each shared callee once
-_FAMILIES = (("certificate_pair", "certificate_vertex", "certificate_inner", "certificate_lp",
-              "certificate_interval", "certificate_state", "box", "slack_lp"),
-             ("ects", "polish_l2", "linear", "polish_linf", "polish_full", "camera", "reduced_camera"))
+#: a process that compiles a family compiles each shared callee once. The box comes
+#: first: its simplex and polytope rows are then in the cache for the others
+_FAMILIES = (("box", "certificate_pair", "certificate_vertex", "certificate_inner",
+              "certificate_lp", "certificate_interval", "certificate_state", "slack_lp"),
+             ("linear", "camera", "polish_l2", "ects", "polish_linf", "polish_full",
+              "reduced_camera"))
+
+#: a group of the first family that shares little with it (the polytope rows, by then in
+#: the cache): without the search to compile, it goes to the second family, which is
+#: lighter by then (scripts/bench_compile.py: the Dinosaur path's groups one by one)
+_MOVABLE = "certificate_inner"
+
+
+def _pool_queues(missing: list[str], n_proc: int) -> list[list[str]]:
+    """The ``missing`` groups dealt to ``n_proc`` compilers: with two, one per family of
+    ``_FAMILIES`` (each its groups in turn); with more, round-robin. The last queue is this
+    process's own."""
+    if n_proc == 2:
+        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
+        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
+        if _MOVABLE in queues[0] and "ects" not in missing:
+            queues[0].remove(_MOVABLE)
+            queues[1].append(_MOVABLE)
+        if all(queues):
+            return queues
+        missing = queues[0] + queues[1]  # one family alone: both compilers share it
+    return [missing[k::n_proc] for k in range(n_proc)]
 
 
 def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
-    """The ``missing`` groups compiled in ``n_proc`` fresh interpreters (``python -c``: no
-    re-import of the caller's ``__main__``, whatever script called this): with two, one
-    per family of ``_FAMILIES`` (each its groups in turn); with more, the groups dealt
-    round-robin. Each child prints a group's name when it is compiled (the progress)."""
+    """The ``missing`` groups compiled by ``n_proc`` compilers side by side: this process
+    (the last queue of ``_pool_queues``: it has imported everything already, and keeps
+    what it compiles in memory) and fresh interpreters for the others (``python -c``: no
+    re-import of the caller's ``__main__``, whatever script called this). Each child
+    prints a group's name when it is compiled (the progress)."""
     import queue
     import subprocess
     import sys
     import threading
 
-    if n_proc == 2:
-        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
-        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
-    else:
-        queues = [missing[k::n_proc] for k in range(n_proc)]
+    *theirs, own = _pool_queues(missing, n_proc)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
@@ -330,7 +361,7 @@ def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | Non
     # then not the ones this process looks up: this process compiles everything again)
     children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env, cwd=root,
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-                for q in queues if q]
+                for q in theirs if q]
     done: queue.Queue = queue.Queue()
 
     def read(child: subprocess.Popen) -> None:
@@ -341,14 +372,27 @@ def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | Non
 
     for child in children:
         threading.Thread(target=read, args=(child,), daemon=True).start()
-    finished, k = 0, 0
-    while finished < len(children):
-        item = done.get()
-        if item is None:
-            finished += 1
-        elif progress:
-            k += 1
-            progress(COMPILE_STAGE, k, len(missing))
+    state = {"finished": 0, "k": 0}
+
+    def report(block: bool) -> None:
+        """The progress of what was compiled since the last report (this thread only)."""
+        while state["finished"] < len(children) + 1:
+            try:
+                item = done.get(block=block)
+            except queue.Empty:
+                return
+            if item is None:
+                state["finished"] += 1
+            elif progress:
+                state["k"] += 1
+                progress(COMPILE_STAGE, state["k"], len(missing))
+
+    for g in own:
+        warm_group(g)
+        done.put(g)
+        report(block=False)
+    done.put(None)
+    report(block=True)
 
 
 def _child_main() -> None:
