@@ -36,7 +36,10 @@ class TriangulateOptions(TaskOptions):
     distorted cameras) LM on the error through the full camera model, what is reported;
     for L-infinity, sequential exact LPs (minimax)."""
     chunk_tracks: int = 50_000
-    """Tracks per chunk (progress granularity and peak memory; results do not depend on it)."""
+    """Tracks per chunk (progress granularity and peak memory). Results do not depend on it,
+    with one exception: a chunk where at most ``solvers.ects.NUMPY_MAX_PROBLEMS`` small
+    tracks reach the tabu search searches them in numpy, whose sums round in another order
+    than the kernel's (``docs/method.md`` section 6)."""
     max_reproj_error: float | None = flag(
         None, "Remove tracks whose largest error exceeds PX pixels.", kind="positive",
         metavar="PX", show_default=False)
