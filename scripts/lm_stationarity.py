@@ -21,8 +21,8 @@ import numpy as np
 from ects_cli import load_model
 from ects_cli.problems.known_rotation import prepare_problem
 from ects_cli.solvers.linear_known_rotation import linear_initialization
-from ects_cli.solvers.reduced_camera import (TRUNCATE, _back_substitute, _reduce_rhs, assemble,
-                                             system_pattern)
+from ects_cli.solvers.covisibility import system_pattern
+from ects_cli.solvers.reduced_camera import TRUNCATE, _back_substitute, _reduce_rhs, assemble
 from ects_cli.solvers.schur_lm import (_gradient, _jacobians, free_camera_mask, schur_lm,
                                       scaled_gradient)
 

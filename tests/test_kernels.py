@@ -18,7 +18,8 @@ from ects_cli.solvers.box import BOX_OK, bounding_box_highs, bounding_boxes, div
 from ects_cli.solvers.ects import EctsOptions, ects_intensify
 from ects_cli.solvers.ects_reference import _Streams, ects_intensify_numpy, rng_stream_numpy
 from ects_cli.solvers.linear import linear_solve
-from ects_cli.solvers.local import polish_l2, polish_l2_numpy
+from ects_cli.solvers.local import polish_l2
+from ects_cli.solvers.reference.polish_l2 import polish_l2_numpy
 from ects_cli.synthetic import paper_scene
 
 

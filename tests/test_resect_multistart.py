@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from ects_cli.camera import projection_table
 from ects_cli.metrics import image_errors
 from ects_cli.solvers.minimal_pose import RansacOptions, p3p, ransac_poses
+from ects_cli.solvers.local import LmStop
 from ects_cli.solvers.pose import polish_pose_full
 from ects_cli.tasks.resect import ResectOptions, resect_model
 from tools.data import SAMPLE_DATA, shared_data
@@ -93,7 +94,7 @@ def test_full_model_pose_lm_equals_scipy():
         ref = least_squares(res, np.r_[0, 0, 0, t0], method="lm", xtol=1e-15, ftol=1e-15,
                             gtol=1e-15, max_nfev=20000)
         _, _, f = polish_pose_full(R0[None], t0[None], table[scene.img_camera[[i]]], X, xy,
-                                   np.array([0, rows.size]), 200)
+                                   np.array([0, rows.size]), LmStop(200, 1e-15))
         assert abs(f[0] - 2 * ref.cost) <= RTOL * f[0], (i, f[0], 2 * ref.cost)
 
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import SAMPLE_DATA, run_cli
 
 from ects_cli import ModelError, load_model
-from ects_cli.solvers.bisection.known_rotations import bisect_known_rotations
+from ects_cli.solvers.bisection.known_rotations import BisectIIOptions, bisect_known_rotations
 from ects_cli.baselines.bundle_adjust import scipy_bundle_adjust
 from ects_cli.solvers.schur_lm import schur_lm
 from ects_cli.synthetic import paper_scene
@@ -62,8 +62,8 @@ def test_bisect_without_a_start_recovers_noise_free_translations():
     scene, _ = paper_scene(num_points=80, num_views=6, noise=0.0, seed=4, views_per_point=3)
     prob = prepare_problem(scene)
     for solver in ("highs", "clarabel"):
-        res = bisect_known_rotations(prob.system, gamma_hi=0.05, tol=1e-10, rtol=1e-9,
-                                     solver=solver)
+        res = bisect_known_rotations(prob.system, options=BisectIIOptions(
+            gamma_hi=0.05, tol=1e-10, rtol=1e-9, solver=solver))
         assert res.status == "converged", (solver, res.status)
         assert len(res.steps) >= 3
         ce = center_errors(prob.system.camera_centers(res.t), scene.camera_centers())
@@ -74,8 +74,10 @@ def test_bisect_brackets_the_linf_optimum_on_noisy_data():
     scene, _ = _small_noisy()
     prob = prepare_problem(scene)
     lin = linear_initialization(prob.system)
-    hs = bisect_known_rotations(prob.system, lin.t, lin.X, tol=1e-6, rtol=0.0, solver="highs")
-    cl = bisect_known_rotations(prob.system, lin.t, lin.X, tol=1e-6, rtol=0.0, solver="clarabel")
+    hs = bisect_known_rotations(prob.system, lin.t, lin.X,
+                                options=BisectIIOptions(tol=1e-6, rtol=0.0, solver="highs"))
+    cl = bisect_known_rotations(prob.system, lin.t, lin.X,
+                                options=BisectIIOptions(tol=1e-6, rtol=0.0, solver="clarabel"))
     assert hs.lower <= hs.gamma <= hs.lower + 2e-6
     # two solvers, one optimum
     assert abs(hs.gamma - cl.gamma) <= 1e-5
@@ -314,7 +316,7 @@ def test_reduced_camera_system_is_the_schur_complement(dense, monkeypatch):
     pattern (each point in 3 of 9 views) by SuperLU and by the dense Cholesky."""
     import scipy.sparse as sp
 
-    from ects_cli.solvers import reduced_camera
+    from ects_cli.solvers import covisibility, reduced_camera
 
     monkeypatch.setattr(reduced_camera, "DENSE_FILL", 0.0 if dense else 1.0)
     scene, _ = paper_scene(num_points=120, num_views=9, noise=0.01, seed=3, views_per_point=9)
@@ -324,7 +326,7 @@ def test_reduced_camera_system_is_the_schur_complement(dense, monkeypatch):
     M, I, P = sys_.num_observations, sys_.num_images, sys_.num_points
     rng = np.random.default_rng(0)
     JX, Jt = rng.normal(size=(M, 3, 3)), rng.normal(size=(M, 3, 3))
-    pat = reduced_camera.camera_pattern(sys_.image, sys_.track_offsets, I)
+    pat = covisibility.camera_pattern(sys_.image, sys_.track_offsets, I)
     assert pat.num_blocks < I * I           # the pattern is sparse here
     rs = reduced_camera.assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pat, 0.1)
     ct = 3 * sys_.image[:, None] + np.arange(3)
@@ -355,14 +357,14 @@ def test_camera_pattern_is_the_covisibility_without_an_image_square():
     """The block pattern of S is exactly the co-visible image pairs (brute force over an
     (I, I) table here), rows sorted; each pair of a track's observations has the slot of
     its block (min, max), and the diagonal and transpose slots are right."""
-    from ects_cli.solvers import reduced_camera
+    from ects_cli.solvers import covisibility
 
     rng = np.random.default_rng(5)
     I, P = 30, 80
     lengths = rng.integers(2, 6, P)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     image = np.concatenate([rng.choice(I, k, replace=False) for k in lengths])
-    pat = reduced_camera.camera_pattern(image, offsets, I)
+    pat = covisibility.camera_pattern(image, offsets, I)
     seen = np.eye(I, dtype=bool)
     for p in range(P):
         ims = image[offsets[p]:offsets[p + 1]]

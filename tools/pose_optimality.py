@@ -20,6 +20,7 @@ from ects_cli.camera import ideal_observations, intrinsic_matrices, projection_t
 from ects_cli.csr import group_rows, offsets_from_lengths
 from ects_cli.scene import Scene
 from ects_cli.solvers.minimal_pose import _samples, p3p
+from ects_cli.solvers.local import LmStop
 from ects_cli.solvers.pose import polish_pose_full
 
 #: the input camera centre moved along its optical axis by these factors of its depth
@@ -98,10 +99,10 @@ def pose_minima(scene: Scene, samples: int = 128, seed: int = 0,
     table, _ = projection_table(scene)
     cam = table[scene.img_camera[img]]
     X, xy = scene.points_xyz[scene.obs_track[rr]], scene.obs_xy[rr]
-    R, t, cost = polish_pose_full(R0, t0, cam, X, xy, sub_off, max_iterations, ftol=1e-15)
+    R, t, cost = polish_pose_full(R0, t0, cam, X, xy, sub_off, LmStop(max_iterations, 1e-15))
     # a local minimum: a second polish from the end point moves its cost by at most
     # STATIONARY_RTOL (the end points of polishes stopped by the iteration limit are not)
-    _, _, again = polish_pose_full(R, t, cam, X, xy, sub_off, max_iterations, ftol=1e-15)
+    _, _, again = polish_pose_full(R, t, cam, X, xy, sub_off, LmStop(max_iterations, 1e-15))
     with np.errstate(invalid="ignore"):
         stationary = np.isfinite(cost) & (cost - again <= STATIONARY_RTOL * cost)
     cost = np.where(bad.ravel() | ~stationary, np.inf, cost).reshape(I, S)

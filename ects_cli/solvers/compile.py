@@ -56,9 +56,9 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "box": (("solvers.box", "_boxes_kernel"),),
     "ects": (("solvers.ects", "_ects_kernel"),),
     "polish_linf": (("solvers.local", "_slp_kernel"),),
-    "polish_full": (("solvers.local", "_full_lm_kernel"),),
+    "polish_full": (("solvers.full_model_polish", "_full_lm_kernel"),),
     "slack_lp": (("solvers.outliers.slack_simplex", "_slack_simplex_kernel"),),
-    "reduced_camera": (("solvers.reduced_camera", "_covisible"),
+    "reduced_camera": (("solvers.covisibility", "_covisible"),
                        ("solvers.reduced_camera", "_assemble_kernel"),
                        ("solvers.reduced_camera", "normal_apply")),
 }
@@ -120,10 +120,11 @@ def warm_group(name: str) -> None:
         from .local import polish_linf
         polish_linf(prob, x0, lo, hi, max_iterations=2)
     elif name == "polish_full":
-        from .local import polish_full_model
+        from .full_model_polish import polish_full_model
+        from .local import CONVERGED_FTOL, LmStop
         polish_full_model(np.stack([np.eye(3)] * 2), np.zeros((2, 3)),
                           np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), np.array([0, 1]),
-                          uv, np.array([0, 2]), x0, max_iterations=2)
+                          uv, np.array([0, 2]), x0, LmStop(2, CONVERGED_FTOL))
     elif name == "slack_lp":
         from .outliers.slack_simplex import solve_slack_lps
         solve_slack_lps(np.ones((1, 4, 3)), np.ones((1, 4)), np.array([0, 1]))
@@ -135,7 +136,8 @@ def warm_group(name: str) -> None:
 
 def _warm_reduced_camera() -> None:
     """The SfM solvers' reduced camera system: two images sharing two points."""
-    from .reduced_camera import assemble, camera_pattern, normal_apply
+    from .covisibility import camera_pattern
+    from .reduced_camera import assemble, normal_apply
     im2 = np.array([0, 1, 0, 1])
     off2 = np.array([0, 2, 4])
     pat = camera_pattern(im2, off2, 2)

@@ -4,7 +4,7 @@ The (P0) problems of ``KnownRotationSystem`` fit the observations undistorted in
 camera's ideal pinhole image; the report measures the distorted pixels. ``FullCameraModel``
 gives ``schur_lm`` the residuals the report states (translations and points free,
 rotations and intrinsics held), so that SfM ends, as triangulation does, at the minimum of
-what is reported. The projection is ``local._project_full``'s (COLMAP's OPENCV family:
+what is reported. The projection is ``opencv_projection.project_full``'s (COLMAP's OPENCV family:
 SIMPLE_RADIAL, RADIAL, OPENCV and the pinholes, ``camera.POLISH_MODELS``).
 """
 
@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from .kernels import over_chunks
-from .local import _project_full
+from .opencv_projection import project_full
 
 
 @nb.njit(cache=True, nogil=True)
@@ -27,7 +27,7 @@ def _full_residuals_jacobians(R, t, cam, image, track, X, xy, m0, m1, r, JX, Jt)
     J = np.empty((2, 3))
     for m in range(m0, m1):
         i = image[m]
-        if not _project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
+        if not project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
             ok = False
             continue
         r[m, 0] = uv[0] - xy[m, 0]
@@ -49,7 +49,7 @@ def _full_errors(R, t, cam, image, track, X, xy, m0, m1, e):
     J = np.empty((2, 3))
     for m in range(m0, m1):
         i = image[m]
-        if not _project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
+        if not project_full(R[i], t[i], cam[i], X[track[m]], uv, J):
             e[m] = np.inf
             continue
         du = uv[0] - xy[m, 0]

@@ -17,6 +17,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
@@ -76,10 +77,6 @@ def _linear_kernel(A, a, B, b, offsets, reweight):
             ok[q] = _linear_one(A, a, B, b, offsets[q], offsets[q + 1], reweight, X[q], H, g,
                                 xn, w_buf)
     return X, ok
-
-
-#: problems per block of the kernel's scratch buffers
-_BLOCK = 64
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py

@@ -25,7 +25,8 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..problems.known_rotation import KnownRotationSystem
-from .reduced_camera import assemble, normal_apply, system_pattern
+from .covisibility import system_pattern
+from .reduced_camera import assemble, normal_apply
 
 
 @dataclass

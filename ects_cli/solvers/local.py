@@ -1,25 +1,44 @@
-"""Local polish: batched Levenberg-Marquardt on the L2 objective, inside Omega.
+"""Local polish in the ideal image: batched Levenberg-Marquardt on the L2 objective and
+sequential exact LPs on the L-infinity one, inside Omega.
 
 ECTS finds the basin of the global L2 optimum; a few LM steps then take x* to it to full
 precision (quadratic convergence for these small problems). Steps that leave Omega or put
 a point behind a camera are rejected like steps that increase the cost: the L2 optimum
-lies in Omega (section 3.1), so the constraint never binds at the answer.
+lies in Omega (section 3.1), so the constraint never binds at the answer. The polish
+through the full camera model is ``full_model_polish``; the numpy reference of
+``polish_l2`` is ``reference.polish_l2``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
 from .box import lp_minimize
-from .kernels import (cholesky_pivot_solve_into, cholesky_solve, concat_parts, costs,
-                      marquardt_damped, over_chunks, over_problems, residual_jacobian,
+from .chunks import PROBLEM_BLOCK as _BLOCK
+from .kernels import (cholesky_pivot_solve_into, costs, over_problems, residual_jacobian,
                       term_cost_and_gradient)
 
 
-#: problems per block of a parallel kernel's scratch buffers
-_BLOCK = 64
+#: an LM stop for polishes that end where a step gains under this share of the cost: with
+#: a stop at 1e-15 the last steps only chase the cost's rounding. The full-model polish
+#: starts at the ideal-image optimum, where a few steps reach the cost of 50 to rounding
+#: and the steps a 1e-15 stop adds only cost time (scripts/results_polish_stop.py,
+#: docs/results-polish-stop.json)
+CONVERGED_FTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class LmStop:
+    """When a batched Levenberg-Marquardt polish stops, per problem: after
+    ``max_iterations`` iterations, or when an accepted step lowers the cost by less than
+    ``ftol`` relative."""
+
+    max_iterations: int = 50
+    ftol: float = 1e-15
 
 
 @nb.njit(cache=True)
@@ -44,7 +63,7 @@ def _normal_equations(r, J, H, g):
 
 
 @nb.njit(cache=True)
-def _predicted_gain(H, g, dx):
+def predicted_gain(H, g, dx):
     """The cost decrease the Gauss-Newton model predicts for the step dx: with H = J^T J
     and g = -J^T r, ||r||^2 - ||r + J dx||^2 = 2 g.dx - dx^T H dx."""
     n = dx.shape[0]
@@ -92,7 +111,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
             if cholesky_pivot_solve_into(Hd, mg, dx, L, y) < 0.0:
                 lam *= 10.0
                 continue
-            if predicted_stop and _try == 0 and _predicted_gain(H, mg, dx) <= ftol * f:
+            if predicted_stop and _try == 0 and predicted_gain(H, mg, dx) <= ftol * f:
                 # the Gauss-Newton model says the step gains under ftol: converged,
                 # without the cost pass that would only confirm it
                 return x, f, it
@@ -177,203 +196,6 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
                           np.ascontiguousarray(lo, dtype=np.float64),
                           np.ascontiguousarray(hi, dtype=np.float64)),
                          (max_iterations, ftol, bool(predicted_stop)))
-
-
-def polish_l2_numpy(prob: QuotientProblems, x0: np.ndarray, max_iterations: int = 50
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The readable numpy reference of ``polish_l2`` (unbounded), vectorized over problems.
-
-    Returns x (Q, n) and E(x) (Q,).
-    """
-    x = np.array(x0, dtype=np.float64)
-    Q, n = x.shape
-    lam = np.full(Q, 1e-3)
-    f = prob.l2_cost(x)
-    eye = np.eye(n)
-    for _ in range(max_iterations):
-        r, depth = prob.residuals(x)
-        J = (prob.A - r[:, :, None] * prob.B[:, None, :]) / depth[:, None, None]
-        H = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), prob.offsets[:-1], axis=0)
-        g = np.add.reduceat(np.einsum("mjk,mj->mk", J, r), prob.offsets[:-1], axis=0)
-        diag = np.einsum("qkk->qk", H)
-        Hd = H + lam[:, None, None] * (diag[:, :, None] * eye + 1e-300)
-        dx = np.linalg.solve(Hd, -g[..., None])[..., 0]
-        fz = prob.l2_cost(x + dx)
-        ok = fz <= f
-        x = np.where(ok[:, None], x + dx, x)
-        f = np.where(ok, fz, f)
-        lam = np.where(ok, np.maximum(lam * 0.1, 1e-12), lam * 10.0)
-    return x, f
-
-
-# ------------------------------------------------------------------ polish through the camera model
-
-@nb.njit(cache=True)
-def _project_full(R, t, cam, X, uv, J):
-    """Pixel of X through (R, t, fx fy cx cy skew k1 k2 p1 p2) into uv, d uv / d X into J.
-
-    COLMAP's OPENCV projection (RADIAL: p = 0; SIMPLE_RADIAL: k2 = p = 0). False if behind.
-    """
-    Xc0 = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + t[0]
-    Xc1 = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + t[1]
-    z = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + t[2]
-    if not z > 0.0:
-        return False
-    fx, fy, cx, cy, s, k1, k2, p1, p2 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7], cam[8]
-    x = Xc0 / z
-    y = Xc1 / z
-    r2 = x * x + y * y
-    radial = k1 * r2 + k2 * r2 * r2
-    dr = 2.0 * (k1 + 2.0 * k2 * r2)  # d radial / d x = dr * x
-    xd = x + x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y + y * radial + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
-    uv[0] = fx * xd + s * yd + cx
-    uv[1] = fy * yd + cy
-    j11 = 1.0 + radial + x * dr * x + 2.0 * p1 * y + 6.0 * p2 * x
-    j12 = x * dr * y + 2.0 * p1 * x + 2.0 * p2 * y
-    j21 = y * dr * x + 2.0 * p2 * y + 2.0 * p1 * x
-    j22 = 1.0 + radial + y * dr * y + 2.0 * p2 * x + 6.0 * p1 * y
-    a11 = fx * j11 + s * j21
-    a12 = fx * j12 + s * j22
-    a21 = fy * j21
-    a22 = fy * j22
-    # d(x, y)/d Xc = [[1/z, 0, -x/z], [0, 1/z, -y/z]], d Xc / d X = R
-    for k in range(3):
-        dx = (R[0, k] - x * R[2, k]) / z
-        dy = (R[1, k] - y * R[2, k]) / z
-        J[0, k] = a11 * dx + a12 * dy
-        J[1, k] = a21 * dx + a22 * dy
-    return True
-
-
-@nb.njit(cache=True)
-def _full_cost(R, t, cam, img, xy, X, s, e, uv, J, H, g):
-    """The reprojection cost of track s..e at X, and (written into H, g) the Gauss-Newton
-    J^T J and -J^T r there: one projection pass serves the step's test and, when the step
-    is taken, the next iteration's normal equations."""
-    f = 0.0
-    for a in range(3):
-        g[a] = 0.0
-        for b in range(3):
-            H[a, b] = 0.0
-    for m in range(s, e):
-        if not _project_full(R[img[m]], t[img[m]], cam[img[m]], X, uv, J):
-            return np.inf
-        du = uv[0] - xy[m, 0]
-        dv = uv[1] - xy[m, 1]
-        f += du * du + dv * dv
-        for a in range(3):
-            g[a] -= J[0, a] * du + J[1, a] * dv
-            for b in range(3):
-                H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
-    return f
-
-
-@nb.njit(cache=True, nogil=True)
-def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
-    Q = offsets.shape[0] - 1
-    X = X0.copy()
-    fout = np.empty(Q)
-    for blk in range((Q + _BLOCK - 1) // _BLOCK):
-        uv = np.empty(2)
-        J = np.empty((2, 3))
-        H = np.empty((3, 3))
-        g = np.empty(3)
-        Hz = np.empty((3, 3))
-        gz = np.empty(3)
-        Hd = np.empty((3, 3))
-        dx = np.empty(3)
-        z = np.empty(3)
-        for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
-            fout[q] = _full_lm_one(R, t, cam, img, xy, offsets[q], offsets[q + 1], X[q],
-                                   max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z)
-    return X, fout
-
-
-@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z):
-    """``_full_lm_kernel`` of the track of observations s..e-1 from x (updated in place);
-    returns its cost. The arrays after ftol are scratch."""
-    f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
-    lam = 1e-3
-    df = 0.0
-    f_old = f
-    for _ in range(max_iter):
-        if not np.isfinite(f):
-            break
-        accepted = False
-        for _try in range(30):
-            marquardt_damped(H, lam, Hd)
-            if cholesky_solve(Hd, g, dx):
-                if _try == 0 and _predicted_gain(H, g, dx) <= ftol * f:
-                    # the Gauss-Newton model says the step gains under ftol: converged,
-                    # without the projection pass that would only confirm it
-                    return f
-                for a in range(3):
-                    z[a] = x[a] + dx[a]
-                fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J, Hz, gz)
-                if fz <= f:
-                    df = f - fz
-                    f_old = f
-                    f = fz
-                    for a in range(3):
-                        x[a] = z[a]
-                        g[a] = gz[a]
-                        for b in range(3):
-                            H[a, b] = Hz[a, b]
-                    lam = max(lam * 0.1, 1e-12)
-                    accepted = True
-                    break
-            lam *= 10.0
-            if lam > 1e16:
-                break
-        if not accepted or df <= ftol * f_old:
-            break
-    return f
-
-
-#: an LM stop for polishes that end where a step gains under this share of the cost: with
-#: a stop at 1e-15 the last steps only chase the cost's rounding. The full-model polish
-#: starts at the ideal-image optimum, where a few steps reach the cost of 50 to rounding
-#: and the steps a 1e-15 stop adds only cost time (scripts/results_polish_stop.py,
-#: docs/results-polish-stop.json)
-CONVERGED_FTOL = 1e-12
-
-
-def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.ndarray,
-                      xy: np.ndarray, offsets: np.ndarray, x0: np.ndarray,
-                      max_iterations: int = 50, ftol: float = CONVERGED_FTOL
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """LM on the reprojection error through the full camera model (distortion included).
-
-    The (P0) problems fit the undistorted ideal image; what the report measures is the
-    distorted one. This last polish minimises exactly what is reported. It stops when a
-    step lowers the cost by at most ``ftol`` relative (``CONVERGED_FTOL`` says why 1e-12),
-    or when the Gauss-Newton model predicts that the next step would, before its
-    projection pass (so a step that cannot gain is not paid for; the stage's time:
-    scripts/bench_triangulate.py).
-
-    Args:
-        R (I, 3, 3), t (I, 3): world-to-camera pose of every image.
-        cam (I, 9): fx, fy, cx, cy, skew, k1, k2, p1, p2 of every image's camera.
-        image (M,): image index of each observation.
-        xy (M, 2): observed pixels (distorted).
-        offsets (Q + 1,): CSR offsets of each track's observations.
-        x0 (Q, 3): start points.
-    Returns:
-        points (Q, 3) and their sum of squared errors (Q,).
-    """
-    R, t, cam = (np.ascontiguousarray(v, dtype=np.float64) for v in (R, t, cam))
-    image = np.ascontiguousarray(image, dtype=np.int64)
-    xy = np.ascontiguousarray(xy, dtype=np.float64)
-    offsets = np.ascontiguousarray(offsets, dtype=np.int64)
-    x0 = np.ascontiguousarray(x0, dtype=np.float64)
-
-    def call(q0: int, q1: int) -> tuple[np.ndarray, np.ndarray]:
-        s, e = int(offsets[q0]), int(offsets[q1])
-        return _full_lm_kernel(R, t, cam, image[s:e], xy[s:e], offsets[q0:q1 + 1] - s,
-                               x0[q0:q1], max_iterations, ftol)
-    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
 
 
 # ------------------------------------------------------------------ L-infinity polish

@@ -9,7 +9,10 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..timing import stage
 from .kernels import cholesky_solve, marquardt_damped
+from .local import LmStop, predicted_gain
+from .opencv_projection import distort
 
 
 def pose_costs(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray,
@@ -56,30 +59,14 @@ def pose_costs_full(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarr
 def _pixel(Xc, cam, uv, Jc):
     """Pixel of the camera-frame point Xc through cam = fx, fy, cx, cy, skew, k1, k2, p1,
     p2 (COLMAP's OPENCV projection) into uv, d uv / d Xc into Jc (2, 3); False if behind.
-    The arithmetic of ``_full_projection``, one point (and of ``solvers.local``'s
-    ``_project_full``, which differentiates by the world point instead)."""
+    The arithmetic of ``_full_projection``, one point (and of
+    ``opencv_projection.project_full``, which differentiates by the world point instead)."""
     z = Xc[2]
     if not z > 0.0:
         return False
-    fx, fy, cx, cy, s, k1, k2, p1, p2 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], \
-        cam[6], cam[7], cam[8]
     x = Xc[0] / z
     y = Xc[1] / z
-    r2 = x * x + y * y
-    radial = k1 * r2 + k2 * r2 * r2
-    xd = x + x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y + y * radial + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
-    uv[0] = fx * xd + s * yd + cx
-    uv[1] = fy * yd + cy
-    dr = 2.0 * (k1 + 2.0 * k2 * r2)
-    j11 = 1.0 + radial + x * dr * x + 2.0 * p1 * y + 6.0 * p2 * x
-    j12 = x * dr * y + 2.0 * p1 * x + 2.0 * p2 * y
-    j21 = y * dr * x + 2.0 * p2 * y + 2.0 * p1 * x
-    j22 = 1.0 + radial + y * dr * y + 2.0 * p2 * x + 6.0 * p1 * y
-    a11 = fx * j11 + s * j21
-    a12 = fx * j12 + s * j22
-    a21 = fy * j21
-    a22 = fy * j22
+    a11, a12, a21, a22 = distort(x, y, cam, uv)
     Jc[0, 0] = a11 / z
     Jc[0, 1] = a12 / z
     Jc[0, 2] = -(a11 * x + a12 * y) / z
@@ -148,19 +135,6 @@ def _rotvec_times(w, R, out):
 
 
 @nb.njit(cache=True)
-def _predicted_gain(H, g, dx):
-    """The cost decrease the Gauss-Newton model predicts for the step dx (g = -J^T r):
-    2 g.dx - dx.H dx (the cost is the sum of squares, not half of it)."""
-    p = 0.0
-    for a in range(6):
-        hd = 0.0
-        for b in range(6):
-            hd += H[a, b] * dx[b]
-        p += 2.0 * g[a] * dx[a] - dx[a] * hd
-    return p
-
-
-@nb.njit(cache=True)
 def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
     """LM over (rotation vector, t) of one image from (R, t) (updated in place); returns
     its cost (inf where the start has a point behind: the start is kept)."""
@@ -185,7 +159,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
             break
         marquardt_damped(H, lam, Hd)
         if cholesky_solve(Hd, g, dx):
-            if predicted_stop and fresh and _predicted_gain(H, g, dx) <= ftol * f:
+            if predicted_stop and fresh and predicted_gain(H, g, dx) <= ftol * f:
                 # the Gauss-Newton model says the step gains at most ftol: converged,
                 # without the rejected steps that would only confirm it
                 break
@@ -226,16 +200,16 @@ def _pose_lm_kernel(R, t, cam, X, xy, offsets, max_iter, ftol, predicted_stop):
 
 
 def _lm_poses(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray, xy: np.ndarray,
-              offsets: np.ndarray, max_iterations: int, ftol: float,
-              predicted_stop: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              offsets: np.ndarray, stop: LmStop, predicted_stop: bool = False
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The compiled LM of every image (one parallel pass: each image iterates on its own)."""
     f64 = np.float64
     R = np.array(R, dtype=f64, order="C")
     t = np.array(t, dtype=f64, order="C")
     f = _pose_lm_kernel(R, t, np.ascontiguousarray(cam, dtype=f64),
                         np.ascontiguousarray(xyz, dtype=f64), np.ascontiguousarray(xy, dtype=f64),
-                        np.ascontiguousarray(offsets, dtype=np.int64), int(max_iterations),
-                        float(ftol), bool(predicted_stop))
+                        np.ascontiguousarray(offsets, dtype=np.int64), int(stop.max_iterations),
+                        float(stop.ftol), bool(predicted_stop))
     return R, t, f
 
 
@@ -263,33 +237,34 @@ def polish_pose(R: np.ndarray, t: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv
     Returns R, t and the final costs (Q,) (sum of squared pixel errors; inf where the start
     has a point behind the camera, which is then returned unchanged).
     """
-    return _lm_poses(R, t, ideal_camera_table(K), xyz, uv, offsets, max_iterations, ftol)
+    return _lm_poses(R, t, ideal_camera_table(K), xyz, uv, offsets,
+                     LmStop(max_iterations, ftol))
 
 
 def polish_pose_full(R: np.ndarray, t: np.ndarray, cam: np.ndarray, xyz: np.ndarray,
-                     xy: np.ndarray, offsets: np.ndarray, max_iterations: int = 100,
-                     ftol: float = 1e-15, predicted_stop: bool = False
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     xy: np.ndarray, offsets: np.ndarray, stop: LmStop = LmStop(100, 1e-15),
+                     predicted_stop: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``polish_pose`` on the reprojection error through the full camera model.
 
     Args: R (Q, 3, 3), t (Q, 3); cam (Q, 9) fx, fy, cx, cy, skew, k1, k2, p1, p2 of each
     image's camera (``camera.projection_table``); xyz (M, 3) and the observed (distorted)
-    pixels xy (M, 2), CSR by ``offsets``.
+    pixels xy (M, 2), CSR by ``offsets``; ``stop``: the iteration cap and relative gain
+    stop of each image's LM.
     ``predicted_stop``: also stop where the Gauss-Newton model predicts that the next
-    step gains at most ``ftol`` relative (``solvers.local.polish_full_model``'s stop).
+    step gains at most ``stop.ftol`` relative
+    (``solvers.full_model_polish.polish_full_model``'s stop).
     Returns R, t and the final full-model costs (Q,) (inf where the start has a point
     behind the camera).
     """
-    return _lm_poses(R, t, cam, xyz, xy, offsets, max_iterations, ftol, predicted_stop)
+    return _lm_poses(R, t, cam, xyz, xy, offsets, stop, predicted_stop)
 
 
 def warm_up_pose() -> float:
     """Compile the pose LM kernel (cached on disk after the first run); seconds taken."""
-    import time
-
-    t0 = time.perf_counter()
-    polish_pose_full(np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]),
-                     np.array([[100.0, 100.0, 0, 0, 0, 0.1, 0, 0, 0]]),
-                     np.array([[0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1], [0.1, 0.1, 0.1]]),
-                     np.zeros((4, 2)), np.array([0, 4]), 2)
-    return time.perf_counter() - t0
+    timings: dict[str, float] = {}
+    with stage(timings, "warm_up"):
+        polish_pose_full(np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]),
+                         np.array([[100.0, 100.0, 0, 0, 0, 0.1, 0, 0, 0]]),
+                         np.array([[0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1], [0.1, 0.1, 0.1]]),
+                         np.zeros((4, 2)), np.array([0, 4]), LmStop(2))
+    return timings["warm_up"]

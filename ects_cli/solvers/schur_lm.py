@@ -7,7 +7,6 @@ camera system is block-sparse by co-visibility (``solvers.reduced_camera``): no 
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -15,7 +14,9 @@ import numba as nb
 import numpy as np
 
 from ..problems.known_rotation import Gauge, KnownRotationSystem
-from .reduced_camera import assemble, system_pattern
+from ..timing import stage
+from .covisibility import system_pattern
+from .reduced_camera import assemble
 
 
 @dataclass
@@ -65,7 +66,7 @@ def _jacobians(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray
 @nb.njit(cache=True, nogil=True)
 def _ideal_jacobians_kernel(AX, At, BX, Bt, image, track, t, X, r, depth, JX, Jt):
     """r = num / depth and its derivatives (A - r B) / depth, into the buffers, one pass
-    (numpy's temporaries took 0.33 s at 480 k observations)."""
+    (numpy's temporaries cost more than the pass itself at large scenes)."""
     for m in range(image.shape[0]):
         i, p = image[m], track[m]
         d = ((BX[m, 0] * X[p, 0] + BX[m, 1] * X[p, 1] + BX[m, 2] * X[p, 2])
@@ -136,9 +137,21 @@ def scaled_gradient(sys_: KnownRotationSystem, t: np.ndarray, X: np.ndarray, gau
     return float(max(cos_t.max(initial=0.0), cos_X.max(initial=0.0)) / rn)
 
 
+@dataclass(frozen=True)
+class LmTolerances:
+    """The joint LM's stops (MINPACK's three)."""
+
+    ftol: float = 1e-13
+    """Stop when an accepted step lowers E by less than ``ftol * E``."""
+    xtol: float = 1e-12
+    """Stop when the step is below ``xtol * (|x| + xtol)``."""
+    gtol: float = 1e-12
+    """Stop when the gradient's largest entry is below ``gtol * (1 + E)``."""
+
+
 def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: Gauge,
-             max_iterations: int = 100, ftol: float = 1e-13, xtol: float = 1e-12,
-             gtol: float = 1e-12, model: ResidualModel | None = None) -> LocalResult:
+             max_iterations: int = 100, tol: LmTolerances = LmTolerances(),
+             model: ResidualModel | None = None) -> LocalResult:
     """Levenberg-Marquardt on E(t, X) with the points eliminated (Schur complement).
 
     Normal equations ``[U W; W' V] [dt; dX] = -[g_t; g_X]``: V is block diagonal (one
@@ -154,25 +167,52 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
             coordinate keep their start values.
         gauge: which coordinates are held.
         max_iterations: LM iterations (each builds one Jacobian).
-        ftol: stop when an accepted step lowers E by less than ``ftol * E``.
-        xtol: stop when the step is below ``xtol * (|x| + xtol)``.
-        gtol: stop when the gradient's largest entry is below ``gtol * (1 + E)``.
+        tol: the stops on the cost's decrease, the step and the gradient.
         model: the residuals minimised (default ``IdealModel(sys_)``, the (P0) objective;
             ``full_camera_sfm.FullCameraModel`` for the full camera model).
     """
-    t_start = time.perf_counter()
-    I = sys_.num_images
-    model = model or IdealModel(sys_)
-    t = np.array(t0, dtype=np.float64)
-    X = np.array(X0, dtype=np.float64)
-    pattern = system_pattern(sys_)
-    free = free_camera_mask(I, gauge)
+    timings: dict[str, float] = {}
+    with stage(timings, "schur_lm"):
+        result = _iterate(sys_, model or IdealModel(sys_), np.array(t0, dtype=np.float64),
+                          np.array(X0, dtype=np.float64), free_camera_mask(sys_.num_images, gauge),
+                          max_iterations, tol)
+    result.time_s = timings["schur_lm"]
+    return result
+
+
+def _linearise(sys_: KnownRotationSystem, model: ResidualModel, t: np.ndarray, X: np.ndarray,
+               free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """JX, Jt and the gradient (its t part zero on the held coordinates, its X part) at
+    (t, X)."""
+    r, JX, Jt = model.residuals_jacobians(t, X)
+    gt, gX = _gradient(sys_, r, JX, Jt)
+    return JX, Jt, np.where(free.reshape(sys_.num_images, 3), gt, 0.0), gX
+
+
+def _damped_step(sys_: KnownRotationSystem, JX: np.ndarray, Jt: np.ndarray, gt_free: np.ndarray,
+                 gX: np.ndarray, free: np.ndarray, lam: float
+                 ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The LM step (dt, dX) at damping ``lam`` and the decrease the Gauss-Newton model
+    predicts for it (for Nielsen's damping update); None where the damped system is not
+    positive definite. The reduced system is freed on return (288 MB at 2000 images)."""
+    rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, system_pattern(sys_), lam)
+    solve = rs.factor(free, truncate=True) if rs is not None else None
+    if solve is None:
+        return None
+    dt, dX = solve(-gt_free, -gX)
+    pred = float(np.sum(dt * (lam * rs.dU * dt - gt_free))
+                 + np.sum(dX * (lam * rs.dV * dX - gX)))
+    return dt, dX, pred
+
+
+def _iterate(sys_: KnownRotationSystem, model: ResidualModel, t: np.ndarray, X: np.ndarray,
+             free: np.ndarray, max_iterations: int, tol: LmTolerances) -> LocalResult:
+    """``schur_lm``'s iterations from (t, X) (its result's ``time_s`` left at 0)."""
     E = model.cost(t, X)
     history = [E]
     lambdas: list[float] = []
     if not np.isfinite(E):
-        return LocalResult(t, X, E, 0, 1, time.perf_counter() - t_start, "infeasible_start",
-                           history)
+        return LocalResult(t, X, E, 0, 1, 0.0, "infeasible_start", history)
     lam, nu = 1e-4, 2.0
     status = "max_iterations"
     it = 0
@@ -180,21 +220,17 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
     need_jac = True
     for it in range(1, max_iterations + 1):
         if need_jac:
-            # the last iterate's Jacobian and reduced system go before the new ones are made
-            # (each is about 170 bytes an observation, and S itself 288 MB at 2000 images)
-            r = JX = Jt = rs = solve = None
-            r, JX, Jt = model.residuals_jacobians(t, X)
-            gt, gX = _gradient(sys_, r, JX, Jt)
-            gt_free = np.where(free.reshape(I, 3), gt, 0.0)
+            # the last iterate's Jacobian goes before the new one is made (about 170 bytes
+            # an observation)
+            JX = Jt = gt_free = gX = None
+            JX, Jt, gt_free, gX = _linearise(sys_, model, t, X, free)
             if max(np.abs(gt_free).max(initial=0.0), np.abs(gX).max(initial=0.0)) \
-                    <= gtol * (1.0 + E):
+                    <= tol.gtol * (1.0 + E):
                 status = "gtol"
                 break
             need_jac = False
-        rs = solve = None
-        rs = assemble(JX, Jt, sys_.image, sys_.track, sys_.track_offsets, pattern, lam)
-        solve = rs.factor(free, truncate=True) if rs is not None else None
-        if solve is None:
+        step = _damped_step(sys_, JX, Jt, gt_free, gX, free, lam)
+        if step is None:
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
@@ -202,13 +238,10 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
                 break
             continue
         lambdas.append(lam)
-        dt, dX = solve(-gt_free, -gX)
+        dt, dX, pred = step
         t_new, X_new = t + dt, X + dX
         E_new = model.cost(t_new, X_new)
         evals += 1
-        # the decrease the Gauss-Newton model predicts, for Nielsen's damping update
-        pred = float(np.sum(dt * (lam * rs.dU * dt - gt_free))
-                     + np.sum(dX * (lam * rs.dV * dX - gX)))
         xnorm = float(np.sqrt(np.sum(t * t) + np.sum(X * X)))
         snorm = float(np.sqrt(np.sum(dt * dt) + np.sum(dX * dX)))
         if np.isfinite(E_new) and E_new < E:
@@ -220,14 +253,14 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
             lam = max(lam, 1e-15)
             nu = 2.0
             need_jac = True
-            if dE <= ftol * E:
+            if dE <= tol.ftol * E:
                 status = "ftol"
                 break
-            if snorm <= xtol * (xnorm + xtol):
+            if snorm <= tol.xtol * (xnorm + tol.xtol):
                 status = "xtol"
                 break
         else:
-            if snorm <= xtol * (xnorm + xtol):
+            if snorm <= tol.xtol * (xnorm + tol.xtol):
                 status = "xtol"
                 break
             lam *= nu
@@ -235,5 +268,4 @@ def schur_lm(sys_: KnownRotationSystem, t0: np.ndarray, X0: np.ndarray, gauge: G
             if lam > 1e16:
                 status = "no_progress"
                 break
-    return LocalResult(t, X, E, it, evals, time.perf_counter() - t_start, status, history,
-                       lambdas)
+    return LocalResult(t, X, E, it, evals, 0.0, status, history, lambdas)

@@ -24,7 +24,7 @@ from ..camera import POLISH_MODELS, projection_table
 from ..csr import group_rows, offsets_from_lengths
 from ..problems.resection import ImageObservations
 from ..scene import Scene
-from ..solvers.local import CONVERGED_FTOL
+from ..solvers.local import CONVERGED_FTOL, LmStop
 from ..solvers.minimal_pose import RansacOptions, ransac_poses
 from ..solvers.pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
 
@@ -135,7 +135,7 @@ def best_pose(scene: Scene, ids: np.ndarray, starts: PoseStarts, K: np.ndarray,
             cam = np.tile(table[cam_idx[sel_q]], (S, 1))
             R[sel], t[sel], cost[sel] = polish_pose_full(
                 R0[sel], t0[sel], cam, scene.points_xyz[scene.obs_track[rws]],
-                scene.obs_xy[rws], offs, max_iterations, ftol=CONVERGED_FTOL, predicted_stop=True)
+                scene.obs_xy[rws], offs, LmStop(max_iterations, CONVERGED_FTOL), predicted_stop=True)
         else:
             rows, off = group_rows(obs_rows[1], sel_q)
             rws, offs = _stacked(obs_rows[0][rows], off, S)

@@ -49,12 +49,11 @@ def bisect_solution(prob: SfmProblem, t0: np.ndarray, X0: np.ndarray, o: SfmOpti
                     progress: ProgressFn | None = None) -> Solution:
     """Bisect-II from the shared start (t0, X0) with ``o``'s solver, norm, tolerance and
     limits; ``extra`` holds its bracket, steps and LP size."""
-    from ..solvers.bisection.known_rotations import bisect_known_rotations
+    from ..solvers.bisection.known_rotations import BisectIIOptions, bisect_known_rotations
 
-    res = bisect_known_rotations(prob.system, t0, X0, 0, tol=o.bisect_tol,
-                                 max_steps=o.bisect_max_steps, solver=o.bisect_solver,
-                                 norm=o.bisect_norm, time_limit=o.bisect_time_limit,
-                                 progress=progress)
+    res = bisect_known_rotations(prob.system, t0, X0, 0, BisectIIOptions(
+        tol=o.bisect_tol, max_steps=o.bisect_max_steps, solver=o.bisect_solver,
+        norm=o.bisect_norm, time_limit=o.bisect_time_limit), progress=progress)
     return res.t, res.X, res.time_s, {
         "solver": res.solver, "norm": res.norm, "status": res.status,
         "gamma_px": res.gamma, "lower_px": res.lower, "num_steps": len(res.steps),

@@ -26,7 +26,8 @@ from ..scene import Scene
 from ..solvers import numba_threads
 from ..solvers.certificate import CertificateReason, certify_minima
 from ..solvers.bisection import BisectionOptions, BisectionResult, concatenate_results
-from ..solvers.local import polish_full_model, polish_l2
+from ..solvers.full_model_polish import polish_full_model
+from ..solvers.local import polish_l2
 from ..solvers.pipeline import EstimationOptions, RobustOptions, estimate
 from ..status import BoxFlag, StartStatus, TrackStatus, count_by_reason
 from .base import ProgressFn, TaskOptions

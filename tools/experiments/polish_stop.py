@@ -11,7 +11,8 @@ import numpy as np
 
 from ects_cli.camera import projection_table
 from ects_cli.problems import scene_track_problems
-from ects_cli.solvers.local import CONVERGED_FTOL, polish_full_model
+from ects_cli.solvers.full_model_polish import polish_full_model
+from ects_cli.solvers.local import CONVERGED_FTOL, LmStop
 from ects_cli.solvers.pipeline import EstimationOptions, resolve_l2
 
 
@@ -27,8 +28,7 @@ def polish_stop_figures(scene, seed: int = 0, steps: tuple = tuple(range(1, 9)),
             scene.obs_xy[obs], prob.offsets, x0)
 
     def total_cost(max_iterations: int, ftol: float) -> float:
-        return float(np.sum(polish_full_model(*args, max_iterations=max_iterations,
-                                              ftol=ftol)[1]))
+        return float(np.sum(polish_full_model(*args, LmStop(max_iterations, ftol))[1]))
 
     ref = total_cost(50, 0.0)
     gaps = {int(k): (total_cost(int(k), 0.0) - ref) / ref for k in steps}
@@ -37,7 +37,7 @@ def polish_stop_figures(scene, seed: int = 0, steps: tuple = tuple(range(1, 9)),
         runs = []
         for _ in range(max(1, int(repeats))):
             t0 = time.perf_counter()
-            polish_full_model(*args, ftol=ftol)
+            polish_full_model(*args, LmStop(50, ftol))
             runs.append(time.perf_counter() - t0)
         times[name] = {"ftol": ftol, "median_s": float(np.median(runs)), "runs_s": runs}
     return {"tracks": prob.num_problems, "observations": prob.num_terms,

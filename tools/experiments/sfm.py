@@ -69,7 +69,7 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
     ``repeats`` times from the same start (median) and on one thread, and Bisect-II with
     clarabel (LP; the SOCP variant up to 20,000 observations)."""
     from ects_cli.solvers import numba_threads
-    from ects_cli.solvers.bisection.known_rotations import bisect_known_rotations
+    from ects_cli.solvers.bisection.known_rotations import BisectIIOptions, bisect_known_rotations
     from ects_cli.tasks.sfm import (SfmOptions, SfmSolution, ects_known_rotations,
                                     method_entry, sfm_known_rotations_model)
 
@@ -106,8 +106,8 @@ def run_scene(name: str, scene, source: str, repeats: int, quick: bool) -> dict:
     if scene.num_observations <= 20_000:
         variants.append(("bisect_clarabel_l2", "l2"))
     for key, norm in variants:
-        b = bisect_known_rotations(prob.system, start.t, start.X, 0, tol=opts.bisect_tol,
-                                   solver="clarabel", norm=norm)
+        b = bisect_known_rotations(prob.system, start.t, start.X, 0, BisectIIOptions(
+            tol=opts.bisect_tol, solver="clarabel", norm=norm))
         run = SfmSolution(key, b.t, b.X, b.time_s, {
             "solver": "clarabel", "norm": norm, "status": b.status, "gamma_px": b.gamma,
             "lower_px": b.lower, "num_steps": len(b.steps), "lp_time_s": b.lp_time_s})

@@ -38,6 +38,7 @@ import scipy.sparse as sp
 
 from ..highs import quiet_highs
 from ...problems.known_rotation import KnownRotationSystem
+from ...timing import stage
 
 
 @dataclass
@@ -170,11 +171,99 @@ def _clarabel_feasibility(N1, N2, D, gamma: float, norm: str, opts: dict
     return "unknown", x, int(sol.iterations)
 
 
+@dataclass(frozen=True)
+class BisectIIOptions:
+    """How Bisect-II runs: its first upper end, stop, LP solver and norm."""
+
+    gamma_hi: float | None = None
+    """The first upper end when there is no usable start (pixels; default 1 px, doubled
+    until an LP is feasible)."""
+    tol: float = 1e-2
+    """With ``rtol``: stop when ``hi - lo <= tol + rtol * hi`` (pixels)."""
+    rtol: float = 1e-6
+    max_steps: int = 60
+    """Cap on feasibility tests."""
+    solver: str = "highs"
+    """'highs' (IPM, crossover off) or 'clarabel'."""
+    norm: str = "linf"
+    """'linf' (per coordinate: LPs) or 'l2' (per image point: SOCPs, clarabel only)."""
+    time_limit: float | None = None
+    """Stop bisecting after this many seconds (the best point so far is kept)."""
+    solver_options: dict | None = None
+    """Extra HiGHS options or clarabel settings."""
+
+    def check(self) -> None:
+        """ValueError unless the solver and norm are known and go together."""
+        if self.solver not in ("highs", "clarabel"):
+            raise ValueError("solver must be 'highs' or 'clarabel'")
+        if self.norm not in ("linf", "l2"):
+            raise ValueError("norm must be 'linf' or 'l2'")
+        if self.norm == "l2" and self.solver == "highs":
+            raise ValueError("the L2-norm (SOCP) variant needs solver='clarabel'")
+
+
+class _Bracket:
+    """Bisect-II's state: the LP rows, the best point so far and the steps taken."""
+
+    def __init__(self, sys_: KnownRotationSystem, fixed_image: int, o: BisectIIOptions,
+                 progress) -> None:
+        self.sys_, self.o, self.progress = sys_, o, progress
+        self.opts = dict(o.solver_options or {})
+        self.N1, self.N2, self.D = sys_.linear_rows(fixed_image)
+        self.best_x = None
+        self.best_gamma = float("inf")
+        self.steps: list[BisectStep] = []
+        self.lp_time = 0.0
+
+    def gamma_of(self, x: np.ndarray | None) -> float:
+        """The largest error of the LP vector x (inf where there is none)."""
+        if x is None:
+            return float("inf")
+        return _gamma_of(self.sys_, self.N1, self.N2, self.D, x, self.o.norm)
+
+    def test(self, gamma: float) -> str:
+        """One feasibility test at gamma; keeps the best point; its status."""
+        o = self.o
+        lp_timing: dict[str, float] = {}
+        with stage(lp_timing, "lp"):
+            if o.solver == "highs":
+                st, x, its = _highs_feasibility(self.N1, self.N2, self.D, gamma, self.opts)
+            else:
+                st, x, its = _clarabel_feasibility(self.N1, self.N2, self.D, gamma, o.norm,
+                                                   self.opts)
+        el = lp_timing["lp"]
+        self.lp_time += el
+        g = self.gamma_of(x)
+        if st == "unknown" and g <= gamma * (1.0 + 1e-9):
+            st = "feasible"          # the point itself shows feasibility
+        if g < self.best_gamma:
+            self.best_x, self.best_gamma = x, g
+        self.steps.append(BisectStep(gamma, st, g, el, its))
+        if self.progress:
+            self.progress("bisect", len(self.steps), o.max_steps)
+        return st
+
+
+def _first_feasible(run: _Bracket) -> tuple[float, float, int, str]:
+    """No usable start: double gamma from ``gamma_hi`` until an LP is feasible; returns
+    (lo, hi, uncertified steps, status)."""
+    o = run.o
+    lo, hi, uncertified = 0.0, run.best_gamma, 0
+    gamma = float(o.gamma_hi) if o.gamma_hi else 1.0
+    while len(run.steps) < o.max_steps:
+        st = run.test(gamma)
+        if st == "feasible":
+            return lo, min(gamma, run.best_gamma), uncertified, "converged"
+        lo = gamma
+        if st == "unknown":
+            uncertified += 1
+        gamma *= 2.0
+    return lo, hi, uncertified, "no_feasible_point"
+
+
 def bisect_known_rotations(sys_: KnownRotationSystem, t_start: np.ndarray | None = None,
                            X_start: np.ndarray | None = None, fixed_image: int = 0,
-                           gamma_hi: float | None = None, tol: float = 1e-2, rtol: float = 1e-6,
-                           max_steps: int = 60, solver: str = "highs", norm: str = "linf",
-                           time_limit: float | None = None, solver_options: dict | None = None,
+                           options: BisectIIOptions = BisectIIOptions(),
                            progress=None) -> BisectResult:
     """Bisect-II on the L-infinity known-rotation problem.
 
@@ -182,100 +271,51 @@ def bisect_known_rotations(sys_: KnownRotationSystem, t_start: np.ndarray | None
         sys_: the system (all observations).
         t_start, X_start: (I, 3), (P, 3) an optional start (with ``fixed_image``'s centre at
             the origin); its largest error is the first upper end when all its depths are
-            positive. It is never needed: without it the first upper end is ``gamma_hi``
-            (default 1 px, doubled until an LP is feasible).
+            positive. It is never needed: without it the first upper end is
+            ``options.gamma_hi``.
         fixed_image: the image whose translation is 0.
-        gamma_hi: the first upper end when there is no usable start (pixels).
-        tol, rtol: stop when ``hi - lo <= tol + rtol * hi`` (pixels).
-        max_steps: cap on feasibility tests.
-        solver: 'highs' (IPM, crossover off) or 'clarabel'.
-        norm: 'linf' (per coordinate: LPs) or 'l2' (per image point: SOCPs, clarabel only).
-        time_limit: stop bisecting after this many seconds (the best point so far is kept).
-        solver_options: extra HiGHS options or clarabel settings.
+        options: the first upper end, the stop, the solver and the norm.
         progress: ``progress(stage, done, total)`` after every step.
     """
-    if solver not in ("highs", "clarabel"):
-        raise ValueError("solver must be 'highs' or 'clarabel'")
-    if norm not in ("linf", "l2"):
-        raise ValueError("norm must be 'linf' or 'l2'")
-    if norm == "l2" and solver == "highs":
-        raise ValueError("the L2-norm (SOCP) variant needs solver='clarabel'")
-    t0 = time.perf_counter()
-    opts = dict(solver_options or {})
-    N1, N2, D = sys_.linear_rows(fixed_image)
-    M, n = D.shape
-    best_x = None
-    best_gamma = float("inf")
-    if t_start is not None and X_start is not None:
-        x = sys_.pack(t_start, X_start, fixed_image)
-        g = _gamma_of(sys_, N1, N2, D, x, norm)
-        if np.isfinite(g):
-            best_x, best_gamma = x, g
-    lo = 0.0
-    hi = best_gamma
-    steps: list[BisectStep] = []
-    lp_time = 0.0
-    uncertified = 0
-    status = "converged"
-
-    def test(gamma: float) -> str:
-        nonlocal best_x, best_gamma, lp_time
-        ts = time.perf_counter()
-        if solver == "highs":
-            st, x, its = _highs_feasibility(N1, N2, D, gamma, opts)
-        else:
-            st, x, its = _clarabel_feasibility(N1, N2, D, gamma, norm, opts)
-        el = time.perf_counter() - ts
-        lp_time += el
-        g = _gamma_of(sys_, N1, N2, D, x, norm) if x is not None else float("inf")
-        if st == "unknown" and g <= gamma * (1.0 + 1e-9):
-            st = "feasible"          # the point itself shows feasibility
-        if g < best_gamma:
-            best_x, best_gamma = x, g
-        steps.append(BisectStep(gamma, st, g, el, its))
-        if progress:
-            progress("bisect", len(steps), max_steps)
-        return st
-
-    if not np.isfinite(hi):
-        # no usable start: find a feasible gamma by doubling
-        gamma = float(gamma_hi) if gamma_hi else 1.0
-        while len(steps) < max_steps:
-            st = test(gamma)
-            if st == "feasible":
-                hi = min(gamma, best_gamma)
+    o = options
+    o.check()
+    timings: dict[str, float] = {}
+    with stage(timings, "bisect"):
+        deadline = None if o.time_limit is None else time.perf_counter() + o.time_limit
+        run = _Bracket(sys_, fixed_image, o, progress)
+        if t_start is not None and X_start is not None:
+            x = sys_.pack(t_start, X_start, fixed_image)
+            g = run.gamma_of(x)
+            if np.isfinite(g):
+                run.best_x, run.best_gamma = x, g
+        lo, hi, uncertified, status = 0.0, run.best_gamma, 0, "converged"
+        if not np.isfinite(hi):
+            lo, hi, uncertified, status = _first_feasible(run)
+        while status == "converged" and hi - lo > o.tol + o.rtol * hi:
+            if len(run.steps) >= o.max_steps:
+                status = "max_steps"
                 break
-            lo = gamma
-            if st == "unknown":
-                uncertified += 1
-            gamma *= 2.0
-        else:
+            if deadline is not None and time.perf_counter() > deadline:
+                status = "time_limit"
+                break
+            gamma = 0.5 * (lo + hi)
+            st = run.test(gamma)
+            if st == "feasible":
+                hi = min(gamma, run.best_gamma)      # Bisect-II: the solution's own gamma
+            else:
+                lo = gamma
+                if st == "unknown":
+                    uncertified += 1
+                hi = min(hi, run.best_gamma)
+        if progress:
+            progress("bisect", len(run.steps), len(run.steps))
+        if run.best_x is None:
+            t, X = np.zeros((sys_.num_images, 3)), np.zeros((sys_.num_points, 3))
             status = "no_feasible_point"
-    while status == "converged" and hi - lo > tol + rtol * hi:
-        if len(steps) >= max_steps:
-            status = "max_steps"
-            break
-        if time_limit is not None and time.perf_counter() - t0 > time_limit:
-            status = "time_limit"
-            break
-        gamma = 0.5 * (lo + hi)
-        st = test(gamma)
-        if st == "feasible":
-            hi = min(gamma, best_gamma)      # Bisect-II: the solution's own gamma
         else:
-            lo = gamma
-            if st == "unknown":
-                uncertified += 1
-            hi = min(hi, best_gamma)
-    if progress:
-        progress("bisect", len(steps), len(steps))
-    if best_x is None:
-        t = np.zeros((sys_.num_images, 3))
-        X = np.zeros((sys_.num_points, 3))
-        status = "no_feasible_point"
-    else:
-        t, X = sys_.unpack(best_x, fixed_image)
-    return BisectResult(t=t, X=X, gamma=best_gamma, lower=lo, steps=steps,
-                        time_s=time.perf_counter() - t0, lp_time_s=lp_time, solver=solver,
-                        norm=norm, status=status, uncertified=uncertified, num_variables=n,
+            t, X = sys_.unpack(run.best_x, fixed_image)
+    M, n = run.D.shape
+    return BisectResult(t=t, X=X, gamma=run.best_gamma, lower=lo, steps=run.steps,
+                        time_s=timings["bisect"], lp_time_s=run.lp_time, solver=o.solver,
+                        norm=o.norm, status=status, uncertified=uncertified, num_variables=n,
                         num_rows=5 * M)

@@ -18,6 +18,15 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
     a weakly infeasible set, the sign of a single-slack program's optimum), scipy's
     ``linprog`` (HiGHS dual simplex, then IPM) status for 'lp'.
     """
+    A, a, B, b = _conditioned_terms(prob, q)
+    if solver == "lp":
+        return _lp_feasible(A, a, B, b, gamma)
+    return _socp_feasible(A, a, B, b, gamma)
+
+
+def _conditioned_terms(prob: QuotientProblems, q: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Track q's (A, a, B, b), recentred and each term divided by its depth."""
     s, e = int(prob.offsets[q]), int(prob.offsets[q + 1])
     A, a, B, b = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e]
     N, n = B.shape
@@ -33,25 +42,36 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
         b = dr
     else:  # no usable reference: rows of unit depth norm
         w = 1.0 / np.linalg.norm(np.concatenate([B, b[:, None]], axis=1), axis=1)
-    A, a, B, b = A * w[:, None, None], a * w[:, None], B * w[:, None], b * w
-    if solver == "lp":
-        from scipy.optimize import linprog
+    return A * w[:, None, None], a * w[:, None], B * w[:, None], b * w
 
-        # e (A_j x + a_j) <= gamma (B x + b)  ->  (e A_j - gamma B) x <= gamma b - e a_j
-        G = np.concatenate([A[:, 0] - gamma * B, -A[:, 0] - gamma * B,
-                            A[:, 1] - gamma * B, -A[:, 1] - gamma * B])
-        h = np.concatenate([gamma * b - a[:, 0], gamma * b + a[:, 0],
-                            gamma * b - a[:, 1], gamma * b + a[:, 1]])
-        for method in ("highs-ds", "highs-ipm"):  # simplex first; IPM where it stalls
-            res = linprog(np.zeros(n), A_ub=G, b_ub=h, bounds=[(None, None)] * n, method=method,
-                          options={"primal_feasibility_tolerance": 1e-10})
-            if res.status == 0:
-                return True
-            if res.status == 2:
-                return False
-        raise RuntimeError(f"linprog: {res.message}")
+
+def _lp_feasible(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray,
+                 gamma: float) -> bool:
+    """The LP form's verdict by scipy's ``linprog`` (dual simplex, then IPM)."""
+    from scipy.optimize import linprog
+
+    n = B.shape[1]
+    # e (A_j x + a_j) <= gamma (B x + b)  ->  (e A_j - gamma B) x <= gamma b - e a_j
+    G = np.concatenate([A[:, 0] - gamma * B, -A[:, 0] - gamma * B,
+                        A[:, 1] - gamma * B, -A[:, 1] - gamma * B])
+    h = np.concatenate([gamma * b - a[:, 0], gamma * b + a[:, 0],
+                        gamma * b - a[:, 1], gamma * b + a[:, 1]])
+    for method in ("highs-ds", "highs-ipm"):  # simplex first; IPM where it stalls
+        res = linprog(np.zeros(n), A_ub=G, b_ub=h, bounds=[(None, None)] * n, method=method,
+                      options={"primal_feasibility_tolerance": 1e-10})
+        if res.status == 0:
+            return True
+        if res.status == 2:
+            return False
+    raise RuntimeError(f"linprog: {res.message}")
+
+
+def _socp_feasible(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray,
+                   gamma: float) -> bool:
+    """The cone form's verdict by clarabel's certificate, else the slack form's sign."""
     import clarabel
 
+    N, n = B.shape
     # cone rows per term: (gamma (B x + b), A x + a); clarabel: b_c - A_c x in the cone
     Ac = np.zeros((3 * N, n))
     bc = np.zeros(3 * N)
@@ -70,10 +90,16 @@ def check_feasible(prob: QuotientProblems, q: int, gamma: float, solver: str = "
         return True
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         return False
-    # a weakly infeasible set (tiny margin, elongated cones) can end without a certificate:
-    # then the same cones with one slack, min s s.t. ||A x + a|| <= gamma (B x + b) + s,
-    # s >= -1, which is always feasible; the sign of s* decides (rows are normalised, so
-    # s is in pixels times a depth of order one)
+    return _slack_sign(Ac, bc, N, n, st, status)
+
+
+def _slack_sign(Ac: np.ndarray, bc: np.ndarray, N: int, n: int, st, status: str) -> bool:
+    """A weakly infeasible set (tiny margin, elongated cones) can end without a
+    certificate: then the same cones with one slack, min s s.t. ||A x + a|| <= gamma (B x
+    + b) + s, s >= -1, which is always feasible; the sign of s* decides (rows are
+    normalised, so s is in pixels times a depth of order one)."""
+    import clarabel
+
     Ac2 = np.zeros((3 * N + 1, n + 1))
     Ac2[:3 * N, :n] = Ac
     Ac2[0:3 * N:3, n] = -1.0
