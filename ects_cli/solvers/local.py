@@ -19,8 +19,8 @@ import numpy as np
 from ..problems import QuotientProblems
 from .box import lp_minimize
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import (cholesky_pivot_solve_into, costs, over_problems, residual_jacobian,
-                      term_cost_and_gradient)
+from .kernels import (cholesky_pivot_solve_into, costs, marquardt_damped, over_problems,
+                      residual_jacobian, term_cost_and_gradient)
 
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
@@ -104,10 +104,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
             mg[k] = -g[k]
         accepted = False
         for _try in range(30):
-            for k in range(n):
-                for l in range(n):
-                    Hd[k, l] = H[k, l]
-                Hd[k, k] += lam * (H[k, k] + 1e-300)
+            marquardt_damped(H, lam, Hd)
             if cholesky_pivot_solve_into(Hd, mg, dx, L, y) < 0.0:
                 lam *= 10.0
                 continue

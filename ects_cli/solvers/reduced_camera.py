@@ -38,8 +38,8 @@ from .covisibility import CameraPattern
 DENSE_FILL = 0.25
 #: ``ReducedSystem.factor(truncate=True)``: eigenvalues of S below this share of the largest
 #: are left out of the step. On the shared video model (short baselines) Cholesky failed on
-#: about half of the joint LM's iterations, and the LM crawled at the larger damping where
-#: it succeeds; with the truncated steps it stops at the same cost in far fewer iterations
+#: many of the joint LM's iterations, and the LM crawled at the larger damping where it
+#: succeeds; with the truncated steps it stops at the same cost in fewer iterations
 TRUNCATE = 1e-13
 
 

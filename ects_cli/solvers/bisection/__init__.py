@@ -32,8 +32,9 @@ track q is feasible at gamma_q. Each track's unknowns are recentred and whitened
 its depth d0_i at x0, so every track's data are O(1) in pixels and the solver's absolute
 tolerances mean the same for all tracks. Chunks rather than one program for everything:
 an interior-point method needs more iterations, and more time per iteration and track, as
-the program grows (measured on the Dinosaur: ~70-130 us per track and step at 20-400 tracks,
-~220 us at all 4983), while the Python work per step is a few vectorised numpy calls.
+the program grows (time per track and step against the chunk size:
+scripts/bench_bisect_settings.py, docs/bench-bisect-settings.json ``chunks``), while the
+Python work per step is a few vectorised numpy calls.
 
 Solver reuse: clarabel (an interior-point method, which cannot be warm-started) keeps one
 solver object while the active set is unchanged in size and updates only the gamma-dependent

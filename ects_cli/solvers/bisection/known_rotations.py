@@ -23,9 +23,9 @@ crossover then returns a point near the analytic centre of the feasible set, str
 inside it, so gamma(x) is usually well below gamma and the rule pays off. Any returned
 point with all depths positive (even from an infeasible LP) also bounds gamma* from above.
 
-HiGHS: ``solver="ipm"``, ``run_crossover="off"`` (the default dual simplex took about 90x
-longer on a 15k-variable LP of this kind). clarabel: its default
-interior-point settings.
+HiGHS: ``solver="ipm"``, ``run_crossover="off"`` (against the default dual simplex on LPs
+of this kind: scripts/bench_bisect_settings.py, docs/bench-bisect-settings.json
+``bisect_ii_lp``). clarabel: its default interior-point settings.
 """
 
 from __future__ import annotations
