@@ -17,7 +17,6 @@ same QP by clarabel is ``solvers.reference.linear_known_rotation_qp``.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numba as nb
@@ -25,6 +24,7 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..problems.known_rotation import KnownRotationSystem
+from ..timing import stage
 from .covisibility import system_pattern
 from .reduced_camera import assemble, normal_apply
 
@@ -315,25 +315,26 @@ def linear_initialization(sys_: KnownRotationSystem, reweight: int = 0,
     which turns the algebraic error into (nearly) the pixel error, as in Hartley & Sturm's
     iterative linear method.
     """
-    t0 = time.perf_counter()
-    # rows in units of the normalised image (divided by the focal length: c_m1[0] = fx,
-    # c_m2[1] = fy), so that the objective is O(depth^2 * angle^2) whatever the pixels
-    f = np.sqrt(np.abs(sys_.At[:, 0, 0] * sys_.At[:, 1, 1]))
-    w0 = 1.0 / np.where(f > 0, f, 1.0)
-    w = w0.copy()
-    t = X = None
-    status, iters = "unsolved", 0
-    for _ in range(1 + max(0, int(reweight))):
-        tt, XX, status, it = solve_depth_qp(sys_, w, options)
-        iters += it
-        if status not in ("Solved", "AlmostSolved"):
-            break
-        t, X = tt, XX
-        d = sys_.numerators_depths(t, X)[1]
-        w = w0 / np.maximum(d, 1e-12)
-        w *= w0.sum() / w.sum()   # keep the objective's scale (only relative weights matter)
-    if t is None:
-        raise NumericalError(f"the linear known-rotation QP found no solution with every point "
-                             f"in front (status {status})")
-    return LinearInit(t=t, X=X, time_s=time.perf_counter() - t0, status=status,
+    timings: dict[str, float] = {}
+    with stage(timings, "linear"):
+        # rows in units of the normalised image (divided by the focal length: c_m1[0] = fx,
+        # c_m2[1] = fy), so that the objective is O(depth^2 * angle^2) whatever the pixels
+        f = np.sqrt(np.abs(sys_.At[:, 0, 0] * sys_.At[:, 1, 1]))
+        w0 = 1.0 / np.where(f > 0, f, 1.0)
+        w = w0.copy()
+        t = X = None
+        status, iters = "unsolved", 0
+        for _ in range(1 + max(0, int(reweight))):
+            tt, XX, status, it = solve_depth_qp(sys_, w, options)
+            iters += it
+            if status not in ("Solved", "AlmostSolved"):
+                break
+            t, X = tt, XX
+            d = sys_.numerators_depths(t, X)[1]
+            w = w0 / np.maximum(d, 1e-12)
+            w *= w0.sum() / w.sum()   # keep the objective's scale (only relative weights count)
+        if t is None:
+            raise NumericalError(f"the linear known-rotation QP found no solution with every "
+                                 f"point in front (status {status})")
+    return LinearInit(t=t, X=X, time_s=timings["linear"], status=status,
                       qp_iterations=iters)

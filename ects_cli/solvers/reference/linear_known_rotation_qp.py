@@ -7,13 +7,12 @@ what the tests compare it with."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import scipy.sparse as sp
 
 from ...errors import NumericalError
 from ...problems.known_rotation import KnownRotationSystem
+from ...timing import stage
 from ..linear_known_rotation import LinearInit
 
 
@@ -32,9 +31,18 @@ def linear_initialization_clarabel(sys_: KnownRotationSystem, reweight: int = 0)
     algebraic error into (nearly) the pixel error, as in Hartley & Sturm's iterative
     linear method.
     """
+    timings: dict[str, float] = {}
+    with stage(timings, "linear"):
+        x, status, iters = _reweighted_qp(sys_, reweight)
+    t, X = sys_.unpack(x, 0)
+    return LinearInit(t=t, X=X, time_s=timings["linear"], status=status,
+                      qp_iterations=iters)
+
+
+def _reweighted_qp(sys_: KnownRotationSystem, reweight: int) -> tuple[np.ndarray, str, int]:
+    """The QP's LP vector x, clarabel's status and its iterations over every pass."""
     import clarabel
 
-    t0 = time.perf_counter()
     N1, N2, D = sys_.linear_rows(0)
     M, n = D.shape
     # rows in units of the normalised image (divided by the focal length: c_m1[0] = fx,
@@ -73,6 +81,4 @@ def linear_initialization_clarabel(sys_: KnownRotationSystem, reweight: int = 0)
     if x is None:
         raise NumericalError(f"the linear known-rotation QP found no solution with every point "
                              f"in front (status {status})")
-    t, X = sys_.unpack(x, 0)
-    return LinearInit(t=t, X=X, time_s=time.perf_counter() - t0, status=status,
-                      qp_iterations=iters)
+    return x, status, iters
