@@ -13,7 +13,8 @@ import numpy as np
 
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_solve, concat_parts, marquardt_damped, over_chunks
-from .local import CONVERGED_FTOL, LmStop, predicted_gain
+from .local import (CONVERGED_FTOL, LmStop, clear_normal_equations, lm_scratch,
+                    predicted_gain)
 from .opencv_projection import project_full
 
 
@@ -23,10 +24,7 @@ def _full_cost(R, t, cam, img, xy, X, s, e, uv, J, H, g):
     J^T J and -J^T r there: one projection pass serves the step's test and, when the step
     is taken, the next iteration's normal equations."""
     f = 0.0
-    for a in range(3):
-        g[a] = 0.0
-        for b in range(3):
-            H[a, b] = 0.0
+    clear_normal_equations(H, g)
     for m in range(s, e):
         if not project_full(R[img[m]], t[img[m]], cam[img[m]], X, uv, J):
             return np.inf
@@ -48,12 +46,7 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     for blk in range((Q + _BLOCK - 1) // _BLOCK):
         uv = np.empty(2)
         J = np.empty((2, 3))
-        H = np.empty((3, 3))
-        g = np.empty(3)
-        Hz = np.empty((3, 3))
-        gz = np.empty(3)
-        Hd = np.empty((3, 3))
-        dx = np.empty(3)
+        H, g, Hz, gz, Hd, dx = lm_scratch(3)
         z = np.empty(3)
         for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
             fout[q] = _full_lm_one(R, t, cam, img, xy, offsets[q], offsets[q + 1], X[q],

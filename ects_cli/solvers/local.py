@@ -42,14 +42,21 @@ class LmStop:
 
 
 @nb.njit(cache=True)
+def clear_normal_equations(H, g):
+    """H = 0 and g = 0, before a pass sums rows into them."""
+    n = g.shape[0]
+    for a in range(n):
+        g[a] = 0.0
+        for b in range(n):
+            H[a, b] = 0.0
+
+
+@nb.njit(cache=True)
 def _normal_equations(r, J, H, g):
     """H = J^T J and g = J^T r into the buffers, row by row (no allocation: this runs
     once per LM iteration of every track)."""
     m, n = J.shape
-    for k in range(n):
-        g[k] = 0.0
-        for l in range(n):
-            H[k, l] = 0.0
+    clear_normal_equations(H, g)
     for row in range(m):
         rr = r[row]
         for k in range(n):
@@ -60,6 +67,14 @@ def _normal_equations(r, J, H, g):
     for k in range(n):
         for l in range(k):
             H[l, k] = H[k, l]
+
+
+@nb.njit(cache=True)
+def lm_scratch(n):
+    """The buffers of a Gauss-Newton step over n unknowns that carries the tried point's
+    normal equations: H, g (current), Hz, gz (tried), Hd (damped H), dx (the step)."""
+    return (np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)),
+            np.empty(n))
 
 
 @nb.njit(cache=True)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..timing import stage
 from .kernels import cholesky_solve, marquardt_damped
-from .local import LmStop, predicted_gain
+from .local import LmStop, clear_normal_equations, lm_scratch, predicted_gain
 from .opencv_projection import distort
 
 
@@ -82,10 +82,7 @@ def _pose_cost(R, t, cam, X, xy, s, e, Y, Xc, uv, Jc, J, H, g):
     the Gauss-Newton J^T J and -J^T r over (rotation vector, t) (left perturbation:
     d X_cam / d w = -[Y]_x with Y = R X, d X_cam / d t = I)."""
     f = 0.0
-    for a in range(6):
-        g[a] = 0.0
-        for b in range(6):
-            H[a, b] = 0.0
+    clear_normal_equations(H, g)
     for m in range(s, e):
         for i in range(3):
             Y[i] = R[i, 0] * X[m, 0] + R[i, 1] * X[m, 1] + R[i, 2] * X[m, 2]
@@ -143,12 +140,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
     uv = np.empty(2)
     Jc = np.empty((2, 3))
     J = np.empty((2, 6))
-    H = np.empty((6, 6))
-    g = np.empty(6)
-    Hz = np.empty((6, 6))
-    gz = np.empty(6)
-    Hd = np.empty((6, 6))
-    dx = np.empty(6)
+    H, g, Hz, gz, Hd, dx = lm_scratch(6)
     Rz = np.empty((3, 3))
     tz = np.empty(3)
     f = _pose_cost(R, t, cam, X, xy, s, e, Y, Xc, uv, Jc, J, H, g)
