@@ -81,8 +81,9 @@ def _clarabel_settings(tol: float):
     st.tol_feas = tol
     st.max_iter = 200
     # the data are whitened and in pixels already: Ruiz equilibration and iterative
-    # refinement only cost time here (the same decisions, more time:
-    # scripts/bench_bisect_settings.py, docs/bench-bisect-settings.json "clarabel_scaling")
+    # refinement only cost time here (the same statuses, gammas within the tolerance, more
+    # time: scripts/bench_bisect_settings.py, docs/bench-bisect-settings.json
+    # "clarabel_scaling")
     st.equilibrate_enable = False
     st.iterative_refinement_enable = False
     return st
