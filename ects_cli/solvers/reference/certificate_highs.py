@@ -3,11 +3,10 @@ explicit matrices (slow; the tests compare ``certify_minima`` with it)."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ...problems import QuotientProblems
+from ...timing import stage
 from ..certificate.depth_bounds import _inner_depth_kernel, _widen
 from ..certificate.result import (_BEST_CASE_SLACK, CertificateOptions, CertificateReason,
                                   CertificateResult)
@@ -77,8 +76,16 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     NOT_CONVEX without LPs, as in ``certify_minima``. False runs the LPs for every problem
     (the tests check that bound with it)."""
 
-    o = options or CertificateOptions()
-    t_all = time.perf_counter()
+    timings: dict[str, float] = {}
+    with stage(timings, "total"):
+        result = _certify_each(prob, x, options or CertificateOptions(), best_case)
+    result.timings = timings
+    return result
+
+
+def _certify_each(prob: QuotientProblems, x: np.ndarray, o: CertificateOptions,
+                  best_case: bool) -> CertificateResult:
+    """``certify_minima_reference``'s work, problem by problem (no timings)."""
     Q, M = prob.num_problems, prob.num_terms
     reason = np.zeros(Q, dtype=np.int8)
     cost = np.full(Q, np.inf)
@@ -104,7 +111,7 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
             w_min[s:e], w_max[s:e] = bounds
     return CertificateResult(certified=reason == 0, reason=reason, cost=cost, min_eigenvalue=rel,
                              gap_bound=gap, exact_lp=np.ones(Q, dtype=bool), w_min=w_min,
-                             w_max=w_max, timings={"total": time.perf_counter() - t_all},
+                             w_max=w_max,
                              cost_error=np.where(np.isfinite(cost), err_c, np.inf))
 
 
