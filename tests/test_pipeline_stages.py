@@ -10,7 +10,7 @@ import pytest
 from ects_cli.camera import ideal_observations, projection_table
 from ects_cli.csr import group_rows
 from ects_cli.problems import ideal_tracks, track_problems, triangulation_problems
-from ects_cli.solvers.local import polish_full_model
+from ects_cli.solvers.full_model_polish import polish_full_model
 from ects_cli.solvers.outliers import term_centers
 from ects_cli.solvers.pipeline import (EstimationOptions, default_radius, estimate,
                                        radius_from_centres, radius_from_start)

@@ -20,7 +20,7 @@ from ..problems.resection import Normalisation, projective_from_x, projective_pr
 from ..timing import stage
 from .certificate import CertificateResult, certify_minima
 from .pipeline import Estimate, EstimationOptions, estimate
-from .local import CONVERGED_FTOL
+from .local import CONVERGED_FTOL, LmStop
 from .pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
 
 #: (xyz (M, 3), uv (M, 2), offsets (Q + 1,)): the ideal observations of Q images, CSR
@@ -169,7 +169,7 @@ def _polish_all_starts(R0: np.ndarray, t0: np.ndarray, K: np.ndarray, ideal: Ima
             pos, off = _stacked(*group_rows(full.offsets, sel_q), S)
             R[sel], t[sel], cost[sel] = polish_pose_full(
                 R0[sel], t0[sel], np.tile(full.cameras[sel_q], (S, 1)), full.xyz[pos],
-                full.xy[pos], off, max_iterations, ftol=CONVERGED_FTOL, predicted_stop=True)
+                full.xy[pos], off, LmStop(max_iterations, CONVERGED_FTOL), predicted_stop=True)
         else:
             pos, off = _stacked(*group_rows(ideal[2], sel_q), S)
             R[sel], t[sel], cost[sel] = polish_pose(

@@ -11,7 +11,8 @@ import numpy as np
 
 from ..csr import group_any, group_rows
 from ..problems import QuotientProblems
-from .local import polish_full_model, polish_l2
+from .full_model_polish import polish_full_model
+from .local import polish_l2
 
 
 @dataclass(frozen=True)
