@@ -229,8 +229,99 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     return 4
 
 
+#: rows of the working set a constraint-generation LP starts from: ``_CUT_TERMS`` terms
+#: spread along the problem (5 rows each); rows added per round; rounds before the full LP
+_CUT_TERMS = 4
+_CUT_ADD = 8
+_CUT_ROUNDS = 40
+
+
+@nb.njit(cache=True)
+def cut_start(G, h, nterms, mark, wset, Gw, hw):
+    """The working set of ``lp_minimize_cut`` for one problem: the 5 rows (Eq. (6) and
+    depth >= 0, as ``polytope_rows`` orders them) of ``_CUT_TERMS`` terms evenly spaced
+    over its ``nterms`` terms. ``mark`` (>= 5 nterms,) is cleared; returns the set's size."""
+    for i in range(5 * nterms):
+        mark[i] = 0
+    nw = 0
+    k = min(_CUT_TERMS, nterms)
+    for j in range(k):
+        t = (j * (nterms - 1)) // (k - 1) if k > 1 else 0
+        for rr in range(5 * t, 5 * t + 5):
+            if mark[rr] == 0:
+                nw = _cut_add(G, h, rr, mark, wset, Gw, hw, nw)
+    return nw
+
+
+@nb.njit(cache=True, inline="always")
+def _cut_add(G, h, row, mark, wset, Gw, hw, nw):
+    mark[row] = 1
+    wset[nw] = row
+    for k in range(G.shape[1]):
+        Gw[nw, k] = G[row, k]
+    hw[nw] = h[row]
+    return nw + 1
+
+
+@nb.njit(cache=True)
+def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw, worst,
+                    keys):
+    """``lp_minimize`` of min c.x s.t. G x <= h by constraint generation: the LP over the
+    working set (rows ``wset[:nw]``, copied in Gw, hw; ``mark`` flags them), then the rows
+    its optimum violates (the ``_CUT_ADD`` worst) are added and it is solved again, until
+    the optimum is feasible for every row. A relaxation's optimum that is feasible is the
+    full LP's optimum (its multipliers are those of the full LP, the other rows' zero), so
+    the value is the full LP's; each round checks the m rows once (O(m n)) instead of every
+    simplex step of the full LP scanning them. Where the working set is unbounded along
+    d, the rows blocking that ray first are added (none: the full LP is unbounded too).
+    The set grows across calls on one problem (pass ``nw`` back in). ``worst`` and ``keys``
+    (_CUT_ADD,) are scratch. Returns (status as ``lp_minimize``, nw)."""
+    m, n = G.shape
+    for _ in range(_CUT_ROUNDS):
+        if nw + _CUT_ADD > Gw.shape[0]:
+            break
+        st = lp_minimize(Gw[:nw], hw[:nw], c, x0, tol, x, active, W, r, d)
+        if st == 4:
+            break
+        # the _CUT_ADD rows out of the set that are violated most at x (st == 0) or
+        # that block the ray x + t d first (st == 1), sorted by that key, largest first
+        na = 0
+        scale = 0.0
+        for k in range(n):
+            scale = max(scale, abs(x[k]))
+        for i in range(m):
+            if mark[i] != 0:
+                continue
+            gx = 0.0
+            gd = 0.0
+            for k in range(n):
+                gx += G[i, k] * x[k]
+                gd += G[i, k] * d[k]
+            if st == 0:
+                key = gx - h[i]
+                if not key > 1e-13 * (1.0 + scale):
+                    continue
+            else:
+                if not gd > tol:
+                    continue
+                key = -(h[i] - gx) / gd
+            if na == _CUT_ADD and not key > keys[na - 1]:
+                continue
+            j = na if na < _CUT_ADD else na - 1
+            na = min(na + 1, _CUT_ADD)
+            while j > 0 and key > keys[j - 1]:
+                worst[j], keys[j] = worst[j - 1], keys[j - 1]
+                j -= 1
+            worst[j], keys[j] = i, key
+        if na == 0:
+            return st, nw
+        for j in range(na):
+            nw = _cut_add(G, h, worst[j], mark, wset, Gw, hw, nw)
+    return lp_minimize(G, h, c, x0, tol, x, active, W, r, d), nw
+
+
 @nb.njit(cache=True, nogil=True)
-def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
+def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol, cut):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
     lo = np.empty((Q, n))
@@ -243,6 +334,13 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     for blk in range((Q + _BLOCK - 1) // _BLOCK):
         G_buf = np.empty((5 * longest, n))
         h_buf = np.empty(5 * longest)
+        # the constraint-generation LPs' working set (``lp_minimize_cut``)
+        mark = np.empty(5 * longest, dtype=np.int64)
+        wset = np.empty(5 * longest, dtype=np.int64)
+        Gw = np.empty((5 * longest, n))
+        hw = np.empty(5 * longest)
+        worst = np.empty(_CUT_ADD, dtype=np.int64)
+        keys = np.empty(_CUT_ADD)
         xs = np.empty(n)
         xo = np.empty(n)
         active = np.empty(n, dtype=np.int64)
@@ -257,7 +355,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
             for k in range(n):
                 xs[k] = x0[q, k]
             status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo, active,
-                                 W, r, d, c)
+                                 W, r, d, c, (mark, wset, Gw, hw, worst, keys), cut)
     return lo, hi, status
 
 
@@ -266,9 +364,11 @@ _BLOCK = 64
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
+def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, cw, cut):
     """The box of one problem (rows G x <= h, feasible start xs) into lo, hi; its status
-    bits. xo, active, W, r, d, c are scratch."""
+    bits. xo, active, W, r, d, c are scratch; ``cw`` (mark, wset, Gw, hw, worst, keys): the
+    scratch of ``lp_minimize_cut``, which solves the LPs where ``cut`` (the same optima;
+    otherwise every LP runs over every row)."""
     n = xs.shape[0]
     status = 0
     # the start must be feasible; allow rounding at the scale of the constraint values
@@ -288,12 +388,18 @@ def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
             lo[k] = xs[k] - radius
             hi[k] = xs[k] + radius
         return 2
+    mark, wset, Gw, hw, wbuf, kbuf = cw
+    nw = cut_start(G, h, G.shape[0] // 5, mark, wset, Gw, hw) if cut else 0
     for k in range(n):
         for sgn in (1.0, -1.0):
             for m in range(n):
                 c[m] = 0.0
             c[k] = sgn
-            st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
+            if cut:
+                st, nw = lp_minimize_cut(G, h, c, xs, tol, xo, active, W, r, d, mark, wset,
+                                         Gw, hw, nw, wbuf, kbuf)
+            else:
+                st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
             if st == 0:
                 v = xo[k]
             else:
@@ -317,7 +423,7 @@ def delta_from_cost(E: np.ndarray) -> np.ndarray:
 
 
 def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.ndarray,
-                   delta: np.ndarray | None = None, tol: float = 1e-10
+                   delta: np.ndarray | None = None, tol: float = 1e-10, cut: bool = True
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The box Omega of every problem: exact LPs from the feasible start x0.
 
@@ -326,6 +432,8 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
         x0: (Q, n) the linear estimate (feasible for the Eq. (6) polytope when its depths > 0).
         fallback_radius: (Q,) half-width used on an unbounded side (and for an infeasible start).
         delta: (Q,) the pixel bound; default ``diversification_delta(prob, x0)``.
+        cut: solve each LP by constraint generation (``lp_minimize_cut``: the same optimum,
+            without scanning all 5N rows at every simplex step); False: over every row.
     Returns:
         lo (Q, n), hi (Q, n), status (Q,) bit flags BOX_UNBOUNDED | BOX_INFEASIBLE_START |
         BOX_ITERATION_LIMIT (0 = exact).
@@ -335,7 +443,7 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
     return over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
                          (np.ascontiguousarray(x0, dtype=np.float64),
                           np.ascontiguousarray(delta, dtype=np.float64),
-                          np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol,))
+                          np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol, cut))
 
 
 def bounding_box_highs(prob: QuotientProblems, q: int, delta: float) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -8,7 +8,7 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
-from ..box import bounding_boxes, lp_minimize, polytope_rows
+from ..box import _CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut, polytope_rows
 
 
 def _widen(lo: np.ndarray, hi: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
@@ -31,13 +31,24 @@ def _interval_depths(prob: QuotientProblems, lo: np.ndarray, hi: np.ndarray
 
 
 @nb.njit(cache=True, nogil=True)
-def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
-    """min and max of every depth over S of the given problems, by the exact simplex."""
+def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
+    """min and max of every depth over S of the given problems, by the exact simplex
+    (``cut``: by constraint generation, ``lp_minimize_cut``, the working set shared by a
+    problem's 2N LPs: the same optima)."""
     M = A.shape[0]
     n = A.shape[2]
     w_lo = np.full(M, np.nan)
     w_hi = np.full(M, np.nan)
     status = np.zeros(problems.shape[0], dtype=np.int64)
+    longest = 1
+    for p in range(problems.shape[0]):
+        longest = max(longest, offsets[problems[p] + 1] - offsets[problems[p]])
+    mark = np.empty(5 * longest, dtype=np.int64)
+    wset = np.empty(5 * longest, dtype=np.int64)
+    Gw = np.empty((5 * longest, n))
+    hw = np.empty(5 * longest)
+    worst = np.empty(_CUT_ADD, dtype=np.int64)
+    keys = np.empty(_CUT_ADD)
     for p in range(problems.shape[0]):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
@@ -49,11 +60,16 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol):
         d = np.empty(n)
         c = np.empty(n)
         xs = x[q].copy()
+        nw = cut_start(G, h, e - s, mark, wset, Gw, hw) if cut else 0
         for i in range(s, e):
             for sgn in (1.0, -1.0):
                 for k in range(n):
                     c[k] = sgn * B[i, k]
-                st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
+                if cut:
+                    st, nw = lp_minimize_cut(G, h, c, xs, tol, xo, active, W, r, d, mark,
+                                             wset, Gw, hw, nw, worst, keys)
+                else:
+                    st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
                 if st != 0:
                     status[p] |= st
                     continue
