@@ -172,8 +172,12 @@ def test_no_false_certificate_on_hard_synthetic(hard_cases):
 
 @pytest.mark.parametrize("form", FORMS)
 def test_batched_equals_reference(scene_cases, hard_cases, form):
+    """The batched certificate decides as the HiGHS reference (over S's exact bounds; the
+    ellipsoid's tightening, which the reference does not have, off), and with the
+    ellipsoid it certifies every track the reference certifies."""
     rng = np.random.default_rng(5)
-    o = CertificateOptions(form=form)
+    o = CertificateOptions(form=form, ellipsoid=False)
+    o_ell = CertificateOptions(form=form)
     cases = [scene_cases["vgg_model_house"], scene_cases["vgg_dinosaur"]] + list(hard_cases.values())
     for case in cases:
         sel = np.sort(rng.choice(case.prob.num_problems, size=min(40, case.prob.num_problems),
@@ -182,6 +186,7 @@ def test_batched_equals_reference(scene_cases, hard_cases, form):
         b = certify_minima(prob, x, o)
         r = certify_minima_reference(prob, x, o)
         np.testing.assert_array_equal(b.reason, r.reason)
+        assert np.all(certify_minima(prob, x, o_ell).certified[r.certified])
         # u = A x + a cancels large terms (pixel coordinates): the two evaluations differ by
         # ~1e-13 px^2 absolute
         np.testing.assert_allclose(b.cost, r.cost, rtol=1e-8, atol=1e-12)

@@ -75,14 +75,18 @@ def test_outer_polytope_pass_certifies_as_the_exact_lps():
     with the exact depth LPs alone, and most tracks need no exact LP (200-view tracks with
     outliers: the pair and box passes leave 9 of 30 to the exact LPs)."""
     prob, x = _outlier_tracks(200, 30)
-    fast = certify_minima(prob, x)
-    exact = certify_minima(prob, x, CertificateOptions(anchors=0))
-    assert exact.exact_lp.sum() >= 5, "the scene must reach the exact LPs to test this"
-    assert np.array_equal(fast.certified, exact.certified)
-    assert np.array_equal(fast.reason, exact.reason)
-    assert np.array_equal(fast.cost, exact.cost)
-    assert fast.exact_lp.sum() <= exact.exact_lp.sum() // 2, \
-        (int(fast.exact_lp.sum()), int(exact.exact_lp.sum()))
+    # without the ellipsoid's tightening (which certifies these before any exact LP), and
+    # with it: the same decisions with and without the outer polytope
+    for ellipsoid in (False, True):
+        fast = certify_minima(prob, x, CertificateOptions(ellipsoid=ellipsoid))
+        exact = certify_minima(prob, x, CertificateOptions(anchors=0, ellipsoid=ellipsoid))
+        assert np.array_equal(fast.certified, exact.certified)
+        assert np.array_equal(fast.reason, exact.reason)
+        assert np.array_equal(fast.cost, exact.cost)
+        if not ellipsoid:
+            assert exact.exact_lp.sum() >= 5, "the scene must reach the exact LPs to test this"
+            assert fast.exact_lp.sum() <= exact.exact_lp.sum() // 2, \
+                (int(fast.exact_lp.sum()), int(exact.exact_lp.sum()))
 
 
 def test_robust_long_tracks_take_every_candidate():
@@ -110,3 +114,48 @@ def test_robust_long_tracks_take_every_candidate():
         assert removed[bad].all(), (limit, int((~removed[bad]).sum()))
         assert removed[~bad].mean() <= 0.01, (limit, float(removed[~bad].mean()))
     assert runs[default] <= 4 and runs[None] >= 2 * runs[default], runs
+
+
+def test_ellipsoid_bounds_hold_every_point_no_worse(long_outlier_tracks):
+    """The depth ranges tightened by the cost budget (``ellipsoid_bounds``, from the exact
+    HiGHS ranges over S) hold x's own depths and the depths of every sampled point in front
+    with C <= delta^2 (points along seeded directions from x up to S's box), are never
+    wider than the ranges they start from, and are tighter on most terms. delta^2 = 4 C(x)
+    (the argument holds for any delta^2 >= C(x)), so that L is not just x's neighbourhood."""
+    from ects_cli.solvers.box import bounding_boxes
+    from ects_cli.solvers.certificate.ellipsoid import ellipsoid_bounds
+
+    prob, x = long_outlier_tracks
+    live = np.arange(12, dtype=np.int64)
+    delta = 2.0 * delta_from_cost(prob.l2_cost(x))
+    wl, wh = np.full(prob.num_terms, np.nan), np.full(prob.num_terms, np.nan)
+    for q in live:
+        s, e = prob.offsets[q], prob.offsets[q + 1]
+        wl[s:e], wh[s:e], bounded = _highs_depth_bounds(prob.A[s:e], prob.a[s:e], prob.B[s:e],
+                                                        prob.b[s:e], float(delta[q]))
+        assert bounded
+    lo, hi = ellipsoid_bounds(prob, live, x[live], delta[live], wl, wh, 1e-6)
+    rows = np.arange(prob.offsets[live[-1] + 1])
+    assert np.all(lo >= wl[rows]) and np.all(hi <= wh[rows])
+    assert np.mean(hi - lo < 0.9 * (wh[rows] - wl[rows])) > 0.5
+    w_hat = np.einsum("mk,mk->m", prob.B[rows], x[prob.term_problem[rows]]) + prob.b[rows]
+    assert np.all((lo <= w_hat) & (w_hat <= hi))
+    box_lo, box_hi, _ = bounding_boxes(prob.subset(live), x[live], np.ones(live.size),
+                                       delta[live])
+    rng = np.random.default_rng(7)
+    inside = 0
+    for p, q in enumerate(live):
+        s, e = prob.offsets[q], prob.offsets[q + 1]
+        d = rng.normal(size=(400, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        t = np.geomspace(1e-4, 1.0, 40) * np.max(box_hi[p] - box_lo[p])
+        pts = (x[q][None, None, :] + t[None, :, None] * d[:, None, :]).reshape(-1, 3)
+        uv = np.einsum("mjk,pk->pmj", prob.A[s:e], pts) + prob.a[s:e]
+        w = pts @ prob.B[s:e].T + prob.b[s:e]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cost = np.where((w > 0).all(axis=1),
+                            np.sum((uv / w[:, :, None]) ** 2, axis=(1, 2)), np.inf)
+        w = w[cost <= delta[q] ** 2]
+        assert np.all(w >= lo[s:e] - 1e-12) and np.all(w <= hi[s:e] + 1e-12), q
+        inside += w.shape[0]
+    assert inside >= 1000, inside

@@ -12,13 +12,14 @@ from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..box import bounding_boxes
 from ..kernels import over_listed
+from .ellipsoid import ellipsoid_bounds
 from .depth_bounds import (_depth_lp_kernel, _few_term_box, _few_terms, _inner_depth_kernel,
                            _problem_rows, _widen)
 from .hessian import _hessian_test_of, _stationary
 from .result import _BEST_CASE_SLACK, CertificateOptions, CertificateReason, CertificateResult
 from .rounding import _cost_checkable, _cost_error, _covering_delta, _error_bounds, _point_state
-from .state import (_accept_box, _apply_prior, _CertifyState, _interval_test, _oriented_pass,
-                    _pair_pass, _take)
+from .state import (_accept_bounds, _accept_box, _all_positive, _apply_prior, _CertifyState, _interval_test,
+                    _oriented_pass, _pair_pass, _take)
 
 
 def certify_minima(prob: QuotientProblems, x: np.ndarray,
@@ -48,7 +49,7 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     o.__post_init__()
     t_all = time.perf_counter()
     timings = {"box": 0.0, "pair": 0.0, "interval": 0.0, "oriented": 0.0, "lp": 0.0,
-               "test": 0.0}
+               "ellipsoid": 0.0, "test": 0.0}
     Q = prob.num_problems
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.shape != (Q, prob.n):
@@ -75,8 +76,12 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         if outer is None:
             _few_term_pass(st)
         _own_box_pass(st, _inner_pass(st))
+        if o.ellipsoid:
+            _ellipsoid_pass(st)
         if o.exact_lp:
             _exact_lp_pass(st, _outer_polytope_pass(st))
+            if o.ellipsoid:
+                _ellipsoid_pass(st)
         _scatter(fields, st, prob, *_decide(st))
     timings["total"] = time.perf_counter() - t_all
     return CertificateResult(certified=fields["reason"] == 0, cost=cost, timings=timings,
@@ -211,6 +216,27 @@ def _own_box_pass(st: _CertifyState, rest: np.ndarray) -> None:
     sound = rest[status == 0]
     st.box_lo[sound], st.box_hi[sound] = lo[status == 0], hi[status == 0]
     st.lap("interval", t)
+
+
+def _ellipsoid_pass(st: _CertifyState) -> None:
+    """The undecided problems with sound depth bounds (a box's or the exact LPs') that the
+    test does not certify: the bounds tightened by the cost budget's ellipsoid
+    (``ellipsoid_bounds``), the test again; accepted where it certifies."""
+    o, sub = st.o, st.sub
+    hi_ok = np.isfinite(st.wh) & (st.wh > 0) & np.isfinite(st.wl)
+    bounded = np.logical_and.reduceat(hi_ok, sub.offsets[:-1]) if sub.num_terms else hi_ok
+    pend = np.flatnonzero(~st.done & ~st.hopeless & st.boxed & bounded
+                          & ~((st.r_sub > o.eig_margin) & st.depth_ok))
+    if not pend.size:
+        return
+    t = time.perf_counter()
+    lo, hi = ellipsoid_bounds(sub, pend, st.xs[pend], st.delta[pend], st.wl, st.wh,
+                              o.lp_slack)
+    rows = _problem_rows(sub.offsets, pend)
+    pl, ph = st.wl.copy(), st.wh.copy()
+    pl[rows], ph[rows] = lo, hi
+    _accept_bounds(st, pend, (pl, ph, _all_positive(sub, pend, lo)), tighten=False)
+    st.lap("ellipsoid", t)
 
 
 def _outer_polytope_pass(st: _CertifyState) -> np.ndarray:

@@ -66,6 +66,10 @@ class CertificateOptions:
     their magnitude), against the simplex's pivoting tolerance: a bound may only be loose."""
     exact_lp: bool = True
     """Retry problems that fail the interval pass with exact depth LPs."""
+    ellipsoid: bool = True
+    """Where a box's or the exact LPs' depth bounds do not certify, tighten them by the
+    ellipsoid of the cost budget on the sum of the terms (``ellipsoid_bounds``) and test
+    again (docs/certificates.md)."""
     anchors: int = 12
     """Before the exact depth LPs (2N a problem), depth bounds over an outer polytope of S
     made of its extent along M's eigenvectors and the exact ranges of this many depths

@@ -12,6 +12,7 @@ from ...problems import QuotientProblems
 from ..box import delta_from_cost
 from ..kernels import over_listed
 from .depth_bounds import _interval_depths, _pair_depth_kernel, _problem_rows, _widen
+from .ellipsoid import ellipsoid_bounds
 from .hessian import _hessian_test, _hessian_test_of, _interval_vertex_kernel, _stationary
 from .outer_polytope import _oriented_depth_kernel
 from .result import CertificateOptions, CertificateReason, CertificateResult
@@ -110,10 +111,12 @@ def _oriented_pass(st: _CertifyState, pend: np.ndarray, anchors: int) -> None:
 
 
 def _accept_bounds(st: _CertifyState, pend: np.ndarray,
-                   found: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+                   found: tuple[np.ndarray, np.ndarray, np.ndarray], tighten: bool = True
+                   ) -> None:
     """Run the Hessian test on sound depth bounds ``found`` = (w_lo, w_hi over sub's terms,
     ok (P,)) of the problems ``pend``; where it certifies, write them into ``st`` and mark
-    the problem done."""
+    the problem done. ``tighten`` (and ``o.ellipsoid``): the problems it does not certify
+    are tested again on the bounds tightened by ``ellipsoid_bounds``."""
     o = st.o
     pl, ph, ok = found
     use = np.flatnonzero(ok)
@@ -123,12 +126,33 @@ def _accept_bounds(st: _CertifyState, pend: np.ndarray,
     acc = (r > o.eig_margin) & _stationary(st.grad[pend[use]],
                                            np.where(r > o.eig_margin, m, 0.0),
                                            st.cost[pend[use]], o)[1]
-    got = pend[use[acc]]
+    _write_accepted(st, pend[use[acc]], pl, ph, r[acc], m[acc])
+    if tighten and o.ellipsoid and not acc.all():
+        # a second chance: the same bounds tightened by the cost budget (ellipsoid.py)
+        left = pend[use[~acc]]
+        lo, hi = ellipsoid_bounds(st.sub, left, st.xs[left], st.delta[left], pl, ph,
+                                  o.lp_slack)
+        rows = _problem_rows(st.sub.offsets, left)
+        pl, ph = pl.copy(), ph.copy()
+        pl[rows], ph[rows] = lo, hi
+        _accept_bounds(st, left, (pl, ph, _all_positive(st.sub, left, lo)), tighten=False)
+
+
+def _all_positive(sub: QuotientProblems, problems: np.ndarray, w_lo: np.ndarray) -> np.ndarray:
+    """(P,) every lower depth bound > 0, ``w_lo`` over the terms of ``problems`` in order."""
+    lengths = np.diff(sub.offsets)[problems]
+    return np.minimum.reduceat(w_lo, np.concatenate([[0], np.cumsum(lengths)[:-1]])
+                               .astype(np.int64)) > 0
+
+
+def _write_accepted(st: _CertifyState, got: np.ndarray, pl: np.ndarray, ph: np.ndarray,
+                    r: np.ndarray, m: np.ndarray) -> None:
+    """Write the certified problems ``got``'s bounds (over sub's terms) and test values."""
     if not got.size:
         return
     g_rows = _problem_rows(st.sub.offsets, got)
     st.wl[g_rows], st.wh[g_rows] = pl[g_rows], ph[g_rows]
-    st.r_sub[got], st.mu[got] = r[acc], m[acc]
+    st.r_sub[got], st.mu[got] = r, m
     st.depth_ok[got] = True
     st.boxed[got] = True
     st.done[got] = True
