@@ -10,7 +10,9 @@ hot path uses an exact primal active-set simplex of its own, compiled with numba
 in parallel over problems. It starts at x0, which is feasible by construction (each
 |r_ij(x0)| <= sqrt(f_i(x0)) <= delta), moves to a vertex along the projected objective, and
 pivots with Bland's rule (no cycling on the degenerate vertices at the camera apexes).
-HiGHS is its check in the tests (``bounding_box_highs``).
+HiGHS is its check in the tests (``bounding_box_highs``). ``lp_minimize_cut`` solves the same
+LP by constraint generation (the certificate's 2N depth LPs a problem share its working
+set); the box's 2n LPs take few simplex steps each, and gained nothing from it.
 
 A direction in which the polytope is unbounded (near-zero baseline: the view cones do not
 close) gets the fallback ``x0 -/+ fallback_radius`` on that side, and is flagged.
@@ -321,7 +323,7 @@ def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw
 
 
 @nb.njit(cache=True, nogil=True)
-def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol, cut):
+def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     Q = offsets.shape[0] - 1
     n = A.shape[2]
     lo = np.empty((Q, n))
@@ -334,13 +336,6 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol, cut):
     for blk in range((Q + _BLOCK - 1) // _BLOCK):
         G_buf = np.empty((5 * longest, n))
         h_buf = np.empty(5 * longest)
-        # the constraint-generation LPs' working set (``lp_minimize_cut``)
-        mark = np.empty(5 * longest, dtype=np.int64)
-        wset = np.empty(5 * longest, dtype=np.int64)
-        Gw = np.empty((5 * longest, n))
-        hw = np.empty(5 * longest)
-        worst = np.empty(_CUT_ADD, dtype=np.int64)
-        keys = np.empty(_CUT_ADD)
         xs = np.empty(n)
         xo = np.empty(n)
         active = np.empty(n, dtype=np.int64)
@@ -355,7 +350,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol, cut):
             for k in range(n):
                 xs[k] = x0[q, k]
             status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo, active,
-                                 W, r, d, c, (mark, wset, Gw, hw, worst, keys), cut)
+                                 W, r, d, c)
     return lo, hi, status
 
 
@@ -364,11 +359,9 @@ _BLOCK = 64
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, cw, cut):
+def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
     """The box of one problem (rows G x <= h, feasible start xs) into lo, hi; its status
-    bits. xo, active, W, r, d, c are scratch; ``cw`` (mark, wset, Gw, hw, worst, keys): the
-    scratch of ``lp_minimize_cut``, which solves the LPs where ``cut`` (the same optima;
-    otherwise every LP runs over every row)."""
+    bits. xo, active, W, r, d, c are scratch."""
     n = xs.shape[0]
     status = 0
     # the start must be feasible; allow rounding at the scale of the constraint values
@@ -388,18 +381,12 @@ def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, cw, cut):
             lo[k] = xs[k] - radius
             hi[k] = xs[k] + radius
         return 2
-    mark, wset, Gw, hw, wbuf, kbuf = cw
-    nw = cut_start(G, h, G.shape[0] // 5, mark, wset, Gw, hw) if cut else 0
     for k in range(n):
         for sgn in (1.0, -1.0):
             for m in range(n):
                 c[m] = 0.0
             c[k] = sgn
-            if cut:
-                st, nw = lp_minimize_cut(G, h, c, xs, tol, xo, active, W, r, d, mark, wset,
-                                         Gw, hw, nw, wbuf, kbuf)
-            else:
-                st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
+            st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
             if st == 0:
                 v = xo[k]
             else:
@@ -423,7 +410,7 @@ def delta_from_cost(E: np.ndarray) -> np.ndarray:
 
 
 def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.ndarray,
-                   delta: np.ndarray | None = None, tol: float = 1e-10, cut: bool = True
+                   delta: np.ndarray | None = None, tol: float = 1e-10
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The box Omega of every problem: exact LPs from the feasible start x0.
 
@@ -432,8 +419,6 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
         x0: (Q, n) the linear estimate (feasible for the Eq. (6) polytope when its depths > 0).
         fallback_radius: (Q,) half-width used on an unbounded side (and for an infeasible start).
         delta: (Q,) the pixel bound; default ``diversification_delta(prob, x0)``.
-        cut: solve each LP by constraint generation (``lp_minimize_cut``: the same optimum,
-            without scanning all 5N rows at every simplex step); False: over every row.
     Returns:
         lo (Q, n), hi (Q, n), status (Q,) bit flags BOX_UNBOUNDED | BOX_INFEASIBLE_START |
         BOX_ITERATION_LIMIT (0 = exact).
@@ -443,7 +428,7 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
     return over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
                          (np.ascontiguousarray(x0, dtype=np.float64),
                           np.ascontiguousarray(delta, dtype=np.float64),
-                          np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol, cut))
+                          np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol,))
 
 
 def bounding_box_highs(prob: QuotientProblems, q: int, delta: float) -> tuple[np.ndarray, np.ndarray, bool]:

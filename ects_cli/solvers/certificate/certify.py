@@ -12,14 +12,14 @@ from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..box import bounding_boxes
 from ..kernels import over_listed
-from .ellipsoid import ellipsoid_bounds
 from .depth_bounds import (_depth_lp_kernel, _few_term_box, _few_terms, _inner_depth_kernel,
                            _problem_rows, _widen)
+from .ellipsoid import ellipsoid_bounds
 from .hessian import _hessian_test_of, _stationary
 from .result import _BEST_CASE_SLACK, CertificateOptions, CertificateReason, CertificateResult
 from .rounding import _cost_checkable, _cost_error, _covering_delta, _error_bounds, _point_state
-from .state import (_accept_bounds, _accept_box, _all_positive, _apply_prior, _CertifyState, _interval_test,
-                    _oriented_pass, _pair_pass, _take)
+from .state import (_accept_bounds, _accept_box, _all_positive, _apply_prior, _CertifyState,
+                    _interval_test, _oriented_pass, _pair_pass, _take)
 
 
 def certify_minima(prob: QuotientProblems, x: np.ndarray,

@@ -8,7 +8,8 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
-from ..box import _CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut, polytope_rows
+from ..box import (_CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut,
+                   polytope_rows)
 
 
 def _widen(lo: np.ndarray, hi: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:

@@ -28,50 +28,78 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Tightened (w_lo, w_hi) over the terms of ``problems`` (indices into ``sub``), in the
     order of ``_problem_rows(sub.offsets, problems)``, from sound bounds ``wl``, ``wh``
-    (over all of sub's terms, w_hi finite and > 0) at the points ``xs`` (P, n) with budgets ``delta``
-    (P,). Each round's ellipsoid range is widened by ``slack`` of its width plus 1e-12 of
+    (over all of sub's terms, w_hi finite and > 0) at the points ``xs`` (P, n) with
+    budgets ``delta`` (P,). Each round's ellipsoid range is widened by ``slack`` of its width plus 1e-12 of
     its magnitude and by 1e-12 of the depth's terms at x, as every other bound is, and only
     intersected with the bounds in hand (never looser)."""
     rows = _problem_rows(sub.offsets, problems)
     lengths = np.diff(sub.offsets)[problems]
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     tp = np.repeat(np.arange(problems.size), lengths)
     A, B = sub.A[rows], sub.B[rows]
     x_t = xs[tp]
     u0 = np.einsum("mjk,mk->mj", A, x_t) + sub.a[rows]          # (m, 2) at x
     w0 = np.einsum("mk,mk->m", B, x_t) + sub.b[rows]             # (m,) depths at x
     pad0 = 1e-12 * (np.einsum("mk,mk->m", np.abs(B), np.abs(x_t)) + np.abs(sub.b[rows]))
-    AtA = np.einsum("mjk,mjl->mkl", A, A)                        # (m, n, n)
+    n = sub.n
+    iu = np.triu_indices(n)
+    # the symmetric n x n products by their upper triangles (half the work of full ones)
+    AtA = np.einsum("mjk,mjl->mkl", A, A)[:, iu[0], iu[1]]         # (m, n (n + 1) / 2)
+    BB = (B[:, iu[0]] * B[:, iu[1]]) * np.where(iu[0] == iu[1], 1.0, 2.0)
     Atu = np.einsum("mjk,mj->mk", A, u0)                         # (m, n)
     uu = np.einsum("mj,mj->m", u0, u0)                           # (m,)
     lo, hi = wl[rows].copy(), wh[rows].copy()
     d2 = np.asarray(delta, dtype=np.float64) ** 2
+    live = np.arange(problems.size)           # problems whose bounds still move
     for _ in range(ROUNDS):
-        om = 1.0 / hi ** 2
-        Qm = np.add.reduceat(om[:, None, None] * AtA, starts, axis=0)   # (P, n, n)
-        g = np.add.reduceat(om[:, None] * Atu, starts, axis=0)           # (P, n)
-        F0 = np.add.reduceat(om * uu, starts)                            # (P,)
-        lam, V = np.linalg.eigh(Qm)
-        usable = (lam[:, 0] > 0) & (lam[:, 0] * MAX_CONDITION > lam[:, -1])
-        inv_lam = np.where(usable[:, None], 1.0 / np.where(usable[:, None], lam, 1.0), 0.0)
-        # centre y_c = -Q^-1 g (x = x_hat + y), radius^2 = delta^2 - F0 + g' Q^-1 g
-        Vg = np.einsum("pkl,pk->pl", V, g)
-        yc = -np.einsum("pkl,pl->pk", V, inv_lam * Vg)
-        r2 = np.maximum(d2 - F0 + np.einsum("pl,pl->p", inv_lam, Vg ** 2), 0.0)
-        VB = np.einsum("mkl,mk->ml", V[tp], B)                           # (m, n)
-        half = np.sqrt(r2[tp] * np.einsum("ml,ml->m", inv_lam[tp], VB ** 2))
-        mid = w0 + np.einsum("mk,mk->m", B, yc[tp])
-        pad = slack * 2.0 * half + 1e-12 * (np.abs(mid) + half) + pad0
-        ok = usable[tp]
-        new_lo = np.where(ok, np.maximum(lo, mid - half - pad), lo)
-        new_hi = np.where(ok, np.minimum(hi, mid + half + pad), hi)
-        # the ranges must still hold x's own depths (rounding at a camera centre): where
-        # not, the problem keeps the bounds it had
-        bad = np.zeros(problems.size, dtype=bool)
-        np.logical_or.at(bad, tp, ~((new_lo <= w0) & (w0 <= new_hi)))
-        keep = ~bad[tp]
-        changed = np.any(keep & ((new_lo != lo) | (new_hi != hi)))
-        lo, hi = np.where(keep, new_lo, lo), np.where(keep, new_hi, hi)
-        if not changed:
+        t_rows = _problem_rows(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), live)
+        starts = np.concatenate([[0], np.cumsum(lengths[live])[:-1]]).astype(np.int64)
+        lo_r, hi_r = _round((AtA[t_rows], BB[t_rows], iu), Atu[t_rows], uu[t_rows], B[t_rows],
+                            w0[t_rows], pad0[t_rows], lo[t_rows], hi[t_rows], d2[live],
+                            starts, np.repeat(np.arange(live.size), lengths[live]), slack)
+        # a problem whose widest range shrank by under 1 % leaves the rounds
+        width = np.maximum(hi[t_rows] - lo[t_rows], 1e-300)
+        shrink = np.maximum.reduceat((hi_r - lo_r) / width, starts) if live.size else width
+        lo[t_rows], hi[t_rows] = lo_r, hi_r
+        live = live[shrink < 0.99]
+        if not live.size:
             break
     return lo, hi
+
+
+def _round(sym: tuple, Atu: np.ndarray, uu: np.ndarray, B: np.ndarray, w0: np.ndarray,
+           pad0: np.ndarray, lo: np.ndarray, hi: np.ndarray, d2: np.ndarray,
+           starts: np.ndarray, tp: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
+    """One round over the terms of some problems (CSR ``starts``, ``tp`` each term's
+    problem): the ellipsoid at w_max = ``hi``, its depth ranges intersected with [lo, hi]
+    (a problem whose ranges would miss x's own depth ``w0`` keeps lo, hi). ``sym``: A_i'A_i
+    and B_i B_i' by their upper triangles ``iu`` (off-diagonal B B' doubled)."""
+    AtA, BB, iu = sym
+    n = B.shape[1]
+    om = 1.0 / hi ** 2
+    Qu = np.add.reduceat(om[:, None] * AtA, starts, axis=0)             # (P, n(n+1)/2)
+    Qm = np.empty((starts.size, n, n))
+    Qm[:, iu[0], iu[1]] = Qu
+    Qm[:, iu[1], iu[0]] = Qu
+    g = np.add.reduceat(om[:, None] * Atu, starts, axis=0)               # (P, n)
+    F0 = np.add.reduceat(om * uu, starts)                                # (P,)
+    lam, V = np.linalg.eigh(Qm)
+    usable = (lam[:, 0] > 0) & (lam[:, 0] * MAX_CONDITION > lam[:, -1])
+    inv_lam = np.where(usable[:, None], 1.0 / np.where(usable[:, None], lam, 1.0), 0.0)
+    # centre y_c = -Q^-1 g (x = x_hat + y), radius^2 = delta^2 - F0 + g' Q^-1 g
+    Vg = np.einsum("pkl,pk->pl", V, g)
+    yc = -np.einsum("pkl,pl->pk", V, inv_lam * Vg)
+    r2 = np.maximum(d2 - F0 + np.sum(inv_lam * Vg ** 2, axis=1), 0.0)
+    # B_k' Q^-1 B_k from Q^-1's upper triangle and B_k B_k''s (no n x n product per term)
+    Qinv = np.einsum("pkl,pl,pjl->pkj", V, inv_lam, V)[:, iu[0], iu[1]]
+    half = np.sqrt(r2[tp] * np.maximum(np.sum(BB * Qinv[tp], axis=1), 0.0))
+    mid = w0 + np.sum(B * yc[tp], axis=1)
+    pad = slack * 2.0 * half + 1e-12 * (np.abs(mid) + half) + pad0
+    ok = usable[tp]
+    new_lo = np.where(ok, np.maximum(lo, mid - half - pad), lo)
+    new_hi = np.where(ok, np.minimum(hi, mid + half + pad), hi)
+    # the ranges must still hold x's own depths (rounding at a camera centre): where
+    # not, the problem keeps the bounds it had
+    bad = np.zeros(starts.size, dtype=bool)
+    np.logical_or.at(bad, tp, ~((new_lo <= w0) & (w0 <= new_hi)))
+    keep = ~bad[tp]
+    return np.where(keep, new_lo, lo), np.where(keep, new_hi, hi)
