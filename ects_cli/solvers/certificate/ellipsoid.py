@@ -53,9 +53,9 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     for _ in range(ROUNDS):
         t_rows = _problem_rows(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), live)
         starts = np.concatenate([[0], np.cumsum(lengths[live])[:-1]]).astype(np.int64)
-        lo_r, hi_r = _round((AtA[t_rows], BB[t_rows], iu), Atu[t_rows], uu[t_rows], B[t_rows],
-                            w0[t_rows], pad0[t_rows], lo[t_rows], hi[t_rows], d2[live],
-                            starts, np.repeat(np.arange(live.size), lengths[live]), slack)
+        terms = tuple(v[t_rows] for v in (AtA, BB, Atu, uu, B, w0, pad0))
+        lo_r, hi_r = _round(terms, iu, lo[t_rows], hi[t_rows], d2[live], starts,
+                            np.repeat(np.arange(live.size), lengths[live]), slack)
         # a problem whose widest range shrank by under 1 % leaves the rounds
         width = np.maximum(hi[t_rows] - lo[t_rows], 1e-300)
         shrink = np.maximum.reduceat((hi_r - lo_r) / width, starts) if live.size else width
@@ -66,14 +66,15 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     return lo, hi
 
 
-def _round(sym: tuple, Atu: np.ndarray, uu: np.ndarray, B: np.ndarray, w0: np.ndarray,
-           pad0: np.ndarray, lo: np.ndarray, hi: np.ndarray, d2: np.ndarray,
-           starts: np.ndarray, tp: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
+def _round(terms: tuple[np.ndarray, ...], iu: tuple[np.ndarray, np.ndarray], lo: np.ndarray,
+           hi: np.ndarray, d2: np.ndarray, starts: np.ndarray, tp: np.ndarray, slack: float
+           ) -> tuple[np.ndarray, np.ndarray]:
     """One round over the terms of some problems (CSR ``starts``, ``tp`` each term's
     problem): the ellipsoid at w_max = ``hi``, its depth ranges intersected with [lo, hi]
-    (a problem whose ranges would miss x's own depth ``w0`` keeps lo, hi). ``sym``: A_i'A_i
-    and B_i B_i' by their upper triangles ``iu`` (off-diagonal B B' doubled)."""
-    AtA, BB, iu = sym
+    (a problem whose ranges would miss x's own depth w0 keeps lo, hi). ``terms``: per term
+    A_i'A_i and B_i B_i' by their upper triangles ``iu`` (off-diagonal B B' doubled),
+    A_i'(u, v)_i, |(u, v)_i|^2, B_i, w0 and its rounding pad, at x."""
+    AtA, BB, Atu, uu, B, w0, pad0 = terms
     n = B.shape[1]
     om = 1.0 / hi ** 2
     Qu = np.add.reduceat(om[:, None] * AtA, starts, axis=0)             # (P, n(n+1)/2)
