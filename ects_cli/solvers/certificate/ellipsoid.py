@@ -16,8 +16,10 @@ import numpy as np
 from ...problems import QuotientProblems
 from .depth_bounds import _problem_rows
 
-#: rounds of (ellipsoid from w_max, bounds from the ellipsoid)
+#: rounds of (ellipsoid from w_max, bounds from the ellipsoid) at most
 ROUNDS = 6
+#: a problem leaves the rounds once its widest range shrinks to more than this share
+SETTLED = 0.99
 #: a problem whose quadratic form is conditioned worse than this keeps its bounds (the
 #: rounding of its inverse could exceed the widening)
 MAX_CONDITION = 1e10
@@ -50,17 +52,19 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     lo, hi = wl[rows].copy(), wh[rows].copy()
     d2 = np.asarray(delta, dtype=np.float64) ** 2
     live = np.arange(problems.size)           # problems whose bounds still move
-    for _ in range(ROUNDS):
+    for k in range(ROUNDS):
         t_rows = _problem_rows(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), live)
         starts = np.concatenate([[0], np.cumsum(lengths[live])[:-1]]).astype(np.int64)
-        terms = tuple(v[t_rows] for v in (AtA, BB, Atu, uu, B, w0, pad0))
+        if k == 0 or live.size < last:
+            terms = tuple(v[t_rows] for v in (AtA, BB, Atu, uu, B, w0, pad0))
         lo_r, hi_r = _round(terms, iu, lo[t_rows], hi[t_rows], d2[live], starts,
                             np.repeat(np.arange(live.size), lengths[live]), slack)
-        # a problem whose widest range shrank by under 1 % leaves the rounds
+        # a problem whose widest range shrank by under 1 - SETTLED leaves the rounds
         width = np.maximum(hi[t_rows] - lo[t_rows], 1e-300)
         shrink = np.maximum.reduceat((hi_r - lo_r) / width, starts) if live.size else width
         lo[t_rows], hi[t_rows] = lo_r, hi_r
-        live = live[shrink < 0.99]
+        last = live.size
+        live = live[shrink < SETTLED]
         if not live.size:
             break
     return lo, hi
@@ -100,7 +104,6 @@ def _round(terms: tuple[np.ndarray, ...], iu: tuple[np.ndarray, np.ndarray], lo:
     new_hi = np.where(ok, np.minimum(hi, mid + half + pad), hi)
     # the ranges must still hold x's own depths (rounding at a camera centre): where
     # not, the problem keeps the bounds it had
-    bad = np.zeros(starts.size, dtype=bool)
-    np.logical_or.at(bad, tp, ~((new_lo <= w0) & (w0 <= new_hi)))
-    keep = ~bad[tp]
+    bad = np.maximum.reduceat((~((new_lo <= w0) & (w0 <= new_hi))).view(np.int8), starts)
+    keep = bad[tp] == 0
     return np.where(keep, new_lo, lo), np.where(keep, new_hi, hi)
