@@ -85,6 +85,11 @@ def _accept_box(st: _CertifyState, use: np.ndarray, lo: np.ndarray, hi: np.ndarr
     (_take_rows if full_rows else _take)(part, ok, use, st)
     st.boxed[use[ok]] = True
     st.done[use[ok]] = True
+    if full_rows and o.ellipsoid:
+        # the box's interval bounds are sound over S: the ellipsoid's second chance
+        again = ~ok & part[2]
+        if again.any():
+            _tighten_and_accept(st, use[again], part[0], part[1])
 
 
 def _pair_pass(st: _CertifyState, pend: np.ndarray, pairs: int) -> None:
@@ -129,13 +134,19 @@ def _accept_bounds(st: _CertifyState, pend: np.ndarray,
     _write_accepted(st, pend[use[acc]], pl, ph, r[acc], m[acc])
     if tighten and o.ellipsoid and not acc.all():
         # a second chance: the same bounds tightened by the cost budget (ellipsoid.py)
-        left = pend[use[~acc]]
-        lo, hi = ellipsoid_bounds(st.sub, left, st.xs[left], st.delta[left], pl, ph,
-                                  o.lp_slack)
-        rows = _problem_rows(st.sub.offsets, left)
-        pl, ph = pl.copy(), ph.copy()
-        pl[rows], ph[rows] = lo, hi
-        _accept_bounds(st, left, (pl, ph, _all_positive(st.sub, left, lo)), tighten=False)
+        _tighten_and_accept(st, pend[use[~acc]], pl, ph)
+
+
+def _tighten_and_accept(st: _CertifyState, left: np.ndarray, pl: np.ndarray,
+                        ph: np.ndarray) -> None:
+    """The problems ``left`` on their sound bounds (pl, ph over sub's terms) tightened by
+    ``ellipsoid_bounds``, through ``_accept_bounds``."""
+    lo, hi = ellipsoid_bounds(st.sub, left, st.xs[left], st.delta[left], pl, ph,
+                              st.o.lp_slack)
+    rows = _problem_rows(st.sub.offsets, left)
+    pl, ph = pl.copy(), ph.copy()
+    pl[rows], ph[rows] = lo, hi
+    _accept_bounds(st, left, (pl, ph, _all_positive(st.sub, left, lo)), tighten=False)
 
 
 def _all_positive(sub: QuotientProblems, problems: np.ndarray, w_lo: np.ndarray) -> np.ndarray:
