@@ -10,7 +10,9 @@ hot path uses an exact primal active-set simplex of its own, compiled with numba
 in parallel over problems. It starts at x0, which is feasible by construction (each
 |r_ij(x0)| <= sqrt(f_i(x0)) <= delta), moves to a vertex along the projected objective, and
 pivots with Bland's rule (no cycling on the degenerate vertices at the camera apexes).
-HiGHS is its check in the tests (``bounding_box_highs``).
+HiGHS is its check in the tests (``bounding_box_highs``). ``lp_minimize_cut`` solves the same
+LP by constraint generation (the certificate's 2N depth LPs a problem share its working
+set); the box's 2n LPs take few simplex steps each, and gained nothing from it.
 
 A direction in which the polytope is unbounded (near-zero baseline: the view cones do not
 close) gets the fallback ``x0 -/+ fallback_radius`` on that side, and is flagged.
@@ -227,6 +229,97 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
         active[na] = enter
         na += 1
     return 4
+
+
+#: rows of the working set a constraint-generation LP starts from: ``_CUT_TERMS`` terms
+#: spread along the problem (5 rows each); rows added per round; rounds before the full LP
+_CUT_TERMS = 4
+_CUT_ADD = 8
+_CUT_ROUNDS = 40
+
+
+@nb.njit(cache=True)
+def cut_start(G, h, nterms, mark, wset, Gw, hw):
+    """The working set of ``lp_minimize_cut`` for one problem: the 5 rows (Eq. (6) and
+    depth >= 0, as ``polytope_rows`` orders them) of ``_CUT_TERMS`` terms evenly spaced
+    over its ``nterms`` terms. ``mark`` (>= 5 nterms,) is cleared; returns the set's size."""
+    for i in range(5 * nterms):
+        mark[i] = 0
+    nw = 0
+    k = min(_CUT_TERMS, nterms)
+    for j in range(k):
+        t = (j * (nterms - 1)) // (k - 1) if k > 1 else 0
+        for rr in range(5 * t, 5 * t + 5):
+            if mark[rr] == 0:
+                nw = _cut_add(G, h, rr, mark, wset, Gw, hw, nw)
+    return nw
+
+
+@nb.njit(cache=True, inline="always")
+def _cut_add(G, h, row, mark, wset, Gw, hw, nw):
+    mark[row] = 1
+    wset[nw] = row
+    for k in range(G.shape[1]):
+        Gw[nw, k] = G[row, k]
+    hw[nw] = h[row]
+    return nw + 1
+
+
+@nb.njit(cache=True)
+def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw, worst,
+                    keys):
+    """``lp_minimize`` of min c.x s.t. G x <= h by constraint generation: the LP over the
+    working set (rows ``wset[:nw]``, copied in Gw, hw; ``mark`` flags them), then the rows
+    its optimum violates (the ``_CUT_ADD`` worst) are added and it is solved again, until
+    the optimum is feasible for every row. A relaxation's optimum that is feasible is the
+    full LP's optimum (its multipliers are those of the full LP, the other rows' zero), so
+    the value is the full LP's; each round checks the m rows once (O(m n)) instead of every
+    simplex step of the full LP scanning them. Where the working set is unbounded along
+    d, the rows blocking that ray first are added (none: the full LP is unbounded too).
+    The set grows across calls on one problem (pass ``nw`` back in). ``worst`` and ``keys``
+    (_CUT_ADD,) are scratch. Returns (status as ``lp_minimize``, nw)."""
+    m, n = G.shape
+    for _ in range(_CUT_ROUNDS):
+        if nw + _CUT_ADD > Gw.shape[0]:
+            break
+        st = lp_minimize(Gw[:nw], hw[:nw], c, x0, tol, x, active, W, r, d)
+        if st == 4:
+            break
+        # the _CUT_ADD rows out of the set that are violated most at x (st == 0) or
+        # that block the ray x + t d first (st == 1), sorted by that key, largest first
+        na = 0
+        scale = 0.0
+        for k in range(n):
+            scale = max(scale, abs(x[k]))
+        for i in range(m):
+            if mark[i] != 0:
+                continue
+            gx = 0.0
+            gd = 0.0
+            for k in range(n):
+                gx += G[i, k] * x[k]
+                gd += G[i, k] * d[k]
+            if st == 0:
+                key = gx - h[i]
+                if not key > 1e-13 * (1.0 + scale):
+                    continue
+            else:
+                if not gd > tol:
+                    continue
+                key = -(h[i] - gx) / gd
+            if na == _CUT_ADD and not key > keys[na - 1]:
+                continue
+            j = na if na < _CUT_ADD else na - 1
+            na = min(na + 1, _CUT_ADD)
+            while j > 0 and key > keys[j - 1]:
+                worst[j], keys[j] = worst[j - 1], keys[j - 1]
+                j -= 1
+            worst[j], keys[j] = i, key
+        if na == 0:
+            return st, nw
+        for j in range(na):
+            nw = _cut_add(G, h, worst[j], mark, wset, Gw, hw, nw)
+    return lp_minimize(G, h, c, x0, tol, x, active, W, r, d), nw
 
 
 @nb.njit(cache=True, nogil=True)
