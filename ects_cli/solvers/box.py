@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import over_problems
 
 #: status codes per problem (bit flags)
@@ -353,9 +354,6 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
                                  W, r, d, c)
     return lo, hi, status
 
-
-#: problems per block of a parallel kernel's scratch buffers
-_BLOCK = 64
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py

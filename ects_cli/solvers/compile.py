@@ -53,6 +53,7 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "certificate_vertex": (("solvers.certificate.hessian", "_vertex_test_listed"),),
     "certificate_interval": (("solvers.certificate.hessian", "_interval_vertex_kernel"),),
     "certificate_inner": (("solvers.certificate.depth_bounds", "_inner_depth_kernel"),),
+    "certificate_ellipsoid": (("solvers.certificate.ellipsoid", "_ellipsoid_kernel"),),
     "certificate_lp": (("solvers.certificate.depth_bounds", "_depth_lp_kernel"),
                        ("solvers.certificate.outer_polytope", "_oriented_depth_kernel")),
     "box": (("solvers.box", "_boxes_kernel"),),
@@ -70,7 +71,8 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 ON_DEMAND_GROUPS = ("certificate_lp",)
 
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
-                      "certificate_interval", "certificate_inner", "certificate_lp", "box")
+                      "certificate_interval", "certificate_inner", "certificate_ellipsoid",
+                      "certificate_lp", "box")
 ALL_GROUPS = tuple(GROUP_KERNELS)
 
 
@@ -165,6 +167,10 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
                                   np.ones(1), 1e-6)
     elif name == "certificate_inner":
         c._inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
+    elif name == "certificate_ellipsoid":
+        from .certificate.ellipsoid import ellipsoid_bounds
+        M = prob.num_terms
+        ellipsoid_bounds(prob, one, x0, np.ones(1), np.full(M, 0.5), np.full(M, 2.0), 1e-8)
     else:
         c._depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                            np.zeros(1, dtype=np.int64), 1e-10)
@@ -316,7 +322,8 @@ def _compile_on_demand(kernel) -> None:
 #: a process that compiles a family compiles each shared callee once. The box comes
 #: first: its simplex and polytope rows are then in the cache for the others
 _FAMILIES = (("box", "certificate_pair", "certificate_vertex", "certificate_inner",
-              "certificate_lp", "certificate_interval", "certificate_state", "slack_lp"),
+              "certificate_lp", "certificate_interval", "certificate_state",
+              "certificate_ellipsoid", "slack_lp"),
              ("linear", "camera", "polish_l2", "ects", "polish_linf", "polish_full",
               "reduced_camera"))
 

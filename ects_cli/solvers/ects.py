@@ -38,6 +38,7 @@ import numpy as np
 from ..problems import QuotientProblems
 from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
+from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (costs, gauss_newton_step, over_problems, rng_normal, rng_seed,
                       rng_uniform, term_cost_and_gradient)
 
@@ -186,9 +187,6 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                 tabu_radius, newton, ladder, vec, tabu, fview_buf, grads_buf, Hgn)
     return xbest, out_l2, out_linf, iters, evals
 
-
-#: problems per block of the kernel's scratch buffers
-_BLOCK = 64
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py

@@ -10,6 +10,7 @@ import numpy as np
 from ...problems import QuotientProblems
 from ..box import (_CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut,
                    polytope_rows)
+from ..chunks import PROBLEM_BLOCK as _PAIR_BLOCK
 
 
 def _widen(lo: np.ndarray, hi: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +88,6 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
 #: the pair polytopes' edges are clipped by the other view's cone widened by this share of
 #: delta: a vertex that rounding would cut off lies inside a clipped segment instead
 _PAIR_CLIP_SLACK = 1e-8
-_PAIR_BLOCK = 64
 
 
 @nb.njit(cache=True)
