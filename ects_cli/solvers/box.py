@@ -111,6 +111,25 @@ def _solve_small(M, r, k):
     return True
 
 
+@nb.njit(cache=True, inline="always")
+def _bland_leaving(r, active, count, tol):
+    """The active row to release: among the first ``count`` multipliers below -tol, the one
+    of the smallest row index (Bland's rule, so the simplex cannot cycle); -1 if none."""
+    qsel = -1
+    for p in range(count):
+        if r[p] < -tol and (qsel < 0 or active[p] < active[qsel]):
+            qsel = p
+    return qsel
+
+
+@nb.njit(cache=True, inline="always")
+def lp_scratch(n):
+    """The scratch of one ``lp_minimize`` over n unknowns: the optimum xo, the active set,
+    the working matrix W and vectors r, d, and the objective c."""
+    return (np.empty(n), np.empty(n, dtype=np.int64), np.empty((n, n)), np.empty(n),
+            np.empty(n), np.empty(n))
+
+
 @nb.njit(cache=True)
 def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     """min c.x s.t. G x <= h from a feasible x0: exact primal active-set simplex.
@@ -155,10 +174,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
             if na > 0 and np.sqrt(dn) <= tol * cn:
                 # c is in the span of the active normals: optimal unless a multiplier is
                 # negative; then drop it (Bland: smallest row index) and go on
-                qsel = -1
-                for p in range(na):
-                    if r[p] < -tol and (qsel < 0 or active[p] < active[qsel]):
-                        qsel = p
+                qsel = _bland_leaving(r, active, na, tol)
                 if qsel < 0:
                     return 0
                 active[qsel] = active[na - 1]
@@ -173,10 +189,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
                 r[p] = -c[p]
             if not _solve_small(W, r, n):
                 return 4
-            qsel = -1
-            for p in range(n):
-                if r[p] < -tol and (qsel < 0 or active[p] < active[qsel]):
-                    qsel = p
+            qsel = _bland_leaving(r, active, n, tol)
             if qsel < 0:
                 return 0
             # leave row qsel, keep the others tight: N d = -e_qsel
@@ -338,12 +351,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
         G_buf = np.empty((5 * longest, n))
         h_buf = np.empty(5 * longest)
         xs = np.empty(n)
-        xo = np.empty(n)
-        active = np.empty(n, dtype=np.int64)
-        W = np.empty((n, n))
-        r = np.empty(n)
-        d = np.empty(n)
-        c = np.empty(n)
+        xo, active, W, r, d, c = lp_scratch(n)
         for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
             s, e = offsets[q], offsets[q + 1]
             G, h = G_buf[:5 * (e - s)], h_buf[:5 * (e - s)]

@@ -9,8 +9,9 @@ import numpy as np
 
 from ...problems import QuotientProblems
 from ..box import (_CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut,
-                   polytope_rows)
+                   lp_scratch, polytope_rows)
 from ..chunks import PROBLEM_BLOCK as _PAIR_BLOCK
+from ..kernels import term_depth
 
 
 def _widen(lo: np.ndarray, hi: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
@@ -55,12 +56,7 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
         G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
-        xo = np.empty(n)
-        active = np.empty(n, dtype=np.int64)
-        W = np.empty((n, n))
-        r = np.empty(n)
-        d = np.empty(n)
-        c = np.empty(n)
+        xo, active, W, r, d, c = lp_scratch(n)
         xs = x[q].copy()
         nw = cut_start(G, h, e - s, mark, wset, Gw, hw) if cut else 0
         for i in range(s, e):
@@ -75,9 +71,7 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
                 if st != 0:
                     status[p] |= st
                     continue
-                v = b[i]
-                for k in range(n):
-                    v += B[i, k] * xo[k]
+                v = term_depth(B, b, xo, i)
                 if sgn > 0:
                     w_lo[i] = v
                 else:

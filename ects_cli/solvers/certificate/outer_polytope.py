@@ -7,6 +7,7 @@ import numba as nb
 import numpy as np
 
 from ..box import lp_minimize, polytope_rows
+from ..kernels import term_depth
 from .hessian import _symmetric_eig
 
 
@@ -143,9 +144,7 @@ def _depth_range(Gk, hk, B, b, i, xq, tol, slack, w_lo, w_hi, scratch):
             c[k] = sgn * B[i, k]
         if lp_minimize(Gk, hk, c, xq, tol, xo, active, W, r, d) != 0:
             return False
-        v = b[i]
-        for k in range(n):
-            v += B[i, k] * xo[k]
+        v = term_depth(B, b, xo, i)
         if sgn > 0:
             w_lo[i] = v
         else:
