@@ -13,8 +13,8 @@ import numpy as np
 
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_solve, concat_parts, marquardt_damped, over_chunks
-from .local import (CONVERGED_FTOL, LmStop, clear_normal_equations, lm_scratch,
-                    predicted_gain)
+from .local import (CONVERGED_FTOL, LM_MAX_DAMPING, LmStop, clear_normal_equations,
+                    damping_after_accept, lm_scratch, predicted_gain)
 from .opencv_projection import project_full
 
 
@@ -85,14 +85,14 @@ def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, g
                         g[a] = gz[a]
                         for b in range(3):
                             H[a, b] = Hz[a, b]
-                    lam = max(lam * 0.1, 1e-12)
                     accepted = True
                     break
             lam *= 10.0
-            if lam > 1e16:
+            if lam > LM_MAX_DAMPING:
                 break
         if not accepted or df <= ftol * f_old:
             break
+        lam = damping_after_accept(lam)
     return f
 
 

@@ -69,6 +69,17 @@ def _normal_equations(r, J, H, g):
             H[l, k] = H[k, l]
 
 
+#: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this
+LM_MAX_DAMPING = 1e16
+
+
+@nb.njit(cache=True, inline="always")
+def damping_after_accept(lam):
+    """Marquardt's damping after an accepted step: a tenth, floored at 1e-12 (the schedule
+    of every compiled LM here; a refused step multiplies it by 10)."""
+    return max(lam * 0.1, 1e-12)
+
+
 @nb.njit(cache=True)
 def lm_scratch(n):
     """The buffers of a Gauss-Newton step over n unknowns that carries the tried point's
@@ -140,14 +151,14 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
                         x[k] = z[k]
                     f_old = f
                     f = fz
-                    lam = max(lam * 0.1, 1e-12)
                     accepted = True
                     break
             lam *= 10.0
-            if lam > 1e16:
+            if lam > LM_MAX_DAMPING:
                 break
         if not accepted:
             break
+        lam = damping_after_accept(lam)
         residual_jacobian(Aq, aq, Bq, bq, x, r, J)
         if df <= ftol * f_old:
             break

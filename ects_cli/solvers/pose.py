@@ -11,7 +11,8 @@ import numpy as np
 
 from ..timing import stage
 from .kernels import cholesky_solve, marquardt_damped
-from .local import LmStop, clear_normal_equations, lm_scratch, predicted_gain
+from .local import (LmStop, clear_normal_equations, damping_after_accept, lm_scratch,
+                    predicted_gain)
 from .opencv_projection import distort
 
 
@@ -170,7 +171,7 @@ def _pose_lm_one(R, t, cam, X, xy, s, e, max_iter, ftol, predicted_stop):
             t[:] = tz
             H[:, :] = Hz
             g[:] = gz
-            lam = max(lam * 0.1, 1e-12)
+            lam = damping_after_accept(lam)
             fresh = True
             if gain <= ftol * f_old:
                 break
