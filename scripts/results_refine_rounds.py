@@ -1,5 +1,5 @@
 """The outlier removal's two trial settings, measured: how many rounds pick one candidate
-per problem by its refit (``remove_outliers(refine_rounds=...)``; later rounds take every
+per problem by its refit (``RemovalOptions.refine_rounds``; later rounds take every
 candidate), and how many LM steps each refit trial takes (``local_l2``'s 10 against 50).
 Rounds, time, recall and false removals (clean observations within 2 px that were
 detached) per setting, on every sample scene and the shared COLMAP video model (where

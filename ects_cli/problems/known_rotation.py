@@ -352,7 +352,7 @@ def _f64(a: np.ndarray) -> np.ndarray:
 @nb.njit(cache=True, nogil=True)
 def _numerators_depths_kernel(AX, At, BX, Bt, image, track, t, X, num, depth):
     """Numerators num (M, 2) and depths depth (M,) of every observation, into the buffers
-    (one pass; numpy's stacked 2x3 products took 0.2 s at 480 k observations)."""
+    (one pass, with no numpy temporaries per observation)."""
     for m in range(image.shape[0]):
         i, p = image[m], track[m]
         for j in range(2):

@@ -77,8 +77,8 @@ class RobustOptions:
     refine_max_terms: int | None = 50
     """'refine': a problem with more kept terms takes every candidate of its LP each round
     (a long track: one candidate a round would re-solve it once per outlier); None: none.
-    On the COLMAP video model with 5 % displaced (tracks of up to 71 views) 20 doubled
-    the clean observations removed (2.2 % to 4.2 %, the same recall), 40 gave 2.6 %."""
+    Chosen on the COLMAP video model with 5 % of its observations displaced: a lower
+    value removed more clean observations at the same recall."""
 
     def __post_init__(self) -> None:
         if self.strategy not in ("refine", "olsson"):
