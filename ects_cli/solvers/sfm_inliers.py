@@ -16,7 +16,7 @@ from .linear_known_rotation import LinearInit, linear_initialization
 from .outliers import remove_outliers_known_rotations
 from .outliers.known_rotations import KnownRotationRobustResult
 from .pipeline import EstimationOptions, l2_solver
-from .schur_lm import schur_lm
+from .schur_lm import LmTolerances, schur_lm
 
 #: the stage's joint re-solves only decide which observations are within the threshold (the
 #: methods then solve the kept ones to full precision): a cost converged to 1e-9 relative
@@ -35,7 +35,7 @@ class StageResolve:
     def __call__(self, sub: KnownRotationSystem, t: np.ndarray, X: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
         r = schur_lm(sub, t, X, sub.default_gauge(t), max_iterations=self.max_iterations,
-                     ftol=STAGE_FTOL, xtol=STAGE_XTOL)
+                     tol=LmTolerances(ftol=STAGE_FTOL, xtol=STAGE_XTOL))
         return r.t, r.X
 
 
