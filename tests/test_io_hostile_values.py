@@ -381,3 +381,15 @@ def test_empty_file_is_one_line_naming_it(tmp_path, capsys, case):
     line = refused(["info", m], capsys)
     assert make.file in line or "no registered image" in line, line
     assert digest(m) == before and not out.exists() and leftovers(tmp_path) == []
+
+
+def test_a_folder_of_several_txt_files_says_which_to_name(tmp_path, capsys):
+    """Several BAL problems in one folder (as GTSAM ships them): the error names the files
+    and asks for one, instead of 'unknown model format'."""
+    m = tmp_path / "bal"
+    m.mkdir()
+    for n in ("d.txt", "b.txt", "a.txt", "c.txt"):
+        (m / n).write_text("1 1 1\n")
+    line = refused(["info", m], capsys, "4 .txt files", "a.txt, b.txt, c.txt, ...",
+                   "name the model file")
+    assert "unknown model format" not in line

@@ -59,9 +59,14 @@ def detect_format(path: str | os.PathLike) -> str:
         return "vgg"
     if any(n.endswith(".P") for n in names):
         return "vgg"
-    txt = [n for n in names if n.endswith(".txt")]
+    txt = sorted(n for n in names if n.endswith(".txt"))
     if len(txt) == 1:
         return detect_format(p / txt[0])
+    if txt:
+        # several BAL problems often share a folder: which one is the model is the user's call
+        shown = ", ".join(txt[:3]) + (", ..." if len(txt) > 3 else "")
+        raise ModelError(path, f"{len(txt)} .txt files ({shown}) and no COLMAP, Bundler or "
+                               "VGG files: name the model file (a BAL .txt or a Bundler .out)")
     raise ModelError(path, "unknown model format (no COLMAP, Bundler, VGG or BAL files found); "
                            "use --input-format")
 
