@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .camera import project, projection_errors
-from .csr import group_rows
+from .csr import group_rows, offsets_from_lengths
 from .scene import Scene
 
 
@@ -104,7 +104,7 @@ def reprojection_stats(scene: Scene, xyz: np.ndarray | None = None,
         return ReprojectionStats(num_points, 0, nan, nan, nan, nan, nan, nan, nan, 0)
     # tracks without observations carry no error (reduceat would repeat a neighbour's)
     has = np.diff(off) > 0
-    off = np.concatenate([[0], np.cumsum(np.diff(off)[has])]).astype(np.int64)
+    off = offsets_from_lengths(np.diff(off)[has])
     trms = track_rms(err, off)
     tmax = np.maximum.reduceat(err, off[:-1])
     return ReprojectionStats(

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .csr import offsets_from_lengths
+
 
 @dataclass
 class Scene:
@@ -166,7 +168,7 @@ class Scene:
         out = self._copy_with(
             obs_image=self.obs_image[obs], obs_xy=self.obs_xy[obs],
             obs_keypoint=self.obs_keypoint[obs],
-            track_offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            track_offsets=offsets_from_lengths(lengths),
             points_xyz=(self.points_xyz if xyz is None else
                         np.asarray(xyz, dtype=np.float64).reshape(-1, 3))[keep_idx],
             points_rgb=self.points_rgb[keep_idx],
@@ -183,7 +185,7 @@ class Scene:
         return self._copy_with(
             obs_image=self.obs_image[keep], obs_xy=self.obs_xy[keep],
             obs_keypoint=self.obs_keypoint[keep],
-            track_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+            track_offsets=offsets_from_lengths(counts))
 
     def observed_keypoints_only(self) -> "Scene":
         """A copy whose images hold only the keypoints an observation uses, in their
@@ -202,7 +204,7 @@ class Scene:
         new_index = np.cumsum(used) - 1          # the kept keypoints' new global index
         owner = np.repeat(np.arange(self.num_images), np.diff(offs))
         counts = np.bincount(owner[used], minlength=self.num_images)
-        new_offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        new_offs = offsets_from_lengths(counts)
         kp = self.obs_keypoint.copy()
         kp[has] = new_index[flat] - new_offs[self.obs_image[has]]
         return self._copy_with(kp_xy=self.kp_xy[used], kp_offsets=new_offs, obs_keypoint=kp)

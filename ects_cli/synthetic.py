@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .csr import offsets_from_lengths
 from .scene import Scene
 
 
@@ -84,7 +85,7 @@ def paper_scene(num_points: int = 1000, num_views: int = 10, noise: float = 0.01
         img_ids=np.arange(1, num_views + 1, dtype=np.int64),
         obs_image=im.astype(np.int64), obs_xy=obs,
         obs_keypoint=np.full(pt.size, -1, dtype=np.int64),
-        track_offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        track_offsets=offsets_from_lengths(lengths),
         points_xyz=X.copy(), points_rgb=np.full((num_points, 3), 128, dtype=np.uint8),
         point_ids=np.arange(1, num_points + 1, dtype=np.int64),
         meta={"format": "synthetic", "generator": "paper_scene", "seed": seed, "noise": noise},
@@ -199,7 +200,7 @@ def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,
     x /= np.linalg.norm(x, axis=1, keepdims=True)
     R = np.stack([x, np.cross(z, x), z], axis=1)
     t = -np.einsum("nij,nj->ni", R, C)
-    offsets = np.concatenate([[0], np.cumsum(L)]).astype(np.int64)
+    offsets = offsets_from_lengths(L)
     M = int(offsets[-1])
     track = np.repeat(np.arange(P), L)
     k = np.arange(M) - offsets[track]
@@ -226,7 +227,7 @@ def ring_scene(num_images: int = 1000, num_observations: int = 1_000_000,
     observed = np.bincount(image, minlength=I)
     extra = np.round(observed * (1.0 - observed_share) / observed_share).astype(np.int64)
     per_image = observed + extra
-    kp_offsets = np.concatenate([[0], np.cumsum(per_image)]).astype(np.int64)
+    kp_offsets = offsets_from_lengths(per_image)
     first = np.concatenate([[0], np.cumsum(observed)])[:-1]
     rank = np.empty(M, dtype=np.int64)
     rank[order] = np.arange(M) - first[image[order]]

@@ -27,6 +27,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 from ..geometry import nearest_rotation
 from .file_tracks import FileTracks
@@ -125,7 +126,7 @@ def build_scene(path: str | os.PathLike, cameras: BundlerCameras, tracks: FileTr
     if dropped:
         track_of = np.repeat(np.arange(P), lengths)
         lengths = np.bincount(track_of[keep], minlength=P)
-        track_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        track_offsets = offsets_from_lengths(lengths)
         obs_cam, obs_key, obs_xy_b = obs_cam[keep], obs_key[keep], obs_xy_b[keep]
     obs_image = index[obs_cam]
 
@@ -340,7 +341,7 @@ def read(path: str | os.PathLike, image_size: tuple[int, int] | None = None,
     if pos != T:
         ns.fail(pos, f"{T - pos} unexpected numbers after the last point")
 
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    offsets = offsets_from_lengths(lengths)
     M = int(offsets[-1])
     ob = np.repeat(starts + 7 - 4 * offsets[:-1], lengths) + 4 * np.arange(M, dtype=np.int64)
     obs_cam = ns.check_integers(ob, "a camera index", lo=0, hi=C)

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 from ..scene import Scene
 from ..geometry import quaternions_from_rotations, rotations_from_quaternions
@@ -206,14 +207,14 @@ def scene_from_reconstruction(rec: "pycolmap.Reconstruction") -> Scene:
         cam_params=[np.array(c.params, dtype=np.float64) for c in cams],
         img_ids=np.array(reg, dtype=np.int64), img_qvec=h[:, 1:5].copy(), img_tvec=h[:, 5:8].copy(),
         img_camera_ids=np.array([t[8] for t in heads], dtype=np.int64), img_names=names,
-        kp_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        kp_offsets=offsets_from_lengths(counts),
         kp_xy=np.concatenate(kps) if kps else np.zeros((0, 2)),
         kp_point3D_ids=np.concatenate(pids) if pids else np.zeros(0, np.uint64),
         pt_ids=np.array([pid for pid, _ in pts], dtype=np.uint64),
         pt_xyz=np.array([pt.xyz for _, pt in pts], dtype=np.float64).reshape(-1, 3),
         pt_rgb=np.array([pt.color for _, pt in pts], dtype=np.uint8).reshape(-1, 3),
         pt_error=np.array([pt.error for _, pt in pts], dtype=np.float64),
-        track_offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        track_offsets=offsets_from_lengths(lengths),
         track_image_ids=el[:, 0].astype(np.uint32), track_point2D_idx=el[:, 1].astype(np.uint32))
     src = "<pycolmap.Reconstruction>"
     for c, p in zip(a.cam_ids, a.cam_params):

@@ -33,6 +33,7 @@ from typing import Callable
 import numba as nb
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 from ..geometry import QUATERNION_MIN_NORM
 
@@ -227,7 +228,7 @@ def _parse_images(path: Path, buf) -> dict:
     ids = np.array([t[0] for t in heads], dtype=np.int64)
     cams = np.array([t[8] for t in heads], dtype=np.int64)
     counts_a = np.array(counts, dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(counts_a)]).astype(np.int64)
+    offsets = offsets_from_lengths(counts_a)
     K = int(offsets[-1])
     kp_xy = np.empty((K, 2))
     kp_id = np.empty(K, dtype=np.uint64)
@@ -292,7 +293,7 @@ def read_points(path: Path) -> dict:
     _check_end(path, raw, int(pos))
     heads = buf[starts[:, None] + np.arange(POINT_HEADER_DTYPE.itemsize)]
     heads = heads.view(POINT_HEADER_DTYPE).reshape(n)
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    offsets = offsets_from_lengths(lengths)
     tracks = np.empty(8 * int(offsets[-1]), dtype=np.uint8)
     _gather_tracks(buf, starts, lengths, tracks)
     tracks = tracks.view(TRACK_DTYPE)

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 from ..scene import Scene
 from ..geometry import quaternions_from_rotations, rotations_from_quaternions
@@ -104,7 +105,7 @@ def _permutation(ids: np.ndarray, file_ids: Any) -> np.ndarray:
 def _csr_gather(offsets: np.ndarray, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows of the CSR blocks ``order`` concatenated, and the new offsets."""
     counts = np.diff(offsets)[order]
-    new = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    new = offsets_from_lengths(counts)
     idx = np.repeat(offsets[:-1][order] - new[:-1], counts) + np.arange(int(new[-1]), dtype=np.int64)
     return idx, new
 
@@ -238,7 +239,7 @@ def scene_from_arrays(a: ColmapArrays, files: tuple[Path, Path, Path], path: Any
     flat = kp_offsets[obs_image] + obs_kp
     obs_xy = kp_xy[flat]
     point_ids = point_ids_u.astype(np.int64)
-    track_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    track_offsets = offsets_from_lengths(lengths)
     # images.bin names the 3-D point of each keypoint too; COLMAP's files agree with the
     # tracks, and the writer derives it from the tracks, so only count disagreements
     obs_pid = np.repeat(point_ids_u, lengths)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..scene import Scene
 
 
@@ -58,7 +59,7 @@ def image_keypoints(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     starts = np.concatenate([[0], np.cumsum(n_extra)[:-1]])
     rank = np.arange(order.size) - starts[img]
     idx[order] = counts[img] + rank
-    new_offs = np.concatenate([[0], np.cumsum(counts + n_extra)]).astype(np.int64)
+    new_offs = offsets_from_lengths(counts + n_extra)
     out = np.empty((int(new_offs[-1]), 2))
     old_img = np.repeat(np.arange(I), counts)
     out[new_offs[old_img] + (np.arange(all_kp.shape[0]) - offs[old_img])] = all_kp

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 from ..geometry import QUATERNION_MIN_NORM
 from .text import NumberStream, read_body
@@ -124,7 +125,7 @@ def read_images(folder: Path) -> dict:
     kp_id = np.where(pid < 0, INVALID_POINT3D_ID, pid.astype(np.uint64)).astype(np.uint64)
     return {"ids": np.array([t[0] for t in heads], dtype=np.int64), "qvec": h[:, 1:5].copy(),
             "tvec": h[:, 5:8].copy(), "camera_ids": np.array([t[8] for t in heads], dtype=np.int64),
-            "names": names, "kp_offsets": np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+            "names": names, "kp_offsets": offsets_from_lengths(counts),
             "kp_xy": np.ascontiguousarray(kp[:, :2]), "kp_point3D_ids": kp_id}
 
 
@@ -161,7 +162,7 @@ def read_points(folder: Path) -> dict:
         raise _fail(folder, path, "malformed point line")
     offs = (np.cumsum(counts) - counts).astype(np.int64)   # an empty file: no points
     lengths = (counts - 8) // 2
-    toff = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    toff = offsets_from_lengths(lengths)
     M = int(toff[-1])
     el = np.repeat(offs + 8 - 2 * toff[:-1], lengths) + 2 * np.arange(M, dtype=np.int64)
     ids = ns.check_integers(offs, "POINT3D_ID", lo=0, hi=2 ** 53)
@@ -270,7 +271,7 @@ def write_text(a: ColmapArrays, folder: Path) -> None:
 
     lengths = np.diff(a.track_offsets)
     counts = 8 + 2 * lengths
-    line_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    line_off = offsets_from_lengths(counts)
     T = int(line_off[-1])
     tok = np.empty(T, dtype=object)
     base = line_off[:-1]

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..errors import ModelError
 
 _WS = np.zeros(256, dtype=bool)
@@ -131,7 +132,7 @@ def csr_from_rows(track_of_obs: np.ndarray, num_tracks: int) -> tuple[np.ndarray
     """Stable order grouping observations by track, and the (P + 1,) CSR offsets."""
     order = np.argsort(track_of_obs, kind="stable")
     counts = np.bincount(track_of_obs, minlength=num_tracks)
-    return order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return order, offsets_from_lengths(counts)
 
 
 def image_size_of(path: Path) -> tuple[int, int] | None:

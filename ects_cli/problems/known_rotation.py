@@ -186,7 +186,7 @@ class KnownRotationSystem:
         order, offs = self.image_order
         images = np.asarray(images, dtype=np.int64)
         lengths = offs[images + 1] - offs[images]
-        new_off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        new_off = offsets_from_lengths(lengths)
         rows = order[np.repeat(offs[images] - new_off[:-1], lengths) + np.arange(new_off[-1])]
         Xp = X[self.track[rows]]
         a = np.einsum("mjk,mk->mj", self.AX[rows], Xp)

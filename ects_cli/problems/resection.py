@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import ideal_observations
-from ..csr import group_mean
+from ..csr import group_mean, offsets_from_lengths
 from ..geometry import nearest_rotation
 from ..scene import Scene
 from .quotient import QuotientProblems
@@ -50,7 +50,7 @@ def image_observations(scene: Scene) -> ImageObservations:
     rows = rows[np.argsort(scene.obs_image[rows], kind="stable")]
     img = scene.obs_image[rows]
     counts = np.bincount(img, minlength=scene.num_images)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    offsets = offsets_from_lengths(counts)
     track = scene.obs_track[rows]
     # a track may see one image twice: count distinct points
     key = np.unique(img * max(scene.num_points, 1) + track)

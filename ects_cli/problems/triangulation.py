@@ -9,7 +9,7 @@ import numba as nb
 import numpy as np
 
 from ..camera import ideal_observations
-from ..csr import group_rows
+from ..csr import group_rows, offsets_from_lengths
 from ..scene import Scene
 from .quotient import QuotientProblems
 
@@ -96,7 +96,7 @@ def ideal_tracks(scene: Scene) -> IdealTracks:
     uv = ideal_observations(scene)
     obs = np.flatnonzero(np.isfinite(uv).all(axis=1))
     counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    offsets = offsets_from_lengths(counts)
     return IdealTracks(uv[obs], obs, scene.obs_image[obs], offsets, scene.projection_matrices())
 
 

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..csr import offsets_from_lengths
+
 
 @dataclass
 class CameraPattern:
@@ -116,7 +118,7 @@ def camera_pattern(image: np.ndarray, offsets: np.ndarray, num_images: int) -> C
         [[0], np.cumsum(np.bincount(image, minlength=num_images))]).astype(np.int64)
     indptr, indices = _covisible(image, offsets, track, by_image, image_offsets,
                                  int(num_images))
-    pair_start = np.concatenate([[0], np.cumsum(lengths * (lengths - 1) // 2)]).astype(np.int64)
+    pair_start = offsets_from_lengths(lengths * (lengths - 1) // 2)
     pair_slot, diag, transpose = _pair_slots(image, offsets, track, by_image, image_offsets,
                                              indptr, indices, pair_start)
     return CameraPattern(indptr=indptr, indices=indices, diag=diag, transpose=transpose,

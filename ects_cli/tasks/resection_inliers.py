@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..csr import group_rows
+from ..csr import group_rows, offsets_from_lengths
 from ..problems.resection import ImageObservations
 from ..scene import Scene
 from ..solvers.pipeline import Estimate
@@ -32,7 +32,7 @@ class Inliers:
             return rows, off
         group = np.repeat(np.arange(ids.size), np.diff(off))
         counts = np.bincount(group[keep], minlength=ids.size)
-        return rows[keep], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return rows[keep], offsets_from_lengths(counts)
 
     def record(self, est: Estimate, ids: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Take one stage's outlier result (problems ``ids``, terms ``rows``); returns the

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ...csr import offsets_from_lengths
 from ...errors import ModelError
 from ...scene import Scene
 from ...geometry import rq_decompose
@@ -197,5 +198,5 @@ def _csr_from_table(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     observations in track order, then view order."""
     seen = idx >= 0
     track, view = np.nonzero(seen)
-    offsets = np.concatenate([[0], np.cumsum(seen.sum(axis=1))]).astype(np.int64)
+    offsets = offsets_from_lengths(seen.sum(axis=1))
     return track, view, offsets

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ...csr import offsets_from_lengths
 from ...errors import ModelError
 from ...scene import MAX_COORDINATE, MAX_PIXEL, Scene
 from ..file_tracks import FileTracks
@@ -114,7 +115,7 @@ def _house_tracks(files: _HouseFiles, nview_path: Path, nview_lines: list[str]) 
         files.corner_files[n], _read_text(files.corner_files[n]), 2, "numbers (x y)"),
         MAX_PIXEL, "a corner").reshape(-1, 2) for n in views]
     counts = np.array([c.shape[0] for c in corners], dtype=np.int64)
-    kp_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    kp_offsets = offsets_from_lengths(counts)
     kp_xy = np.concatenate(corners, axis=0)
 
     idx, lines = _parse_nview(nview_path, nview_lines, len(views))
@@ -283,7 +284,7 @@ def _read_dinosaur(folder: Path, xy_path: Path | None) -> Scene:
     # Keypoints: each image's observations in track order (stable sort by image).
     order = np.argsort(view, kind="stable")
     counts = np.bincount(view, minlength=nv)
-    kp_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    kp_offsets = offsets_from_lengths(counts)
     kp = np.empty(track.size, dtype=np.int64)
     kp[order] = np.arange(track.size) - kp_offsets[view[order]]
     kp_xy = obs_xy[order]

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...csr import offsets_from_lengths
 from ...problems import QuotientProblems
 from ..box import delta_from_cost
 from ..kernels import over_listed
@@ -229,8 +230,8 @@ def _take(part: tuple[np.ndarray, ...], sel: np.ndarray, problems: np.ndarray,
     if not sel.any():
         return
     sub = st.sub
-    local_rows = _problem_rows(np.concatenate([[0], np.cumsum(np.diff(
-        sub.offsets)[problems])]).astype(np.int64), np.flatnonzero(sel))
+    local_rows = _problem_rows(offsets_from_lengths(np.diff(
+        sub.offsets)[problems]), np.flatnonzero(sel))
     rows = _problem_rows(sub.offsets, problems[sel])
     st.wl[rows], st.wh[rows] = p_wl[local_rows], p_wh[local_rows]
     st.depth_ok[problems[sel]] = p_ok[sel]

@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ...csr import group_rows
+from ...csr import group_rows, offsets_from_lengths
 from ...problems.known_rotation import KnownRotationSystem
 from ...timing import stage
 from .lp import SLACK_TOL, _highs_lp
@@ -133,7 +133,7 @@ def known_rotation_subsystem(system: KnownRotationSystem, keep: np.ndarray, min_
     n_kept = np.bincount(track[keep], minlength=system.num_points)
     points = np.flatnonzero(n_kept >= min_terms)
     obs = np.flatnonzero(keep & (n_kept >= min_terms)[track])
-    off = np.concatenate([[0], np.cumsum(n_kept[points])]).astype(np.int64)
+    off = offsets_from_lengths(n_kept[points])
     sub = KnownRotationSystem(AX=system.AX[obs], At=system.At[obs], BX=system.BX[obs],
                               Bt=system.Bt[obs], image=system.image[obs], track_offsets=off,
                               num_images=system.num_images, R=system.R)

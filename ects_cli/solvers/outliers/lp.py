@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ...csr import group_rows
+from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..highs import quiet_highs
 from .slack_simplex import SOLVED, solve_slack_lps
@@ -66,7 +66,7 @@ def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarr
     """
     problems = np.asarray(problems, dtype=np.int64)
     lengths = np.diff(prob.offsets)[problems]
-    off = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    off = offsets_from_lengths(lengths)
     rows = np.repeat(prob.offsets[problems] - off[:-1], lengths) + np.arange(off[-1])
     owner = np.repeat(np.arange(problems.size), lengths)
     sel = keep[rows]
@@ -74,7 +74,7 @@ def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarr
     counts = np.bincount(owner, minlength=problems.size)
     if np.any(counts < 1):
         raise ValueError("masked_problems: a problem keeps no term")
-    new_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    new_off = offsets_from_lengths(counts)
     return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows],
                             new_off), rows
 
