@@ -23,8 +23,8 @@ _TIME_KEYS = ("time_s", "timings", "stage_time_s", "speedup_vs_bisect", "compile
 
 
 def _is_time(key: str) -> bool:
-    return key in _TIME_KEYS or ("time" in key and key.endswith("_s")) \
-        or key.startswith("speedup")
+    # every figure in seconds is a clock (``setup_s``, ``resolve_s``, ``lp_s``, ...)
+    return key in _TIME_KEYS or key.endswith("_s") or key.startswith("speedup")
 
 
 def figures(obj: Any, prefix: str = "") -> dict[str, Any]:

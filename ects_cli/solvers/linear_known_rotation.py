@@ -274,7 +274,7 @@ def solve_depth_qp(sys_: KnownRotationSystem, w: np.ndarray, options: IpmOptions
         sig = z / s
         # the last Newton matrix's rows and reduced system go first (about 220 bytes an
         # observation, and S, 288 MB at 2000 images)
-        solve = direction = None
+        solve = None  # direction, a closure over it, then holds no old solver either
         solve = _newton_solver(qp, sig, pattern, free)
         if solve is None:
             status = "singular"
