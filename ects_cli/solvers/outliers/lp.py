@@ -15,6 +15,7 @@ from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..highs import quiet_highs
 from .slack_simplex import SOLVED, solve_slack_lps
+from .working_set import WORKING_SET_MIN_TERMS, solve_long_problems
 
 #: a term's slack (pixels) above this makes it an outlier candidate
 SLACK_TOL = 1e-5
@@ -201,18 +202,47 @@ def _solve_block(prob: QuotientProblems, x_ref: np.ndarray, eps: float, solver: 
     return True, np.maximum(z[Q * n:], 0.0), dual, x, its
 
 
-def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Every problem's LP by the compiled dual simplex: (solved (Q,) bool, slack (M,),
-    dual (M,), x (Q, n), iterations); unsolved problems (too large, or the iteration cap)
-    are left to HiGHS by the caller."""
+def _scaled_rows(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slack LP rows G (M, 4, n), h (M, 4) of the problems at x_ref, and S (Q, n, n)
+    (x = x_ref + S y): ``working_set.ScaledLp``."""
     U, u0, D, dd0, S = _scaling(prob, x_ref)
     G, h = _slack_lp_coefficients(U, u0, D, dd0, eps)
+    return G, h, S
+
+
+def _solve_all_terms(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """``_solve_compiled`` over every term of every problem."""
+    G, h, S = _scaled_rows(prob, x_ref, eps)
     status, its, y, slack, row_dual = solve_slack_lps(G, h, prob.offsets)
     dual = np.abs(row_dual).sum(axis=1)
     solved = status == SOLVED
     x = x_ref + np.einsum("qij,qj->qi", S, y)
     return solved, slack, dual, x, int(its.sum())
+
+
+def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Every problem's LP by the compiled dual simplex: (solved (Q,) bool, slack (M,),
+    dual (M,), x (Q, n), iterations); unsolved problems (too large, or the iteration cap)
+    are left to HiGHS by the caller. A problem of more than ``WORKING_SET_MIN_TERMS``
+    terms is solved over a working set of them (``working_set``: the same optimum)."""
+    long = np.diff(prob.offsets) > WORKING_SET_MIN_TERMS
+    if not long.any():
+        return _solve_all_terms(prob, x_ref, eps)
+    Q, M, n = prob.num_problems, prob.num_terms, prob.n
+    solved, x = np.zeros(Q, dtype=bool), np.empty((Q, n))
+    slack, dual, its = np.zeros(M), np.zeros(M), 0
+    for part, solve in ((np.flatnonzero(~long), _solve_all_terms),
+                        (np.flatnonzero(long), lambda p, xr, e:
+                         solve_long_problems(p, xr, e, _scaled_rows))):
+        if part.size:
+            rows, _ = group_rows(prob.offsets, part)
+            solved[part], slack[rows], dual[rows], x[part], k = \
+                solve(prob.subset(part), x_ref[part], eps)
+            its += k
+    return solved, slack, dual, x, its
 
 
 def _take(res: OutlierLpResult, rows: np.ndarray, ids: np.ndarray, slack: np.ndarray,

@@ -1,0 +1,129 @@
+"""The slack LP of a long problem over a working set of its terms (constraint generation).
+
+A long track (hundreds of views) has a tableau of 4N rows by n + N columns, and nearly all
+of its terms fit within eps with room to spare: they never enter the LP's basis as tight
+rows, yet every pivot updates their rows. So a problem with more than
+``WORKING_SET_MIN_TERMS`` terms is solved over a working set: the terms whose box residual
+at the reference point exceeds ``INITIAL_SHARE`` * eps (and its largest one), scaled and
+whitened over that set alone (the scaling only conditions the LP: any positive weights
+and any invertible change of variables keep its feasible set and the duality argument).
+At the sub-LP's optimum x*, every term outside the set is checked in pixels (the box
+residual against eps); those within ``JOIN_SHARE`` * eps of the bound, or beyond it, join
+the set, and their problems are solved again, until no term outside is near its bound.
+
+Why that is the full LP's optimum, exactly: the objective is sum_i s_i(y) with
+s_i(y) = max(0, max_r G_r y - h_r) >= 0. At x* every outside term has s_i(x*) = 0, so the
+full objective at x* equals the sub-LP's, which is below the sub-LP's objective, hence the
+full one, at any other y. The sub-LP's row duals, extended by zeros on the outside terms,
+are dual feasible for the full LP (the outside terms' rows are strictly slack: zero duals
+satisfy complementary slackness), so (x*, s*, duals) is an optimal primal-dual pair of the
+full LP and its dual support is a Farkas certificate as the full solve's is. Where the LP
+is dual degenerate the support may differ from the full solve's (as HiGHS's may): each
+is valid. After ``MAX_PASSES`` passes a problem's remaining terms all join (the full LP).
+Problems with at most ``WORKING_SET_MIN_TERMS`` terms are solved over all their terms, as
+before (the kernel solves each problem on its own, so theirs are bit-identical).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ...csr import group_rows, offsets_from_lengths
+from ...problems import QuotientProblems
+from .slack_simplex import FEAS_TOL, SOLVED, solve_slack_lps
+
+#: problems with more terms than this are solved over a working set of them
+WORKING_SET_MIN_TERMS = 50
+#: the first working set: terms whose box residual at the reference point exceeds this
+#: share of eps (the likely outliers and binding inliers) ...
+INITIAL_SHARE = 1.0
+#: ... and every this-many-th term of the problem: anchors that keep the sub-LP's point
+#: among the inliers (without them it drifts towards the outliers, and most inliers
+#: would join in a second pass)
+ANCHOR_EVERY = 8
+#: a term outside the set joins it where its box residual at the sub-LP's point is within
+#: this share of eps of the bound (near-binding terms join before they bind: fewer passes)
+JOIN_SHARE = 0.0
+#: passes of the working set before a problem is solved over all its terms
+MAX_PASSES = 8
+
+ScaledLp = Callable[[QuotientProblems, np.ndarray, float],
+                    tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""``(problems, x_ref, eps) -> G (M, 4, n), h (M, 4), S (Q, n, n)``: the scaled slack LP
+rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
+
+
+def box_excess(prob: QuotientProblems, rows: np.ndarray, x: np.ndarray, w: np.ndarray,
+               eps: float) -> np.ndarray:
+    """(R,) for the terms ``rows``, the largest of their four rows ``e num_j(x) - eps
+    depth(x)`` (x: (Q, n), their problems' points) over ``w`` (R,) (the |depth| at the
+    reference point): the box residual minus eps, in pixels, where in front (positive
+    behind the camera)."""
+    xe = x[prob.term_problem[rows]]
+    num = np.einsum("mjk,mk->mj", prob.A[rows], xe) + prob.a[rows]
+    depth = np.einsum("mk,mk->m", prob.B[rows], xe) + prob.b[rows]
+    return (np.abs(num).max(axis=1) - eps * depth) / w
+
+
+def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) the first working set (``INITIAL_SHARE``, ``ANCHOR_EVERY``; each problem's
+    largest term too) and
+    (M,) the weights w (|depth| at x_ref, floored at 1e-6 of the problem's largest)."""
+    xe = x_ref[prob.term_problem]
+    d0 = np.abs(np.einsum("mk,mk->m", prob.B, xe) + prob.b)
+    dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
+    w = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
+    excess = box_excess(prob, np.arange(prob.num_terms), x_ref, w, eps)
+    ws = excess > -(1.0 - INITIAL_SHARE) * eps
+    ws[(np.arange(prob.num_terms) - prob.offsets[prob.term_problem]) % ANCHOR_EVERY == 0] = True
+    largest = np.maximum.reduceat(excess, prob.offsets[:-1])
+    hit = np.flatnonzero(excess == largest[prob.term_problem])
+    ws[hit[np.searchsorted(prob.term_problem[hit], np.arange(prob.num_problems))]] = True
+    return ws, w
+
+
+def _rows_of(prob: QuotientProblems, rows: np.ndarray, owner: np.ndarray, count: int
+             ) -> QuotientProblems:
+    """The problems over the terms ``rows`` (``owner``: their problem, 0..count-1, sorted)."""
+    off = offsets_from_lengths(np.bincount(owner, minlength=count))
+    return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows], off)
+
+
+def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
+                        scaled: ScaledLp) -> tuple[np.ndarray, ...]:
+    """The slack LP of every problem of ``prob`` over a working set of its terms (the
+    module docstring: the full LP's optimum, and a valid dual certificate). Returns, as
+    ``lp._solve_compiled``: solved (Q,) bool, slack (M,), dual (M,) (zero outside the
+    final set), x (Q, n) and the simplex iterations."""
+    Q, M = prob.num_problems, prob.num_terms
+    tp = prob.term_problem
+    status = np.zeros(Q, dtype=np.int8)
+    x = np.array(x_ref, dtype=np.float64, copy=True)
+    slack, dual = np.zeros(M), np.zeros(M)
+    iterations = 0
+    ws, w = _first_working_set(prob, x_ref, eps)
+    todo = np.arange(Q, dtype=np.int64)
+    for p in range(MAX_PASSES + 1):
+        all_rows, _ = group_rows(prob.offsets, todo)
+        if p == MAX_PASSES:
+            ws[all_rows] = True
+        rows = all_rows[ws[all_rows]]
+        sub = _rows_of(prob, rows, np.searchsorted(todo, tp[rows]), todo.size)
+        G, h, S = scaled(sub, x_ref[todo], eps)
+        st, its, y, s_sub, row_dual = solve_slack_lps(G, h, sub.offsets)
+        iterations += int(its.sum())
+        status[todo] = st
+        x[todo] = x_ref[todo] + np.einsum("qij,qj->qi", S, y)
+        slack[rows], dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
+        solved = np.zeros(Q, dtype=bool)
+        solved[todo[st == SOLVED]] = True
+        out = all_rows[~ws[all_rows] & solved[tp[all_rows]]]
+        near = box_excess(prob, out, x, w[out], eps) > -max(JOIN_SHARE * eps, FEAS_TOL)
+        if not near.any():
+            break
+        ws[out[near]] = True
+        todo = np.unique(tp[out[near]])
+    return status == SOLVED, slack, dual, x, iterations
