@@ -66,6 +66,9 @@ def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarr
     of ``problems``) and the (M',) rows of ``prob`` their terms come from.
     """
     problems = np.asarray(problems, dtype=np.int64)
+    if problems.size == prob.num_problems and np.array_equal(problems, np.arange(problems.size)) \
+            and keep.all():
+        return prob, np.arange(prob.num_terms)      # all of it: no gathered copy
     lengths = np.diff(prob.offsets)[problems]
     off = offsets_from_lengths(lengths)
     rows = np.repeat(prob.offsets[problems] - off[:-1], lengths) + np.arange(off[-1])
@@ -238,6 +241,8 @@ def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
                         (np.flatnonzero(long), lambda p, xr, e:
                          solve_long_problems(p, xr, e, _scaled_rows))):
         if part.size:
+            if part.size == Q:
+                return solve(prob, x_ref, eps)
             rows, _ = group_rows(prob.offsets, part)
             solved[part], slack[rows], dual[rows], x[part], k = \
                 solve(prob.subset(part), x_ref[part], eps)

@@ -21,22 +21,38 @@ from .lp import (SLACK_TOL, LpStatus, OutlierLpResult, local_l2, masked_problems
 MAX_GLOBAL_PASSES = 4
 
 
+#: a problem with more kept terms than this is long: the rounds re-solve it from its
+#: current point only (``_local_resolve``), and its readmission's trial is the global
+#: solve (``_readmit``)
+LONG_PROBLEM_TERMS = 50
+
+
 def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray
                    ) -> np.ndarray:
-    """The rounds' re-solve (the global one comes after): LM from the current point and
-    from the linear point of the kept terms, the lower of the two. Without the outlier the
-    current point can sit in a poor basin; the linear point of the inliers rarely does."""
+    """The rounds' re-solve (the global one comes after): LM from the current point and,
+    for a problem of at most ``LONG_PROBLEM_TERMS`` terms, from the linear point of
+    the kept terms, the lower of the two. Without the outlier the current point of a short
+    track can sit in a poor basin; the linear point of the inliers rarely does. A long
+    track's kept terms pin its point down: LM from the current point reaches the basin
+    the linear point's does, and the restart only doubled the cost (the global solve
+    that follows starts from the linear point in any case)."""
     from ..linear import linear_solve
     from ..local import polish_l2
 
     xa, ca, _ = polish_l2(prob, x_start, max_iterations=50)
-    xl, ok = linear_solve(prob)
-    ok &= prob.in_front(xl)
+    short = np.flatnonzero(np.diff(prob.offsets) <= LONG_PROBLEM_TERMS)
+    if short.size == 0:
+        return xa
+    part = prob if short.size == prob.num_problems else prob.subset(short)
+    xl, ok = linear_solve(part)
+    ok &= part.in_front(xl)
     if not ok.any():
         return xa
-    xb, cb, _ = polish_l2(prob, np.where(ok[:, None], xl, x_start), max_iterations=50)
-    better = ok & (cb < ca) & prob.in_front(xb)
-    return np.where(better[:, None], xb, xa)
+    xs = x_start[short]
+    xb, cb, _ = polish_l2(part, np.where(ok[:, None], xl, xs), max_iterations=50)
+    better = ok & (cb < ca[short]) & part.in_front(xb)
+    xa[short] = np.where(better[:, None], xb, xa[short])
+    return xa
 
 
 class Removal(enum.IntEnum):
@@ -164,6 +180,10 @@ class _RemovalState:
         "lp_solves": 0, "lp_problems_compiled": 0, "refine_trials": 0})
     rounds: int = 0
     readmitted: int = 0
+    tried_back: np.ndarray | None = None
+    """(M,) bool: terms of long problems readmitted on trial, until the global solve."""
+    tried_reason: np.ndarray | None = None
+    """Their reasons before (restored where the trial fails)."""
 
     @classmethod
     def start(cls, prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
@@ -184,6 +204,9 @@ class _RemovalState:
 
     def update_errors(self, qs: np.ndarray) -> None:
         """Residual norms and depths of problems ``qs`` at their current x."""
+        if qs.size == self.prob.num_problems and np.array_equal(qs, np.arange(qs.size)):
+            self.norm, self.depth = residual_norms(self.prob, self.x)   # no gathered copy
+            return
         rows, _ = group_rows(self.prob.offsets, qs)
         self.norm[rows], self.depth[rows] = residual_norms(self.prob.subset(qs), self.x[qs])
 
@@ -293,12 +316,16 @@ def _lp_round(st: _RemovalState, todo: np.ndarray) -> bool:
 
 
 def _readmit(st: _RemovalState) -> None:
-    """A detached term that fits its (kept) problem's solution goes back, where the local
-    re-solve with it keeps every term within the threshold."""
+    """A detached term that fits its (kept) problem's solution goes back, where the re-solve
+    with it keeps every term within the threshold: the local re-solve here; for a long
+    problem (``LONG_PROBLEM_TERMS``) the global solve that follows, which it needs in any
+    case (``_settle_readmitted`` takes the terms out again where it fails)."""
     tp, thr = st.prob.term_problem, st.threshold
     with stage(st.timings, "local"):
         back = ~st.kept & (st.reason != Removal.PROBLEM_DROPPED) & ~st.dropped[tp] & \
             (st.norm <= thr)
+        tried = back & (st.kept_counts() > LONG_PROBLEM_TERMS)[tp]
+        back &= ~tried
         qs = np.unique(tp[back])
         if qs.size:
             trial = st.kept | back
@@ -315,6 +342,31 @@ def _readmit(st: _RemovalState) -> None:
             st.readmitted = int(take.sum())
             st.pending[acc] = True
             st.update_errors(acc)
+        if tried.any():
+            st.tried_back, st.tried_reason = tried, st.reason[tried]
+            st.kept |= tried
+            st.reason[tried] = Removal.KEPT
+            st.readmitted += int(tried.sum())
+            st.pending[np.unique(tp[tried])] = True
+
+
+def _settle_readmitted(st: _RemovalState) -> None:
+    """After the global solve: a long problem whose solve over its readmitted terms leaves
+    a kept term outside the threshold loses them again (their reasons back) and is solved
+    globally without them (what the local trial would have decided, on the global point)."""
+    tried, tp = st.tried_back, st.prob.term_problem
+    if tried is None:
+        return
+    st.tried_back = None
+    bad = np.zeros(st.prob.num_problems, dtype=bool)
+    bad[tp[st.kept & ~(st.norm <= st.threshold)]] = True
+    undo = tried & bad[tp]
+    if undo.any():
+        st.kept &= ~undo
+        st.reason[undo] = st.tried_reason[undo[tried]]
+        st.readmitted -= int(undo.sum())
+        st.pending[np.unique(tp[undo])] = True
+        _global_solve(st)
 
 
 def _global_solve(st: _RemovalState) -> None:
@@ -404,6 +456,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
             if st.pending.any():
                 # a problem the global solve leaves with a term outside goes back to the rounds
                 _global_solve(st)
+                _settle_readmitted(st)
                 global_passes += 1
                 if global_passes < MAX_GLOBAL_PASSES:
                     continue

@@ -55,15 +55,19 @@ ScaledLp = Callable[[QuotientProblems, np.ndarray, float],
 rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
 
 
-def box_excess(prob: QuotientProblems, rows: np.ndarray, x: np.ndarray, w: np.ndarray,
-               eps: float) -> np.ndarray:
-    """(R,) for the terms ``rows``, the largest of their four rows ``e num_j(x) - eps
-    depth(x)`` (x: (Q, n), their problems' points) over ``w`` (R,) (the |depth| at the
+def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
+               rows: np.ndarray | None = None) -> np.ndarray:
+    """For the terms ``rows`` (default all), the largest of their four rows ``e num_j(x) -
+    eps depth(x)`` (x: (Q, n), the problems' points) over ``w`` (their |depth| at the
     reference point): the box residual minus eps, in pixels, where in front (positive
     behind the camera)."""
-    xe = x[prob.term_problem[rows]]
-    num = np.einsum("mjk,mk->mj", prob.A[rows], xe) + prob.a[rows]
-    depth = np.einsum("mk,mk->m", prob.B[rows], xe) + prob.b[rows]
+    if rows is None:
+        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[prob.term_problem]
+    else:
+        A, a, B, b = prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows]
+        xe = x[prob.term_problem[rows]]
+    num = np.einsum("mjk,mk->mj", A, xe) + a
+    depth = np.einsum("mk,mk->m", B, xe) + b
     return (np.abs(num).max(axis=1) - eps * depth) / w
 
 
@@ -76,7 +80,7 @@ def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     d0 = np.abs(np.einsum("mk,mk->m", prob.B, xe) + prob.b)
     dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
     w = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = box_excess(prob, np.arange(prob.num_terms), x_ref, w, eps)
+    excess = box_excess(prob, x_ref, w, eps)
     ws = excess > -(1.0 - INITIAL_SHARE) * eps
     ws[(np.arange(prob.num_terms) - prob.offsets[prob.term_problem]) % ANCHOR_EVERY == 0] = True
     largest = np.maximum.reduceat(excess, prob.offsets[:-1])
@@ -120,10 +124,15 @@ def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
         slack[rows], dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
         solved = np.zeros(Q, dtype=bool)
         solved[todo[st == SOLVED]] = True
-        out = all_rows[~ws[all_rows] & solved[tp[all_rows]]]
-        near = box_excess(prob, out, x, w[out], eps) > -max(JOIN_SHARE * eps, FEAS_TOL)
-        if not near.any():
+        margin = -max(JOIN_SHARE * eps, FEAS_TOL)
+        if todo.size == Q:       # every term at once: no gathered copy of the rows
+            near = np.flatnonzero((box_excess(prob, x, w, eps) > margin) & ~ws
+                                  & solved[tp])
+        else:
+            out = all_rows[~ws[all_rows] & solved[tp[all_rows]]]
+            near = out[box_excess(prob, x, w[out], eps, out) > margin]
+        if near.size == 0:
             break
-        ws[out[near]] = True
-        todo = np.unique(tp[out[near]])
+        ws[near] = True
+        todo = np.unique(tp[near])
     return status == SOLVED, slack, dual, x, iterations
