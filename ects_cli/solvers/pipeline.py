@@ -46,10 +46,12 @@ from ..problems import QuotientProblems
 from ..status import StartStatus
 from ..timing import stage
 from .bisection import BisectionOptions, BisectionResult, bisect_linf
-from .certificate import CertificateOptions, CertificateResult
+from .certificate import CertificateOptions, CertificateResult, certify_minima
 from .ects import EctsOptions
 from .linear import linear_solve
-from .outliers import RemovalOptions, RobustResult, remove_outliers, term_centers
+from .outliers import (RemovalOptions, RobustResult, masked_problems, remove_outliers,
+                       term_centers)
+from .robust_first import GlobalSolveRecord, robust_certificates
 from .stages import Solve, cheirality_stage, ects_stages
 
 METHODS = ("ects", "dlt", "bisect")
@@ -354,15 +356,21 @@ def default_radius(prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray | Non
     return radius_from_start(x0)
 
 
+def _resolved(prob: QuotientProblems, x_start: np.ndarray, options: EstimationOptions,
+              problem_ids: np.ndarray | None) -> Estimate:
+    """``resolve_l2``'s estimate."""
+    o = dataclasses.replace(options, method="ects" if options.method == "bisect"
+                            else options.method, objective="l2", robust=None,
+                            never_worse=False, start_rule="first_in_front")
+    return estimate(prob, ("linear", x_start), o, fallback_radius=default_radius,
+                    problem_ids=problem_ids)
+
+
 def resolve_l2(prob: QuotientProblems, x_start: np.ndarray, options: EstimationOptions,
                problem_ids: np.ndarray | None = None) -> np.ndarray:
     """The pipeline's L2 solve (linear start, ``x_start`` where the linear one is behind,
     box, ECTS, LM polish) of ``prob``: what the outlier stage re-solves with. Returns x."""
-    o = dataclasses.replace(options, method="ects" if options.method == "bisect"
-                            else options.method, objective="l2", robust=None,
-                            never_worse=False, start_rule="first_in_front")
-    est = estimate(prob, ("linear", x_start), o, fallback_radius=default_radius,
-                   problem_ids=problem_ids)
+    est = _resolved(prob, x_start, options, problem_ids)
     return np.where(est.solved[:, None], est.x, x_start)
 
 
@@ -373,36 +381,73 @@ class L2Resolve:
 
     options: EstimationOptions
     problem_ids: np.ndarray | None = None
+    records: list[GlobalSolveRecord] | None = None
+    """Where given, each solve's certificate is appended (``robust_first``)."""
 
     def __call__(self, part: QuotientProblems, x_start: np.ndarray, which: np.ndarray
                  ) -> np.ndarray:
         ids = which if self.problem_ids is None else np.asarray(self.problem_ids)[which]
-        return resolve_l2(part, x_start, self.options, ids)
+        est = _resolved(part, x_start, self.options, ids)
+        if self.records is not None and est.certificate is not None:
+            done = est.solved_index
+            self.records.append(GlobalSolveRecord(
+                np.asarray(which)[done], group_rows(part.offsets, done)[1], est.certificate,
+                None if est.fast_path is None else est.fast_path[done]))
+        return np.where(est.solved[:, None], est.x, x_start)
 
 
-def l2_solver(options: EstimationOptions, problem_ids: np.ndarray | None = None) -> L2Resolve:
+def l2_solver(options: EstimationOptions, problem_ids: np.ndarray | None = None,
+              records: list[GlobalSolveRecord] | None = None) -> L2Resolve:
     """The outlier stage's re-solve (``L2Resolve``) with ``options``."""
-    return L2Resolve(options, problem_ids)
+    return L2Resolve(options, problem_ids, records)
 
 
 def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
                   options: EstimationOptions, polish: PolishHook | None) -> None:
     """Run the outlier removal on the solved problems (fills result.kept / result.robust),
-    then the hook's refit of the problems that lost terms and were not dropped."""
-    good = st.good
+    then the hook's refit of the problems that lost terms and were not dropped. The tracks
+    the fast path left to it (``robust_first``) are solved globally in any case, and take
+    their certificate and path from that solve."""
+    good, left = st.good, st.left_to_robust
     with stage(result.timings, "robust"):
         ro = options.robust
-        rr = remove_outliers(st.sub, ro.threshold_px, l2_solver(options, st.ids[good]),
-                             result.x[good],
+        records: list[GlobalSolveRecord] | None = [] if left is not None and left.any() \
+            else None
+        rr = remove_outliers(st.sub, ro.threshold_px,
+                             l2_solver(options, st.ids[good], records), result.x[good],
                              options=RemovalOptions(min_terms=ro.min_terms,
                                                     max_rounds=ro.max_rounds,
                                                     strategy=ro.strategy,
-                                                    refine_max_terms=ro.refine_max_terms))
+                                                    refine_max_terms=ro.refine_max_terms),
+                             resolve=left)
         kept = np.ones(prob.num_terms, dtype=bool)
         kept[group_rows(prob.offsets, good)[0]] = rr.kept
         result.x[good] = rr.x
         result.kept = kept
         result.robust = rr
+        if records is not None:
+            _left_certificates(result, st, rr, records, options)
     if polish is not None:
+        moved = rr.touched if left is None else rr.touched | left
         with stage(result.timings, "polish"):
-            polish.refit_kept(result.x, good[rr.touched & ~rr.dropped], kept)
+            polish.refit_kept(result.x, good[moved & ~rr.dropped], kept)
+
+
+def _left_certificates(result: Estimate, st: Solve, rr: RobustResult,
+                       records: list[GlobalSolveRecord], options: EstimationOptions) -> None:
+    """The certificate and path of each track left to the outlier stage: its last global
+    solve's (the few that no global solve solved: the certificate at their point, over
+    their kept terms)."""
+    left = st.left_to_robust & ~rr.dropped
+    solved = np.zeros(left.size, dtype=bool)
+    for rec in records:
+        solved[rec.which] = True
+    rest = np.flatnonzero(left & ~solved)
+    if rest.size:
+        part, _ = masked_problems(st.sub, rest, rr.kept)
+        records = records + [GlobalSolveRecord(rest, part.offsets, certify_minima(
+            part, rr.x[rest], options.certificate), None)]
+    fast = result.fast_path[st.good]
+    result.certificate = robust_certificates(st.sub, result.certificate, fast, rr.kept,
+                                             records, left)
+    result.fast_path[st.good] = fast

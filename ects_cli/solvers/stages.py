@@ -17,6 +17,7 @@ from .box import bounding_boxes, delta_from_cost, diversification_delta
 from .certificate import CertificateReason, CertificateResult, certify_minima
 from .ects import ects_intensify
 from .local import CONVERGED_FTOL, polish_l2, polish_linf
+from .robust_first import left_to_robust, with_certified_part
 
 if TYPE_CHECKING:
     from .pipeline import Estimate, EstimationOptions, PolishHook, RadiusFn
@@ -47,6 +48,9 @@ class Solve:
     """(S,) the fast path's L2 cost (``certify_first``)."""
     todo: np.ndarray | None = None
     """The solved problems (rows of ``sub``) that the box and the search run on."""
+    left_to_robust: np.ndarray | None = None
+    """(S,) bool, ``robust``: problems the fast path neither certified nor searched, which
+    the outlier stage re-solves (``robust_first``)."""
 
 
 @dataclass
@@ -81,8 +85,19 @@ def _fast_path(st: Solve, result: Estimate, options: EstimationOptions) -> None:
         st.xn, st.fast_cost, _ = polish_l2(sub, st.xs, ftol=CONVERGED_FTOL,
                                            predicted_stop=sub.n == 3)
         st.cost = st.fast_cost
+    # --robust: a long track with a term outside the threshold is solved again, globally,
+    # by the outlier stage over the terms it keeps: not certified or searched here
+    skip = np.zeros(sub.num_problems, dtype=bool) if options.robust is None else \
+        left_to_robust(sub, st.xn, options.robust.threshold_px)
+    st.left_to_robust = skip
     with stage(timings, "certify"):
-        st.cert = certify_minima(sub, st.xn, options.certificate)
+        if skip.any():
+            check = np.flatnonzero(~skip)
+            st.cert = with_certified_part(sub, st.xn, skip, None if check.size == 0 else
+                                          certify_minima(sub.subset(check), st.xn[check],
+                                                         options.certificate))
+        else:
+            st.cert = certify_minima(sub, st.xn, options.certificate)
     again = np.flatnonzero(st.cert.reason == CertificateReason.NOT_STATIONARY)
     if again.size:
         # convex but stopped short of the minimum: the polish to its end, then the
@@ -93,7 +108,7 @@ def _fast_path(st: Solve, result: Estimate, options: EstimationOptions) -> None:
         with stage(timings, "certify"):
             st.cert = st.cert.merged(sub, again, certify_minima(
                 p_again, st.xn[again], options.certificate, prior=st.cert.taken(sub, again)))
-    st.todo = np.flatnonzero(~st.cert.certified)
+    st.todo = np.flatnonzero(~st.cert.certified & ~skip)
     result.fast_path = np.zeros(result.x.shape[0], dtype=bool)
     result.fast_path[st.good[st.cert.certified]] = True
 

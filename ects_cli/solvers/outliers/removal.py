@@ -21,10 +21,16 @@ from .lp import (SLACK_TOL, LpStatus, OutlierLpResult, local_l2, masked_problems
 MAX_GLOBAL_PASSES = 4
 
 
-#: a problem with more kept terms than this is long: the rounds re-solve it from its
-#: current point only (``_local_resolve``), and its readmission's trial is the global
-#: solve (``_readmit``)
+#: a triangulation problem (n = 3) with more kept terms than this is a long track: the
+#: rounds re-solve it from its current point only (``_local_resolve``), and its
+#: readmission's trial is the global solve (``_readmit``)
 LONG_PROBLEM_TERMS = 50
+
+
+def long_tracks(prob: QuotientProblems, kept_counts: np.ndarray) -> np.ndarray:
+    """(Q,) bool: triangulation problems with more than ``LONG_PROBLEM_TERMS`` kept terms
+    (a camera's 11 or 8 unknowns keep the short problems' treatment)."""
+    return (kept_counts > LONG_PROBLEM_TERMS) & (prob.n == 3)
 
 
 def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray
@@ -40,7 +46,7 @@ def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarra
     from ..local import polish_l2
 
     xa, ca, _ = polish_l2(prob, x_start, max_iterations=50)
-    short = np.flatnonzero(np.diff(prob.offsets) <= LONG_PROBLEM_TERMS)
+    short = np.flatnonzero(~long_tracks(prob, np.diff(prob.offsets)))
     if short.size == 0:
         return xa
     part = prob if short.size == prob.num_problems else prob.subset(short)
@@ -187,9 +193,10 @@ class _RemovalState:
 
     @classmethod
     def start(cls, prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
-              kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float]
-              ) -> "_RemovalState":
-        """The state before the first round: problems with too few kept terms dropped."""
+              kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float],
+              resolve: np.ndarray | None = None) -> "_RemovalState":
+        """The state before the first round: problems with too few kept terms dropped, the
+        problems ``resolve`` (Q,) bool due for the global solve."""
         Q, M = prob.num_problems, prob.num_terms
         x = np.array(x, dtype=np.float64, copy=True)
         kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
@@ -199,8 +206,10 @@ class _RemovalState:
         reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
         kept &= ~dropped[tp]
         norm, depth = residual_norms(prob, x)
+        pending = np.zeros(Q, dtype=bool) if resolve is None else \
+            np.asarray(resolve, dtype=bool) & ~dropped
         return cls(prob, float(threshold_px), options, solve, x, kept, reason, dropped,
-                   dropped.copy(), norm, depth, np.zeros(Q, dtype=bool), timings)
+                   dropped.copy(), norm, depth, pending, timings)
 
     def update_errors(self, qs: np.ndarray) -> None:
         """Residual norms and depths of problems ``qs`` at their current x."""
@@ -324,7 +333,7 @@ def _readmit(st: _RemovalState) -> None:
     with stage(st.timings, "local"):
         back = ~st.kept & (st.reason != Removal.PROBLEM_DROPPED) & ~st.dropped[tp] & \
             (st.norm <= thr)
-        tried = back & (st.kept_counts() > LONG_PROBLEM_TERMS)[tp]
+        tried = back & long_tracks(st.prob, st.kept_counts())[tp]
         back &= ~tried
         qs = np.unique(tp[back])
         if qs.size:
@@ -403,8 +412,8 @@ def _result(st: _RemovalState) -> RobustResult:
 
 
 def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
-                    kept: np.ndarray | None = None, options: RemovalOptions | None = None
-                    ) -> RobustResult:
+                    kept: np.ndarray | None = None, options: RemovalOptions | None = None,
+                    resolve: np.ndarray | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
@@ -431,6 +440,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         x: (Q, n) the L2 solution over all (kept) terms.
         kept: (M,) bool, the terms attached at the start (default all).
         options: ``RemovalOptions`` (default: its defaults).
+        resolve: (Q,) bool, problems solved globally even where no term is removed (the
+            pipeline's tracks whose first solve left them to this stage: ``robust_first``).
     Returns:
         ``RobustResult``; removed terms are only masked, the input arrays are not changed.
     """
@@ -443,7 +454,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         raise ValueError("strategy must be 'refine' or 'olsson'")
     timings = {"lp": 0.0, "refine": 0.0, "local": 0.0, "solve": 0.0}
     with stage(timings, "total"):
-        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings)
+        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings, resolve)
         rounds_left, readmit_done, global_passes = True, not o.readmit, 0
         while True:
             todo = st.problems_outside()
