@@ -386,3 +386,87 @@ def test_known_rotation_lp_detaches_observations_behind_the_camera(kr_scene):
     res = remove_outliers_known_rotations(sys_, t, X, THRESHOLD, _kr_solve)
     assert res.counts["behind_in_input"] == int(behind.sum())
     assert np.all(res.reason[behind] == Removal.BEHIND_IN_INPUT)
+
+
+# ------------------------------------------------------------------ long tracks (issue 23)
+@pytest.fixture(scope="module")
+def long_dirty():
+    """60-view tracks (pinhole cameras) with 5 % of the observations displaced 30-200 px:
+    the scene, the displaced mask, the clean scene's points, the problems and their L2
+    points (polished from the linear start)."""
+    pytest.importorskip("pycolmap")
+    from ects_cli.camera import ideal_observations
+    from ects_cli.problems import gathered_triangulation_problems
+    from ects_cli.solvers.linear import linear_solve
+    from ects_cli.solvers.local import polish_l2
+    from ects_cli.synthetic import SyntheticCameras, colmap_scene, displace_observations
+
+    clean, _ = colmap_scene(60, 40, 1.0, seed=5, track_length=60,
+                            cameras=SyntheticCameras(model="PINHOLE",
+                                                     params=[500.0, 500.0, 320.0, 240.0],
+                                                     size=(640, 480)))
+    scene, bad = displace_observations(clean, 0.05, seed=6)
+    prob = gathered_triangulation_problems(scene.projection_matrices(), scene.obs_image,
+                                           ideal_observations(scene),
+                                           np.arange(scene.num_observations),
+                                           scene.track_offsets)
+    x, _ = linear_solve(prob)
+    x, _, _ = polish_l2(prob, x)
+    return clean, scene, bad, prob, x
+
+
+def test_working_set_lp_has_the_full_lps_optimum_and_certificate(long_dirty, monkeypatch):
+    """The slack LP of long problems over a working set (``working_set``) against the LP
+    over every term: the same objective per problem and the same candidates; its point
+    with its slacks is feasible for every term (the full LP's feasible set), and the
+    candidates of each problem admit no point within eps (Farkas: HiGHS's LP over them
+    alone has a positive optimum). Also with the pass cap forcing the full LP at once."""
+    from ects_cli.solvers.outliers import SLACK_TOL, lp, working_set
+    from ects_cli.solvers.outliers.working_set import box_excess, solve_long_problems
+
+    _, _, _, prob, x = long_dirty
+    full = lp._solve_all_terms(prob, x, THRESHOLD)
+    assert np.all(full[0]) and np.diff(prob.offsets).min() > working_set.WORKING_SET_MIN_TERMS
+    per = lambda v: np.add.reduceat(v, prob.offsets[:-1])
+    for passes in (working_set.MAX_PASSES, 0):
+        monkeypatch.setattr(working_set, "MAX_PASSES", passes)
+        solved, slack, dual, xw, _ = solve_long_problems(prob, x, THRESHOLD, lp._scaled_rows)
+        assert np.all(solved)
+        np.testing.assert_allclose(per(slack), per(full[1]), rtol=1e-9, atol=1e-9)
+        cand = (slack > SLACK_TOL) | (dual > SLACK_TOL)
+        np.testing.assert_array_equal(cand, (full[1] > SLACK_TOL) | (full[2] > SLACK_TOL))
+        w = np.abs(np.einsum("mk,mk->m", prob.B, x[prob.term_problem]) + prob.b)
+        assert np.all(box_excess(prob, xw, w, THRESHOLD) <= slack + 1e-7)
+    assert np.sum(per(slack) > 1e-5) >= 30
+    inside = outlier_candidates(prob, THRESHOLD, x, active=cand, solver="simplex")
+    has = np.flatnonzero(per(cand.astype(int)) > 0)
+    assert np.all(per(inside.slack)[has] > 1e-7)
+
+
+def test_robust_long_tracks_goals_and_certificates_of_the_written_points(long_dirty):
+    """--robust on 60-view tracks: every displaced observation removed, <= 1 % of the clean
+    ones (within 2 px at the clean optimum); the tracks the fast path left to the outlier
+    stage are certified at the point written (pinhole: no refit), their cost the L2 cost
+    over the observations kept; the same observations are kept as by --full-search
+    --robust, and where both certify, the same certified cost (to 1e-9)."""
+    from ects_cli.metrics import observation_errors
+    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks
+
+    clean, scene, bad, prob, _ = long_dirty
+    rob = triangulate_tracks(scene, TriangulateOptions(robust=True))
+    ref = triangulate_tracks(clean, TriangulateOptions())
+    err, _ = observation_errors(clean, ref.xyz)
+    ok = ~bad & (err <= 2.0)
+    assert bad.sum() >= 100 and rob.detached[bad].mean() >= 0.99
+    assert rob.detached[ok].mean() <= 0.01
+    assert rob.certified.all() and rob.fast_path.all()
+    kept = ~rob.detached
+    r, depth = prob.residuals(rob.xyz)
+    cost = np.add.reduceat(np.where(kept, np.einsum("mj,mj->m", r, r), 0.0),
+                           prob.offsets[:-1])
+    np.testing.assert_allclose(rob.cost_ideal, cost, rtol=1e-9)
+    full = triangulate_tracks(scene, TriangulateOptions(robust=True, full_search=True))
+    both = full.certified & rob.certified
+    np.testing.assert_array_equal(full.detached, rob.detached)
+    assert both.sum() >= 35
+    np.testing.assert_allclose(full.cost_ideal[both], rob.cost_ideal[both], rtol=1e-9)

@@ -406,12 +406,13 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
                   options: EstimationOptions, polish: PolishHook | None) -> None:
     """Run the outlier removal on the solved problems (fills result.kept / result.robust),
     then the hook's refit of the problems that lost terms and were not dropped. The tracks
-    the fast path left to it (``robust_first``) are solved globally in any case, and take
-    their certificate and path from that solve."""
+    the fast path left to it (``robust_first``) are solved globally in any case; every
+    problem it re-solved takes its certificate and path from its last global solve (the
+    certificate of the point written, not of the point before the removal)."""
     good, left = st.good, st.left_to_robust
     with stage(result.timings, "robust"):
         ro = options.robust
-        records: list[GlobalSolveRecord] | None = [] if left is not None and left.any() \
+        records: list[GlobalSolveRecord] | None = [] if result.certificate is not None \
             else None
         rr = remove_outliers(st.sub, ro.threshold_px,
                              l2_solver(options, st.ids[good], records), result.x[good],
@@ -426,19 +427,20 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
         result.kept = kept
         result.robust = rr
         if records is not None:
-            _left_certificates(result, st, rr, records, options)
+            _resolved_certificates(result, st, rr, records, options)
     if polish is not None:
         moved = rr.touched if left is None else rr.touched | left
         with stage(result.timings, "polish"):
             polish.refit_kept(result.x, good[moved & ~rr.dropped], kept)
 
 
-def _left_certificates(result: Estimate, st: Solve, rr: RobustResult,
+def _resolved_certificates(result: Estimate, st: Solve, rr: RobustResult,
                        records: list[GlobalSolveRecord], options: EstimationOptions) -> None:
-    """The certificate and path of each track left to the outlier stage: its last global
-    solve's (the few that no global solve solved: the certificate at their point, over
-    their kept terms)."""
-    left = st.left_to_robust & ~rr.dropped
+    """The certificate (and path) of each problem the outlier stage re-solved, or that the
+    fast path left to it: its last global solve's, of the point written (the few left
+    that no global solve solved: the certificate at their point, over their kept terms)."""
+    left = (rr.touched if st.left_to_robust is None else rr.touched | st.left_to_robust) \
+        & ~rr.dropped
     solved = np.zeros(left.size, dtype=bool)
     for rec in records:
         solved[rec.which] = True
@@ -447,7 +449,9 @@ def _left_certificates(result: Estimate, st: Solve, rr: RobustResult,
         part, _ = masked_problems(st.sub, rest, rr.kept)
         records = records + [GlobalSolveRecord(rest, part.offsets, certify_minima(
             part, rr.x[rest], options.certificate), None)]
-    fast = result.fast_path[st.good]
+    fast = np.zeros(left.size, dtype=bool) if result.fast_path is None else \
+        result.fast_path[st.good]
     result.certificate = robust_certificates(st.sub, result.certificate, fast, rr.kept,
                                              records, left)
-    result.fast_path[st.good] = fast
+    if result.fast_path is not None:
+        result.fast_path[st.good] = fast
