@@ -45,9 +45,18 @@ Choices:
   LP). The tests check each compiled solution's dual certificate and its optimum against
   HiGHS's; scripts/results_robust.py times the three (compiled, HiGHS simplex, IPM).
 
+* Long problems (``working_set``): more than 50 terms, solved over a working set of them
+  (the terms near or over the threshold, and anchors), grown until no term outside is near
+  its bound: the full LP's optimum and a dual certificate of it (the argument is in that
+  module), at a fraction of the tableau.
+
 The removal loop (``remove_outliers``): rounds of LP, detach, local re-solve; then the
 readmission and one global (ECTS) solve per changed problem, and more rounds only where that
-leaves a term outside the threshold.
+leaves a term outside the threshold. A long track (``removal.long_tracks``: n = 3, over 50
+kept terms) is re-solved in the rounds from its current point only, and its readmitted
+terms are tried by that global solve (``_settle_readmitted`` takes them out again where it
+leaves a term outside), so a track is solved about twice locally and once or twice
+globally, however many outliers it holds.
 """
 
 from .known_rotations import (KnownRotationLpResult, KnownRotationRemovalOptions,
