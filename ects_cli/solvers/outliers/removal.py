@@ -391,7 +391,7 @@ def _global_solve(st: _RemovalState) -> None:
 def _result(st: _RemovalState) -> RobustResult:
     """The outcome, with the kept terms' final errors and the counts of each step."""
     tp = st.prob.term_problem
-    norm, _ = residual_norms(st.prob, st.x)
+    norm = st.norm        # current: every change of x is followed by update_errors
     unresolved = np.zeros(st.prob.num_problems, dtype=bool)
     unresolved[tp[st.kept & ~(norm <= st.threshold)]] = True
     unresolved &= ~st.dropped

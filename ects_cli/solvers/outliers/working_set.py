@@ -42,7 +42,7 @@ INITIAL_SHARE = 1.0
 #: ... and every this-many-th term of the problem: anchors that keep the sub-LP's point
 #: among the inliers (without them it drifts towards the outliers, and most inliers
 #: would join in a second pass)
-ANCHOR_EVERY = 8
+ANCHOR_EVERY = 12
 #: a term outside the set joins it where its box residual at the sub-LP's point is within
 #: this share of eps of the bound (near-binding terms join before they bind: fewer passes)
 JOIN_SHARE = 0.0
@@ -55,32 +55,37 @@ ScaledLp = Callable[[QuotientProblems, np.ndarray, float],
 rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
 
 
+def _numerators_depths(prob: QuotientProblems, x: np.ndarray, rows: np.ndarray | None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The numerators (R, 2) and depths (R,) of the terms ``rows`` (None: all) at x (Q, n)."""
+    if rows is None:
+        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[prob.term_problem]
+    else:
+        A, a, B, b = prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows]
+        xe = x[prob.term_problem[rows]]
+    return np.einsum("mjk,mk->mj", A, xe) + a, np.einsum("mk,mk->m", B, xe) + b
+
+
 def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
                rows: np.ndarray | None = None) -> np.ndarray:
     """For the terms ``rows`` (default all), the largest of their four rows ``e num_j(x) -
     eps depth(x)`` (x: (Q, n), the problems' points) over ``w`` (their |depth| at the
     reference point): the box residual minus eps, in pixels, where in front (positive
     behind the camera)."""
-    if rows is None:
-        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[prob.term_problem]
-    else:
-        A, a, B, b = prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows]
-        xe = x[prob.term_problem[rows]]
-    num = np.einsum("mjk,mk->mj", A, xe) + a
-    depth = np.einsum("mk,mk->m", B, xe) + b
+    num, depth = _numerators_depths(prob, x, rows)
     return (np.abs(num).max(axis=1) - eps * depth) / w
 
 
 def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
                        ) -> tuple[np.ndarray, np.ndarray]:
     """(M,) the first working set (``INITIAL_SHARE``, ``ANCHOR_EVERY``; each problem's
-    largest term too) and
-    (M,) the weights w (|depth| at x_ref, floored at 1e-6 of the problem's largest)."""
-    xe = x_ref[prob.term_problem]
-    d0 = np.abs(np.einsum("mk,mk->m", prob.B, xe) + prob.b)
+    largest term too) and (M,) the weights w (|depth| at x_ref, floored at 1e-6 of the
+    problem's largest)."""
+    num, depth = _numerators_depths(prob, x_ref, None)
+    d0 = np.abs(depth)
     dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
     w = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = box_excess(prob, x_ref, w, eps)
+    excess = (np.abs(num).max(axis=1) - eps * depth) / w
     ws = excess > -(1.0 - INITIAL_SHARE) * eps
     ws[(np.arange(prob.num_terms) - prob.offsets[prob.term_problem]) % ANCHOR_EVERY == 0] = True
     largest = np.maximum.reduceat(excess, prob.offsets[:-1])
