@@ -225,6 +225,12 @@ def _solve_all_terms(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     return solved, slack, dual, x, int(its.sum())
 
 
+def _solve_over_working_sets(prob: QuotientProblems, x_ref: np.ndarray, eps: float
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """``_solve_compiled`` of long problems: ``working_set.solve_long_problems``."""
+    return solve_long_problems(prob, x_ref, eps, _scaled_rows)
+
+
 def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Every problem's LP by the compiled dual simplex: (solved (Q,) bool, slack (M,),
@@ -238,8 +244,7 @@ def _solve_compiled(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     solved, x = np.zeros(Q, dtype=bool), np.empty((Q, n))
     slack, dual, its = np.zeros(M), np.zeros(M), 0
     for part, solve in ((np.flatnonzero(~long), _solve_all_terms),
-                        (np.flatnonzero(long), lambda p, xr, e:
-                         solve_long_problems(p, xr, e, _scaled_rows))):
+                        (np.flatnonzero(long), _solve_over_working_sets)):
         if part.size:
             if part.size == Q:
                 return solve(prob, x_ref, eps)

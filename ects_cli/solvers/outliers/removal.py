@@ -43,12 +43,16 @@ def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarra
     the linear point's does, and the restart only doubled the cost (the global solve
     that follows starts from the linear point in any case)."""
     from ..linear import linear_solve
-    from ..local import polish_l2
+    from ..local import CONVERGED_FTOL, polish_l2
 
+    long = long_tracks(prob, np.diff(prob.offsets))
+    if long.all():
+        # what the point decides here (which terms are outside, which fit back) does not
+        # move with the steps a 1e-15 stop adds (``local.CONVERGED_FTOL``)
+        return polish_l2(prob, x_start, max_iterations=50, ftol=CONVERGED_FTOL,
+                         predicted_stop=True)[0]
     xa, ca, _ = polish_l2(prob, x_start, max_iterations=50)
-    short = np.flatnonzero(~long_tracks(prob, np.diff(prob.offsets)))
-    if short.size == 0:
-        return xa
+    short = np.flatnonzero(~long)
     part = prob if short.size == prob.num_problems else prob.subset(short)
     xl, ok = linear_solve(part)
     ok &= part.in_front(xl)
