@@ -210,7 +210,15 @@ def ects_stages(st: Solve, result: Estimate, options: EstimationOptions,
         # the task's last polish (triangulation: through the full camera model for
         # distorted tracks), from the certified ideal-image point where there is one
         with stage(result.timings, "polish"):
-            st.xn, st.cost = polish(st.sub, st.xn, st.lo, st.hi, st.good, certifying)
+            left = st.left_to_robust
+            if left is None or not left.any():
+                st.xn, st.cost = polish(st.sub, st.xn, st.lo, st.hi, st.good, certifying)
+            elif not left.all():
+                # the tracks left to the outlier stage: re-solved and refit there
+                p = np.flatnonzero(~left)
+                st.xn[p], _ = polish(st.sub.subset(p), st.xn[p], st.lo[p], st.hi[p],
+                                     st.good[p], certifying)
+                st.cost = None
 
 
 def cheirality_stage(st: Solve, result: Estimate, options: EstimationOptions) -> None:
