@@ -4,10 +4,10 @@ certificates that stage hands back.
 A long track (``outliers.removal.long_tracks``) whose polished point
 has a term outside the inlier threshold loses terms to the outlier stage, which then solves
 it again, globally, over the terms it keeps (``pipeline.resolve_l2``: the linear start, the
-polish, the certificate and, where that fails, the box and the search). Its certificate
-and search before the removal are of a point the stage replaces: the fast path
-(``stages._fast_path``) leaves such tracks to the stage (``left_to_robust``), the stage
-solves each of them globally (``remove_outliers(resolve=...)``) and its last global solve's
+polish, the certificate and, where that fails, the box and the search). Its certificate,
+search and task polish before the removal are of a point the stage replaces: the fast
+path (``stages._fast_path``) leaves such tracks to the stage (``left_to_robust``;
+``stages.ects_stages`` runs no task polish on them either), the stage solves each of them globally (``remove_outliers(resolve=...)``) and its last global solve's
 certificate and path become the track's (``robust_certificates``). Short tracks go as
 before: their certificate and search come first (a short track's search can move its point
 enough to change which terms the removal sees outside).
