@@ -435,7 +435,8 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
 
 
 def _resolved_certificates(result: Estimate, st: Solve, rr: RobustResult,
-                       records: list[GlobalSolveRecord], options: EstimationOptions) -> None:
+                           records: list[GlobalSolveRecord], options: EstimationOptions
+                           ) -> None:
     """The certificate (and path) of each problem the outlier stage re-solved, or that the
     fast path left to it: its last global solve's, of the point written (the few left
     that no global solve solved: the certificate at their point, over their kept terms)."""
