@@ -21,22 +21,48 @@ from .lp import (SLACK_TOL, LpStatus, OutlierLpResult, local_l2, masked_problems
 MAX_GLOBAL_PASSES = 4
 
 
+#: a triangulation problem (n = 3) with more kept terms than this is a long track: the
+#: rounds re-solve it from its current point only (``_local_resolve``), and its
+#: readmission's trial is the global solve (``_readmit``)
+LONG_PROBLEM_TERMS = 50
+
+
+def long_tracks(prob: QuotientProblems, kept_counts: np.ndarray) -> np.ndarray:
+    """(Q,) bool: triangulation problems with more than ``LONG_PROBLEM_TERMS`` kept terms
+    (a camera's 11 or 8 unknowns keep the short problems' treatment)."""
+    return (kept_counts > LONG_PROBLEM_TERMS) & (prob.n == 3)
+
+
 def _local_resolve(prob: QuotientProblems, x_start: np.ndarray, which: np.ndarray
                    ) -> np.ndarray:
-    """The rounds' re-solve (the global one comes after): LM from the current point and
-    from the linear point of the kept terms, the lower of the two. Without the outlier the
-    current point can sit in a poor basin; the linear point of the inliers rarely does."""
+    """The rounds' re-solve (the global one comes after): LM from the current point and,
+    for a problem of at most ``LONG_PROBLEM_TERMS`` terms, from the linear point of
+    the kept terms, the lower of the two. Without the outlier the current point of a short
+    track can sit in a poor basin; the linear point of the inliers rarely does. A long
+    track's kept terms pin its point down: LM from the current point reaches the basin
+    the linear point's does, and the restart only doubled the cost (the global solve
+    that follows starts from the linear point in any case)."""
     from ..linear import linear_solve
-    from ..local import polish_l2
+    from ..local import CONVERGED_FTOL, polish_l2
 
+    long = long_tracks(prob, np.diff(prob.offsets))
+    if long.all():
+        # what the point decides here (which terms are outside, which fit back) does not
+        # move with the steps a 1e-15 stop adds (``local.CONVERGED_FTOL``)
+        return polish_l2(prob, x_start, max_iterations=50, ftol=CONVERGED_FTOL,
+                         predicted_stop=True)[0]
     xa, ca, _ = polish_l2(prob, x_start, max_iterations=50)
-    xl, ok = linear_solve(prob)
-    ok &= prob.in_front(xl)
+    short = np.flatnonzero(~long)
+    part = prob if short.size == prob.num_problems else prob.subset(short)
+    xl, ok = linear_solve(part)
+    ok &= part.in_front(xl)
     if not ok.any():
         return xa
-    xb, cb, _ = polish_l2(prob, np.where(ok[:, None], xl, x_start), max_iterations=50)
-    better = ok & (cb < ca) & prob.in_front(xb)
-    return np.where(better[:, None], xb, xa)
+    xs = x_start[short]
+    xb, cb, _ = polish_l2(part, np.where(ok[:, None], xl, xs), max_iterations=50)
+    better = ok & (cb < ca[short]) & part.in_front(xb)
+    xa[short] = np.where(better[:, None], xb, xa[short])
+    return xa
 
 
 class Removal(enum.IntEnum):
@@ -164,12 +190,17 @@ class _RemovalState:
         "lp_solves": 0, "lp_problems_compiled": 0, "refine_trials": 0})
     rounds: int = 0
     readmitted: int = 0
+    tried_back: np.ndarray | None = None
+    """(M,) bool: terms of long problems readmitted on trial, until the global solve."""
+    tried_reason: np.ndarray | None = None
+    """Their reasons before (restored where the trial fails)."""
 
     @classmethod
     def start(cls, prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
-              kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float]
-              ) -> "_RemovalState":
-        """The state before the first round: problems with too few kept terms dropped."""
+              kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float],
+              resolve: np.ndarray | None = None) -> "_RemovalState":
+        """The state before the first round: problems with too few kept terms dropped, the
+        problems ``resolve`` (Q,) bool due for the global solve."""
         Q, M = prob.num_problems, prob.num_terms
         x = np.array(x, dtype=np.float64, copy=True)
         kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
@@ -179,11 +210,16 @@ class _RemovalState:
         reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
         kept &= ~dropped[tp]
         norm, depth = residual_norms(prob, x)
+        pending = np.zeros(Q, dtype=bool) if resolve is None else \
+            np.asarray(resolve, dtype=bool) & ~dropped
         return cls(prob, float(threshold_px), options, solve, x, kept, reason, dropped,
-                   dropped.copy(), norm, depth, np.zeros(Q, dtype=bool), timings)
+                   dropped.copy(), norm, depth, pending, timings)
 
     def update_errors(self, qs: np.ndarray) -> None:
         """Residual norms and depths of problems ``qs`` at their current x."""
+        if qs.size == self.prob.num_problems and np.array_equal(qs, np.arange(qs.size)):
+            self.norm, self.depth = residual_norms(self.prob, self.x)   # no gathered copy
+            return
         rows, _ = group_rows(self.prob.offsets, qs)
         self.norm[rows], self.depth[rows] = residual_norms(self.prob.subset(qs), self.x[qs])
 
@@ -293,12 +329,16 @@ def _lp_round(st: _RemovalState, todo: np.ndarray) -> bool:
 
 
 def _readmit(st: _RemovalState) -> None:
-    """A detached term that fits its (kept) problem's solution goes back, where the local
-    re-solve with it keeps every term within the threshold."""
+    """A detached term that fits its (kept) problem's solution goes back, where the re-solve
+    with it keeps every term within the threshold: the local re-solve here; for a long
+    problem (``LONG_PROBLEM_TERMS``) the global solve that follows, which it needs in any
+    case (``_settle_readmitted`` takes the terms out again where it fails)."""
     tp, thr = st.prob.term_problem, st.threshold
     with stage(st.timings, "local"):
         back = ~st.kept & (st.reason != Removal.PROBLEM_DROPPED) & ~st.dropped[tp] & \
             (st.norm <= thr)
+        tried = back & long_tracks(st.prob, st.kept_counts())[tp]
+        back &= ~tried
         qs = np.unique(tp[back])
         if qs.size:
             trial = st.kept | back
@@ -315,6 +355,31 @@ def _readmit(st: _RemovalState) -> None:
             st.readmitted = int(take.sum())
             st.pending[acc] = True
             st.update_errors(acc)
+        if tried.any():
+            st.tried_back, st.tried_reason = tried, st.reason[tried]
+            st.kept |= tried
+            st.reason[tried] = Removal.KEPT
+            st.readmitted += int(tried.sum())
+            st.pending[np.unique(tp[tried])] = True
+
+
+def _settle_readmitted(st: _RemovalState) -> None:
+    """After the global solve: a long problem whose solve over its readmitted terms leaves
+    a kept term outside the threshold loses them again (their reasons back) and is solved
+    globally without them (what the local trial would have decided, on the global point)."""
+    tried, tp = st.tried_back, st.prob.term_problem
+    if tried is None:
+        return
+    st.tried_back = None
+    bad = np.zeros(st.prob.num_problems, dtype=bool)
+    bad[tp[st.kept & ~(st.norm <= st.threshold)]] = True
+    undo = tried & bad[tp]
+    if undo.any():
+        st.kept &= ~undo
+        st.reason[undo] = st.tried_reason[undo[tried]]
+        st.readmitted -= int(undo.sum())
+        st.pending[np.unique(tp[undo])] = True
+        _global_solve(st)
 
 
 def _global_solve(st: _RemovalState) -> None:
@@ -330,7 +395,7 @@ def _global_solve(st: _RemovalState) -> None:
 def _result(st: _RemovalState) -> RobustResult:
     """The outcome, with the kept terms' final errors and the counts of each step."""
     tp = st.prob.term_problem
-    norm, _ = residual_norms(st.prob, st.x)
+    norm = st.norm        # current: every change of x is followed by update_errors
     unresolved = np.zeros(st.prob.num_problems, dtype=bool)
     unresolved[tp[st.kept & ~(norm <= st.threshold)]] = True
     unresolved &= ~st.dropped
@@ -351,8 +416,8 @@ def _result(st: _RemovalState) -> RobustResult:
 
 
 def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
-                    kept: np.ndarray | None = None, options: RemovalOptions | None = None
-                    ) -> RobustResult:
+                    kept: np.ndarray | None = None, options: RemovalOptions | None = None,
+                    resolve: np.ndarray | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
@@ -379,6 +444,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         x: (Q, n) the L2 solution over all (kept) terms.
         kept: (M,) bool, the terms attached at the start (default all).
         options: ``RemovalOptions`` (default: its defaults).
+        resolve: (Q,) bool, problems solved globally even where no term is removed (the
+            pipeline's tracks whose first solve left them to this stage: ``robust_first``).
     Returns:
         ``RobustResult``; removed terms are only masked, the input arrays are not changed.
     """
@@ -391,7 +458,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         raise ValueError("strategy must be 'refine' or 'olsson'")
     timings = {"lp": 0.0, "refine": 0.0, "local": 0.0, "solve": 0.0}
     with stage(timings, "total"):
-        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings)
+        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings, resolve)
         rounds_left, readmit_done, global_passes = True, not o.readmit, 0
         while True:
             todo = st.problems_outside()
@@ -404,6 +471,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
             if st.pending.any():
                 # a problem the global solve leaves with a term outside goes back to the rounds
                 _global_solve(st)
+                _settle_readmitted(st)
                 global_passes += 1
                 if global_passes < MAX_GLOBAL_PASSES:
                     continue
