@@ -40,7 +40,7 @@ from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (costs, gauss_newton_step, over_problems, rng_normal, rng_seed,
-                      rng_uniform, term_cost_and_gradient)
+                      rng_uniform, term_cost_and_gradient, term_depth, term_numerator)
 
 
 @dataclass
@@ -143,13 +143,39 @@ def _push_candidate(z, lo, hi, half, tabu, ntabu, tabu_radius, n):
 
 
 @nb.njit(cache=True, inline="always")
+def _objective_below(A, a, B, b, x, use_linf, bound):
+    """The objective at x as ``kernels.costs`` computes it (the sum of f_i for L2, their
+    max for L-infinity: the same terms in the same order, so the same bits), or inf as soon
+    as the partial sum or max exceeds ``bound``: every f_i is >= 0 and a rounded sum or max
+    of non-negative numbers never decreases, so such a candidate's objective exceeds
+    ``bound`` too and cannot be selected (a later term behind a camera makes it inf)."""
+    N = A.shape[0]
+    s = 0.0
+    mx = 0.0
+    for i in range(N):
+        d = term_depth(B, b, x, i)
+        if not d > 0.0:
+            return np.inf
+        f = 0.0
+        for j in range(2):
+            v = term_numerator(A, a, x, i, j)
+            v /= d
+            f += v * v
+        s += f
+        if f > mx:
+            mx = f
+        if (mx if use_linf else s) > bound:
+            return np.inf
+    return mx if use_linf else s
+
+
+@nb.njit(cache=True, inline="always")
 def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_linf):
     """Step 4-5 for one candidate z: if it is in Omega and not tabu, evaluate it and keep it
     in y when it beats the best so far (fy). Returns (new fy, 1 if evaluated else 0)."""
     if not _push_candidate(z, lo, hi, half, tabu, ntabu, tabu_radius, z.shape[0]):
         return fy, 0
-    cl2, cli = costs(A, a, B, b, z)
-    fz = cli if use_linf else cl2
+    fz = _objective_below(A, a, B, b, z, use_linf, fy)
     if fz < fy:
         y[:] = z
         return fz, 1

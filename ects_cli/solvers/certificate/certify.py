@@ -19,7 +19,7 @@ from .hessian import _hessian_test_of, _stationary
 from .result import _BEST_CASE_SLACK, CertificateOptions, CertificateReason, CertificateResult
 from .rounding import _cost_checkable, _cost_error, _covering_delta, _error_bounds, _point_state
 from .state import (_accept_bounds, _accept_box, _all_positive, _apply_prior, _CertifyState,
-                    _interval_test, _oriented_pass, _pair_pass, _take)
+                    _interval_test, _oriented_pass, _pair_pass, _take, _tighten_and_accept)
 
 
 def certify_minima(prob: QuotientProblems, x: np.ndarray,
@@ -68,11 +68,12 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         st = _start_state(prob, x, idx, (depth, cost, grad, err_cost, err_grad), o, timings)
         if prior is not None:
             _prior_pass(st, prior, prob)
-        _best_case_pass(st)
+        if st.sub.n == 3 and outer is None:
+            _view_pair_pass(st)     # the best-case pass after its first pair
+        else:
+            _best_case_pass(st)
         if outer is not None:
             _outer_box_pass(st, outer)
-        if st.sub.n == 3 and outer is None:
-            _view_pair_pass(st)
         if outer is None:
             _few_term_pass(st)
         _own_box_pass(st, _inner_pass(st))
@@ -156,12 +157,27 @@ def _view_pair_pass(st: _CertifyState) -> None:
     the pair (first, last view), which on wide baselines certifies nearly every track, then
     over three pairs for the rest of 3 views or more; where they certify, no box is
     computed (not after the search's box: on the video model they certified 25 of the 1153
-    tracks that box left)."""
+    tracks that box left).
+
+    The best-case pass (``_best_case_pass``) runs after the first pair's test, on the
+    problems it left: where the pair's sound bounds certify, the test at the point's own
+    depths (tighter bounds: a larger relative eigenvalue, up to rounding far inside
+    ``_BEST_CASE_SLACK``) could not have called the problem hopeless, so its cost is saved
+    on every problem the first pair certifies; the ellipsoid's second chance then runs on
+    the pair's failures that are not hopeless, as before."""
     t = time.perf_counter()
-    for pairs, shortest in ((1, 2), (3, 3)):
-        pend = np.flatnonzero(~st.done & (np.diff(st.sub.offsets) >= shortest))
-        if pend.size:
-            _pair_pass(st, pend, pairs)
+    pend = np.flatnonzero(~st.done & (np.diff(st.sub.offsets) >= 2))
+    left, pl, ph = _pair_pass(st, pend, 1, tighten=False) if pend.size else (pend, None, None)
+    st.lap("pair", t)
+    _best_case_pass(st)
+    t = time.perf_counter()
+    left = left[~st.done[left]]
+    if left.size and st.o.ellipsoid:
+        # a second chance: the first pair's bounds tightened by the cost budget
+        _tighten_and_accept(st, left, pl, ph)
+    pend = np.flatnonzero(~st.done & (np.diff(st.sub.offsets) >= 3))
+    if pend.size:
+        _pair_pass(st, pend, 3)
     st.lap("pair", t)
 
 

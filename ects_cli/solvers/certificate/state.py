@@ -93,15 +93,17 @@ def _accept_box(st: _CertifyState, use: np.ndarray, lo: np.ndarray, hi: np.ndarr
             _tighten_and_accept(st, use[again], part[0], part[1])
 
 
-def _pair_pass(st: _CertifyState, pend: np.ndarray, pairs: int) -> None:
+def _pair_pass(st: _CertifyState, pend: np.ndarray, pairs: int, tighten: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The test on ``_pair_depth_kernel``'s bounds (over ``pairs`` pairs of views) for the
-    problems ``pend`` of ``st.sub`` (n = 3); accepted (done) where it certifies."""
+    problems ``pend`` of ``st.sub`` (n = 3); accepted (done) where it certifies. Returns
+    ``_accept_bounds``' problems left and the bounds (w_lo, w_hi over sub's terms)."""
     sub = st.sub
     found = over_listed(_pair_depth_kernel, sub.offsets, (
         sub.A, sub.a, sub.B, sub.b, sub.offsets, np.ascontiguousarray(st.xs, dtype=np.float64),
         np.ascontiguousarray(st.delta, dtype=np.float64), pend.astype(np.int64),
         float(st.o.lp_slack), int(pairs)), sliced=(7,), term_outputs=(0, 1))
-    _accept_bounds(st, pend, found)
+    return _accept_bounds(st, pend, found, tighten), found[0], found[1]
 
 
 def _oriented_pass(st: _CertifyState, pend: np.ndarray, anchors: int) -> None:
@@ -118,16 +120,17 @@ def _oriented_pass(st: _CertifyState, pend: np.ndarray, anchors: int) -> None:
 
 def _accept_bounds(st: _CertifyState, pend: np.ndarray,
                    found: tuple[np.ndarray, np.ndarray, np.ndarray], tighten: bool = True
-                   ) -> None:
+                   ) -> np.ndarray:
     """Run the Hessian test on sound depth bounds ``found`` = (w_lo, w_hi over sub's terms,
     ok (P,)) of the problems ``pend``; where it certifies, write them into ``st`` and mark
     the problem done. ``tighten`` (and ``o.ellipsoid``): the problems it does not certify
-    are tested again on the bounds tightened by ``ellipsoid_bounds``."""
+    are tested again on the bounds tightened by ``ellipsoid_bounds``. Returns the problems
+    with sound bounds that the (untightened) test did not certify."""
     o = st.o
     pl, ph, ok = found
     use = np.flatnonzero(ok)
     if not use.size:
-        return
+        return use
     r, m = _hessian_test_of(st.sub, pend[use], st.delta[pend[use]], pl, ph, o.form)
     acc = (r > o.eig_margin) & _stationary(st.grad[pend[use]],
                                            np.where(r > o.eig_margin, m, 0.0),
@@ -136,6 +139,7 @@ def _accept_bounds(st: _CertifyState, pend: np.ndarray,
     if tighten and o.ellipsoid and not acc.all():
         # a second chance: the same bounds tightened by the cost budget (ellipsoid.py)
         _tighten_and_accept(st, pend[use[~acc]], pl, ph)
+    return pend[use[~acc]]
 
 
 def _tighten_and_accept(st: _CertifyState, left: np.ndarray, pl: np.ndarray,
