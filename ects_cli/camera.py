@@ -32,11 +32,15 @@ def _pycolmap_camera(model: str, params: np.ndarray, width: int, height: int):
                            params=np.asarray(params, dtype=np.float64))
 
 
+#: the models of one focal length: f, cx, cy, then distortion
+_ONE_FOCAL = ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE",
+              "RADIAL_FISHEYE", "SIMPLE_DIVISION")
+
+
 def intrinsic_matrix(model: str, params: np.ndarray) -> np.ndarray:
     """(3, 3) upper-triangular K of one camera (distortion left out)."""
     p = np.asarray(params, dtype=np.float64)
-    if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE",
-                 "RADIAL_FISHEYE", "SIMPLE_DIVISION"):
+    if model in _ONE_FOCAL:
         fx = fy = p[0]
         cx, cy, s = p[1], p[2], 0.0
     elif model == "PINHOLE_SKEW":
@@ -48,10 +52,37 @@ def intrinsic_matrix(model: str, params: np.ndarray) -> np.ndarray:
 
 
 def intrinsic_matrices(scene) -> np.ndarray:
-    """(C, 3, 3) K of every camera of a scene."""
-    if scene.num_cameras == 0:
+    """(C, 3, 3) K of every camera of a scene: ``intrinsic_matrix``'s entries, filled per
+    camera model at once (a scene of hundreds of cameras builds it several times a run)."""
+    return _intrinsics_of(scene.cam_model, scene.cam_params)
+
+
+def _intrinsics_of(models: list[str], params: list[np.ndarray]) -> np.ndarray:
+    """(C, 3, 3) ``intrinsic_matrix`` of each (model, params), filled per model at once."""
+    if not models:
         return np.zeros((0, 3, 3))
-    return np.stack([intrinsic_matrix(m, p) for m, p in zip(scene.cam_model, scene.cam_params)])
+    groups: dict[str, list[int]] = {}
+    for c, m in enumerate(models):
+        groups.setdefault(m, []).append(c)
+    K = np.zeros((len(models), 3, 3))
+    K[:, 2, 2] = 1.0
+    for m, cams in groups.items():
+        width = 3 if m in _ONE_FOCAL else 5 if m == "PINHOLE_SKEW" else 4
+        try:
+            p = np.array([np.asarray(params[c], dtype=np.float64)[:width] for c in cams])
+        except (ValueError, IndexError):  # ragged or scalar parameter lists
+            p = np.zeros((0, 0))
+        if p.shape != (len(cams), width):  # too few parameters: the one-camera path says
+            K[cams] = [intrinsic_matrix(m, params[c]) for c in cams]
+            continue
+        one = width == 3
+        K[cams, 0, 0] = p[:, 0]
+        K[cams, 1, 1] = p[:, 0] if one else p[:, 1]
+        K[cams, 0, 2] = p[:, 1] if one else p[:, 2]
+        K[cams, 1, 2] = p[:, 2] if one else p[:, 3]
+        if width == 5:
+            K[cams, 0, 1] = p[:, 4]
+    return K
 
 
 def _radial_coeffs(model: str, p: np.ndarray) -> tuple[float, float]:
@@ -387,10 +418,13 @@ def projection_table(scene) -> tuple[np.ndarray, np.ndarray]:
     C = scene.num_cameras
     table = np.zeros((C, 9))
     distorted = np.zeros(C, dtype=bool)
+    polish = [c for c, m in enumerate(scene.cam_model) if m in POLISH_MODELS]
+    Ks = dict(zip(polish, _intrinsics_of([scene.cam_model[c] for c in polish],
+                                         [scene.cam_params[c] for c in polish])))
     for c, (m, p) in enumerate(zip(scene.cam_model, scene.cam_params)):
         if m not in POLISH_MODELS:
             continue
-        K = intrinsic_matrix(m, p)
+        K = Ks[c]
         k1, k2 = _radial_coeffs(m, p)
         p1 = p2 = 0.0
         if m == "OPENCV":

@@ -334,7 +334,13 @@ def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[
             continue
         acc = col[0]
         for k in range(1, len(col)):
-            rows = group_rows(offsets, problems[bounds[k]:bounds[k + 1]])[0]
+            mine = problems[bounds[k]:bounds[k + 1]]
+            if mine[-1] - mine[0] == mine.size - 1 and np.all(np.diff(mine) == 1):
+                # consecutive problems (a whole set's list): their terms are one slice
+                s, e = int(offsets[mine[0]]), int(offsets[mine[-1] + 1])
+                acc[s:e] = col[k][s:e]
+                continue
+            rows = group_rows(offsets, mine)[0]
             acc[rows] = col[k][rows]
         out.append(acc)
     return tuple(out)
