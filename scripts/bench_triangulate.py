@@ -153,6 +153,19 @@ def _timed_tracks(scene, options, times: list) -> object:
     return sol
 
 
+def _default_detail(stages: list[dict], default) -> dict:
+    """The default's stage split (median seconds over the repeats) and why its searched
+    tracks were not certified (count by ``CertificateReason``)."""
+    from ects_cli.solvers.certificate import CertificateReason
+    from ects_cli.status import count_by_reason
+
+    searched = default.solved & ~default.fast_path & (default.certificate_reason >= 0)
+    return {"default_stage_median_s": {k: float(np.median([t[k] for t in stages]))
+                                       for k in stages[0]},
+            "default_searched_by_reason": count_by_reason(
+                default.certificate_reason[searched], CertificateReason)}
+
+
 def long_track_rows(repeats: int) -> list[dict]:
     """The default, --full-search and --robust (5 % outliers) against pycolmap's loop on the
     long-track scenes, medians of ``repeats`` runs in this process."""
@@ -164,9 +177,10 @@ def long_track_rows(repeats: int) -> list[dict]:
     for name, make in _long_scenes():
         scene = make()
         noisy, bad = displace_observations(scene, 0.05, seed=1)
-        t_def, t_full, t_py, t_rob, t_plain = [], [], [], [], []
+        t_def, t_full, t_py, t_rob, t_plain, stages = [], [], [], [], [], []
         for _ in range(repeats):
             default = _timed_tracks(scene, TriangulateOptions(), t_def)
+            stages.append(default.timings)
             full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
             t_py.append(_pycolmap_loop(scene)[0])
             _timed_tracks(noisy, TriangulateOptions(), t_plain)
@@ -193,6 +207,7 @@ def long_track_rows(repeats: int) -> list[dict]:
             "default_paths": {"certified_first": int(default.fast_path.sum()),
                               "searched": int((default.solved & ~default.fast_path).sum())},
             "default_stage_s": default.timings, "full_search_stage_s": full.timings,
+            **_default_detail(stages, default),
             "certified_both": int(cert.sum()),
             "certified_cost_mismatches": int(np.sum(differs & ~same)),
             "certified_rounding_only": int(np.sum(differs & same)),
@@ -250,6 +265,21 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
             f"{r['certified_rounding_only']} | "
             f"{r['robust_over_plain']:.2f} | {r['outlier_recall']:.4f} | "
             f"{r['clean_removed_share']:.4f} | {r['robust_lps_per_touched_track']:.2f} |")
+    lines += ["", "What the default's time is made of (median seconds of each stage over the "
+              "repeats: `triangulate_tracks` times undistortion, the linear start, the box, "
+              "the search, every polish (the ideal image's LM and the full camera model's) "
+              "and the certificate; the problem building and the camera tables are the rest "
+              "of default s; pycolmap s times its loop only, cameras and poses built before "
+              "the clock), and why its searched tracks were not certified:", "",
+              "| scene | undistort | linear | polish | certify | box | ects | rest | "
+              "searched: not certified because |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        st = r["default_stage_median_s"]
+        rest = r["default_s"] - sum(st.values())
+        why = ", ".join(f"{k} {v}" for k, v in r["default_searched_by_reason"].items() if v)
+        lines.append(f"| {r['scene']} | " + " | ".join(
+            f"{st.get(k, 0.0):.3f}" for k in ("undistort", "linear", "polish", "certify", "box",
+                                             "ects")) + f" | {rest:.3f} | {why or '-'} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
 
 

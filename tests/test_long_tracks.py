@@ -5,6 +5,8 @@ certify on long tracks with outliers."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -159,3 +161,96 @@ def test_ellipsoid_bounds_hold_every_point_no_worse(long_outlier_tracks):
         assert np.all(w >= lo[s:e] - 1e-12) and np.all(w <= hi[s:e] + 1e-12), q
         inside += w.shape[0]
     assert inside >= 1000, inside
+
+
+def test_ects_abandoned_candidate_never_changes_the_selection(long_outlier_tracks):
+    """``ects._objective_below`` (the search's candidate evaluation, abandoned once its
+    partial sum or max exceeds the iteration's best) returns ``kernels.costs``' objective to
+    the bit wherever that is at most the bound, and inf only where it is above it: so the
+    candidate selected, and its objective, are those of the full evaluation."""
+    from ects_cli.solvers.ects import _objective_below
+    from ects_cli.solvers.kernels import costs
+
+    prob, x = long_outlier_tracks
+    rng = np.random.default_rng(11)
+    abandoned = 0
+    for q in range(prob.num_problems):
+        s, e = prob.offsets[q], prob.offsets[q + 1]
+        args = (prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e])
+        for z in x[q] + rng.normal(scale=0.05, size=(20, 3)) * (1.0 + np.abs(x[q])):
+            full = costs(*args, z)
+            for use_linf in (False, True):
+                obj = full[1] if use_linf else full[0]
+                for bound in (np.inf, obj, obj * (1 - 1e-15), 0.5 * obj, 0.0):
+                    got = _objective_below(*args, z, use_linf, bound)
+                    if obj <= bound:
+                        assert got == obj, (q, use_linf, bound)
+                    else:
+                        assert got == np.inf or got == obj, (q, use_linf, bound)
+                        abandoned += got == np.inf
+    assert abandoned > 1000
+
+
+def test_first_pair_before_best_case_decides_as_before(long_outlier_tracks):
+    """The view-pair pass runs the best-case pre-test after its first pair (on the problems
+    that pair leaves): the certificate is the same, field by field, as with the pre-test on
+    every problem first (the order before), on long tracks with outliers, the Dinosaur and
+    the shared video model (tracks certified by the pair, hopeless ones, and ones left to the
+    boxes and LPs)."""
+    import dataclasses
+
+    import ects_cli.solvers.certificate.certify as certify_module
+    from ects_cli.io import load_model
+    from ects_cli.problems import track_problems
+    from ects_cli.solvers.certificate import CertificateReason
+    from tools.data import shared_data
+
+    sets = [long_outlier_tracks]
+    for path in (Path(__file__).parents[1] / "sample_data" / "vgg_dinosaur",
+                 shared_data() / "colmap_video_sfm"):
+        if path.exists():
+            prob = track_problems(load_model(path)).problems
+            x, _ = linear_solve(prob)
+            sets.append((prob, polish_l2(prob, x)[0]))
+    original = certify_module._view_pair_pass
+
+    def best_case_first(st):
+        certify_module._best_case_pass(st)
+        original(st)
+
+    reasons = []
+    for p, xp in sets:
+        new = certify_minima(p, xp)
+        certify_module._view_pair_pass = best_case_first
+        try:
+            old = certify_minima(p, xp)
+        finally:
+            certify_module._view_pair_pass = original
+        for f in dataclasses.fields(new):
+            if f.name != "timings":
+                np.testing.assert_array_equal(getattr(new, f.name), getattr(old, f.name),
+                                              err_msg=f.name)
+        reasons.append(new.reason)
+    reasons = np.concatenate(reasons)
+    assert np.sum(reasons == CertificateReason.CERTIFIED) > 1000
+    assert np.sum(reasons == CertificateReason.NOT_CONVEX) > 0
+
+
+def test_intrinsic_matrices_per_model_equal_the_one_camera_path():
+    """``camera.intrinsic_matrices`` (filled per camera model at once: fixed overhead on
+    scenes of hundreds of cameras) equals ``intrinsic_matrix`` camera by camera, bit for
+    bit, on mixed models, and raises as it does on too few parameters."""
+    from types import SimpleNamespace
+
+    from ects_cli.camera import intrinsic_matrices, intrinsic_matrix
+
+    models = ["PINHOLE_SKEW", "SIMPLE_RADIAL", "OPENCV", "PINHOLE", "SIMPLE_PINHOLE", "RADIAL",
+              "SIMPLE_RADIAL", "FOV"]
+    rng = np.random.default_rng(2)
+    params = [rng.normal(size=n) * 100 for n in (5, 4, 8, 4, 3, 5, 4, 5)]
+    scene = SimpleNamespace(cam_model=models, cam_params=params, num_cameras=len(models))
+    ref = np.stack([intrinsic_matrix(m, p) for m, p in zip(models, params)])
+    np.testing.assert_array_equal(intrinsic_matrices(scene), ref)
+    scene.cam_params = params[:1] + [np.array([1.0, 2.0])] + params[2:]
+    with pytest.raises(IndexError):
+        intrinsic_matrices(scene)
