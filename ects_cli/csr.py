@@ -28,6 +28,11 @@ def group_rows(offsets: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.
     groups = np.asarray(groups, dtype=np.int64)
     lengths = offsets[groups + 1] - offsets[groups]
     new_off = offsets_from_lengths(lengths)
+    if groups.size and groups[-1] - groups[0] == groups.size - 1 and \
+            np.all(np.diff(groups) == 1):
+        # consecutive groups (a whole set, or a chunk of one): their rows are one range
+        start = int(offsets[groups[0]])
+        return np.arange(start, start + int(new_off[-1]), dtype=np.int64), new_off
     rows = np.repeat(offsets[groups] - new_off[:-1], lengths) + np.arange(int(new_off[-1]))
     return rows, new_off
 

@@ -82,13 +82,16 @@ class TrackSolution:
 class _ChunkRadius:
     """The box's half-width on an unbounded side for a chunk's tracks: 10x the largest
     distance from x0 to a camera of the track (the point cannot be resolved beyond that
-    anyway); ``centres`` (M, 3) is the camera centre of each term of the chunk."""
+    anyway); ``centres`` (I, 3) is the camera centre of every image, ``term_image`` (M,)
+    the image of each term of the chunk (gathered only for the tracks that need a box)."""
 
     centres: np.ndarray
+    term_image: np.ndarray
     offsets: np.ndarray
 
     def __call__(self, prob: QuotientProblems, x0: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        return radius_from_centres(prob, x0, self.centres[group_rows(self.offsets, idx)[0]])
+        rows = group_rows(self.offsets, idx)[0]
+        return radius_from_centres(prob, x0, self.centres[self.term_image[rows]])
 
 
 @dataclass
@@ -229,10 +232,11 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                 progress("triangulate", c0, todo.size)
             tp = track_problems(scene, ids, ideal)
             off = tp.problems.offsets
-            hook = FullModelPolish.of_terms(
-                model, tp.obs, off, cam_distorted[scene.img_camera[scene.obs_image[tp.obs]]])
+            term_image = scene.obs_image[tp.obs]
+            hook = FullModelPolish.of_terms(model, tp.obs, off,
+                                            cam_distorted[scene.img_camera][term_image])
             est = estimate(tp.problems, ("linear", scene.points_xyz[ids]), est_options,
-                           fallback_radius=_ChunkRadius(centers[scene.obs_image[tp.obs]], off),
+                           fallback_radius=_ChunkRadius(centers, term_image, off),
                            problem_ids=seed_ids[ids],
                            polish=hook if o.objective == "l2" else None)
             run.add(ids, est, tp.obs)

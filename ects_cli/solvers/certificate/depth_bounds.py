@@ -369,5 +369,10 @@ def _few_term_box(sub: QuotientProblems, problems: np.ndarray, x: np.ndarray,
 def _problem_rows(offsets: np.ndarray, problems: np.ndarray) -> np.ndarray:
     """Term rows of the given problems (CSR ``offsets``), concatenated in that order."""
     lengths = offsets[problems + 1] - offsets[problems]
+    if problems.size and problems[-1] - problems[0] == problems.size - 1 and \
+            np.all(np.diff(problems) == 1):
+        # consecutive problems (a whole set, or a chunk of one): their rows are one range
+        return np.arange(int(offsets[problems[0]]), int(offsets[problems[-1] + 1]),
+                         dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     return np.repeat(offsets[problems] - starts, lengths) + np.arange(int(lengths.sum()))
