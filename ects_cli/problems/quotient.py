@@ -24,6 +24,25 @@ import numpy as np
 from ..csr import group_rows
 
 
+#: terms per block of ``QuotientProblems.l2_cost`` (the result does not depend on it)
+_COST_BLOCK_TERMS = 1 << 16
+
+
+def _row_residuals(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray,
+                   xe: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (m, 2) and depths (m,) of the rows A, a, B, b at their unknowns xe (m, n)."""
+    num = np.einsum("mjk,mk->mj", A, xe) + a
+    depth = np.einsum("mk,mk->m", B, xe) + b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return num / depth[:, None], depth
+
+
+def _row_costs(r: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """f_i of rows with residuals r and depths: inf where depth <= 0."""
+    f = np.einsum("mj,mj->m", r, r)
+    return np.where(depth > 0, f, np.inf)
+
+
 @dataclass
 class QuotientProblems:
     """Q independent quotient-of-affine problems with M terms in all.
@@ -84,21 +103,31 @@ class QuotientProblems:
 
     def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r (M, 2) and depths (M,) at x (Q, n)."""
-        xe = self.expand(x)
-        num = np.einsum("mjk,mk->mj", self.A, xe) + self.a
-        depth = np.einsum("mk,mk->m", self.B, xe) + self.b
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return num / depth[:, None], depth
+        return _row_residuals(self.A, self.a, self.B, self.b, self.expand(x))
 
     def term_costs(self, x: np.ndarray) -> np.ndarray:
         """(M,) f_i = squared reprojection error of each term; inf where depth <= 0."""
-        r, depth = self.residuals(x)
-        f = np.einsum("mj,mj->m", r, r)
-        return np.where(depth > 0, f, np.inf)
+        return _row_costs(*self.residuals(x))
 
     def l2_cost(self, x: np.ndarray) -> np.ndarray:
-        """(Q,) E(x) = sum_i f_i per problem (the paper's (P0))."""
-        return np.add.reduceat(self.term_costs(x), self.offsets[:-1])
+        """(Q,) E(x) = sum_i f_i per problem (the paper's (P0)). Evaluated over blocks of
+        whole problems of about ``_COST_BLOCK_TERMS`` terms: each row's arithmetic and each
+        problem's sum are numpy's on that row and that problem alone, so the blocks change
+        no bit, only the memory the temporaries take (they stay in cache)."""
+        off = self.offsets
+        if off[-1] <= _COST_BLOCK_TERMS:
+            return np.add.reduceat(self.term_costs(x), off[:-1])
+        Q = self.num_problems
+        cuts = np.searchsorted(off, np.arange(0, off[-1], _COST_BLOCK_TERMS), side="right") - 1
+        cuts = np.unique(np.append(cuts, Q))
+        out = np.empty(Q)
+        for q0, q1 in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+            s, e = int(off[q0]), int(off[q1])
+            xe = np.repeat(x[q0:q1], np.diff(off[q0:q1 + 1]), axis=0)
+            f = _row_costs(*_row_residuals(self.A[s:e], self.a[s:e], self.B[s:e],
+                                           self.b[s:e], xe))
+            out[q0:q1] = np.add.reduceat(f, off[q0:q1] - s)
+        return out
 
     def linf_cost(self, x: np.ndarray) -> np.ndarray:
         """(Q,) max_i f_i per problem (the L-infinity objective, squared)."""
