@@ -130,4 +130,4 @@ def polish_full_model(R: np.ndarray, t: np.ndarray, cam: np.ndarray, image: np.n
         s, e = int(offsets[q0]), int(offsets[q1])
         return _full_lm_kernel(R, t, cam, image[s:e], xy[s:e], offsets[q0:q1 + 1] - s,
                                x0[q0:q1], int(stop.max_iterations), float(stop.ftol))
-    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
+    return concat_parts(over_chunks(offsets.shape[0] - 1, call, int(offsets[-1])))

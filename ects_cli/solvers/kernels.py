@@ -233,6 +233,9 @@ def cholesky_solve(H, g, out):
 
 #: problems (or rows) below which a batched kernel runs in the calling thread alone
 _MIN_CHUNK = 256
+#: terms per chunk at least, where a caller gives the terms (long tracks: few problems,
+#: each of much work, are cut as finely as many short ones)
+_MIN_CHUNK_TERMS = 16384
 _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
 
@@ -258,19 +261,22 @@ def _thread_pool() -> ThreadPoolExecutor:
         return _POOL
 
 
-def chunk_bounds(count: int) -> np.ndarray:
-    """The chunk boundaries ``over_chunks`` uses for ``count`` items (a pure function of
-    ``count`` and the thread count): several chunks per thread, for items of unequal cost."""
+def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:
+    """The chunk boundaries ``over_chunks`` uses for ``count`` items of ``terms`` terms in
+    all (0: not known; a pure function of both and the thread count): several chunks per
+    thread, for items of unequal cost, where there are ``_MIN_CHUNK`` items or
+    ``_MIN_CHUNK_TERMS`` terms a chunk."""
     threads = nb.get_num_threads()
-    chunks = min(4 * threads, count // _MIN_CHUNK) if threads > 1 else 1
+    chunks = min(4 * threads, count, max(count // _MIN_CHUNK, terms // _MIN_CHUNK_TERMS)) \
+        if threads > 1 else 1
     return np.linspace(0, count, max(chunks, 1) + 1).astype(np.int64)
 
 
-def over_chunks(count: int, call: Callable[[int, int], Any]) -> list[Any]:
-    """``call(i0, i1)`` over the contiguous chunks ``chunk_bounds(count)`` of
+def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> list[Any]:
+    """``call(i0, i1)`` over the contiguous chunks ``chunk_bounds(count, terms)`` of
     ``range(count)``, on the threads that ``solvers.numba_threads`` allows
     (``numba.get_num_threads()``); the results in chunk order."""
-    bounds = chunk_bounds(count)
+    bounds = chunk_bounds(count, terms)
     if bounds.size <= 2:
         return [call(0, count)]
     pool = _thread_pool()
@@ -302,7 +308,7 @@ def over_problems(kernel: Callable[..., Any], A: np.ndarray, a: np.ndarray, B: n
         s, e = int(offsets[q0]), int(offsets[q1])
         return kernel(A[s:e], a[s:e], B[s:e], b[s:e], offsets[q0:q1 + 1] - s,
                       *(p[q0:q1] for p in per_problem), *scalars)
-    return concat_parts(over_chunks(offsets.shape[0] - 1, call))
+    return concat_parts(over_chunks(offsets.shape[0] - 1, call, int(offsets[-1])))
 
 
 def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[Any],
@@ -323,10 +329,11 @@ def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[
             cut[i] = args[i][p0:p1]
         return kernel(*cut)
 
-    parts = over_chunks(problems.shape[0], call)
+    terms = int(np.sum(offsets[problems + 1] - offsets[problems])) if problems.size else 0
+    parts = over_chunks(problems.shape[0], call, terms)
     if len(parts) == 1:
         return parts[0]
-    bounds = chunk_bounds(problems.shape[0])
+    bounds = chunk_bounds(problems.shape[0], terms)
     out = []
     for j, col in enumerate(zip(*parts)):
         if j not in term_outputs:
