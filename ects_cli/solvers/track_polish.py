@@ -33,9 +33,17 @@ class FullModelObservations:
     def polish(self, obs: np.ndarray, offsets: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """LM through the full model of the problems whose terms are the observations
         ``obs`` (CSR ``offsets``), from x0."""
-        x, _ = polish_full_model(self.R, self.t, self.cam, self.image[obs], self.xy[obs],
-                                 offsets, x0)
+        x, _ = polish_full_model(self.R, self.t, self.cam, _rows_of(self.image, obs),
+                                 _rows_of(self.xy, obs), offsets, x0)
         return x
+
+
+def _rows_of(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``values[rows]``: a view where the rows are consecutive (every observation of a
+    scene whose tracks all undistort), a gathered copy otherwise."""
+    if rows.size and rows[-1] - rows[0] == rows.size - 1 and np.all(np.diff(rows) == 1):
+        return values[int(rows[0]):int(rows[-1]) + 1]
+    return values[rows]
 
 
 @dataclass(frozen=True)
@@ -71,7 +79,7 @@ class FullModelPolish:
             sel = np.flatnonzero(full)
             rows, off = group_rows(self.offsets, indices[sel])
             x = x.copy()
-            x[sel] = self.model.polish(self.term_obs[rows], off, x[sel])
+            x[sel] = self.model.polish(_rows_of(self.term_obs, rows), off, x[sel])
         return x, None
 
     def refit_kept(self, x: np.ndarray, indices: np.ndarray, kept: np.ndarray) -> None:
