@@ -49,8 +49,9 @@ from tools.data import shared_data  # noqa: E402
 from tools.machine import machine_info, versions_text  # noqa: E402
 
 
-def _pycolmap_loop(scene) -> tuple[float, np.ndarray, np.ndarray]:
-    """pycolmap.estimate_triangulation per track; returns (seconds, xyz, solved)."""
+def _pycolmap_loop(scene, cpu: list | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+    """pycolmap.estimate_triangulation per track; returns (seconds, xyz, solved); the
+    loop's CPU seconds are appended to ``cpu`` where given."""
     import pycolmap
 
     from ects_cli.camera import intrinsic_matrix
@@ -72,7 +73,7 @@ def _pycolmap_loop(scene) -> tuple[float, np.ndarray, np.ndarray]:
     off = scene.track_offsets
     obs_img = scene.obs_image.tolist()
     xy = scene.obs_xy
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for p in range(scene.num_points):
         s, e = off[p], off[p + 1]
         if e - s < 2:
@@ -86,6 +87,8 @@ def _pycolmap_loop(scene) -> tuple[float, np.ndarray, np.ndarray]:
         if r is not None:
             xyz[p] = r["xyz"]
             solved[p] = True
+    if cpu is not None:
+        cpu.append(time.process_time() - c0)
     return time.perf_counter() - t0, xyz, solved
 
 
@@ -178,11 +181,15 @@ def long_track_rows(repeats: int) -> list[dict]:
         scene = make()
         noisy, bad = displace_observations(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain, stages = [], [], [], [], [], []
+        cpu_def, cpu_py = [], []
         for _ in range(repeats):
             default = _timed_tracks(scene, TriangulateOptions(), t_def)
             stages.append(default.timings)
             full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
-            t_py.append(_pycolmap_loop(scene)[0])
+            t_py.append(_pycolmap_loop(scene, cpu_py)[0])
+            c0 = time.process_time()  # one thread, as pycolmap's loop: CPU seconds of the work
+            _timed_tracks(scene, TriangulateOptions(workers=1), [])
+            cpu_def.append(time.process_time() - c0)
             _timed_tracks(noisy, TriangulateOptions(), t_plain)
             rob = _timed_tracks(noisy, TriangulateOptions(robust=True), t_rob)
         cert = default.certified & full.certified & default.solved & full.solved
@@ -204,6 +211,9 @@ def long_track_rows(repeats: int) -> list[dict]:
             "pycolmap_s": float(np.median(t_py)),
             "default_over_pycolmap": float(np.median(np.array(t_def) / np.array(t_py))),
             "full_search_over_pycolmap": float(np.median(np.array(t_full) / np.array(t_py))),
+            "default_one_thread_cpu_s": float(np.median(cpu_def)),
+            "pycolmap_cpu_s": float(np.median(cpu_py)),
+            "default_over_pycolmap_cpu": float(np.median(np.array(cpu_def) / np.array(cpu_py))),
             "default_paths": {"certified_first": int(default.fast_path.sum()),
                               "searched": int((default.solved & ~default.fast_path).sum())},
             "default_stage_s": default.timings, "full_search_stage_s": full.timings,
@@ -270,16 +280,22 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
               "the search, every polish (the ideal image's LM and the full camera model's) "
               "and the certificate; the problem building and the camera tables are the rest "
               "of default s; pycolmap s times its loop only, cameras and poses built before "
-              "the clock), and why its searched tracks were not certified:", "",
+              "the clock), why its searched tracks were not certified, and the CPU seconds of the "
+              "default on one thread against pycolmap's loop (single-threaded) in the same "
+              "repeats: on a loaded machine the wall-clock ratio of two threads against one "
+              "moves with the load, the CPU ratio much less:", "",
               "| scene | undistort | linear | polish | certify | box | ects | rest | "
-              "searched: not certified because |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+              "searched: not certified because | default CPU s, 1 thread | pycolmap CPU s | "
+              "CPU ratio |", "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
     for r in rows:
         st = r["default_stage_median_s"]
         rest = r["default_s"] - sum(st.values())
         why = ", ".join(f"{k} {v}" for k, v in r["default_searched_by_reason"].items() if v)
         lines.append(f"| {r['scene']} | " + " | ".join(
             f"{st.get(k, 0.0):.3f}" for k in ("undistort", "linear", "polish", "certify", "box",
-                                             "ects")) + f" | {rest:.3f} | {why or '-'} |")
+                                             "ects")) + f" | {rest:.3f} | {why or '-'} | "
+            f"{r['default_one_thread_cpu_s']:.3f} | {r['pycolmap_cpu_s']:.3f} | "
+            f"{r['default_over_pycolmap_cpu']:.2f} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
 
 
