@@ -329,7 +329,10 @@ def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[
             cut[i] = args[i][p0:p1]
         return kernel(*cut)
 
-    terms = int(np.sum(offsets[problems + 1] - offsets[problems])) if problems.size else 0
+    # cut by terms too only where no output is over all terms: each chunk's call fills
+    # such an output whole (8 chunks of 300 k terms cost more in fills than they gain)
+    terms = int(np.sum(offsets[problems + 1] - offsets[problems])) \
+        if problems.size and not term_outputs else 0
     parts = over_chunks(problems.shape[0], call, terms)
     if len(parts) == 1:
         return parts[0]
