@@ -133,6 +133,63 @@ def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
     return err, depth
 
 
+#: observations from which the camera's compiled kernels serve (``project``,
+#: ``projection_errors``, the undistortion); below, their numpy forms: the same arithmetic
+#: in the same order (numpy's elementwise operations round as the kernel's do), so the same
+#: bits, and no compile on a first run over a small model. numpy's temporaries lose to the
+#: kernels' single pass only on large inputs (scripts/bench_camera.py: docs/bench_camera.md)
+COMPILED_FROM = 1 << 20
+
+
+def _project_rows(R, t, table, img_camera, image, X0, X1, X2):
+    """``_project_one`` over rows in numpy, in its order: (u, v, depth) of the world points
+    (X0, X1, X2) through the rows' images."""
+    # gathered as rows of the transposed tables: contiguous (9, B), (3, B), (7, B) (a gather
+    # of (B, 9) rows is several times slower)
+    r = R.reshape(-1, 9).T[:, image]
+    tz = t.T[:, image]
+    cam = table.T[:, img_camera[image]]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        z = r[6] * X0 + r[7] * X1 + r[8] * X2 + tz[2]
+        x = (r[0] * X0 + r[1] * X1 + r[2] * X2 + tz[0]) / z
+        y = (r[3] * X0 + r[4] * X1 + r[5] * X2 + tz[1]) / z
+        r2 = x * x + y * y
+        f = 1.0 + r2 * (cam[5] + cam[6] * r2)
+        xd = x * f
+        yd = y * f
+        return cam[0] * xd + cam[4] * yd + cam[2], cam[1] * yd + cam[3], z
+
+
+def _project_numpy(R, t, table, img_camera, image, xyz):
+    """``_project_kernel`` in numpy, in blocks of ``_BLOCK`` rows (the same bits)."""
+    M = image.shape[0]
+    uv = np.empty((M, 2))
+    depth = np.empty(M)
+    for a in range(0, M, _BLOCK):
+        b = min(a + _BLOCK, M)
+        X = xyz[a:b].T
+        uv[a:b, 0], uv[a:b, 1], depth[a:b] = _project_rows(R, t, table, img_camera,
+                                                           image[a:b], X[0], X[1], X[2])
+    return uv, depth
+
+
+def _observation_errors_numpy(R, t, table, img_camera, image, track, pts, xy):
+    """``_observation_errors_kernel`` in numpy, in blocks of ``_BLOCK`` rows (the same
+    bits)."""
+    M = image.shape[0]
+    err = np.empty(M)
+    depth = np.empty(M)
+    for a in range(0, M, _BLOCK):
+        b = min(a + _BLOCK, M)
+        X = pts.T[:, track[a:b]]
+        u, v, depth[a:b] = _project_rows(R, t, table, img_camera, image[a:b], X[0], X[1], X[2])
+        with np.errstate(invalid="ignore", over="ignore"):
+            du = u - xy[a:b, 0]
+            dv = v - xy[a:b, 1]
+            err[a:b] = np.sqrt(du * du + dv * dv)
+    return err, depth
+
+
 def all_numpy_models(scene) -> bool:
     """Every camera of the scene has a model implemented here (the compiled paths)."""
     return all(m in NUMPY_MODELS for m in scene.cam_model)
@@ -141,17 +198,21 @@ def all_numpy_models(scene) -> bool:
 def projection_errors(scene, pts: np.ndarray, track: np.ndarray, image: np.ndarray,
                       xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(M,) pixel distance of each observation ``xy`` (M, 2) to its point ``pts[track]``
-    projected through ``image``'s full camera model, and (M,) depths, in one compiled pass
-    (no (M, 3) gathers); None where a camera is not one of the numpy models."""
+    projected through ``image``'s full camera model, and (M,) depths (no (M, 3) gathers:
+    compiled from ``COMPILED_FROM`` observations, numpy in blocks below, the same bits);
+    None where a camera is not one of the numpy models."""
     if not all_numpy_models(scene):
         return None
     f64 = np.float64
-    return _observation_errors_kernel(
-        np.ascontiguousarray(scene.img_R, dtype=f64), np.ascontiguousarray(scene.img_t, dtype=f64),
-        _numpy_table(scene.cam_model, scene.cam_params),
-        np.ascontiguousarray(scene.img_camera, dtype=np.int64),
-        np.ascontiguousarray(image, dtype=np.int64), np.ascontiguousarray(track, dtype=np.int64),
-        np.ascontiguousarray(pts, dtype=f64), np.ascontiguousarray(xy, dtype=f64))
+    args = (np.ascontiguousarray(scene.img_R, dtype=f64),
+            np.ascontiguousarray(scene.img_t, dtype=f64),
+            _numpy_table(scene.cam_model, scene.cam_params),
+            np.ascontiguousarray(scene.img_camera, dtype=np.int64),
+            np.ascontiguousarray(image, dtype=np.int64), np.ascontiguousarray(track, dtype=np.int64),
+            np.ascontiguousarray(pts, dtype=f64), np.ascontiguousarray(xy, dtype=f64))
+    if len(image) >= COMPILED_FROM:
+        return _observation_errors_kernel(*args)
+    return _observation_errors_numpy(*args)
 
 
 def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,12 +227,14 @@ def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.n
     """
     if all_numpy_models(scene) and len(image):
         f64 = np.float64
-        return _project_kernel(np.ascontiguousarray(scene.img_R, dtype=f64),
-                               np.ascontiguousarray(scene.img_t, dtype=f64),
-                               _numpy_table(scene.cam_model, scene.cam_params),
-                               np.ascontiguousarray(scene.img_camera, dtype=np.int64),
-                               np.ascontiguousarray(image, dtype=np.int64),
-                               np.ascontiguousarray(xyz, dtype=f64))
+        args = (np.ascontiguousarray(scene.img_R, dtype=f64),
+                np.ascontiguousarray(scene.img_t, dtype=f64),
+                _numpy_table(scene.cam_model, scene.cam_params),
+                np.ascontiguousarray(scene.img_camera, dtype=np.int64),
+                np.ascontiguousarray(image, dtype=np.int64), np.ascontiguousarray(xyz, dtype=f64))
+        if len(image) >= COMPILED_FROM:
+            return _project_kernel(*args)
+        return _project_numpy(*args)
     R = scene.img_R[image]
     Xc = np.einsum("mij,mj->mi", R, xyz) + scene.img_t[image]
     depth = Xc[:, 2]
@@ -235,20 +298,24 @@ def normalized_observations(scene) -> np.ndarray:
     """
     cam, xy = scene.obs_camera, scene.obs_xy
     out = np.empty(xy.shape)
+    compiled = xy.shape[0] >= COMPILED_FROM
     for a in range(0, xy.shape[0], _BLOCK):
-        out[a:a + _BLOCK] = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+        out[a:a + _BLOCK] = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], compiled)
     return out
 
 
-def _normalized(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``."""
+def _normalized(scene, cam: np.ndarray, xy: np.ndarray, compiled: bool) -> np.ndarray:
+    """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``: the
+    numpy models' rows by ``_normalized_kernel`` (``compiled``) or its numpy form (the same
+    bits)."""
     is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
     if scene.num_cameras:
         Kinv = np.linalg.inv(intrinsic_matrices(scene))
         k = np.array([_radial_coeffs(m, p) for m, p in zip(scene.cam_model, scene.cam_params)])
-        out = _normalized_kernel(np.ascontiguousarray(xy, dtype=np.float64),
-                                 np.ascontiguousarray(cam, dtype=np.int64), Kinv,
-                                 np.ascontiguousarray(k, dtype=np.float64), is_np, 20)
+        undistort = _normalized_kernel if compiled else _normalized_numpy
+        out = undistort(np.ascontiguousarray(xy, dtype=np.float64),
+                        np.ascontiguousarray(cam, dtype=np.int64), Kinv,
+                        np.ascontiguousarray(k, dtype=np.float64), is_np, 20)
     else:
         out = np.full(xy.shape, np.nan)
     other = np.flatnonzero(~is_np[cam]) if scene.num_cameras else np.zeros(0, dtype=np.int64)
@@ -277,6 +344,25 @@ def _normalized_reference(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
         if needs.any():
             xu[needs] = _undistort_radial(xd[needs], k[c[needs], 0], k[c[needs], 1])
         out[rows_np] = xu
+    return out
+
+
+def _normalized_numpy(xy, cam, Kinv, k, is_np, iterations):
+    """``_normalized_kernel`` in numpy: K^-1 (x, y, 1) in the kernel's order, then
+    ``_undistort_radial`` on the rows with distortion (the kernel's arithmetic and stopping
+    rule: the same bits)."""
+    out = np.full(xy.shape, np.nan)
+    rows = np.flatnonzero(is_np[cam])
+    c = cam[rows]
+    x, y = xy[rows, 0], xy[rows, 1]
+    Ki = Kinv.reshape(-1, 9)[c]
+    xd = np.stack([(Ki[:, 0] * x + Ki[:, 2]) + Ki[:, 1] * y,
+                   (Ki[:, 3] * x + Ki[:, 5]) + Ki[:, 4] * y], axis=1)
+    kc = k[c]
+    needs = (kc[:, 0] != 0.0) | (kc[:, 1] != 0.0)
+    if needs.any():
+        xd[needs] = _undistort_radial(xd[needs], kc[needs, 0], kc[needs, 1], iterations)
+    out[rows] = xd
     return out
 
 

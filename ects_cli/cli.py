@@ -16,9 +16,15 @@ import warnings
 
 import click
 
-from .commands import compare, convert, info, resect, sfm, triangulate
-from .commands._common import console
-from .errors import Interrupted, ModelError, NumericalError, UsageError
+from .commands.early import start_compiling
+
+# a first run's compile processes start here, before the heavy imports of the commands
+# below (the tasks, scipy, pycolmap): they compile while this process imports and reads
+start_compiling(sys.argv)
+
+from .commands import compare, convert, info, resect, sfm, triangulate  # noqa: E402
+from .commands._common import console  # noqa: E402
+from .errors import Interrupted, ModelError, NumericalError, UsageError  # noqa: E402
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

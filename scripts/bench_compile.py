@@ -108,9 +108,65 @@ json.dump(rows, sys.stdout)
 """
 
 
-def _python(code: str, cache: str, **env_extra: str) -> dict:
+#: the child that compiles one group alone (argv[1]), empty cache: its CPU seconds
+_GROUP = r"""
+import json, sys, time
+c0 = time.process_time()
+from ects_cli.solvers.compile import warm_group
+c = time.process_time()
+warm_group(sys.argv[1])
+json.dump({"cpu_s": time.process_time() - c, "import_cpu_s": c - c0}, sys.stdout)
+"""
+
+#: the child that times the camera's numpy forms against its kernels (the same bits) at
+#: each size: medians of 3 calls, kernels compiled first
+_CAMERA = r"""
+import json, sys, time
+import numpy as np
+from ects_cli import camera as c
+rng = np.random.default_rng(0)
+I = 200
+R = np.stack([np.eye(3)] * I) + 0.01 * rng.normal(size=(I, 3, 3))
+t = rng.normal(size=(I, 3)) + [0.0, 0.0, 10.0]
+table = np.tile([500.0, 500, 320, 240, 0, 0.01, -0.001], (I, 1))
+img_cam = np.arange(I)
+Kinv = np.linalg.inv(np.array([[[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]] * I))
+k, is_np = np.tile([0.01, -0.001], (I, 1)), np.ones(I, dtype=bool)
+
+def median(f):
+    ts = []
+    for _ in range(3):
+        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
+    return sorted(ts)[1]
+
+def undistort(f, xy, image):
+    for a in range(0, len(xy), c._BLOCK):
+        f(xy[a:a + c._BLOCK], image[a:a + c._BLOCK], Kinv, k, is_np, 20)
+
+rows = []
+for M in [int(v) for v in sys.argv[1].split(",")]:
+    P = max(M // 5, 1)
+    pts = rng.normal(size=(P, 3))
+    track, image = rng.integers(0, P, M), rng.integers(0, I, M)
+    xy, xyz = rng.normal(size=(M, 2)) * 100 + 300, pts[track]
+    a = (R, t, table, img_cam, image)
+    if not rows:
+        c._project_kernel(*a, xyz); c._observation_errors_kernel(*a, track, pts, xy)
+        undistort(c._normalized_kernel, xy, image)
+    rows.append({"observations": M,
+                 "project": [median(lambda: c._project_kernel(*a, xyz)),
+                             median(lambda: c._project_numpy(*a, xyz))],
+                 "errors": [median(lambda: c._observation_errors_kernel(*a, track, pts, xy)),
+                            median(lambda: c._observation_errors_numpy(*a, track, pts, xy))],
+                 "undistort": [median(lambda: undistort(c._normalized_kernel, xy, image)),
+                               median(lambda: undistort(c._normalized_numpy, xy, image))]})
+json.dump({"rows": rows, "compiled_from": c.COMPILED_FROM}, sys.stdout)
+"""
+
+
+def _python(code: str, cache: str, *argv: str, **env_extra: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, **env_extra)
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, check=True,
+    out = subprocess.run([sys.executable, "-c", code, *argv], env=env, cwd=REPO, check=True,
                          capture_output=True, text=True)
     return json.loads(out.stdout)
 
@@ -134,6 +190,32 @@ def opt_levels(levels: list[str]) -> dict:
         out[level] = {"groups": rows, "wall_s": sum(r["wall_s"] for r in rows.values()),
                       "cpu_s": sum(r["cpu_s"] for r in rows.values())}
     return out
+
+
+def group_costs() -> dict:
+    """CPU seconds of each kernel group compiled alone, each in a fresh process with an
+    empty cache (what ``compile_pool.compile_order`` deals by)."""
+    from ects_cli.solvers.compile import ALL_GROUPS
+
+    rows = {}
+    for g in ALL_GROUPS:
+        with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+            rows[g] = _python(_GROUP, cache, g)
+    return rows
+
+
+def write_costs_module(groups: dict, path: Path) -> None:
+    """ects_cli/solvers/compile_costs.py: the groups' CPU seconds, for the dealing."""
+    text = path.read_text()
+    head = text[:text.index("GROUP_COMPILE_CPU_S")]
+    body = "".join(f"    {g!r}: {r['cpu_s']:.2f},\n" for g, r in groups.items())
+    path.write_text(head + "GROUP_COMPILE_CPU_S: dict[str, float] = {\n" + body + "}\n")
+
+
+def camera_paths(sizes: str = "20000,262144,1048576,10000000") -> dict:
+    """The camera's numpy forms against its kernels at each number of observations."""
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+        return _python(_CAMERA, cache, sizes)
 
 
 def cli_runs(repeats: int = 2) -> dict:
@@ -191,6 +273,33 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "(`ects.runs_in_numpy`). The second run loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
+    if "groups" in rec:
+        g = rec["groups"]
+        lines += ["## Each group alone (`solvers.compile.warm_group`, empty cache)", "",
+                  "CPU seconds of one group compiled in a fresh process (its callees "
+                  "included; the import before it apart), the order the first run deals them "
+                  "in (`compile_pool.compile_order`, from `solvers/compile_costs.py`, which "
+                  f"`--groups` writes); load average {rec.get('groups_load_average_before')}"
+                  " before:", "", "| group | compile CPU s | import CPU s |", "|---|---:|---:|"]
+        for name, r in sorted(g.items(), key=lambda kv: -kv[1]["cpu_s"]):
+            lines.append(f"| `{name}` | {r['cpu_s']:.2f} | {r['import_cpu_s']:.2f} |")
+        lines.append("")
+    if "camera" in rec:
+        cam = rec["camera"]
+        lines += ["## The camera's numpy forms and kernels", "",
+                  "`project`, `projection_errors` and the undistortion run in numpy below "
+                  f"`camera.COMPILED_FROM` = {cam['compiled_from']} observations (the "
+                  "kernels' arithmetic in their order: the same bits, tests/test_kernels.py),"
+                  " compiled from there (their group then compiles on a first run). "
+                  "Milliseconds per call, median of 3, synthetic rows over 200 images "
+                  f"(load average {rec.get('camera_load_average_before')} before):", "",
+                  "| observations | project kernel | numpy | errors kernel | numpy "
+                  "| undistort kernel | numpy |", "|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in cam["rows"]:
+            cells = " | ".join(f"{v * 1e3:.1f}" for key in ("project", "errors", "undistort")
+                               for v in r[key])
+            lines.append(f"| {r['observations']} | {cells} |")
+        lines.append("")
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
@@ -227,6 +336,10 @@ def main() -> None:
     ap.add_argument("--no-cli", action="store_true", help="skip the CLI's first/second run")
     ap.add_argument("--opt-levels", default="",
                     help="also compile the Dinosaur path at these NUMBA_OPT levels (e.g. 3,1)")
+    ap.add_argument("--groups", action="store_true",
+                    help="also each group alone (writes ects_cli/solvers/compile_costs.py)")
+    ap.add_argument("--camera", action="store_true",
+                    help="also the camera's numpy forms against its kernels")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
     ap.add_argument("--update", action="store_true",
                     help="keep the sections of --out that this run does not measure")
@@ -237,6 +350,13 @@ def main() -> None:
     if args.opt_levels:
         rec["opt_levels"] = opt_levels(args.opt_levels.split(","))
         rec["opt_levels_load_average_before"] = rec["machine"].get("load_average")
+    if args.groups:
+        rec["groups_load_average_before"] = list(os.getloadavg())
+        rec["groups"] = group_costs()
+        write_costs_module(rec["groups"], REPO / "ects_cli" / "solvers" / "compile_costs.py")
+    if args.camera:
+        rec["camera_load_average_before"] = list(os.getloadavg())
+        rec["camera"] = camera_paths()
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
         rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")

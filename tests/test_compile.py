@@ -21,8 +21,12 @@ def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
     # certify first: the box (the certificate's own) but not the search, left to its
     # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
-    assert {"linear", "camera", "polish_l2", "box"} <= set(default)
+    assert {"linear", "polish_l2", "box"} <= set(default)
     assert "ects" not in default
+    # the camera's kernels only from camera.COMPILED_FROM observations (numpy below)
+    from ects_cli.camera import COMPILED_FROM
+    assert "camera" not in default
+    assert "camera" in triangulate_groups("ects", "l2", True, False, False, False, COMPILED_FROM)
     assert set(CERTIFICATE_GROUPS) <= set(default)
     # every track through the search: --full-search, --robust, no certificate
     assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)
@@ -33,29 +37,60 @@ def test_triangulate_groups_follow_the_options():
     assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)
     linf = triangulate_groups("ects", "linf", True, False, False, False)
     assert "polish_linf" in linf and not set(CERTIFICATE_GROUPS[:-1]) & set(linf)
-    assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear",
-                                                                              "camera"}
+    assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear"}
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
 
 
-def test_pool_queues_deal_every_group_once_this_process_last():
-    """Two compilers: a family each (the certificate's and the box's to the child, this
-    process the other), certificate_inner moved to this process when the search is not
-    compiled; one family alone is shared by both; every group exactly once."""
-    from ects_cli.solvers.compile import _pool_queues
+def test_compile_order_is_longest_first_by_the_measured_costs(monkeypatch):
+    """The pool deals the groups longest first by ``compile_costs`` (an unmeasured group
+    first of all; ties in the order given), every group once."""
+    from ects_cli.solvers import compile_pool
 
-    default = [g for g in triangulate_groups("ects", "l2", True, False, False, False)
-               if g != "certificate_lp"]
-    child, own = _pool_queues(default, 2)
-    assert sorted(child + own) == sorted(default)
-    assert child[0] == "box" and "linear" in own and "certificate_inner" in own
-    full = list(triangulate_groups("ects", "l2", True, True, False, False))
-    child, own = _pool_queues(full, 2)
-    assert "certificate_inner" in child and "ects" in own and sorted(child + own) == sorted(full)
-    child, own = _pool_queues(["linear", "camera", "polish_l2"], 2)
-    assert child and own and sorted(child + own) == ["camera", "linear", "polish_l2"]
-    three = _pool_queues(default, 3)
-    assert len(three) == 3 and sorted(sum(three, [])) == sorted(default)
+    monkeypatch.setattr(compile_pool, "GROUP_COMPILE_CPU_S",
+                        {"box": 6.0, "linear": 5.0, "polish_l2": 3.0, "camera": 3.0})
+    assert compile_pool.compile_order(["camera", "polish_l2", "box", "linear", "ects"]) == [
+        "ects", "box", "linear", "camera", "polish_l2"]
+    from ects_cli.solvers.compile_costs import GROUP_COMPILE_CPU_S
+
+    # the recorded table (scripts/bench_compile.py --groups) covers every group
+    assert set(GROUP_COMPILE_CPU_S) == set(ALL_GROUPS)
+    assert all(v > 0 for v in GROUP_COMPILE_CPU_S.values())
+
+
+def test_early_groups_read_the_options_of_the_command_line():
+    """The command line's early look finds the groups the task asks for with the same
+    options (the scene's own: distortion, size, are the task's to add)."""
+    from ects_cli.commands.early import early_groups
+
+    assert early_groups(["m", "-o", "o"]) == (
+        triangulate_groups("ects", "l2", True, False, False, False), None)
+    assert early_groups(["m", "--full-search", "--robust", "--workers", "3"]) == (
+        triangulate_groups("ects", "l2", True, True, True, False), 3)
+    assert early_groups(["m", "--no-certify", "--objective=linf"])[0] == triangulate_groups(
+        "ects", "linf", False, False, False, False)
+    assert early_groups(["m", "--method", "dlt"])[0] == ("linear",)
+    assert early_groups(["m", "--help"]) is None
+    assert early_groups(["m", "--dask", "local"]) is None
+
+
+def test_start_compiling_only_for_the_ects_program(monkeypatch):
+    """A test (or any program) importing the CLI starts nothing; ``ects triangulate`` with
+    every group cached starts no process either."""
+    from ects_cli.commands import early
+    from ects_cli.solvers import compile_pool
+
+    started = []
+    monkeypatch.setattr(compile_pool, "start_pool", lambda *a: started.append(a))
+    early.start_compiling(["pytest", "triangulate", "m"])
+    early.start_compiling(["/venv/bin/ects", "info", "m"])
+    assert started == []
+    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: True)
+    early.start_compiling(["/venv/bin/ects", "triangulate", "m", "-o", "o"])
+    assert started == [] and compile_pool.adopt_early() is None
+    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: g != "linear")
+    early.start_compiling(["/venv/bin/ects", "--debug", "triangulate", "m", "--workers", "2"])
+    assert started == [(["linear"], 1)]
+    compile_pool._Early.pool = None
 
 
 def test_small_search_in_numpy_without_the_kernel(monkeypatch):
@@ -188,3 +223,31 @@ def test_pool_children_import_this_checkout_whatever_the_cwd(tmp_path):
     assert not mark.exists()
     assert rec["before"] == [False, False] and rec["after"] == [True, True]
     assert len(rec["calls"]) == 3
+
+
+_EARLY_CHILD = r"""
+import json, sys
+from ects_cli.commands.early import start_compiling
+from ects_cli.solvers import compile_pool
+from ects_cli.solvers.compile import is_cached, prepare_kernels
+start_compiling(["ects", "triangulate", "m", "--method", "dlt", "--workers", "2"])
+early = compile_pool._Early.pool
+dealt = list(early.dealt) if early else None
+calls = []
+prepare_kernels(["linear"], lambda stage, k, n: calls.append([k, n]), 2)
+json.dump({"dealt": dealt, "children": len(early.children) if early else 0,
+           "calls": calls, "after": is_cached("linear")}, sys.stdout)
+"""
+
+
+@pytest.mark.slow
+def test_early_start_compiles_in_a_child_that_the_task_joins(tmp_path):
+    """``ects triangulate --method dlt`` on an empty cache: the command line's early look
+    starts one child for the one group; ``prepare_kernels`` joins it (progress 0 then 1 of
+    1) and finds the group in the cache."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", _EARLY_CHILD], env=env, cwd=REPO,
+                         check=True, capture_output=True, text=True)
+    rec = json.loads(out.stdout)
+    assert rec["dealt"] == ["linear"] and rec["children"] == 1
+    assert rec["calls"][0] == [0, 1] and rec["calls"][-1] == [1, 1] and rec["after"]

@@ -382,9 +382,12 @@ def test_undistortion_kernel_equals_numpy_to_the_bit(name):
         scene = load_model(SAMPLE_DATA / name)
     cam, xy = scene.obs_camera, scene.obs_xy
     for a in range(0, xy.shape[0], _BLOCK):
-        got = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+        got = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], True)
         ref = _normalized_reference(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
         assert np.array_equal(got, ref, equal_nan=True)
+        # the numpy form (below COMPILED_FROM observations): the kernel's bits
+        small = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], False)
+        assert np.array_equal(small, got, equal_nan=True)
     if name == "ring":
         assert np.isnan(got).any() and np.isfinite(got).any()
 
@@ -409,3 +412,46 @@ def test_projection_kernel_equals_the_numpy_form():
     np.testing.assert_allclose(err, np.linalg.norm(ref - scene.obs_xy, axis=1), rtol=1e-9,
                                atol=1e-9)
     np.testing.assert_array_equal(d2, depth)
+
+
+@pytest.mark.parametrize("name", ("vgg_dinosaur", "bundler_balbianello", "balbianello_colmap",
+                                  "ring"))
+def test_projection_numpy_forms_equal_the_kernels_to_the_bit(name):
+    """Below ``COMPILED_FROM`` observations ``project`` and ``projection_errors`` run in
+    numpy, in the kernels' arithmetic order: the same bits as the kernels (points behind
+    and at infinity included)."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli import camera
+    from ects_cli.io import load_model
+    from ects_cli.synthetic import ring_scene
+
+    if name == "ring":
+        scene, _ = ring_scene(num_images=40, num_observations=20000, noise_px=1.0, seed=4)
+    else:
+        scene = load_model(SAMPLE_DATA / name)
+    if not camera.all_numpy_models(scene):
+        pytest.skip(f"{name}: a camera model outside the numpy models")
+    f64, i64 = np.float64, np.int64
+    pts = scene.points_xyz.copy()
+    pts[0] = np.nan  # a point that failed
+    pts[1] = scene.img_R[scene.obs_image[scene.track_offsets[1]]].T @ (
+        -scene.img_t[scene.obs_image[scene.track_offsets[1]]])  # on a camera centre: depth 0
+    base = (np.ascontiguousarray(scene.img_R, dtype=f64), np.ascontiguousarray(scene.img_t, dtype=f64),
+            camera._numpy_table(scene.cam_model, scene.cam_params),
+            np.ascontiguousarray(scene.img_camera, dtype=i64),
+            np.ascontiguousarray(scene.obs_image, dtype=i64))
+    xyz = np.ascontiguousarray(pts[scene.obs_track])
+    for got, ref in zip(camera._project_numpy(*base, xyz), camera._project_kernel(*base, xyz)):
+        assert np.array_equal(got, ref, equal_nan=True)
+    rest = (np.ascontiguousarray(scene.obs_track, dtype=i64), pts,
+            np.ascontiguousarray(scene.obs_xy, dtype=f64))
+    for got, ref in zip(camera._observation_errors_numpy(*base, *rest),
+                        camera._observation_errors_kernel(*base, *rest)):
+        assert np.array_equal(got, ref, equal_nan=True)
+    # the public entries on a small model take the numpy form
+    assert scene.num_observations < camera.COMPILED_FROM
+    for got, ref in zip(camera.projection_errors(scene, pts, scene.obs_track, scene.obs_image,
+                                                 scene.obs_xy),
+                        camera._observation_errors_kernel(*base, *rest)):
+        assert np.array_equal(got, ref, equal_nan=True)

@@ -8,10 +8,12 @@ calls, so the solve itself finds them compiled). A command asks for the groups i
 needs (``triangulate_groups``); ``prepare_kernels``:
 
 * loads the groups already in the cache, in this process;
-* compiles the missing ones in fresh interpreters, as many as cores (on two, one per
-  family of groups that share callees, so that each callee compiles once): the cache is
-  per kernel file, so the processes fill it side by side, and this process then loads
-  what they wrote;
+* compiles the missing ones side by side in fresh interpreters and this process, as many
+  as cores, each compiler taking the next group, longest first, when free
+  (``compile_pool``: the dealing is measured, ``compile_costs``, and balances itself);
+  the cache is per kernel file, so the processes fill it side by side, and this process
+  then loads what they wrote. ``ects triangulate`` starts that pool before its own
+  imports and the model's read (``compile_pool.start_early``), and joins it here;
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
@@ -179,14 +181,18 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
 
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
-                       robust: bool, distorted: bool) -> tuple[str, ...]:
+                       robust: bool, distorted: bool,
+                       num_observations: int = 0) -> tuple[str, ...]:
     """The groups ``ects triangulate``'s path needs with these options (and a scene with a
-    distorted camera or not), compiled up front on a first run. Certifying first (the
-    default), the search's group is not among them: only the tracks the certificate does
-    not prove reach it, few enough on most scenes to be searched in numpy
-    (``ects.runs_in_numpy``); more of them compile it at its first call (every group left
-    out is registered for that by ``prepare_kernels``)."""
-    groups = ["linear", "camera"]
+    distorted camera or not, of ``num_observations``), compiled up front on a first run.
+    Certifying first (the default), the search's group is not among them: only the tracks
+    the certificate does not prove reach it, few enough on most scenes to be searched in
+    numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
+    left out is registered for that by ``prepare_kernels``). The camera's kernels serve
+    from ``camera.COMPILED_FROM`` observations (below, their numpy forms: the same bits)."""
+    from ..camera import COMPILED_FROM
+
+    groups = ["linear"] + (["camera"] if num_observations >= COMPILED_FROM else [])
     if method == "ects":
         certify_first = objective == "l2" and certify and not full_search
         groups += ["polish_l2" if objective == "l2" else "polish_linf", "box"]
@@ -234,6 +240,8 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
     Returns:
         The seconds it took (what the reports give as compile/load time).
     """
+    from .compile_pool import adopt_early, start_pool, usable_cores
+
     t = time.perf_counter()
     groups = list(dict.fromkeys(groups))
     if defer:
@@ -243,25 +251,31 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         later += [g for g in ALL_GROUPS if g not in groups]
         groups = [g for g in groups if g not in ON_DEMAND_GROUPS]
         _defer(later, progress)
+    pool = adopt_early()  # started by the command line before its imports, if it was
     missing = [g for g in groups if not is_cached(g)]
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    n_proc = min(workers or cores or 1, len(missing))
-    if missing and progress:
-        progress(COMPILE_STAGE, 0, len(missing))
-    if n_proc >= 2:
-        try:
-            _compile_in_pool(missing, n_proc, progress)
-        except OSError:
-            pass  # no process could start here: what is left compiles below
-    left = [g for g in missing if not is_cached(g)]
-    done = len(missing) - len(left)
+    n_proc = min(workers or usable_cores(), len(missing))
+    if pool is None and n_proc >= 2:
+        pool = start_pool(missing, n_proc - 1)
+    report = (lambda k, n: progress(COMPILE_STAGE, k, n)) if progress else None
+    if pool is not None:
+        pool.add(missing)
+        if report:
+            report(pool.reported, len(pool.dealt))
+        pool.join(warm_group, report)
+        done, total = len(pool.dealt), len(pool.dealt)
+    else:
+        done, total = 0, len(missing)
+        if missing and report:
+            report(0, total)
+    left = [g for g in missing if not is_cached(g)]  # a child that failed: compiled here
+    done -= len(left)
     for g in groups:
         warm_group(g)  # loads what the pool wrote; compiles what is left
         if g in left:
             done += 1
-            if progress:
-                progress(COMPILE_STAGE, done, len(missing))
-    _ON_DEMAND.compiled = len(missing)
+            if report:
+                report(done, total)
+    _ON_DEMAND.compiled = total
     return time.perf_counter() - t
 
 
@@ -315,99 +329,3 @@ def _compile_on_demand(kernel) -> None:
     warm_group(group)
     if not cached and progress:
         progress(COMPILE_STAGE, n, n)
-
-
-#: groups whose kernels share callees (the certificate's and the box's simplex, polytope
-#: rows and eigen-solver; the search's and the polishes' costs, Cholesky and Jacobians):
-#: a process that compiles a family compiles each shared callee once. The box comes
-#: first: its simplex and polytope rows are then in the cache for the others
-_FAMILIES = (("box", "certificate_pair", "certificate_vertex", "certificate_inner",
-              "certificate_lp", "certificate_interval", "certificate_state",
-              "certificate_ellipsoid", "slack_lp"),
-             ("linear", "camera", "polish_l2", "ects", "polish_linf", "polish_full",
-              "reduced_camera"))
-
-#: a group of the first family that shares little with it (the polytope rows, by then in
-#: the cache): without the search to compile, it goes to the second family, which is
-#: lighter by then (scripts/bench_compile.py: the Dinosaur path's groups one by one)
-_MOVABLE = "certificate_inner"
-
-
-def _pool_queues(missing: list[str], n_proc: int) -> list[list[str]]:
-    """The ``missing`` groups dealt to ``n_proc`` compilers: with two, one per family of
-    ``_FAMILIES`` (each its groups in turn); with more, round-robin. The last queue is this
-    process's own."""
-    if n_proc == 2:
-        queues = [[g for g in fam if g in missing] for fam in _FAMILIES]
-        queues[1] += [g for g in missing if not any(g in fam for fam in _FAMILIES)]
-        if _MOVABLE in queues[0] and "ects" not in missing:
-            queues[0].remove(_MOVABLE)
-            queues[1].append(_MOVABLE)
-        if all(queues):
-            return queues
-        missing = queues[0] + queues[1]  # one family alone: both compilers share it
-    return [missing[k::n_proc] for k in range(n_proc)]
-
-
-def _compile_in_pool(missing: list[str], n_proc: int, progress: ProgressFn | None) -> None:
-    """The ``missing`` groups compiled by ``n_proc`` compilers side by side: this process
-    (the last queue of ``_pool_queues``: it has imported everything already, and keeps
-    what it compiles in memory) and fresh interpreters for the others (``python -c``: no
-    re-import of the caller's ``__main__``, whatever script called this). Each child
-    prints a group's name when it is compiled (the progress)."""
-    import queue
-    import subprocess
-    import sys
-    import threading
-
-    *theirs, own = _pool_queues(missing, n_proc)
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    code = f"from {__name__} import _child_main; _child_main()"
-    # cwd=root: ``python -c`` puts its working directory first on sys.path, so a child
-    # started elsewhere could import another checkout's ects_cli (its cache entries are
-    # then not the ones this process looks up: this process compiles everything again)
-    children = [subprocess.Popen([sys.executable, "-c", code, *q], env=env, cwd=root,
-                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-                for q in theirs if q]
-    done: queue.Queue = queue.Queue()
-
-    def read(child: subprocess.Popen) -> None:
-        for line in child.stdout:
-            done.put(line.strip())
-        child.wait()
-        done.put(None)
-
-    for child in children:
-        threading.Thread(target=read, args=(child,), daemon=True).start()
-    state = {"finished": 0, "k": 0}
-
-    def report(block: bool) -> None:
-        """The progress of what was compiled since the last report (this thread only)."""
-        while state["finished"] < len(children) + 1:
-            try:
-                item = done.get(block=block)
-            except queue.Empty:
-                return
-            if item is None:
-                state["finished"] += 1
-            elif progress:
-                state["k"] += 1
-                progress(COMPILE_STAGE, state["k"], len(missing))
-
-    for g in own:
-        warm_group(g)
-        done.put(g)
-        report(block=False)
-    done.put(None)
-    report(block=True)
-
-
-def _child_main() -> None:
-    """A compile process: warm the groups named on its command line, printing each."""
-    import sys
-
-    for name in sys.argv[1:]:
-        warm_group(name)
-        print(name, flush=True)
