@@ -137,8 +137,8 @@ def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
 #: ``projection_errors``, the undistortion); below, their numpy forms: the same arithmetic
 #: in the same order (numpy's elementwise operations round as the kernel's do), so the same
 #: bits, and no compile on a first run over a small model. numpy's temporaries lose to the
-#: kernels' single pass only on large inputs (scripts/bench_camera.py: docs/bench_camera.md)
-COMPILED_FROM = 1 << 20
+#: kernels' single pass only on large inputs (scripts/bench_compile.py --camera)
+COMPILED_FROM = 1 << 16
 
 
 def _project_rows(R, t, table, img_camera, image, X0, X1, X2):

@@ -455,3 +455,53 @@ def test_projection_numpy_forms_equal_the_kernels_to_the_bit(name):
                                                  scene.obs_xy),
                         camera._observation_errors_kernel(*base, *rest)):
         assert np.array_equal(got, ref, equal_nan=True)
+
+
+# ------------------------------------------------------------------------------ linear group
+def _linear_cases(mixed_views):
+    """Problems of the sample scenes, of mixed lengths, and degenerate ones (a zero
+    baseline: one camera twice; a track with a NaN observation)."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli.io import load_model
+
+    cases = [mixed_views[0]]
+    for name in ("vgg_dinosaur", "vgg_model_house", "bundler_balbianello"):
+        cases.append(_problems(load_model(SAMPLE_DATA / name)))
+    P = np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]] * 2
+                 + [[[1.0, 0, 0, -1], [0, 1, 0, 0], [0, 0, 1, 0]]] * 3)
+    uv = np.array([[0.1, 0.1], [0.1, 0.1], [0.1, 0.1], [-0.2, 0.1], [np.nan, 0.1]])
+    cases.append(triangulation_problems(P, uv, np.array([0, 2, 4, 5])))
+    return cases
+
+
+def test_linear_group_numpy_forms_equal_the_kernels_to_the_bit(mixed_views):
+    """Below ``COMPILED_FROM_TERMS`` terms the linear start, the smallest depths and the
+    triangulation problems' gather run in numpy, in the kernels' order: the same bits
+    (degenerate and NaN problems included)."""
+    from ects_cli.problems.quotient import COMPILED_FROM_TERMS, min_depths, min_depths_exact
+    from ects_cli.problems.triangulation import _gather_kernel, _gather_numpy
+    from ects_cli.solvers.kernels import over_problems
+    from ects_cli.solvers.linear import _linear_kernel, linear_solve_exact
+
+    for prob in _linear_cases(mixed_views):
+        assert prob.num_terms < COMPILED_FROM_TERMS
+        for reweight in (0, 1, 2):
+            ref = over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                                (), (reweight,))
+            got = linear_solve_exact(prob, reweight)
+            assert np.array_equal(got[0], ref[0], equal_nan=True)
+            assert np.array_equal(got[1], ref[1])
+        x = np.where(ref[1][:, None], ref[0], np.nan)
+        x[::7] = -x[::7]  # some points behind their cameras
+        for xs in (ref[0], x):
+            assert np.array_equal(min_depths_exact(prob.B, prob.b, prob.offsets, xs),
+                                  min_depths(prob.B, prob.b, prob.offsets, xs), equal_nan=True)
+            assert np.array_equal(prob.min_depth(xs), min_depths(prob.B, prob.b, prob.offsets, xs),
+                                  equal_nan=True)
+    rng = np.random.default_rng(5)
+    P_img, uv = rng.normal(size=(6, 3, 4)), rng.normal(size=(50, 2))
+    image, rows = rng.integers(0, 6, 50), rng.permutation(50)[:40]
+    for got, ref in zip(_gather_numpy(P_img, image, uv, rows),
+                        _gather_kernel(P_img, image, uv, rows)):
+        assert np.array_equal(got, ref)

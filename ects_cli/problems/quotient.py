@@ -105,10 +105,13 @@ class QuotientProblems:
         return np.maximum.reduceat(self.term_costs(x), self.offsets[:-1])
 
     def min_depth(self, x: np.ndarray) -> np.ndarray:
-        """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled:
-        one pass, no (M, n) gather; ``min_depth_numpy`` is its reference)."""
-        return min_depths(self.B, self.b, self.offsets,
-                          np.ascontiguousarray(x, dtype=np.float64))
+        """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled
+        from ``COMPILED_FROM_TERMS`` terms: one pass, no (M, n) gather; below, the kernel's
+        arithmetic in numpy, the same bits; ``min_depth_numpy`` is its reference)."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        if self.num_terms >= COMPILED_FROM_TERMS:
+            return min_depths(self.B, self.b, self.offsets, x)
+        return min_depths_exact(self.B, self.b, self.offsets, x)
 
     def min_depth_numpy(self, x: np.ndarray) -> np.ndarray:
         """``min_depth`` in numpy."""
@@ -118,6 +121,26 @@ class QuotientProblems:
     def in_front(self, x: np.ndarray) -> np.ndarray:
         """(Q,) bool: x is finite and every term of the problem has a positive depth."""
         return (self.min_depth(x) > 0) & np.isfinite(x).all(axis=1)
+
+
+#: terms from which the linear group's kernels serve (``min_depths``, the triangulation
+#: problems' gather, ``solvers.linear.linear_solve``); below, their numpy forms: the same
+#: arithmetic in the same order, so the same bits, and nothing to compile on a first run
+#: over a small model (scripts/bench_compile.py --linear: docs/bench_compile.md)
+COMPILED_FROM_TERMS = 1 << 15
+
+
+def min_depths_exact(B: np.ndarray, b: np.ndarray, offsets: np.ndarray,
+                     x: np.ndarray) -> np.ndarray:
+    """``min_depths`` in numpy, in its order (the same bits; >= 1 term per problem)."""
+    xt = x[np.repeat(np.arange(offsets.shape[0] - 1), np.diff(offsets))]
+    acc = np.zeros(B.shape[0])
+    for k in range(B.shape[1]):
+        acc = acc + B[:, k] * xt[:, k]
+    d = acc + b
+    out = np.minimum.reduceat(d, offsets[:-1]) if d.size else np.zeros(0)
+    # the kernel keeps the first NaN it meets; numpy's minimum propagates a NaN too
+    return out
 
 
 @nb.njit(cache=True)

@@ -11,7 +11,7 @@ import numpy as np
 from ..camera import ideal_observations
 from ..csr import group_rows, offsets_from_lengths
 from ..scene import Scene
-from .quotient import QuotientProblems
+from .quotient import COMPILED_FROM_TERMS, QuotientProblems
 
 
 def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
@@ -41,11 +41,24 @@ def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np
         rows: (M,) the observations of the problems, track after track.
         offsets: (Q + 1,) CSR offsets of each track's observations among ``rows``.
     """
-    A, a, B, b = _gather_kernel(np.ascontiguousarray(P_img, dtype=np.float64),
-                                np.ascontiguousarray(image, dtype=np.int64),
-                                np.ascontiguousarray(uv, dtype=np.float64),
-                                np.ascontiguousarray(rows, dtype=np.int64))
-    return QuotientProblems(A, a, B, b, offsets)
+    args = (np.ascontiguousarray(P_img, dtype=np.float64),
+            np.ascontiguousarray(image, dtype=np.int64),
+            np.ascontiguousarray(uv, dtype=np.float64), np.ascontiguousarray(rows, dtype=np.int64))
+    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS else _gather_numpy
+    return QuotientProblems(*gather(*args), offsets)
+
+
+def _gather_numpy(P_img, image, uv, rows):
+    """``_gather_kernel`` in numpy (elementwise, the same bits)."""
+    P = P_img.reshape(-1, 12).T[:, image[rows]]  # (12, M): rows of P gathered contiguous
+    u = uv[rows].T
+    A = np.empty((rows.shape[0], 2, 3))
+    a = np.empty((rows.shape[0], 2))
+    for j in range(2):
+        for k in range(3):
+            A[:, j, k] = P[4 * j + k] - u[j] * P[8 + k]
+        a[:, j] = P[4 * j + 3] - u[j] * P[11]
+    return A, a, np.ascontiguousarray(P[8:11].T), P[11].copy()
 
 
 @nb.njit(cache=True)

@@ -95,13 +95,13 @@ def warm_group(name: str) -> None:
     """Call the kernels of group ``name`` once on a tiny problem (compile or load them)."""
     P, uv, prob, x0, lo, hi = _tiny()
     one = np.zeros(1, dtype=np.int64)
-    if name == "linear":
-        from ..problems import gathered_triangulation_problems
-        from .linear import linear_solve
-        gathered_triangulation_problems(P, np.array([0, 1]), uv, np.array([0, 1]),
-                                        np.array([0, 2]))
-        linear_solve(prob)
-        prob.min_depth(x0)
+    if name == "linear":  # the kernels themselves: a tiny call takes their numpy forms
+        from ..problems.quotient import min_depths
+        from ..problems.triangulation import _gather_kernel
+        from .linear import _linear_kernel
+        _gather_kernel(P, np.array([0, 1]), uv, np.array([0, 1]))
+        _linear_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, 2)
+        min_depths(prob.B, prob.b, prob.offsets, x0)
     elif name == "camera":
         from ..camera import _normalized_kernel, _observation_errors_kernel, _project_kernel
         table = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.0]])
@@ -189,10 +189,14 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     the certificate does not prove reach it, few enough on most scenes to be searched in
     numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
-    from ``camera.COMPILED_FROM`` observations (below, their numpy forms: the same bits)."""
+    from ``camera.COMPILED_FROM`` observations, the linear start's from
+    ``problems.quotient.COMPILED_FROM_TERMS`` terms (below, their numpy forms: the same
+    bits)."""
     from ..camera import COMPILED_FROM
+    from ..problems.quotient import COMPILED_FROM_TERMS
 
-    groups = ["linear"] + (["camera"] if num_observations >= COMPILED_FROM else [])
+    groups = ["linear"] if num_observations >= COMPILED_FROM_TERMS else []
+    groups += ["camera"] if num_observations >= COMPILED_FROM else []
     if method == "ects":
         certify_first = objective == "l2" and certify and not full_search
         groups += ["polish_l2" if objective == "l2" else "polish_linf", "box"]

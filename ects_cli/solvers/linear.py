@@ -16,7 +16,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..csr import offsets_from_lengths
 from ..problems import QuotientProblems
+from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
 
@@ -113,7 +115,8 @@ def _linear_one(A, a, B, b, s, e, reweight, x, H, g, xn, w_buf):
 
 
 def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """The linear (DLT) estimate of every problem, batched (compiled).
+    """The linear (DLT) estimate of every problem, batched (compiled from
+    ``COMPILED_FROM_TERMS`` terms; below, ``linear_solve_exact``: the same bits).
 
     Args:
         prob: the problems.
@@ -121,8 +124,144 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
     Returns:
         x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
     """
+    if prob.num_terms < COMPILED_FROM_TERMS:
+        return linear_solve_exact(prob, reweight)
     return over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets, (),
                          (int(reweight),))
+
+
+class _ByLength:
+    """The problems longest first: at term position p, those with more than p terms are
+    the first ``count[p]`` (a prefix: vectorised over problems, position by position, the
+    kernel's order of summation within each problem)."""
+
+    def __init__(self, offsets: np.ndarray) -> None:
+        lengths = np.diff(offsets)
+        self.order = np.argsort(-lengths, kind="stable")
+        self.starts = offsets[:-1][self.order]
+        longest = int(lengths.max()) if lengths.size else 0
+        self.count = np.searchsorted(-lengths[self.order], -np.arange(longest), side="left")
+
+    def positions(self):
+        """(p, m, term rows of the first m problems at position p) for each position."""
+        for p, m in enumerate(self.count):
+            yield p, m, self.starts[:m] + p
+
+
+def _weighted_normal_exact(A, a, w, by: _ByLength):
+    """``_weighted_solve``'s H and g (sorted problems), summed in its order."""
+    Q, n = by.order.shape[0], A.shape[2]
+    H, g = np.zeros((Q, n, n)), np.zeros((Q, n))
+    for _p, m, rows in by.positions():
+        w2 = w[rows] * w[rows]
+        for j in range(2):
+            Aj = A[rows, j]
+            t = w2[:, None] * Aj  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+            g[:m] -= t * a[rows, j][:, None]
+            H[:m] += t[:, :, None] * Aj[:, None, :]
+    return H, g
+
+
+def _cholesky_exact(H, g):
+    """``cholesky_pivot_solve`` over problems: (x, smallest pivot^2, positive definite)."""
+    Q, n = g.shape
+    L, y, x = np.zeros((Q, n, n)), np.zeros((Q, n)), np.zeros((Q, n))
+    pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[:, i, j].copy()
+            for k in range(j):
+                s = s - L[:, i, k] * L[:, j, k]
+            if i == j:
+                pd &= s > 0.0
+                L[:, i, i] = np.sqrt(s)
+                pmin = np.minimum(pmin, s)
+            else:
+                L[:, i, j] = s / L[:, j, j]
+    for i in range(n):
+        s = g[:, i].copy()
+        for k in range(i):
+            s = s - L[:, i, k] * y[:, k]
+        y[:, i] = s / L[:, i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[:, i].copy()
+        for k in range(i + 1, n):
+            s = s - L[:, k, i] * x[:, k]
+        x[:, i] = s / L[:, i, i]
+    return x, pmin, pd
+
+
+def _weighted_solve_exact(A, a, w, by: _ByLength):
+    """``_weighted_solve`` over the sorted problems: (x, solved: x written, ok)."""
+    H, g = _weighted_normal_exact(A, a, w, by)
+    n = A.shape[2]
+    tr, hmax = np.zeros(H.shape[0]), np.zeros(H.shape[0])
+    for k in range(n):
+        tr = tr + H[:, k, k]
+        hmax = np.maximum(hmax, H[:, k, k])
+    for k in range(n):
+        H[:, k, k] += 1e-12 * tr / n
+    x, pmin, pd = _cholesky_exact(H, g)
+    ok = pd & np.isfinite(x).all(axis=1) & (pmin > DEGENERATE_RATIO * hmax)
+    return x, pd, ok
+
+
+def _l2_exact(A, a, B, b, x, by: _ByLength):
+    """``costs``' L2 of each sorted problem at its x (inf where a term is behind)."""
+    s, behind = np.zeros(x.shape[0]), np.zeros(x.shape[0], dtype=bool)
+    for _p, m, rows in by.positions():
+        xm = x[:m]
+        d = b[rows]
+        for k in range(B.shape[1]):
+            d = d + B[rows, k] * xm[:, k]
+        behind[:m] |= ~(d > 0.0)
+        f = np.zeros(m)
+        for j in range(2):
+            v = a[rows, j]
+            for k in range(A.shape[2]):
+                v = v + A[rows, j, k] * xm[:, k]
+            v = v / d
+            f = f + v * v
+        s[:m] = s[:m] + f
+    return np.where(behind, np.inf, s)
+
+
+def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``linear_solve``'s kernel in numpy, in its arithmetic order: the same bits (no
+    compile: what a small model's first run takes). Vectorised over the problems, term
+    position by term position (the problems sorted longest first)."""
+    A, a, B, b, offsets = prob.A, prob.a, prob.B, prob.b, prob.offsets
+    by = _ByLength(offsets)
+    with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
+        x, solved, ok = _weighted_solve_exact(A, a, np.ones(prob.num_terms), by)
+        x = np.where(solved[:, None], x, 0.0)  # the kernel leaves x at 0 where unsolved
+        f = _l2_exact(A, a, B, b, x, by)
+        alive = ok.copy()
+        # the terms problem after problem in the sorted order (the 1/depth weights' pass)
+        lengths = np.diff(offsets)[by.order]
+        sorted_offsets = offsets_from_lengths(lengths)
+        term_sorted = np.repeat(np.arange(lengths.shape[0]), lengths)
+        rows_sorted = np.repeat(by.starts - sorted_offsets[:-1], lengths) + np.arange(
+            prob.num_terms)
+        for _ in range(int(reweight)):
+            xt = x[term_sorted]
+            d = b[rows_sorted]
+            for k in range(B.shape[1]):
+                d = d + B[rows_sorted, k] * xt[:, k]
+            wd = np.abs(d)
+            dmax = np.maximum.reduceat(wd, sorted_offsets[:-1]) if wd.size else wd
+            w = np.empty(prob.num_terms)
+            w[rows_sorted] = 1.0 / np.maximum(np.maximum(wd, MIN_DEPTH_FRACTION
+                                                         * dmax[term_sorted]), 1e-300)
+            xn, _solved, ok_n = _weighted_solve_exact(A, a, w, by)
+            alive &= ok_n  # the kernel's break: no later pass for that problem
+            fn = _l2_exact(A, a, B, b, xn, by)
+            better = alive & (fn <= f)
+            x = np.where(better[:, None], xn, x)
+            f = np.where(better, fn, f)
+    out_x, out_ok = np.empty_like(x), np.empty_like(ok)
+    out_x[by.order], out_ok[by.order] = x, ok
+    return out_x, out_ok
 
 
 def _normal_equations(prob: QuotientProblems, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
