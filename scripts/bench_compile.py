@@ -108,14 +108,18 @@ json.dump(rows, sys.stdout)
 """
 
 
-#: the child that compiles one group alone (argv[1]), empty cache: its CPU seconds
+#: the child that compiles one group alone (argv[1]), empty cache: its CPU seconds and the
+#: kernels it compiled (numba's index files: its own and its callees)
 _GROUP = r"""
-import json, sys, time
+import glob, json, os, sys, time
 c0 = time.process_time()
 from ects_cli.solvers.compile import warm_group
 c = time.process_time()
 warm_group(sys.argv[1])
-json.dump({"cpu_s": time.process_time() - c, "import_cpu_s": c - c0}, sys.stdout)
+cpu = time.process_time() - c
+files = glob.glob(os.path.join(os.environ["NUMBA_CACHE_DIR"], "**", "*.nbi"), recursive=True)
+json.dump({"cpu_s": cpu, "import_cpu_s": c - c0,
+           "kernels": sorted(os.path.basename(f).split("-")[0] for f in files)}, sys.stdout)
 """
 
 #: the child that times the camera's numpy forms against its kernels (the same bits) at
@@ -209,7 +213,10 @@ def write_costs_module(groups: dict, path: Path) -> None:
     text = path.read_text()
     head = text[:text.index("GROUP_COMPILE_CPU_S")]
     body = "".join(f"    {g!r}: {r['cpu_s']:.2f},\n" for g, r in groups.items())
-    path.write_text(head + "GROUP_COMPILE_CPU_S: dict[str, float] = {\n" + body + "}\n")
+    callees = "".join(f"    {g!r}: {tuple(r['kernels'])!r},\n" for g, r in groups.items())
+    path.write_text(head + "GROUP_COMPILE_CPU_S: dict[str, float] = {\n" + body + "}\n\n"
+                    "#: the kernels (file.function) each group compiles, its callees included\n"
+                    "GROUP_CALLEES: dict[str, tuple[str, ...]] = {\n" + callees + "}\n")
 
 
 def camera_paths(sizes: str = "20000,262144,1048576,10000000") -> dict:
@@ -280,9 +287,11 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "included; the import before it apart), the order the first run deals them "
                   "in (`compile_pool.compile_order`, from `solvers/compile_costs.py`, which "
                   f"`--groups` writes); load average {rec.get('groups_load_average_before')}"
-                  " before:", "", "| group | compile CPU s | import CPU s |", "|---|---:|---:|"]
+                  " before:", "", "| group | compile CPU s | import CPU s | kernels compiled |",
+                  "|---|---:|---:|---|"]
         for name, r in sorted(g.items(), key=lambda kv: -kv[1]["cpu_s"]):
-            lines.append(f"| `{name}` | {r['cpu_s']:.2f} | {r['import_cpu_s']:.2f} |")
+            lines.append(f"| `{name}` | {r['cpu_s']:.2f} | {r['import_cpu_s']:.2f} | "
+                         f"{', '.join(r.get('kernels', []))} |")
         lines.append("")
     if "camera" in rec:
         cam = rec["camera"]

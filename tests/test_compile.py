@@ -21,12 +21,16 @@ def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
     # certify first: the box (the certificate's own) but not the search, left to its
     # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
-    assert {"linear", "polish_l2", "box"} <= set(default)
+    assert {"polish_l2", "box"} <= set(default)
     assert "ects" not in default
-    # the camera's kernels only from camera.COMPILED_FROM observations (numpy below)
+    # the camera's and the linear start's kernels only on large models (numpy below, the
+    # same bits: tests/test_kernels.py)
     from ects_cli.camera import COMPILED_FROM
-    assert "camera" not in default
-    assert "camera" in triangulate_groups("ects", "l2", True, False, False, False, COMPILED_FROM)
+    from ects_cli.problems.quotient import COMPILED_FROM_TERMS
+    assert "camera" not in default and "linear" not in default
+    large = triangulate_groups("ects", "l2", True, False, False, False,
+                               max(COMPILED_FROM, COMPILED_FROM_TERMS))
+    assert {"camera", "linear"} <= set(large)
     assert set(CERTIFICATE_GROUPS) <= set(default)
     # every track through the search: --full-search, --robust, no certificate
     assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)
@@ -37,7 +41,9 @@ def test_triangulate_groups_follow_the_options():
     assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)
     linf = triangulate_groups("ects", "linf", True, False, False, False)
     assert "polish_linf" in linf and not set(CERTIFICATE_GROUPS[:-1]) & set(linf)
-    assert set(triangulate_groups("dlt", "l2", True, False, False, False)) == {"linear"}
+    assert triangulate_groups("dlt", "l2", True, False, False, False) == ()
+    assert triangulate_groups("dlt", "l2", True, False, False, False,
+                              COMPILED_FROM_TERMS) == ("linear",)
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
 
 
@@ -52,9 +58,34 @@ def test_compile_order_is_longest_first_by_the_measured_costs(monkeypatch):
         "ects", "box", "linear", "camera", "polish_l2"]
     from ects_cli.solvers.compile_costs import GROUP_COMPILE_CPU_S
 
-    # the recorded table (scripts/bench_compile.py --groups) covers every group
-    assert set(GROUP_COMPILE_CPU_S) == set(ALL_GROUPS)
+    from ects_cli.solvers.compile_costs import GROUP_CALLEES
+
+    # the recorded tables (scripts/bench_compile.py --groups) cover every group
+    assert set(GROUP_COMPILE_CPU_S) == set(ALL_GROUPS) == set(GROUP_CALLEES)
     assert all(v > 0 for v in GROUP_COMPILE_CPU_S.values())
+    for group, kernels in GROUP_KERNELS.items():  # a group compiles its own kernels
+        own = {f"{module.rsplit('.', 1)[-1]}.{name}" for module, name in kernels}
+        assert own <= set(GROUP_CALLEES[group]), group
+
+
+def test_a_group_sharing_a_callee_waits_for_the_one_before_it(monkeypatch):
+    """Longest first, but a group that compiles a callee of a longer group's waits until
+    that one is compiled (the callee then loads from the cache); a group sharing nothing
+    goes meanwhile; every group once, this process's progress k of n."""
+    from ects_cli.solvers import compile_pool
+
+    monkeypatch.setattr(compile_pool, "GROUP_COMPILE_CPU_S", {"a": 3.0, "b": 2.0, "c": 1.0})
+    monkeypatch.setattr(compile_pool, "GROUP_CALLEES",
+                        {"a": ("m.x", "m.a"), "b": ("m.x", "m.b"), "c": ("m.c",)})
+    pool = compile_pool.CompilePool(["c", "b", "a"], 0)
+    assert pool.after == {"a": set(), "b": {"a"}, "c": set()}
+    assert pool.take() == "a" and pool.take() == "c"
+    pool.finish("a")
+    assert pool.take() == "b" and pool.take() is None
+    pool = compile_pool.CompilePool(["c", "b", "a"], 0)
+    warmed, calls = [], []
+    pool.join(warmed.append, lambda k, n: calls.append((k, n)))
+    assert warmed == ["a", "b", "c"] and calls == [(1, 3), (2, 3), (3, 3)]
 
 
 def test_early_groups_read_the_options_of_the_command_line():
@@ -68,7 +99,7 @@ def test_early_groups_read_the_options_of_the_command_line():
         triangulate_groups("ects", "l2", True, True, True, False), 3)
     assert early_groups(["m", "--no-certify", "--objective=linf"])[0] == triangulate_groups(
         "ects", "linf", False, False, False, False)
-    assert early_groups(["m", "--method", "dlt"])[0] == ("linear",)
+    assert early_groups(["m", "--method", "dlt"])[0] == ()
     assert early_groups(["m", "--help"]) is None
     assert early_groups(["m", "--dask", "local"]) is None
 
@@ -87,9 +118,9 @@ def test_start_compiling_only_for_the_ects_program(monkeypatch):
     monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: True)
     early.start_compiling(["/venv/bin/ects", "triangulate", "m", "-o", "o"])
     assert started == [] and compile_pool.adopt_early() is None
-    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: g != "linear")
+    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: g != "box")
     early.start_compiling(["/venv/bin/ects", "--debug", "triangulate", "m", "--workers", "2"])
-    assert started == [(["linear"], 1)]
+    assert started == [(["box"], 1)]
     compile_pool._Early.pool = None
 
 
@@ -227,27 +258,27 @@ def test_pool_children_import_this_checkout_whatever_the_cwd(tmp_path):
 
 _EARLY_CHILD = r"""
 import json, sys
-from ects_cli.commands.early import start_compiling
 from ects_cli.solvers import compile_pool
 from ects_cli.solvers.compile import is_cached, prepare_kernels
-start_compiling(["ects", "triangulate", "m", "--method", "dlt", "--workers", "2"])
+from ects_cli.solvers.compile import start_early
+start_early(["slack_lp"], 2)
 early = compile_pool._Early.pool
 dealt = list(early.dealt) if early else None
 calls = []
-prepare_kernels(["linear"], lambda stage, k, n: calls.append([k, n]), 2)
+prepare_kernels(["slack_lp"], lambda stage, k, n: calls.append([k, n]), 2)
 json.dump({"dealt": dealt, "children": len(early.children) if early else 0,
-           "calls": calls, "after": is_cached("linear")}, sys.stdout)
+           "calls": calls, "after": is_cached("slack_lp")}, sys.stdout)
 """
 
 
 @pytest.mark.slow
 def test_early_start_compiles_in_a_child_that_the_task_joins(tmp_path):
-    """``ects triangulate --method dlt`` on an empty cache: the command line's early look
-    starts one child for the one group; ``prepare_kernels`` joins it (progress 0 then 1 of
-    1) and finds the group in the cache."""
+    """An empty cache: the early start (``compile.start_early``, what the command line
+    calls before its imports) starts one child for the one group; ``prepare_kernels``
+    joins it (progress 0 then 1 of 1) and finds the group in the cache."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", _EARLY_CHILD], env=env, cwd=REPO,
                          check=True, capture_output=True, text=True)
     rec = json.loads(out.stdout)
-    assert rec["dealt"] == ["linear"] and rec["children"] == 1
+    assert rec["dealt"] == ["slack_lp"] and rec["children"] == 1
     assert rec["calls"][0] == [0, 1] and rec["calls"][-1] == [1, 1] and rec["after"]

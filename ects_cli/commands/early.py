@@ -59,18 +59,20 @@ def early_groups(args: list[str]) -> tuple[tuple[str, ...], int | None] | None:
 
 
 def start_compiling(argv: list[str]) -> None:
-    """Start the compile processes of ``argv``'s path (a run of the ``ects`` program only:
+    """Start the compile processes of ``argv``'s path (a run of the ``ects`` program only,
     not a test importing the CLI); a command line this look cannot read starts nothing
     (the task compiles as it would have)."""
-    if len(argv) < 2 or os.path.basename(argv[0]) not in ("ects", "__main__.py"):
-        return
+    program = os.path.normpath(argv[0]) if argv else ""
+    if len(argv) < 2 or not (os.path.basename(program) == "ects"
+                             or program.endswith(os.path.join("ects_cli", "cli.py"))):
+        return  # ``ects`` or ``python -m ects_cli.cli``, not a program importing the CLI
     args = [a for a in argv[1:] if a != "--debug"]
     if not args or args[0] not in COMMANDS:
         return
     try:
         found = early_groups(args[1:])
         if found is not None:
-            from ..solvers.compile_pool import start_early
+            from ..solvers.compile import start_early
 
             start_early(*found)
     except (ValueError, OSError, ImportError):

@@ -13,7 +13,7 @@ needs (``triangulate_groups``); ``prepare_kernels``:
   (``compile_pool``: the dealing is measured, ``compile_costs``, and balances itself);
   the cache is per kernel file, so the processes fill it side by side, and this process
   then loads what they wrote. ``ects triangulate`` starts that pool before its own
-  imports and the model's read (``compile_pool.start_early``), and joins it here;
+  imports and the model's read (``start_early``), and joins it here;
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
@@ -281,6 +281,33 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
                 report(done, total)
     _ON_DEMAND.compiled = total
     return time.perf_counter() - t
+
+
+def start_early(groups: Iterable[str], workers: int | None = None) -> None:
+    """Start compiling the missing ones of ``groups`` in child processes now (the command
+    line, before its heavy imports and the model's read): ``prepare_kernels`` then joins
+    that pool. Nothing starts when every group is cached or one core is all there is."""
+    from . import compile_pool
+
+    missing = [g for g in groups if g not in ON_DEMAND_GROUPS and not is_cached(g)]
+    n_children = min((workers or compile_pool.usable_cores()) - 1, len(missing))
+    if not compile_pool.has_early() and n_children >= 1:
+        pool = compile_pool.start_pool(missing, n_children)
+        if pool is not None:
+            compile_pool.set_early(pool)
+
+
+def _child_main() -> None:
+    """A compile process (``compile_pool``): warm each group named on a line of stdin,
+    printing its name."""
+    import sys
+
+    for line in sys.stdin:
+        name = line.strip()
+        if not name:
+            break
+        warm_group(name)
+        print(name, flush=True)
 
 
 class _OnDemand:

@@ -4,10 +4,13 @@ compiler is free (fresh interpreters and, once it gets there, the calling proces
 The groups go longest first (``compile_order``: each group's measured compile cost,
 ``compile_costs.GROUP_COMPILE_CPU_S``), so that no long group is left to start last; a
 compiler takes the next when it finishes one, so the dealing balances itself, whatever the
-groups cost on this machine and however late this process joins (the command line starts
-the pool before its own imports and the model's read: ``start_early``). The box, the
-longest, goes first: its simplex and polytope rows are then in the cache for the
-certificate's groups that call them.
+groups cost on this machine and however late this process joins (the command line
+starts the pool before its own imports and the model's read: ``compile.start_early``). A
+group that shares a compiled callee with a group before it in that order
+(``compile_costs.GROUP_CALLEES``, measured too: the certificate's Hessian tests share the
+eigen-solver, the inner depth bounds the box's polytope rows) waits until that one is
+compiled, then loads the callee from the cache instead of compiling it a second time side
+by side.
 
 A child reads group names on its stdin and prints each when it is compiled (the progress);
 numba's cache is per kernel file, so the children fill it side by side and this process
@@ -24,7 +27,7 @@ import sys
 import threading
 from typing import Callable, Iterable
 
-from .compile_costs import GROUP_COMPILE_CPU_S
+from .compile_costs import GROUP_CALLEES, GROUP_COMPILE_CPU_S
 
 #: a group whose cost was not measured is dealt first (the safe side: it may be the longest)
 _UNMEASURED_S = float("inf")
@@ -33,6 +36,12 @@ _UNMEASURED_S = float("inf")
 def compile_order(groups: Iterable[str]) -> list[str]:
     """``groups`` longest first by their measured compile cost (ties: the order given)."""
     return sorted(groups, key=lambda g: -GROUP_COMPILE_CPU_S.get(g, _UNMEASURED_S))
+
+
+def shared_before(order: list[str]) -> dict[str, set[str]]:
+    """Per group of ``order``, the groups before it that compile a callee it compiles."""
+    callees = {g: set(GROUP_CALLEES.get(g, ())) for g in order}
+    return {g: {h for h in order[:k] if callees[h] & callees[g]} for k, g in enumerate(order)}
 
 
 def usable_cores() -> int:
@@ -47,9 +56,13 @@ class CompilePool:
     each compiler taking the next pending group when free."""
 
     def __init__(self, missing: list[str], n_children: int) -> None:
-        self.lock = threading.Lock()
-        self.pending = compile_order(missing)
-        self.dealt = list(missing)  # every group this pool compiles (the n of k of n)
+        self.cond = threading.Condition()
+        self.dealt: list[str] = []  # every group this pool compiles (the n of k of n)
+        self.pending: list[str] = []  # in the order they go
+        self.taken: set[str] = set()  # by a compiler (in flight or finished)
+        self.finished: set[str] = set()
+        self.after: dict[str, set[str]] = {}  # group -> the groups it waits for
+        self.add(missing)
         self.done: queue.Queue = queue.Queue()  # a group's name when compiled; None: a child ended
         self.reported = 0
         self.children = [_spawn() for _ in range(n_children)]
@@ -59,29 +72,49 @@ class CompilePool:
 
     def add(self, groups: Iterable[str]) -> None:
         """Deal ``groups`` too (those not dealt already)."""
-        with self.lock:
-            new = [g for g in groups if g not in self.dealt]
-            self.dealt += new
-            self.pending = compile_order(self.pending + new)
+        with self.cond:
+            self.dealt += [g for g in groups if g not in self.dealt]
+            order = compile_order(self.dealt)
+            self.after = shared_before(order)
+            self.pending = [g for g in order if g not in self.taken]
+            self.cond.notify_all()
 
     def take(self) -> str | None:
-        """The next group to compile (None: none left)."""
-        with self.lock:
-            return self.pending.pop(0) if self.pending else None
+        """The next group to compile (None: none left): the first pending one whose
+        groups before it that share a callee are compiled (waiting for them if none is)."""
+        with self.cond:
+            while self.pending:
+                for g in self.pending:
+                    if self.after[g] <= self.finished:
+                        self.pending.remove(g)
+                        self.taken.add(g)
+                        return g
+                self.cond.wait()
+            return None
+
+    def finish(self, group: str) -> None:
+        """``group`` is compiled (or its compiler failed): the groups waiting for it go."""
+        with self.cond:
+            self.finished.add(group)
+            self.cond.notify_all()
 
     def _serve(self, child: subprocess.Popen) -> None:
         """(A thread per child) feed ``child`` one group at a time until none is left or it
         fails (its group in flight is then compiled by the caller: ``prepare_kernels``)."""
+        group = None
         try:
             while (group := self.take()) is not None:
                 child.stdin.write(group + "\n")
                 child.stdin.flush()
                 if child.stdout.readline().strip() != group:
                     break
+                self.finish(group)
                 self.done.put(group)
             child.stdin.close()
         except (OSError, ValueError):
             pass  # the child died: what it did not finish is compiled by the caller
+        if group is not None:
+            self.finish(group)  # failed: its waiters compile what they share themselves
         child.wait()
         self.done.put(None)
 
@@ -92,6 +125,7 @@ class CompilePool:
         whoever compiled it (this thread only)."""
         while (group := self.take()) is not None:
             warm(group)
+            self.finish(group)
             self.done.put(group)
             self._report(progress, block=False)
         while self.ended < len(self.children):
@@ -128,7 +162,8 @@ def _spawn() -> subprocess.Popen:
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    code = f"from {__name__} import _child_main; _child_main()"
+    # a string, not an import: ``compile`` imports this module
+    code = f"from {__package__}.compile import _child_main; _child_main()"
     # cwd=root: ``python -c`` puts its working directory first on sys.path, so a child
     # started elsewhere could import another checkout's ects_cli (its cache entries are
     # then not the ones this process looks up: this process compiles everything again)
@@ -151,33 +186,19 @@ class _Early:
     pool: CompilePool | None = None
 
 
-def start_early(groups: Iterable[str], workers: int | None = None) -> None:
-    """Start compiling the missing ones of ``groups`` in child processes now (the command
-    line, before its heavy imports and the model's read): ``prepare_kernels`` then joins
-    this pool. Nothing starts when every group is cached or one core is all there is."""
-    from .compile import ON_DEMAND_GROUPS, is_cached
+def set_early(pool: CompilePool) -> None:
+    """Keep ``pool`` (started before the command line's imports: ``compile.start_early``)
+    for ``prepare_kernels`` to join; its children end with this process if it never does."""
+    _Early.pool = pool
+    atexit.register(pool.stop)
 
-    missing = [g for g in groups if g not in ON_DEMAND_GROUPS and not is_cached(g)]
-    n_children = min((workers or usable_cores()) - 1, len(missing))
-    if _Early.pool is None and n_children >= 1:
-        _Early.pool = start_pool(missing, n_children)
-        if _Early.pool is not None:
-            atexit.register(_Early.pool.stop)
+
+def has_early() -> bool:
+    """A pool was started early and not joined yet."""
+    return _Early.pool is not None
 
 
 def adopt_early() -> CompilePool | None:
     """The pool ``start_early`` started (once; None if none)."""
     pool, _Early.pool = _Early.pool, None
     return pool
-
-
-def _child_main() -> None:
-    """A compile process: warm each group named on a line of stdin, printing its name."""
-    from .compile import warm_group
-
-    for line in sys.stdin:
-        name = line.strip()
-        if not name:
-            break
-        warm_group(name)
-        print(name, flush=True)
