@@ -168,6 +168,40 @@ json.dump({"rows": rows, "compiled_from": c.COMPILED_FROM}, sys.stdout)
 """
 
 
+#: the child that times the linear group's numpy forms against its kernels (the same bits)
+#: on the Dinosaur's tracks repeated: medians of 5 calls, kernels compiled first
+_LINEAR = r"""
+import json, sys, time
+import numpy as np
+from ects_cli.camera import ideal_observations
+from ects_cli.io import load_model
+from ects_cli.problems import triangulation_problems
+from ects_cli.problems.quotient import COMPILED_FROM_TERMS, min_depths, min_depths_exact
+from ects_cli.solvers.kernels import over_problems
+from ects_cli.solvers.linear import _linear_kernel, linear_solve_exact
+
+def median(f):
+    ts = []
+    for _ in range(5):
+        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
+    return sorted(ts)[2]
+
+s = load_model("sample_data/vgg_dinosaur")
+base = triangulation_problems(s.projection_matrices()[s.obs_image], ideal_observations(s),
+                              s.track_offsets)
+rows = []
+for reps in [int(v) for v in sys.argv[1].split(",")]:
+    p = base.subset(np.tile(np.arange(base.num_problems), reps))
+    kern = lambda: over_problems(_linear_kernel, p.A, p.a, p.B, p.b, p.offsets, (), (2,))
+    x = kern()[0]
+    rows.append({"terms": p.num_terms, "problems": p.num_problems,
+                 "linear": [median(kern), median(lambda: linear_solve_exact(p, 2))],
+                 "min_depth": [median(lambda: min_depths(p.B, p.b, p.offsets, x)),
+                               median(lambda: min_depths_exact(p.B, p.b, p.offsets, x))]})
+json.dump({"rows": rows, "compiled_from_terms": COMPILED_FROM_TERMS}, sys.stdout)
+"""
+
+
 def _python(code: str, cache: str, *argv: str, **env_extra: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, **env_extra)
     out = subprocess.run([sys.executable, "-c", code, *argv], env=env, cwd=REPO, check=True,
@@ -223,6 +257,13 @@ def camera_paths(sizes: str = "20000,262144,1048576,10000000") -> dict:
     """The camera's numpy forms against its kernels at each number of observations."""
     with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
         return _python(_CAMERA, cache, sizes)
+
+
+def linear_paths(repeats: str = "1,2,8,64") -> dict:
+    """The linear group's numpy forms against its kernels on the Dinosaur's tracks, each
+    set repeated ``repeats`` times."""
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+        return _python(_LINEAR, cache, repeats)
 
 
 def cli_runs(repeats: int = 2) -> dict:
@@ -309,6 +350,23 @@ def write_markdown(rec: dict, path: Path) -> None:
                                for v in r[key])
             lines.append(f"| {r['observations']} | {cells} |")
         lines.append("")
+    if "linear" in rec:
+        lin = rec["linear"]
+        lines += ["## The linear start's numpy forms and kernels", "",
+                  "`linear_solve` (2 re-weightings), the smallest depths and the problems' "
+                  "gather run in numpy below `problems.quotient.COMPILED_FROM_TERMS` = "
+                  f"{lin['compiled_from_terms']} terms (the kernels' arithmetic in their "
+                  "order, vectorised over problems term position by position: the same bits,"
+                  " tests/test_kernels.py). Milliseconds per call, median of 5, the "
+                  "Dinosaur's tracks repeated (load average "
+                  f"{rec.get('linear_load_average_before')} before):", "",
+                  "| terms | problems | linear kernel | numpy | min depth kernel | numpy |",
+                  "|---:|---:|---:|---:|---:|---:|"]
+        for r in lin["rows"]:
+            cells = " | ".join(f"{v * 1e3:.2f}" for key in ("linear", "min_depth")
+                               for v in r[key])
+            lines.append(f"| {r['terms']} | {r['problems']} | {cells} |")
+        lines.append("")
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
@@ -347,6 +405,8 @@ def main() -> None:
                     help="also compile the Dinosaur path at these NUMBA_OPT levels (e.g. 3,1)")
     ap.add_argument("--groups", action="store_true",
                     help="also each group alone (writes ects_cli/solvers/compile_costs.py)")
+    ap.add_argument("--linear", action="store_true",
+                    help="also the linear start's numpy forms against its kernels")
     ap.add_argument("--camera", action="store_true",
                     help="also the camera's numpy forms against its kernels")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
@@ -363,6 +423,9 @@ def main() -> None:
         rec["groups_load_average_before"] = list(os.getloadavg())
         rec["groups"] = group_costs()
         write_costs_module(rec["groups"], REPO / "ects_cli" / "solvers" / "compile_costs.py")
+    if args.linear:
+        rec["linear_load_average_before"] = list(os.getloadavg())
+        rec["linear"] = linear_paths()
     if args.camera:
         rec["camera_load_average_before"] = list(os.getloadavg())
         rec["camera"] = camera_paths()
