@@ -1,6 +1,6 @@
 """Benchmark: what each compiled (numba) kernel costs to compile, and the first run's wall.
 
-Two measurements, each in fresh processes with an empty ``NUMBA_CACHE_DIR`` (numba's
+Measurements, each in fresh processes with an empty ``NUMBA_CACHE_DIR`` (numba's
 on-disk cache is what a second run loads; an empty one is the first run after an install):
 
 * ``kernels``: one process runs ``ects_cli.solvers.warm_up`` (every kernel of every
@@ -11,11 +11,19 @@ on-disk cache is what a second run loads; an empty one is the first run after an
 * ``cli``: ``ects triangulate sample_data/vgg_dinosaur -o OUT`` run as a user runs it,
   first with an empty cache, then twice more on the cache it filled; the ratio of the
   first run's wall time to the second's is the issue's figure (<= 3).
+* ``groups`` (``--groups``): each kernel group compiled alone in a fresh process, its CPU
+  seconds and the kernels it compiled: ects_cli/solvers/compile_costs.py, what the first
+  run's pool deals by (``solvers.compile_pool``).
+* ``linear``, ``camera`` (``--linear``, ``--camera``): the numpy forms of those groups
+  against their kernels at several sizes (the thresholds below which no kernel compiles).
 
 Writes docs/bench_compile.json and docs/bench_compile.md.
 
     python scripts/bench_compile.py              # both (a few minutes on 2 cores)
     python scripts/bench_compile.py --no-kernels # only the CLI's first / second run
+    python scripts/bench_compile.py --no-kernels --no-cli --groups --linear --camera \
+        --update                                 # each group alone (compile_costs.py),
+                                                 # the numpy forms against the kernels
     python scripts/bench_compile.py --no-kernels --no-cli --opt-levels 3,1 \
         --out docs/bench_compile_opt.json       # the path's compile at NUMBA_OPT 3 and 1
 """
@@ -315,10 +323,14 @@ def write_markdown(rec: dict, path: Path) -> None:
                   f"{[round(v, 1) for v in c.get('load_average_before') or []]} before, "
                   f"{[round(v, 1) for v in c['load_average_after']]} after).", "",
                   "The run compiles the groups of its path (`solvers.compile."
-                  "triangulate_groups`): this process one family, a child process the other "
-                  "(`_pool_queues`); the search's group is not among them when certifying "
-                  "first: the few uncertified tracks are searched in numpy "
-                  "(`ects.runs_in_numpy`). The second run loads everything from the cache. "
+                  "triangulate_groups`) side by side in a child process, started by the "
+                  "command line before its own imports (`commands/early.py`), and in this "
+                  "process once it has read the model, each taking the next group, longest "
+                  "first, when free (`solvers/compile_pool.py`); the search's group is not "
+                  "among them when certifying first (the few uncertified tracks are searched "
+                  "in numpy, `ects.runs_in_numpy`), nor the camera's and the linear start's "
+                  "on a model this small (their numpy forms, the same bits). The second run "
+                  "loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
     if "groups" in rec:

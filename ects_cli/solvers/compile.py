@@ -266,13 +266,14 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         if report:
             report(pool.reported, len(pool.dealt))
         pool.join(warm_group, report)
-        done, total = len(pool.dealt), len(pool.dealt)
+        total = len(pool.dealt)
     else:
-        done, total = 0, len(missing)
+        total = len(missing)
         if missing and report:
             report(0, total)
-    left = [g for g in missing if not is_cached(g)]  # a child that failed: compiled here
-    done -= len(left)
+    # what is left: all of it without a pool, a failed child's groups with one
+    left = [g for g in missing if not is_cached(g)]
+    done = total - len(left)
     for g in groups:
         warm_group(g)  # loads what the pool wrote; compiles what is left
         if g in left:
