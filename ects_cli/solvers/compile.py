@@ -34,7 +34,6 @@ and so every result, is the same).
 from __future__ import annotations
 
 import importlib
-import os
 import time
 from typing import Callable, Iterable
 

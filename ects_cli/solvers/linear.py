@@ -7,8 +7,11 @@ re-weight by 1 / depth from the previous solution (iteratively re-weighted linea
 squares, Hartley & Sturm's "iterative linear" method): still linear, far closer to the
 geometric optimum, and what x0 of Step 1 starts from. A pass is kept only if it lowers E.
 
-``linear_solve`` is compiled (parallel over problems); ``linear_solve_numpy`` is the
-readable reference the tests compare it with.
+``linear_solve`` is compiled (serial, over chunks of problems on threads) from
+``problems.quotient.COMPILED_FROM_TERMS`` terms, and below runs ``linear_solve_exact``:
+the kernel's arithmetic in numpy, in its order (the same bits; nothing to compile on a
+small model's first run). ``linear_solve_numpy`` is the readable reference the tests
+compare it with (it sums in another order: equal to rounding, not to the bit).
 """
 
 from __future__ import annotations
