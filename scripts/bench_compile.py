@@ -1,6 +1,6 @@
 """Benchmark: what each compiled (numba) kernel costs to compile, and the first run's wall.
 
-Two measurements, each in fresh processes with an empty ``NUMBA_CACHE_DIR`` (numba's
+Measurements, each in fresh processes with an empty ``NUMBA_CACHE_DIR`` (numba's
 on-disk cache is what a second run loads; an empty one is the first run after an install):
 
 * ``kernels``: one process runs ``ects_cli.solvers.warm_up`` (every kernel of every
@@ -11,11 +11,19 @@ on-disk cache is what a second run loads; an empty one is the first run after an
 * ``cli``: ``ects triangulate sample_data/vgg_dinosaur -o OUT`` run as a user runs it,
   first with an empty cache, then twice more on the cache it filled; the ratio of the
   first run's wall time to the second's is the issue's figure (<= 3).
+* ``groups`` (``--groups``): each kernel group compiled alone in a fresh process, its CPU
+  seconds and the kernels it compiled: ects_cli/solvers/compile_costs.py, what the first
+  run's pool deals by (``solvers.compile_pool``).
+* ``linear``, ``camera`` (``--linear``, ``--camera``): the numpy forms of those groups
+  against their kernels at several sizes (the thresholds below which no kernel compiles).
 
 Writes docs/bench_compile.json and docs/bench_compile.md.
 
     python scripts/bench_compile.py              # both (a few minutes on 2 cores)
     python scripts/bench_compile.py --no-kernels # only the CLI's first / second run
+    python scripts/bench_compile.py --no-kernels --no-cli --groups --linear --camera \
+        --update                                 # each group alone (compile_costs.py),
+                                                 # the numpy forms against the kernels
     python scripts/bench_compile.py --no-kernels --no-cli --opt-levels 3,1 \
         --out docs/bench_compile_opt.json       # the path's compile at NUMBA_OPT 3 and 1
 """
@@ -108,9 +116,103 @@ json.dump(rows, sys.stdout)
 """
 
 
-def _python(code: str, cache: str, **env_extra: str) -> dict:
+#: the child that compiles one group alone (argv[1]), empty cache: its CPU seconds and the
+#: kernels it compiled (numba's index files: its own and its callees)
+_GROUP = r"""
+import glob, json, os, sys, time
+c0 = time.process_time()
+from ects_cli.solvers.compile import warm_group
+c = time.process_time()
+warm_group(sys.argv[1])
+cpu = time.process_time() - c
+files = glob.glob(os.path.join(os.environ["NUMBA_CACHE_DIR"], "**", "*.nbi"), recursive=True)
+json.dump({"cpu_s": cpu, "import_cpu_s": c - c0,
+           "kernels": sorted(os.path.basename(f).split("-")[0] for f in files)}, sys.stdout)
+"""
+
+#: the child that times the camera's numpy forms against its kernels (the same bits) at
+#: each size: medians of 3 calls, kernels compiled first
+_CAMERA = r"""
+import json, sys, time
+import numpy as np
+from ects_cli import camera as c
+rng = np.random.default_rng(0)
+I = 200
+R = np.stack([np.eye(3)] * I) + 0.01 * rng.normal(size=(I, 3, 3))
+t = rng.normal(size=(I, 3)) + [0.0, 0.0, 10.0]
+table = np.tile([500.0, 500, 320, 240, 0, 0.01, -0.001], (I, 1))
+img_cam = np.arange(I)
+Kinv = np.linalg.inv(np.array([[[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]] * I))
+k, is_np = np.tile([0.01, -0.001], (I, 1)), np.ones(I, dtype=bool)
+
+def median(f):
+    ts = []
+    for _ in range(3):
+        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
+    return sorted(ts)[1]
+
+def undistort(f, xy, image):
+    for a in range(0, len(xy), c._BLOCK):
+        f(xy[a:a + c._BLOCK], image[a:a + c._BLOCK], Kinv, k, is_np, 20)
+
+rows = []
+for M in [int(v) for v in sys.argv[1].split(",")]:
+    P = max(M // 5, 1)
+    pts = rng.normal(size=(P, 3))
+    track, image = rng.integers(0, P, M), rng.integers(0, I, M)
+    xy, xyz = rng.normal(size=(M, 2)) * 100 + 300, pts[track]
+    a = (R, t, table, img_cam, image)
+    if not rows:
+        c._project_kernel(*a, xyz); c._observation_errors_kernel(*a, track, pts, xy)
+        undistort(c._normalized_kernel, xy, image)
+    rows.append({"observations": M,
+                 "project": [median(lambda: c._project_kernel(*a, xyz)),
+                             median(lambda: c._project_numpy(*a, xyz))],
+                 "errors": [median(lambda: c._observation_errors_kernel(*a, track, pts, xy)),
+                            median(lambda: c._observation_errors_numpy(*a, track, pts, xy))],
+                 "undistort": [median(lambda: undistort(c._normalized_kernel, xy, image)),
+                               median(lambda: undistort(c._normalized_numpy, xy, image))]})
+json.dump({"rows": rows, "compiled_from": c.COMPILED_FROM}, sys.stdout)
+"""
+
+
+#: the child that times the linear group's numpy forms against its kernels (the same bits)
+#: on the Dinosaur's tracks repeated: medians of 5 calls, kernels compiled first
+_LINEAR = r"""
+import json, sys, time
+import numpy as np
+from ects_cli.camera import ideal_observations
+from ects_cli.io import load_model
+from ects_cli.problems import triangulation_problems
+from ects_cli.problems.quotient import COMPILED_FROM_TERMS, min_depths, min_depths_exact
+from ects_cli.solvers.kernels import over_problems
+from ects_cli.solvers.linear import _linear_kernel, linear_solve_exact
+
+def median(f):
+    ts = []
+    for _ in range(5):
+        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
+    return sorted(ts)[2]
+
+s = load_model("sample_data/vgg_dinosaur")
+base = triangulation_problems(s.projection_matrices()[s.obs_image], ideal_observations(s),
+                              s.track_offsets)
+rows = []
+for reps in [int(v) for v in sys.argv[1].split(",")]:
+    p = base.subset(np.tile(np.arange(base.num_problems), reps))
+    kern = lambda: over_problems(_linear_kernel, p.A, p.a, p.B, p.b, p.offsets, (), (2,))
+    x = kern()[0]
+    rows.append({"terms": p.num_terms, "problems": p.num_problems,
+                 "linear": [median(kern), median(lambda: linear_solve_exact(p, 2))],
+                 "min_depth": [median(lambda: min_depths(p.B, p.b, p.offsets, x)),
+                               median(lambda: min_depths_exact(p.B, p.b, p.offsets, x))]})
+json.dump({"rows": rows, "compiled_from_terms": COMPILED_FROM_TERMS}, sys.stdout)
+"""
+
+
+def _python(code: str, cache: str, *argv: str, **env_extra: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, **env_extra)
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, check=True,
+    out = subprocess.run([sys.executable, "-c", code, *argv], env=env, cwd=REPO, check=True,
                          capture_output=True, text=True)
     return json.loads(out.stdout)
 
@@ -134,6 +236,42 @@ def opt_levels(levels: list[str]) -> dict:
         out[level] = {"groups": rows, "wall_s": sum(r["wall_s"] for r in rows.values()),
                       "cpu_s": sum(r["cpu_s"] for r in rows.values())}
     return out
+
+
+def group_costs() -> dict:
+    """CPU seconds of each kernel group compiled alone, each in a fresh process with an
+    empty cache (what ``compile_pool.compile_order`` deals by)."""
+    from ects_cli.solvers.compile import ALL_GROUPS
+
+    rows = {}
+    for g in ALL_GROUPS:
+        with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+            rows[g] = _python(_GROUP, cache, g)
+    return rows
+
+
+def write_costs_module(groups: dict, path: Path) -> None:
+    """ects_cli/solvers/compile_costs.py: the groups' CPU seconds, for the dealing."""
+    text = path.read_text()
+    head = text[:text.index("GROUP_COMPILE_CPU_S")]
+    body = "".join(f"    {g!r}: {r['cpu_s']:.2f},\n" for g, r in groups.items())
+    callees = "".join(f"    {g!r}: {tuple(r['kernels'])!r},\n" for g, r in groups.items())
+    path.write_text(head + "GROUP_COMPILE_CPU_S: dict[str, float] = {\n" + body + "}\n\n"
+                    "#: the kernels (file.function) each group compiles, its callees included\n"
+                    "GROUP_CALLEES: dict[str, tuple[str, ...]] = {\n" + callees + "}\n")
+
+
+def camera_paths(sizes: str = "20000,262144,1048576,10000000") -> dict:
+    """The camera's numpy forms against its kernels at each number of observations."""
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+        return _python(_CAMERA, cache, sizes)
+
+
+def linear_paths(repeats: str = "1,2,8,64") -> dict:
+    """The linear group's numpy forms against its kernels on the Dinosaur's tracks, each
+    set repeated ``repeats`` times."""
+    with tempfile.TemporaryDirectory(prefix="ects-numba-") as cache:
+        return _python(_LINEAR, cache, repeats)
 
 
 def cli_runs(repeats: int = 2) -> dict:
@@ -185,12 +323,62 @@ def write_markdown(rec: dict, path: Path) -> None:
                   f"{[round(v, 1) for v in c.get('load_average_before') or []]} before, "
                   f"{[round(v, 1) for v in c['load_average_after']]} after).", "",
                   "The run compiles the groups of its path (`solvers.compile."
-                  "triangulate_groups`): this process one family, a child process the other "
-                  "(`_pool_queues`); the search's group is not among them when certifying "
-                  "first: the few uncertified tracks are searched in numpy "
-                  "(`ects.runs_in_numpy`). The second run loads everything from the cache. "
+                  "triangulate_groups`) side by side in a child process, started by the "
+                  "command line before its own imports (`commands/early.py`), and in this "
+                  "process once it has read the model, each taking the next group, longest "
+                  "first, when free (`solvers/compile_pool.py`); the search's group is not "
+                  "among them when certifying first (the few uncertified tracks are searched "
+                  "in numpy, `ects.runs_in_numpy`), nor the camera's and the linear start's "
+                  "on a model this small (their numpy forms, the same bits). The second run "
+                  "loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
+    if "groups" in rec:
+        g = rec["groups"]
+        lines += ["## Each group alone (`solvers.compile.warm_group`, empty cache)", "",
+                  "CPU seconds of one group compiled in a fresh process (its callees "
+                  "included; the import before it apart), the order the first run deals them "
+                  "in (`compile_pool.compile_order`, from `solvers/compile_costs.py`, which "
+                  f"`--groups` writes); load average {rec.get('groups_load_average_before')}"
+                  " before:", "", "| group | compile CPU s | import CPU s | kernels compiled |",
+                  "|---|---:|---:|---|"]
+        for name, r in sorted(g.items(), key=lambda kv: -kv[1]["cpu_s"]):
+            lines.append(f"| `{name}` | {r['cpu_s']:.2f} | {r['import_cpu_s']:.2f} | "
+                         f"{', '.join(r.get('kernels', []))} |")
+        lines.append("")
+    if "camera" in rec:
+        cam = rec["camera"]
+        lines += ["## The camera's numpy forms and kernels", "",
+                  "`project`, `projection_errors` and the undistortion run in numpy below "
+                  f"`camera.COMPILED_FROM` = {cam['compiled_from']} observations (the "
+                  "kernels' arithmetic in their order: the same bits, tests/test_kernels.py),"
+                  " compiled from there (their group then compiles on a first run). "
+                  "Milliseconds per call, median of 3, synthetic rows over 200 images "
+                  f"(load average {rec.get('camera_load_average_before')} before):", "",
+                  "| observations | project kernel | numpy | errors kernel | numpy "
+                  "| undistort kernel | numpy |", "|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in cam["rows"]:
+            cells = " | ".join(f"{v * 1e3:.1f}" for key in ("project", "errors", "undistort")
+                               for v in r[key])
+            lines.append(f"| {r['observations']} | {cells} |")
+        lines.append("")
+    if "linear" in rec:
+        lin = rec["linear"]
+        lines += ["## The linear start's numpy forms and kernels", "",
+                  "`linear_solve` (2 re-weightings), the smallest depths and the problems' "
+                  "gather run in numpy below `problems.quotient.COMPILED_FROM_TERMS` = "
+                  f"{lin['compiled_from_terms']} terms (the kernels' arithmetic in their "
+                  "order, vectorised over problems term position by position: the same bits,"
+                  " tests/test_kernels.py). Milliseconds per call, median of 5, the "
+                  "Dinosaur's tracks repeated (load average "
+                  f"{rec.get('linear_load_average_before')} before):", "",
+                  "| terms | problems | linear kernel | numpy | min depth kernel | numpy |",
+                  "|---:|---:|---:|---:|---:|---:|"]
+        for r in lin["rows"]:
+            cells = " | ".join(f"{v * 1e3:.2f}" for key in ("linear", "min_depth")
+                               for v in r[key])
+            lines.append(f"| {r['terms']} | {r['problems']} | {cells} |")
+        lines.append("")
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
@@ -227,6 +415,12 @@ def main() -> None:
     ap.add_argument("--no-cli", action="store_true", help="skip the CLI's first/second run")
     ap.add_argument("--opt-levels", default="",
                     help="also compile the Dinosaur path at these NUMBA_OPT levels (e.g. 3,1)")
+    ap.add_argument("--groups", action="store_true",
+                    help="also each group alone (writes ects_cli/solvers/compile_costs.py)")
+    ap.add_argument("--linear", action="store_true",
+                    help="also the linear start's numpy forms against its kernels")
+    ap.add_argument("--camera", action="store_true",
+                    help="also the camera's numpy forms against its kernels")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
     ap.add_argument("--update", action="store_true",
                     help="keep the sections of --out that this run does not measure")
@@ -237,6 +431,16 @@ def main() -> None:
     if args.opt_levels:
         rec["opt_levels"] = opt_levels(args.opt_levels.split(","))
         rec["opt_levels_load_average_before"] = rec["machine"].get("load_average")
+    if args.groups:
+        rec["groups_load_average_before"] = list(os.getloadavg())
+        rec["groups"] = group_costs()
+        write_costs_module(rec["groups"], REPO / "ects_cli" / "solvers" / "compile_costs.py")
+    if args.linear:
+        rec["linear_load_average_before"] = list(os.getloadavg())
+        rec["linear"] = linear_paths()
+    if args.camera:
+        rec["camera_load_average_before"] = list(os.getloadavg())
+        rec["camera"] = camera_paths()
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
         rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")

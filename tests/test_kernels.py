@@ -382,9 +382,12 @@ def test_undistortion_kernel_equals_numpy_to_the_bit(name):
         scene = load_model(SAMPLE_DATA / name)
     cam, xy = scene.obs_camera, scene.obs_xy
     for a in range(0, xy.shape[0], _BLOCK):
-        got = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
+        got = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], True)
         ref = _normalized_reference(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK])
         assert np.array_equal(got, ref, equal_nan=True)
+        # the numpy form (below COMPILED_FROM observations): the kernel's bits
+        small = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], False)
+        assert np.array_equal(small, got, equal_nan=True)
     if name == "ring":
         assert np.isnan(got).any() and np.isfinite(got).any()
 
@@ -409,3 +412,96 @@ def test_projection_kernel_equals_the_numpy_form():
     np.testing.assert_allclose(err, np.linalg.norm(ref - scene.obs_xy, axis=1), rtol=1e-9,
                                atol=1e-9)
     np.testing.assert_array_equal(d2, depth)
+
+
+@pytest.mark.parametrize("name", ("vgg_dinosaur", "bundler_balbianello", "balbianello_colmap",
+                                  "ring"))
+def test_projection_numpy_forms_equal_the_kernels_to_the_bit(name):
+    """Below ``COMPILED_FROM`` observations ``project`` and ``projection_errors`` run in
+    numpy, in the kernels' arithmetic order: the same bits as the kernels (points behind
+    and at infinity included)."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli import camera
+    from ects_cli.io import load_model
+    from ects_cli.synthetic import ring_scene
+
+    if name == "ring":
+        scene, _ = ring_scene(num_images=40, num_observations=20000, noise_px=1.0, seed=4)
+    else:
+        scene = load_model(SAMPLE_DATA / name)
+    if not camera.all_numpy_models(scene):
+        pytest.skip(f"{name}: a camera model outside the numpy models")
+    f64, i64 = np.float64, np.int64
+    pts = scene.points_xyz.copy()
+    pts[0] = np.nan  # a point that failed
+    pts[1] = scene.img_R[scene.obs_image[scene.track_offsets[1]]].T @ (
+        -scene.img_t[scene.obs_image[scene.track_offsets[1]]])  # on a camera centre: depth 0
+    base = (np.ascontiguousarray(scene.img_R, dtype=f64), np.ascontiguousarray(scene.img_t, dtype=f64),
+            camera._numpy_table(scene.cam_model, scene.cam_params),
+            np.ascontiguousarray(scene.img_camera, dtype=i64),
+            np.ascontiguousarray(scene.obs_image, dtype=i64))
+    xyz = np.ascontiguousarray(pts[scene.obs_track])
+    for got, ref in zip(camera._project_numpy(*base, xyz), camera._project_kernel(*base, xyz)):
+        assert np.array_equal(got, ref, equal_nan=True)
+    rest = (np.ascontiguousarray(scene.obs_track, dtype=i64), pts,
+            np.ascontiguousarray(scene.obs_xy, dtype=f64))
+    for got, ref in zip(camera._observation_errors_numpy(*base, *rest),
+                        camera._observation_errors_kernel(*base, *rest)):
+        assert np.array_equal(got, ref, equal_nan=True)
+    # the public entries on a small model take the numpy form
+    assert scene.num_observations < camera.COMPILED_FROM
+    for got, ref in zip(camera.projection_errors(scene, pts, scene.obs_track, scene.obs_image,
+                                                 scene.obs_xy),
+                        camera._observation_errors_kernel(*base, *rest)):
+        assert np.array_equal(got, ref, equal_nan=True)
+
+
+# ------------------------------------------------------------------------------ linear group
+def _linear_cases(mixed_views):
+    """Problems of the sample scenes, of mixed lengths, and degenerate ones (a zero
+    baseline: one camera twice; a track with a NaN observation)."""
+    from conftest import SAMPLE_DATA
+
+    from ects_cli.io import load_model
+
+    cases = [mixed_views[0]]
+    for name in ("vgg_dinosaur", "vgg_model_house", "bundler_balbianello"):
+        cases.append(_problems(load_model(SAMPLE_DATA / name)))
+    P = np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]] * 2
+                 + [[[1.0, 0, 0, -1], [0, 1, 0, 0], [0, 0, 1, 0]]] * 3)
+    uv = np.array([[0.1, 0.1], [0.1, 0.1], [0.1, 0.1], [-0.2, 0.1], [np.nan, 0.1]])
+    cases.append(triangulation_problems(P, uv, np.array([0, 2, 4, 5])))
+    return cases
+
+
+def test_linear_group_numpy_forms_equal_the_kernels_to_the_bit(mixed_views):
+    """Below ``COMPILED_FROM_TERMS`` terms the linear start, the smallest depths and the
+    triangulation problems' gather run in numpy, in the kernels' order: the same bits
+    (degenerate and NaN problems included)."""
+    from ects_cli.problems.quotient import COMPILED_FROM_TERMS, min_depths, min_depths_exact
+    from ects_cli.problems.triangulation import _gather_kernel, _gather_numpy
+    from ects_cli.solvers.kernels import over_problems
+    from ects_cli.solvers.linear import _linear_kernel, linear_solve_exact
+
+    for prob in _linear_cases(mixed_views):
+        assert prob.num_terms < COMPILED_FROM_TERMS
+        for reweight in (0, 1, 2):
+            ref = over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                                (), (reweight,))
+            got = linear_solve_exact(prob, reweight)
+            assert np.array_equal(got[0], ref[0], equal_nan=True)
+            assert np.array_equal(got[1], ref[1])
+        x = np.where(ref[1][:, None], ref[0], np.nan)
+        x[::7] = -x[::7]  # some points behind their cameras
+        for xs in (ref[0], x):
+            assert np.array_equal(min_depths_exact(prob.B, prob.b, prob.offsets, xs),
+                                  min_depths(prob.B, prob.b, prob.offsets, xs), equal_nan=True)
+            assert np.array_equal(prob.min_depth(xs), min_depths(prob.B, prob.b, prob.offsets, xs),
+                                  equal_nan=True)
+    rng = np.random.default_rng(5)
+    P_img, uv = rng.normal(size=(6, 3, 4)), rng.normal(size=(50, 2))
+    image, rows = rng.integers(0, 6, 50), rng.permutation(50)[:40]
+    for got, ref in zip(_gather_numpy(P_img, image, uv, rows),
+                        _gather_kernel(P_img, image, uv, rows)):
+        assert np.array_equal(got, ref)

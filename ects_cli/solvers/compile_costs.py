@@ -1,0 +1,43 @@
+"""Each kernel group's compile cost: CPU seconds of ``compile.warm_group`` alone in a fresh
+process with an empty cache (written by ``python scripts/bench_compile.py --groups``;
+docs/bench_compile.md). Only the order matters (``compile_pool.compile_order``: longest
+first): rerun the script when the kernels change."""
+
+GROUP_COMPILE_CPU_S: dict[str, float] = {
+    'linear': 4.58,
+    'camera': 3.35,
+    'polish_l2': 5.67,
+    'certificate_state': 6.51,
+    'certificate_pair': 4.16,
+    'certificate_vertex': 3.90,
+    'certificate_interval': 4.31,
+    'certificate_inner': 4.57,
+    'certificate_ellipsoid': 3.67,
+    'certificate_lp': 14.25,
+    'box': 6.12,
+    'ects': 11.28,
+    'polish_linf': 10.33,
+    'polish_full': 4.33,
+    'slack_lp': 3.54,
+    'reduced_camera': 11.47,
+}
+
+#: the kernels (file.function) each group compiles, its callees included
+GROUP_CALLEES: dict[str, tuple[str, ...]] = {
+    'linear': ('kernels.cholesky_pivot_solve', 'kernels.cholesky_pivot_solve_into', 'kernels.costs', 'linear._linear_kernel', 'linear._weighted_solve', 'quotient.min_depths', 'triangulation._gather_kernel'),
+    'camera': ('camera._normalized_kernel', 'camera._observation_errors_kernel', 'camera._project_kernel'),
+    'polish_l2': ('kernels.cholesky_pivot_solve_into', 'kernels.costs', 'kernels.marquardt_damped', 'kernels.residual_jacobian', 'local._lm_kernel', 'local._normal_equations', 'local.clear_normal_equations', 'local.predicted_gain'),
+    'certificate_state': ('hessian._symmetric_eig', 'hessian._vertex_one', 'hessian._vertex_test_listed', 'rounding._point_state_kernel'),
+    'certificate_pair': ('depth_bounds._clip_edges', 'depth_bounds._pair_bounded', 'depth_bounds._pair_depth_kernel'),
+    'certificate_vertex': ('hessian._symmetric_eig', 'hessian._vertex_one', 'hessian._vertex_test_listed'),
+    'certificate_interval': ('hessian._interval_vertex_kernel', 'hessian._symmetric_eig', 'hessian._vertex_one'),
+    'certificate_inner': ('box.polytope_rows', 'box.polytope_rows_into', 'depth_bounds._inner_depth_kernel'),
+    'certificate_ellipsoid': ('ellipsoid._ellipsoid_kernel', 'hessian._symmetric_eig'),
+    'certificate_lp': ('box._solve_small', 'box.cut_start', 'box.lp_minimize', 'box.lp_minimize_cut', 'box.polytope_rows', 'box.polytope_rows_into', 'depth_bounds._depth_lp_kernel', 'hessian._symmetric_eig', 'outer_polytope._depth_metric', 'outer_polytope._depth_range', 'outer_polytope._oriented_depth_kernel', 'outer_polytope._spread_terms', 'outer_polytope._support_rows'),
+    'box': ('box._boxes_kernel', 'box._solve_small', 'box.lp_minimize', 'box.polytope_rows_into'),
+    'ects': ('ects._ects_kernel', 'ects._push_candidate', 'kernels.cholesky_pivot_solve', 'kernels.cholesky_pivot_solve_into', 'kernels.cholesky_solve', 'kernels.costs', 'kernels.gauss_newton_step', 'kernels.rng_seed', 'kernels.term_cost_and_gradient'),
+    'polish_linf': ('box._solve_small', 'box.lp_minimize', 'kernels.costs', 'kernels.term_cost_and_gradient', 'local._slp_kernel'),
+    'polish_full': ('full_model_polish._full_cost', 'full_model_polish._full_lm_kernel', 'kernels.cholesky_pivot_solve', 'kernels.cholesky_pivot_solve_into', 'kernels.cholesky_solve', 'kernels.marquardt_damped', 'local.clear_normal_equations', 'local.lm_scratch', 'local.predicted_gain', 'opencv_projection.distort', 'opencv_projection.project_full'),
+    'slack_lp': ('slack_simplex._slack_simplex_kernel',),
+    'reduced_camera': ('covisibility._covisible', 'covisibility._pair_slots', 'reduced_camera._assemble_kernel', 'reduced_camera._back_substitute_kernel', 'reduced_camera._dense_matrix', 'reduced_camera._inv3_spd', 'reduced_camera._mirror_damp', 'reduced_camera._point_blocks', 'reduced_camera._reduce_rhs', 'reduced_camera.normal_apply'),
+}
