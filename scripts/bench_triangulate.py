@@ -181,15 +181,22 @@ def long_track_rows(repeats: int) -> list[dict]:
         scene = make()
         noisy, bad = displace_observations(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain, stages = [], [], [], [], [], []
-        cpu_def, cpu_py = [], []
+        cpu_def, cpu_py, search_cpu = [], [], []
         for _ in range(repeats):
             default = _timed_tracks(scene, TriangulateOptions(), t_def)
             stages.append(default.timings)
             full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
             t_py.append(_pycolmap_loop(scene, cpu_py)[0])
             c0 = time.process_time()  # one thread, as pycolmap's loop: CPU seconds of the work
-            _timed_tracks(scene, TriangulateOptions(workers=1), [])
+            one_wall: list[float] = []
+            one = _timed_tracks(scene, TriangulateOptions(workers=1), one_wall)
             cpu_def.append(time.process_time() - c0)
+            # the box and the search of the uncertified tracks: their share of the one-thread
+            # run's wall time, of its CPU seconds (a loaded machine stretches every stage's
+            # wall time, not its CPU); what item 3's routes (a cheaper box, a bounded
+            # search) could take off at most
+            share = (one.timings.get("box", 0.0) + one.timings.get("ects", 0.0)) / one_wall[0]
+            search_cpu.append(share * cpu_def[-1])
             _timed_tracks(noisy, TriangulateOptions(), t_plain)
             rob = _timed_tracks(noisy, TriangulateOptions(robust=True), t_rob)
         cert = default.certified & full.certified & default.solved & full.solved
@@ -214,6 +221,9 @@ def long_track_rows(repeats: int) -> list[dict]:
             "default_one_thread_cpu_s": float(np.median(cpu_def)),
             "pycolmap_cpu_s": float(np.median(cpu_py)),
             "default_over_pycolmap_cpu": float(np.median(np.array(cpu_def) / np.array(cpu_py))),
+            "default_one_thread_box_ects_s": float(np.median(search_cpu)),
+            "default_without_box_ects_over_pycolmap_cpu": float(np.median(
+                (np.array(cpu_def) - np.array(search_cpu)) / np.array(cpu_py))),
             "default_paths": {"certified_first": int(default.fast_path.sum()),
                               "searched": int((default.solved & ~default.fast_path).sum())},
             "default_stage_s": default.timings, "full_search_stage_s": full.timings,
@@ -283,10 +293,14 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
               "the clock), why its searched tracks were not certified, and the CPU seconds of the "
               "default on one thread against pycolmap's loop (single-threaded) in the same "
               "repeats: on a loaded machine the wall-clock ratio of two threads against one "
-              "moves with the load, the CPU ratio much less:", "",
+              "moves with the load, the CPU ratio much less. Box + ects CPU s: those two "
+              "stages' share of the one-thread run's wall time times its CPU seconds; CPU "
+              "ratio without them: (default CPU s - box + ects) / pycolmap CPU s, the least a "
+              "cheaper box and search of the uncertified tracks could bring the ratio to:", "",
               "| scene | undistort | linear | polish | certify | box | ects | rest | "
               "searched: not certified because | default CPU s, 1 thread | pycolmap CPU s | "
-              "CPU ratio |", "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
+              "CPU ratio | box + ects CPU s, 1 thread | CPU ratio without them |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         st = r["default_stage_median_s"]
         rest = r["default_s"] - sum(st.values())
@@ -295,7 +309,8 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
             f"{st.get(k, 0.0):.3f}" for k in ("undistort", "linear", "polish", "certify", "box",
                                              "ects")) + f" | {rest:.3f} | {why or '-'} | "
             f"{r['default_one_thread_cpu_s']:.3f} | {r['pycolmap_cpu_s']:.3f} | "
-            f"{r['default_over_pycolmap_cpu']:.2f} |")
+            f"{r['default_over_pycolmap_cpu']:.2f} | {r['default_one_thread_box_ects_s']:.3f} | "
+            f"{r['default_without_box_ects_over_pycolmap_cpu']:.2f} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
 
 
