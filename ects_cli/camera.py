@@ -15,6 +15,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .camera_numpy import BLOCK, observation_errors_numpy, project_numpy
+
 #: parameters of the models implemented here in numpy
 NUMPY_MODELS = {
     "SIMPLE_PINHOLE": ("f", "cx", "cy"),
@@ -172,55 +174,6 @@ def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
 COMPILED_FROM = 1 << 16
 
 
-def _project_rows(R, t, table, img_camera, image, X0, X1, X2):
-    """``_project_one`` over rows in numpy, in its order: (u, v, depth) of the world points
-    (X0, X1, X2) through the rows' images."""
-    # gathered as rows of the transposed tables: contiguous (9, B), (3, B), (7, B) (a gather
-    # of (B, 9) rows is several times slower)
-    r = R.reshape(-1, 9).T[:, image]
-    tz = t.T[:, image]
-    cam = table.T[:, img_camera[image]]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        z = r[6] * X0 + r[7] * X1 + r[8] * X2 + tz[2]
-        x = (r[0] * X0 + r[1] * X1 + r[2] * X2 + tz[0]) / z
-        y = (r[3] * X0 + r[4] * X1 + r[5] * X2 + tz[1]) / z
-        r2 = x * x + y * y
-        f = 1.0 + r2 * (cam[5] + cam[6] * r2)
-        xd = x * f
-        yd = y * f
-        return cam[0] * xd + cam[4] * yd + cam[2], cam[1] * yd + cam[3], z
-
-
-def _project_numpy(R, t, table, img_camera, image, xyz):
-    """``_project_kernel`` in numpy, in blocks of ``_BLOCK`` rows (the same bits)."""
-    M = image.shape[0]
-    uv = np.empty((M, 2))
-    depth = np.empty(M)
-    for a in range(0, M, _BLOCK):
-        b = min(a + _BLOCK, M)
-        X = xyz[a:b].T
-        uv[a:b, 0], uv[a:b, 1], depth[a:b] = _project_rows(R, t, table, img_camera,
-                                                           image[a:b], X[0], X[1], X[2])
-    return uv, depth
-
-
-def _observation_errors_numpy(R, t, table, img_camera, image, track, pts, xy):
-    """``_observation_errors_kernel`` in numpy, in blocks of ``_BLOCK`` rows (the same
-    bits)."""
-    M = image.shape[0]
-    err = np.empty(M)
-    depth = np.empty(M)
-    for a in range(0, M, _BLOCK):
-        b = min(a + _BLOCK, M)
-        X = pts.T[:, track[a:b]]
-        u, v, depth[a:b] = _project_rows(R, t, table, img_camera, image[a:b], X[0], X[1], X[2])
-        with np.errstate(invalid="ignore", over="ignore"):
-            du = u - xy[a:b, 0]
-            dv = v - xy[a:b, 1]
-            err[a:b] = np.sqrt(du * du + dv * dv)
-    return err, depth
-
-
 def all_numpy_models(scene) -> bool:
     """Every camera of the scene has a model implemented here (the compiled paths)."""
     return all(m in NUMPY_MODELS for m in scene.cam_model)
@@ -243,7 +196,7 @@ def projection_errors(scene, pts: np.ndarray, track: np.ndarray, image: np.ndarr
             np.ascontiguousarray(pts, dtype=f64), np.ascontiguousarray(xy, dtype=f64))
     if len(image) >= COMPILED_FROM:
         return _observation_errors_kernel(*args)
-    return _observation_errors_numpy(*args)
+    return observation_errors_numpy(*args)
 
 
 def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +218,7 @@ def project(scene, xyz: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.n
                 np.ascontiguousarray(image, dtype=np.int64), np.ascontiguousarray(xyz, dtype=f64))
         if len(image) >= COMPILED_FROM:
             return _project_kernel(*args)
-        return _project_numpy(*args)
+        return project_numpy(*args)
     R = scene.img_R[image]
     Xc = np.einsum("mij,mj->mi", R, xyz) + scene.img_t[image]
     depth = Xc[:, 2]
@@ -318,10 +271,6 @@ def _undistort_radial(xd: np.ndarray, k1: np.ndarray, k2: np.ndarray,
     return out
 
 
-#: observations undistorted at once (the temporaries are ~400 bytes per observation)
-_BLOCK = 1 << 18
-
-
 def normalized_observations(scene) -> np.ndarray:
     """(M, 2) undistorted normalized coordinates ``(x/z, y/z)`` of every observation.
 
@@ -330,8 +279,8 @@ def normalized_observations(scene) -> np.ndarray:
     cam, xy = scene.obs_camera, scene.obs_xy
     out = np.empty(xy.shape)
     compiled = xy.shape[0] >= COMPILED_FROM
-    for a in range(0, xy.shape[0], _BLOCK):
-        out[a:a + _BLOCK] = _normalized(scene, cam[a:a + _BLOCK], xy[a:a + _BLOCK], compiled)
+    for a in range(0, xy.shape[0], BLOCK):
+        out[a:a + BLOCK] = _normalized(scene, cam[a:a + BLOCK], xy[a:a + BLOCK], compiled)
     return out
 
 

@@ -369,7 +369,8 @@ def test_undistortion_kernel_equals_numpy_to_the_bit(name):
     gives the numpy form's normalized coordinates bit for bit, NaN rows included."""
     from conftest import SAMPLE_DATA
 
-    from ects_cli.camera import _BLOCK, _normalized, _normalized_reference
+    from ects_cli.camera import _normalized, _normalized_reference
+    from ects_cli.camera_numpy import BLOCK as _BLOCK
     from ects_cli.io import load_model
     from ects_cli.synthetic import ring_scene
 
@@ -422,7 +423,7 @@ def test_projection_numpy_forms_equal_the_kernels_to_the_bit(name):
     and at infinity included)."""
     from conftest import SAMPLE_DATA
 
-    from ects_cli import camera
+    from ects_cli import camera, camera_numpy
     from ects_cli.io import load_model
     from ects_cli.synthetic import ring_scene
 
@@ -442,11 +443,12 @@ def test_projection_numpy_forms_equal_the_kernels_to_the_bit(name):
             np.ascontiguousarray(scene.img_camera, dtype=i64),
             np.ascontiguousarray(scene.obs_image, dtype=i64))
     xyz = np.ascontiguousarray(pts[scene.obs_track])
-    for got, ref in zip(camera._project_numpy(*base, xyz), camera._project_kernel(*base, xyz)):
+    for got, ref in zip(camera_numpy.project_numpy(*base, xyz),
+                        camera._project_kernel(*base, xyz)):
         assert np.array_equal(got, ref, equal_nan=True)
     rest = (np.ascontiguousarray(scene.obs_track, dtype=i64), pts,
             np.ascontiguousarray(scene.obs_xy, dtype=f64))
-    for got, ref in zip(camera._observation_errors_numpy(*base, *rest),
+    for got, ref in zip(camera_numpy.observation_errors_numpy(*base, *rest),
                         camera._observation_errors_kernel(*base, *rest)):
         assert np.array_equal(got, ref, equal_nan=True)
     # the public entries on a small model take the numpy form
