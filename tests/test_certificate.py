@@ -399,6 +399,38 @@ def test_vertex_kernel_equals_the_numpy_form(scene_cases):
     assert ok.sum() > 4000
 
 
+def test_interval_test_in_numpy_is_the_kernel_bit_for_bit(scene_cases, hard_cases):
+    """The fused interval-and-vertex test of a few problems runs in numpy
+    (``interval_vertex_test``): every output the kernel's to the last bit, on the
+    Dinosaur's own boxes and on hard synthetic tracks, and on wider boxes (some reach
+    depth 0), for problems listed out of order."""
+    from ects_cli.solvers.box import bounding_boxes, delta_from_cost
+    from ects_cli.solvers.certificate.hessian import (_interval_vertex_kernel,
+                                                     _interval_vertex_numpy)
+
+    some_not_ok = 0
+    for case in [scene_cases["vgg_dinosaur"]] + list(hard_cases.values()):
+        prob, x = case.prob, case.x
+        cost = prob.l2_cost(x)
+        front = np.flatnonzero(np.isfinite(cost))
+        delta = delta_from_cost(cost[front])
+        lo, hi, st = bounding_boxes(prob.subset(front), x[front], np.ones(front.size), delta)
+        keep = np.flatnonzero(st == 0)[::-1][:300]  # descending: out of order
+        # every other box 100 times as wide: some of those reach depth 0
+        grow = np.where(np.arange(keep.size) % 2 == 1, 50.0, 0.0)[:, None]
+        lo_k, hi_k = lo[keep], hi[keep]
+        lo_k, hi_k = lo_k - grow * (hi_k - lo_k), hi_k + grow * (hi_k - lo_k)
+        args = (prob.A, prob.B, prob.b, prob.offsets, front[keep], lo_k, hi_k, delta[keep],
+                1e-9)
+        got = _interval_vertex_numpy(*args)
+        want = _interval_vertex_kernel(*args)
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+        some_not_ok += int((~got[2]).sum())
+        assert got[2].any()
+    assert some_not_ok > 0
+
+
 def test_few_term_box_holds_the_polytope(scene_cases, hard_cases):
     """The box of the polytope of a few terms (tried before a problem's own box) contains
     the own box of the whole polytope S, wherever both are bounded."""

@@ -33,8 +33,16 @@ BOX_UNBOUNDED = 1
 BOX_INFEASIBLE_START = 2
 BOX_ITERATION_LIMIT = 4
 
+#: numba options of a compiled helper that only other kernels call (here and in the
+#: certificate): numba builds it neither a CPython wrapper (nothing calls it from Python)
+#: nor a cfunc wrapper (it is never a first-class function value), code that is lowered,
+#: optimised and turned into machine code for nothing (scripts/bench_compile.py)
+CALLEE = {"cache": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+#: numba options of a batched kernel, called from Python on threads (``over_problems``)
+KERNEL = {"cache": True, "nogil": True, "no_cfunc_wrapper": True}
 
-@nb.njit(cache=True)
+
+@nb.njit(cache=True, no_cfunc_wrapper=True)  # also called from Python
 def polytope_rows(A, a, B, b, delta):
     """Rows G x <= h of Eq. (6) plus depth >= 0 for one problem's terms; rows normalised."""
     N = A.shape[0]
@@ -45,7 +53,7 @@ def polytope_rows(A, a, B, b, delta):
     return G, h
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # see compile.py
 def polytope_rows_into(A, a, B, b, delta, G, h):
     """``polytope_rows`` into G (5N, n) and h (5N,) (views of a kernel's scratch)."""
     N = A.shape[0]
@@ -74,7 +82,7 @@ def polytope_rows_into(A, a, B, b, delta, G, h):
             h[r] /= nrm
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _solve_small(M, r, k):
     """Solve M[:k, :k] z = r[:k] in place (Gaussian elimination, partial pivoting).
 
@@ -130,7 +138,7 @@ def lp_scratch(n):
             np.empty(n), np.empty(n))
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     """min c.x s.t. G x <= h from a feasible x0: exact primal active-set simplex.
 
@@ -142,7 +150,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     for k in range(n):
         x[k] = x0[k]
         active[k] = -1
-    na = 0
+    na = n - n  # not the literal 0: _solve_small would compile a second signature for it
     cn = 0.0
     for k in range(n):
         cn += c[k] * c[k]
@@ -252,7 +260,7 @@ _CUT_ADD = 8
 _CUT_ROUNDS = 40
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def cut_start(G, h, nterms, mark, wset, Gw, hw):
     """The working set of ``lp_minimize_cut`` for one problem: the 5 rows (Eq. (6) and
     depth >= 0, as ``polytope_rows`` orders them) of ``_CUT_TERMS`` terms evenly spaced
@@ -279,7 +287,7 @@ def _cut_add(G, h, row, mark, wset, Gw, hw, nw):
     return nw + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw, worst,
                     keys):
     """``lp_minimize`` of min c.x s.t. G x <= h by constraint generation: the LP over the
@@ -336,7 +344,7 @@ def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw
     return lp_minimize(G, h, c, x0, tol, x, active, W, r, d), nw
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     Q = offsets.shape[0] - 1
     n = A.shape[2]

@@ -8,8 +8,8 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
-from ..box import (_CUT_ADD, bounding_boxes, cut_start, lp_minimize, lp_minimize_cut,
-                   lp_scratch, polytope_rows)
+from ..box import (_CUT_ADD, CALLEE, KERNEL, bounding_boxes, cut_start, lp_minimize,
+                   lp_minimize_cut, lp_scratch, polytope_rows)
 from ..chunks import PROBLEM_BLOCK as _PAIR_BLOCK
 from ..kernels import term_depth
 
@@ -33,7 +33,7 @@ def _interval_depths(prob: QuotientProblems, lo: np.ndarray, hi: np.ndarray
     return mid - rad - err, mid + rad + err
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
     """min and max of every depth over S of the given problems, by the exact simplex
     (``cut``: by constraint generation, ``lp_minimize_cut``, the working set shared by a
@@ -84,7 +84,7 @@ def _depth_lp_kernel(A, a, B, b, offsets, x, delta, problems, tol, cut=True):
 _PAIR_CLIP_SLACK = 1e-8
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3):
     """Clip the 4 edge rays of view p's cone {|u_p|, |v_p| <= delta w_p} by view o's
     (slightly widened) cone, and widen [w_lo, w_hi] of terms k0..k1-1 over the clipped
@@ -155,7 +155,7 @@ def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _pair_bounded(A, B, i, j, delta, G, H, d):
     """Whether the intersection of views i's and j's cones is bounded, robustly: no
     direction lies in both recession cones even when they are widened by 2e-6 of delta.
@@ -226,7 +226,7 @@ def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, i
                 w_hi[k] = min(w_hi[k], hi_t[k - s])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     """Sound depth bounds of triangulation problems (n = 3) without an LP: S lies in the
     intersection of any two of its views' cones, a polytope whose vertices are where one
@@ -280,7 +280,7 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     return w_lo, w_hi, ok
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     """Depth ranges that every sound depth bound over S contains: each depth's min and max
     over x_q and 2n points of S, found from x_q along +-each eigenvector of M at x_q's own

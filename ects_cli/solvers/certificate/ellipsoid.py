@@ -17,6 +17,7 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
+from ..box import KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _problem_rows
 from .hessian import _symmetric_eig
@@ -51,7 +52,7 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     return lo[rows], hi[rows]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _ellipsoid_kernel(A, a, B, b, offsets, problems, x, delta, wl, wh, slack, rounds,
                       settled, max_condition):
     """``ellipsoid_bounds`` of the listed problems (x, delta over all problems; wl, wh and

@@ -6,7 +6,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ...csr import group_rows
 from ...problems import QuotientProblems
+from ..box import CALLEE, KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _PAIR_BLOCK, _problem_rows
 from .result import CertificateOptions
@@ -55,7 +57,7 @@ def _rotate_columns(X, p, q, c, sn):
         X[k, q] = sn * xkp + c * xkq
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _symmetric_eig(M, lam, V):
     """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
     symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
@@ -112,7 +114,7 @@ def _symmetric_eig(M, lam, V):
             j -= 1
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
     eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
@@ -156,7 +158,7 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     return r, lam[0]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     """The vertex form of ``_hessian_test`` for the listed problems (compiled: no (M, n, n)
     arrays; delta (P,) for them, w_lo and w_hi (M,) over all the terms): the relative
@@ -176,7 +178,65 @@ def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     return rel, lam_min
 
 
-@nb.njit(cache=True, nogil=True)
+#: calls of the fused interval test over at most this many problems run in numpy
+#: (``_interval_vertex_numpy``, the kernel's arithmetic in its order: the same bits): the
+#: Dinosaur's default path asks it about 3 tracks, and its first run then need not compile
+#: the kernel (about 2 CPU-s, ``certificate_interval``); larger calls compile it on demand
+INTERVAL_NUMPY_MAX = 64
+
+
+def interval_vertex_test(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray,
+                         hi: np.ndarray, delta: np.ndarray, slack: float) -> tuple:
+    """``_interval_vertex_kernel`` of the problems ``use`` of ``sub`` over the boxes
+    [lo, hi] (P, n) at ``delta`` (P,): w_lo, w_hi (M,) (nan outside ``use``), depth_ok, rel,
+    lam_min (P,). Up to ``INTERVAL_NUMPY_MAX`` problems in numpy, else the kernel."""
+    args = (sub.A, sub.B, sub.b, sub.offsets, np.asarray(use, dtype=np.int64),
+            np.ascontiguousarray(lo, dtype=np.float64),
+            np.ascontiguousarray(hi, dtype=np.float64),
+            np.ascontiguousarray(delta, dtype=np.float64), float(slack))
+    if args[4].size <= INTERVAL_NUMPY_MAX:
+        return _interval_vertex_numpy(*args)
+    return over_listed(_interval_vertex_kernel, sub.offsets, args, sliced=(4, 5, 6, 7),
+                       term_outputs=(0, 1))
+
+
+def _interval_vertex_numpy(A, B, b, offsets, problems, lo, hi, delta, slack) -> tuple:
+    """``_interval_vertex_kernel`` in numpy over all the listed problems' terms at once,
+    each operation the kernel's in its order (sums coordinate by coordinate from 0, numba's
+    max and min keeping the first argument where a comparison fails, as with a nan), then
+    ``_vertex_test_listed`` (the kernel's ``_vertex_one``) where the depths are positive."""
+    M, P = A.shape[0], problems.shape[0]
+    w_lo, w_hi = np.full(M, np.nan), np.full(M, np.nan)
+    depth_ok, rel, lam_min = np.zeros(P, dtype=np.bool_), np.full(P, -np.inf), np.zeros(P)
+    rows, off = group_rows(offsets, problems)
+    if not rows.size:
+        return w_lo, w_hi, depth_ok, rel, lam_min
+    al, ah = np.abs(lo), np.abs(hi)
+    pad = slack * (hi - lo) + 1e-12 * np.where(ah > al, ah, al) + 1e-300
+    l0, h0 = lo - pad, hi + pad
+    tp = np.repeat(np.arange(P), np.diff(off))
+    c, r = (0.5 * (l0 + h0))[tp], (0.5 * (h0 - l0))[tp]
+    Bt = B[rows]
+    mid, rad, mag = np.zeros(rows.size), np.zeros(rows.size), np.zeros(rows.size)
+    for k in range(B.shape[1]):  # the n coordinates, each over every term
+        aB = np.abs(Bt[:, k])
+        mid = mid + Bt[:, k] * c[:, k]
+        rad = rad + aB * r[:, k]
+        mag = mag + aB * (np.abs(c[:, k]) + r[:, k])
+    mid = mid + b[rows]
+    err = 4.0 * np.finfo(np.float64).eps * (mag + np.abs(b[rows]))
+    w_lo[rows], w_hi[rows] = mid - rad - err, mid + rad + err
+    # the kernel's running min from inf skips a nan (``v < acc`` fails): fmin, inf if all are
+    wmin = np.fmin.reduceat(w_lo[rows], off[:-1])
+    depth_ok[:] = np.where(np.isnan(wmin), np.inf, wmin) > 0.0
+    ok = np.flatnonzero(depth_ok)
+    if ok.size:
+        rel[ok], lam_min[ok] = over_listed(_vertex_test_listed, offsets, (
+            A, B, offsets, problems[ok], delta[ok], w_lo, w_hi), sliced=(3, 4))
+    return w_lo, w_hi, depth_ok, rel, lam_min
+
+
+@nb.njit(**KERNEL)
 def _interval_vertex_kernel(A, B, b, offsets, problems, lo, hi, delta, slack):
     """``_interval_test`` with the vertex form, compiled and fused, over the listed problems
     of the arrays (no subset copies): each box [lo_p, hi_p] (P, n) widened as ``_widen``,

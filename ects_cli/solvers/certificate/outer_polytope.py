@@ -6,12 +6,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..box import lp_minimize, polytope_rows
+from ..box import CALLEE, KERNEL, lp_minimize, polytope_rows
 from ..kernels import term_depth
 from .hessian import _symmetric_eig
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _oriented_depth_kernel(A, a, B, b, offsets, x, delta, problems, tol, slack, anchors):
     """Sound depth bounds over S from 2n + 2K LPs over S, where the exact ones take 2N: S's
     extent along each eigenvector v_k of M at x_q's depths and the exact range of K
@@ -60,7 +60,7 @@ def _oriented_depth_kernel(A, a, B, b, offsets, x, delta, problems, tol, slack, 
     return w_lo, w_hi, ok
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _spread_terms(B, s, e, K):
     """Up to K terms of s..e-1 whose depth directions B_i are spread (farthest-point
     order from the first, by |cosine|)."""
@@ -90,7 +90,7 @@ def _spread_terms(B, s, e, K):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _support_rows(G, h, xq, tol, slack, C, Gp, hp, scratch):
     """For each row c of C (R, n): min and max of c . x over G x <= h (exact simplex from
     the feasible x_q), widened as ``_widen`` and by 1e-12 of c's terms at x_q; as the rows
@@ -132,7 +132,7 @@ def _support_rows(G, h, xq, tol, slack, C, Gp, hp, scratch):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _depth_range(Gk, hk, B, b, i, xq, tol, slack, w_lo, w_hi, scratch):
     """Depth i's range over the polytope Gk x <= hk (from the feasible x_q), widened as
     the exact LPs of ``certify_minima`` are, into w_lo[i], w_hi[i]; False where an LP
@@ -161,7 +161,7 @@ def _depth_range(Gk, hk, B, b, i, xq, tol, slack, w_lo, w_hi, scratch):
     return w_lo[i] > 0.0 and w_lo[i] <= w and w <= w_hi[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(**CALLEE)
 def _depth_metric(A, B, b, s, e, xq, Mq):
     """M = sum_i 2 / (3 w_i^2) (A_i1^T A_i1 + A_i2^T A_i2) at x_q's depths into Mq; False
     where a depth is not positive or an entry not finite."""

@@ -7,7 +7,7 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
-from ..box import delta_from_cost
+from ..box import KERNEL, delta_from_cost
 from ..kernels import over_listed
 from .depth_bounds import _PAIR_BLOCK
 from .result import CertificateOptions
@@ -65,7 +65,7 @@ def _affine_row(c0, row, x, q, n, compensated, g1):
     return s, g1 * mag
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
     """At each listed problem's point, in one compiled pass: every term's depth (M,; nan
     outside the listed problems), the L2 cost (P,; inf where x is not finite or a depth is

@@ -14,7 +14,7 @@ from ..box import delta_from_cost
 from ..kernels import over_listed
 from .depth_bounds import _interval_depths, _pair_depth_kernel, _problem_rows, _widen
 from .ellipsoid import ellipsoid_bounds
-from .hessian import _hessian_test, _hessian_test_of, _interval_vertex_kernel, _stationary
+from .hessian import _hessian_test, _hessian_test_of, _stationary, interval_vertex_test
 from .outer_polytope import _oriented_depth_kernel
 from .result import CertificateOptions, CertificateReason, CertificateResult
 
@@ -264,9 +264,5 @@ def _interval_pass(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray, hi: n
     if o.form != "vertex":
         return _interval_test(sub.subset(use), lo, hi, np.ones(use.size, dtype=bool), delta,
                               o), False
-    wl, wh, ok, rel, lam_min = over_listed(_interval_vertex_kernel, sub.offsets, (
-        sub.A, sub.B, sub.b, sub.offsets, use.astype(np.int64),
-        np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
-        np.ascontiguousarray(delta, dtype=np.float64), float(o.lp_slack)),
-        sliced=(4, 5, 6, 7), term_outputs=(0, 1))
+    wl, wh, ok, rel, lam_min = interval_vertex_test(sub, use, lo, hi, delta, o.lp_slack)
     return (wl, wh, ok, rel, np.where(rel > 0, rel, 0.0) * lam_min), True
