@@ -350,7 +350,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
     n = A.shape[2]
     lo = np.empty((Q, n))
     hi = np.empty((Q, n))
-    status = np.zeros(Q, dtype=np.int64)
+    status = np.empty(Q, dtype=np.int64)  # each set below (one np.empty form: compile)
     longest = 0
     for q in range(Q):
         longest = max(longest, offsets[q + 1] - offsets[q])

@@ -67,8 +67,10 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 }
 
 #: groups compiled on their first call instead of up front (``prepare_kernels``): the
-#: certificate's exact depth LPs run only where its cheaper bounds fail to decide
-ON_DEMAND_GROUPS = ("certificate_lp",)
+#: certificate's exact depth LPs run only where its cheaper bounds fail to decide, its
+#: fused interval test only on more than ``hessian.INTERVAL_NUMPY_MAX`` problems (fewer
+#: run in numpy: the Dinosaur's 3)
+ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
                       "certificate_interval", "certificate_inner", "certificate_ellipsoid",

@@ -240,9 +240,12 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     Returns w_lo, w_hi (M,) (nan outside the problems) and ok (P,)."""
     M = A.shape[0]
     P = problems.shape[0]
-    w_lo = np.full(M, np.nan)
-    w_hi = np.full(M, np.nan)
-    ok = np.zeros(P, dtype=np.bool_)
+    # np.empty and a fill: the allocation forms the other kernels compile already
+    w_lo = np.empty(M)
+    w_lo[:] = np.nan
+    w_hi = np.empty(M)
+    w_hi[:] = np.nan
+    ok = np.empty(P, dtype=np.bool_)  # each set below
     longest = 0
     for pi in range(P):
         longest = max(longest, offsets[problems[pi] + 1] - offsets[problems[pi]])

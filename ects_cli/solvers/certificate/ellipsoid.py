@@ -58,8 +58,10 @@ def _ellipsoid_kernel(A, a, B, b, offsets, problems, x, delta, wl, wh, slack, ro
     """``ellipsoid_bounds`` of the listed problems (x, delta over all problems; wl, wh and
     the outputs over all terms, written for the listed problems' terms only)."""
     M, n = B.shape
-    lo = np.full(M, np.nan)
-    hi = np.full(M, np.nan)
+    lo = np.empty(M)  # np.empty and a fill: the allocation form the others compile
+    lo[:] = np.nan
+    hi = np.empty(M)
+    hi[:] = np.nan
     Q = np.empty((n, n))
     V = np.empty((n, n))
     lam = np.empty(n)

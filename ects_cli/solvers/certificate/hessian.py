@@ -165,8 +165,8 @@ def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
     smallest eigenvalue (P,) and the smallest eigenvalue of M (P,)."""
     P = problems.shape[0]
     n = A.shape[2]
-    rel = np.full(P, -np.inf)
-    lam_min = np.zeros(P)
+    rel = np.empty(P)  # each set below (one np.empty form: compile)
+    lam_min = np.empty(P)
     for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         M = np.empty((n, n))
         V = np.empty((n, n))

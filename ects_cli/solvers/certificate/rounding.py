@@ -84,11 +84,17 @@ def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g
     P = problems.shape[0]
     n = A.shape[2]
     u_ = 2.0 ** -53
-    depth = np.full(M, np.nan)
-    cost = np.full(P, np.inf)
-    grad = np.zeros((P, n))
-    err_c = np.full(P, np.inf)
-    err_g = np.full((P, n), np.inf)
+    # np.empty and a fill: the allocation forms the other kernels compile already
+    depth = np.empty(M)
+    depth[:] = np.nan
+    cost = np.empty(P)
+    cost[:] = np.inf
+    grad = np.empty((P, n))
+    grad[:, :] = 0.0
+    err_c = np.empty(P)
+    err_c[:] = np.inf
+    err_g = np.empty((P, n))
+    err_g[:, :] = np.inf
     for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         eg = np.empty(n)
         gq = np.empty(n)
