@@ -422,7 +422,7 @@ def test_interval_test_in_numpy_is_the_kernel_bit_for_bit(scene_cases, hard_case
         lo_k, hi_k = lo_k - grow * (hi_k - lo_k), hi_k + grow * (hi_k - lo_k)
         args = (prob.A, prob.B, prob.b, prob.offsets, front[keep], lo_k, hi_k, delta[keep],
                 1e-9)
-        got = _interval_vertex_numpy(*args)
+        got = _interval_vertex_numpy(prob, *args[4:])
         want = _interval_vertex_kernel(*args)
         for g, w in zip(got, want):
             np.testing.assert_array_equal(g, w)

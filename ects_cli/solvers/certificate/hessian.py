@@ -195,16 +195,19 @@ def interval_vertex_test(sub: QuotientProblems, use: np.ndarray, lo: np.ndarray,
             np.ascontiguousarray(hi, dtype=np.float64),
             np.ascontiguousarray(delta, dtype=np.float64), float(slack))
     if args[4].size <= INTERVAL_NUMPY_MAX:
-        return _interval_vertex_numpy(*args)
+        return _interval_vertex_numpy(sub, *args[4:])
     return over_listed(_interval_vertex_kernel, sub.offsets, args, sliced=(4, 5, 6, 7),
                        term_outputs=(0, 1))
 
 
-def _interval_vertex_numpy(A, B, b, offsets, problems, lo, hi, delta, slack) -> tuple:
-    """``_interval_vertex_kernel`` in numpy over all the listed problems' terms at once,
-    each operation the kernel's in its order (sums coordinate by coordinate from 0, numba's
-    max and min keeping the first argument where a comparison fails, as with a nan), then
-    ``_vertex_test_listed`` (the kernel's ``_vertex_one``) where the depths are positive."""
+def _interval_vertex_numpy(prob: QuotientProblems, problems: np.ndarray, lo: np.ndarray,
+                           hi: np.ndarray, delta: np.ndarray, slack: float) -> tuple:
+    """``_interval_vertex_kernel`` on ``prob``'s arrays, in numpy over all the listed
+    problems' terms at once, each operation the kernel's in its order (sums coordinate by
+    coordinate from 0, numba's max and min keeping the first argument where a comparison
+    fails, as with a nan), then ``_vertex_test_listed`` (the kernel's ``_vertex_one``)
+    where the depths are positive."""
+    A, B, b, offsets = prob.A, prob.B, prob.b, prob.offsets
     M, P = A.shape[0], problems.shape[0]
     w_lo, w_hi = np.full(M, np.nan), np.full(M, np.nan)
     depth_ok, rel, lam_min = np.zeros(P, dtype=np.bool_), np.full(P, -np.inf), np.zeros(P)
