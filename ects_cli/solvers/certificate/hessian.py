@@ -114,7 +114,7 @@ def _symmetric_eig(M, lam, V):
             j -= 1
 
 
-@nb.njit(**CALLEE)
+@nb.njit(cache=True, inline="always")  # the interval kernel, its other caller, is on demand
 def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
     eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
