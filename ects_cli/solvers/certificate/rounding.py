@@ -7,7 +7,7 @@ import numba as nb
 import numpy as np
 
 from ...problems import QuotientProblems
-from ..box import delta_from_cost
+from ..box import KERNEL, delta_from_cost
 from ..kernels import over_listed
 from .depth_bounds import _PAIR_BLOCK
 from .result import CertificateOptions
@@ -65,7 +65,7 @@ def _affine_row(c0, row, x, q, n, compensated, g1):
     return s, g1 * mag
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**KERNEL)
 def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g5):
     """At each listed problem's point, in one compiled pass: every term's depth (M,; nan
     outside the listed problems), the L2 cost (P,; inf where x is not finite or a depth is
@@ -84,11 +84,17 @@ def _point_state_kernel(A, a, B, b, offsets, x, problems, compensated, g1, g3, g
     P = problems.shape[0]
     n = A.shape[2]
     u_ = 2.0 ** -53
-    depth = np.full(M, np.nan)
-    cost = np.full(P, np.inf)
-    grad = np.zeros((P, n))
-    err_c = np.full(P, np.inf)
-    err_g = np.full((P, n), np.inf)
+    # np.empty and a fill: the allocation forms the other kernels compile already
+    depth = np.empty(M)
+    depth[:] = np.nan
+    cost = np.empty(P)
+    cost[:] = np.inf
+    grad = np.empty((P, n))
+    grad[:, :] = 0.0
+    err_c = np.empty(P)
+    err_c[:] = np.inf
+    err_g = np.empty((P, n))
+    err_g[:, :] = np.inf
     for blk in range((P + _PAIR_BLOCK - 1) // _PAIR_BLOCK):
         eg = np.empty(n)
         gq = np.empty(n)
