@@ -191,12 +191,14 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
     from ``camera.COMPILED_FROM`` observations, the linear start's from
-    ``problems.quotient.COMPILED_FROM_TERMS`` terms (below, their numpy forms: the same
-    bits)."""
+    ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust`` (below, their
+    numpy forms: the same bits)."""
     from ..camera import COMPILED_FROM
     from ..problems.quotient import COMPILED_FROM_TERMS
 
-    groups = ["linear"] if num_observations >= COMPILED_FROM_TERMS else []
+    # --robust re-solves subsets of tracks many times: the linear kernel then serves
+    # every size (``linear.linear_solve``)
+    groups = ["linear"] if num_observations >= COMPILED_FROM_TERMS or robust else []
     groups += ["camera"] if num_observations >= COMPILED_FROM else []
     if method == "ects":
         certify_first = objective == "l2" and certify and not full_search

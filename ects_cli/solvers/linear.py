@@ -8,9 +8,11 @@ squares, Hartley & Sturm's "iterative linear" method): still linear, far closer 
 geometric optimum, and what x0 of Step 1 starts from. A pass is kept only if it lowers E.
 
 ``linear_solve`` is compiled (serial, over chunks of problems on threads) from
-``problems.quotient.COMPILED_FROM_TERMS`` terms, and below runs ``linear_solve_exact``:
-the kernel's arithmetic in numpy, in its order (the same bits; nothing to compile on a
-small model's first run). ``linear_solve_numpy`` is the readable reference the tests
+``problems.quotient.COMPILED_FROM_TERMS`` terms, or wherever this process has the kernel
+already (the path's compile groups hold it: ``--robust`` re-solves subsets many times, and
+the numpy form pays per term position, about 10x the kernel's time); otherwise it runs
+``linear_solve_exact``: the kernel's arithmetic in numpy, in its order (the same bits, so
+the choice never changes a result; nothing to compile on a small model's first run). ``linear_solve_numpy`` is the readable reference the tests
 compare it with (it sums in another order: equal to rounding, not to the bit).
 """
 
@@ -119,7 +121,8 @@ def _linear_one(A, a, B, b, s, e, reweight, x, H, g, xn, w_buf):
 
 def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The linear (DLT) estimate of every problem, batched (compiled from
-    ``COMPILED_FROM_TERMS`` terms; below, ``linear_solve_exact``: the same bits).
+    ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded; otherwise
+    ``linear_solve_exact``: the same bits).
 
     Args:
         prob: the problems.
@@ -127,7 +130,7 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
     Returns:
         x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
     """
-    if prob.num_terms < COMPILED_FROM_TERMS:
+    if prob.num_terms < COMPILED_FROM_TERMS and not _linear_kernel.signatures:
         return linear_solve_exact(prob, reweight)
     return over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets, (),
                          (int(reweight),))
