@@ -507,3 +507,68 @@ def test_linear_group_numpy_forms_equal_the_kernels_to_the_bit(mixed_views):
     for got, ref in zip(_gather_numpy(P_img, image, uv, rows),
                         _gather_kernel(P_img, image, uv, rows)):
         assert np.array_equal(got, ref)
+
+
+# ------------------------------------------------------------------------------ L2 polish
+def _near_first_camera(prob: QuotientProblems, x0: np.ndarray, share: float) -> np.ndarray:
+    """x0 moved to ``share`` of its way from the centre of each problem's first camera
+    (P C = 0: tiny depths, steps that leave the front of a camera)."""
+    s = prob.offsets[:-1]
+    M = np.concatenate([prob.A[s], prob.B[s][:, None, :]], axis=1)
+    rhs = -np.concatenate([prob.a[s], prob.b[s][:, None]], axis=1)
+    C = np.linalg.solve(M, rhs[..., None])[..., 0]
+    return C + share * (x0 - C)
+
+
+def _lm_cases(mixed_views):
+    """(problems, starts, boxes) of the sample scenes' and synthetic problems from their
+    linear starts; degenerate ones, points behind and near a camera, boxes that bind."""
+    from ects_cli.solvers.box import bounding_boxes
+
+    out = []
+    for prob in _linear_cases(mixed_views):
+        x0, _ok = linear_solve(prob)
+        Q, n = x0.shape
+        free = (np.full((Q, n), -np.inf), np.full((Q, n), np.inf))
+        omega = bounding_boxes(prob, x0, np.full(Q, 100.0))[:2]
+        w = 1e-3 * (np.abs(x0) + 1.0)
+        tight = (x0 - w, x0 + w)  # binds: most steps leave it
+        out += [(prob, x0, free), (prob, x0, omega), (prob, x0, tight)]
+        if Q < 1000:  # the synthetic and small scenes: harder starts
+            x = x0.copy()
+            x[::5] = -x[::5]  # behind their cameras
+            with np.errstate(all="ignore"):
+                near = _near_first_camera(prob, x0, 1e-4)
+            out += [(prob, x, free), (prob, np.where(np.isfinite(near), near, x0), free),
+                    (prob, x0 + 0.05 * np.abs(x0).max(), omega)]
+    return out
+
+
+def test_polish_l2_numpy_form_equals_the_kernel_to_the_bit(mixed_views):
+    """Below ``COMPILED_FROM_TERMS`` terms ``polish_l2`` runs its kernel's numpy form: the
+    same x, cost and iteration count, to the bit, for every stop the code uses."""
+    from ects_cli.problems.quotient import COMPILED_FROM_TERMS
+    from ects_cli.solvers.kernels import over_problems
+    from ects_cli.solvers.local import CONVERGED_FTOL, LM_MAX_DAMPING, _lm_kernel
+    from ects_cli.solvers.local_numpy import LM_MAX_DAMPING as NUMPY_MAX_DAMPING
+    from ects_cli.solvers.local_numpy import polish_l2_exact
+
+    assert NUMPY_MAX_DAMPING == LM_MAX_DAMPING
+    stops = [(50, 1e-15, False), (50, CONVERGED_FTOL, True), (2, 1e-15, True),
+             (0, 1e-15, False), (1, CONVERGED_FTOL, False), (200, 0.0, False)]
+    seen = set()
+    for prob, x0, (lo, hi) in _lm_cases(mixed_views):
+        assert prob.num_terms < COMPILED_FROM_TERMS
+        for max_iter, ftol, predicted in stops:
+            ref = over_problems(_lm_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                                (x0, np.ascontiguousarray(lo), np.ascontiguousarray(hi)),
+                                (max_iter, ftol, predicted))
+            got = polish_l2_exact(prob, x0, lo, hi, max_iter, ftol, predicted)
+            for g, r in zip(got, ref):
+                assert np.array_equal(g, r, equal_nan=True)
+            seen |= {"behind"} if np.isinf(ref[1]).any() else set()
+            seen |= {"capped"} if max_iter > 0 and (ref[2] == max_iter).any() else set()
+            seen |= {"stopped"} if (ref[2] < max_iter).any() else set()
+            seen |= {"moved"} if (ref[0] != x0).any() else set()
+    # the cases reach the paths they are here for
+    assert seen == {"behind", "capped", "stopped", "moved"}

@@ -191,8 +191,8 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
     from ``camera.COMPILED_FROM`` observations, the linear start's from
-    ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust`` (below, their
-    numpy forms: the same bits)."""
+    ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust``, and so does the
+    L2 polish's (below, their numpy forms: the same bits)."""
     from ..camera import COMPILED_FROM
     from ..problems.quotient import COMPILED_FROM_TERMS
 
@@ -202,7 +202,13 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     groups += ["camera"] if num_observations >= COMPILED_FROM else []
     if method == "ects":
         certify_first = objective == "l2" and certify and not full_search
-        groups += ["polish_l2" if objective == "l2" else "polish_linf", "box"]
+        # the L2 polish below COMPILED_FROM_TERMS terms: its numpy form, the same bits
+        # (``local.polish_l2``); --robust adds it below (the outlier rounds call it often)
+        if objective != "l2":
+            groups.append("polish_linf")
+        elif num_observations >= COMPILED_FROM_TERMS:
+            groups.append("polish_l2")
+        groups.append("box")
         groups += [] if certify_first else ["ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]

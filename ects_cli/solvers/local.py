@@ -17,10 +17,12 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
+from ..problems.quotient import COMPILED_FROM_TERMS
 from .box import lp_minimize
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (cholesky_pivot_solve_into, costs, marquardt_damped, over_problems,
                       residual_jacobian, term_cost_and_gradient)
+from .local_numpy import polish_l2_exact
 
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
@@ -195,7 +197,9 @@ def _lm_kernel(A, a, B, b, offsets, x0, lo, hi, max_iter, ftol, predicted_stop):
 def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = None,
               hi: np.ndarray | None = None, max_iterations: int = 50, ftol: float = 1e-15,
               predicted_stop: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt on E = sum_i f_i of every problem, kept inside [lo, hi].
+    """Levenberg-Marquardt on E = sum_i f_i of every problem, kept inside [lo, hi]
+    (compiled from ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded; otherwise
+    ``local_numpy.polish_l2_exact``: the kernel's arithmetic in numpy, the same bits).
 
     Args:
         prob: Q problems.
@@ -214,6 +218,9 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
         lo = np.full((Q, n), -np.inf)
     if hi is None:
         hi = np.full((Q, n), np.inf)
+    if prob.num_terms < COMPILED_FROM_TERMS and not _lm_kernel.signatures:
+        return polish_l2_exact(prob, x0, lo, hi, int(max_iterations), float(ftol),
+                               bool(predicted_stop))
     return over_problems(_lm_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
                          (np.ascontiguousarray(x0, dtype=np.float64),
                           np.ascontiguousarray(lo, dtype=np.float64),
