@@ -21,16 +21,17 @@ def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
     # certify first: the box (the certificate's own) but not the search, left to its
     # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
-    assert {"polish_l2", "box"} <= set(default)
+    assert "box" in default
     assert "ects" not in default
-    # the camera's and the linear start's kernels only on large models (numpy below, the
-    # same bits: tests/test_kernels.py)
+    # the camera's, the linear start's and the L2 polish's kernels only on large models
+    # or --robust (numpy below, the same bits: tests/test_kernels.py)
     from ects_cli.camera import COMPILED_FROM
     from ects_cli.problems.quotient import COMPILED_FROM_TERMS
-    assert "camera" not in default and "linear" not in default
+    assert not {"camera", "linear", "polish_l2"} & set(default)
     large = triangulate_groups("ects", "l2", True, False, False, False,
                                max(COMPILED_FROM, COMPILED_FROM_TERMS))
-    assert {"camera", "linear"} <= set(large)
+    assert {"camera", "linear", "polish_l2"} <= set(large)
+    assert "polish_l2" in triangulate_groups("ects", "l2", True, False, True, False)
     assert set(CERTIFICATE_GROUPS) <= set(default)
     # every track through the search: --full-search, --robust, no certificate
     assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)

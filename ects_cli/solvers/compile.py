@@ -111,9 +111,10 @@ def warm_group(name: str) -> None:
         _project_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one, x0.copy())
         _observation_errors_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one,
                                    one, x0.copy(), uv[:1].copy())
-    elif name == "polish_l2":
-        from .local import polish_l2
-        polish_l2(prob, x0, lo, hi, max_iterations=2)
+    elif name == "polish_l2":  # the kernel itself: a tiny polish takes its numpy form
+        from .local import _lm_kernel
+        _lm_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0.copy(), lo.copy(),
+                   hi.copy(), 2, 1e-15, False)
     elif name.startswith("certificate_"):
         _warm_certificate(name, prob, x0, lo, hi, one)
     elif name == "box":
