@@ -329,7 +329,7 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "process once it has read the model, each taking the next group, longest "
                   "first, when free (`solvers/compile_pool.py`); the search's group is not "
                   "among them when certifying first (the few uncertified tracks are searched "
-                  "in numpy, `ects.runs_in_numpy`), nor the camera's and the linear start's "
+                  "in numpy, `ects.runs_in_numpy`), nor the camera's, the linear start's and the L2 polish's "
                   "on a model this small (their numpy forms, the same bits). The second run "
                   "loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
