@@ -4,22 +4,22 @@ docs/bench_compile.md). Only the order matters (``compile_pool.compile_order``: 
 first): rerun the script when the kernels change."""
 
 GROUP_COMPILE_CPU_S: dict[str, float] = {
-    'linear': 4.97,
-    'camera': 3.56,
-    'polish_l2': 5.77,
-    'certificate_state': 7.88,
-    'certificate_pair': 4.54,
-    'certificate_vertex': 3.53,
-    'certificate_interval': 4.16,
-    'certificate_inner': 4.46,
-    'certificate_ellipsoid': 3.48,
-    'certificate_lp': 13.64,
-    'box': 6.08,
-    'ects': 15.34,
-    'polish_linf': 11.28,
-    'polish_full': 5.31,
-    'slack_lp': 3.66,
-    'reduced_camera': 14.15,
+    'linear': 4.80,
+    'camera': 3.77,
+    'polish_l2': 4.96,
+    'certificate_state': 6.83,
+    'certificate_pair': 3.49,
+    'certificate_vertex': 2.66,
+    'certificate_interval': 4.18,
+    'certificate_inner': 4.28,
+    'certificate_ellipsoid': 3.55,
+    'certificate_lp': 13.62,
+    'box': 5.15,
+    'ects': 15.70,
+    'polish_linf': 9.20,
+    'polish_full': 5.13,
+    'slack_lp': 3.68,
+    'reduced_camera': 11.24,
 }
 
 #: the kernels (file.function) each group compiles, its callees included
