@@ -549,11 +549,9 @@ def test_polish_l2_numpy_form_equals_the_kernel_to_the_bit(mixed_views):
     same x, cost and iteration count, to the bit, for every stop the code uses."""
     from ects_cli.problems.quotient import COMPILED_FROM_TERMS
     from ects_cli.solvers.kernels import over_problems
-    from ects_cli.solvers.local import CONVERGED_FTOL, LM_MAX_DAMPING, _lm_kernel
-    from ects_cli.solvers.local_numpy import LM_MAX_DAMPING as NUMPY_MAX_DAMPING
+    from ects_cli.solvers.local import CONVERGED_FTOL, _lm_kernel
     from ects_cli.solvers.local_numpy import polish_l2_exact
 
-    assert NUMPY_MAX_DAMPING == LM_MAX_DAMPING
     stops = [(50, 1e-15, False), (50, CONVERGED_FTOL, True), (2, 1e-15, True),
              (0, 1e-15, False), (1, CONVERGED_FTOL, False), (200, 0.0, False)]
     seen = set()

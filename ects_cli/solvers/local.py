@@ -22,7 +22,7 @@ from .box import lp_minimize
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (cholesky_pivot_solve_into, costs, marquardt_damped, over_problems,
                       residual_jacobian, term_cost_and_gradient)
-from .local_numpy import polish_l2_exact
+from .local_numpy import LM_MAX_DAMPING, polish_l2_exact
 
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
@@ -69,10 +69,6 @@ def _normal_equations(r, J, H, g):
     for k in range(n):
         for l in range(k):
             H[l, k] = H[k, l]
-
-
-#: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this
-LM_MAX_DAMPING = 1e16
 
 
 @nb.njit(cache=True, inline="always")

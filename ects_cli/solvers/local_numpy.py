@@ -16,9 +16,11 @@ from ..csr import offsets_from_lengths
 from ..problems import QuotientProblems
 from .linear import _ByLength, _cholesky_exact
 
-#: the kernel's constants (``local.LM_MAX_DAMPING``, ``local.damping_after_accept``, its
-#: 30 tries): local imports this module, so they are repeated here, and the tests compare
+#: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
+#: kernel's rule too: ``local`` imports it from here)
 LM_MAX_DAMPING = 1e16
+#: the kernel's tries per iteration (``local._lm_one``) and its damping schedule
+#: (``local.damping_after_accept``), repeated: local imports this module
 _TRIES = 30
 
 
