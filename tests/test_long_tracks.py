@@ -191,27 +191,15 @@ def test_ects_abandoned_candidate_never_changes_the_selection(long_outlier_track
     assert abandoned > 1000
 
 
-def test_first_pair_before_best_case_decides_as_before(long_outlier_tracks):
-    """The view-pair pass runs the best-case pre-test after its first pair (on the problems
-    that pair leaves): the certificate is the same, field by field, as with the pre-test on
-    every problem first (the order before), on long tracks with outliers, the Dinosaur and
-    the shared video model (tracks certified by the pair, hopeless ones, and ones left to the
-    boxes and LPs)."""
+def _certificates_with_best_case_first(sets) -> np.ndarray:
+    """Assert that the view-pair pass, running the best-case pre-test after its first pair
+    (on the problems that pair leaves), gives the same certificate, field by field, as with
+    the pre-test on every problem first (the order before), on each (problems, points) of
+    ``sets``; return the reasons of all."""
     import dataclasses
 
     import ects_cli.solvers.certificate.certify as certify_module
-    from ects_cli.io import load_model
-    from ects_cli.problems import track_problems
-    from ects_cli.solvers.certificate import CertificateReason
-    from tools.data import shared_data
 
-    sets = [long_outlier_tracks]
-    for path in (Path(__file__).parents[1] / "sample_data" / "vgg_dinosaur",
-                 shared_data() / "colmap_video_sfm"):
-        if path.exists():
-            prob = track_problems(load_model(path)).problems
-            x, _ = linear_solve(prob)
-            sets.append((prob, polish_l2(prob, x)[0]))
     original = certify_module._view_pair_pass
 
     def best_case_first(st):
@@ -231,7 +219,38 @@ def test_first_pair_before_best_case_decides_as_before(long_outlier_tracks):
                 np.testing.assert_array_equal(getattr(new, f.name), getattr(old, f.name),
                                               err_msg=f.name)
         reasons.append(new.reason)
-    reasons = np.concatenate(reasons)
+    return np.concatenate(reasons)
+
+
+def _polished_model(path: Path):
+    from ects_cli.io import load_model
+    from ects_cli.problems import track_problems
+
+    prob = track_problems(load_model(path)).problems
+    x, _ = linear_solve(prob)
+    return prob, polish_l2(prob, x)[0]
+
+
+def test_first_pair_before_best_case_decides_as_before(long_outlier_tracks):
+    """The new pass order decides as the old one on long tracks with outliers and the
+    Dinosaur (tracks certified by the pair, and ones left to the boxes and LPs)."""
+    from ects_cli.solvers.certificate import CertificateReason
+
+    dino = _polished_model(Path(__file__).parents[1] / "sample_data" / "vgg_dinosaur")
+    reasons = _certificates_with_best_case_first([long_outlier_tracks, dino])
+    assert np.sum(reasons == CertificateReason.CERTIFIED) > 1000
+
+
+def test_first_pair_before_best_case_decides_as_before_on_the_video_model():
+    """The same on the shared video model, whose not-convex tracks (no sample scene has
+    any) reach every pass."""
+    from ects_cli.solvers.certificate import CertificateReason
+    from tools.data import shared_data
+
+    path = shared_data() / "colmap_video_sfm"
+    if not path.exists():
+        pytest.skip(f"{path} not available (../shared/data: developer machines and CI only)")
+    reasons = _certificates_with_best_case_first([_polished_model(path)])
     assert np.sum(reasons == CertificateReason.CERTIFIED) > 1000
     assert np.sum(reasons == CertificateReason.NOT_CONVEX) > 0
 
