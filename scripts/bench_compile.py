@@ -296,7 +296,8 @@ def cli_runs(repeats: int = 2) -> dict:
             cpus.append(rn.ru_utime + rn.ru_stime - ru.ru_utime - ru.ru_stime)
             compile_lines.append([ln for ln in p.stdout.splitlines() + p.stderr.splitlines()
                                   if "compil" in ln][-1:])
-    second = sorted(walls[1:])[len(walls[1:]) // 2]
+    second = walls[1]  # the figure: the run right after the first (not the slower
+    # of the later runs, which flatters the ratio on a noisy machine)
     return {"command": "ects triangulate sample_data/vgg_dinosaur -o OUT",
             "first_s": walls[0], "later_s": walls[1:], "ratio_first_to_second":
             walls[0] / second, "first_cpu_s": cpus[0], "later_cpu_s": cpus[1:],
