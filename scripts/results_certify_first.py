@@ -25,11 +25,12 @@ sys.path.insert(0, str(REPO))
 from tools.data import shared_data  # noqa: E402
 
 from ects_cli.io import load_model  # noqa: E402
-from ects_cli.solvers.certificate import _point_state_kernel  # noqa: E402
+from ects_cli.solvers.certificate.rounding import _point_state  # noqa: E402
 # the module whose globals certify_minima reads: the counters patch its passes there
 from ects_cli.solvers.certificate import certify as cert_mod  # noqa: E402
 from ects_cli.solvers.certificate import depth_bounds as depth_mod  # noqa: E402
-from ects_cli.solvers import pipeline as pipeline_mod  # noqa: E402
+from ects_cli.solvers.certificate import hessian as hessian_mod  # noqa: E402
+from ects_cli.solvers import stages as stages_mod  # noqa: E402
 from ects_cli.solvers.box import delta_from_cost  # noqa: E402
 from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks  # noqa: E402
 
@@ -40,13 +41,14 @@ def _counted(scene):
     first = {}
     live = {"on": True}
     pair, boxes, lps = cert_mod._pair_pass, cert_mod.bounding_boxes, cert_mod._depth_lp_kernel
-    certify = pipeline_mod.certify_minima
+    certify = stages_mod.certify_minima
 
-    def pair_pass(st, pend, pairs):
+    def pair_pass(st, pend, pairs, **kw):
         before = int(st.done.sum())
-        pair(st, pend, pairs)
+        out = pair(st, pend, pairs, **kw)
         if live["on"]:
             counts["pair_certified"] += int(st.done.sum()) - before
+        return out
 
     def own_boxes(prob, *a, **k):
         if live["on"]:
@@ -68,13 +70,13 @@ def _counted(scene):
     # the own box (certify) and the few-term box (depth_bounds) both count
     cert_mod._pair_pass, cert_mod.bounding_boxes = pair_pass, own_boxes
     depth_mod.bounding_boxes = own_boxes
-    cert_mod._depth_lp_kernel, pipeline_mod.certify_minima = depth_lps, certify_once
+    cert_mod._depth_lp_kernel, stages_mod.certify_minima = depth_lps, certify_once
     try:
         sol = triangulate_tracks(scene, TriangulateOptions())
     finally:
         cert_mod._pair_pass, cert_mod.bounding_boxes = pair, boxes
         depth_mod.bounding_boxes = boxes
-        cert_mod._depth_lp_kernel, pipeline_mod.certify_minima = lps, certify
+        cert_mod._depth_lp_kernel, stages_mod.certify_minima = lps, certify
     return sol, counts, first
 
 
@@ -91,8 +93,8 @@ def _video_figures(scene, sol, first) -> dict:
     solved = sol.solved
     uncertified = solved & ~sol.certified
     prob, x, r = first["prob"], first["x"], first["result"]
-    depth, _, _ = _point_state_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x)
-    own, _ = cert_mod._hessian_test(prob, delta_from_cost(np.where(np.isfinite(r.cost), r.cost,
+    depth = _point_state(prob, x)[0]
+    own, _ = hessian_mod._hessian_test(prob, delta_from_cost(np.where(np.isfinite(r.cost), r.cost,
                                                                    1.0)), depth, depth, "vertex")
     # the fast path's problems are the solved tracks, in order
     tracks = np.flatnonzero(solved)
