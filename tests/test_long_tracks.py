@@ -273,3 +273,80 @@ def test_intrinsic_matrices_per_model_equal_the_one_camera_path():
     scene.cam_params = params[:1] + [np.array([1.0, 2.0])] + params[2:]
     with pytest.raises(IndexError):
         intrinsic_matrices(scene)
+
+
+def _solution_arrays(sol) -> dict:
+    return {k: getattr(sol, k) for k in ("xyz", "reason", "box_status", "iterations",
+                                         "certified", "certificate_reason", "cost_ideal",
+                                         "fast_path", "detached")}
+
+
+def _parts_against_whole(scene, monkeypatch, **kw) -> None:
+    """The tracks solved in parts on two threads give every array of the whole set's run
+    to the bit (``tasks.tracks._solved_in_parts``)."""
+    from ects_cli.tasks import tracks
+    from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks
+
+    out = []
+    for parts_from in (1, 1 << 62):
+        monkeypatch.setattr(tracks, "PARTS_FROM_TERMS", parts_from)
+        out.append(triangulate_tracks(scene, TriangulateOptions(workers=2, **kw)))
+    for k, a in _solution_arrays(out[0]).items():
+        b = _solution_arrays(out[1])[k]
+        assert (a is None) == (b is None), k
+        if a is not None:
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
+    assert out[0].outlier_counts == out[1].outlier_counts
+
+
+@pytest.mark.parametrize("kw", [{}, {"full_search": True}, {"objective": "linf"}])
+def test_tracks_in_parts_equal_the_whole_set(kw, monkeypatch):
+    """The Dinosaur (one track searched, in numpy, by one part: as the whole does) in two
+    parts, with the default, --full-search and L-infinity."""
+    from ects_cli.io import load_model
+
+    scene = load_model(Path(__file__).resolve().parents[1] / "sample_data" / "vgg_dinosaur")
+    _parts_against_whole(scene, monkeypatch, **kw)
+
+
+def test_tracks_in_parts_equal_the_whole_set_on_the_video_model(monkeypatch):
+    """The video model (1189 tracks searched) in two parts, the default and --robust."""
+    from ects_cli.io import load_model
+    from tools.data import shared_data
+
+    path = shared_data() / "colmap_video_sfm"
+    if not path.exists():
+        pytest.skip("the shared video model is not here")
+    scene = load_model(path)
+    _parts_against_whole(scene, monkeypatch)
+    _parts_against_whole(scene, monkeypatch, robust=True)
+
+
+def test_parts_search_as_the_whole_would():
+    """``_as_whole``: parts that searched with the kernel, or all in numpy and few enough
+    together, searched as their whole set would; a numpy part beside a kernel part, or
+    too many numpy problems together, or numpy under the outlier stage, did not."""
+    from ects_cli.solvers.ects import NUMPY_MAX_PROBLEMS
+    from ects_cli.tasks.tracks import _as_whole, _track_parts
+
+    few = NUMPY_MAX_PROBLEMS // 2
+    assert _as_whole([[(300, False)], [(200, False)]], robust=True)
+    assert _as_whole([[(1, True)], []], robust=False)
+    assert _as_whole([[(few, True)], [(NUMPY_MAX_PROBLEMS - few, True)]], robust=False)
+    assert not _as_whole([[(few, True)], [(NUMPY_MAX_PROBLEMS - few + 1, True)]], robust=False)
+    assert not _as_whole([[(1, True)], [(40, False)]], robust=False)
+    assert not _as_whole([[(1, True)], []], robust=True)
+    # parts of about equal terms, contiguous, covering the tracks once
+    import numba as nb
+
+    from ects_cli.solvers import numba_threads
+    if nb.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread: the tracks are never cut into parts")
+    counts = np.r_[np.full(100, 3), np.full(100, 300)]
+    ids = np.arange(200)
+    with numba_threads(2):
+        parts = _track_parts(ids, counts)
+    assert len(parts) == 2
+    assert np.array_equal(np.concatenate(parts), ids)
+    terms = [counts[p].sum() for p in parts]
+    assert abs(terms[0] - terms[1]) <= counts.max()

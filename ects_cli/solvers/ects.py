@@ -30,7 +30,10 @@ One iteration k (the paper's Steps 3-7):
 
 from __future__ import annotations
 
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Iterator
 
 import numba as nb
 import numpy as np
@@ -118,6 +121,24 @@ class EctsResult:
 #: milliseconds an iteration, is nothing beside the kernel's compile on the first run
 NUMPY_MAX_PROBLEMS = 8
 NUMPY_MAX_TERMS = 64
+
+
+#: this thread's log of the searches run, where ``search_log`` opened one
+_SEARCH_LOG = threading.local()
+
+
+@contextmanager
+def search_log() -> Iterator[list[tuple[int, bool]]]:
+    """Within the block, on this thread, every ``ects_intensify`` call appends (problems,
+    searched in numpy) to the yielded list: tracks solved in parts on threads
+    (``tasks.tracks``) check by it that each part chose numpy or the kernel as the whole
+    set would have (the two round in different orders)."""
+    old = getattr(_SEARCH_LOG, "calls", None)
+    _SEARCH_LOG.calls = calls = []
+    try:
+        yield calls
+    finally:
+        _SEARCH_LOG.calls = old
 
 
 def runs_in_numpy(prob: QuotientProblems) -> bool:
@@ -353,7 +374,11 @@ def ects_intensify(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: n
     options.__post_init__()
     if backend not in ("auto", "compiled", "numpy"):
         raise ValueError(f"unknown backend {backend!r}")
-    if backend == "numpy" or (backend == "auto" and runs_in_numpy(prob)):
+    in_numpy = backend == "numpy" or (backend == "auto" and runs_in_numpy(prob))
+    log = getattr(_SEARCH_LOG, "calls", None)
+    if log is not None:
+        log.append((Q, in_numpy))
+    if in_numpy:
         return EctsResult(*ects_search_numpy(prob, x0, lo, hi, options, seed, problem_ids))
     o = options
     x, l2, linf, it, ne = over_problems(

@@ -285,6 +285,28 @@ def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> 
     return [f.result() for f in futures]
 
 
+def _alone(call: Callable[[Any], Any], part: Any) -> Any:
+    """``call(part)`` with the compiled kernels of this thread on it alone."""
+    old = nb.get_num_threads()
+    nb.set_num_threads(1)  # numba's thread count is per thread
+    try:
+        return call(part)
+    finally:
+        nb.set_num_threads(old)
+
+
+def over_parts(call: Callable[[Any], Any], parts: Sequence[Any]) -> list[Any]:
+    """``call(part)`` for each part on the pool's threads, each part's kernels on its own
+    thread alone (so no part waits on the pool a second time); the results in part order.
+    For whole pipelines over disjoint sets of problems: the Python and numpy between the
+    kernels of one part run beside the kernels of another, not in series with them."""
+    if len(parts) <= 1:
+        return [call(p) for p in parts]
+    pool = _thread_pool()
+    futures = [pool.submit(_alone, call, p) for p in parts]
+    return [f.result() for f in futures]
+
+
 def concat_parts(parts: list[Any]) -> Any:
     """The outputs of ``over_chunks``'s calls joined along their first axis (a tuple of
     arrays element by element, or one array)."""

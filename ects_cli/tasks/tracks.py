@@ -14,16 +14,21 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from ..camera import projection_table
 from ..csr import group_rows
-from ..problems import QuotientProblems, ideal_tracks, track_problems
+from ..problems import IdealTracks, QuotientProblems, ideal_tracks, track_problems
+from ..problems.quotient import COMPILED_FROM_TERMS
 from ..records import TrackRun
 from ..scene import Scene
 from ..solvers import numba_threads
 from ..solvers.certificate import CertificateReason, certify_minima
 from ..solvers.bisection import BisectionResult, concatenate_results
+from ..solvers.compile import warm_group
+from ..solvers.ects import NUMPY_MAX_PROBLEMS, NUMPY_MAX_TERMS, search_log
+from ..solvers.kernels import over_parts
 from ..solvers.pipeline import (Estimate, EstimationOptions, estimate,
                                 radius_from_centres)
 from ..solvers.track_polish import FullModelObservations, FullModelPolish
@@ -198,6 +203,91 @@ def _full_model(scene: Scene) -> tuple[FullModelObservations, np.ndarray]:
                                  scene.obs_image, scene.obs_xy), cam_distorted
 
 
+#: terms of a chunk from which method 'ects' solves its tracks in parts, one per thread
+#: (``kernels.over_parts``): the Python and numpy between one part's kernels (about half
+#: the default's time on the video model's 33 k terms) then run beside the other part's
+#: kernels. Below it the parts' fixed costs (every stage's Python, once per part) take
+#: about what the second core gives back (the Dinosaur's 23 k terms: ... )
+PARTS_FROM_TERMS = 1 << 13
+
+
+@dataclass(frozen=True)
+class _ChunkSolve:
+    """The pipeline over some tracks of the scene: ``(ids) -> (ids, Estimate, term_obs)``,
+    with the search log of the call (``solvers.ects.search_log``)."""
+
+    scene: Scene
+    ideal: IdealTracks
+    options: EstimationOptions
+    seed_ids: np.ndarray
+    model: FullModelObservations
+    img_distorted: np.ndarray
+    centres: np.ndarray
+    polish: bool
+
+    def __call__(self, ids: np.ndarray) -> tuple[tuple, list[tuple[int, bool]]]:
+        scene = self.scene
+        with search_log() as searches:
+            tp = track_problems(scene, ids, self.ideal)
+            off = tp.problems.offsets
+            term_image = scene.obs_image[tp.obs]
+            hook = FullModelPolish.of_terms(self.model, tp.obs, off,
+                                            self.img_distorted[term_image])
+            est = estimate(tp.problems, ("linear", scene.points_xyz[ids]), self.options,
+                           fallback_radius=_ChunkRadius(self.centres, term_image, off),
+                           problem_ids=self.seed_ids[ids], polish=hook if self.polish else None)
+        return (ids, est, tp.obs), searches
+
+
+def _track_parts(ids: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
+    """The tracks ``ids`` cut into one contiguous part per thread, of about equal terms
+    (``counts``: each track's), or whole below ``PARTS_FROM_TERMS`` terms."""
+    threads = nb.get_num_threads()
+    cum = np.cumsum(counts[ids])
+    if threads < 2 or ids.size < threads or cum[-1] < PARTS_FROM_TERMS:
+        return [ids]
+    cuts = np.searchsorted(cum, cum[-1] * np.arange(1, threads) / threads)
+    return [p for p in np.split(ids, cuts) if p.size]
+
+
+def _as_whole(searches: list[list[tuple[int, bool]]], robust: bool) -> bool:
+    """Whether parts whose searches are logged in ``searches`` searched as their whole set
+    would have (``solvers.ects.runs_in_numpy``, numpy below a few problems: sums in
+    another order than the kernel's): no part searched in numpy, or (one search per part,
+    no outlier stage's re-solves) every part that searched did so in numpy and all of them
+    together are few enough for it."""
+    calls = [c for part in searches for c in part]
+    if not any(in_numpy for _, in_numpy in calls):
+        return True
+    return not robust and all(in_numpy for _, in_numpy in calls) and \
+        sum(q for q, _ in calls) <= NUMPY_MAX_PROBLEMS
+
+
+def _solved_in_parts(solve: _ChunkSolve, ids: np.ndarray, counts: np.ndarray,
+                     split: bool, robust: bool) -> list[tuple]:
+    """``solve`` of the tracks ``ids``: in parts on threads where ``split`` and the chunk
+    is large enough (each track's result is the same in any set of tracks, but for the
+    search's numpy form, which ``_as_whole`` checks: a chunk whose parts searched
+    otherwise than it would have is solved again whole); the parts' results in order."""
+    # the outlier stage re-solves a few tracks at a time: a part's few short ones would be
+    # searched in numpy where the whole's would not, and the chunk solved again; where
+    # every track is long no search runs in numpy
+    if robust and counts[ids].min() <= NUMPY_MAX_TERMS:
+        split = False
+    parts = _track_parts(ids, counts) if split else [ids]
+    if len(parts) > 1:
+        if int(counts[ids].sum()) >= COMPILED_FROM_TERMS:
+            # the kernels the whole set's linear start and polish would take (its size is
+            # where they serve from; the parts' is below, and their numpy forms, the same
+            # bits, cost several times as much): loaded for the parts (0.2 ms if loaded)
+            for group in ("linear", "polish_l2"):
+                warm_group(group)
+        out = over_parts(solve, parts)
+        if _as_whole([searches for _, searches in out], robust):
+            return [res for res, _ in out]
+    return [solve(ids)[0]]
+
+
 def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
                        progress: ProgressFn | None = None,
                        track_ids: np.ndarray | None = None) -> TrackSolution:
@@ -225,21 +315,16 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     centers = scene.camera_centers()
     todo = np.flatnonzero(run.reason == 0)
     chunk = max(1, int(o.chunk_tracks))
+    solve = _ChunkSolve(scene, ideal, est_options, seed_ids, model,
+                        cam_distorted[scene.img_camera], centers, o.objective == "l2")
     with numba_threads(o.workers):
         for c0 in range(0, todo.size, chunk):
             ids = todo[c0:c0 + chunk]
             if progress:
                 progress("triangulate", c0, todo.size)
-            tp = track_problems(scene, ids, ideal)
-            off = tp.problems.offsets
-            term_image = scene.obs_image[tp.obs]
-            hook = FullModelPolish.of_terms(model, tp.obs, off,
-                                            cam_distorted[scene.img_camera][term_image])
-            est = estimate(tp.problems, ("linear", scene.points_xyz[ids]), est_options,
-                           fallback_radius=_ChunkRadius(centers, term_image, off),
-                           problem_ids=seed_ids[ids],
-                           polish=hook if o.objective == "l2" else None)
-            run.add(ids, est, tp.obs)
+            for part in _solved_in_parts(solve, ids, ideal.counts, o.method == "ects",
+                                         o.robust):
+                run.add(*part)
     if progress:
         progress("triangulate", todo.size, todo.size)
     return run.solution(o.robust)
