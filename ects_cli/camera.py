@@ -169,9 +169,11 @@ def _observation_errors_kernel(R, t, table, img_camera, image, track, pts, xy):
 #: observations from which the camera's compiled kernels serve (``project``,
 #: ``projection_errors``, the undistortion); below, their numpy forms: the same arithmetic
 #: in the same order (numpy's elementwise operations round as the kernel's do), so the same
-#: bits, and no compile on a first run over a small model. numpy's temporaries lose to the
-#: kernels' single pass only on large inputs (scripts/bench_compile.py --camera)
-COMPILED_FROM = 1 << 16
+#: bits, and no compile on a first run over a small model (the Dinosaur's 16 k). The
+#: kernels are faster at every size (scripts/bench_compile.py --camera); from 32 k, as the
+#: linear start's (``problems.quotient.COMPILED_FROM_TERMS``): the undistortion of the
+#: video model's 33 k observations, 17 ms in numpy, takes 8 compiled (CPU, loaded machine)
+COMPILED_FROM = 1 << 15
 
 
 def all_numpy_models(scene) -> bool:
@@ -400,7 +402,9 @@ def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
         k1, k2 = k[c, 0], k[c, 1]
         r = ru[m]
         for _ in range(total - steps[m]):
-            r, _step = _newton_radius(rd[m], r, k1, k2)
+            r, step = _newton_radius(rd[m], r, k1, k2)
+            if step == 0.0:
+                break  # r is a fixed point: every later step is 0 and leaves it as it is
         r2 = r * r
         resid = abs(r * (1.0 + k1 * r2 + k2 * r2 * r2) - rd[m])
         df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
