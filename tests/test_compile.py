@@ -44,7 +44,8 @@ def test_triangulate_groups_follow_the_options():
     assert "polish_linf" in linf and not set(CERTIFICATE_GROUPS[:-1]) & set(linf)
     assert triangulate_groups("dlt", "l2", True, False, False, False) == ()
     assert triangulate_groups("dlt", "l2", True, False, False, False,
-                              COMPILED_FROM_TERMS) == ("linear",)
+                              COMPILED_FROM_TERMS) == \
+        ("linear",) + (("camera",) if COMPILED_FROM <= COMPILED_FROM_TERMS else ())
     assert set(ALL_GROUPS) == set(GROUP_KERNELS)
 
 
