@@ -51,7 +51,8 @@ class TrackSolution:
     iterations: np.ndarray
     """(P,) ECTS iterations per track."""
     timings: dict[str, float]
-    """Seconds per stage: undistort, linear, box, ects, polish (bisect)."""
+    """Seconds per stage: undistort, linear, box, ects, polish (bisect); where a chunk's
+    tracks were solved in parts on threads (``PARTS_FROM_TERMS``), summed over the parts."""
     bisection: BisectionResult | None = None
     """Method 'bisect': Bisect-I's result over the tracks ``bisected`` (in that order)."""
     bisected: np.ndarray | None = None
@@ -206,9 +207,10 @@ def _full_model(scene: Scene) -> tuple[FullModelObservations, np.ndarray]:
 #: terms of a chunk from which method 'ects' solves its tracks in parts, one per thread
 #: (``kernels.over_parts``): the Python and numpy between one part's kernels (about half
 #: the default's time on the video model's 33 k terms) then run beside the other part's
-#: kernels. Below it the parts' fixed costs (every stage's Python, once per part) take
-#: about what the second core gives back (the Dinosaur's 23 k terms: ... )
-PARTS_FROM_TERMS = 1 << 13
+#: kernels. Where the kernels serve (``problems.quotient.COMPILED_FROM_TERMS``): below it
+#: a model is small, its stages' numpy forms run, and a second pipeline's fixed costs
+#: weigh (the Dinosaur's 16 k terms took 101 ms of CPU in parts, 89 whole)
+PARTS_FROM_TERMS = COMPILED_FROM_TERMS
 
 
 @dataclass(frozen=True)
