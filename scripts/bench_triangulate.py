@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -146,25 +147,43 @@ def _long_scenes():
         yield "colmap_video_sfm", lambda: load_model(p)
 
 
-def _timed_tracks(scene, options, times: list) -> object:
-    """``triangulate_tracks(scene, options)``, its wall time appended to ``times``."""
+def _busy_cpu_s() -> float | None:
+    """CPU seconds every process of the machine has run (/proc/stat; None elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except OSError:
+        return None
+    return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _timed_tracks(scene, options, times: list, cpu: list | None = None,
+                  others: list | None = None) -> object:
+    """``triangulate_tracks(scene, options)``, its wall time appended to ``times``, its CPU
+    seconds (every thread) to ``cpu`` and the other processes' CPU seconds over the same
+    time, per second of it, to ``others`` (the cores the load took: a shared machine)."""
     from ects_cli.tasks.triangulate import triangulate_tracks
 
-    t = time.perf_counter()
+    b, c, t = _busy_cpu_s(), time.process_time(), time.perf_counter()
     sol = triangulate_tracks(scene, options)
-    times.append(time.perf_counter() - t)
+    wall, own = time.perf_counter() - t, time.process_time() - c
+    times.append(wall)
+    if cpu is not None:
+        cpu.append(own)
+    if others is not None and b is not None:
+        others.append(max(0.0, _busy_cpu_s() - b - own) / wall)
     return sol
 
 
 def _default_detail(stages: list[dict], default) -> dict:
-    """The default's stage split (median seconds over the repeats) and why its searched
-    tracks were not certified (count by ``CertificateReason``)."""
+    """The default's stage split on one thread (median seconds over the repeats) and why
+    its searched tracks were not certified (count by ``CertificateReason``)."""
     from ects_cli.solvers.certificate import CertificateReason
     from ects_cli.status import count_by_reason
 
     searched = default.solved & ~default.fast_path & (default.certificate_reason >= 0)
-    return {"default_stage_median_s": {k: float(np.median([t[k] for t in stages]))
-                                       for k in stages[0]},
+    return {"default_one_thread_stage_median_s": {
+                k: float(np.median([t[k] for t in stages])) for k in stages[0]},
             "default_searched_by_reason": count_by_reason(
                 default.certificate_reason[searched], CertificateReason)}
 
@@ -181,21 +200,23 @@ def long_track_rows(repeats: int) -> list[dict]:
         scene = make()
         noisy, bad = displace_observations(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain, stages = [], [], [], [], [], []
-        cpu_def, cpu_py, search_cpu = [], [], []
+        cpu_def, cpu_py, search_cpu, cpu_two, busy, t_one = [], [], [], [], [], []
         for _ in range(repeats):
-            default = _timed_tracks(scene, TriangulateOptions(), t_def)
-            stages.append(default.timings)
+            default = _timed_tracks(scene, TriangulateOptions(), t_def, cpu_two, busy)
             full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
             t_py.append(_pycolmap_loop(scene, cpu_py)[0])
             c0 = time.process_time()  # one thread, as pycolmap's loop: CPU seconds of the work
-            one_wall: list[float] = []
+            one_wall = t_one
             one = _timed_tracks(scene, TriangulateOptions(workers=1), one_wall)
             cpu_def.append(time.process_time() - c0)
+            # the stage split of the one-thread run: its stages run one after another
+            # (two threads solve a large chunk in two parts, whose stage times add up)
+            stages.append(one.timings)
             # the box and the search of the uncertified tracks: their share of the one-thread
             # run's wall time, of its CPU seconds (a loaded machine stretches every stage's
             # wall time, not its CPU); what item 3's routes (a cheaper box, a bounded
             # search) could take off at most
-            share = (one.timings.get("box", 0.0) + one.timings.get("ects", 0.0)) / one_wall[0]
+            share = (one.timings.get("box", 0.0) + one.timings.get("ects", 0.0)) / one_wall[-1]
             search_cpu.append(share * cpu_def[-1])
             _timed_tracks(noisy, TriangulateOptions(), t_plain)
             rob = _timed_tracks(noisy, TriangulateOptions(robust=True), t_rob)
@@ -218,6 +239,9 @@ def long_track_rows(repeats: int) -> list[dict]:
             "pycolmap_s": float(np.median(t_py)),
             "default_over_pycolmap": float(np.median(np.array(t_def) / np.array(t_py))),
             "full_search_over_pycolmap": float(np.median(np.array(t_full) / np.array(t_py))),
+            "default_cpu_s": float(np.median(cpu_two)),
+            "default_one_thread_s": float(np.median(t_one)),
+            "other_processes_cores": float(np.median(busy)) if busy else None,
             "default_one_thread_cpu_s": float(np.median(cpu_def)),
             "pycolmap_cpu_s": float(np.median(cpu_py)),
             "default_over_pycolmap_cpu": float(np.median(np.array(cpu_def) / np.array(cpu_py))),
@@ -269,27 +293,35 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
         "cost differs by more than 1e-9 relative at a different point; rounding only = at "
         "the same point (to 1e-12 of the scene's size: points at a camera centre). "
         "LPs / touched = --robust's slack LPs per track it touched (the rounds a track "
-        "went through).", "",
-        "| scene | points | observations | longest track | default s | --full-search s | "
+        "went through). Default CPU s: the default's CPU seconds, every thread (two threads "
+        "solve a chunk of 32 k terms or more in two parts, `tasks.tracks.PARTS_FROM_TERMS`); "
+        "other processes: the CPU the rest of the machine ran during the default's runs, in "
+        "cores (median; /proc/stat): where it nears a core, the default's second thread "
+        "waits for one and its wall time nears its CPU time.", "",
+        "| scene | points | observations | longest track | default s | default CPU s | "
+        "other processes, cores | --full-search s | "
         "pycolmap s | default / pycolmap | --full-search / pycolmap | certified first | "
         "searched | cost mismatches | rounding only | --robust / plain | recall | clean removed "
         "| LPs / touched |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "---:|---:|"]
     for r in rows:
         lines.append(
             f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | "
-            f"{r['max_track_length']} | {r['default_s']:.3f} | {r['full_search_s']:.3f} | "
+            f"{r['max_track_length']} | {r['default_s']:.3f} | {r['default_cpu_s']:.3f} | "
+            f"{_cores(r['other_processes_cores'])} | {r['full_search_s']:.3f} | "
             f"{r['pycolmap_s']:.3f} | {r['default_over_pycolmap']:.2f} | "
             f"{r['full_search_over_pycolmap']:.2f} | {r['default_paths']['certified_first']} | "
             f"{r['default_paths']['searched']} | {r['certified_cost_mismatches']} | "
             f"{r['certified_rounding_only']} | "
             f"{r['robust_over_plain']:.2f} | {r['outlier_recall']:.4f} | "
             f"{r['clean_removed_share']:.4f} | {r['robust_lps_per_touched_track']:.2f} |")
-    lines += ["", "What the default's time is made of (median seconds of each stage over the "
-              "repeats: `triangulate_tracks` times undistortion, the linear start, the box, "
+    lines += ["", "What the default's time is made of on one thread (median seconds of each "
+              "stage over the repeats, in the one-thread runs, whose stages run one after "
+              "another: `triangulate_tracks` times undistortion, the linear start, the box, "
               "the search, every polish (the ideal image's LM and the full camera model's) "
               "and the certificate; the problem building and the camera tables are the rest "
-              "of default s; pycolmap s times its loop only, cameras and poses built before "
+              "of the one-thread run's wall time; pycolmap s times its loop only, cameras and poses built before "
               "the clock), why its searched tracks were not certified, and the CPU seconds of the "
               "default on one thread against pycolmap's loop (single-threaded) in the same "
               "repeats: on a loaded machine the wall-clock ratio of two threads against one "
@@ -302,8 +334,8 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
               "CPU ratio | box + ects CPU s, 1 thread | CPU ratio without them |",
               "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
-        st = r["default_stage_median_s"]
-        rest = r["default_s"] - sum(st.values())
+        st = r["default_one_thread_stage_median_s"]
+        rest = r["default_one_thread_s"] - sum(st.values())
         why = ", ".join(f"{k} {v}" for k, v in r["default_searched_by_reason"].items() if v)
         lines.append(f"| {r['scene']} | " + " | ".join(
             f"{st.get(k, 0.0):.3f}" for k in ("undistort", "linear", "polish", "certify", "box",
@@ -312,6 +344,10 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
             f"{r['default_over_pycolmap_cpu']:.2f} | {r['default_one_thread_box_ects_s']:.3f} | "
             f"{r['default_without_box_ects_over_pycolmap_cpu']:.2f} |")
     (out / "bench_long_tracks.md").write_text("\n".join(lines) + "\n")
+
+
+def _cores(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}"
 
 
 def main() -> None:
