@@ -342,7 +342,8 @@ def test_parts_search_as_the_whole_would():
     from ects_cli.solvers import numba_threads
     if nb.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one numba thread: the tracks are never cut into parts")
-    counts = np.r_[np.full(100, 3), np.full(100, 300)]
+    from ects_cli.tasks.tracks import PARTS_FROM_TERMS
+    counts = np.r_[np.full(100, 3), np.full(100, PARTS_FROM_TERMS // 100 + 1)]
     ids = np.arange(200)
     with numba_threads(2):
         parts = _track_parts(ids, counts)

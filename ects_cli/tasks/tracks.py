@@ -248,7 +248,10 @@ def _track_parts(ids: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
     cum = np.cumsum(counts[ids])
     if threads < 2 or ids.size < threads or cum[-1] < PARTS_FROM_TERMS:
         return [ids]
-    cuts = np.searchsorted(cum, cum[-1] * np.arange(1, threads) / threads)
+    target = cum[-1] * np.arange(1, threads) / threads
+    at = np.searchsorted(cum, target)  # the track at which each part's terms reach it
+    # that track goes with the part its terms bring nearer the target
+    cuts = at + (cum[at] - target < target - np.where(at > 0, cum[at - 1], 0))
     return [p for p in np.split(ids, cuts) if p.size]
 
 
