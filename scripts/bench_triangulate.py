@@ -175,6 +175,21 @@ def _timed_tracks(scene, options, times: list, cpu: list | None = None,
     return sol
 
 
+#: the other processes' CPU, in cores, under which a repeat counts as quiet
+QUIET_CORES = 0.1
+
+
+def _quiet_ratio(t_def: list, t_py: list, busy: list, busy_py: list) -> dict:
+    """default / pycolmap over the quiet repeats (the other processes ran under
+    ``QUIET_CORES`` during both the default's run and pycolmap's loop): what the two cores
+    give where both are free; None where no repeat was quiet."""
+    quiet = [k for k in range(min(len(busy), len(busy_py)))
+             if busy[k] < QUIET_CORES and busy_py[k] < QUIET_CORES]
+    ratio = [t_def[k] / t_py[k] for k in quiet]
+    return {"quiet_repeats": len(quiet),
+            "quiet_default_over_pycolmap": float(np.median(ratio)) if ratio else None}
+
+
 def _default_detail(stages: list[dict], default) -> dict:
     """The default's stage split on one thread (median seconds over the repeats) and why
     its searched tracks were not certified (count by ``CertificateReason``)."""
@@ -201,10 +216,15 @@ def long_track_rows(repeats: int) -> list[dict]:
         noisy, bad = displace_observations(scene, 0.05, seed=1)
         t_def, t_full, t_py, t_rob, t_plain, stages = [], [], [], [], [], []
         cpu_def, cpu_py, search_cpu, cpu_two, busy, t_one = [], [], [], [], [], []
+        busy_py: list[float] = []
         for _ in range(repeats):
             default = _timed_tracks(scene, TriangulateOptions(), t_def, cpu_two, busy)
             full = _timed_tracks(scene, TriangulateOptions(full_search=True), t_full)
+            b_py, c_py = _busy_cpu_s(), time.process_time()
             t_py.append(_pycolmap_loop(scene, cpu_py)[0])
+            if b_py is not None:  # the other processes' cores during the loop (and set-up)
+                busy_py.append(max(0.0, _busy_cpu_s() - b_py - (time.process_time() - c_py))
+                               / t_py[-1])
             c0 = time.process_time()  # one thread, as pycolmap's loop: CPU seconds of the work
             one_wall = t_one
             one = _timed_tracks(scene, TriangulateOptions(workers=1), one_wall)
@@ -242,6 +262,7 @@ def long_track_rows(repeats: int) -> list[dict]:
             "default_cpu_s": float(np.median(cpu_two)),
             "default_one_thread_s": float(np.median(t_one)),
             "other_processes_cores": float(np.median(busy)) if busy else None,
+            **_quiet_ratio(t_def, t_py, busy, busy_py),
             "default_one_thread_cpu_s": float(np.median(cpu_def)),
             "pycolmap_cpu_s": float(np.median(cpu_py)),
             "default_over_pycolmap_cpu": float(np.median(np.array(cpu_def) / np.array(cpu_py))),
@@ -297,19 +318,21 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
         "solve a chunk of 32 k terms or more in two parts, `tasks.tracks.PARTS_FROM_TERMS`); "
         "other processes: the CPU the rest of the machine ran during the default's runs, in "
         "cores (median; /proc/stat): where it nears a core, the default's second thread "
-        "waits for one and its wall time nears its CPU time.", "",
+        "waits for one and its wall time nears its CPU time. Quiet: default / pycolmap over "
+        f"the repeats in which the other processes ran under {QUIET_CORES} cores during both "
+        "(their count in brackets; - where none was).", "",
         "| scene | points | observations | longest track | default s | default CPU s | "
-        "other processes, cores | --full-search s | "
+        "other processes, cores | quiet: default / pycolmap | --full-search s | "
         "pycolmap s | default / pycolmap | --full-search / pycolmap | certified first | "
         "searched | cost mismatches | rounding only | --robust / plain | recall | clean removed "
         "| LPs / touched |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-        "---:|---:|"]
+        "---:|---:|---:|"]
     for r in rows:
         lines.append(
             f"| {r['scene']} | {r['num_points']} | {r['num_observations']} | "
             f"{r['max_track_length']} | {r['default_s']:.3f} | {r['default_cpu_s']:.3f} | "
-            f"{_cores(r['other_processes_cores'])} | {r['full_search_s']:.3f} | "
+            f"{_cores(r['other_processes_cores'])} | {_quiet(r)} | {r['full_search_s']:.3f} | "
             f"{r['pycolmap_s']:.3f} | {r['default_over_pycolmap']:.2f} | "
             f"{r['full_search_over_pycolmap']:.2f} | {r['default_paths']['certified_first']} | "
             f"{r['default_paths']['searched']} | {r['certified_cost_mismatches']} | "
@@ -348,6 +371,11 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
 
 def _cores(v: float | None) -> str:
     return "-" if v is None else f"{v:.2f}"
+
+
+def _quiet(r: dict) -> str:
+    v = r["quiet_default_over_pycolmap"]
+    return "-" if v is None else f"{v:.2f} ({r['quiet_repeats']})"
 
 
 def main() -> None:
