@@ -266,10 +266,15 @@ def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:
     all (0: not known; a pure function of both and the thread count): several chunks per
     thread, for items of unequal cost, where there are ``_MIN_CHUNK`` items or
     ``_MIN_CHUNK_TERMS`` terms a chunk."""
+    most = max(count // _MIN_CHUNK, terms // _MIN_CHUNK_TERMS)
+    if most <= 1:
+        # one chunk whatever the threads (the calls of a part on its thread, small sets):
+        # without the thread count's and linspace's fixed costs, a few dozen calls a run
+        return np.array([0, count], dtype=np.int64)
     threads = nb.get_num_threads()
-    chunks = min(4 * threads, count, max(count // _MIN_CHUNK, terms // _MIN_CHUNK_TERMS)) \
-        if threads > 1 else 1
-    return np.linspace(0, count, max(chunks, 1) + 1).astype(np.int64)
+    if threads <= 1:
+        return np.array([0, count], dtype=np.int64)
+    return np.linspace(0, count, max(min(4 * threads, count, most), 1) + 1).astype(np.int64)
 
 
 def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> list[Any]:
