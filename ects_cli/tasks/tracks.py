@@ -205,11 +205,12 @@ def _full_model(scene: Scene) -> tuple[FullModelObservations, np.ndarray]:
 
 
 #: terms of a chunk from which method 'ects' solves its tracks in parts, one per thread
-#: (``kernels.over_parts``): the Python and numpy between one part's kernels (about half
-#: the default's time on the video model's 33 k terms) then run beside the other part's
-#: kernels. Where the kernels serve (``problems.quotient.COMPILED_FROM_TERMS``): below it
-#: a model is small, its stages' numpy forms run, and a second pipeline's fixed costs
-#: weigh (the Dinosaur's 16 k terms took 101 ms of CPU in parts, 89 whole)
+#: (``kernels.over_parts``): the Python and numpy between one part's kernels (a third of
+#: the default's time on the video model's 33 k terms, in series with the kernels' chunks
+#: on threads) then run beside the other part's kernels. From where the kernels serve
+#: (``problems.quotient.COMPILED_FROM_TERMS``): below it a model is small, its stages'
+#: numpy forms run, and a second pipeline's fixed costs weigh (the Dinosaur's 16 k terms,
+#: on a loaded machine: 101 ms of CPU in parts, 89 whole)
 PARTS_FROM_TERMS = COMPILED_FROM_TERMS
 
 
