@@ -266,10 +266,15 @@ def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:
     all (0: not known; a pure function of both and the thread count): several chunks per
     thread, for items of unequal cost, where there are ``_MIN_CHUNK`` items or
     ``_MIN_CHUNK_TERMS`` terms a chunk."""
+    most = max(count // _MIN_CHUNK, terms // _MIN_CHUNK_TERMS)
+    if most <= 1:
+        # one chunk whatever the threads (the calls of a part on its thread, small sets):
+        # without the thread count's and linspace's fixed costs, a few dozen calls a run
+        return np.array([0, count], dtype=np.int64)
     threads = nb.get_num_threads()
-    chunks = min(4 * threads, count, max(count // _MIN_CHUNK, terms // _MIN_CHUNK_TERMS)) \
-        if threads > 1 else 1
-    return np.linspace(0, count, max(chunks, 1) + 1).astype(np.int64)
+    if threads <= 1:
+        return np.array([0, count], dtype=np.int64)
+    return np.linspace(0, count, max(min(4 * threads, count, most), 1) + 1).astype(np.int64)
 
 
 def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> list[Any]:
@@ -282,6 +287,28 @@ def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> 
     pool = _thread_pool()
     futures = [pool.submit(call, int(bounds[k]), int(bounds[k + 1]))
                for k in range(bounds.size - 1)]
+    return [f.result() for f in futures]
+
+
+def _alone(call: Callable[[Any], Any], part: Any) -> Any:
+    """``call(part)`` with the compiled kernels of this thread on it alone."""
+    old = nb.get_num_threads()
+    nb.set_num_threads(1)  # numba's thread count is per thread
+    try:
+        return call(part)
+    finally:
+        nb.set_num_threads(old)
+
+
+def over_parts(call: Callable[[Any], Any], parts: Sequence[Any]) -> list[Any]:
+    """``call(part)`` for each part on the pool's threads, each part's kernels on its own
+    thread alone (so no part waits on the pool a second time); the results in part order.
+    For whole pipelines over disjoint sets of problems: the Python and numpy between the
+    kernels of one part run beside the kernels of another, not in series with them."""
+    if len(parts) <= 1:
+        return [call(p) for p in parts]
+    pool = _thread_pool()
+    futures = [pool.submit(_alone, call, p) for p in parts]
     return [f.result() for f in futures]
 
 
