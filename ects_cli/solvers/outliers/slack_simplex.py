@@ -181,9 +181,11 @@ def _slack_simplex_kernel(G, h, offsets, n, max_cells, iter_factor):
 
 
 def solve_slack_lps(G: np.ndarray, h: np.ndarray, offsets: np.ndarray,
-                    max_cells: int | None = None, iter_factor: int = 20
+                    max_cells: int | None = None, iter_factor: int = 20, serial: bool = False
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The slack LP of every problem (rows G (M, 4, n), right-hand sides h (M, 4)).
+    """The slack LP of every problem (rows G (M, 4, n), right-hand sides h (M, 4)), over
+    chunks of the problems on threads (``serial``: in this thread, for a caller that is
+    itself one of those threads' chunks; each problem's LP is the same either way).
 
     Returns status (Q,) int8 (``SOLVED``, ``TOO_LARGE``: not tried, ``FAILED``: iteration
     cap or no pivot), iterations (Q,), y (Q, n), slack (M,) and the row duals (M, 4)
@@ -193,6 +195,10 @@ def solve_slack_lps(G: np.ndarray, h: np.ndarray, offsets: np.ndarray,
     h = np.ascontiguousarray(h, dtype=np.float64)
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     max_cells = MAX_CELLS if max_cells is None else max_cells
+    if serial:
+        return _slack_simplex_kernel(G, h, offsets, int(G.shape[2]), int(max_cells),
+                                     int(iter_factor))
+
     def call(q0: int, q1: int) -> tuple:
         # a chunk of problems: its terms' rows (the CSR order), its offsets from 0
         s, e = int(offsets[q0]), int(offsets[q1])

@@ -26,12 +26,14 @@ before (the kernel solves each problem on its own, so theirs are bit-identical).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
+from ..kernels import over_chunks
 from .slack_simplex import FEAS_TOL, SOLVED, solve_slack_lps
 
 #: problems with more terms than this are solved over a working set of them
@@ -55,9 +57,10 @@ ScaledLp = Callable[[QuotientProblems, np.ndarray, float],
 rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
 
 
-def _numerators_depths(prob: QuotientProblems, x: np.ndarray, rows: np.ndarray | None
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """The numerators (R, 2) and depths (R,) of the terms ``rows`` (None: all) at x (Q, n)."""
+def _numerators_depths(prob: QuotientProblems, x: np.ndarray,
+                       rows: np.ndarray | slice | None) -> tuple[np.ndarray, np.ndarray]:
+    """The numerators (R, 2) and depths (R,) of the terms ``rows`` (None: all; a slice:
+    views, no gathered copy) at x (Q, n)."""
     if rows is None:
         A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[prob.term_problem]
     else:
@@ -66,14 +69,20 @@ def _numerators_depths(prob: QuotientProblems, x: np.ndarray, rows: np.ndarray |
     return np.einsum("mjk,mk->mj", A, xe) + a, np.einsum("mk,mk->m", B, xe) + b
 
 
+def _largest_abs(num: np.ndarray) -> np.ndarray:
+    """(R,) max(|num[:, 0]|, |num[:, 1]|): ``np.abs(num).max(axis=1)``'s values (a max is
+    exact), without the slow reduction over an axis of two."""
+    return np.maximum(np.abs(num[:, 0]), np.abs(num[:, 1]))
+
+
 def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
-               rows: np.ndarray | None = None) -> np.ndarray:
+               rows: np.ndarray | slice | None = None) -> np.ndarray:
     """For the terms ``rows`` (default all), the largest of their four rows ``e num_j(x) -
     eps depth(x)`` (x: (Q, n), the problems' points) over ``w`` (their |depth| at the
     reference point): the box residual minus eps, in pixels, where in front (positive
     behind the camera)."""
     num, depth = _numerators_depths(prob, x, rows)
-    return (np.abs(num).max(axis=1) - eps * depth) / w
+    return (_largest_abs(num) - eps * depth) / w
 
 
 def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
@@ -85,7 +94,7 @@ def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
     d0 = np.abs(depth)
     dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
     w = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = (np.abs(num).max(axis=1) - eps * depth) / w
+    excess = (_largest_abs(num) - eps * depth) / w
     ws = excess > -(1.0 - INITIAL_SHARE) * eps
     ws[(np.arange(prob.num_terms) - prob.offsets[prob.term_problem]) % ANCHOR_EVERY == 0] = True
     largest = np.maximum.reduceat(excess, prob.offsets[:-1])
@@ -101,43 +110,71 @@ def _rows_of(prob: QuotientProblems, rows: np.ndarray, owner: np.ndarray, count:
     return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows], off)
 
 
+@dataclass
+class _LpArrays:
+    """The working-set LP's outputs, filled pass by pass (each chunk of problems writes
+    its own rows: the chunks run side by side on threads)."""
+
+    status: np.ndarray
+    """(Q,) int8 the kernel's status of each problem's last pass."""
+    x: np.ndarray
+    """(Q, n) each problem's LP point."""
+    slack: np.ndarray
+    dual: np.ndarray
+    """(M,) each term's slack and summed |row dual| (zero outside the final set)."""
+
+
+def _pass_chunk(prob: QuotientProblems, part: np.ndarray, ws: np.ndarray, w: np.ndarray,
+                x_ref: np.ndarray, eps: float, scaled: ScaledLp, out: _LpArrays
+                ) -> tuple[int, np.ndarray]:
+    """One pass of the problems ``part`` (sorted): the LP over their working sets (written
+    to ``out``), then their terms outside the set that are near or beyond their bound at
+    the LP's point. Returns (simplex iterations, those terms' rows, ascending). Every row's
+    and problem's arithmetic is the same whatever the chunk (the chunks change no bit)."""
+    tp = prob.term_problem
+    all_rows, _ = group_rows(prob.offsets, part)
+    rows = all_rows[ws[all_rows]]
+    sub = _rows_of(prob, rows, np.searchsorted(part, tp[rows]), part.size)
+    G, h, S = scaled(sub, x_ref[part], eps)
+    st, its, y, s_sub, row_dual = solve_slack_lps(G, h, sub.offsets, serial=True)
+    out.status[part] = st
+    out.x[part] = x_ref[part] + np.einsum("qij,qj->qi", S, y)
+    out.slack[rows], out.dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
+    margin = -max(JOIN_SHARE * eps, FEAS_TOL)
+    if all_rows.size and all_rows[-1] - all_rows[0] == all_rows.size - 1:
+        # consecutive problems (the first pass): their terms are one slice, no gathered copy
+        span = slice(int(all_rows[0]), int(all_rows[-1]) + 1)
+        near = (box_excess(prob, out.x, w[span], eps, span) > margin) & ~ws[span] \
+            & (out.status[tp[span]] == SOLVED)
+        return int(its.sum()), span.start + np.flatnonzero(near)
+    outside = all_rows[~ws[all_rows] & (out.status[tp[all_rows]] == SOLVED)]
+    return int(its.sum()), outside[box_excess(prob, out.x, w[outside], eps, outside) > margin]
+
+
 def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
                         scaled: ScaledLp) -> tuple[np.ndarray, ...]:
     """The slack LP of every problem of ``prob`` over a working set of its terms (the
-    module docstring: the full LP's optimum, and a valid dual certificate). Returns, as
+    module docstring: the full LP's optimum, and a valid dual certificate), each pass
+    over chunks of its problems on threads (``_pass_chunk``: the rows, the scaling, the
+    LPs and the check of the terms outside, side by side). Returns, as
     ``lp._solve_compiled``: solved (Q,) bool, slack (M,), dual (M,) (zero outside the
     final set), x (Q, n) and the simplex iterations."""
     Q, M = prob.num_problems, prob.num_terms
-    tp = prob.term_problem
-    status = np.zeros(Q, dtype=np.int8)
-    x = np.array(x_ref, dtype=np.float64, copy=True)
-    slack, dual = np.zeros(M), np.zeros(M)
+    out = _LpArrays(np.zeros(Q, dtype=np.int8), np.array(x_ref, dtype=np.float64, copy=True),
+                    np.zeros(M), np.zeros(M))
     iterations = 0
     ws, w = _first_working_set(prob, x_ref, eps)
     todo = np.arange(Q, dtype=np.int64)
     for p in range(MAX_PASSES + 1):
-        all_rows, _ = group_rows(prob.offsets, todo)
         if p == MAX_PASSES:
-            ws[all_rows] = True
-        rows = all_rows[ws[all_rows]]
-        sub = _rows_of(prob, rows, np.searchsorted(todo, tp[rows]), todo.size)
-        G, h, S = scaled(sub, x_ref[todo], eps)
-        st, its, y, s_sub, row_dual = solve_slack_lps(G, h, sub.offsets)
-        iterations += int(its.sum())
-        status[todo] = st
-        x[todo] = x_ref[todo] + np.einsum("qij,qj->qi", S, y)
-        slack[rows], dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
-        solved = np.zeros(Q, dtype=bool)
-        solved[todo[st == SOLVED]] = True
-        margin = -max(JOIN_SHARE * eps, FEAS_TOL)
-        if todo.size == Q:       # every term at once: no gathered copy of the rows
-            near = np.flatnonzero((box_excess(prob, x, w, eps) > margin) & ~ws
-                                  & solved[tp])
-        else:
-            out = all_rows[~ws[all_rows] & solved[tp[all_rows]]]
-            near = out[box_excess(prob, x, w[out], eps, out) > margin]
+            ws[group_rows(prob.offsets, todo)[0]] = True
+        terms = int(np.sum(prob.offsets[todo + 1] - prob.offsets[todo]))
+        parts = over_chunks(todo.size, lambda q0, q1: _pass_chunk(
+            prob, todo[q0:q1], ws, w, x_ref, eps, scaled, out), terms)
+        iterations += sum(k for k, _ in parts)
+        near = np.concatenate([rows for _, rows in parts])
         if near.size == 0:
             break
         ws[near] = True
-        todo = np.unique(tp[near])
-    return status == SOLVED, slack, dual, x, iterations
+        todo = np.unique(prob.term_problem[near])
+    return out.status == SOLVED, out.slack, out.dual, out.x, iterations
