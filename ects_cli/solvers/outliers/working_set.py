@@ -58,14 +58,17 @@ rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
 
 
 def _numerators_depths(prob: QuotientProblems, x: np.ndarray,
-                       rows: np.ndarray | slice | None) -> tuple[np.ndarray, np.ndarray]:
+                       rows: np.ndarray | slice | None, tp: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """The numerators (R, 2) and depths (R,) of the terms ``rows`` (None: all; a slice:
-    views, no gathered copy) at x (Q, n)."""
+    views, no gathered copy) at x (Q, n); ``tp``: ``prob.term_problem`` where the caller
+    has it."""
+    tp = prob.term_problem if tp is None else tp
     if rows is None:
-        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[prob.term_problem]
+        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[tp]
     else:
         A, a, B, b = prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows]
-        xe = x[prob.term_problem[rows]]
+        xe = x[tp[rows]]
     return np.einsum("mjk,mk->mj", A, xe) + a, np.einsum("mk,mk->m", B, xe) + b
 
 
@@ -76,31 +79,47 @@ def _largest_abs(num: np.ndarray) -> np.ndarray:
 
 
 def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
-               rows: np.ndarray | slice | None = None) -> np.ndarray:
+               rows: np.ndarray | slice | None = None, tp: np.ndarray | None = None
+               ) -> np.ndarray:
     """For the terms ``rows`` (default all), the largest of their four rows ``e num_j(x) -
     eps depth(x)`` (x: (Q, n), the problems' points) over ``w`` (their |depth| at the
     reference point): the box residual minus eps, in pixels, where in front (positive
     behind the camera)."""
-    num, depth = _numerators_depths(prob, x, rows)
+    num, depth = _numerators_depths(prob, x, rows, tp)
     return (_largest_abs(num) - eps * depth) / w
 
 
-def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
+                       tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(M,) the first working set (``INITIAL_SHARE``, ``ANCHOR_EVERY``; each problem's
     largest term too) and (M,) the weights w (|depth| at x_ref, floored at 1e-6 of the
-    problem's largest)."""
-    num, depth = _numerators_depths(prob, x_ref, None)
-    d0 = np.abs(depth)
-    dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
-    w = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = (_largest_abs(num) - eps * depth) / w
-    ws = excess > -(1.0 - INITIAL_SHARE) * eps
-    ws[(np.arange(prob.num_terms) - prob.offsets[prob.term_problem]) % ANCHOR_EVERY == 0] = True
-    largest = np.maximum.reduceat(excess, prob.offsets[:-1])
-    hit = np.flatnonzero(excess == largest[prob.term_problem])
-    ws[hit[np.searchsorted(prob.term_problem[hit], np.arange(prob.num_problems))]] = True
+    problem's largest), over chunks of the problems on threads (``_first_set_of``);
+    ``tp``: ``prob.term_problem``."""
+    ws, w = np.empty(prob.num_terms, dtype=bool), np.empty(prob.num_terms)
+    over_chunks(prob.num_problems, lambda q0, q1: _first_set_of(
+        prob, tp, x_ref, eps, q0, q1, ws, w), prob.num_terms)
     return ws, w
+
+
+def _first_set_of(prob: QuotientProblems, tp: np.ndarray, x_ref: np.ndarray, eps: float,
+                  q0: int, q1: int, ws: np.ndarray, w: np.ndarray) -> None:
+    """``_first_working_set`` of the problems q0..q1-1, written to their rows of ws and w
+    (each row's and problem's values are the same whatever the chunk)."""
+    off = prob.offsets[q0:q1 + 1]
+    span = slice(int(off[0]), int(off[-1]))
+    starts = off[:-1] - off[0]
+    tq = tp[span] - q0
+    num, depth = _numerators_depths(prob, x_ref, span, tp)
+    d0 = np.abs(depth)
+    dmax = np.maximum.reduceat(d0, starts)[tq]
+    wq = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
+    excess = (_largest_abs(num) - eps * depth) / wq
+    wsq = excess > -(1.0 - INITIAL_SHARE) * eps
+    wsq[(np.arange(tq.size) - starts[tq]) % ANCHOR_EVERY == 0] = True
+    largest = np.maximum.reduceat(excess, starts)
+    hit = np.flatnonzero(excess == largest[tq])
+    wsq[hit[np.searchsorted(tq[hit], np.arange(q1 - q0))]] = True
+    ws[span], w[span] = wsq, wq
 
 
 def _rows_of(prob: QuotientProblems, rows: np.ndarray, owner: np.ndarray, count: int
@@ -124,14 +143,14 @@ class _LpArrays:
     """(M,) each term's slack and summed |row dual| (zero outside the final set)."""
 
 
-def _pass_chunk(prob: QuotientProblems, part: np.ndarray, ws: np.ndarray, w: np.ndarray,
-                x_ref: np.ndarray, eps: float, scaled: ScaledLp, out: _LpArrays
-                ) -> tuple[int, np.ndarray]:
+def _pass_chunk(prob: QuotientProblems, tp: np.ndarray, part: np.ndarray, ws: np.ndarray,
+                w: np.ndarray, x_ref: np.ndarray, eps: float, scaled: ScaledLp,
+                out: _LpArrays) -> tuple[int, np.ndarray]:
     """One pass of the problems ``part`` (sorted): the LP over their working sets (written
     to ``out``), then their terms outside the set that are near or beyond their bound at
     the LP's point. Returns (simplex iterations, those terms' rows, ascending). Every row's
-    and problem's arithmetic is the same whatever the chunk (the chunks change no bit)."""
-    tp = prob.term_problem
+    and problem's arithmetic is the same whatever the chunk (the chunks change no bit);
+    ``tp``: ``prob.term_problem``, made once for every chunk."""
     all_rows, _ = group_rows(prob.offsets, part)
     rows = all_rows[ws[all_rows]]
     sub = _rows_of(prob, rows, np.searchsorted(part, tp[rows]), part.size)
@@ -144,11 +163,12 @@ def _pass_chunk(prob: QuotientProblems, part: np.ndarray, ws: np.ndarray, w: np.
     if all_rows.size and all_rows[-1] - all_rows[0] == all_rows.size - 1:
         # consecutive problems (the first pass): their terms are one slice, no gathered copy
         span = slice(int(all_rows[0]), int(all_rows[-1]) + 1)
-        near = (box_excess(prob, out.x, w[span], eps, span) > margin) & ~ws[span] \
+        near = (box_excess(prob, out.x, w[span], eps, span, tp) > margin) & ~ws[span] \
             & (out.status[tp[span]] == SOLVED)
         return int(its.sum()), span.start + np.flatnonzero(near)
     outside = all_rows[~ws[all_rows] & (out.status[tp[all_rows]] == SOLVED)]
-    return int(its.sum()), outside[box_excess(prob, out.x, w[outside], eps, outside) > margin]
+    return int(its.sum()), outside[box_excess(prob, out.x, w[outside], eps, outside, tp)
+                                      > margin]
 
 
 def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
@@ -163,18 +183,19 @@ def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
     out = _LpArrays(np.zeros(Q, dtype=np.int8), np.array(x_ref, dtype=np.float64, copy=True),
                     np.zeros(M), np.zeros(M))
     iterations = 0
-    ws, w = _first_working_set(prob, x_ref, eps)
+    tp = prob.term_problem
+    ws, w = _first_working_set(prob, x_ref, eps, tp)
     todo = np.arange(Q, dtype=np.int64)
     for p in range(MAX_PASSES + 1):
         if p == MAX_PASSES:
             ws[group_rows(prob.offsets, todo)[0]] = True
         terms = int(np.sum(prob.offsets[todo + 1] - prob.offsets[todo]))
         parts = over_chunks(todo.size, lambda q0, q1: _pass_chunk(
-            prob, todo[q0:q1], ws, w, x_ref, eps, scaled, out), terms)
+            prob, tp, todo[q0:q1], ws, w, x_ref, eps, scaled, out), terms)
         iterations += sum(k for k, _ in parts)
         near = np.concatenate([rows for _, rows in parts])
         if near.size == 0:
             break
         ws[near] = True
-        todo = np.unique(prob.term_problem[near])
+        todo = np.unique(tp[near])
     return out.status == SOLVED, out.slack, out.dual, out.x, iterations
