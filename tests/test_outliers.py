@@ -443,6 +443,47 @@ def test_working_set_lp_has_the_full_lps_optimum_and_certificate(long_dirty, mon
     assert np.all(per(inside.slack)[has] > 1e-7)
 
 
+def test_outlier_stage_arrays_do_not_depend_on_the_chunks(long_dirty, monkeypatch):
+    """The working-set LP (its passes over chunks of problems on threads), the residual
+    norms and the masked problems' copies: the same bits over many chunks as over one, and
+    the norms those of ``prob.residuals``; the fast path's errors (``left_to_robust``),
+    taken at a point where two problems moved, are computed again for those two only."""
+    from ects_cli.solvers import kernels
+    from ects_cli.solvers.outliers import lp, masked_problems
+    from ects_cli.solvers.outliers.working_set import solve_long_problems
+    from ects_cli.solvers.robust_first import left_to_robust
+
+    _, _, _, prob, x = long_dirty
+    keep = np.ones(prob.num_terms, dtype=bool)
+    keep[::7] = False
+    order = np.arange(prob.num_problems)
+
+    def arrays(threads: int) -> list[np.ndarray]:
+        monkeypatch.setattr(kernels.nb, "get_num_threads", lambda: threads)
+        solved, slack, dual, xw, _ = solve_long_problems(prob, x, THRESHOLD, lp._scaled_rows)
+        whole, rows = masked_problems(prob, order, keep)
+        back, _ = masked_problems(prob, order[::-1], keep)
+        return [solved, slack, dual, xw, *residual_norms(prob, x), whole.A, whole.b, rows,
+                back.B, back.offsets]
+
+    one = arrays(1)
+    monkeypatch.setattr(kernels, "_MIN_CHUNK", 1)
+    monkeypatch.setattr(kernels, "_MIN_CHUNK_TERMS", 1)
+    many = arrays(4)
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)
+    r, depth = prob.residuals(x)
+    np.testing.assert_array_equal(one[4], np.where(depth > 0, np.sqrt(np.einsum(
+        "mj,mj->m", r, r)), np.inf))
+    np.testing.assert_array_equal(one[5], depth)
+    left, errors = left_to_robust(prob, x, THRESHOLD)
+    assert left.any() and errors is not None
+    moved = x.copy()
+    moved[[3, 17]] += 0.5
+    for got, want in zip(errors.at(prob, moved), residual_norms(prob, moved)):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_robust_long_tracks_goals_and_certificates_of_the_written_points(long_dirty):
     """--robust on 60-view tracks: every displaced observation removed, <= 1 % of the clean
     ones (within 2 px at the clean optimum); the tracks the fast path left to the outlier

@@ -420,7 +420,9 @@ def _robust_stage(result: Estimate, prob: QuotientProblems, st: Solve,
                                                     max_rounds=ro.max_rounds,
                                                     strategy=ro.strategy,
                                                     refine_max_terms=ro.refine_max_terms),
-                             resolve=left)
+                             resolve=left,
+                             errors=None if st.errors is None else
+                             st.errors.at(st.sub, result.x[good]))
         kept = np.ones(prob.num_terms, dtype=bool)
         kept[group_rows(prob.offsets, good)[0]] = rr.kept
         result.x[good] = rr.x

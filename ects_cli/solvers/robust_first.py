@@ -26,14 +26,37 @@ from .outliers import residual_norms
 from .outliers.removal import long_tracks
 
 
-def left_to_robust(prob: QuotientProblems, x: np.ndarray, threshold_px: float) -> np.ndarray:
+@dataclasses.dataclass
+class ErrorsAt:
+    """The residual norms and depths (M,) of a set's terms at x (Q, n) (``residual_norms``):
+    the outlier stage's first errors where its start is still this x."""
+
+    x: np.ndarray
+    norm: np.ndarray
+    depth: np.ndarray
+
+    def at(self, prob: QuotientProblems, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``residual_norms(prob, x)``: these (handed over), computed again only for the
+        problems whose x differs (each row's value is the same either way)."""
+        same = np.ascontiguousarray(x).view(np.int64) == self.x.view(np.int64)   # bit for bit
+        moved = np.flatnonzero(~same.all(axis=1))
+        if moved.size:
+            rows, _ = group_rows(prob.offsets, moved)
+            self.norm[rows], self.depth[rows] = residual_norms(prob.subset(moved), x[moved])
+        return self.norm, self.depth
+
+
+def left_to_robust(prob: QuotientProblems, x: np.ndarray, threshold_px: float
+                   ) -> tuple[np.ndarray, ErrorsAt | None]:
     """(Q,) bool: the long tracks (``outliers.removal.long_tracks``) with a term outside
-    ``threshold_px`` at x (or behind its camera), which the outlier stage re-solves."""
+    ``threshold_px`` at x (or behind its camera), which the outlier stage re-solves; and
+    the errors at x it computed (None: none)."""
     long = long_tracks(prob, np.diff(prob.offsets))
     if not long.any():
-        return long
-    norm, _ = residual_norms(prob, x)
-    return long & np.logical_or.reduceat(~(norm <= threshold_px), prob.offsets[:-1])
+        return long, None
+    norm, depth = residual_norms(prob, x)
+    left = long & np.logical_or.reduceat(~(norm <= threshold_px), prob.offsets[:-1])
+    return left, ErrorsAt(x.copy(), norm, depth)
 
 
 def unchecked_certificate(prob: QuotientProblems, x: np.ndarray) -> CertificateResult:

@@ -17,7 +17,7 @@ from .box import bounding_boxes, delta_from_cost, diversification_delta
 from .certificate import CertificateReason, CertificateResult, certify_minima
 from .ects import ects_intensify
 from .local import CONVERGED_FTOL, polish_l2, polish_linf
-from .robust_first import left_to_robust, with_certified_part
+from .robust_first import ErrorsAt, left_to_robust, with_certified_part
 
 if TYPE_CHECKING:
     from .pipeline import Estimate, EstimationOptions, PolishHook, RadiusFn
@@ -51,6 +51,9 @@ class Solve:
     left_to_robust: np.ndarray | None = None
     """(S,) bool, ``robust``: problems the fast path neither certified nor searched, which
     the outlier stage re-solves (``robust_first``)."""
+    errors: ErrorsAt | None = None
+    """``robust``: the residual norms the fast path computed at its point (the outlier
+    stage starts from them where its x is still that point)."""
 
 
 @dataclass
@@ -87,8 +90,8 @@ def _fast_path(st: Solve, result: Estimate, options: EstimationOptions) -> None:
         st.cost = st.fast_cost
     # --robust: a long track with a term outside the threshold is solved again, globally,
     # by the outlier stage over the terms it keeps: not certified or searched here
-    skip = np.zeros(sub.num_problems, dtype=bool) if options.robust is None else \
-        left_to_robust(sub, st.xn, options.robust.threshold_px)
+    skip, st.errors = (np.zeros(sub.num_problems, dtype=bool), None) \
+        if options.robust is None else left_to_robust(sub, st.xn, options.robust.threshold_px)
     st.left_to_robust = skip
     with stage(timings, "certify"):
         if skip.any():

@@ -168,6 +168,14 @@ class RemovalOptions:
     kept terms, 50 steps, the lower kept)."""
 
 
+@dataclass(frozen=True)
+class StageStart:
+    """What the solve before ``remove_outliers`` hands it: ``resolve`` and ``errors``."""
+
+    resolve: np.ndarray | None = None
+    errors: tuple[np.ndarray, np.ndarray] | None = None
+
+
 @dataclass
 class _RemovalState:
     """Everything the passes of ``remove_outliers`` read and change (M terms, Q problems)."""
@@ -198,9 +206,9 @@ class _RemovalState:
     @classmethod
     def start(cls, prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
               kept: np.ndarray | None, options: RemovalOptions, timings: dict[str, float],
-              resolve: np.ndarray | None = None) -> "_RemovalState":
+              before: StageStart) -> "_RemovalState":
         """The state before the first round: problems with too few kept terms dropped, the
-        problems ``resolve`` (Q,) bool due for the global solve."""
+        problems ``before.resolve`` (Q,) bool due for the global solve."""
         Q, M = prob.num_problems, prob.num_terms
         x = np.array(x, dtype=np.float64, copy=True)
         kept = np.ones(M, dtype=bool) if kept is None else np.array(kept, dtype=bool, copy=True)
@@ -209,9 +217,9 @@ class _RemovalState:
         dropped = np.add.reduceat(kept.astype(np.int64), prob.offsets[:-1]) < options.min_terms
         reason[kept & dropped[tp]] = Removal.PROBLEM_DROPPED
         kept &= ~dropped[tp]
-        norm, depth = residual_norms(prob, x)
-        pending = np.zeros(Q, dtype=bool) if resolve is None else \
-            np.asarray(resolve, dtype=bool) & ~dropped
+        norm, depth = residual_norms(prob, x) if before.errors is None else before.errors
+        pending = np.zeros(Q, dtype=bool) if before.resolve is None else \
+            np.asarray(before.resolve, dtype=bool) & ~dropped
         return cls(prob, float(threshold_px), options, solve, x, kept, reason, dropped,
                    dropped.copy(), norm, depth, pending, timings)
 
@@ -417,7 +425,8 @@ def _result(st: _RemovalState) -> RobustResult:
 
 def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn, x: np.ndarray,
                     kept: np.ndarray | None = None, options: RemovalOptions | None = None,
-                    resolve: np.ndarray | None = None) -> RobustResult:
+                    resolve: np.ndarray | None = None,
+                    errors: tuple[np.ndarray, np.ndarray] | None = None) -> RobustResult:
     """Detach outlier terms until every kept term of every problem is within the threshold.
 
     Problems whose solution ``x`` already has every kept residual norm within
@@ -446,6 +455,7 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         options: ``RemovalOptions`` (default: its defaults).
         resolve: (Q,) bool, problems solved globally even where no term is removed (the
             pipeline's tracks whose first solve left them to this stage: ``robust_first``).
+        errors: ``residual_norms(prob, x)``, where the caller has them (handed over).
     Returns:
         ``RobustResult``; removed terms are only masked, the input arrays are not changed.
     """
@@ -458,7 +468,8 @@ def remove_outliers(prob: QuotientProblems, threshold_px: float, solve: SolveFn,
         raise ValueError("strategy must be 'refine' or 'olsson'")
     timings = {"lp": 0.0, "refine": 0.0, "local": 0.0, "solve": 0.0}
     with stage(timings, "total"):
-        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings, resolve)
+        st = _RemovalState.start(prob, threshold_px, solve, x, kept, o, timings,
+                                 StageStart(resolve, errors))
         rounds_left, readmit_done, global_passes = True, not o.readmit, 0
         while True:
             todo = st.problems_outside()

@@ -130,10 +130,20 @@ def _rows_of(prob: QuotientProblems, rows: np.ndarray, owner: np.ndarray, count:
 
 
 @dataclass
-class _LpArrays:
-    """The working-set LP's outputs, filled pass by pass (each chunk of problems writes
-    its own rows: the chunks run side by side on threads)."""
+class _WorkingSetLp:
+    """The working-set LP of a set of long problems, filled pass by pass (each chunk of
+    problems writes its own rows of the outputs: the chunks run side by side on threads)."""
 
+    prob: QuotientProblems
+    tp: np.ndarray
+    """(M,) ``prob.term_problem``, made once for every chunk."""
+    x_ref: np.ndarray
+    eps: float
+    scaled: ScaledLp
+    ws: np.ndarray
+    """(M,) bool: the working set (grown between passes)."""
+    w: np.ndarray
+    """(M,) the terms' weights (``_first_working_set``)."""
     status: np.ndarray
     """(Q,) int8 the kernel's status of each problem's last pass."""
     x: np.ndarray
@@ -143,31 +153,29 @@ class _LpArrays:
     """(M,) each term's slack and summed |row dual| (zero outside the final set)."""
 
 
-def _pass_chunk(prob: QuotientProblems, tp: np.ndarray, part: np.ndarray, ws: np.ndarray,
-                w: np.ndarray, x_ref: np.ndarray, eps: float, scaled: ScaledLp,
-                out: _LpArrays) -> tuple[int, np.ndarray]:
+def _pass_chunk(lp: _WorkingSetLp, part: np.ndarray) -> tuple[int, np.ndarray]:
     """One pass of the problems ``part`` (sorted): the LP over their working sets (written
-    to ``out``), then their terms outside the set that are near or beyond their bound at
+    to ``lp``), then their terms outside the set that are near or beyond their bound at
     the LP's point. Returns (simplex iterations, those terms' rows, ascending). Every row's
-    and problem's arithmetic is the same whatever the chunk (the chunks change no bit);
-    ``tp``: ``prob.term_problem``, made once for every chunk."""
+    and problem's arithmetic is the same whatever the chunk (the chunks change no bit)."""
+    prob, tp, ws, w, eps = lp.prob, lp.tp, lp.ws, lp.w, lp.eps
     all_rows, _ = group_rows(prob.offsets, part)
     rows = all_rows[ws[all_rows]]
     sub = _rows_of(prob, rows, np.searchsorted(part, tp[rows]), part.size)
-    G, h, S = scaled(sub, x_ref[part], eps)
+    G, h, S = lp.scaled(sub, lp.x_ref[part], eps)
     st, its, y, s_sub, row_dual = solve_slack_lps(G, h, sub.offsets, serial=True)
-    out.status[part] = st
-    out.x[part] = x_ref[part] + np.einsum("qij,qj->qi", S, y)
-    out.slack[rows], out.dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
+    lp.status[part] = st
+    lp.x[part] = lp.x_ref[part] + np.einsum("qij,qj->qi", S, y)
+    lp.slack[rows], lp.dual[rows] = s_sub, np.abs(row_dual).sum(axis=1)
     margin = -max(JOIN_SHARE * eps, FEAS_TOL)
     if all_rows.size and all_rows[-1] - all_rows[0] == all_rows.size - 1:
         # consecutive problems (the first pass): their terms are one slice, no gathered copy
         span = slice(int(all_rows[0]), int(all_rows[-1]) + 1)
-        near = (box_excess(prob, out.x, w[span], eps, span, tp) > margin) & ~ws[span] \
-            & (out.status[tp[span]] == SOLVED)
+        near = (box_excess(prob, lp.x, w[span], eps, span, tp) > margin) & ~ws[span] \
+            & (lp.status[tp[span]] == SOLVED)
         return int(its.sum()), span.start + np.flatnonzero(near)
-    outside = all_rows[~ws[all_rows] & (out.status[tp[all_rows]] == SOLVED)]
-    return int(its.sum()), outside[box_excess(prob, out.x, w[outside], eps, outside, tp)
+    outside = all_rows[~ws[all_rows] & (lp.status[tp[all_rows]] == SOLVED)]
+    return int(its.sum()), outside[box_excess(prob, lp.x, w[outside], eps, outside, tp)
                                       > margin]
 
 
@@ -180,22 +188,21 @@ def solve_long_problems(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
     ``lp._solve_compiled``: solved (Q,) bool, slack (M,), dual (M,) (zero outside the
     final set), x (Q, n) and the simplex iterations."""
     Q, M = prob.num_problems, prob.num_terms
-    out = _LpArrays(np.zeros(Q, dtype=np.int8), np.array(x_ref, dtype=np.float64, copy=True),
-                    np.zeros(M), np.zeros(M))
-    iterations = 0
     tp = prob.term_problem
     ws, w = _first_working_set(prob, x_ref, eps, tp)
+    lp = _WorkingSetLp(prob, tp, x_ref, eps, scaled, ws, w, np.zeros(Q, dtype=np.int8),
+                       np.array(x_ref, dtype=np.float64, copy=True), np.zeros(M), np.zeros(M))
+    iterations = 0
     todo = np.arange(Q, dtype=np.int64)
     for p in range(MAX_PASSES + 1):
         if p == MAX_PASSES:
             ws[group_rows(prob.offsets, todo)[0]] = True
         terms = int(np.sum(prob.offsets[todo + 1] - prob.offsets[todo]))
-        parts = over_chunks(todo.size, lambda q0, q1: _pass_chunk(
-            prob, tp, todo[q0:q1], ws, w, x_ref, eps, scaled, out), terms)
+        parts = over_chunks(todo.size, lambda q0, q1: _pass_chunk(lp, todo[q0:q1]), terms)
         iterations += sum(k for k, _ in parts)
         near = np.concatenate([rows for _, rows in parts])
         if near.size == 0:
             break
         ws[near] = True
         todo = np.unique(tp[near])
-    return out.status == SOLVED, out.slack, out.dual, out.x, iterations
+    return lp.status == SOLVED, lp.slack, lp.dual, lp.x, iterations
