@@ -241,11 +241,29 @@ class _StartChoice:
     refused: np.ndarray
 
 
+def _in_front_where(prob: QuotientProblems, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(Q,) ``prob.in_front(x)`` where ``ok`` (False elsewhere): over those problems alone
+    where they are few (each problem's test is its own)."""
+    idx = np.flatnonzero(ok)
+    if 4 * idx.size >= ok.size:
+        return prob.in_front(np.where(ok[:, None], x, 0.0))
+    front = np.zeros(ok.size, dtype=bool)
+    if idx.size:
+        front[idx] = prob.subset(idx).in_front(x[idx])
+    return front
+
+
 def _take_candidate(prob: QuotientProblems, c: _StartChoice, k: int, x: np.ndarray,
                     ok: np.ndarray, rule: str,
                     reject: Callable[[QuotientProblems, np.ndarray], np.ndarray] | None) -> None:
     """Take candidate k (x, ok) where it is usable and preferred by ``rule``."""
-    usable = ok & prob.in_front(np.where(ok[:, None], x, 0.0))
+    if rule == "first_in_front":
+        # only the problems still without a start can take it: the others' check is not
+        # needed (the outlier stage's re-solves: a second start none of them takes)
+        ok = ok & (c.index < 0)
+        if not ok.any():
+            return
+    usable = ok & _in_front_where(prob, x, ok)
     if reject is not None and usable.any():
         no = usable & reject(prob, np.where(usable[:, None], x, 0.0))
         c.refused |= no
