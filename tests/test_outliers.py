@@ -484,6 +484,25 @@ def test_outlier_stage_arrays_do_not_depend_on_the_chunks(long_dirty, monkeypatc
         np.testing.assert_array_equal(got, want)
 
 
+def test_lp_scaling_keeps_the_einsum_arithmetic(long_dirty):
+    """The slack LP's scaling: the Gram matrices' lower triangle (``_gram_lower``, what
+    eigh reads) and U are einsum's to the bit."""
+    from ects_cli.solvers.outliers import lp
+
+    _, _, _, prob, x = long_dirty
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(prob.num_terms, 2, 3)) * 10.0 ** rng.uniform(-4, 4, (prob.num_terms, 1, 1))
+    full = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), prob.offsets[:-1], axis=0)
+    k, l = np.tril_indices(3)
+    np.testing.assert_array_equal(lp._gram_lower(J, prob.offsets)[:, k, l], full[:, k, l])
+    U, _, _, _, S = lp._scaling(prob, x)
+    d0 = np.abs(np.einsum("mk,mk->m", prob.B, x[prob.term_problem]) + prob.b)
+    dmax = np.maximum.reduceat(d0, prob.offsets[:-1])[prob.term_problem]
+    c = 1.0 / np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
+    np.testing.assert_array_equal(
+        U, np.einsum("mjk,mkl->mjl", prob.A, S[prob.term_problem]) * c[:, None, None])
+
+
 def test_robust_long_tracks_goals_and_certificates_of_the_written_points(long_dirty):
     """--robust on 60-view tracks: every displaced observation removed, <= 1 % of the clean
     ones (within 2 px at the clean optimum); the tracks the fast path left to the outlier
