@@ -11,11 +11,11 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ...csr import group_rows, offsets_from_lengths
+from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..highs import quiet_highs
-from ..kernels import over_chunks
 from .slack_simplex import SOLVED, solve_slack_lps
+from .term_rows import masked_problems, residual_norms
 from .working_set import WORKING_SET_MIN_TERMS, solve_long_problems
 
 #: a term's slack (pixels) above this makes it an outlier candidate
@@ -57,74 +57,6 @@ class OutlierLpResult:
     """Problems solved by the compiled dual simplex (``solver='compiled'``)."""
     iterations: int = 0
     """Simplex (or IPM) iterations over all LPs."""
-
-
-def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarray
-                    ) -> tuple[QuotientProblems, np.ndarray]:
-    """The given problems over their terms where ``keep`` (M,) holds.
-
-    Every listed problem must keep at least one term. Returns the problems (in the order
-    of ``problems``) and the (M',) rows of ``prob`` their terms come from.
-    """
-    problems = np.asarray(problems, dtype=np.int64)
-    whole = problems.size == prob.num_problems and \
-        np.array_equal(problems, np.arange(problems.size))
-    if whole and keep.all():
-        return prob, np.arange(prob.num_terms)      # all of it: no gathered copy
-    if whole:
-        # every problem, in order: the kept rows as they lie (the same rows and counts)
-        rows = np.flatnonzero(keep)
-        running = np.concatenate([[0], np.cumsum(keep, dtype=np.int64)])
-        counts = running[prob.offsets[1:]] - running[prob.offsets[:-1]]
-    else:
-        lengths = np.diff(prob.offsets)[problems]
-        off = offsets_from_lengths(lengths)
-        rows = np.repeat(prob.offsets[problems] - off[:-1], lengths) + np.arange(off[-1])
-        owner = np.repeat(np.arange(problems.size), lengths)
-        sel = keep[rows]
-        rows, owner = rows[sel], owner[sel]
-        counts = np.bincount(owner, minlength=problems.size)
-    if np.any(counts < 1):
-        raise ValueError("masked_problems: a problem keeps no term")
-    return gathered_terms(prob, rows, offsets_from_lengths(counts)), rows
-
-
-def gathered_terms(prob: QuotientProblems, rows: np.ndarray, offsets: np.ndarray
-                   ) -> QuotientProblems:
-    """The problems of offsets ``offsets`` over the terms ``rows`` of ``prob``: the copies
-    made over chunks of the rows on threads (a copy is a copy: the same bits)."""
-    parts = (prob.A, prob.a, prob.B, prob.b)
-    out = [np.empty((rows.size,) + p.shape[1:], dtype=p.dtype) for p in parts]
-
-    def copy(r0: int, r1: int) -> None:
-        for src, dst in zip(parts, out):
-            np.take(src, rows[r0:r1], axis=0, out=dst[r0:r1])
-    over_chunks(rows.size, copy)
-    return QuotientProblems(*out, offsets)
-
-
-def residual_norms(prob: QuotientProblems, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) reprojection error ||r_i|| (inf where the depth is <= 0) and (M,) depths at x,
-    over chunks of the problems on threads (``_norms_of``)."""
-    M = prob.num_terms
-    norm, depth = np.empty(M), np.empty(M)
-    tp = prob.term_problem
-    over_chunks(prob.num_problems, lambda q0, q1: _norms_of(
-        prob, x, tp, slice(int(prob.offsets[q0]), int(prob.offsets[q1])), norm, depth), M)
-    return norm, depth
-
-
-def _norms_of(prob: QuotientProblems, x: np.ndarray, tp: np.ndarray, span: slice,
-              norm: np.ndarray, depth: np.ndarray) -> None:
-    """``residual_norms`` of the terms ``span``, written to their rows of norm and depth:
-    ``prob.residuals``' arithmetic row by row (the chunks change no bit)."""
-    xe = x[tp[span]]
-    num = np.einsum("mjk,mk->mj", prob.A[span], xe) + prob.a[span]
-    d = np.einsum("mk,mk->m", prob.B[span], xe) + prob.b[span]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = num / d[:, None]
-    norm[span] = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
-    depth[span] = d
 
 
 def _scaling(prob: QuotientProblems, x_ref: np.ndarray
