@@ -144,9 +144,12 @@ def _slack_lp_coefficients(U: np.ndarray, u0: np.ndarray, D: np.ndarray, dd0: np
     """Per term i, coordinate j, sign e, the row (e U_ij - eps D_i) y - s_i <= eps dd0_i -
     e u0_ij: its y coefficients G (M, 4, n) and right-hand sides h (M, 4)."""
     eD = eps * D
-    G = np.stack([U[:, 0] - eD, -U[:, 0] - eD, U[:, 1] - eD, -U[:, 1] - eD], axis=1)
     ed = eps * dd0
-    h = np.stack([ed - u0[:, 0], ed + u0[:, 0], ed - u0[:, 1], ed + u0[:, 1]], axis=1)
+    G, h = np.empty((U.shape[0], 4, U.shape[2])), np.empty((U.shape[0], 4))
+    for q, (j, e) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
+        # the rows e U_j - eps D and their sides eps dd0 - e u0_j, written in place
+        G[:, q] = (U[:, j] if e > 0 else -U[:, j]) - eD
+        h[:, q] = ed - u0[:, j] if e > 0 else ed + u0[:, j]
     return G, h
 
 
