@@ -77,22 +77,26 @@ def _scaling(prob: QuotientProblems, x_ref: np.ndarray
     r = num * c[:, None]
     J = (prob.A - r[:, :, None] * (prob.B * np.sign(d0 + (d0 == 0))[:, None])[:, None, :]) \
         * c[:, None, None]
-    ev, V = np.linalg.eigh(_gram_lower(J, prob.offsets))
+    ev, V = np.linalg.eigh(_gram_lower(J, prob.offsets) if prob.n == 3 else np.add.reduceat(
+        np.einsum("mjk,mjl->mkl", J, J), prob.offsets[:-1], axis=0))
     # a nearly unresolved direction (tiny baseline) must not blow the scale up without bound
     ev = np.maximum(ev, 1e-8 * np.maximum(ev[:, -1:], 1e-300))
     S = np.einsum("qij,qj,qkj->qik", V, 1.0 / np.sqrt(ev), V)
     St = S[tt]
-    # einsum's order (k = 0, 1, 2, summed left to right), in fewer passes over memory
-    AS = prob.A[:, :, 0, None] * St[:, None, 0, :]
-    AS += prob.A[:, :, 1, None] * St[:, None, 1, :]
-    AS += prob.A[:, :, 2, None] * St[:, None, 2, :]
+    if prob.n == 3:
+        # einsum's order (k = 0, 1, 2, summed left to right), in fewer passes over memory
+        AS = prob.A[:, :, 0, None] * St[:, None, 0, :]
+        AS += prob.A[:, :, 1, None] * St[:, None, 1, :]
+        AS += prob.A[:, :, 2, None] * St[:, None, 2, :]
+    else:
+        AS = np.einsum("mjk,mkl->mjl", prob.A, St)
     U = AS * c[:, None, None]
     D = np.einsum("mk,mkl->ml", prob.B, St) * c[:, None]
     return U, r, D, d0 * c, S
 
 
 def _gram_lower(J: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """(Q, 3, 3) the sum of J_m^T J_m over each problem's terms (J (M, 2, 3)): its lower
+    """(Q, 3, 3) (n = 3) the sum of J_m^T J_m over each problem's terms (J (M, 2, 3)): its lower
     triangle, what ``eigh`` reads, as ``np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J),
     offsets[:-1], axis=0)`` gives it (the same sums in the same order); the rest zero."""
     k, l = np.tril_indices(3)

@@ -45,13 +45,20 @@ FAILED = 2
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
-    """Dual simplex on terms a..b of G (M, 4, n), h (M, 4); returns (status, iterations)."""
+    """Dual simplex on terms a..b of G (M, 4, n), h (M, 4); returns (status, iterations).
+
+    The tableau is held transposed (TT[c] is column c, over the rows), so a pivot's update
+    of every row runs down contiguous columns; each entry gets the arithmetic it had in
+    the row-major form (T[i, c] -= f_i T[r, c] where f_i != 0), so the same bits."""
     N = b - a
     m = 4 * N
     k = n + N
-    T = np.zeros((m, k))
+    TT = np.zeros((k, m))
     beta = np.empty(m)
     d = np.zeros(k)
+    fb = np.empty(m)
+    zr = np.empty(m, dtype=np.int64)
+    save = np.empty(m * k)
     basis = np.empty(m, dtype=np.int64)      # variable in each row: y j < n, s n + i, t n + N + r
     nonb = np.empty(k, dtype=np.int64)
     nz = np.empty(k, dtype=np.int64)
@@ -59,8 +66,8 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
         for q in range(4):
             r = 4 * i + q
             for j in range(n):
-                T[r, j] = G[a + i, q, j]
-            T[r, n + i] = -1.0
+                TT[j, r] = G[a + i, q, j]
+            TT[n + i, r] = -1.0
             beta[r] = h[a + i, q]
             basis[r] = n + N + r
     for c in range(k):
@@ -84,7 +91,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
         best_free = PIVOT_TOL
         for c in range(k):
             if nonb[c] < n:
-                av = abs(T[r, c])
+                av = abs(TT[c, r])
                 if av > best_free:
                     best_free = av
                     c_in = c
@@ -93,7 +100,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
             best_piv = 0.0
             for c in range(k):
                 if nonb[c] >= n:
-                    p = T[r, c]
+                    p = TT[c, r]
                     if p < -PIVOT_TOL:
                         ratio = d[c] / (-p)
                         if ratio < best or (ratio == best and -p > best_piv):
@@ -102,35 +109,54 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
                             c_in = c
         if c_in < 0:
             break                             # primal infeasible: impossible for this LP
-        p = T[r, c_in]
+        p = TT[c_in, r]
         inv = 1.0 / p
-        # pivot row r: x_B(r) becomes nonbasic in column c_in. The pivot row is sparse (a
-        # term's row slack touches the n unknowns, its own s and the columns of earlier
-        # pivots), so the update runs over its nonzero columns only
+        # pivot row r: x_B(r) becomes nonbasic in column c_in; the update runs over the
+        # pivot row's nonzero columns only (a term's row slack touches the n unknowns, its
+        # own s and the columns of earlier pivots)
         nnz = 0
         for c in range(k):
-            if T[r, c] != 0.0 and c != c_in:
+            if TT[c, r] != 0.0 and c != c_in:
                 nz[nnz] = c
                 nnz += 1
-                T[r, c] *= inv
-        T[r, c_in] = inv
+                TT[c, r] *= inv
+        TT[c_in, r] = inv
         beta[r] *= inv
+        colf = TT[c_in]
+        nzero = 0
         for i in range(m):
-            if i == r:
-                continue
-            f = T[i, c_in]
-            if f == 0.0:
-                continue
-            for j in range(nnz):
-                c = nz[j]
-                T[i, c] -= f * T[r, c]
-            T[i, c_in] = -f * inv
-            beta[i] -= f * beta[r]
+            fb[i] = colf[i]
+            if colf[i] == 0.0 or i == r:
+                zr[nzero] = i
+                nzero += 1
+        fb[r] = 0.0
+        # the rows whose factor is zero (and row r) keep their values: saved, updated with
+        # the rest (a loop without a branch), then put back
+        for j in range(nnz):
+            c = nz[j]
+            for z in range(nzero):
+                save[j * m + z] = TT[c, zr[z]]
+        for j in range(nnz):
+            c = nz[j]
+            pc = TT[c, r]
+            col = TT[c]
+            for i in range(m):
+                col[i] -= fb[i] * pc
+        for j in range(nnz):
+            c = nz[j]
+            for z in range(nzero):
+                TT[c, zr[z]] = save[j * m + z]
+        br = beta[r]
+        for i in range(m):
+            f = fb[i]
+            if f != 0.0:
+                colf[i] = -f * inv
+                beta[i] -= f * br
         f = d[c_in]
         if f != 0.0:
             for j in range(nnz):
                 c = nz[j]
-                d[c] -= f * T[r, c]
+                d[c] -= f * TT[c, r]
         d[c_in] = -f * inv
         v = basis[r]
         basis[r] = nonb[c_in]
