@@ -8,7 +8,8 @@ The LP in this form has a dual-feasible basis for free: the row slacks t_r basic
 s = 0 nonbasic, reduced costs 0 (y) and 1 (s) >= 0. The dual simplex then only has to
 restore primal feasibility (t_r >= 0, s_i >= 0), and the free y never leave the basis once
 in (a free basic variable is never infeasible). The tableau is the condensed (Tucker) one,
-4N rows by n + N nonbasic columns: 68 x 20 for a 17-view track, so one problem is a few
+4N rows by n + N nonbasic columns (held transposed: ``_solve_one``): 68 x 20 for a
+17-view track, so one problem is a few
 microseconds and a compiled loop over problems (chunks of them on threads,
 ``kernels.over_chunks``) replaces one HiGHS call per block.
 
