@@ -11,10 +11,11 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ...csr import group_rows, offsets_from_lengths
+from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..highs import quiet_highs
 from .slack_simplex import SOLVED, solve_slack_lps
+from .term_rows import masked_problems, residual_norms
 from .working_set import WORKING_SET_MIN_TERMS, solve_long_problems
 
 #: a term's slack (pixels) above this makes it an outlier candidate
@@ -58,38 +59,6 @@ class OutlierLpResult:
     """Simplex (or IPM) iterations over all LPs."""
 
 
-def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarray
-                    ) -> tuple[QuotientProblems, np.ndarray]:
-    """The given problems over their terms where ``keep`` (M,) holds.
-
-    Every listed problem must keep at least one term. Returns the problems (in the order
-    of ``problems``) and the (M',) rows of ``prob`` their terms come from.
-    """
-    problems = np.asarray(problems, dtype=np.int64)
-    if problems.size == prob.num_problems and np.array_equal(problems, np.arange(problems.size)) \
-            and keep.all():
-        return prob, np.arange(prob.num_terms)      # all of it: no gathered copy
-    lengths = np.diff(prob.offsets)[problems]
-    off = offsets_from_lengths(lengths)
-    rows = np.repeat(prob.offsets[problems] - off[:-1], lengths) + np.arange(off[-1])
-    owner = np.repeat(np.arange(problems.size), lengths)
-    sel = keep[rows]
-    rows, owner = rows[sel], owner[sel]
-    counts = np.bincount(owner, minlength=problems.size)
-    if np.any(counts < 1):
-        raise ValueError("masked_problems: a problem keeps no term")
-    new_off = offsets_from_lengths(counts)
-    return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows],
-                            new_off), rows
-
-
-def residual_norms(prob: QuotientProblems, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) reprojection error ||r_i|| (inf where the depth is <= 0) and (M,) depths at x."""
-    r, depth = prob.residuals(x)
-    norm = np.sqrt(np.einsum("mj,mj->m", r, r))
-    return np.where(depth > 0, norm, np.inf), depth
-
-
 def _scaling(prob: QuotientProblems, x_ref: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Recentred, whitened, depth-normalised data of every problem at x_ref (Q, n).
@@ -108,15 +77,33 @@ def _scaling(prob: QuotientProblems, x_ref: np.ndarray
     r = num * c[:, None]
     J = (prob.A - r[:, :, None] * (prob.B * np.sign(d0 + (d0 == 0))[:, None])[:, None, :]) \
         * c[:, None, None]
-    H = np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J), prob.offsets[:-1], axis=0)
-    ev, V = np.linalg.eigh(H)
+    ev, V = np.linalg.eigh(_gram_lower(J, prob.offsets) if prob.n == 3 else np.add.reduceat(
+        np.einsum("mjk,mjl->mkl", J, J), prob.offsets[:-1], axis=0))
     # a nearly unresolved direction (tiny baseline) must not blow the scale up without bound
     ev = np.maximum(ev, 1e-8 * np.maximum(ev[:, -1:], 1e-300))
     S = np.einsum("qij,qj,qkj->qik", V, 1.0 / np.sqrt(ev), V)
     St = S[tt]
-    U = np.einsum("mjk,mkl->mjl", prob.A, St) * c[:, None, None]
+    if prob.n == 3:
+        # einsum's order (k = 0, 1, 2, summed left to right), in fewer passes over memory
+        AS = prob.A[:, :, 0, None] * St[:, None, 0, :]
+        AS += prob.A[:, :, 1, None] * St[:, None, 1, :]
+        AS += prob.A[:, :, 2, None] * St[:, None, 2, :]
+    else:
+        AS = np.einsum("mjk,mkl->mjl", prob.A, St)
+    U = AS * c[:, None, None]
     D = np.einsum("mk,mkl->ml", prob.B, St) * c[:, None]
     return U, r, D, d0 * c, S
+
+
+def _gram_lower(J: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(Q, 3, 3) (n = 3) the sum of J_m^T J_m over each problem's terms (J (M, 2, 3)): its lower
+    triangle, what ``eigh`` reads, as ``np.add.reduceat(np.einsum("mjk,mjl->mkl", J, J),
+    offsets[:-1], axis=0)`` gives it (the same sums in the same order); the rest zero."""
+    k, l = np.tril_indices(3)
+    P = J[:, :, k] * J[:, :, l]
+    H = np.zeros((offsets.size - 1, 3, 3))
+    H[:, k, l] = np.add.reduceat(P[:, 0] + P[:, 1], offsets[:-1], axis=0)
+    return H
 
 
 def _highs_lp(num_col: int, cost: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray,
@@ -161,9 +148,12 @@ def _slack_lp_coefficients(U: np.ndarray, u0: np.ndarray, D: np.ndarray, dd0: np
     """Per term i, coordinate j, sign e, the row (e U_ij - eps D_i) y - s_i <= eps dd0_i -
     e u0_ij: its y coefficients G (M, 4, n) and right-hand sides h (M, 4)."""
     eD = eps * D
-    G = np.stack([U[:, 0] - eD, -U[:, 0] - eD, U[:, 1] - eD, -U[:, 1] - eD], axis=1)
     ed = eps * dd0
-    h = np.stack([ed - u0[:, 0], ed + u0[:, 0], ed - u0[:, 1], ed + u0[:, 1]], axis=1)
+    G, h = np.empty((U.shape[0], 4, U.shape[2])), np.empty((U.shape[0], 4))
+    for q, (j, e) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
+        # the rows e U_j - eps D and their sides eps dd0 - e u0_j, written in place
+        G[:, q] = (U[:, j] if e > 0 else -U[:, j]) - eD
+        h[:, q] = ed - u0[:, j] if e > 0 else ed + u0[:, j]
     return G, h
 
 

@@ -8,7 +8,8 @@ The LP in this form has a dual-feasible basis for free: the row slacks t_r basic
 s = 0 nonbasic, reduced costs 0 (y) and 1 (s) >= 0. The dual simplex then only has to
 restore primal feasibility (t_r >= 0, s_i >= 0), and the free y never leave the basis once
 in (a free basic variable is never infeasible). The tableau is the condensed (Tucker) one,
-4N rows by n + N nonbasic columns: 68 x 20 for a 17-view track, so one problem is a few
+4N rows by n + N nonbasic columns (held transposed: ``_solve_one``): 68 x 20 for a
+17-view track, so one problem is a few
 microseconds and a compiled loop over problems (chunks of them on threads,
 ``kernels.over_chunks``) replaces one HiGHS call per block.
 
@@ -45,13 +46,20 @@ FAILED = 2
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
-    """Dual simplex on terms a..b of G (M, 4, n), h (M, 4); returns (status, iterations)."""
+    """Dual simplex on terms a..b of G (M, 4, n), h (M, 4); returns (status, iterations).
+
+    The tableau is held transposed (TT[c] is column c, over the rows), so a pivot's update
+    of every row runs down contiguous columns; each entry gets the arithmetic it had in
+    the row-major form (T[i, c] -= f_i T[r, c] where f_i != 0), so the same bits."""
     N = b - a
     m = 4 * N
     k = n + N
-    T = np.zeros((m, k))
+    TT = np.zeros((k, m))
     beta = np.empty(m)
     d = np.zeros(k)
+    fb = np.empty(m)
+    zr = np.empty(m, dtype=np.int64)
+    save = np.empty(m * k)
     basis = np.empty(m, dtype=np.int64)      # variable in each row: y j < n, s n + i, t n + N + r
     nonb = np.empty(k, dtype=np.int64)
     nz = np.empty(k, dtype=np.int64)
@@ -59,8 +67,8 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
         for q in range(4):
             r = 4 * i + q
             for j in range(n):
-                T[r, j] = G[a + i, q, j]
-            T[r, n + i] = -1.0
+                TT[j, r] = G[a + i, q, j]
+            TT[n + i, r] = -1.0
             beta[r] = h[a + i, q]
             basis[r] = n + N + r
     for c in range(k):
@@ -84,7 +92,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
         best_free = PIVOT_TOL
         for c in range(k):
             if nonb[c] < n:
-                av = abs(T[r, c])
+                av = abs(TT[c, r])
                 if av > best_free:
                     best_free = av
                     c_in = c
@@ -93,7 +101,7 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
             best_piv = 0.0
             for c in range(k):
                 if nonb[c] >= n:
-                    p = T[r, c]
+                    p = TT[c, r]
                     if p < -PIVOT_TOL:
                         ratio = d[c] / (-p)
                         if ratio < best or (ratio == best and -p > best_piv):
@@ -102,35 +110,54 @@ def _solve_one(G, h, a, b, n, y_out, slack_out, dual_out, max_iter):
                             c_in = c
         if c_in < 0:
             break                             # primal infeasible: impossible for this LP
-        p = T[r, c_in]
+        p = TT[c_in, r]
         inv = 1.0 / p
-        # pivot row r: x_B(r) becomes nonbasic in column c_in. The pivot row is sparse (a
-        # term's row slack touches the n unknowns, its own s and the columns of earlier
-        # pivots), so the update runs over its nonzero columns only
+        # pivot row r: x_B(r) becomes nonbasic in column c_in; the update runs over the
+        # pivot row's nonzero columns only (a term's row slack touches the n unknowns, its
+        # own s and the columns of earlier pivots)
         nnz = 0
         for c in range(k):
-            if T[r, c] != 0.0 and c != c_in:
+            if TT[c, r] != 0.0 and c != c_in:
                 nz[nnz] = c
                 nnz += 1
-                T[r, c] *= inv
-        T[r, c_in] = inv
+                TT[c, r] *= inv
+        TT[c_in, r] = inv
         beta[r] *= inv
+        colf = TT[c_in]
+        nzero = 0
         for i in range(m):
-            if i == r:
-                continue
-            f = T[i, c_in]
-            if f == 0.0:
-                continue
-            for j in range(nnz):
-                c = nz[j]
-                T[i, c] -= f * T[r, c]
-            T[i, c_in] = -f * inv
-            beta[i] -= f * beta[r]
+            fb[i] = colf[i]
+            if colf[i] == 0.0 or i == r:
+                zr[nzero] = i
+                nzero += 1
+        fb[r] = 0.0
+        # the rows whose factor is zero (and row r) keep their values: saved, updated with
+        # the rest (a loop without a branch), then put back
+        for j in range(nnz):
+            c = nz[j]
+            for z in range(nzero):
+                save[j * m + z] = TT[c, zr[z]]
+        for j in range(nnz):
+            c = nz[j]
+            pc = TT[c, r]
+            col = TT[c]
+            for i in range(m):
+                col[i] -= fb[i] * pc
+        for j in range(nnz):
+            c = nz[j]
+            for z in range(nzero):
+                TT[c, zr[z]] = save[j * m + z]
+        br = beta[r]
+        for i in range(m):
+            f = fb[i]
+            if f != 0.0:
+                colf[i] = -f * inv
+                beta[i] -= f * br
         f = d[c_in]
         if f != 0.0:
             for j in range(nnz):
                 c = nz[j]
-                d[c] -= f * T[r, c]
+                d[c] -= f * TT[c, r]
         d[c_in] = -f * inv
         v = basis[r]
         basis[r] = nonb[c_in]
@@ -181,9 +208,11 @@ def _slack_simplex_kernel(G, h, offsets, n, max_cells, iter_factor):
 
 
 def solve_slack_lps(G: np.ndarray, h: np.ndarray, offsets: np.ndarray,
-                    max_cells: int | None = None, iter_factor: int = 20
+                    max_cells: int | None = None, iter_factor: int = 20, serial: bool = False
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The slack LP of every problem (rows G (M, 4, n), right-hand sides h (M, 4)).
+    """The slack LP of every problem (rows G (M, 4, n), right-hand sides h (M, 4)), over
+    chunks of the problems on threads (``serial``: in this thread, for a caller that is
+    itself one of those threads' chunks; each problem's LP is the same either way).
 
     Returns status (Q,) int8 (``SOLVED``, ``TOO_LARGE``: not tried, ``FAILED``: iteration
     cap or no pivot), iterations (Q,), y (Q, n), slack (M,) and the row duals (M, 4)
@@ -193,6 +222,10 @@ def solve_slack_lps(G: np.ndarray, h: np.ndarray, offsets: np.ndarray,
     h = np.ascontiguousarray(h, dtype=np.float64)
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     max_cells = MAX_CELLS if max_cells is None else max_cells
+    if serial:
+        return _slack_simplex_kernel(G, h, offsets, int(G.shape[2]), int(max_cells),
+                                     int(iter_factor))
+
     def call(q0: int, q1: int) -> tuple:
         # a chunk of problems: its terms' rows (the CSR order), its offsets from 0
         s, e = int(offsets[q0]), int(offsets[q1])
