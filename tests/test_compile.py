@@ -19,9 +19,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_triangulate_groups_follow_the_options():
     default = triangulate_groups("ects", "l2", True, False, False, False)
-    # certify first: the box (the certificate's own) but not the search, left to its
+    # certify first: neither the box (the certificate's own box pass and the search's,
+    # in numpy on a small model: tests/test_box_numpy.py) nor the search, left to their
     # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
-    assert "box" in default
+    assert "box" not in default
     assert "ects" not in default
     # the camera's, the linear start's and the L2 polish's kernels only on large models
     # or --robust (numpy below, the same bits: tests/test_kernels.py)
@@ -37,11 +38,13 @@ def test_triangulate_groups_follow_the_options():
     assert "ects" in triangulate_groups("ects", "l2", True, True, False, False)
     assert "ects" in triangulate_groups("ects", "l2", True, False, True, False)
     assert "ects" in triangulate_groups("ects", "l2", False, False, False, False)
+    for every_track in ((True, True, False), (True, False, True), (False, False, False)):
+        assert "box" in triangulate_groups("ects", "l2", *every_track, False)
     assert "polish_full" not in default and "slack_lp" not in default
     assert "polish_full" in triangulate_groups("ects", "l2", True, False, False, True)
     assert "slack_lp" in triangulate_groups("ects", "l2", True, False, True, False)
     linf = triangulate_groups("ects", "linf", True, False, False, False)
-    assert "polish_linf" in linf and not set(CERTIFICATE_GROUPS[:-1]) & set(linf)
+    assert "polish_linf" in linf and "box" in linf and not set(CERTIFICATE_GROUPS) & set(linf)
     assert triangulate_groups("dlt", "l2", True, False, False, False) == ()
     assert triangulate_groups("dlt", "l2", True, False, False, False,
                               COMPILED_FROM_TERMS) == ("linear",)
@@ -119,9 +122,9 @@ def test_start_compiling_only_for_the_ects_program(monkeypatch):
     monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: True)
     early.start_compiling(["/venv/bin/ects", "triangulate", "m", "-o", "o"])
     assert started == [] and compile_pool.adopt_early() is None
-    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: g != "box")
+    monkeypatch.setattr("ects_cli.solvers.compile.is_cached", lambda g: g != "certificate_pair")
     early.start_compiling(["/venv/bin/ects", "--debug", "triangulate", "m", "--workers", "2"])
-    assert started == [(["box"], 1)]
+    assert started == [(["certificate_pair"], 1)]
     compile_pool._Early.pool = None
 
 

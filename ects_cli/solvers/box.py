@@ -10,7 +10,10 @@ hot path uses an exact primal active-set simplex of its own, compiled with numba
 in parallel over problems. It starts at x0, which is feasible by construction (each
 |r_ij(x0)| <= sqrt(f_i(x0)) <= delta), moves to a vertex along the projected objective, and
 pivots with Bland's rule (no cycling on the degenerate vertices at the camera apexes).
-HiGHS is its check in the tests (``bounding_box_highs``). ``lp_minimize_cut`` solves the same
+HiGHS is its check in the tests (``bounding_box_highs``). Calls of a few problems
+(``box_numpy.runs_in_numpy``: the certificate's and the search's boxes on a small model)
+run the same simplex in numpy (``box_numpy``, the same bits) unless the kernel is loaded,
+so that a first run need not compile it. ``lp_minimize_cut`` solves the same
 LP by constraint generation (the certificate's 2N depth LPs a problem share its working
 set); the box's 2n LPs take few simplex steps each, and gained nothing from it.
 
@@ -24,7 +27,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from .box_numpy import BOX_NUMPY_MAX, boxes_exact
+from .box_numpy import boxes_exact, runs_in_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import over_problems
 
@@ -440,7 +443,7 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
     """
     if delta is None:
         delta = diversification_delta(prob, x0)
-    if x0.shape[0] <= BOX_NUMPY_MAX and not _boxes_kernel.signatures:  # box_numpy: same bits
+    if runs_in_numpy(prob) and not _boxes_kernel.signatures:  # box_numpy: the same bits
         return boxes_exact(prob, *_box_inputs(x0, delta, fallback_radius), tol)
     return over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
                          (np.ascontiguousarray(x0, dtype=np.float64),

@@ -22,10 +22,13 @@ import numpy as np
 
 from ..problems import QuotientProblems
 
-#: calls of ``box.bounding_boxes`` over at most this many problems run here (unless the
-#: box kernel is loaded in this process already): the Dinosaur's default path asks 1
-#: (docs/bench_compile.md); more compile the kernel at its first call
-BOX_NUMPY_MAX = 32
+#: calls of ``box.bounding_boxes`` whose LP batch holds at most this many entries
+#: (problems x 2n LPs x their longest problem's 5 N rows x n) run here, unless the box
+#: kernel is loaded in this process already; larger ones compile it at their first call.
+#: The Dinosaur's default path asks the box of 1 track and, in the certificate (its own
+#: box pass), of 993 (1.2 M entries: about 0.12 s here against 5-6 CPU-s of compile;
+#: scripts/bench_compile.py --box); the Model House's of 672 (0.6 M)
+BOX_NUMPY_MAX_ENTRIES = 1 << 22
 
 #: the kernel's tolerance on the start's feasibility, relative to its magnitude
 _START_RTOL = 1e-7
@@ -35,6 +38,13 @@ _TIE_RTOL = 1e-12
 _TIE_ATOL = 1e-300
 #: LP status codes, as ``box.lp_minimize``'s
 _OPTIMAL, _UNBOUNDED, _LIMIT = 0, 1, 4
+
+
+def runs_in_numpy(prob: QuotientProblems) -> bool:
+    """Whether ``box.bounding_boxes`` may take ``boxes_exact`` for ``prob`` (its size only)."""
+    n = prob.n
+    longest = int(np.diff(prob.offsets).max(initial=0))
+    return prob.num_problems * 2 * n * 5 * longest * n <= BOX_NUMPY_MAX_ENTRIES
 
 
 def boxes_exact(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,

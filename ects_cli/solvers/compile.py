@@ -17,8 +17,9 @@ needs (``triangulate_groups``); ``prepare_kernels``:
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
-  default path never calls them), and every group not asked for (the search's, certifying
-  first: its few tracks are searched in numpy, ``ects.runs_in_numpy``), to their first
+  default path never calls them), and every group not asked for (the box's and the
+  search's, certifying first: on a small model they run in numpy, ``box_numpy``,
+  ``ects.runs_in_numpy``), to their first
   call: ``kernels.first_call_hook`` then compiles the group in this process, with the
   progress line (one more of n + 1).
 
@@ -73,9 +74,11 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 #: run in numpy: the Dinosaur's 3)
 ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 
+#: the certificate's groups (its own box pass calls the box's kernel too, but on a small
+#: model in numpy: ``box_numpy.runs_in_numpy``; a larger one compiles it at its first call)
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
                       "certificate_interval", "certificate_inner", "certificate_ellipsoid",
-                      "certificate_lp", "box")
+                      "certificate_lp")
 ALL_GROUPS = tuple(GROUP_KERNELS)
 
 
@@ -117,9 +120,10 @@ def warm_group(name: str) -> None:
                    hi.copy(), 2, 1e-15, False)
     elif name.startswith("certificate_"):
         _warm_certificate(name, prob, x0, lo, hi, one)
-    elif name == "box":
-        from .box import bounding_boxes
-        bounding_boxes(prob, x0, np.array([10.0]))
+    elif name == "box":  # the kernel itself: a tiny box takes its numpy form
+        from .box import _boxes_kernel
+        _boxes_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
+                      np.array([10.0]), 1e-10)
     elif name == "ects":
         from .ects import EctsOptions, ects_intensify
         for objective in ("l2", "linf"):
@@ -187,9 +191,10 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
                        num_observations: int = 0) -> tuple[str, ...]:
     """The groups ``ects triangulate``'s path needs with these options (and a scene with a
     distorted camera or not, of ``num_observations``), compiled up front on a first run.
-    Certifying first (the default), the search's group is not among them: only the tracks
-    the certificate does not prove reach it, few enough on most scenes to be searched in
-    numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
+    Certifying first (the default), the box's and the search's groups are not among them:
+    only the tracks the certificate does not prove reach them, few enough on most scenes
+    for their numpy forms (``box_numpy.runs_in_numpy``, ``ects.runs_in_numpy``; the
+    certificate's own box pass too); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
     from ``camera.COMPILED_FROM`` observations, the linear start's from
     ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust``, and so does the
@@ -209,8 +214,9 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
             groups.append("polish_linf")
         elif num_observations >= COMPILED_FROM_TERMS:
             groups.append("polish_l2")
-        groups.append("box")
-        groups += [] if certify_first else ["ects"]
+        # certifying first, the box and the search run on the tracks the certificate does
+        # not prove: on most scenes few enough for their numpy forms (the same bits)
+        groups += [] if certify_first else ["box", "ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
