@@ -444,18 +444,11 @@ def bounding_boxes(prob: QuotientProblems, x0: np.ndarray, fallback_radius: np.n
     if delta is None:
         delta = diversification_delta(prob, x0)
     if runs_in_numpy(prob) and not _boxes_kernel.signatures:  # box_numpy: the same bits
-        return boxes_exact(prob, *_box_inputs(x0, delta, fallback_radius), tol)
+        return boxes_exact(prob, x0, delta, fallback_radius, tol)
     return over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
                          (np.ascontiguousarray(x0, dtype=np.float64),
                           np.ascontiguousarray(delta, dtype=np.float64),
                           np.ascontiguousarray(fallback_radius, dtype=np.float64)), (tol,))
-
-
-def _box_inputs(x0, delta, fallback_radius) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x0, delta and fallback_radius as the kernel takes them (contiguous float64)."""
-    return (np.ascontiguousarray(x0, dtype=np.float64),
-            np.ascontiguousarray(delta, dtype=np.float64),
-            np.ascontiguousarray(fallback_radius, dtype=np.float64))
 
 
 def bounding_box_highs(prob: QuotientProblems, q: int, delta: float) -> tuple[np.ndarray, np.ndarray, bool]:

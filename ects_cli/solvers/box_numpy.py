@@ -51,6 +51,8 @@ def boxes_exact(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
                 fallback_radius: np.ndarray, tol: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``box._boxes_kernel`` of every problem: lo, hi (Q, n), status (Q,) bit flags."""
+    x0, delta, fallback_radius = (np.asarray(v, dtype=np.float64)
+                                  for v in (x0, delta, fallback_radius))
     Q, n = x0.shape
     lo, hi = np.empty((Q, n)), np.empty((Q, n))
     status = np.zeros(Q, dtype=np.int64)
@@ -73,7 +75,8 @@ def boxes_exact(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
         status[bad] = 2
         ok = np.flatnonzero(~bad)
         if ok.size:
-            _box_lps(G, h, valid, xs, radius, tol, ok, lo, hi, status)
+            lo[ok], hi[ok], status[ok] = _box_lps(G[ok], h[ok], valid[ok], xs[ok],
+                                                  radius[ok], tol)
     return lo, hi, status
 
 
@@ -112,17 +115,17 @@ def _padded_rows(prob: QuotientProblems, delta: np.ndarray):
     return G, h, valid
 
 
-def _box_lps(G, h, valid, xs, radius, tol, ok, lo, hi, status) -> None:
-    """``box._box_one``'s 2n LPs of the feasible problems ``ok``, as one batch, into lo,
-    hi and status."""
-    n = xs.shape[1]
-    P = ok.size
-    prob_of = np.repeat(ok, 2 * n)  # LP l: problem l // 2n, coordinate (l % 2n) // 2
+def _box_lps(G, h, valid, xs, radius, tol) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``box._box_one``'s 2n LPs of problems with feasible starts xs (P, n), as one
+    batch: lo, hi (P, n), status (P,)."""
+    P, n = xs.shape
+    lo, hi = np.empty((P, n)), np.empty((P, n))
+    prob_of = np.repeat(np.arange(P), 2 * n)  # LP l: problem l // 2n, coordinate (l % 2n) // 2
     k_of = np.tile(np.repeat(np.arange(n), 2), P)
     sgn = np.tile(np.array([1.0, -1.0]), n * P)
     c = np.zeros((prob_of.size, n))
     c[np.arange(prob_of.size), k_of] = sgn
-    m_own = valid[ok].sum(axis=1)
+    m_own = valid.sum(axis=1)
     max_iter = np.repeat(4 * m_own + 20 * n + 50, 2 * n)
     lp = _LpBatch(G[prob_of], h[prob_of], valid[prob_of], c, xs[prob_of], tol)
     lp.run(max_iter)
@@ -130,12 +133,13 @@ def _box_lps(G, h, valid, xs, radius, tol, ok, lo, hi, status) -> None:
     xsk = xs[prob_of, k_of]
     v = np.where(lp.status == _OPTIMAL, xk, xsk - sgn * radius[prob_of])
     bits = np.where(lp.status == _OPTIMAL, 0, np.where(lp.status == _UNBOUNDED, 1, 4))
-    status[ok] = np.bitwise_or.reduce(bits.reshape(P, 2 * n), axis=1)
+    status = np.bitwise_or.reduce(bits.reshape(P, 2 * n), axis=1)
     lo_v = np.where(xsk < v, xsk, v)  # numba's min(v, xs[k])
     hi_v = np.where(xsk > v, xsk, v)  # numba's max(v, xs[k])
     low = sgn > 0
     lo[prob_of[low], k_of[low]] = lo_v[low]
     hi[prob_of[~low], k_of[~low]] = hi_v[~low]
+    return lo, hi, status
 
 
 class _LpBatch:
