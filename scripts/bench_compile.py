@@ -14,8 +14,9 @@ on-disk cache is what a second run loads; an empty one is the first run after an
 * ``groups`` (``--groups``): each kernel group compiled alone in a fresh process, its CPU
   seconds and the kernels it compiled: ects_cli/solvers/compile_costs.py, what the first
   run's pool deals by (``solvers.compile_pool``).
-* ``linear``, ``camera`` (``--linear``, ``--camera``): the numpy forms of those groups
-  against their kernels at several sizes (the thresholds below which no kernel compiles).
+* ``linear``, ``camera``, ``box`` (``--linear``, ``--camera``, ``--box``): the numpy forms
+  of those groups against their kernels at several sizes (the thresholds below which no
+  kernel compiles).
 
 Writes docs/bench_compile.json and docs/bench_compile.md.
 
@@ -42,6 +43,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from tools.compile_box import box_markdown, box_paths  # noqa: E402
 from tools.machine import machine_info  # noqa: E402
 
 #: the child that compiles everything and reports numba's compile events as JSON
@@ -328,10 +330,12 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "triangulate_groups`) side by side in a child process, started by the "
                   "command line before its own imports (`commands/early.py`), and in this "
                   "process once it has read the model, each taking the next group, longest "
-                  "first, when free (`solvers/compile_pool.py`); the search's group is not "
-                  "among them when certifying first (the few uncertified tracks are searched "
-                  "in numpy, `ects.runs_in_numpy`), nor the camera's, the linear start's and the L2 polish's "
-                  "on a model this small (their numpy forms, the same bits). The second run "
+                  "first, when free (`solvers/compile_pool.py`); the box's and the search's "
+                  "groups are not among them when certifying first (the few uncertified "
+                  "tracks are searched in numpy, `ects.runs_in_numpy`, and their boxes and "
+                  "the certificate's own on a model this small taken in numpy, "
+                  "`box_numpy.runs_in_numpy`), nor the camera's, the linear start's and the "
+                  "L2 polish's on a model this small (their numpy forms, the same bits). The second run "
                   "loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
@@ -381,6 +385,8 @@ def write_markdown(rec: dict, path: Path) -> None:
                                for v in r[key])
             lines.append(f"| {r['terms']} | {r['problems']} | {cells} |")
         lines.append("")
+    if "box" in rec:
+        lines += box_markdown(rec)
     if "kernels" in rec:
         k = rec["kernels"]
         lines += ["## Every kernel (`solvers.warm_up`, empty cache)", "",
@@ -423,6 +429,8 @@ def main() -> None:
                     help="also the linear start's numpy forms against its kernels")
     ap.add_argument("--camera", action="store_true",
                     help="also the camera's numpy forms against its kernels")
+    ap.add_argument("--box", action="store_true",
+                    help="also the box's numpy form against its kernel")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
     ap.add_argument("--update", action="store_true",
                     help="keep the sections of --out that this run does not measure")
@@ -443,6 +451,9 @@ def main() -> None:
     if args.camera:
         rec["camera_load_average_before"] = list(os.getloadavg())
         rec["camera"] = camera_paths()
+    if args.box:
+        rec["box_load_average_before"] = list(os.getloadavg())
+        rec["box"] = box_paths(_python)
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
         rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")

@@ -110,6 +110,9 @@ def test_random_problems_of_each_size(n):
     prob, x0 = _random_problems(rng, n, lengths)
     st = _same_bits(prob, x0, np.full(prob.num_problems, 3.0))
     assert (st == 0).any()
+    # a coarse tolerance of the ratio test: rows at a wide angle only, unbounded sides
+    loose = _same_bits(prob, x0, np.full(prob.num_problems, 3.0), None, 0.9)
+    assert (loose & box.BOX_UNBOUNDED).any()
 
 
 def test_ties_unbounded_singular_and_infeasible_starts():

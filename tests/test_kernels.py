@@ -43,6 +43,17 @@ def _mixed_lengths(prob: QuotientProblems, seed: int) -> QuotientProblems:
     return QuotientProblems(prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows], off)
 
 
+def _kernel_boxes(prob: QuotientProblems, x0: np.ndarray, radius: np.ndarray):
+    """``bounding_boxes`` through its kernel, chunked on threads as on a large call (one
+    this small takes box_numpy unless the kernel is loaded: the same bits,
+    tests/test_box_numpy.py)."""
+    from ects_cli.solvers.box import _boxes_kernel
+
+    per_problem = (np.ascontiguousarray(x0), diversification_delta(prob, x0), radius)
+    return kernels.over_problems(_boxes_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                                 per_problem, (1e-10,))
+
+
 def _setup(prob: QuotientProblems):
     """x0 (linear), the box Omega, only the problems whose box is exact."""
     x0, ok = linear_solve(prob)
@@ -201,6 +212,10 @@ def test_box_equals_highs_and_contains_l2_optimum(mixed_views):
     delta = diversification_delta(prob, x0)
     width = hi - lo
     assert np.all(width > 0)
+    # the fixture's box (box_numpy at this size) is the kernel's, bit for bit
+    klo, khi, _ = _kernel_boxes(prob, x0, np.full(prob.num_problems, 100.0))
+    np.testing.assert_array_equal(klo, lo)
+    np.testing.assert_array_equal(khi, hi)
     for q in sel:
         hlo, hhi, bounded = bounding_box_highs(prob, int(q), float(delta[q]))
         assert bounded
@@ -263,7 +278,7 @@ def test_kernels_independent_of_thread_count(mixed_views):
             numba.set_num_threads(threads)
             e2 = ects_intensify(prob, x0, lo, hi, EctsOptions(objective="l2"), seed=2)
             ei = ects_intensify(prob, x0, lo, hi, EctsOptions(objective="linf"), seed=2)
-            box = bounding_boxes(prob, x0, np.full(prob.num_problems, 100.0))
+            box = _kernel_boxes(prob, x0, np.full(prob.num_problems, 100.0))
             lm = polish_l2(prob, e2.x, lo, hi)
             results.append((e2.x, e2.evaluations, ei.x, box[0], box[1], lm[0]))
     finally:
@@ -297,7 +312,7 @@ def test_chunked_kernels_equal_one_chunk_bit_for_bit(mixed_views):
                 assert chunk_bounds(big.num_problems).size > 2
             xl, okl = linear_solve(big)
             e2 = ects_intensify(big, x0, lo, hi, EctsOptions(objective="l2"), seed=2)
-            box = bounding_boxes(big, x0, np.full(big.num_problems, 100.0))
+            box = _kernel_boxes(big, x0, np.full(big.num_problems, 100.0))
             lm = polish_l2(big, e2.x, lo, hi)
             cert = certify_minima(big, lm[0])
             U, u0, D, dd0, _ = _scaling(big, lm[0])
