@@ -50,14 +50,32 @@ def runs_in_numpy(prob: QuotientProblems) -> bool:
 def boxes_exact(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
                 fallback_radius: np.ndarray, tol: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``box._boxes_kernel`` of every problem: lo, hi (Q, n), status (Q,) bit flags."""
+    """``box._boxes_kernel`` of every problem: lo, hi (Q, n), status (Q,) bit flags. The
+    problems go in batches of similar lengths (each padded to its longest: a short
+    problem's LPs then scan few rows); each problem's arithmetic is its own, whatever its
+    batch."""
     x0, delta, fallback_radius = (np.asarray(v, dtype=np.float64)
                                   for v in (x0, delta, fallback_radius))
     Q, n = x0.shape
     lo, hi = np.empty((Q, n)), np.empty((Q, n))
     status = np.zeros(Q, dtype=np.int64)
-    if Q == 0:
-        return lo, hi, status
+    # batches by the length's power of two (a few: 2, 3-4, 5-8, ... terms)
+    batch = np.ceil(np.log2(np.maximum(np.diff(prob.offsets), 1))).astype(np.int64)
+    for b in np.unique(batch):
+        part = np.flatnonzero(batch == b)
+        sub = prob if part.size == Q else prob.subset(part)
+        lo[part], hi[part], status[part] = _boxes_batch(sub, x0[part], delta[part],
+                                                        fallback_radius[part], tol)
+    return lo, hi, status
+
+
+def _boxes_batch(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
+                 fallback_radius: np.ndarray, tol: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``boxes_exact`` of one batch of problems (padded to its longest)."""
+    Q, n = x0.shape
+    lo, hi = np.empty((Q, n)), np.empty((Q, n))
+    status = np.zeros(Q, dtype=np.int64)
     with np.errstate(all="ignore"):
         G, h, valid = _padded_rows(prob, delta)
         xs, radius = x0.copy(), fallback_radius
@@ -148,6 +166,8 @@ class _LpBatch:
 
     def __init__(self, G, h, valid, c, x0, tol) -> None:
         self.G, self.h, self.valid, self.c, self.tol = G, h, valid, c, tol
+        # each coordinate's column of G apart (L, m): the ratio test gathers them per step
+        self.G_cols = [np.ascontiguousarray(G[:, :, k]) for k in range(G.shape[2])]
         L, n = x0.shape
         self.n = n
         self.x = x0.copy()
@@ -252,11 +272,12 @@ class _LpBatch:
         self.status[sel[flat]] = _LIMIT
         sel, d, dn = sel[~flat], d[~flat], dn[~flat]
         d = d / dn[:, None]
-        G, x = self.G[sel], self.x[sel]
-        gd, gx = np.zeros(G.shape[:2]), np.zeros(G.shape[:2])
+        x = self.x[sel]
+        gd = gx = np.zeros((sel.size, self.h.shape[1]))
         for k in range(self.n):
-            gd = gd + G[:, :, k] * d[:, None, k]
-            gx = gx + G[:, :, k] * x[:, None, k]
+            Gk = self.G_cols[k][sel]
+            gd = gd + Gk * d[:, None, k]
+            gx = gx + Gk * x[:, None, k]
         na = self.na[sel]
         is_active = np.zeros(gd.shape, dtype=bool)
         for p in range(self.n):
