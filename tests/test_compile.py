@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from ects_cli.solvers.compile import (ALL_GROUPS, CERTIFICATE_GROUPS, GROUP_KERNELS,
+from ects_cli.solvers.compile import (ALL_GROUPS, CERTIFICATE_GROUPS,
+                                      CERTIFICATE_LARGE_GROUPS, GROUP_KERNELS,
                                       triangulate_groups)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,6 +33,9 @@ def test_triangulate_groups_follow_the_options():
     large = triangulate_groups("ects", "l2", True, False, False, False,
                                max(COMPILED_FROM, COMPILED_FROM_TERMS))
     assert {"camera", "linear", "polish_l2"} <= set(large)
+    # the box's and the ellipsoid's kernels too (their calls outgrow the numpy forms)
+    assert not set(CERTIFICATE_LARGE_GROUPS) & set(default)
+    assert set(CERTIFICATE_LARGE_GROUPS) <= set(large)
     assert "polish_l2" in triangulate_groups("ects", "l2", True, False, True, False)
     assert set(CERTIFICATE_GROUPS) <= set(default)
     # every track through the search: --full-search, --robust, no certificate

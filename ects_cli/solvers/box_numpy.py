@@ -1,6 +1,7 @@
 """The box Omega's kernel (``box._boxes_kernel``) in numpy, in its arithmetic order: the
-same bits, with nothing to compile (what a first run takes for the few problems the
-default path leaves to the box: the Dinosaur's one uncertified track).
+same bits, with nothing to compile: what a call of few problems takes unless the kernel
+is loaded (on the Dinosaur's default path: the one uncertified track's box, and the
+certificate's own box pass over the points of the comparison's sample).
 
 Each problem's 2n LPs (min and max of each coordinate) are independent, so all of them,
 of every problem, run side by side as one batch of LPs: the kernel's primal active-set
@@ -26,8 +27,8 @@ from ..problems import QuotientProblems
 #: (problems x 2n LPs x their longest problem's 5 N rows x n) run here, unless the box
 #: kernel is loaded in this process already; larger ones compile it at their first call.
 #: The Dinosaur's default path asks the box of 1 track and, in the certificate (its own
-#: box pass), of 993 (1.2 M entries: about 0.12 s here against 5-6 CPU-s of compile;
-#: scripts/bench_compile.py --box); the Model House's of 672 (0.6 M)
+#: box pass), of 993 (1.2 M entries); the Model House's of 672 (0.6 M).
+#: scripts/bench_compile.py --box times this form against the kernel (docs/bench_compile.md)
 BOX_NUMPY_MAX_ENTRIES = 1 << 22
 
 #: the kernel's tolerance on the start's feasibility, relative to its magnitude
@@ -98,7 +99,8 @@ def _boxes_batch(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
     return lo, hi, status
 
 
-def _padded_rows(prob: QuotientProblems, delta: np.ndarray):
+def _padded_rows(prob: QuotientProblems, delta: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``box.polytope_rows_into`` of every problem: G (Q, m, n), h (Q, m), padded to the
     longest problem's m = 5 N rows (``valid`` flags the problem's own)."""
     A, a, B, b, offsets = prob.A, prob.a, prob.B, prob.b, prob.offsets
@@ -133,7 +135,8 @@ def _padded_rows(prob: QuotientProblems, delta: np.ndarray):
     return G, h, valid
 
 
-def _box_lps(G, h, valid, xs, radius, tol) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _box_lps(G: np.ndarray, h: np.ndarray, valid: np.ndarray, xs: np.ndarray,
+             radius: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``box._box_one``'s 2n LPs of problems with feasible starts xs (P, n), as one
     batch: lo, hi (P, n), status (P,)."""
     P, n = xs.shape
@@ -164,7 +167,8 @@ class _LpBatch:
     """L LPs min c.x s.t. G x <= h (rows where ``valid``) from feasible starts x0, stepped
     together as ``box.lp_minimize``: ``run`` leaves each optimum in ``x`` and its status."""
 
-    def __init__(self, G, h, valid, c, x0, tol) -> None:
+    def __init__(self, G: np.ndarray, h: np.ndarray, valid: np.ndarray, c: np.ndarray,
+                 x0: np.ndarray, tol: float) -> None:
         self.G, self.h, self.valid, self.c, self.tol = G, h, valid, c, tol
         # each coordinate's column of G apart (L, m): the ratio test gathers them per step
         self.G_cols = [np.ascontiguousarray(G[:, :, k]) for k in range(G.shape[2])]

@@ -74,11 +74,13 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 #: run in numpy: the Dinosaur's 3)
 ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 
-#: the certificate's groups (its own box pass calls the box's kernel too, but on a small
-#: model in numpy: ``box_numpy.runs_in_numpy``; a larger one compiles it at its first call)
+#: the certificate's groups; its own box pass and its ellipsoid run their kernels too,
+#: but on a small model in numpy (``box_numpy.runs_in_numpy``,
+#: ``certificate.ellipsoid_numpy.runs_in_numpy``: the same bits); a larger model compiles
+#: them up front (``CERTIFICATE_LARGE_GROUPS``, from ``COMPILED_FROM_TERMS`` observations)
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
-                      "certificate_interval", "certificate_inner", "certificate_ellipsoid",
-                      "certificate_lp")
+                      "certificate_interval", "certificate_inner", "certificate_lp")
+CERTIFICATE_LARGE_GROUPS = ("certificate_ellipsoid", "box")
 ALL_GROUPS = tuple(GROUP_KERNELS)
 
 
@@ -175,10 +177,12 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
                                   np.ones(1), 1e-6)
     elif name == "certificate_inner":
         c._inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
-    elif name == "certificate_ellipsoid":
-        from .certificate.ellipsoid import ellipsoid_bounds
+    elif name == "certificate_ellipsoid":  # the kernel itself: a tiny call takes numpy
+        from .certificate import ellipsoid as e
         M = prob.num_terms
-        ellipsoid_bounds(prob, one, x0, np.ones(1), np.full(M, 0.5), np.full(M, 2.0), 1e-8)
+        e._ellipsoid_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, one, x0, np.ones(1),
+                            np.full(M, 0.5), np.full(M, 2.0), 1e-8, e.ROUNDS, e.SETTLED,
+                            e.MAX_CONDITION)
     else:
         c._depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                            np.zeros(1, dtype=np.int64), 1e-10)
@@ -219,6 +223,8 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
         groups += [] if certify_first else ["box", "ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
+            if num_observations >= COMPILED_FROM_TERMS:  # their calls outgrow numpy
+                groups += [g for g in CERTIFICATE_LARGE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")
     if robust:

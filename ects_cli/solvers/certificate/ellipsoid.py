@@ -20,6 +20,7 @@ from ...problems import QuotientProblems
 from ..box import KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _problem_rows
+from .ellipsoid_numpy import ellipsoid_exact, runs_in_numpy
 from .hessian import _symmetric_eig
 
 #: rounds of (ellipsoid from w_max, bounds from the ellipsoid) at most
@@ -40,6 +41,9 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     budgets ``delta`` (P,). Each round's ellipsoid range is widened by ``slack`` of its
     width plus 1e-12 of its magnitude and by 1e-12 of the depth's terms at x, as every
     other bound is, and only intersected with the bounds in hand (never looser)."""
+    if runs_in_numpy(sub, problems) and not _ellipsoid_kernel.signatures:  # the same bits
+        return ellipsoid_exact(sub, problems, xs, delta, wl, wh, float(slack), ROUNDS,
+                               SETTLED, MAX_CONDITION)
     x_all = np.zeros((sub.num_problems, sub.n))
     x_all[problems] = xs
     d_all = np.zeros(sub.num_problems)
