@@ -30,8 +30,8 @@ def _kernel(sub, problems, xs, delta, wl, wh, slack):
 
 def _same_bits(sub, problems, xs, delta, wl, wh, slack):
     ref = _kernel(sub, problems, xs, delta, wl, wh, slack)
-    got = ellipsoid_exact(sub, problems, xs, delta, wl, wh, float(slack), E.ROUNDS,
-                          E.SETTLED, E.MAX_CONDITION)
+    got = ellipsoid_exact(sub, problems, xs, delta, wl, wh, float(slack),
+                          (E.ROUNDS, E.SETTLED, E.MAX_CONDITION))
     for r, g in zip(ref, got):
         assert r.shape == g.shape and np.array_equal(r.view(np.uint8), g.view(np.uint8))
     return ref

@@ -42,8 +42,8 @@ def ellipsoid_bounds(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     width plus 1e-12 of its magnitude and by 1e-12 of the depth's terms at x, as every
     other bound is, and only intersected with the bounds in hand (never looser)."""
     if runs_in_numpy(sub, problems) and not _ellipsoid_kernel.signatures:  # the same bits
-        return ellipsoid_exact(sub, problems, xs, delta, wl, wh, float(slack), ROUNDS,
-                               SETTLED, MAX_CONDITION)
+        return ellipsoid_exact(sub, problems, xs, delta, wl, wh, float(slack),
+                               (ROUNDS, SETTLED, MAX_CONDITION))
     x_all = np.zeros((sub.num_problems, sub.n))
     x_all[problems] = xs
     d_all = np.zeros(sub.num_problems)

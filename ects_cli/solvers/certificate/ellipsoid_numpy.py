@@ -35,10 +35,11 @@ def runs_in_numpy(sub: QuotientProblems, problems: np.ndarray) -> bool:
 
 def ellipsoid_exact(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray,
                     delta: np.ndarray, wl: np.ndarray, wh: np.ndarray, slack: float,
-                    rounds: int, settled: float, max_condition: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    rules: tuple[int, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """``ellipsoid_bounds``'s (w_lo, w_hi) over the terms of ``problems``, in the order of
-    their rows, as the kernel computes them (its arguments: see ``ellipsoid_bounds``)."""
+    their rows, as the kernel computes them (its arguments: see ``ellipsoid_bounds``;
+    ``rules``: its rounds, settled share and largest condition)."""
+    rounds, settled, max_condition = rules
     rows, off = group_rows(sub.offsets, np.asarray(problems, dtype=np.int64))
     P, n = problems.size, sub.n
     lengths = np.diff(off)
@@ -59,7 +60,7 @@ def ellipsoid_exact(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray,
             lam, V = _symmetric_eig(Q)
             live &= (lam[:, 0] > 0.0) & (lam[:, 0] * max_condition > lam[:, n - 1])
             yc, r2 = _centre(V, lam, g, d2 - F0)
-            nl, nh, w0 = _term_ranges(terms, x, V, lam, yc, r2, slack, lo, hi)
+            nl, nh, w0 = _term_ranges(terms, x, (V, lam), yc, r2, slack, lo, hi)
             inside = (nl <= w0) & (w0 <= nh)
             take = live & (inside | ~valid).all(axis=1)
             shrank = (valid & (nh - nl < settled * (hi - lo))).any(axis=1)
@@ -111,9 +112,12 @@ def _centre(V: np.ndarray, lam: np.ndarray, g: np.ndarray, r2: np.ndarray):
     return yc, np.where(0.0 > r2, 0.0, r2)  # numba's max(r2, 0.0)
 
 
-def _term_ranges(terms, x, V, lam, yc, r2, slack, lo, hi):
-    """``ellipsoid._term_range`` of every padded term: (new lo, new hi, depth at x)."""
+def _term_ranges(terms, x: np.ndarray, eig: tuple[np.ndarray, np.ndarray], yc: np.ndarray,
+                 r2: np.ndarray, slack: float, lo: np.ndarray, hi: np.ndarray):
+    """``ellipsoid._term_range`` of every padded term: (new lo, new hi, depth at x), for
+    the form's eigenvectors and eigenvalues ``eig``."""
     _, _, B, b = terms
+    V, lam = eig
     n = x.shape[1]
     w0, pad0, mid, quad = b, np.abs(b), b, np.zeros(b.shape)
     for k in range(n):
