@@ -36,6 +36,11 @@ def test_triangulate_groups_follow_the_options():
     # the box's and the ellipsoid's kernels too (their calls outgrow the numpy forms)
     assert not set(CERTIFICATE_LARGE_GROUPS) & set(default)
     assert set(CERTIFICATE_LARGE_GROUPS) <= set(large)
+    # and where the baselines run on every track of a larger model (``ects compare``)
+    assert set(CERTIFICATE_LARGE_GROUPS) <= set(
+        triangulate_groups("ects", "l2", True, False, False, False, 16432, 4983))
+    assert not set(CERTIFICATE_LARGE_GROUPS) & set(
+        triangulate_groups("ects", "l2", True, False, False, False, 16432, 1000))
     assert "polish_l2" in triangulate_groups("ects", "l2", True, False, True, False)
     assert set(CERTIFICATE_GROUPS) <= set(default)
     # every track through the search: --full-search, --robust, no certificate

@@ -77,10 +77,14 @@ ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 #: the certificate's groups; its own box pass and its ellipsoid run their kernels too,
 #: but on a small model in numpy (``box_numpy.runs_in_numpy``,
 #: ``certificate.ellipsoid_numpy.runs_in_numpy``: the same bits); a larger model compiles
-#: them up front (``CERTIFICATE_LARGE_GROUPS``, from ``COMPILED_FROM_TERMS`` observations)
+#: them up front (``CERTIFICATE_LARGE_GROUPS``, from ``COMPILED_FROM_TERMS`` observations
+#: or ``COMPARED_MAX`` compared tracks)
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
                       "certificate_interval", "certificate_inner", "certificate_lp")
 CERTIFICATE_LARGE_GROUPS = ("certificate_ellipsoid", "box")
+#: baselines on more tracks than this (``ects compare`` of the Dinosaur: 4983) have the
+#: certificate check calls the numpy forms leave to the kernels: those groups up front
+COMPARED_MAX = 2048
 ALL_GROUPS = tuple(GROUP_KERNELS)
 
 
@@ -191,10 +195,11 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
 
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
-                       robust: bool, distorted: bool,
-                       num_observations: int = 0) -> tuple[str, ...]:
+                       robust: bool, distorted: bool, num_observations: int = 0,
+                       compared_tracks: int = 0) -> tuple[str, ...]:
     """The groups ``ects triangulate``'s path needs with these options (and a scene with a
-    distorted camera or not, of ``num_observations``), compiled up front on a first run.
+    distorted camera or not, of ``num_observations``, ``compared_tracks`` of whose tracks
+    the baselines solve and the certificate checks), compiled up front on a first run.
     Certifying first (the default), the box's and the search's groups are not among them:
     only the tracks the certificate does not prove reach them, few enough on most scenes
     for their numpy forms (``box_numpy.runs_in_numpy``, ``ects.runs_in_numpy``; the
@@ -223,7 +228,8 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
         groups += [] if certify_first else ["box", "ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
-            if num_observations >= COMPILED_FROM_TERMS:  # their calls outgrow numpy
+            if num_observations >= COMPILED_FROM_TERMS or compared_tracks > COMPARED_MAX:
+                # their calls outgrow the numpy forms
                 groups += [g for g in CERTIFICATE_LARGE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")

@@ -257,7 +257,9 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
     # them, side by side in a pool of processes)
     groups = triangulate_groups(o.method, o.objective, o.certify, o.full_search,
                                 o.robust,
-                                bool(projection_table(scene)[1].any()), scene.num_observations)
+                                bool(projection_table(scene)[1].any()), scene.num_observations,
+                                min(compare_sample or scene.num_points, scene.num_points)
+                                if compare else 0)
     compile_s = prepare_kernels(groups, progress, o.workers)
     primary, sol = run_ects(scene, o, progress)
     cmp = run_comparison(scene, o, primary, compare, compare_sample, progress)
