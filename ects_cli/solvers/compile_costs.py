@@ -4,22 +4,22 @@ docs/bench_compile.md). Only the order matters (``compile_pool.compile_order``: 
 first): rerun the script when the kernels change."""
 
 GROUP_COMPILE_CPU_S: dict[str, float] = {
-    'linear': 4.80,
-    'camera': 3.77,
-    'polish_l2': 4.96,
-    'certificate_state': 6.83,
-    'certificate_pair': 3.49,
-    'certificate_vertex': 2.66,
-    'certificate_interval': 4.18,
-    'certificate_inner': 4.28,
-    'certificate_ellipsoid': 3.55,
-    'certificate_lp': 13.62,
-    'box': 5.15,
-    'ects': 15.70,
-    'polish_linf': 9.20,
-    'polish_full': 5.13,
-    'slack_lp': 3.68,
-    'reduced_camera': 11.24,
+    'linear': 4.14,
+    'camera': 2.70,
+    'polish_l2': 4.23,
+    'certificate_state': 6.37,
+    'certificate_pair': 3.36,
+    'certificate_vertex': 3.25,
+    'certificate_interval': 4.08,
+    'certificate_inner': 4.02,
+    'certificate_ellipsoid': 3.51,
+    'certificate_lp': 12.52,
+    'box': 4.29,
+    'ects': 13.78,
+    'polish_linf': 7.86,
+    'polish_full': 4.02,
+    'slack_lp': 2.91,
+    'reduced_camera': 9.38,
 }
 
 #: the kernels (file.function) each group compiles, its callees included
