@@ -22,6 +22,8 @@ Writes docs/bench_compile.json and docs/bench_compile.md.
 
     python scripts/bench_compile.py              # both (a few minutes on 2 cores)
     python scripts/bench_compile.py --no-kernels # only the CLI's first / second run
+    python scripts/bench_compile.py --no-kernels --update --runs 5
+                                                 # five first runs, the median recorded
     python scripts/bench_compile.py --no-kernels --no-cli --groups --linear --camera \
         --update                                 # each group alone (compile_costs.py),
                                                  # the numpy forms against the kernels
@@ -341,6 +343,11 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "loads everything from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
+        if len(c.get("all_ratios", [])) > 1:
+            lines += [f"Of {len(c['all_ratios'])} such first runs, each on its own empty cache "
+                      "(`--runs`), the one of the median ratio above; every ratio: "
+                      f"{', '.join(f'{v:.2f}' for v in c['all_ratios'])}x; first-run CPU "
+                      f"seconds: {', '.join(f'{v:.1f}' for v in c['all_first_cpu_s'])}.", ""]
     if "groups" in rec:
         g = rec["groups"]
         lines += ["## Each group alone (`solvers.compile.warm_group`, empty cache)", "",
@@ -431,6 +438,9 @@ def main() -> None:
                     help="also the linear start's numpy forms against its kernels")
     ap.add_argument("--camera", action="store_true",
                     help="also the camera's numpy forms against its kernels")
+    ap.add_argument("--runs", type=int, default=1,
+                    help="first runs of the CLI, each on its own empty cache (the median's "
+                    "recorded, every ratio beside it)")
     ap.add_argument("--box", action="store_true",
                     help="also the box's numpy form against its kernel")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
@@ -460,8 +470,15 @@ def main() -> None:
         rec["kernels"] = kernel_costs()
         rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")
     if not args.no_cli:
-        rec["cli"] = cli_runs()
-        rec["cli"]["load_average_before"] = rec["machine"].get("load_average")
+        runs = []
+        for _ in range(max(1, args.runs)):
+            load = list(os.getloadavg())
+            runs.append(dict(cli_runs(), load_average_before=load))
+        # the run of the median ratio stands for them; the others' ratios beside it
+        runs.sort(key=lambda r: r["ratio_first_to_second"])
+        rec["cli"] = dict(runs[len(runs) // 2],
+                          all_ratios=[r["ratio_first_to_second"] for r in runs],
+                          all_first_cpu_s=[r["first_cpu_s"] for r in runs])
     out.write_text(json.dumps(rec, indent=1) + "\n")
     write_markdown(rec, out.with_suffix(".md"))
     print(out.with_suffix(".md").read_text())
