@@ -38,9 +38,29 @@ def ellipsoid_exact(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray,
                     rules: tuple[int, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """``ellipsoid_bounds``'s (w_lo, w_hi) over the terms of ``problems``, in the order of
     their rows, as the kernel computes them (its arguments: see ``ellipsoid_bounds``;
-    ``rules``: its rounds, settled share and largest condition)."""
+    ``rules``: its rounds, settled share and largest condition). The problems go in
+    batches of similar lengths (each padded to its longest); each problem's arithmetic is
+    its own, whatever its batch."""
+    problems = np.asarray(problems, dtype=np.int64)
+    xs, delta = np.asarray(xs, dtype=np.float64), np.asarray(delta, dtype=np.float64)
+    _, off = group_rows(sub.offsets, problems)
+    lo, hi = np.empty(int(off[-1])), np.empty(int(off[-1]))
+    # batches by the length's power of two (a few: 2, 3-4, 5-8, ... terms)
+    batch = np.ceil(np.log2(np.maximum(np.diff(off), 1))).astype(np.int64)
+    for b in np.unique(batch):
+        part = np.flatnonzero(batch == b)
+        at = group_rows(off, part)[0]
+        lo[at], hi[at] = _ellipsoid_batch(sub, problems[part], xs[part], delta[part], wl, wh,
+                                          slack, rules)
+    return lo, hi
+
+
+def _ellipsoid_batch(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray,
+                     delta: np.ndarray, wl: np.ndarray, wh: np.ndarray, slack: float,
+                     rules: tuple[int, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``ellipsoid_exact`` of one batch of problems (padded to its longest)."""
     rounds, settled, max_condition = rules
-    rows, off = group_rows(sub.offsets, np.asarray(problems, dtype=np.int64))
+    rows, off = group_rows(sub.offsets, problems)
     P, n = problems.size, sub.n
     lengths = np.diff(off)
     T = int(lengths.max(initial=0))
