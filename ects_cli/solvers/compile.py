@@ -17,8 +17,9 @@ needs (``triangulate_groups``); ``prepare_kernels``:
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
-  default path never calls them), and every group not asked for (the search's, certifying
-  first: its few tracks are searched in numpy, ``ects.runs_in_numpy``), to their first
+  default path never calls them), and every group not asked for (the box's and the
+  search's, certifying first: on a small model they run in numpy, ``box_numpy``,
+  ``ects.runs_in_numpy``), to their first
   call: ``kernels.first_call_hook`` then compiles the group in this process, with the
   progress line (one more of n + 1).
 
@@ -73,9 +74,17 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 #: run in numpy: the Dinosaur's 3)
 ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 
+#: the certificate's groups; its own box pass and its ellipsoid run their kernels too,
+#: but on a small model in numpy (``box_numpy.runs_in_numpy``,
+#: ``certificate.ellipsoid_numpy.runs_in_numpy``: the same bits); a larger model compiles
+#: them up front (``CERTIFICATE_LARGE_GROUPS``, from ``COMPILED_FROM_TERMS`` observations
+#: or ``COMPARED_MAX`` compared tracks)
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
-                      "certificate_interval", "certificate_inner", "certificate_ellipsoid",
-                      "certificate_lp", "box")
+                      "certificate_interval", "certificate_inner", "certificate_lp")
+CERTIFICATE_LARGE_GROUPS = ("certificate_ellipsoid", "box")
+#: baselines on more tracks than this (``ects compare`` of the Dinosaur: 4983) have the
+#: certificate check calls the numpy forms leave to the kernels: those groups up front
+COMPARED_MAX = 2048
 ALL_GROUPS = tuple(GROUP_KERNELS)
 
 
@@ -117,9 +126,10 @@ def warm_group(name: str) -> None:
                    hi.copy(), 2, 1e-15, False)
     elif name.startswith("certificate_"):
         _warm_certificate(name, prob, x0, lo, hi, one)
-    elif name == "box":
-        from .box import bounding_boxes
-        bounding_boxes(prob, x0, np.array([10.0]))
+    elif name == "box":  # the kernel itself: a tiny box takes its numpy form
+        from .box import _boxes_kernel
+        _boxes_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
+                      np.array([10.0]), 1e-10)
     elif name == "ects":
         from .ects import EctsOptions, ects_intensify
         for objective in ("l2", "linf"):
@@ -171,10 +181,12 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
                                   np.ones(1), 1e-6)
     elif name == "certificate_inner":
         c._inner_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one)
-    elif name == "certificate_ellipsoid":
-        from .certificate.ellipsoid import ellipsoid_bounds
+    elif name == "certificate_ellipsoid":  # the kernel itself: a tiny call takes numpy
+        from .certificate import ellipsoid as e
         M = prob.num_terms
-        ellipsoid_bounds(prob, one, x0, np.ones(1), np.full(M, 0.5), np.full(M, 2.0), 1e-8)
+        e._ellipsoid_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, one, x0, np.ones(1),
+                            np.full(M, 0.5), np.full(M, 2.0), 1e-8, e.ROUNDS, e.SETTLED,
+                            e.MAX_CONDITION)
     else:
         c._depth_lp_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1),
                            np.zeros(1, dtype=np.int64), 1e-10)
@@ -183,13 +195,15 @@ def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
 
 
 def triangulate_groups(method: str, objective: str, certify: bool, full_search: bool,
-                       robust: bool, distorted: bool,
-                       num_observations: int = 0) -> tuple[str, ...]:
+                       robust: bool, distorted: bool, num_observations: int = 0,
+                       compared_tracks: int = 0) -> tuple[str, ...]:
     """The groups ``ects triangulate``'s path needs with these options (and a scene with a
-    distorted camera or not, of ``num_observations``), compiled up front on a first run.
-    Certifying first (the default), the search's group is not among them: only the tracks
-    the certificate does not prove reach it, few enough on most scenes to be searched in
-    numpy (``ects.runs_in_numpy``); more of them compile it at its first call (every group
+    distorted camera or not, of ``num_observations``, ``compared_tracks`` of whose tracks
+    the baselines solve and the certificate checks), compiled up front on a first run.
+    Certifying first (the default), the box's and the search's groups are not among them:
+    only the tracks the certificate does not prove reach them, few enough on most scenes
+    for their numpy forms (``box_numpy.runs_in_numpy``, ``ects.runs_in_numpy``; the
+    certificate's own box pass too); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
     from ``camera.COMPILED_FROM`` observations, the linear start's from
     ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust``, and so does the
@@ -209,10 +223,14 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
             groups.append("polish_linf")
         elif num_observations >= COMPILED_FROM_TERMS:
             groups.append("polish_l2")
-        groups.append("box")
-        groups += [] if certify_first else ["ects"]
+        # certifying first, the box and the search run on the tracks the certificate does
+        # not prove: on most scenes few enough for their numpy forms (the same bits)
+        groups += [] if certify_first else ["box", "ects"]
         if objective == "l2" and certify:
             groups += [g for g in CERTIFICATE_GROUPS if g not in groups]
+            if num_observations >= COMPILED_FROM_TERMS or compared_tracks > COMPARED_MAX:
+                # their calls outgrow the numpy forms
+                groups += [g for g in CERTIFICATE_LARGE_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")
     if robust:
