@@ -154,119 +154,166 @@ class _ByLength:
             yield p, m, self.starts[:m] + p
 
 
-def _weighted_normal_exact(A, a, w, by: _ByLength):
-    """``_weighted_solve``'s H and g (sorted problems), summed in its order."""
-    Q, n = by.order.shape[0], A.shape[2]
-    H, g = np.zeros((Q, n, n)), np.zeros((Q, n))
-    for _p, m, rows in by.positions():
-        w2 = w[rows] * w[rows]
+class _PositionMajor:
+    """The sorted problems' terms laid out position-major, gathered once: position p's
+    terms (those of the first ``count[p]`` sorted problems, in order) are the contiguous
+    columns ``span[p]:span[p + 1]``; the coefficients component-major (A (2, n, T),
+    a (2, T), B (n, T), b (T,)), so every per-term operation runs on contiguous rows."""
+
+    def __init__(self, prob: QuotientProblems, by: _ByLength) -> None:
+        self.count = by.count
+        self.span = offsets_from_lengths(by.count)
+        position = np.repeat(np.arange(by.count.size), by.count)
+        #: the sorted problem of each term
+        self.problem = np.arange(int(self.span[-1])) - self.span[:-1][position]
+        rows = by.starts[self.problem] + position
+        self.A = np.ascontiguousarray(prob.A[rows].transpose(1, 2, 0))
+        self.a = np.ascontiguousarray(prob.a[rows].T)
+        self.B = np.ascontiguousarray(prob.B[rows].T)
+        self.b = prob.b[rows]
+
+    def slices(self):
+        """(m, the columns of position p) for each position p."""
+        for p, m in enumerate(self.count):
+            yield m, slice(self.span[p], self.span[p + 1])
+
+    def sum_positions(self, values: np.ndarray, num: int) -> np.ndarray:
+        """Per sorted problem (the last axis), 0 + its terms' values, position after
+        position (the kernel's order); values (..., T) -> (..., num)."""
+        s = np.zeros(values.shape[:-1] + (num,))
+        for m, cols in self.slices():
+            s[..., :m] += values[..., cols]
+        return s
+
+
+def _depths(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
+    """``term_depth`` of every term (T,) at xt (n, T): b + B_0 x_0 + B_1 x_1 + ..."""
+    d = pm.b.copy()
+    for k in range(pm.B.shape[0]):
+        d += pm.B[k] * xt[k]
+    return d
+
+
+def _numerators(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
+    """``term_numerator`` of every term (2, T) at xt (n, T), summed coordinate by coordinate."""
+    v = pm.a.copy()
+    for k in range(pm.A.shape[1]):
+        v += pm.A[:, k] * xt[k]
+    return v
+
+
+def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray, num: int):
+    """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
+    order (term after term, residual j = 0 then 1; g = 0 - ... is -(0 + ...) exactly)."""
+    n, T = pm.A.shape[1], pm.A.shape[2]
+    t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    terms = np.empty((2, n + 1, n, T))  # [j, k, l]: t_jk A_jl (H_kl), [j, n, k]: t_jk a_j (g_k)
+    np.multiply(t[:, :, None, :], pm.A[:, None, :, :], out=terms[:, :n])
+    np.multiply(t, pm.a[:, None, :], out=terms[:, n])
+    s = np.zeros((n + 1, n, num))
+    for m, cols in pm.slices():
         for j in range(2):
-            Aj = A[rows, j]
-            t = w2[:, None] * Aj  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
-            g[:m] -= t * a[rows, j][:, None]
-            H[:m] += t[:, :, None] * Aj[:, None, :]
-    return H, g
+            s[:, :, :m] += terms[j, :, :, cols]
+    return s[:n], 0.0 - s[n]
 
 
-def _cholesky_exact(H, g):
-    """``cholesky_pivot_solve`` over problems: (x, smallest pivot^2, positive definite)."""
-    Q, n = g.shape
-    L, y, x = np.zeros((Q, n, n)), np.zeros((Q, n)), np.zeros((Q, n))
+def _cholesky_exact_cm(H, g):
+    """``cholesky_pivot_solve`` over problems, component-major (H (n, n, Q), g (n, Q)):
+    (x (n, Q), smallest pivot^2, positive definite)."""
+    n, Q = g.shape
+    L, y, x = np.empty((n, n, Q)), np.empty((n, Q)), np.empty((n, Q))
     pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
     for i in range(n):
         for j in range(i + 1):
-            s = H[:, i, j].copy()
+            s = H[i, j].copy()
             for k in range(j):
-                s = s - L[:, i, k] * L[:, j, k]
+                s -= L[i, k] * L[j, k]
             if i == j:
                 pd &= s > 0.0
-                L[:, i, i] = np.sqrt(s)
-                pmin = np.minimum(pmin, s)
+                np.sqrt(s, out=L[i, i])
+                np.minimum(pmin, s, out=pmin)
             else:
-                L[:, i, j] = s / L[:, j, j]
+                np.divide(s, L[j, j], out=L[i, j])
     for i in range(n):
-        s = g[:, i].copy()
+        s = g[i].copy()
         for k in range(i):
-            s = s - L[:, i, k] * y[:, k]
-        y[:, i] = s / L[:, i, i]
+            s -= L[i, k] * y[k]
+        np.divide(s, L[i, i], out=y[i])
     for i in range(n - 1, -1, -1):
-        s = y[:, i].copy()
+        s = y[i].copy()
         for k in range(i + 1, n):
-            s = s - L[:, k, i] * x[:, k]
-        x[:, i] = s / L[:, i, i]
+            s -= L[k, i] * x[k]
+        np.divide(s, L[i, i], out=x[i])
     return x, pmin, pd
 
 
-def _weighted_solve_exact(A, a, w, by: _ByLength):
-    """``_weighted_solve`` over the sorted problems: (x, solved: x written, ok)."""
-    H, g = _weighted_normal_exact(A, a, w, by)
-    n = A.shape[2]
-    tr, hmax = np.zeros(H.shape[0]), np.zeros(H.shape[0])
+def _cholesky_exact(H, g):
+    """``cholesky_pivot_solve`` over problems (H (Q, n, n), g (Q, n)): (x (Q, n), smallest
+    pivot^2, positive definite)."""
+    x, pmin, pd = _cholesky_exact_cm(np.ascontiguousarray(H.transpose(1, 2, 0)),
+                                     np.ascontiguousarray(g.T))
+    return x.T, pmin, pd
+
+
+def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray, num: int):
+    """``_weighted_solve`` over the sorted problems: (x (n, Q), solved: x written, ok)."""
+    H, g = _weighted_normal_exact(pm, w, num)
+    n = g.shape[0]
+    tr, hmax = np.zeros(num), np.zeros(num)
     for k in range(n):
-        tr = tr + H[:, k, k]
-        hmax = np.maximum(hmax, H[:, k, k])
+        tr = tr + H[k, k]
+        hmax = np.maximum(hmax, H[k, k])
+    ridge = 1e-12 * tr / n
     for k in range(n):
-        H[:, k, k] += 1e-12 * tr / n
-    x, pmin, pd = _cholesky_exact(H, g)
-    ok = pd & np.isfinite(x).all(axis=1) & (pmin > DEGENERATE_RATIO * hmax)
+        H[k, k] += ridge
+    x, pmin, pd = _cholesky_exact_cm(H, g)
+    ok = pd & np.isfinite(x).all(axis=0) & (pmin > DEGENERATE_RATIO * hmax)
     return x, pd, ok
 
 
-def _l2_exact(A, a, B, b, x, by: _ByLength):
-    """``costs``' L2 of each sorted problem at its x (inf where a term is behind)."""
-    s, behind = np.zeros(x.shape[0]), np.zeros(x.shape[0], dtype=bool)
-    for _p, m, rows in by.positions():
-        xm = x[:m]
-        d = b[rows]
-        for k in range(B.shape[1]):
-            d = d + B[rows, k] * xm[:, k]
-        behind[:m] |= ~(d > 0.0)
-        f = np.zeros(m)
-        for j in range(2):
-            v = a[rows, j]
-            for k in range(A.shape[2]):
-                v = v + A[rows, j, k] * xm[:, k]
-            v = v / d
-            f = f + v * v
-        s[:m] = s[:m] + f
-    return np.where(behind, np.inf, s)
+def _l2_exact(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
+    """``costs``' L2 of each sorted problem at its x (n, Q) (inf where a term is behind)."""
+    num = x.shape[1]
+    xt = x[:, pm.problem]
+    d = _depths(pm, xt)
+    v = _numerators(pm, xt)
+    v /= d
+    f = v[0] * v[0]  # 0 + v_0^2 is v_0^2 exactly
+    f += v[1] * v[1]
+    behind = np.bincount(pm.problem, weights=~(d > 0.0), minlength=num) > 0
+    return np.where(behind, np.inf, pm.sum_positions(f, num))
+
+
+def _depth_weights(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
+    """The kernel's 1/depth weights (T,) at x (n, Q): 1 / max(|d|, 1e-6 max|d|, 1e-300)."""
+    wd = np.abs(_depths(pm, x[:, pm.problem]))
+    dmax = np.zeros(x.shape[1])
+    for m, cols in pm.slices():  # the largest is the same in any order (NaN: NaN)
+        np.maximum(dmax[:m], wd[cols], out=dmax[:m])
+    return 1.0 / np.maximum(np.maximum(wd, MIN_DEPTH_FRACTION * dmax[pm.problem]), 1e-300)
 
 
 def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """``linear_solve``'s kernel in numpy, in its arithmetic order: the same bits (no
     compile: what a small model's first run takes). Vectorised over the problems, term
     position by term position (the problems sorted longest first)."""
-    A, a, B, b, offsets = prob.A, prob.a, prob.B, prob.b, prob.offsets
-    by = _ByLength(offsets)
+    by = _ByLength(prob.offsets)
+    pm = _PositionMajor(prob, by)
+    Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
-        x, solved, ok = _weighted_solve_exact(A, a, np.ones(prob.num_terms), by)
-        x = np.where(solved[:, None], x, 0.0)  # the kernel leaves x at 0 where unsolved
-        f = _l2_exact(A, a, B, b, x, by)
+        x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size), Q)
+        x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
+        f = _l2_exact(pm, x)
         alive = ok.copy()
-        # the terms problem after problem in the sorted order (the 1/depth weights' pass)
-        lengths = np.diff(offsets)[by.order]
-        sorted_offsets = offsets_from_lengths(lengths)
-        term_sorted = np.repeat(np.arange(lengths.shape[0]), lengths)
-        rows_sorted = np.repeat(by.starts - sorted_offsets[:-1], lengths) + np.arange(
-            prob.num_terms)
         for _ in range(int(reweight)):
-            xt = x[term_sorted]
-            d = b[rows_sorted]
-            for k in range(B.shape[1]):
-                d = d + B[rows_sorted, k] * xt[:, k]
-            wd = np.abs(d)
-            dmax = np.maximum.reduceat(wd, sorted_offsets[:-1]) if wd.size else wd
-            w = np.empty(prob.num_terms)
-            w[rows_sorted] = 1.0 / np.maximum(np.maximum(wd, MIN_DEPTH_FRACTION
-                                                         * dmax[term_sorted]), 1e-300)
-            xn, _solved, ok_n = _weighted_solve_exact(A, a, w, by)
+            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x), Q)
             alive &= ok_n  # the kernel's break: no later pass for that problem
-            fn = _l2_exact(A, a, B, b, xn, by)
+            fn = _l2_exact(pm, xn)
             better = alive & (fn <= f)
-            x = np.where(better[:, None], xn, x)
+            x = np.where(better, xn, x)
             f = np.where(better, fn, f)
-    out_x, out_ok = np.empty_like(x), np.empty_like(ok)
-    out_x[by.order], out_ok[by.order] = x, ok
+    out_x, out_ok = np.empty((Q, x.shape[0])), np.empty_like(ok)
+    out_x[by.order], out_ok[by.order] = x.T, ok
     return out_x, out_ok
 
 
