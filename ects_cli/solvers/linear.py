@@ -171,16 +171,38 @@ class _PositionMajor:
         self.a = np.ascontiguousarray(prob.a[rows].T)
         self.B = np.ascontiguousarray(prob.B[rows].T)
         self.b = prob.b[rows]
+        #: the sorted problems these are (all here; a subset after ``take``), their lengths
+        self.idx = np.arange(by.order.size)
+        self.lengths = np.diff(prob.offsets)[by.order]
+
+    def take(self, local: np.ndarray) -> "_PositionMajor":
+        """The problems ``local`` (increasing positions into ``idx``), laid out the same way
+        (a subset of problems sorted longest first is sorted longest first)."""
+        keep = np.zeros(self.idx.size, dtype=bool)
+        keep[local] = True
+        cols = np.flatnonzero(keep[self.problem])
+        sub = object.__new__(_PositionMajor)
+        sub.idx, sub.lengths = self.idx[local], self.lengths[local]
+        longest = int(sub.lengths[0]) if sub.lengths.size else 0
+        sub.count = np.searchsorted(-sub.lengths, -np.arange(longest), side="left")
+        sub.span = offsets_from_lengths(sub.count)
+        sub.problem = (np.cumsum(keep) - 1)[self.problem[cols]]
+        sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
+        return sub
+
+    def any_term(self, flags: np.ndarray) -> np.ndarray:
+        """Per problem: whether any of its terms has the flag."""
+        return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
 
     def slices(self):
         """(m, the columns of position p) for each position p."""
         for p, m in enumerate(self.count):
             yield m, slice(self.span[p], self.span[p + 1])
 
-    def sum_positions(self, values: np.ndarray, num: int) -> np.ndarray:
-        """Per sorted problem (the last axis), 0 + its terms' values, position after
-        position (the kernel's order); values (..., T) -> (..., num)."""
-        s = np.zeros(values.shape[:-1] + (num,))
+    def sum_positions(self, values: np.ndarray) -> np.ndarray:
+        """Per problem (the last axis), 0 + its terms' values, position after position
+        (the kernel's order); values (..., T) -> (..., Q)."""
+        s = np.zeros(values.shape[:-1] + (self.idx.size,))
         for m, cols in self.slices():
             s[..., :m] += values[..., cols]
         return s
@@ -202,19 +224,27 @@ def _numerators(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
     return v
 
 
-def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray, num: int):
-    """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
-    order (term after term, residual j = 0 then 1; g = 0 - ... is -(0 + ...) exactly)."""
-    n, T = pm.A.shape[1], pm.A.shape[2]
-    t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
-    terms = np.empty((2, n + 1, n, T))  # [j, k, l]: t_jk A_jl (H_kl), [j, n, k]: t_jk a_j (g_k)
-    np.multiply(t[:, :, None, :], pm.A[:, None, :, :], out=terms[:, :n])
-    np.multiply(t, pm.a[:, None, :], out=terms[:, n])
-    s = np.zeros((n + 1, n, num))
+def sum_outer_exact(pm: _PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarray):
+    """Per problem, 0 + sum over its terms and j = 0, 1 (term after term, j after j: the
+    kernels' order) of t_jk U_jl (H (n, n, Q)) and of t_jk u_j (g (n, Q)); t, U (2, n, T),
+    u (2, T)."""
+    n, T = t.shape[1], t.shape[2]
+    terms = np.empty((2, n + 1, n, T))  # [j, k, l]: t_jk U_jl (H_kl), [j, n, k]: t_jk u_j (g_k)
+    np.multiply(t[:, :, None, :], U[:, None, :, :], out=terms[:, :n])
+    np.multiply(t, u[:, None, :], out=terms[:, n])
+    s = np.zeros((n + 1, n, pm.idx.size))
     for m, cols in pm.slices():
         for j in range(2):
             s[:, :, :m] += terms[j, :, :, cols]
-    return s[:n], 0.0 - s[n]
+    return s[:n], s[n]
+
+
+def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray):
+    """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
+    order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included)."""
+    t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    H, g = sum_outer_exact(pm, t, pm.A, pm.a)
+    return H, 0.0 - g
 
 
 def _cholesky_exact_cm(H, g):
@@ -255,10 +285,10 @@ def _cholesky_exact(H, g):
     return x.T, pmin, pd
 
 
-def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray, num: int):
+def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray):
     """``_weighted_solve`` over the sorted problems: (x (n, Q), solved: x written, ok)."""
-    H, g = _weighted_normal_exact(pm, w, num)
-    n = g.shape[0]
+    H, g = _weighted_normal_exact(pm, w)
+    n, num = g.shape
     tr, hmax = np.zeros(num), np.zeros(num)
     for k in range(n):
         tr = tr + H[k, k]
@@ -273,15 +303,13 @@ def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray, num: int):
 
 def _l2_exact(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
     """``costs``' L2 of each sorted problem at its x (n, Q) (inf where a term is behind)."""
-    num = x.shape[1]
     xt = x[:, pm.problem]
     d = _depths(pm, xt)
     v = _numerators(pm, xt)
     v /= d
     f = v[0] * v[0]  # 0 + v_0^2 is v_0^2 exactly
     f += v[1] * v[1]
-    behind = np.bincount(pm.problem, weights=~(d > 0.0), minlength=num) > 0
-    return np.where(behind, np.inf, pm.sum_positions(f, num))
+    return np.where(pm.any_term(~(d > 0.0)), np.inf, pm.sum_positions(f))
 
 
 def _depth_weights(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
@@ -301,12 +329,12 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     pm = _PositionMajor(prob, by)
     Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
-        x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size), Q)
+        x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))
         x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
         f = _l2_exact(pm, x)
         alive = ok.copy()
         for _ in range(int(reweight)):
-            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x), Q)
+            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x))
             alive &= ok_n  # the kernel's break: no later pass for that problem
             fn = _l2_exact(pm, xn)
             better = alive & (fn <= f)
