@@ -178,6 +178,8 @@ class _PositionMajor:
     def take(self, local: np.ndarray) -> "_PositionMajor":
         """The problems ``local`` (increasing positions into ``idx``), laid out the same way
         (a subset of problems sorted longest first is sorted longest first)."""
+        if local.size == self.idx.size:
+            return self  # all of them (increasing positions: 0, 1, ...)
         keep = np.zeros(self.idx.size, dtype=bool)
         keep[local] = True
         cols = np.flatnonzero(keep[self.problem])
@@ -227,16 +229,21 @@ def _numerators(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
 def sum_outer_exact(pm: _PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarray):
     """Per problem, 0 + sum over its terms and j = 0, 1 (term after term, j after j: the
     kernels' order) of t_jk U_jl (H (n, n, Q)) and of t_jk u_j (g (n, Q)); t, U (2, n, T),
-    u (2, T)."""
+    u (2, T). Only H's lower triangle (l <= k, what the Cholesky reads) is summed; the
+    upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
     n, T = t.shape[1], t.shape[2]
-    terms = np.empty((2, n + 1, n, T))  # [j, k, l]: t_jk U_jl (H_kl), [j, n, k]: t_jk u_j (g_k)
-    np.multiply(t[:, :, None, :], U[:, None, :, :], out=terms[:, :n])
-    np.multiply(t, u[:, None, :], out=terms[:, n])
-    s = np.zeros((n + 1, n, pm.idx.size))
+    k, l = np.tril_indices(n)
+    terms = np.empty((2, k.size + n, T))  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
+    np.multiply(t[:, k], U[:, l], out=terms[:, :k.size])
+    np.multiply(t, u[:, None, :], out=terms[:, k.size:])
+    s = np.zeros((k.size + n, pm.idx.size))
     for m, cols in pm.slices():
         for j in range(2):
-            s[:, :, :m] += terms[j, :, :, cols]
-    return s[:n], s[n]
+            s[:, :m] += terms[j, :, cols]
+    H = np.empty((n, n, s.shape[1]))
+    H[k, l] = s[:k.size]
+    H[l, k] = s[:k.size]
+    return H, s[k.size:]
 
 
 def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray):
