@@ -180,15 +180,15 @@ class _PositionMajor:
         (a subset of problems sorted longest first is sorted longest first)."""
         if local.size == self.idx.size:
             return self  # all of them (increasing positions: 0, 1, ...)
-        keep = np.zeros(self.idx.size, dtype=bool)
-        keep[local] = True
-        cols = np.flatnonzero(keep[self.problem])
         sub = object.__new__(_PositionMajor)
         sub.idx, sub.lengths = self.idx[local], self.lengths[local]
         longest = int(sub.lengths[0]) if sub.lengths.size else 0
-        sub.count = np.searchsorted(-sub.lengths, -np.arange(longest), side="left")
+        # problem q's term at position p is column span[p] + q: the subset's, position-major
+        inside = np.arange(longest)[:, None] < sub.lengths[None, :]
+        cols = (self.span[:longest, None] + local[None, :])[inside]
+        sub.problem = np.broadcast_to(np.arange(local.size), inside.shape)[inside]
+        sub.count = np.count_nonzero(inside, axis=1)
         sub.span = offsets_from_lengths(sub.count)
-        sub.problem = (np.cumsum(keep) - 1)[self.problem[cols]]
         sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
         return sub
 
