@@ -193,7 +193,9 @@ class _PositionMajor:
         return sub
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:
-        """Per problem: whether any of its terms has the flag."""
+        """Per problem (the last axis): whether any of its terms has the flag."""
+        if flags.ndim > 1:
+            return self.sum_positions(flags.astype(np.float64)) > 0
         return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
 
     def slices(self):
@@ -211,18 +213,22 @@ class _PositionMajor:
 
 
 def _depths(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_depth`` of every term (T,) at xt (n, T): b + B_0 x_0 + B_1 x_1 + ..."""
-    d = pm.b.copy()
+    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ..."""
+    d = np.empty(xt.shape[1:])
+    d[...] = pm.b
     for k in range(pm.B.shape[0]):
         d += pm.B[k] * xt[k]
     return d
 
 
 def _numerators(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_numerator`` of every term (2, T) at xt (n, T), summed coordinate by coordinate."""
-    v = pm.a.copy()
+    """``term_numerator`` of every term (2, ..., T) at xt (n, ..., T), summed coordinate by
+    coordinate."""
+    lead = (2,) + (1,) * (xt.ndim - 2) + (xt.shape[-1],)  # a and A_k broadcast over ...
+    v = np.empty((2,) + xt.shape[1:])
+    v[...] = pm.a.reshape(lead)
     for k in range(pm.A.shape[1]):
-        v += pm.A[:, k] * xt[k]
+        v += pm.A[:, k].reshape(lead) * xt[k]
     return v
 
 
@@ -255,10 +261,10 @@ def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray):
 
 
 def _cholesky_exact_cm(H, g):
-    """``cholesky_pivot_solve`` over problems, component-major (H (n, n, Q), g (n, Q)):
-    (x (n, Q), smallest pivot^2, positive definite)."""
-    n, Q = g.shape
-    L, y, x = np.empty((n, n, Q)), np.empty((n, Q)), np.empty((n, Q))
+    """``cholesky_pivot_solve`` over problems, component-major (H (n, n, ...), g (n, ...)):
+    (x (n, ...), smallest pivot^2, positive definite)."""
+    n, Q = g.shape[0], g.shape[1:]
+    L, y, x = np.empty((n, n) + Q), np.empty(g.shape), np.empty(g.shape)
     pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
     for i in range(n):
         for j in range(i + 1):

@@ -23,12 +23,15 @@ LM_MAX_DAMPING = 1e16
 #: the kernel's tries per iteration (``local._lm_one``) and its damping schedule
 #: (``local.damping_after_accept``), repeated: local imports this module
 _TRIES = 30
+#: tries evaluated at once after the first (most problems take the first; the few left
+#: often need several more, each a tenfold damping)
+_BATCH = 6
 
 
 def _residuals(run: _PositionMajor, x: np.ndarray):
-    """Depths d (T,) and residuals r (2, T) of the running problems' terms at their x
-    (n, k) (``term_depth``, ``term_numerator`` / d)."""
-    xt = x[:, run.problem]
+    """Depths d (..., T) and residuals r (2, ..., T) of the running problems' terms at
+    their x (n, ..., k) (``term_depth``, ``term_numerator`` / d)."""
+    xt = x[..., run.problem]
     d = _depths(run, xt)
     r = _numerators(run, xt)
     r /= d
@@ -44,7 +47,7 @@ def _jacobian(run: _PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def _cost(run: _PositionMajor, x: np.ndarray) -> np.ndarray:
-    """``costs``' L2 per running problem at x (n, k) (inf where a term is behind)."""
+    """``costs``' L2 per running problem at x (n, ..., k) (inf where a term is behind)."""
     d, r = _residuals(run, x)
     term = r[0] * r[0]
     term += r[1] * r[1]
@@ -65,9 +68,11 @@ def _predicted_gain(H: np.ndarray, g: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
 
 def _damped(H: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """``marquardt_damped`` per problem (H (n, n, k))."""
-    Hd = H.copy()
-    for i in range(H.shape[0]):
+    """``marquardt_damped`` per problem and damping: H (n, n, k), lam (K, k) -> (n, n, K, k)."""
+    n = H.shape[0]
+    Hd = np.empty((n, n) + lam.shape)
+    Hd[...] = H[:, :, None, :]
+    for i in range(n):
         Hd[i, i] = H[i, i] + lam * (H[i, i] + 1e-300)
     return Hd
 
@@ -85,39 +90,57 @@ class _Iteration:
 
 
 def _tries(run: _PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
-    """The kernel's up to 30 damped tries of one iteration, in place on ``it``."""
-    lo, hi = bounds
-    for t in range(_TRIES):
+    """The kernel's up to 30 damped tries of one iteration, in place on ``it``: the first
+    for all, then ``_BATCH`` at a time for the problems still trying."""
+    t = 0
+    while t < _TRIES:
         tr = np.flatnonzero(it.trying)
         if tr.size == 0:
             break
-        dx, _pmin, pd = _cholesky_exact_cm(_damped(it.H[:, :, tr], it.lam[tr]), it.mg[:, tr])
-        it.lam[tr[~pd]] *= 10.0  # not positive definite: more damping, no other test
-        tp, dx = tr[pd], dx[:, pd]
-        if predicted_stop and t == 0:
-            conv = _predicted_gain(it.H[:, :, tp], it.mg[:, tp], dx) <= ftol * it.f[tp]
-            it.trying[tp[conv]] = False  # converged: stops with x and f as they are
-            tp, dx = tp[~conv], dx[:, ~conv]
-        z = it.x[:, tp] + dx
-        box = run.idx[tp]
-        inside = ~((z < lo[:, box]) | (z > hi[:, box])).any(axis=0)
-        acc = np.zeros(tp.size, dtype=bool)
-        ti = tp[inside]
-        if ti.size:
-            zi = z[:, inside]
-            fz = _cost(run.take(ti), zi)
-            better = fz <= it.f[ti]
-            acc[inside] = better
-            ta, fa = ti[better], fz[better]
-            it.df[ta] = it.f[ta] - fa
-            it.x[:, ta] = zi[:, better]
-            it.f_old[ta] = it.f[ta]
-            it.f[ta] = fa
-            it.accepted[ta] = True
-            it.trying[ta] = False
-        tn = tp[~acc]
-        it.lam[tn] *= 10.0
-        it.trying[tn[it.lam[tn] > LM_MAX_DAMPING]] = False
+        batch = 1 if t == 0 else min(_BATCH, _TRIES - t)
+        _try_batch(run, it, tr, batch, bounds, ftol if predicted_stop and t == 0 else None)
+        t += batch
+
+
+def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bounds,
+               stop_ftol: float | None):
+    """K consecutive tries of the problems ``tr`` at once (dampings lam, 10 lam, ...: the
+    kernel's sequence); each problem takes its first try that stops, as the kernel would,
+    the later ones are discarded. ``stop_ftol``: the predicted-gain stop (first try only)."""
+    lo, hi = bounds
+    lams = np.empty((K, tr.size))
+    lams[0] = it.lam[tr]
+    for c in range(1, K):
+        lams[c] = lams[c - 1] * 10.0
+    H, mg, x, f = it.H[:, :, tr], it.mg[:, tr], it.x[:, tr], it.f[tr]
+    dx, _pmin, pd = _cholesky_exact_cm(_damped(H, lams),
+                                       np.broadcast_to(mg[:, None, :], (mg.shape[0], K, tr.size)))
+    conv = np.zeros((K, tr.size), dtype=bool)
+    if stop_ftol is not None:  # converged: stops with x and f as they are
+        conv[0] = pd[0] & (_predicted_gain(H, mg, dx[:, 0]) <= stop_ftol * f)
+    z = x[:, None, :] + dx
+    box = run.idx[tr]
+    inside = ~((z < lo[:, box][:, None, :]) | (z > hi[:, box][:, None, :])).any(axis=0)
+    fz = _cost(run.take(tr), z)
+    acc = pd & ~conv & inside & (fz <= f)
+    # not positive definite: more damping, no other test; rejected: more, up to the cap
+    maxed = pd & ~conv & ~acc & (lams * 10.0 > LM_MAX_DAMPING)
+    stop = (pd & conv) | acc | maxed
+    cols = np.arange(tr.size)
+    first = np.argmax(stop, axis=0)
+    stopped = stop[first, cols]
+    at = np.where(stopped, first, K - 1)
+    lam = lams[at, cols]
+    it.lam[tr] = np.where(~stopped | maxed[at, cols], lam * 10.0, lam)
+    it.trying[tr[stopped]] = False
+    took = stopped & acc[at, cols]
+    ta, ca = tr[took], at[took]
+    fa = fz[ca, cols[took]]
+    it.df[ta] = it.f[ta] - fa
+    it.x[:, ta] = z[:, ca, cols[took]]
+    it.f_old[ta] = it.f[ta]
+    it.f[ta] = fa
+    it.accepted[ta] = True
 
 
 def _start_cost(pm: _PositionMajor, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
