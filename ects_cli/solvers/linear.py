@@ -174,6 +174,8 @@ class _PositionMajor:
         #: the sorted problems these are (all here; a subset after ``take``), their lengths
         self.idx = np.arange(by.order.size)
         self.lengths = np.diff(prob.offsets)[by.order]
+        #: sum_outer_exact's per-term products, allocated once for this layout and its subsets
+        self.work = None
 
     def take(self, local: np.ndarray) -> "_PositionMajor":
         """The problems ``local`` (increasing positions into ``idx``), laid out the same way
@@ -190,6 +192,7 @@ class _PositionMajor:
         sub.count = np.count_nonzero(inside, axis=1)
         sub.span = offsets_from_lengths(sub.count)
         sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
+        sub.work = self.work
         return sub
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:
@@ -239,7 +242,9 @@ def sum_outer_exact(pm: _PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndar
     upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
     n, T = t.shape[1], t.shape[2]
     k, l = np.tril_indices(n)
-    terms = np.empty((2, k.size + n, T))  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
+    if pm.work is None or pm.work.shape[2] < T:
+        pm.work = np.empty((2, k.size + n, T))
+    terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
     np.multiply(t[:, k], U[:, l], out=terms[:, :k.size])
     np.multiply(t, u[:, None, :], out=terms[:, k.size:])
     s = np.zeros((k.size + n, pm.idx.size))
