@@ -245,7 +245,8 @@ def sum_outer_exact(pm: _PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndar
     if pm.work is None or pm.work.shape[2] < T:
         pm.work = np.empty((2, k.size + n, T))
     terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
-    np.multiply(t[:, k], U[:, l], out=terms[:, :k.size])
+    for p, (kp, lp) in enumerate(zip(k, l)):
+        np.multiply(t[:, kp], U[:, lp], out=terms[:, p])
     np.multiply(t, u[:, None, :], out=terms[:, k.size:])
     s = np.zeros((k.size + n, pm.idx.size))
     for m, cols in pm.slices():
