@@ -148,11 +148,6 @@ class _ByLength:
         longest = int(lengths.max()) if lengths.size else 0
         self.count = np.searchsorted(-lengths[self.order], -np.arange(longest), side="left")
 
-    def positions(self):
-        """(p, m, term rows of the first m problems at position p) for each position."""
-        for p, m in enumerate(self.count):
-            yield p, m, self.starts[:m] + p
-
 
 class _PositionMajor:
     """The sorted problems' terms laid out position-major, gathered once: position p's
@@ -294,14 +289,6 @@ def _cholesky_exact_cm(H, g):
             s -= L[k, i] * x[k]
         np.divide(s, L[i, i], out=x[i])
     return x, pmin, pd
-
-
-def _cholesky_exact(H, g):
-    """``cholesky_pivot_solve`` over problems (H (Q, n, n), g (Q, n)): (x (Q, n), smallest
-    pivot^2, positive definite)."""
-    x, pmin, pd = _cholesky_exact_cm(np.ascontiguousarray(H.transpose(1, 2, 0)),
-                                     np.ascontiguousarray(g.T))
-    return x.T, pmin, pd
 
 
 def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray):
