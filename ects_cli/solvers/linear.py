@@ -10,10 +10,13 @@ geometric optimum, and what x0 of Step 1 starts from. A pass is kept only if it 
 ``linear_solve`` is compiled (serial, over chunks of problems on threads) from
 ``problems.quotient.COMPILED_FROM_TERMS`` terms, or wherever this process has the kernel
 already (the path's compile groups hold it: ``--robust`` re-solves subsets many times, and
-the numpy form pays per term position, about 10x the kernel's time); otherwise it runs
+the numpy form pays per term position, several times the kernel's time); otherwise it runs
 ``linear_solve_exact``: the kernel's arithmetic in numpy, in its order (the same bits, so
-the choice never changes a result; nothing to compile on a small model's first run). ``linear_solve_numpy`` is the readable reference the tests
-compare it with (it sums in another order: equal to rounding, not to the bit).
+the choice never changes a result; nothing to compile on a small model's first run): the
+terms laid out position-major once (``_PositionMajor``), every per-term product over all
+terms at once, only the sums position by position. ``linear_solve_numpy`` is the readable
+reference the tests compare it with (it sums in another order: equal to rounding, not to
+the bit).
 """
 
 from __future__ import annotations
