@@ -174,12 +174,17 @@ class _PositionMajor:
         self.lengths = np.diff(prob.offsets)[by.order]
         #: sum_outer_exact's per-term products, allocated once for this layout and its subsets
         self.work = None
+        #: after ``take``: this subset's columns in the layout it was taken from
+        self.cols = np.arange(self.b.size)
 
     def take(self, local: np.ndarray) -> "_PositionMajor":
         """The problems ``local`` (increasing positions into ``idx``), laid out the same way
         (a subset of problems sorted longest first is sorted longest first)."""
-        if local.size == self.idx.size:
-            return self  # all of them (increasing positions: 0, 1, ...)
+        if local.size == self.idx.size:  # all of them (increasing positions: 0, 1, ...)
+            sub = object.__new__(_PositionMajor)
+            sub.__dict__.update(self.__dict__)
+            sub.cols = np.arange(self.b.size)
+            return sub
         sub = object.__new__(_PositionMajor)
         sub.idx, sub.lengths = self.idx[local], self.lengths[local]
         longest = int(sub.lengths[0]) if sub.lengths.size else 0
@@ -190,7 +195,7 @@ class _PositionMajor:
         sub.count = np.count_nonzero(inside, axis=1)
         sub.span = offsets_from_lengths(sub.count)
         sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
-        sub.work = self.work
+        sub.work, sub.cols = self.work, cols
         return sub
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:

@@ -46,12 +46,13 @@ def _jacobian(run: _PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
     return J
 
 
-def _cost(run: _PositionMajor, x: np.ndarray) -> np.ndarray:
-    """``costs``' L2 per running problem at x (n, ..., k) (inf where a term is behind)."""
+def _cost(run: _PositionMajor, x: np.ndarray):
+    """``costs``' L2 per running problem at x (n, ..., k) (inf where a term is behind), and
+    the residuals it took (``_residuals``)."""
     d, r = _residuals(run, x)
     term = r[0] * r[0]
     term += r[1] * r[1]
-    return np.where(run.any_term(~(d > 0.0)), np.inf, run.sum_positions(term))
+    return np.where(run.any_term(~(d > 0.0)), np.inf, run.sum_positions(term)), (d, r)
 
 
 def _predicted_gain(H: np.ndarray, g: np.ndarray, dx: np.ndarray) -> np.ndarray:
@@ -87,6 +88,9 @@ class _Iteration:
         self.trying = np.ones(k, dtype=bool)
         self.accepted = np.zeros(k, dtype=bool)
         self.df, self.f_old = np.zeros(k), f.copy()
+        #: the residuals at the first try's points (all problems: ``run``'s layout), and
+        #: which problems took that try
+        self.first, self.took_first = None, np.zeros(k, dtype=bool)
 
 
 def _tries(run: _PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
@@ -121,7 +125,7 @@ def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, boun
     z = x[:, None, :] + dx
     box = run.idx[tr]
     inside = ~((z < lo[:, box][:, None, :]) | (z > hi[:, box][:, None, :])).any(axis=0)
-    fz = _cost(run.take(tr), z)
+    fz, residuals = _cost(run.take(tr), z)
     acc = pd & ~conv & inside & (fz <= f)
     # not positive definite: more damping, no other test; rejected: more, up to the cap
     maxed = pd & ~conv & ~acc & (lams * 10.0 > LM_MAX_DAMPING)
@@ -141,11 +145,27 @@ def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, boun
     it.f_old[ta] = it.f[ta]
     it.f[ta] = fa
     it.accepted[ta] = True
+    if stop_ftol is not None or it.first is None:  # the first try: all of run's problems
+        it.first, it.took_first[ta] = residuals, True
 
 
-def _start_cost(pm: _PositionMajor, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _next_residuals(nxt: _PositionMajor, it: _Iteration, going: np.ndarray, x: np.ndarray):
+    """``_residuals`` of the next iteration's problems ``nxt`` (positions ``going`` into
+    this one's) at their accepted x: the first try's where they took it (the same
+    elementwise arithmetic at the same point), computed for the others."""
+    d0, r0 = it.first
+    d, r = d0[0, nxt.cols], r0[:, 0, nxt.cols]
+    late = np.flatnonzero(~it.took_first[going])
+    if late.size:
+        sub = nxt.take(late)
+        d[sub.cols], r[:, sub.cols] = _residuals(sub, x[:, sub.idx])
+    return d, r
+
+
+def _start_cost(pm: _PositionMajor, x: np.ndarray):
     """The kernel's E(x0): 0 + r_00^2 + r_01^2 + r_10^2 + ..., row after row (inf where a
-    term is behind), and where no term is behind (those are polished, even at E = inf)."""
+    term is behind), where no term is behind (those are polished, even at E = inf), and
+    the residuals (d, r)."""
     d, r = _residuals(pm, x)
     sq = r * r
     f0 = np.zeros(pm.idx.size)
@@ -153,7 +173,7 @@ def _start_cost(pm: _PositionMajor, x: np.ndarray) -> tuple[np.ndarray, np.ndarr
         for j in range(2):
             f0[:m] += sq[j, cols]
     ok = ~pm.any_term(~(d > 0.0))
-    return np.where(ok, f0, np.inf), ok
+    return np.where(ok, f0, np.inf), ok, (d, r)
 
 
 def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -170,12 +190,12 @@ def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: 
     lam = np.full(Q, 1e-3)
     iters = np.zeros(Q, dtype=np.int64)
     with np.errstate(all="ignore"):  # behind or degenerate: inf / NaN, tested as the kernel
-        f, ok = _start_cost(pm, x)
+        f, ok, (d, r) = _start_cost(pm, x)
         run = pm.take(np.flatnonzero(ok))
+        d, r = d[run.cols], r[:, run.cols]
         for step in range(1, int(max_iterations) + 1):
             if run.idx.size == 0:
                 break
-            d, r = _residuals(run, x[:, run.idx])
             J = _jacobian(run, d, r)
             H, g = sum_outer_exact(run, J, J, r)
             it = _Iteration(H, -g, x[:, run.idx], f[run.idx], lam[run.idx])
@@ -183,7 +203,11 @@ def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: 
             x[:, run.idx], f[run.idx], iters[run.idx] = it.x, it.f, step
             lam[run.idx] = np.maximum(it.lam * 0.1, 1e-12)  # damping_after_accept
             going = it.accepted & ~(it.df <= ftol * it.f_old)
-            run = run.take(np.flatnonzero(going))
+            going = np.flatnonzero(going)
+            nxt = run.take(going)
+            if going.size:
+                d, r = _next_residuals(nxt, it, going, x)
+            run = nxt
     out_x, out_f, out_it = np.empty((Q, x.shape[0])), np.empty_like(f), np.empty_like(iters)
     out_x[by.order], out_f[by.order], out_it[by.order] = x.T, f, iters
     return out_x, out_f, out_it
