@@ -45,7 +45,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from tools.compile_box import box_markdown, box_paths  # noqa: E402
+from tools.compile_box import DINOSAUR_CHILD_HEAD, box_markdown, box_paths  # noqa: E402
 from tools.machine import machine_info  # noqa: E402
 
 #: the child that compiles everything and reports numba's compile events as JSON
@@ -183,25 +183,11 @@ json.dump({"rows": rows, "compiled_from": c.COMPILED_FROM}, sys.stdout)
 
 #: the child that times the linear group's numpy forms against its kernels (the same bits)
 #: on the Dinosaur's tracks repeated: medians of 5 calls, kernels compiled first
-_LINEAR = r"""
-import json, sys, time
-import numpy as np
-from ects_cli.camera import ideal_observations
-from ects_cli.io import load_model
-from ects_cli.problems import triangulation_problems
+_LINEAR = DINOSAUR_CHILD_HEAD.format(runs=5) + r"""
 from ects_cli.problems.quotient import COMPILED_FROM_TERMS, min_depths, min_depths_exact
 from ects_cli.solvers.kernels import over_problems
 from ects_cli.solvers.linear import _linear_kernel, linear_solve_exact
 
-def median(f):
-    ts = []
-    for _ in range(5):
-        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
-    return sorted(ts)[2]
-
-s = load_model("sample_data/vgg_dinosaur")
-base = triangulation_problems(s.projection_matrices()[s.obs_image], ideal_observations(s),
-                              s.track_offsets)
 rows = []
 for reps in [int(v) for v in sys.argv[1].split(",")]:
     p = base.subset(np.tile(np.arange(base.num_problems), reps))

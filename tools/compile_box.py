@@ -5,28 +5,34 @@ from __future__ import annotations
 
 import tempfile
 
-#: the child that times the box's numpy form against its kernel (the same bits) on subsets
-#: of the Dinosaur's tracks from their linear starts: medians of 3 calls, kernel compiled first
-_BOX = r"""
+#: the head of a timing child (``DINOSAUR_CHILD_HEAD.format(runs=N)``): the Dinosaur's
+#: triangulation problems as ``base`` and ``median(f)`` of N calls of ``f``
+DINOSAUR_CHILD_HEAD = r"""
 import json, sys, time
 import numpy as np
 from ects_cli.camera import ideal_observations
 from ects_cli.io import load_model
 from ects_cli.problems import triangulation_problems
+
+def median(f):
+    ts = []
+    for _ in range({runs}):
+        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
+    return sorted(ts)[len(ts) // 2]
+
+s = load_model("sample_data/vgg_dinosaur")
+base = triangulation_problems(s.projection_matrices()[s.obs_image], ideal_observations(s),
+                              s.track_offsets)
+"""
+
+#: the child that times the box's numpy form against its kernel (the same bits) on subsets
+#: of the Dinosaur's tracks from their linear starts: medians of 3 calls, kernel compiled first
+_BOX = DINOSAUR_CHILD_HEAD.format(runs=3) + r"""
 from ects_cli.solvers.box import _boxes_kernel, diversification_delta
 from ects_cli.solvers.box_numpy import BOX_NUMPY_MAX_ENTRIES, boxes_exact, runs_in_numpy
 from ects_cli.solvers.kernels import over_problems
 from ects_cli.solvers.linear import linear_solve
 
-def median(f):
-    ts = []
-    for _ in range(3):
-        s = time.perf_counter(); f(); ts.append(time.perf_counter() - s)
-    return sorted(ts)[1]
-
-s = load_model("sample_data/vgg_dinosaur")
-base = triangulation_problems(s.projection_matrices()[s.obs_image], ideal_observations(s),
-                              s.track_offsets)
 x0, _ = linear_solve(base)
 rng = np.random.default_rng(0)
 rows = []
