@@ -157,8 +157,8 @@ def median(f):
     return sorted(ts)[1]
 
 def undistort(f, xy, image):
-    for a in range(0, len(xy), c._BLOCK):
-        f(xy[a:a + c._BLOCK], image[a:a + c._BLOCK], Kinv, k, is_np, 20)
+    for a in range(0, len(xy), c.BLOCK):
+        f(xy[a:a + c.BLOCK], image[a:a + c.BLOCK], Kinv, k, is_np, 20)
 
 rows = []
 for M in [int(v) for v in sys.argv[1].split(",")]:
