@@ -13,7 +13,7 @@ already (the path's compile groups hold it: ``--robust`` re-solves subsets many 
 the numpy form pays per term position, several times the kernel's time); otherwise it runs
 ``linear_solve_exact``: the kernel's arithmetic in numpy, in its order (the same bits, so
 the choice never changes a result; nothing to compile on a small model's first run): the
-terms laid out position-major once (``_PositionMajor``), every per-term product over all
+terms laid out position-major once (``PositionMajor``), every per-term product over all
 terms at once, only the sums position by position. ``linear_solve_numpy`` is the readable
 reference the tests compare it with (it sums in another order: equal to rounding, not to
 the bit).
@@ -24,11 +24,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..csr import offsets_from_lengths
 from ..problems import QuotientProblems
 from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
+from .position_major import (ByLength, PositionMajor, cholesky_exact, sum_outer_exact, term_depths,
+                             term_numerators)
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -139,129 +140,7 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
                          (int(reweight),))
 
 
-class _ByLength:
-    """The problems longest first: at term position p, those with more than p terms are
-    the first ``count[p]`` (a prefix: vectorised over problems, position by position, the
-    kernel's order of summation within each problem)."""
-
-    def __init__(self, offsets: np.ndarray) -> None:
-        lengths = np.diff(offsets)
-        self.order = np.argsort(-lengths, kind="stable")
-        self.starts = offsets[:-1][self.order]
-        longest = int(lengths.max()) if lengths.size else 0
-        self.count = np.searchsorted(-lengths[self.order], -np.arange(longest), side="left")
-
-
-class _PositionMajor:
-    """The sorted problems' terms laid out position-major, gathered once: position p's
-    terms (those of the first ``count[p]`` sorted problems, in order) are the contiguous
-    columns ``span[p]:span[p + 1]``; the coefficients component-major (A (2, n, T),
-    a (2, T), B (n, T), b (T,)), so every per-term operation runs on contiguous rows."""
-
-    def __init__(self, prob: QuotientProblems, by: _ByLength) -> None:
-        self.count = by.count
-        self.span = offsets_from_lengths(by.count)
-        position = np.repeat(np.arange(by.count.size), by.count)
-        #: the sorted problem of each term
-        self.problem = np.arange(int(self.span[-1])) - self.span[:-1][position]
-        rows = by.starts[self.problem] + position
-        self.A = np.ascontiguousarray(prob.A[rows].transpose(1, 2, 0))
-        self.a = np.ascontiguousarray(prob.a[rows].T)
-        self.B = np.ascontiguousarray(prob.B[rows].T)
-        self.b = prob.b[rows]
-        #: the sorted problems these are (all here; a subset after ``take``), their lengths
-        self.idx = np.arange(by.order.size)
-        self.lengths = np.diff(prob.offsets)[by.order]
-        #: sum_outer_exact's per-term products, allocated once for this layout and its subsets
-        self.work = None
-        #: after ``take``: this subset's columns in the layout it was taken from
-        self.cols = np.arange(self.b.size)
-
-    def take(self, local: np.ndarray) -> "_PositionMajor":
-        """The problems ``local`` (increasing positions into ``idx``), laid out the same way
-        (a subset of problems sorted longest first is sorted longest first)."""
-        if local.size == self.idx.size:  # all of them (increasing positions: 0, 1, ...)
-            sub = object.__new__(_PositionMajor)
-            sub.__dict__.update(self.__dict__)
-            sub.cols = np.arange(self.b.size)
-            return sub
-        sub = object.__new__(_PositionMajor)
-        sub.idx, sub.lengths = self.idx[local], self.lengths[local]
-        longest = int(sub.lengths[0]) if sub.lengths.size else 0
-        # problem q's term at position p is column span[p] + q: the subset's, position-major
-        inside = np.arange(longest)[:, None] < sub.lengths[None, :]
-        cols = (self.span[:longest, None] + local[None, :])[inside]
-        sub.problem = np.broadcast_to(np.arange(local.size), inside.shape)[inside]
-        sub.count = np.count_nonzero(inside, axis=1)
-        sub.span = offsets_from_lengths(sub.count)
-        sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
-        sub.work, sub.cols = self.work, cols
-        return sub
-
-    def any_term(self, flags: np.ndarray) -> np.ndarray:
-        """Per problem (the last axis): whether any of its terms has the flag."""
-        if flags.ndim > 1:
-            return self.sum_positions(flags.astype(np.float64)) > 0
-        return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
-
-    def slices(self):
-        """(m, the columns of position p) for each position p."""
-        for p, m in enumerate(self.count):
-            yield m, slice(self.span[p], self.span[p + 1])
-
-    def sum_positions(self, values: np.ndarray) -> np.ndarray:
-        """Per problem (the last axis), 0 + its terms' values, position after position
-        (the kernel's order); values (..., T) -> (..., Q)."""
-        s = np.zeros(values.shape[:-1] + (self.idx.size,))
-        for m, cols in self.slices():
-            s[..., :m] += values[..., cols]
-        return s
-
-
-def _depths(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ..."""
-    d = np.empty(xt.shape[1:])
-    d[...] = pm.b
-    for k in range(pm.B.shape[0]):
-        d += pm.B[k] * xt[k]
-    return d
-
-
-def _numerators(pm: _PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_numerator`` of every term (2, ..., T) at xt (n, ..., T), summed coordinate by
-    coordinate."""
-    lead = (2,) + (1,) * (xt.ndim - 2) + (xt.shape[-1],)  # a and A_k broadcast over ...
-    v = np.empty((2,) + xt.shape[1:])
-    v[...] = pm.a.reshape(lead)
-    for k in range(pm.A.shape[1]):
-        v += pm.A[:, k].reshape(lead) * xt[k]
-    return v
-
-
-def sum_outer_exact(pm: _PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarray):
-    """Per problem, 0 + sum over its terms and j = 0, 1 (term after term, j after j: the
-    kernels' order) of t_jk U_jl (H (n, n, Q)) and of t_jk u_j (g (n, Q)); t, U (2, n, T),
-    u (2, T). Only H's lower triangle (l <= k, what the Cholesky reads) is summed; the
-    upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
-    n, T = t.shape[1], t.shape[2]
-    k, l = np.tril_indices(n)
-    if pm.work is None or pm.work.shape[2] < T:
-        pm.work = np.empty((2, k.size + n, T))
-    terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
-    for p, (kp, lp) in enumerate(zip(k, l)):
-        np.multiply(t[:, kp], U[:, lp], out=terms[:, p])
-    np.multiply(t, u[:, None, :], out=terms[:, k.size:])
-    s = np.zeros((k.size + n, pm.idx.size))
-    for m, cols in pm.slices():
-        for j in range(2):
-            s[:, :m] += terms[j, :, cols]
-    H = np.empty((n, n, s.shape[1]))
-    H[k, l] = s[:k.size]
-    H[l, k] = s[:k.size]
-    return H, s[k.size:]
-
-
-def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray):
+def _weighted_normal_exact(pm: PositionMajor, w: np.ndarray):
     """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
     order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included)."""
     t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
@@ -269,37 +148,7 @@ def _weighted_normal_exact(pm: _PositionMajor, w: np.ndarray):
     return H, 0.0 - g
 
 
-def _cholesky_exact_cm(H, g):
-    """``cholesky_pivot_solve`` over problems, component-major (H (n, n, ...), g (n, ...)):
-    (x (n, ...), smallest pivot^2, positive definite)."""
-    n, Q = g.shape[0], g.shape[1:]
-    L, y, x = np.empty((n, n) + Q), np.empty(g.shape), np.empty(g.shape)
-    pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
-    for i in range(n):
-        for j in range(i + 1):
-            s = H[i, j].copy()
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                pd &= s > 0.0
-                np.sqrt(s, out=L[i, i])
-                np.minimum(pmin, s, out=pmin)
-            else:
-                np.divide(s, L[j, j], out=L[i, j])
-    for i in range(n):
-        s = g[i].copy()
-        for k in range(i):
-            s -= L[i, k] * y[k]
-        np.divide(s, L[i, i], out=y[i])
-    for i in range(n - 1, -1, -1):
-        s = y[i].copy()
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        np.divide(s, L[i, i], out=x[i])
-    return x, pmin, pd
-
-
-def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray):
+def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray):
     """``_weighted_solve`` over the sorted problems: (x (n, Q), solved: x written, ok)."""
     H, g = _weighted_normal_exact(pm, w)
     n, num = g.shape
@@ -310,25 +159,25 @@ def _weighted_solve_exact(pm: _PositionMajor, w: np.ndarray):
     ridge = 1e-12 * tr / n
     for k in range(n):
         H[k, k] += ridge
-    x, pmin, pd = _cholesky_exact_cm(H, g)
+    x, pmin, pd = cholesky_exact(H, g)
     ok = pd & np.isfinite(x).all(axis=0) & (pmin > DEGENERATE_RATIO * hmax)
     return x, pd, ok
 
 
-def _l2_exact(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
+def _l2_exact(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
     """``costs``' L2 of each sorted problem at its x (n, Q) (inf where a term is behind)."""
     xt = x[:, pm.problem]
-    d = _depths(pm, xt)
-    v = _numerators(pm, xt)
+    d = term_depths(pm, xt)
+    v = term_numerators(pm, xt)
     v /= d
     f = v[0] * v[0]  # 0 + v_0^2 is v_0^2 exactly
     f += v[1] * v[1]
     return np.where(pm.any_term(~(d > 0.0)), np.inf, pm.sum_positions(f))
 
 
-def _depth_weights(pm: _PositionMajor, x: np.ndarray) -> np.ndarray:
+def _depth_weights(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
     """The kernel's 1/depth weights (T,) at x (n, Q): 1 / max(|d|, 1e-6 max|d|, 1e-300)."""
-    wd = np.abs(_depths(pm, x[:, pm.problem]))
+    wd = np.abs(term_depths(pm, x[:, pm.problem]))
     dmax = np.zeros(x.shape[1])
     for m, cols in pm.slices():  # the largest is the same in any order (NaN: NaN)
         np.maximum(dmax[:m], wd[cols], out=dmax[:m])
@@ -339,8 +188,8 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     """``linear_solve``'s kernel in numpy, in its arithmetic order: the same bits (no
     compile: what a small model's first run takes). Vectorised over the problems, term
     position by term position (the problems sorted longest first)."""
-    by = _ByLength(prob.offsets)
-    pm = _PositionMajor(prob, by)
+    by = ByLength(prob.offsets)
+    pm = PositionMajor(prob, by)
     Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
         x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))

@@ -1,8 +1,8 @@
 """``polish_l2``'s kernel (``local._lm_kernel``) in numpy, in its arithmetic order: the
 same bits, with nothing to compile (what a small model's first run takes).
 
-The problems are sorted longest first (``linear._ByLength``) and their terms laid out
-position-major once (``linear._PositionMajor``; the running problems' are a column subset
+The problems are sorted longest first (``position_major.ByLength``) and their terms laid out
+position-major once (``position_major.PositionMajor``; the running problems' are a column subset
 of it); every per-term value (depth, residual, Jacobian row, term cost) is computed
 elementwise over the running problems' terms at once, and every sum over a problem's
 terms one term position at a time, in the kernel's order. The Levenberg-Marquardt state (damping, tries, stops, iteration counts)
@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..problems import QuotientProblems
-from .linear import (_ByLength, _cholesky_exact_cm, _depths, _numerators, _PositionMajor,
-                     sum_outer_exact)
+from .position_major import (ByLength, PositionMajor, cholesky_exact, sum_outer_exact,
+                             term_depths, term_numerators)
 
 #: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
 #: kernel's rule too: ``local`` imports it from here)
@@ -28,17 +28,17 @@ _TRIES = 30
 _BATCH = 6
 
 
-def _residuals(run: _PositionMajor, x: np.ndarray):
+def _residuals(run: PositionMajor, x: np.ndarray):
     """Depths d (..., T) and residuals r (2, ..., T) of the running problems' terms at
     their x (n, ..., k) (``term_depth``, ``term_numerator`` / d)."""
     xt = x[..., run.problem]
-    d = _depths(run, xt)
-    r = _numerators(run, xt)
+    d = term_depths(run, xt)
+    r = term_numerators(run, xt)
     r /= d
     return d, r
 
 
-def _jacobian(run: _PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _jacobian(run: PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
     """``residual_row``'s gradients (2, n, T): (a_ij - r_ij b_i) / d."""
     J = r[:, None, :] * run.B[None, :, :]
     np.subtract(run.A, J, out=J)
@@ -46,7 +46,7 @@ def _jacobian(run: _PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
     return J
 
 
-def _cost(run: _PositionMajor, x: np.ndarray):
+def _cost(run: PositionMajor, x: np.ndarray):
     """``costs``' L2 per running problem at x (n, ..., k) (inf where a term is behind), and
     the residuals it took (``_residuals``)."""
     d, r = _residuals(run, x)
@@ -93,7 +93,7 @@ class _Iteration:
         self.first, self.took_first = None, np.zeros(k, dtype=bool)
 
 
-def _tries(run: _PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
+def _tries(run: PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
     """The kernel's up to 30 damped tries of one iteration, in place on ``it``: the first
     for all, then ``_BATCH`` at a time for the problems still trying."""
     t = 0
@@ -106,7 +106,7 @@ def _tries(run: _PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
         t += batch
 
 
-def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bounds,
+def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bounds,
                stop_ftol: float | None):
     """K consecutive tries of the problems ``tr`` at once (dampings lam, 10 lam, ...: the
     kernel's sequence); each problem takes its first try that stops, as the kernel would,
@@ -117,7 +117,7 @@ def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, boun
     for c in range(1, K):
         lams[c] = lams[c - 1] * 10.0
     H, mg, x, f = it.H[:, :, tr], it.mg[:, tr], it.x[:, tr], it.f[tr]
-    dx, _pmin, pd = _cholesky_exact_cm(_damped(H, lams),
+    dx, _pmin, pd = cholesky_exact(_damped(H, lams),
                                        np.broadcast_to(mg[:, None, :], (mg.shape[0], K, tr.size)))
     conv = np.zeros((K, tr.size), dtype=bool)
     if stop_ftol is not None:  # converged: stops with x and f as they are
@@ -149,7 +149,7 @@ def _try_batch(run: _PositionMajor, it: _Iteration, tr: np.ndarray, K: int, boun
         it.first, it.took_first[ta] = residuals, True
 
 
-def _next_residuals(nxt: _PositionMajor, it: _Iteration, going: np.ndarray, x: np.ndarray):
+def _next_residuals(nxt: PositionMajor, it: _Iteration, going: np.ndarray, x: np.ndarray):
     """``_residuals`` of the next iteration's problems ``nxt`` (positions ``going`` into
     this one's) at their accepted x: the first try's where they took it (the same
     elementwise arithmetic at the same point), computed for the others."""
@@ -162,7 +162,7 @@ def _next_residuals(nxt: _PositionMajor, it: _Iteration, going: np.ndarray, x: n
     return d, r
 
 
-def _start_cost(pm: _PositionMajor, x: np.ndarray):
+def _start_cost(pm: PositionMajor, x: np.ndarray):
     """The kernel's E(x0): 0 + r_00^2 + r_01^2 + r_10^2 + ..., row after row (inf where a
     term is behind), where no term is behind (those are polished, even at E = inf), and
     the residuals (d, r)."""
@@ -182,8 +182,8 @@ def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: 
     """``local._lm_kernel`` in numpy, in its arithmetic order (the same bits): x (Q, n),
     E(x) (Q,), iterations (Q,)."""
     Q = x0.shape[0]
-    by = _ByLength(prob.offsets)
-    pm = _PositionMajor(prob, by)
+    by = ByLength(prob.offsets)
+    pm = PositionMajor(prob, by)
     x = np.array(np.asarray(x0, dtype=np.float64)[by.order].T)  # (n, Q), sorted problems
     bounds = (np.asarray(lo, dtype=np.float64)[by.order].T,
               np.asarray(hi, dtype=np.float64)[by.order].T)

@@ -1,0 +1,168 @@
+"""Many small problems' terms laid out for numpy forms that give a serial kernel's bits.
+
+The problems sorted longest first (``ByLength``) and their terms gathered once,
+position-major (``PositionMajor``): every per-term operation then runs over all terms at
+once, on contiguous rows, and every sum over a problem's terms goes one term position at a
+time, in the kernels' order of summation. Shared by the linear start's numpy form
+(``linear.linear_solve_exact``) and the L2 polish's (``local_numpy.polish_l2_exact``), with
+their normal equations (``sum_outer_exact``) and Cholesky solve (``cholesky_exact``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..csr import offsets_from_lengths
+from ..problems import QuotientProblems
+
+
+class ByLength:
+    """The problems longest first: at term position p, those with more than p terms are
+    the first ``count[p]`` (a prefix: vectorised over problems, position by position, the
+    kernel's order of summation within each problem)."""
+
+    def __init__(self, offsets: np.ndarray) -> None:
+        lengths = np.diff(offsets)
+        self.order = np.argsort(-lengths, kind="stable")
+        self.starts = offsets[:-1][self.order]
+        longest = int(lengths.max()) if lengths.size else 0
+        self.count = np.searchsorted(-lengths[self.order], -np.arange(longest), side="left")
+
+
+class PositionMajor:
+    """The sorted problems' terms laid out position-major, gathered once: position p's
+    terms (those of the first ``count[p]`` sorted problems, in order) are the contiguous
+    columns ``span[p]:span[p + 1]``; the coefficients component-major (A (2, n, T),
+    a (2, T), B (n, T), b (T,)), so every per-term operation runs on contiguous rows."""
+
+    def __init__(self, prob: QuotientProblems, by: ByLength) -> None:
+        self.count = by.count
+        self.span = offsets_from_lengths(by.count)
+        position = np.repeat(np.arange(by.count.size), by.count)
+        #: the sorted problem of each term
+        self.problem = np.arange(int(self.span[-1])) - self.span[:-1][position]
+        rows = by.starts[self.problem] + position
+        self.A = np.ascontiguousarray(prob.A[rows].transpose(1, 2, 0))
+        self.a = np.ascontiguousarray(prob.a[rows].T)
+        self.B = np.ascontiguousarray(prob.B[rows].T)
+        self.b = prob.b[rows]
+        #: the sorted problems these are (all here; a subset after ``take``), their lengths
+        self.idx = np.arange(by.order.size)
+        self.lengths = np.diff(prob.offsets)[by.order]
+        #: sum_outer_exact's per-term products, allocated once for this layout and its subsets
+        self.work = None
+        #: after ``take``: this subset's columns in the layout it was taken from
+        self.cols = np.arange(self.b.size)
+
+    def take(self, local: np.ndarray) -> "PositionMajor":
+        """The problems ``local`` (increasing positions into ``idx``), laid out the same way
+        (a subset of problems sorted longest first is sorted longest first)."""
+        if local.size == self.idx.size:  # all of them (increasing positions: 0, 1, ...)
+            sub = object.__new__(PositionMajor)
+            sub.__dict__.update(self.__dict__)
+            sub.cols = np.arange(self.b.size)
+            return sub
+        sub = object.__new__(PositionMajor)
+        sub.idx, sub.lengths = self.idx[local], self.lengths[local]
+        longest = int(sub.lengths[0]) if sub.lengths.size else 0
+        # problem q's term at position p is column span[p] + q: the subset's, position-major
+        inside = np.arange(longest)[:, None] < sub.lengths[None, :]
+        cols = (self.span[:longest, None] + local[None, :])[inside]
+        sub.problem = np.broadcast_to(np.arange(local.size), inside.shape)[inside]
+        sub.count = np.count_nonzero(inside, axis=1)
+        sub.span = offsets_from_lengths(sub.count)
+        sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
+        sub.work, sub.cols = self.work, cols
+        return sub
+
+    def any_term(self, flags: np.ndarray) -> np.ndarray:
+        """Per problem (the last axis): whether any of its terms has the flag."""
+        if flags.ndim > 1:
+            return self.sum_positions(flags.astype(np.float64)) > 0
+        return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
+
+    def slices(self):
+        """(m, the columns of position p) for each position p."""
+        for p, m in enumerate(self.count):
+            yield m, slice(self.span[p], self.span[p + 1])
+
+    def sum_positions(self, values: np.ndarray) -> np.ndarray:
+        """Per problem (the last axis), 0 + its terms' values, position after position
+        (the kernel's order); values (..., T) -> (..., Q)."""
+        s = np.zeros(values.shape[:-1] + (self.idx.size,))
+        for m, cols in self.slices():
+            s[..., :m] += values[..., cols]
+        return s
+
+
+def term_depths(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
+    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ..."""
+    d = np.empty(xt.shape[1:])
+    d[...] = pm.b
+    for k in range(pm.B.shape[0]):
+        d += pm.B[k] * xt[k]
+    return d
+
+
+def term_numerators(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
+    """``term_numerator`` of every term (2, ..., T) at xt (n, ..., T), summed coordinate by
+    coordinate."""
+    lead = (2,) + (1,) * (xt.ndim - 2) + (xt.shape[-1],)  # a and A_k broadcast over ...
+    v = np.empty((2,) + xt.shape[1:])
+    v[...] = pm.a.reshape(lead)
+    for k in range(pm.A.shape[1]):
+        v += pm.A[:, k].reshape(lead) * xt[k]
+    return v
+
+
+def sum_outer_exact(pm: PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarray):
+    """Per problem, 0 + sum over its terms and j = 0, 1 (term after term, j after j: the
+    kernels' order) of t_jk U_jl (H (n, n, Q)) and of t_jk u_j (g (n, Q)); t, U (2, n, T),
+    u (2, T). Only H's lower triangle (l <= k, what the Cholesky reads) is summed; the
+    upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
+    n, T = t.shape[1], t.shape[2]
+    k, l = np.tril_indices(n)
+    if pm.work is None or pm.work.shape[2] < T:
+        pm.work = np.empty((2, k.size + n, T))
+    terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
+    for p, (kp, lp) in enumerate(zip(k, l)):
+        np.multiply(t[:, kp], U[:, lp], out=terms[:, p])
+    np.multiply(t, u[:, None, :], out=terms[:, k.size:])
+    s = np.zeros((k.size + n, pm.idx.size))
+    for m, cols in pm.slices():
+        for j in range(2):
+            s[:, :m] += terms[j, :, cols]
+    H = np.empty((n, n, s.shape[1]))
+    H[k, l] = s[:k.size]
+    H[l, k] = s[:k.size]
+    return H, s[k.size:]
+
+
+def cholesky_exact(H, g):
+    """``cholesky_pivot_solve`` over problems, component-major (H (n, n, ...), g (n, ...)):
+    (x (n, ...), smallest pivot^2, positive definite)."""
+    n, Q = g.shape[0], g.shape[1:]
+    L, y, x = np.empty((n, n) + Q), np.empty(g.shape), np.empty(g.shape)
+    pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[i, j].copy()
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                pd &= s > 0.0
+                np.sqrt(s, out=L[i, i])
+                np.minimum(pmin, s, out=pmin)
+            else:
+                np.divide(s, L[j, j], out=L[i, j])
+    for i in range(n):
+        s = g[i].copy()
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        np.divide(s, L[i, i], out=y[i])
+    for i in range(n - 1, -1, -1):
+        s = y[i].copy()
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        np.divide(s, L[i, i], out=x[i])
+    return x, pmin, pd
