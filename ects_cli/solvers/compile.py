@@ -242,9 +242,17 @@ def _dispatcher(module: str, name: str):
     return getattr(importlib.import_module(f"{__package__.rsplit('.', 1)[0]}.{module}"), name)
 
 
+#: the groups this process found in the cache: the command line's early look
+#: (``start_early``) and ``prepare_kernels`` ask about the same ones a second apart
+_FOUND_CACHED: set[str] = set()
+
+
 def is_cached(group: str) -> bool:
     """Every kernel of ``group`` has machine code in numba's cache for this source (a
-    kernel whose cache cannot be inspected counts as cached: it then compiles lazily)."""
+    kernel whose cache cannot be inspected counts as cached: it then compiles lazily).
+    A yes is remembered for this process (a cache entry stays); a no is looked at again."""
+    if group in _FOUND_CACHED:
+        return True
     for module, name in GROUP_KERNELS[group]:
         try:
             index = _dispatcher(module, name)._cache._cache_file._load_index()
@@ -252,6 +260,7 @@ def is_cached(group: str) -> bool:
             continue
         if not index:
             return False
+    _FOUND_CACHED.add(group)
     return True
 
 
