@@ -49,7 +49,6 @@ json.dump({"rows": rows, "max_entries": BOX_NUMPY_MAX_ENTRIES}, sys.stdout)
 """
 
 
-
 def box_paths(run_child, counts: str = "1,32,256,993,2048,4983") -> dict:
     """The box's numpy form against its kernel on ``counts`` of the Dinosaur's tracks, in a
     fresh process with an empty cache (``run_child(code, cache, *argv)``: its JSON)."""

@@ -17,6 +17,7 @@ know nothing else.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba as nb
 import numpy as np
@@ -86,10 +87,12 @@ class QuotientProblems:
     def num_terms(self) -> int:
         return int(self.A.shape[0])
 
-    @property
+    @cached_property
     def term_problem(self) -> np.ndarray:
-        """(M,) problem index of each term."""
-        return np.repeat(np.arange(self.num_problems), np.diff(self.offsets))
+        """(M,) problem index of each term (built once; read-only: shared by its readers)."""
+        owner = np.repeat(np.arange(self.num_problems), np.diff(self.offsets))
+        owner.flags.writeable = False
+        return owner
 
     def subset(self, problems: np.ndarray) -> "QuotientProblems":
         """The problems at the given indices (in that order), as a new structure."""

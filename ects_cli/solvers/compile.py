@@ -295,11 +295,12 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
     pool = adopt_early()  # started by the command line before its imports, if it was
     missing = [g for g in groups if not is_cached(g)]
     n_proc = min(workers or usable_cores(), len(missing))
-    if pool is None and n_proc >= 2:
+    if pool is not None:
+        pool.add(missing)  # the early pool: what the task found it needs besides
+    elif n_proc >= 2:
         pool = start_pool(missing, n_proc - 1)
     report = (lambda k, n: progress(COMPILE_STAGE, k, n)) if progress else None
     if pool is not None:
-        pool.add(missing)
         if report:
             report(pool.reported, len(pool.dealt))
         pool.join(warm_group, report)

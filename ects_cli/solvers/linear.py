@@ -28,8 +28,8 @@ from ..problems import QuotientProblems
 from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
-from .position_major import (ByLength, PositionMajor, cholesky_exact, sum_outer_exact, term_depths,
-                             term_numerators)
+from .position_major import (ByLength, PositionMajor, cholesky_exact, l2_costs, sum_outer_exact,
+                             term_depths)
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -164,17 +164,6 @@ def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray):
     return x, pd, ok
 
 
-def _l2_exact(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
-    """``costs``' L2 of each sorted problem at its x (n, Q) (inf where a term is behind)."""
-    xt = x[:, pm.problem]
-    d = term_depths(pm, xt)
-    v = term_numerators(pm, xt)
-    v /= d
-    f = v[0] * v[0]  # 0 + v_0^2 is v_0^2 exactly
-    f += v[1] * v[1]
-    return np.where(pm.any_term(~(d > 0.0)), np.inf, pm.sum_positions(f))
-
-
 def _depth_weights(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
     """The kernel's 1/depth weights (T,) at x (n, Q): 1 / max(|d|, 1e-6 max|d|, 1e-300)."""
     wd = np.abs(term_depths(pm, x[:, pm.problem]))
@@ -194,12 +183,12 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
         x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))
         x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
-        f = _l2_exact(pm, x)
+        f = l2_costs(pm, x)[0]
         alive = ok.copy()
         for _ in range(int(reweight)):
             xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x))
             alive &= ok_n  # the kernel's break: no later pass for that problem
-            fn = _l2_exact(pm, xn)
+            fn = l2_costs(pm, xn)[0]
             better = alive & (fn <= f)
             x = np.where(better, xn, x)
             f = np.where(better, fn, f)

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..problems import QuotientProblems
-from .position_major import (ByLength, PositionMajor, cholesky_exact, sum_outer_exact,
-                             term_depths, term_numerators)
+from .position_major import (ByLength, PositionMajor, cholesky_exact, l2_costs, sum_outer_exact,
+                             term_residuals)
 
 #: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
 #: kernel's rule too: ``local`` imports it from here)
@@ -28,31 +28,12 @@ _TRIES = 30
 _BATCH = 6
 
 
-def _residuals(run: PositionMajor, x: np.ndarray):
-    """Depths d (..., T) and residuals r (2, ..., T) of the running problems' terms at
-    their x (n, ..., k) (``term_depth``, ``term_numerator`` / d)."""
-    xt = x[..., run.problem]
-    d = term_depths(run, xt)
-    r = term_numerators(run, xt)
-    r /= d
-    return d, r
-
-
 def _jacobian(run: PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
     """``residual_row``'s gradients (2, n, T): (a_ij - r_ij b_i) / d."""
     J = r[:, None, :] * run.B[None, :, :]
     np.subtract(run.A, J, out=J)
     J /= d
     return J
-
-
-def _cost(run: PositionMajor, x: np.ndarray):
-    """``costs``' L2 per running problem at x (n, ..., k) (inf where a term is behind), and
-    the residuals it took (``_residuals``)."""
-    d, r = _residuals(run, x)
-    term = r[0] * r[0]
-    term += r[1] * r[1]
-    return np.where(run.any_term(~(d > 0.0)), np.inf, run.sum_positions(term)), (d, r)
 
 
 def _predicted_gain(H: np.ndarray, g: np.ndarray, dx: np.ndarray) -> np.ndarray:
@@ -125,7 +106,7 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
     z = x[:, None, :] + dx
     box = run.idx[tr]
     inside = ~((z < lo[:, box][:, None, :]) | (z > hi[:, box][:, None, :])).any(axis=0)
-    fz, residuals = _cost(run.take(tr), z)
+    fz, residuals = l2_costs(run.take(tr), z)
     acc = pd & ~conv & inside & (fz <= f)
     # not positive definite: more damping, no other test; rejected: more, up to the cap
     maxed = pd & ~conv & ~acc & (lams * 10.0 > LM_MAX_DAMPING)
@@ -150,7 +131,7 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
 
 
 def _next_residuals(nxt: PositionMajor, it: _Iteration, going: np.ndarray, x: np.ndarray):
-    """``_residuals`` of the next iteration's problems ``nxt`` (positions ``going`` into
+    """``term_residuals`` of the next iteration's problems ``nxt`` (positions ``going`` into
     this one's) at their accepted x: the first try's where they took it (the same
     elementwise arithmetic at the same point), computed for the others."""
     d0, r0 = it.first
@@ -158,7 +139,7 @@ def _next_residuals(nxt: PositionMajor, it: _Iteration, going: np.ndarray, x: np
     late = np.flatnonzero(~it.took_first[going])
     if late.size:
         sub = nxt.take(late)
-        d[sub.cols], r[:, sub.cols] = _residuals(sub, x[:, sub.idx])
+        d[sub.cols], r[:, sub.cols] = term_residuals(sub, x[:, sub.idx])
     return d, r
 
 
@@ -166,7 +147,7 @@ def _start_cost(pm: PositionMajor, x: np.ndarray):
     """The kernel's E(x0): 0 + r_00^2 + r_01^2 + r_10^2 + ..., row after row (inf where a
     term is behind), where no term is behind (those are polished, even at E = inf), and
     the residuals (d, r)."""
-    d, r = _residuals(pm, x)
+    d, r = term_residuals(pm, x)
     sq = r * r
     f0 = np.zeros(pm.idx.size)
     for m, cols in pm.slices():

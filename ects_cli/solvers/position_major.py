@@ -166,3 +166,22 @@ def cholesky_exact(H, g):
             s -= L[k, i] * x[k]
         np.divide(s, L[i, i], out=x[i])
     return x, pmin, pd
+
+
+def term_residuals(pm: PositionMajor, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depths d (..., T) and residuals r (2, ..., T) of the problems' terms at their x
+    (n, ..., Q) (``term_depth``, ``term_numerator`` / d)."""
+    xt = x[..., pm.problem]
+    d = term_depths(pm, xt)
+    r = term_numerators(pm, xt)
+    r /= d
+    return d, r
+
+
+def l2_costs(pm: PositionMajor, x: np.ndarray):
+    """``kernels.costs``' L2 per problem at x (n, ..., Q) (inf where a term is behind),
+    and the depths and residuals it took (``term_residuals``)."""
+    d, r = term_residuals(pm, x)
+    term = r[0] * r[0]  # 0 + r_0^2 is r_0^2 exactly
+    term += r[1] * r[1]
+    return np.where(pm.any_term(~(d > 0.0)), np.inf, pm.sum_positions(term)), (d, r)

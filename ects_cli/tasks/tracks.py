@@ -286,7 +286,7 @@ def _solved_in_parts(solve: _ChunkSolve, ids: np.ndarray, counts: np.ndarray,
             # the kernels the whole set's linear start and polish would take (its size is
             # where they serve from; the parts' is below, and their numpy forms, the same
             # bits, cost several times as much): loaded for the parts (0.2 ms if loaded)
-            for group in ("linear", "polish_l2"):
+            for group in ("linear", "polish_l2") if solve.polish else ("linear",):
                 warm_group(group)
         out = over_parts(solve, parts)
         if _as_whole([searches for _, searches in out], robust):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...csr import offsets_from_lengths
+from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..kernels import over_chunks
 
@@ -33,10 +33,8 @@ def masked_problems(prob: QuotientProblems, problems: np.ndarray, keep: np.ndarr
         running = np.concatenate([[0], np.cumsum(keep, dtype=np.int64)])
         counts = running[prob.offsets[1:]] - running[prob.offsets[:-1]]
     else:
-        lengths = np.diff(prob.offsets)[problems]
-        off = offsets_from_lengths(lengths)
-        rows = np.repeat(prob.offsets[problems] - off[:-1], lengths) + np.arange(off[-1])
-        owner = np.repeat(np.arange(problems.size), lengths)
+        rows, off = group_rows(prob.offsets, problems)
+        owner = np.repeat(np.arange(problems.size), np.diff(off))
         sel = keep[rows]
         rows, owner = rows[sel], owner[sel]
         counts = np.bincount(owner, minlength=problems.size)
