@@ -46,7 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from tools.compile_box import DINOSAUR_CHILD_HEAD, box_markdown, box_paths  # noqa: E402
-from tools.machine import machine_info  # noqa: E402
+from tools.machine import load_average, machine_info  # noqa: E402
 
 #: the child that compiles everything and reports numba's compile events as JSON
 _CHILD = r"""
@@ -291,7 +291,7 @@ def cli_runs(repeats: int = 2) -> dict:
     return {"command": "ects triangulate sample_data/vgg_dinosaur -o OUT",
             "first_s": walls[0], "later_s": walls[1:], "ratio_first_to_second":
             walls[0] / second, "first_cpu_s": cpus[0], "later_cpu_s": cpus[1:],
-            "compile_lines": compile_lines, "load_average_after": list(os.getloadavg())}
+            "compile_lines": compile_lines, "load_average_after": load_average()}
 
 
 def write_markdown(rec: dict, path: Path) -> None:
@@ -440,17 +440,17 @@ def main() -> None:
         rec["opt_levels"] = opt_levels(args.opt_levels.split(","))
         rec["opt_levels_load_average_before"] = rec["machine"].get("load_average")
     if args.groups:
-        rec["groups_load_average_before"] = list(os.getloadavg())
+        rec["groups_load_average_before"] = load_average()
         rec["groups"] = group_costs()
         write_costs_module(rec["groups"], REPO / "ects_cli" / "solvers" / "compile_costs.py")
     if args.linear:
-        rec["linear_load_average_before"] = list(os.getloadavg())
+        rec["linear_load_average_before"] = load_average()
         rec["linear"] = linear_paths()
     if args.camera:
-        rec["camera_load_average_before"] = list(os.getloadavg())
+        rec["camera_load_average_before"] = load_average()
         rec["camera"] = camera_paths()
     if args.box:
-        rec["box_load_average_before"] = list(os.getloadavg())
+        rec["box_load_average_before"] = load_average()
         rec["box"] = box_paths(_python)
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
@@ -458,7 +458,7 @@ def main() -> None:
     if not args.no_cli:
         runs = []
         for _ in range(max(1, args.runs)):
-            load = list(os.getloadavg())
+            load = load_average()
             runs.append(dict(cli_runs(), load_average_before=load))
         # the run of the median ratio stands for them; the others' ratios beside it
         runs.sort(key=lambda r: r["ratio_first_to_second"])
