@@ -319,7 +319,18 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
             if report:
                 report(done, total)
     _ON_DEMAND.compiled = total
+    _start_threading_layer()
     return time.perf_counter() - t
+
+
+def _start_threading_layer() -> None:
+    """Start numba's threading layer now, with the kernels' load: the solvers ask it for
+    their thread count (``kernels.chunk_bounds``), and its first start (a library load,
+    ``multiprocessing``'s import and the pool's threads: 4-10 ms) would otherwise fall in
+    the first solve, and in that method's reported time."""
+    import numba
+
+    numba.get_num_threads()
 
 
 def start_early(groups: Iterable[str], workers: int | None = None) -> None:
