@@ -296,3 +296,17 @@ def test_early_start_compiles_in_a_child_that_the_task_joins(tmp_path):
     rec = json.loads(out.stdout)
     assert rec["dealt"] == ["slack_lp"] and rec["children"] == 1
     assert rec["calls"][0] == [0, 1] and rec["calls"][-1] == [1, 1] and rec["after"]
+
+
+def test_kernels_load_starts_numba_threading_layer():
+    """``prepare_kernels`` starts numba's threading layer (4-10 ms, once a process), so its
+    start is counted with the kernels' load, not in the first solve's reported time. A
+    fresh interpreter: this test process may have started it already."""
+    code = ("import numba.np.ufunc.parallel as p\n"
+            "from ects_cli.solvers.compile import prepare_kernels\n"
+            "before = p._is_initialized\n"
+            "prepare_kernels([])\n"
+            "print(before, p._is_initialized)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, check=True)
+    assert out.stdout.split() == ["False", "True"]
