@@ -15,6 +15,8 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
+from ects_cli.solvers.compile_pool import usable_cores  # the compile pool's count
+
 #: the packages whose versions every record carries (import name -> distribution name)
 PACKAGES = {"numpy": "numpy", "scipy": "scipy", "numba": "numba", "pycolmap": "pycolmap",
             "clarabel": "clarabel", "highspy": "highspy", "matplotlib": "matplotlib"}
@@ -43,15 +45,6 @@ def cpu_simd() -> list[str]:
     except OSError:
         pass
     return []
-
-
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity), which can be fewer than the
-    machine's."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def load_average() -> list[float]:

@@ -45,10 +45,12 @@ def shared_before(order: list[str]) -> dict[str, set[str]]:
 
 
 def usable_cores() -> int:
-    """The cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
+    """Cores this process may run on (its CPU affinity), which can be fewer than the
+    machine's."""
+    try:
         return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 class CompilePool:
