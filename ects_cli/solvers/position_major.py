@@ -15,6 +15,15 @@ import numpy as np
 from ..csr import offsets_from_lengths
 from ..problems import QuotientProblems
 
+_TRIL: dict = {}
+
+
+def _tril(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.tril_indices(n)``, made once per n (it costs as much as a small sum)."""
+    if n not in _TRIL:
+        _TRIL[n] = np.tril_indices(n)
+    return _TRIL[n]
+
 
 class ByLength:
     """The problems longest first: at term position p, those with more than p terms are
@@ -53,6 +62,7 @@ class PositionMajor:
         self.work = None
         #: after ``take``: this subset's columns in the layout it was taken from
         self.cols = np.arange(self.b.size)
+        self._slices = None
 
     def take(self, local: np.ndarray) -> "PositionMajor":
         """The problems ``local`` (increasing positions into ``idx``), laid out the same way
@@ -72,7 +82,7 @@ class PositionMajor:
         sub.count = np.count_nonzero(inside, axis=1)
         sub.span = offsets_from_lengths(sub.count)
         sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
-        sub.work, sub.cols = self.work, cols
+        sub.work, sub.cols, sub._slices = self.work, cols, None
         return sub
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:
@@ -81,10 +91,14 @@ class PositionMajor:
             return self.sum_positions(flags.astype(np.float64)) > 0
         return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
 
-    def slices(self):
-        """(m, the columns of position p) for each position p."""
-        for p, m in enumerate(self.count):
-            yield m, slice(self.span[p], self.span[p + 1])
+    def slices(self) -> list:
+        """(m, the columns of position p) for each position p, as Python ints (made once
+        per layout: the sums index with them many times)."""
+        if self._slices is None:
+            span = self.span.tolist()
+            self._slices = [(m, slice(span[p], span[p + 1]))
+                            for p, m in enumerate(self.count.tolist())]
+        return self._slices
 
     def sum_positions(self, values: np.ndarray) -> np.ndarray:
         """Per problem (the last axis), 0 + its terms' values, position after position
@@ -121,21 +135,24 @@ def sum_outer_exact(pm: PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarr
     u (2, T). Only H's lower triangle (l <= k, what the Cholesky reads) is summed; the
     upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
     n, T = t.shape[1], t.shape[2]
-    k, l = np.tril_indices(n)
-    if pm.work is None or pm.work.shape[2] < T:
-        pm.work = np.empty((2, k.size + n, T))
-    terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
-    for p, (kp, lp) in enumerate(zip(k, l)):
-        np.multiply(t[:, kp], U[:, lp], out=terms[:, p])
-    np.multiply(t, u[:, None, :], out=terms[:, k.size:])
-    s = np.zeros((k.size + n, pm.idx.size))
+    k, l = _tril(n)
+    if pm.work is None or pm.work.shape[1] < T:
+        pm.work = np.empty((2, T, k.size + n))
+    # term-major ([j, term, (k, l)]: t_jk U_jl (H_kl), [j, term, tri + k]: t_jk u_j), so
+    # that each position's terms are one contiguous block, added to the first m problems'
+    # rows of s (Q, tri + n) in one contiguous operation
+    terms = pm.work[:, :T]
+    for p, (kp, lp) in enumerate(zip(k.tolist(), l.tolist())):  # no (2, tri, T) temporaries
+        np.multiply(t[:, kp], U[:, lp], out=terms[:, :, p])
+    np.multiply(t, u[:, None, :], out=terms[:, :, k.size:].transpose(0, 2, 1))
+    s = np.zeros((pm.idx.size, k.size + n))
     for m, cols in pm.slices():
-        for j in range(2):
-            s[:, :m] += terms[j, :, cols]
-    H = np.empty((n, n, s.shape[1]))
-    H[k, l] = s[:k.size]
-    H[l, k] = s[:k.size]
-    return H, s[k.size:]
+        s[:m] += terms[0, cols]
+        s[:m] += terms[1, cols]
+    H = np.empty((n, n, s.shape[0]))
+    H[k, l] = s[:, :k.size].T
+    H[l, k] = s[:, :k.size].T
+    return H, s[:, k.size:].T
 
 
 def cholesky_exact(H, g):
