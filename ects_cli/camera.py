@@ -333,17 +333,25 @@ def _normalized_numpy(xy, cam, Kinv, k, is_np, iterations):
     """``_normalized_kernel`` in numpy: K^-1 (x, y, 1) in the kernel's order, then
     ``_undistort_radial`` on the rows with distortion (the kernel's arithmetic and stopping
     rule: the same bits)."""
-    out = np.full(xy.shape, np.nan)
-    rows = np.flatnonzero(is_np[cam])
-    c = cam[rows]
-    x, y = xy[rows, 0], xy[rows, 1]
-    Ki = Kinv.reshape(-1, 9)[c]
-    xd = np.stack([(Ki[:, 0] * x + Ki[:, 2]) + Ki[:, 1] * y,
-                   (Ki[:, 3] * x + Ki[:, 5]) + Ki[:, 4] * y], axis=1)
-    kc = k[c]
-    needs = (kc[:, 0] != 0.0) | (kc[:, 1] != 0.0)
-    if needs.any():
+    every = bool(is_np.all())
+    rows = slice(None) if every else np.flatnonzero(is_np[cam])
+    c = cam if every else cam[rows]
+    # K^-1's entries gathered one at a time from the transposed (9, C) table: contiguous
+    # (M,) rows, no (M, 9) gather (several times slower)
+    Ki = np.ascontiguousarray(Kinv.reshape(-1, 9).T)
+    xyT = xy.T if every else xy[rows].T
+    x, y = xyT[0], xyT[1]
+    xd = np.empty((x.shape[0], 2))
+    xd[:, 0] = (Ki[0][c] * x + Ki[2][c]) + Ki[1][c] * y
+    xd[:, 1] = (Ki[3][c] * x + Ki[5][c]) + Ki[4][c] * y
+    distorted = (k[:, 0] != 0.0) | (k[:, 1] != 0.0)
+    if distorted.any():  # no camera with distortion (pinholes): no row to undistort
+        kc = k[c]
+        needs = distorted[c]
         xd[needs] = _undistort_radial(xd[needs], kc[needs, 0], kc[needs, 1], iterations)
+    if every:
+        return xd
+    out = np.full(xy.shape, np.nan)
     out[rows] = xd
     return out
 
