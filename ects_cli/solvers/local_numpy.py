@@ -38,14 +38,17 @@ def _jacobian(run: PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 def _predicted_gain(H: np.ndarray, g: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """``local.predicted_gain`` per problem: 2 g.dx - dx^T H dx, in its order (H (n, n, k),
-    g and dx (n, k))."""
+    g and dx (n, k)); each row i's (H dx)_i and term at once over the rows, the terms
+    then summed row after row."""
     n, k = g.shape
+    Hdx = np.zeros((n, k))
+    for c in range(n):
+        Hdx += H[:, c] * dx[c]
+    term = 2.0 * g * dx
+    term -= dx * Hdx
     gain = np.zeros(k)
     for i in range(n):
-        Hdx = np.zeros(k)
-        for c in range(n):
-            Hdx += H[i, c] * dx[c]
-        gain += 2.0 * g[i] * dx[i] - dx[i] * Hdx
+        gain += term[i]
     return gain
 
 
@@ -54,8 +57,9 @@ def _damped(H: np.ndarray, lam: np.ndarray) -> np.ndarray:
     n = H.shape[0]
     Hd = np.empty((n, n) + lam.shape)
     Hd[...] = H[:, :, None, :]
-    for i in range(n):
-        Hd[i, i] = H[i, i] + lam * (H[i, i] + 1e-300)
+    i = np.arange(n)
+    diag = H[i, i][:, None, :]  # (n, 1, k): H_ii + lam (H_ii + 1e-300), every i at once
+    Hd[i, i] = diag + lam * (diag + 1e-300)
     return Hd
 
 
@@ -91,26 +95,42 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
                stop_ftol: float | None):
     """K consecutive tries of the problems ``tr`` at once (dampings lam, 10 lam, ...: the
     kernel's sequence); each problem takes its first try that stops, as the kernel would,
-    the later ones are discarded. ``stop_ftol``: the predicted-gain stop (first try only)."""
-    lo, hi = bounds
+    the later ones are discarded. ``stop_ftol``: the predicted-gain stop (first try only).
+    ``bounds``: (lo, hi), or None where every bound is infinite (every try inside)."""
     lams = np.empty((K, tr.size))
-    lams[0] = it.lam[tr]
+    every = tr.size == it.f.size  # all of them (tr = 0, 1, ...): no gathers
+    lams[0] = it.lam if every else it.lam[tr]
     for c in range(1, K):
         lams[c] = lams[c - 1] * 10.0
-    H, mg, x, f = it.H[:, :, tr], it.mg[:, tr], it.x[:, tr], it.f[tr]
+    if every:
+        H, mg, x, f = it.H, it.mg, it.x, it.f
+    else:
+        H, mg, x, f = it.H[:, :, tr], it.mg[:, tr], it.x[:, tr], it.f[tr]
     dx, _pmin, pd = cholesky_exact(_damped(H, lams),
                                        np.broadcast_to(mg[:, None, :], (mg.shape[0], K, tr.size)))
     conv = np.zeros((K, tr.size), dtype=bool)
     if stop_ftol is not None:  # converged: stops with x and f as they are
         conv[0] = pd[0] & (_predicted_gain(H, mg, dx[:, 0]) <= stop_ftol * f)
     z = x[:, None, :] + dx
-    box = run.idx[tr]
-    inside = ~((z < lo[:, box][:, None, :]) | (z > hi[:, box][:, None, :])).any(axis=0)
     fz, residuals = l2_costs(run.take(tr), z)
-    acc = pd & ~conv & inside & (fz <= f)
+    acc = pd & ~conv & (fz <= f)
+    if bounds is not None:  # outside the box: rejected (an infinite bound rejects none)
+        lo, hi = bounds
+        box = run.idx[tr]
+        acc &= ~((z < lo[:, box][:, None, :]) | (z > hi[:, box][:, None, :])).any(axis=0)
     # not positive definite: more damping, no other test; rejected: more, up to the cap
     maxed = pd & ~conv & ~acc & (lams * 10.0 > LM_MAX_DAMPING)
     stop = (pd & conv) | acc | maxed
+    took = _take_tries(it, tr, lams, stop, acc, maxed, z, fz)
+    if stop_ftol is not None or it.first is None:  # the first try: all of run's problems
+        it.first, it.took_first[took] = residuals, True
+
+
+def _take_tries(it: _Iteration, tr: np.ndarray, lams, stop, acc, maxed, z, fz) -> np.ndarray:
+    """Each problem of ``tr`` takes its first try that stops (K tries (K, len(tr))): its
+    damping, x and cost into ``it``; the next damping where none stopped or it maxed.
+    Returns the problems that took an accepted try."""
+    K = lams.shape[0]
     cols = np.arange(tr.size)
     first = np.argmax(stop, axis=0)
     stopped = stop[first, cols]
@@ -126,8 +146,7 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
     it.f_old[ta] = it.f[ta]
     it.f[ta] = fa
     it.accepted[ta] = True
-    if stop_ftol is not None or it.first is None:  # the first try: all of run's problems
-        it.first, it.took_first[ta] = residuals, True
+    return ta
 
 
 def _next_residuals(nxt: PositionMajor, it: _Iteration, going: np.ndarray, x: np.ndarray):
@@ -166,8 +185,10 @@ def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: 
     by = ByLength(prob.offsets)
     pm = PositionMajor(prob, by)
     x = np.array(np.asarray(x0, dtype=np.float64)[by.order].T)  # (n, Q), sorted problems
-    bounds = (np.asarray(lo, dtype=np.float64)[by.order].T,
-              np.asarray(hi, dtype=np.float64)[by.order].T)
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    # no finite bound (the fast path's polish): no try is outside, nothing to test
+    bounded = bool((lo != -np.inf).any() or (hi != np.inf).any())
+    bounds = (lo[by.order].T, hi[by.order].T) if bounded else None
     lam = np.full(Q, 1e-3)
     iters = np.zeros(Q, dtype=np.int64)
     with np.errstate(all="ignore"):  # behind or degenerate: inf / NaN, tested as the kernel

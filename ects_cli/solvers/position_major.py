@@ -87,6 +87,8 @@ class PositionMajor:
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:
         """Per problem (the last axis): whether any of its terms has the flag."""
+        if not flags.any():  # the common case (no term behind): none
+            return np.zeros(flags.shape[:-1] + (self.idx.size,), dtype=bool)
         if flags.ndim > 1:
             return self.sum_positions(flags.astype(np.float64)) > 0
         return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
@@ -160,27 +162,28 @@ def cholesky_exact(H, g):
     (x (n, ...), smallest pivot^2, positive definite)."""
     n, Q = g.shape[0], g.shape[1:]
     L, y, x = np.empty((n, n) + Q), np.empty(g.shape), np.empty(g.shape)
-    pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
+    pmin = np.full(Q, np.inf)
     for i in range(n):
         for j in range(i + 1):
-            s = H[i, j].copy()
+            s = H[i, j]  # H_ij - L_i0 L_j0 - L_i1 L_j1 - ...: no copy, each a new array
             for k in range(j):
-                s -= L[i, k] * L[j, k]
+                s = s - L[i, k] * L[j, k]
             if i == j:
-                pd &= s > 0.0
                 np.sqrt(s, out=L[i, i])
                 np.minimum(pmin, s, out=pmin)
             else:
                 np.divide(s, L[j, j], out=L[i, j])
+    # every pivot^2 > 0 (a NaN pivot is not): their minimum > 0, NaN where one is NaN
+    pd = pmin > 0.0
     for i in range(n):
-        s = g[i].copy()
+        s = g[i]
         for k in range(i):
-            s -= L[i, k] * y[k]
+            s = s - L[i, k] * y[k]
         np.divide(s, L[i, i], out=y[i])
     for i in range(n - 1, -1, -1):
-        s = y[i].copy()
+        s = y[i]
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
+            s = s - L[k, i] * x[k]
         np.divide(s, L[i, i], out=x[i])
     return x, pmin, pd
 
