@@ -28,7 +28,7 @@ from ..problems import QuotientProblems
 from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
-from .position_major import (ByLength, PositionMajor, cholesky_exact, l2_costs, sum_outer_exact,
+from .position_major import (PositionMajor, layout, cholesky_exact, l2_costs, sum_outer_exact,
                              term_depths)
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
@@ -177,8 +177,7 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     """``linear_solve``'s kernel in numpy, in its arithmetic order: the same bits (no
     compile: what a small model's first run takes). Vectorised over the problems, term
     position by term position (the problems sorted longest first)."""
-    by = ByLength(prob.offsets)
-    pm = PositionMajor(prob, by)
+    by, pm = layout(prob)
     Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
         x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..problems import QuotientProblems
-from .position_major import (ByLength, PositionMajor, cholesky_exact, l2_costs, sum_outer_exact,
+from .position_major import (PositionMajor, layout, cholesky_exact, l2_costs, sum_outer_exact,
                              term_residuals)
 
 #: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
@@ -182,8 +182,7 @@ def polish_l2_exact(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray, hi: 
     """``local._lm_kernel`` in numpy, in its arithmetic order (the same bits): x (Q, n),
     E(x) (Q,), iterations (Q,)."""
     Q = x0.shape[0]
-    by = ByLength(prob.offsets)
-    pm = PositionMajor(prob, by)
+    by, pm = layout(prob)
     x = np.array(np.asarray(x0, dtype=np.float64)[by.order].T)  # (n, Q), sorted problems
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     # no finite bound (the fast path's polish): no try is outside, nothing to test

@@ -10,6 +10,9 @@ their normal equations (``sum_outer_exact``) and Cholesky solve (``cholesky_exac
 
 from __future__ import annotations
 
+import threading
+import weakref
+
 import numpy as np
 
 from ..csr import offsets_from_lengths
@@ -109,6 +112,23 @@ class PositionMajor:
         for m, cols in self.slices():
             s[..., :m] += values[..., cols]
         return s
+
+
+#: per thread, the last problems laid out and their layout: the linear start and the L2
+#: polish of one set of problems (the same object) share it; weakly held (it goes with
+#: the problems), per thread (its scratch, ``PositionMajor.work``, is never shared)
+_LAST_LAYOUT = threading.local()
+
+
+def layout(prob: QuotientProblems) -> tuple[ByLength, PositionMajor]:
+    """``prob``'s problems sorted (``ByLength``) and laid out (``PositionMajor``), made once
+    for the last problems this thread asked for (their arrays are not changed in place)."""
+    ref, by, pm = getattr(_LAST_LAYOUT, "last", (None, None, None))
+    if ref is None or ref() is not prob:
+        by = ByLength(prob.offsets)
+        pm = PositionMajor(prob, by)
+        _LAST_LAYOUT.last = (weakref.ref(prob), by, pm)
+    return by, pm
 
 
 def term_depths(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
