@@ -140,15 +140,17 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
                          (int(reweight),))
 
 
-def _weighted_normal_exact(pm: PositionMajor, w: np.ndarray):
+def _weighted_normal_exact(pm: PositionMajor, w: np.ndarray | None):
     """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
-    order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included)."""
-    t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included);
+    w None: every weight 1 (1 * 1 * A_ijk is A_ijk exactly)."""
+    # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    t = pm.A if w is None else (w * w) * pm.A
     H, g = sum_outer_exact(pm, t, pm.A, pm.a)
     return H, 0.0 - g
 
 
-def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray):
+def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray | None):
     """``_weighted_solve`` over the sorted problems: (x (n, Q), solved: x written, ok)."""
     H, g = _weighted_normal_exact(pm, w)
     n, num = g.shape
@@ -180,7 +182,7 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     by, pm = layout(prob)
     Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
-        x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))
+        x, solved, ok = _weighted_solve_exact(pm, None)
         x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
         f = l2_costs(pm, x)[0]
         alive = ok.copy()

@@ -132,21 +132,22 @@ def layout(prob: QuotientProblems) -> tuple[ByLength, PositionMajor]:
 
 
 def term_depths(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ..."""
-    d = np.empty(xt.shape[1:])
-    d[...] = pm.b
-    for k in range(pm.B.shape[0]):
+    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ...
+    (B_0 x_0 + b first: IEEE addition is commutative)."""
+    d = pm.B[0] * xt[0]
+    d += pm.b
+    for k in range(1, pm.B.shape[0]):
         d += pm.B[k] * xt[k]
     return d
 
 
 def term_numerators(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
     """``term_numerator`` of every term (2, ..., T) at xt (n, ..., T), summed coordinate by
-    coordinate."""
+    coordinate (A_0 x_0 + a first: IEEE addition is commutative)."""
     lead = (2,) + (1,) * (xt.ndim - 2) + (xt.shape[-1],)  # a and A_k broadcast over ...
-    v = np.empty((2,) + xt.shape[1:])
-    v[...] = pm.a.reshape(lead)
-    for k in range(pm.A.shape[1]):
+    v = pm.A[:, 0].reshape(lead) * xt[0]
+    v += pm.a.reshape(lead)
+    for k in range(1, pm.A.shape[1]):
         v += pm.A[:, k].reshape(lead) * xt[k]
     return v
 
