@@ -41,3 +41,84 @@ def test_undistortion_numpy_form_with_mixed_models_equals_the_kernel(pinhole_onl
     assert np.isfinite(got).any()
     assert np.array_equal(got, ref, equal_nan=True)
     assert np.array_equal(np.signbit(got), np.signbit(ref))
+
+
+def _house_problems():
+    from conftest import SAMPLE_DATA
+
+    from ects_cli.io import load_model
+    from ects_cli.problems.triangulation import track_problems
+
+    return track_problems(load_model(SAMPLE_DATA / "vgg_model_house")).problems
+
+
+def _kernel_linear(prob):
+    from ects_cli.solvers.kernels import over_problems
+    from ects_cli.solvers.linear import _linear_kernel
+
+    return over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets, (), (2,))
+
+
+def _kernel_polish(prob, x0, ftol, predicted):
+    from ects_cli.solvers.kernels import over_problems
+    from ects_cli.solvers.local import _lm_kernel
+
+    Q, n = x0.shape
+    lo, hi = np.full((Q, n), -np.inf), np.full((Q, n), np.inf)
+    return over_problems(_lm_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
+                         (np.ascontiguousarray(x0), lo, hi), (50, ftol, predicted))
+
+
+def _exact_polish(prob, x0, ftol, predicted):
+    from ects_cli.solvers.local_numpy import polish_l2_exact
+
+    Q, n = x0.shape
+    return polish_l2_exact(prob, x0, np.full((Q, n), -np.inf), np.full((Q, n), np.inf), 50,
+                           ftol, predicted)
+
+
+def _same(got, ref):
+    return all(np.array_equal(g, r, equal_nan=True) for g, r in zip(got, ref))
+
+
+def test_layout_shared_by_the_linear_start_and_the_polish_gives_the_kernels_bits():
+    """The linear start and the polish of one problems object share its layout
+    (``position_major.layout``, with its scratch): each call, in any order and repeated,
+    gives the kernels' bits; so do one problem alone and a subset (layouts of their own)."""
+    from ects_cli.solvers.local import CONVERGED_FTOL
+    from ects_cli.solvers.linear import linear_solve_exact
+    from ects_cli.solvers.position_major import layout
+
+    prob = _house_problems()
+    sub = prob.subset(np.array([5]))
+    part = prob.subset(np.arange(0, prob.num_problems, 3))
+    for p in (prob, sub, part, prob):
+        ref_x, ref_ok = _kernel_linear(p)
+        x, ok = linear_solve_exact(p)
+        assert layout(p)[1] is layout(p)[1]  # made once for these problems
+        assert np.array_equal(x, ref_x) and np.array_equal(ok, ref_ok)
+        for ftol, predicted in ((1e-15, False), (CONVERGED_FTOL, True)):
+            ref = _kernel_polish(p, x, ftol, predicted)
+            assert _same(_exact_polish(p, x, ftol, predicted), ref)
+            assert _same(_exact_polish(p, x + 0.5, ftol, predicted),
+                         _kernel_polish(p, x + 0.5, ftol, predicted))
+
+
+def test_numpy_forms_on_threads_give_the_kernels_bits():
+    """Two threads polishing different problems at once each keep their own layout and
+    scratch (``layout`` is per thread): the kernels' bits on both."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ects_cli.solvers.linear import linear_solve_exact
+
+    prob = _house_problems()
+    parts = [prob.subset(np.arange(r, prob.num_problems, 2)) for r in range(2)]
+    starts = [linear_solve_exact(p)[0] for p in parts]
+    refs = [_kernel_polish(p, x, 1e-15, False) for p, x in zip(parts, starts)]
+
+    def run(i):
+        return all(_same(_exact_polish(parts[i], starts[i], 1e-15, False), refs[i])
+                   for _ in range(6))
+
+    with ThreadPoolExecutor(2) as pool:
+        assert all(pool.map(run, [0, 1, 0, 1]))

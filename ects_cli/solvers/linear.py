@@ -28,8 +28,7 @@ from ..problems import QuotientProblems
 from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
-from .position_major import (PositionMajor, layout, cholesky_exact, l2_costs, sum_outer_exact,
-                             term_depths)
+from .position_major import PositionMajor, cholesky_exact, l2_costs, layout, sum_outer_exact
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -166,10 +165,11 @@ def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray | None):
     return x, pd, ok
 
 
-def _depth_weights(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
-    """The kernel's 1/depth weights (T,) at x (n, Q): 1 / max(|d|, 1e-6 max|d|, 1e-300)."""
-    wd = np.abs(term_depths(pm, x[:, pm.problem]))
-    dmax = np.zeros(x.shape[1])
+def _depth_weights(pm: PositionMajor, depth: np.ndarray) -> np.ndarray:
+    """The kernel's 1/depth weights (T,) from the terms' depths (T,) at the current x:
+    1 / max(|d|, 1e-6 max|d|, 1e-300)."""
+    wd = np.abs(depth)
+    dmax = np.zeros(pm.idx.size)
     for m, cols in pm.slices():  # the largest is the same in any order (NaN: NaN)
         np.maximum(dmax[:m], wd[cols], out=dmax[:m])
     return 1.0 / np.maximum(np.maximum(wd, MIN_DEPTH_FRACTION * dmax[pm.problem]), 1e-300)
@@ -184,15 +184,17 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
         x, solved, ok = _weighted_solve_exact(pm, None)
         x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
-        f = l2_costs(pm, x)[0]
+        # the terms' depths at x come with its cost (the same arithmetic as term_depths)
+        f, (d, _r) = l2_costs(pm, x)
         alive = ok.copy()
         for _ in range(int(reweight)):
-            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x))
+            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, d))
             alive &= ok_n  # the kernel's break: no later pass for that problem
-            fn = l2_costs(pm, xn)[0]
+            fn, (dn, _r) = l2_costs(pm, xn)
             better = alive & (fn <= f)
             x = np.where(better, xn, x)
             f = np.where(better, fn, f)
+            d = np.where(better[pm.problem], dn, d)
     out_x, out_ok = np.empty((Q, x.shape[0])), np.empty_like(ok)
     out_x[by.order], out_ok[by.order] = x.T, ok
     return out_x, out_ok

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..problems import QuotientProblems
-from .position_major import (PositionMajor, layout, cholesky_exact, l2_costs, sum_outer_exact,
+from .position_major import (PositionMajor, cholesky_exact, l2_costs, layout, sum_outer_exact,
                              term_residuals)
 
 #: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
