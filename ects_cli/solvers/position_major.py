@@ -108,7 +108,10 @@ class PositionMajor:
     def sum_positions(self, values: np.ndarray) -> np.ndarray:
         """Per problem (the last axis), 0 + its terms' values, position after position
         (the kernel's order); values (..., T) -> (..., Q)."""
-        s = np.zeros(values.shape[:-1] + (self.idx.size,))
+        lead = values.shape[:-1]
+        if len(lead) and np.prod(lead) == 1:  # one row (a single try): 1-D slices, cheaper
+            return self.sum_positions(values.reshape(-1)).reshape(lead + (self.idx.size,))
+        s = np.zeros(lead + (self.idx.size,))
         for m, cols in self.slices():
             s[..., :m] += values[..., cols]
         return s
