@@ -28,8 +28,7 @@ from ..problems import QuotientProblems
 from ..problems.quotient import COMPILED_FROM_TERMS
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
-from .position_major import (ByLength, PositionMajor, cholesky_exact, l2_costs, sum_outer_exact,
-                             term_depths)
+from .position_major import PositionMajor, cholesky_exact, l2_costs, layout, sum_outer_exact
 
 #: a system whose smallest Cholesky pivot^2 is below this times its largest diagonal entry
 #: is degenerate (a point at infinity, a zero baseline)
@@ -140,15 +139,17 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
                          (int(reweight),))
 
 
-def _weighted_normal_exact(pm: PositionMajor, w: np.ndarray):
+def _weighted_normal_exact(pm: PositionMajor, w: np.ndarray | None):
     """``_weighted_solve``'s H (n, n, Q) and g (n, Q) of the sorted problems, summed in its
-    order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included)."""
-    t = (w * w) * pm.A  # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    order (g = 0 - ... - ... is 0 - (0 + ... + ...) exactly, signed zeros included);
+    w None: every weight 1 (1 * 1 * A_ijk is A_ijk exactly)."""
+    # w2 * A_ijk, then times a_ij or A_ijl: the kernel's order
+    t = pm.A if w is None else (w * w) * pm.A
     H, g = sum_outer_exact(pm, t, pm.A, pm.a)
     return H, 0.0 - g
 
 
-def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray):
+def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray | None):
     """``_weighted_solve`` over the sorted problems: (x (n, Q), solved: x written, ok)."""
     H, g = _weighted_normal_exact(pm, w)
     n, num = g.shape
@@ -164,10 +165,11 @@ def _weighted_solve_exact(pm: PositionMajor, w: np.ndarray):
     return x, pd, ok
 
 
-def _depth_weights(pm: PositionMajor, x: np.ndarray) -> np.ndarray:
-    """The kernel's 1/depth weights (T,) at x (n, Q): 1 / max(|d|, 1e-6 max|d|, 1e-300)."""
-    wd = np.abs(term_depths(pm, x[:, pm.problem]))
-    dmax = np.zeros(x.shape[1])
+def _depth_weights(pm: PositionMajor, depth: np.ndarray) -> np.ndarray:
+    """The kernel's 1/depth weights (T,) from the terms' depths (T,) at the current x:
+    1 / max(|d|, 1e-6 max|d|, 1e-300)."""
+    wd = np.abs(depth)
+    dmax = np.zeros(pm.idx.size)
     for m, cols in pm.slices():  # the largest is the same in any order (NaN: NaN)
         np.maximum(dmax[:m], wd[cols], out=dmax[:m])
     return 1.0 / np.maximum(np.maximum(wd, MIN_DEPTH_FRACTION * dmax[pm.problem]), 1e-300)
@@ -177,21 +179,22 @@ def linear_solve_exact(prob: QuotientProblems, reweight: int = 2) -> tuple[np.nd
     """``linear_solve``'s kernel in numpy, in its arithmetic order: the same bits (no
     compile: what a small model's first run takes). Vectorised over the problems, term
     position by term position (the problems sorted longest first)."""
-    by = ByLength(prob.offsets)
-    pm = PositionMajor(prob, by)
+    by, pm = layout(prob)
     Q = prob.num_problems
     with np.errstate(all="ignore"):  # degenerate problems: NaN / inf, flagged not ok
-        x, solved, ok = _weighted_solve_exact(pm, np.ones(pm.b.size))
+        x, solved, ok = _weighted_solve_exact(pm, None)
         x = np.where(solved, x, 0.0)  # the kernel leaves x at 0 where unsolved
-        f = l2_costs(pm, x)[0]
+        # the terms' depths at x come with its cost (the same arithmetic as term_depths)
+        f, (d, _r) = l2_costs(pm, x)
         alive = ok.copy()
         for _ in range(int(reweight)):
-            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, x))
+            xn, _solved, ok_n = _weighted_solve_exact(pm, _depth_weights(pm, d))
             alive &= ok_n  # the kernel's break: no later pass for that problem
-            fn = l2_costs(pm, xn)[0]
+            fn, (dn, _r) = l2_costs(pm, xn)
             better = alive & (fn <= f)
             x = np.where(better, xn, x)
             f = np.where(better, fn, f)
+            d = np.where(better[pm.problem], dn, d)
     out_x, out_ok = np.empty((Q, x.shape[0])), np.empty_like(ok)
     out_x[by.order], out_ok[by.order] = x.T, ok
     return out_x, out_ok

@@ -10,10 +10,22 @@ their normal equations (``sum_outer_exact``) and Cholesky solve (``cholesky_exac
 
 from __future__ import annotations
 
+import threading
+import weakref
+
 import numpy as np
 
 from ..csr import offsets_from_lengths
 from ..problems import QuotientProblems
+
+_TRIL: dict = {}
+
+
+def _tril(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.tril_indices(n)``, made once per n (it costs as much as a small sum)."""
+    if n not in _TRIL:
+        _TRIL[n] = np.tril_indices(n)
+    return _TRIL[n]
 
 
 class ByLength:
@@ -53,6 +65,7 @@ class PositionMajor:
         self.work = None
         #: after ``take``: this subset's columns in the layout it was taken from
         self.cols = np.arange(self.b.size)
+        self._slices = None
 
     def take(self, local: np.ndarray) -> "PositionMajor":
         """The problems ``local`` (increasing positions into ``idx``), laid out the same way
@@ -72,45 +85,72 @@ class PositionMajor:
         sub.count = np.count_nonzero(inside, axis=1)
         sub.span = offsets_from_lengths(sub.count)
         sub.A, sub.a, sub.B, sub.b = self.A[:, :, cols], self.a[:, cols], self.B[:, cols], self.b[cols]
-        sub.work, sub.cols = self.work, cols
+        sub.work, sub.cols, sub._slices = self.work, cols, None
         return sub
 
     def any_term(self, flags: np.ndarray) -> np.ndarray:
         """Per problem (the last axis): whether any of its terms has the flag."""
+        if not flags.any():  # the common case (no term behind): none
+            return np.zeros(flags.shape[:-1] + (self.idx.size,), dtype=bool)
         if flags.ndim > 1:
             return self.sum_positions(flags.astype(np.float64)) > 0
         return np.bincount(self.problem, weights=flags, minlength=self.idx.size) > 0
 
-    def slices(self):
-        """(m, the columns of position p) for each position p."""
-        for p, m in enumerate(self.count):
-            yield m, slice(self.span[p], self.span[p + 1])
+    def slices(self) -> list:
+        """(m, the columns of position p) for each position p, as Python ints (made once
+        per layout: the sums index with them many times)."""
+        if self._slices is None:
+            span = self.span.tolist()
+            self._slices = [(m, slice(span[p], span[p + 1]))
+                            for p, m in enumerate(self.count.tolist())]
+        return self._slices
 
     def sum_positions(self, values: np.ndarray) -> np.ndarray:
         """Per problem (the last axis), 0 + its terms' values, position after position
         (the kernel's order); values (..., T) -> (..., Q)."""
-        s = np.zeros(values.shape[:-1] + (self.idx.size,))
+        lead = values.shape[:-1]
+        if len(lead) and np.prod(lead) == 1:  # one row (a single try): 1-D slices, cheaper
+            return self.sum_positions(values.reshape(-1)).reshape(lead + (self.idx.size,))
+        s = np.zeros(lead + (self.idx.size,))
         for m, cols in self.slices():
             s[..., :m] += values[..., cols]
         return s
 
 
+#: per thread, the last problems laid out and their layout: the linear start and the L2
+#: polish of one set of problems (the same object) share it; weakly held (it goes with
+#: the problems), per thread (its scratch, ``PositionMajor.work``, is never shared)
+_LAST_LAYOUT = threading.local()
+
+
+def layout(prob: QuotientProblems) -> tuple[ByLength, PositionMajor]:
+    """``prob``'s problems sorted (``ByLength``) and laid out (``PositionMajor``), made once
+    for the last problems this thread asked for (their arrays are not changed in place)."""
+    ref, by, pm = getattr(_LAST_LAYOUT, "last", (None, None, None))
+    if ref is None or ref() is not prob:
+        by = ByLength(prob.offsets)
+        pm = PositionMajor(prob, by)
+        _LAST_LAYOUT.last = (weakref.ref(prob), by, pm)
+    return by, pm
+
+
 def term_depths(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
-    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ..."""
-    d = np.empty(xt.shape[1:])
-    d[...] = pm.b
-    for k in range(pm.B.shape[0]):
+    """``term_depth`` of every term (..., T) at xt (n, ..., T): b + B_0 x_0 + B_1 x_1 + ...
+    (B_0 x_0 + b first: IEEE addition is commutative)."""
+    d = pm.B[0] * xt[0]
+    d += pm.b
+    for k in range(1, pm.B.shape[0]):
         d += pm.B[k] * xt[k]
     return d
 
 
 def term_numerators(pm: PositionMajor, xt: np.ndarray) -> np.ndarray:
     """``term_numerator`` of every term (2, ..., T) at xt (n, ..., T), summed coordinate by
-    coordinate."""
+    coordinate (A_0 x_0 + a first: IEEE addition is commutative)."""
     lead = (2,) + (1,) * (xt.ndim - 2) + (xt.shape[-1],)  # a and A_k broadcast over ...
-    v = np.empty((2,) + xt.shape[1:])
-    v[...] = pm.a.reshape(lead)
-    for k in range(pm.A.shape[1]):
+    v = pm.A[:, 0].reshape(lead) * xt[0]
+    v += pm.a.reshape(lead)
+    for k in range(1, pm.A.shape[1]):
         v += pm.A[:, k].reshape(lead) * xt[k]
     return v
 
@@ -121,21 +161,24 @@ def sum_outer_exact(pm: PositionMajor, t: np.ndarray, U: np.ndarray, u: np.ndarr
     u (2, T). Only H's lower triangle (l <= k, what the Cholesky reads) is summed; the
     upper is its mirror (the same bits where t = U, as J^T J; unread otherwise)."""
     n, T = t.shape[1], t.shape[2]
-    k, l = np.tril_indices(n)
-    if pm.work is None or pm.work.shape[2] < T:
-        pm.work = np.empty((2, k.size + n, T))
-    terms = pm.work[:, :, :T]  # [j, (k, l)]: t_jk U_jl (H_kl), [j, tri + k]: t_jk u_j
-    for p, (kp, lp) in enumerate(zip(k, l)):
-        np.multiply(t[:, kp], U[:, lp], out=terms[:, p])
-    np.multiply(t, u[:, None, :], out=terms[:, k.size:])
-    s = np.zeros((k.size + n, pm.idx.size))
+    k, l = _tril(n)
+    if pm.work is None or pm.work.shape[1] < T:
+        pm.work = np.empty((2, T, k.size + n))
+    # term-major ([j, term, (k, l)]: t_jk U_jl (H_kl), [j, term, tri + k]: t_jk u_j), so
+    # that each position's terms are one contiguous block, added to the first m problems'
+    # rows of s (Q, tri + n) in one contiguous operation
+    terms = pm.work[:, :T]
+    for p, (kp, lp) in enumerate(zip(k.tolist(), l.tolist())):  # no (2, tri, T) temporaries
+        np.multiply(t[:, kp], U[:, lp], out=terms[:, :, p])
+    np.multiply(t, u[:, None, :], out=terms[:, :, k.size:].transpose(0, 2, 1))
+    s = np.zeros((pm.idx.size, k.size + n))
     for m, cols in pm.slices():
-        for j in range(2):
-            s[:, :m] += terms[j, :, cols]
-    H = np.empty((n, n, s.shape[1]))
-    H[k, l] = s[:k.size]
-    H[l, k] = s[:k.size]
-    return H, s[k.size:]
+        s[:m] += terms[0, cols]
+        s[:m] += terms[1, cols]
+    H = np.empty((n, n, s.shape[0]))
+    H[k, l] = s[:, :k.size].T
+    H[l, k] = s[:, :k.size].T
+    return H, s[:, k.size:].T
 
 
 def cholesky_exact(H, g):
@@ -143,27 +186,28 @@ def cholesky_exact(H, g):
     (x (n, ...), smallest pivot^2, positive definite)."""
     n, Q = g.shape[0], g.shape[1:]
     L, y, x = np.empty((n, n) + Q), np.empty(g.shape), np.empty(g.shape)
-    pmin, pd = np.full(Q, np.inf), np.ones(Q, dtype=bool)
+    pmin = np.full(Q, np.inf)
     for i in range(n):
         for j in range(i + 1):
-            s = H[i, j].copy()
+            s = H[i, j]  # H_ij - L_i0 L_j0 - L_i1 L_j1 - ...: no copy, each a new array
             for k in range(j):
-                s -= L[i, k] * L[j, k]
+                s = s - L[i, k] * L[j, k]
             if i == j:
-                pd &= s > 0.0
                 np.sqrt(s, out=L[i, i])
                 np.minimum(pmin, s, out=pmin)
             else:
                 np.divide(s, L[j, j], out=L[i, j])
+    # every pivot^2 > 0 (a NaN pivot is not): their minimum > 0, NaN where one is NaN
+    pd = pmin > 0.0
     for i in range(n):
-        s = g[i].copy()
+        s = g[i]
         for k in range(i):
-            s -= L[i, k] * y[k]
+            s = s - L[i, k] * y[k]
         np.divide(s, L[i, i], out=y[i])
     for i in range(n - 1, -1, -1):
-        s = y[i].copy()
+        s = y[i]
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
+            s = s - L[k, i] * x[k]
         np.divide(s, L[i, i], out=x[i])
     return x, pmin, pd
 
