@@ -42,8 +42,8 @@ from ..problems import QuotientProblems
 from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import (costs, gauss_newton_step, over_problems, rng_normal, rng_seed,
-                      rng_uniform, term_cost_and_gradient, term_depth, term_numerator)
+from .kernels import (cholesky_pivot_solve_into, costs, over_problems, rng_normal,
+                      rng_seed, rng_uniform, term_depth, term_numerator)
 
 
 @dataclass
@@ -203,6 +203,67 @@ def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_
     return fy, 1
 
 
+@nb.njit(cache=True)
+def _view_gradients(A, a, B, b, x, fview, grads, gsum, g, newton, H, hg, jrow):
+    """One pass over the terms at x: f_i into ``fview``, its gradient into ``grads[i]``
+    and their sum into ``gsum`` (``kernels.term_cost_and_gradient``'s arithmetic), and,
+    where ``newton``, the Gauss-Newton sums H = J^T J and ``hg`` = J^T r of
+    ``kernels.gauss_newton_step`` (the same residual rows, view by view): the search's
+    gradients and its Newton step share each term's depth and residuals, the same bits
+    as computing them twice. Returns whether the Newton sums are complete (False: not
+    asked for, or a term behind a camera, where ``gauss_newton_step`` gives no step)."""
+    N = A.shape[0]
+    n = A.shape[2]
+    for k in range(n):
+        gsum[k] = 0.0
+        if newton:
+            hg[k] = 0.0
+            for m in range(n):
+                H[k, m] = 0.0
+    ok = newton
+    for i in range(N):
+        d = term_depth(B, b, x, i)
+        for k in range(n):
+            g[k] = 0.0
+        if not d > 0.0:
+            fview[i] = np.inf
+            ok = False
+        else:
+            f = 0.0
+            for j in range(2):
+                r = term_numerator(A, a, x, i, j) / d
+                f += r * r
+                for k in range(n):
+                    t = A[i, j, k] - r * B[i, k]
+                    g[k] += 2.0 * r * t / d
+                    jrow[k] = t / d
+                if ok:
+                    for k in range(n):
+                        hg[k] += jrow[k] * r
+                        for m in range(n):
+                            H[k, m] += jrow[k] * jrow[m]
+            fview[i] = f
+        for k in range(n):
+            grads[i, k] = g[k]
+            gsum[k] += g[k]
+    return ok
+
+
+@nb.njit(cache=True)
+def _newton_solve(H, hg, step, L, y):
+    """``kernels.gauss_newton_step``'s ridge and Cholesky solve of the sums
+    ``_view_gradients`` left in H and ``hg`` (``hg`` is negated in place), into ``step``,
+    with the scratch L (n, n) and y (n,): no allocation an iteration."""
+    n = H.shape[0]
+    tr = 0.0
+    for k in range(n):
+        tr += H[k, k]
+    for k in range(n):
+        H[k, k] += 1e-12 * tr / n
+        hg[k] = -hg[k]
+    return cholesky_pivot_solve_into(H, hg, step, L, y) >= 0.0
+
+
 @nb.njit(cache=True, nogil=True)
 def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
                  max_iter, window, eps, sigma0, decay, sigma_min, stall_shrink, restart_after,
@@ -220,11 +281,11 @@ def _ects_kernel(A, a, B, b, offsets, x0, lo, hi, problem_ids, seed, use_linf,
         longest = max(longest, offsets[q + 1] - offsets[q])
     # blocks of problems share their scratch (allocations cost as much as a few iterations)
     for blk in range((Q + _BLOCK - 1) // _BLOCK):
-        vec = np.empty((8, n))
+        vec = np.empty((10, n))
         tabu = np.empty((tabu_size, n))
         fview_buf = np.empty(longest)
         grads_buf = np.empty((longest, n))
-        Hgn = np.empty((n, n))
+        Hgn = np.empty((2, n, n))  # the Newton sums and their Cholesky factor
         for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
             s, e = offsets[q], offsets[q + 1]
             out_l2[q], out_linf[q], iters[q], evals[q] = _ects_one(
@@ -249,6 +310,8 @@ def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, m
     st = rng_seed(seed, problem_id)
     half, x, z, y, g, gsum, ggn, dgn = (vec[0], vec[1], vec[2], vec[3], vec[4], vec[5],
                                         vec[6], vec[7])
+    jrow, ychol = vec[8], vec[9]
+    H, Lchol = Hgn[0], Hgn[1]
     for k in range(n):
         half[k] = 0.5 * (hiq[k] - loq[k])
         if not half[k] > 0.0:
@@ -277,13 +340,8 @@ def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, m
                                  Aq, aq, Bq, bq, use_linf)
             ne += used
         # -- Step 4: candidates along -grad f_i of the worst views (Lemma 1) --
-        for k in range(n):
-            gsum[k] = 0.0
-        for i in range(N):
-            fview[i] = term_cost_and_gradient(Aq, aq, Bq, bq, x, i, g)
-            for k in range(n):
-                grads[i, k] = g[k]
-                gsum[k] += g[k]
+        newton_ok = _view_gradients(Aq, aq, Bq, bq, x, fview, grads, gsum, g,
+                                    newton and not use_linf, H, ggn, jrow)
         ndir = min(num_worst, N) + (0 if use_linf else 1)
         for dsel in range(ndir):
             if dsel < min(num_worst, N):
@@ -315,7 +373,7 @@ def _ects_one(Aq, aq, Bq, bq, x0q, loq, hiq, best, problem_id, seed, use_linf, m
                                      Aq, aq, Bq, bq, use_linf)
                 ne += used
         # -- Step 4: the Gauss-Newton step of E, a guided direction (L2 only) --
-        if newton and not use_linf and gauss_newton_step(Aq, aq, Bq, bq, x, Hgn, ggn, dgn):
+        if newton_ok and _newton_solve(H, ggn, dgn, Lchol, ychol):
             for frac in (1.0, 0.5):
                 for k in range(n):
                     z[k] = x[k] + frac * dgn[k]
