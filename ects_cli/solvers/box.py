@@ -229,22 +229,19 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
         best_t = np.inf
         enter = -1
         for i in range(m):
-            # only a row the direction moves towards can block it: its slack (gx) and
-            # whether it is active are asked of those rows alone (the same sums)
+            is_active = False
+            for p in range(na):
+                if active[p] == i:
+                    is_active = True
+                    break
+            if is_active:
+                continue
             gd = 0.0
+            gx = 0.0
             for k in range(n):
                 gd += G[i, k] * d[k]
+                gx += G[i, k] * x[k]
             if gd > tol:
-                is_active = False
-                for p in range(na):
-                    if active[p] == i:
-                        is_active = True
-                        break
-                if is_active:
-                    continue
-                gx = 0.0
-                for k in range(n):
-                    gx += G[i, k] * x[k]
                 t = (h[i] - gx) / gd
                 if t < 0.0:
                     t = 0.0
@@ -323,23 +320,18 @@ def lp_minimize_cut(G, h, c, x0, tol, x, active, W, r, d, mark, wset, Gw, hw, nw
         for i in range(m):
             if mark[i] != 0:
                 continue
-            # each key asks for what it needs (the same sums): the violation gx - h, or,
-            # on the ray, gd and then only where it blocks the ray, gx
             gx = 0.0
+            gd = 0.0
+            for k in range(n):
+                gx += G[i, k] * x[k]
+                gd += G[i, k] * d[k]
             if st == 0:
-                for k in range(n):
-                    gx += G[i, k] * x[k]
                 key = gx - h[i]
                 if not key > 1e-13 * (1.0 + scale):
                     continue
             else:
-                gd = 0.0
-                for k in range(n):
-                    gd += G[i, k] * d[k]
                 if not gd > tol:
                     continue
-                for k in range(n):
-                    gx += G[i, k] * x[k]
                 key = -(h[i] - gx) / gd
             if na == _CUT_ADD and not key > keys[na - 1]:
                 continue
