@@ -153,12 +153,18 @@ def _push_candidate(z, lo, hi, half, tabu, ntabu, tabu_radius, n):
     for k in range(n):
         if z[k] < lo[k] or z[k] > hi[k]:
             return False
+    r2 = tabu_radius * tabu_radius
     for t in range(ntabu):
         dist = 0.0
         for k in range(n):
             v = (z[k] - tabu[t, k]) / half[k]
             dist += v * v
-        if dist < tabu_radius * tabu_radius:
+            if not dist < r2:
+                # a rounded sum of squares never decreases: z is not within the radius
+                # of this tabu point, whatever the other coordinates (most candidates
+                # are told so by their first)
+                break
+        if dist < r2:
             return False
     return True
 
