@@ -12,7 +12,7 @@ import numba as nb
 import numpy as np
 
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import cholesky_solve, concat_parts, marquardt_damped, over_chunks
+from .kernels import cholesky_pivot_solve_into, concat_parts, marquardt_damped, over_chunks
 from .local import (CONVERGED_FTOL, LM_MAX_DAMPING, LmStop, clear_normal_equations,
                     damping_after_accept, lm_scratch, predicted_gain)
 from .opencv_projection import project_full
@@ -48,14 +48,16 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
         J = np.empty((2, 3))
         H, g, Hz, gz, Hd, dx = lm_scratch(3)
         z = np.empty(3)
+        chol = np.empty((4, 3))  # the Cholesky factor's rows 0-2 and its solve's row 3
         for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
             fout[q] = _full_lm_one(R, t, cam, img, xy, offsets[q], offsets[q + 1], X[q],
-                                   max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z)
+                                   max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z, chol)
     return X, fout
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z):
+def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z,
+                 chol):
     """``_full_lm_kernel`` of the track of observations s..e-1 from x (updated in place);
     returns its cost. The arrays after ftol are scratch."""
     f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
@@ -68,7 +70,8 @@ def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, g
         accepted = False
         for _try in range(30):
             marquardt_damped(H, lam, Hd)
-            if cholesky_solve(Hd, g, dx):
+            # kernels.cholesky_solve on this scratch (no allocation a try)
+            if cholesky_pivot_solve_into(Hd, g, dx, chol[:3], chol[3]) >= 0.0:
                 if _try == 0 and predicted_gain(H, g, dx) <= ftol * f:
                     # the Gauss-Newton model says the step gains under ftol: converged,
                     # without the projection pass that would only confirm it
