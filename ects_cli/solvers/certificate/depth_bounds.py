@@ -9,7 +9,7 @@ import numpy as np
 
 from ...problems import QuotientProblems
 from ..box import (_CUT_ADD, CALLEE, KERNEL, bounding_boxes, cut_start, lp_minimize,
-                   lp_minimize_cut, lp_scratch, polytope_rows)
+                   lp_minimize_cut, lp_scratch, polytope_rows, polytope_rows_into)
 from ..chunks import PROBLEM_BLOCK as _PAIR_BLOCK
 from ..kernels import term_depth
 
@@ -293,11 +293,21 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     n = A.shape[2]
     w_lo = np.full(M, np.nan)
     w_hi = np.full(M, np.nan)
+    longest = 1
+    for p in range(problems.shape[0]):
+        longest = max(longest, offsets[problems[p] + 1] - offsets[problems[p]])
+    # one scratch for every problem (the allocations cost as much as a small problem)
+    G_buf = np.empty((5 * longest, n))
+    h_buf = np.empty(5 * longest)
+    room_buf = np.empty(5 * longest)
+    Mq = np.empty((n, n))
+    pt = np.empty(n)
     for p in range(problems.shape[0]):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
-        G, h = polytope_rows(A[s:e], a[s:e], B[s:e], b[s:e], delta[q])
-        Mq = np.zeros((n, n))
+        G, h, room = G_buf[:5 * (e - s)], h_buf[:5 * (e - s)], room_buf[:5 * (e - s)]
+        polytope_rows_into(A[s:e], a[s:e], B[s:e], b[s:e], delta[q], G, h)
+        Mq[:, :] = 0.0
         for i in range(s, e):
             w = b[i]
             for k in range(n):
@@ -317,13 +327,11 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
         if not ok:
             continue
         _, V = np.linalg.eigh(Mq)
-        room = np.empty(G.shape[0])
         for r in range(G.shape[0]):
             g = 0.0
             for k in range(n):
                 g += G[r, k] * x[q, k]
             room[r] = max(h[r] - g, 0.0)
-        pt = np.empty(n)
         for k in range(n):
             for sgn in (1.0, -1.0):
                 t = np.inf
