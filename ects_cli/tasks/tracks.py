@@ -269,6 +269,11 @@ def _as_whole(searches: list[list[tuple[int, bool]]], robust: bool) -> bool:
         sum(q for q, _ in calls) <= NUMPY_MAX_PROBLEMS
 
 
+#: the kernel groups ``_solved_in_parts`` has loaded in this process (a second
+#: ``warm_group`` of a loaded group costs 0.2 ms, before the parts start)
+_WARMED: set[str] = set()
+
+
 def _solved_in_parts(solve: _ChunkSolve, ids: np.ndarray, counts: np.ndarray,
                      split: bool, robust: bool) -> list[tuple]:
     """``solve`` of the tracks ``ids``: in parts on threads where ``split`` and the chunk
@@ -287,7 +292,9 @@ def _solved_in_parts(solve: _ChunkSolve, ids: np.ndarray, counts: np.ndarray,
             # where they serve from; the parts' is below, and their numpy forms, the same
             # bits, cost several times as much): loaded for the parts (0.2 ms if loaded)
             for group in ("linear", "polish_l2") if solve.polish else ("linear",):
-                warm_group(group)
+                if group not in _WARMED:  # loaded once, loaded for the process
+                    warm_group(group)
+                    _WARMED.add(group)
         out = over_parts(solve, parts)
         if _as_whole([searches for _, searches in out], robust):
             return [res for res, _ in out]
