@@ -42,8 +42,8 @@ from ..problems import QuotientProblems
 from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import (cholesky_pivot_solve_into, costs, over_problems, rng_normal,
-                      rng_seed, rng_uniform, term_depth, term_numerator)
+from .kernels import (cholesky_pivot_solve_into, costs, over_problems, ridge_and_negate,
+                      rng_normal, rng_seed, rng_uniform, term_depth, term_numerator)
 
 
 @dataclass
@@ -260,13 +260,7 @@ def _newton_solve(H, hg, step, L, y):
     """``kernels.gauss_newton_step``'s ridge and Cholesky solve of the sums
     ``_view_gradients`` left in H and ``hg`` (``hg`` is negated in place), into ``step``,
     with the scratch L (n, n) and y (n,): no allocation an iteration."""
-    n = H.shape[0]
-    tr = 0.0
-    for k in range(n):
-        tr += H[k, k]
-    for k in range(n):
-        H[k, k] += 1e-12 * tr / n
-        hg[k] = -hg[k]
+    ridge_and_negate(H, hg)
     return cholesky_pivot_solve_into(H, hg, step, L, y) >= 0.0
 
 

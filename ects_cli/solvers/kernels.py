@@ -150,13 +150,21 @@ def gauss_newton_step(A, a, B, b, x, H, g, step):
                 g[k] += jrow[k] * r
                 for l in range(n):
                     H[k, l] += jrow[k] * jrow[l]
+    ridge_and_negate(H, g)
+    return cholesky_solve(H, g, step)
+
+
+@nb.njit(cache=True, inline="always")
+def ridge_and_negate(H, g):
+    """The Gauss-Newton step's ridge, in place: H += 1e-12 tr(H) / n I, and g = -g (so the
+    solve of H step = g gives the step)."""
+    n = H.shape[0]
     tr = 0.0
     for k in range(n):
         tr += H[k, k]
     for k in range(n):
         H[k, k] += 1e-12 * tr / n
         g[k] = -g[k]
-    return cholesky_solve(H, g, step)
 
 
 @nb.njit(cache=True)
