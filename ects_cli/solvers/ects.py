@@ -42,8 +42,8 @@ from ..problems import QuotientProblems
 from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import (cholesky_pivot_solve_into, costs, over_problems, ridge_and_negate,
-                      rng_normal, rng_seed, rng_uniform, term_depth, term_numerator)
+from .kernels import (cholesky_pivot_solve_into, costs, over_problems, rng_normal, rng_seed,
+                      rng_uniform, term_depth, term_numerator)
 
 
 @dataclass
@@ -213,11 +213,10 @@ def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_
 def _view_gradients(A, a, B, b, x, fview, grads, gsum, g, newton, H, hg, jrow):
     """One pass over the terms at x: f_i into ``fview``, its gradient into ``grads[i]``
     and their sum into ``gsum`` (``kernels.term_cost_and_gradient``'s arithmetic), and,
-    where ``newton``, the Gauss-Newton sums H = J^T J and ``hg`` = J^T r of
-    ``kernels.gauss_newton_step`` (the same residual rows, view by view): the search's
-    gradients and its Newton step share each term's depth and residuals, the same bits
-    as computing them twice. Returns whether the Newton sums are complete (False: not
-    asked for, or a term behind a camera, where ``gauss_newton_step`` gives no step)."""
+    where ``newton``, the Gauss-Newton sums H = J^T J and ``hg`` = J^T r, view by view
+    (the order ``ects_numpy`` reproduces): the search's gradients and its Newton step
+    share each term's depth and residuals. Returns whether the Newton sums are complete
+    (False: not asked for, or a term behind a camera, where there is no Newton step)."""
     N = A.shape[0]
     n = A.shape[2]
     for k in range(n):
@@ -257,10 +256,16 @@ def _view_gradients(A, a, B, b, x, fview, grads, gsum, g, newton, H, hg, jrow):
 
 @nb.njit(cache=True)
 def _newton_solve(H, hg, step, L, y):
-    """``kernels.gauss_newton_step``'s ridge and Cholesky solve of the sums
-    ``_view_gradients`` left in H and ``hg`` (``hg`` is negated in place), into ``step``,
+    """The Gauss-Newton step of the sums ``_view_gradients`` left in H and ``hg``, into
+    ``step``: (H + 1e-12 tr(H) / n I) step = -hg (H and ``hg`` changed in place), solved
     with the scratch L (n, n) and y (n,): no allocation an iteration."""
-    ridge_and_negate(H, hg)
+    n = H.shape[0]
+    tr = 0.0
+    for k in range(n):
+        tr += H[k, k]
+    for k in range(n):
+        H[k, k] += 1e-12 * tr / n
+        hg[k] = -hg[k]
     return cholesky_pivot_solve_into(H, hg, step, L, y) >= 0.0
 
 

@@ -187,7 +187,8 @@ class _Terms:
 
     def gauss_newton_steps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The Gauss-Newton step of E at x (Q, n) per problem and whether it exists
-        (``kernels.gauss_newton_step``: same sums, same Cholesky, same ridge)."""
+        (``ects._view_gradients`` and ``ects._newton_solve``: same sums, same Cholesky,
+        same ridge)."""
         Q, n = x.shape
         H = np.zeros((Q, n, n))
         g = np.zeros((Q, n))

@@ -127,47 +127,6 @@ def term_cost_and_gradient(A, a, B, b, x, i, grad):
 
 
 @nb.njit(cache=True)
-def gauss_newton_step(A, a, B, b, x, H, g, step):
-    """The Gauss-Newton step of E = sum_i f_i at x into ``step``; False if it does not exist.
-
-    H (n, n) and g (n,) are work buffers: H = J^T J + 1e-12 tr(H)/n I, g = J^T r, summed view
-    by view (the order the numpy reference reproduces).
-    """
-    N = A.shape[0]
-    n = A.shape[2]
-    for k in range(n):
-        g[k] = 0.0
-        for l in range(n):
-            H[k, l] = 0.0
-    jrow = np.empty(n)
-    for i in range(N):
-        d = term_depth(B, b, x, i)
-        if not d > 0.0:
-            return False
-        for j in range(2):
-            r = residual_row(A, a, B, x, i, j, d, jrow)
-            for k in range(n):
-                g[k] += jrow[k] * r
-                for l in range(n):
-                    H[k, l] += jrow[k] * jrow[l]
-    ridge_and_negate(H, g)
-    return cholesky_solve(H, g, step)
-
-
-@nb.njit(cache=True, inline="always")
-def ridge_and_negate(H, g):
-    """The Gauss-Newton step's ridge, in place: H += 1e-12 tr(H) / n I, and g = -g (so the
-    solve of H step = g gives the step)."""
-    n = H.shape[0]
-    tr = 0.0
-    for k in range(n):
-        tr += H[k, k]
-    for k in range(n):
-        H[k, k] += 1e-12 * tr / n
-        g[k] = -g[k]
-
-
-@nb.njit(cache=True)
 def residual_jacobian(A, a, B, b, x, r, J):
     """Residuals r (2N,) and Jacobian J (2N, n) at x; returns False if a depth is <= 0."""
     N = A.shape[0]
