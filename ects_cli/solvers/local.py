@@ -22,7 +22,7 @@ from .box import lp_minimize
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (cholesky_pivot_solve_into, costs, marquardt_damped, over_problems,
                       residual_jacobian, term_cost_and_gradient)
-from .local_numpy import LM_MAX_DAMPING, polish_l2_exact
+from .local_numpy import LM_MAX_DAMPING, LM_TRIES, polish_l2_exact
 
 
 #: an LM stop for polishes that end where a step gains under this share of the cost: with
@@ -127,7 +127,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
         for k in range(n):
             mg[k] = -g[k]
         accepted = False
-        for _try in range(30):
+        for _try in range(LM_TRIES):
             marquardt_damped(H, lam, Hd)
             if cholesky_pivot_solve_into(Hd, mg, dx, L, y) < 0.0:
                 lam *= 10.0

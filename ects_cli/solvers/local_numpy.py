@@ -20,9 +20,8 @@ from .position_major import (PositionMajor, cholesky_exact, l2_costs, layout, su
 #: a Levenberg-Marquardt polish gives up on a step once its damping exceeds this (the
 #: kernel's rule too: ``local`` imports it from here)
 LM_MAX_DAMPING = 1e16
-#: the kernel's tries per iteration (``local._lm_one``) and its damping schedule
-#: (``local.damping_after_accept``), repeated: local imports this module
-_TRIES = 30
+#: damped tries per LM iteration, the kernel's too (``local._lm_one`` imports it)
+LM_TRIES = 30
 #: tries evaluated at once after the first (most problems take the first; the few left
 #: often need several more, each a tenfold damping)
 _BATCH = 6
@@ -79,14 +78,14 @@ class _Iteration:
 
 
 def _tries(run: PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
-    """The kernel's up to 30 damped tries of one iteration, in place on ``it``: the first
-    for all, then ``_BATCH`` at a time for the problems still trying."""
+    """The kernel's up to ``LM_TRIES`` damped tries of one iteration, in place on ``it``:
+    the first for all, then ``_BATCH`` at a time for the problems still trying."""
     t = 0
-    while t < _TRIES:
+    while t < LM_TRIES:
         tr = np.flatnonzero(it.trying)
         if tr.size == 0:
             break
-        batch = 1 if t == 0 else min(_BATCH, _TRIES - t)
+        batch = 1 if t == 0 else min(_BATCH, LM_TRIES - t)
         _try_batch(run, it, tr, batch, bounds, ftol if predicted_stop and t == 0 else None)
         t += batch
 
