@@ -22,7 +22,8 @@ from .commands.early import start_compiling
 # below (the tasks, scipy, pycolmap): they compile while this process imports and reads
 start_compiling(sys.argv)
 
-from .commands import compare, convert, info, resect, sfm, triangulate  # noqa: E402
+from .commands import (compare, compile_kernels, convert, info, resect, sfm,  # noqa: E402
+                       triangulate)
 from .commands._common import console  # noqa: E402
 from .errors import Interrupted, ModelError, NumericalError, UsageError  # noqa: E402
 
@@ -42,7 +43,7 @@ def cli(debug: bool) -> None:
     """
 
 
-for _module in (info, convert, triangulate, compare, sfm, resect):
+for _module in (info, convert, triangulate, compare, sfm, resect, compile_kernels):
     cli.add_command(_module.command)
 
 

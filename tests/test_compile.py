@@ -138,6 +138,50 @@ def test_start_compiling_only_for_the_ects_program(monkeypatch):
     compile_pool._Early.pool = None
 
 
+def test_small_model_loads_the_linear_and_l2_polish_kernels_where_cached(monkeypatch):
+    """The linear start's and the L2 polish's kernels (numpy forms on a small model, the
+    same bits) are loaded by ``triangulate_model`` with its own groups where they are in
+    the cache, and not compiled where they are not."""
+    from ects_cli import triangulate_model
+    from ects_cli.solvers import compile as kernel_groups
+
+    assert kernel_groups.loaded_if_cached("ects", "l2") == ("linear", "polish_l2")
+    assert kernel_groups.loaded_if_cached("ects", "linf") == ("linear",)
+    assert kernel_groups.loaded_if_cached("dlt", "l2") == ("linear",)
+    asked = []
+    monkeypatch.setattr(kernel_groups, "prepare_kernels",
+                        lambda groups, *a, **k: asked.append(tuple(groups)) or 0.0)
+    path = f"{REPO}/sample_data/vgg_model_house"
+    own = triangulate_groups("ects", "l2", True, False, False, False, 2000)
+    for cached, extra in ((lambda g: g != "polish_l2", ("linear",)),
+                          (lambda g: True, ("linear", "polish_l2")),
+                          (lambda g: g not in kernel_groups.LOADED_IF_CACHED, ())):
+        monkeypatch.setattr(kernel_groups, "is_cached", cached)
+        triangulate_model(path, options=None)
+        assert asked[-1] == own + extra
+
+
+def test_compile_kernels_command_prepares_every_group(monkeypatch):
+    """``ects compile-kernels`` asks for every group up front (none left to a first call),
+    with the workers given, and says how many it compiled."""
+    from click.testing import CliRunner
+
+    from ects_cli.cli import cli
+    from ects_cli.solvers import compile as kernel_groups
+
+    asked = []
+    monkeypatch.setattr(kernel_groups, "prepare_kernels",
+                        lambda groups, progress, workers, defer=True:
+                        asked.append((tuple(groups), workers, defer)) or 1.5)
+    monkeypatch.setattr(kernel_groups, "is_cached", lambda g: g != "ects")
+    res = CliRunner().invoke(cli, ["compile-kernels", "--workers", "2", "--json"])
+    assert res.exit_code == 0, res.output
+    assert asked == [(ALL_GROUPS, 2, False)]
+    rec = json.loads(res.output)
+    assert rec["groups"] == len(ALL_GROUPS) and rec["compiled"] == 1 and rec["seconds"] == 1.5
+    assert CliRunner().invoke(cli, ["compile-kernels", "--workers", "0"]).exit_code == 2
+
+
 def test_small_search_in_numpy_without_the_kernel(monkeypatch):
     """A few small problems (the default path's uncertified tracks) are searched in numpy,
     the kernel never called (nothing to compile on a first run), with the kernel's result;
@@ -299,14 +343,19 @@ def test_early_start_compiles_in_a_child_that_the_task_joins(tmp_path):
 
 
 def test_kernels_load_starts_numba_threading_layer():
-    """``prepare_kernels`` starts numba's threading layer (4-10 ms, once a process), so its
-    start is counted with the kernels' load, not in the first solve's reported time. A
-    fresh interpreter: this test process may have started it already."""
+    """``prepare_kernels`` starts numba's threading layer (4-10 ms, once a process) and
+    every thread of the kernels' pool, so their start is counted with the kernels' load,
+    not in the first solve's reported time. A fresh interpreter: this test process may
+    have started them already."""
     code = ("import numba.np.ufunc.parallel as p\n"
             "from ects_cli.solvers.compile import prepare_kernels\n"
             "before = p._is_initialized\n"
+            "import threading\n"
+            "from ects_cli.solvers.kernels import _pool_threads\n"
             "prepare_kernels([])\n"
-            "print(before, p._is_initialized)\n")
+            "up = sum(t.name.startswith('ects-kernel') for t in threading.enumerate())\n"
+            "print(before, p._is_initialized, up == (_pool_threads() if _pool_threads() > 1 "
+            "else 0))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, check=True)
-    assert out.stdout.split() == ["False", "True"]
+    assert out.stdout.split() == ["False", "True", "True"]

@@ -324,13 +324,17 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
 
 
 def _start_threading_layer() -> None:
-    """Start numba's threading layer now, with the kernels' load: the solvers ask it for
-    their thread count (``kernels.chunk_bounds``), and its first start (a library load,
-    ``multiprocessing``'s import and the pool's threads: 4-10 ms) would otherwise fall in
-    the first solve, and in that method's reported time."""
+    """Start numba's threading layer and the kernels' thread pool now, with the kernels'
+    load: the solvers ask the layer for their thread count (``kernels.chunk_bounds``) and
+    run their chunks on the pool; their first start (a library load, ``multiprocessing``'s
+    import, the threads: 4-10 ms) would otherwise fall in the first solve, and in that
+    method's reported time."""
     import numba
 
+    from .kernels import start_threads
+
     numba.get_num_threads()
+    start_threads()
 
 
 def start_early(groups: Iterable[str], workers: int | None = None) -> None:
@@ -345,6 +349,28 @@ def start_early(groups: Iterable[str], workers: int | None = None) -> None:
         pool = compile_pool.start_pool(missing, n_children)
         if pool is not None:
             compile_pool.set_early(pool)
+
+
+#: groups that a small model's path leaves to their numpy forms (the same bits) and takes
+#: compiled once loaded (``linear.linear_solve``, ``local.polish_l2``): a run that finds
+#: them in the cache loads them (``with_cached``); a larger model's run, ``--robust`` or
+#: ``ects compile-kernels`` compiles them
+LOADED_IF_CACHED = ("linear", "polish_l2")
+
+
+def loaded_if_cached(method: str, objective: str) -> tuple[str, ...]:
+    """The ``LOADED_IF_CACHED`` groups that ``ects triangulate``'s path with these options
+    calls (the linear start always; the L2 polish with ECTS's L2 objective)."""
+    return LOADED_IF_CACHED if method == "ects" and objective == "l2" else ("linear",)
+
+
+def with_cached(groups: Iterable[str], extra: Iterable[str]) -> tuple[str, ...]:
+    """``groups``, and those of ``extra`` that are in the cache. Loading the linear start's
+    and the L2 polish's kernels costs 20-70 ms, counted in the compile/load time; compiled,
+    they solve a small model's tracks faster than their numpy forms, with the same bits
+    (``python scripts/bench_cached_kernels.py``: docs/bench_cached_kernels.md)."""
+    groups = tuple(groups)
+    return groups + tuple(g for g in extra if g not in groups and is_cached(g))
 
 
 def _child_main() -> None:

@@ -219,13 +219,33 @@ def _before_call(kernel: Any) -> None:
         hook(kernel)
 
 
+def _pool_threads() -> int:
+    return max(1, nb.config.NUMBA_NUM_THREADS)
+
+
 def _thread_pool() -> ThreadPoolExecutor:
     global _POOL
     with _POOL_LOCK:
         if _POOL is None:
-            _POOL = ThreadPoolExecutor(max_workers=max(1, nb.config.NUMBA_NUM_THREADS),
+            _POOL = ThreadPoolExecutor(max_workers=_pool_threads(),
                                        thread_name_prefix="ects-kernel")
         return _POOL
+
+
+def start_threads() -> None:
+    """Start every thread of the pool now (``ThreadPoolExecutor`` starts them one submit at
+    a time): each waits at a barrier until all are up. ``compile.prepare_kernels`` calls
+    this with the kernels' load, so that no solve pays the threads' start."""
+    pool = _thread_pool()
+    n = _pool_threads()
+    if n <= 1:
+        return
+    barrier = threading.Barrier(n)
+    for f in [pool.submit(barrier.wait, 1.0) for _ in range(n)]:
+        try:
+            f.result()
+        except threading.BrokenBarrierError:
+            pass  # a thread busy elsewhere: it starts at the first solve instead
 
 
 def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:

@@ -246,7 +246,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         The TriangulationResult record.
     """
     from ..camera import projection_table
-    from ..solvers.compile import prepare_kernels, triangulate_groups
+    from ..solvers.compile import (loaded_if_cached, prepare_kernels, triangulate_groups,
+                                   with_cached)
 
     o = options or TriangulateOptions()
     f = files or ModelFiles()
@@ -260,7 +261,9 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
                                 bool(projection_table(scene)[1].any()), scene.num_observations,
                                 min(compare_sample or scene.num_points, scene.num_points)
                                 if compare else 0)
-    compile_s = prepare_kernels(groups, progress, o.workers)
+    # and the kernels a small model would leave to their numpy forms, where cached
+    compile_s = prepare_kernels(with_cached(groups, loaded_if_cached(o.method, o.objective)),
+                                progress, o.workers)
     primary, sol = run_ects(scene, o, progress)
     cmp = run_comparison(scene, o, primary, compare, compare_sample, progress)
     entries, keep_primary, measured = method_entries(scene, cmp, primary, o)
