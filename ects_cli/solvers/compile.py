@@ -366,9 +366,9 @@ def loaded_if_cached(method: str, objective: str) -> tuple[str, ...]:
 
 def with_cached(groups: Iterable[str], extra: Iterable[str]) -> tuple[str, ...]:
     """``groups``, and those of ``extra`` that are in the cache. Loading the linear start's
-    and the L2 polish's kernels costs 20-70 ms, counted in the compile/load time; compiled,
-    they solve a small model's tracks faster than their numpy forms, with the same bits
-    (``python scripts/bench_cached_kernels.py``: docs/bench_cached_kernels.md)."""
+    and the L2 polish's kernels adds some 40 ms to the compile/load time; compiled, they
+    solve a small model's tracks in about 0.6x the time of their numpy forms, with the same
+    bits (``python scripts/bench_cached_kernels.py``: docs/bench_cached_kernels.md)."""
     groups = tuple(groups)
     return groups + tuple(g for g in extra if g not in groups and is_cached(g))
 

@@ -232,20 +232,26 @@ def _thread_pool() -> ThreadPoolExecutor:
         return _POOL
 
 
+class _Threads:
+    """Whether ``start_threads`` has started the pool's threads (once a process)."""
+
+    started = False
+
+
 def start_threads() -> None:
-    """Start every thread of the pool now (``ThreadPoolExecutor`` starts them one submit at
-    a time): each waits at a barrier until all are up. ``compile.prepare_kernels`` calls
-    this with the kernels' load, so that no solve pays the threads' start."""
-    pool = _thread_pool()
+    """Start every thread of the pool now, once (``ThreadPoolExecutor`` starts them one
+    submit at a time): each waits at a barrier until all are up. ``compile.prepare_kernels``
+    calls this with the kernels' load, so that no solve pays the threads' start."""
     n = _pool_threads()
-    if n <= 1:
+    if _Threads.started or n <= 1:
         return
+    _Threads.started = True
     barrier = threading.Barrier(n)
-    for f in [pool.submit(barrier.wait, 1.0) for _ in range(n)]:
+    for f in [_thread_pool().submit(barrier.wait, 1.0) for _ in range(n)]:
         try:
             f.result()
         except threading.BrokenBarrierError:
-            pass  # a thread busy elsewhere: it starts at the first solve instead
+            pass  # a thread busy elsewhere: the pool starts the rest at a solve
 
 
 def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:
