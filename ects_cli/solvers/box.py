@@ -76,14 +76,36 @@ def polytope_rows_into(A, a, B, b, delta, G, h):
         h[r] = b[i]
         r += 1
     for r in range(5 * N):
-        nrm = 0.0
-        for k in range(n):
-            nrm += G[r, k] * G[r, k]
-        nrm = np.sqrt(nrm)
+        nrm = np.sqrt(rows_dot(G, r, G, r))
         if nrm > 0:
             for k in range(n):
                 G[r, k] /= nrm
             h[r] /= nrm
+
+
+@nb.njit(cache=True, inline="always")
+def row_dot(G, i, v):
+    """G[i] . v summed coordinate by coordinate from 0.0 (the loops' order and bits), in
+    straight-line code for n = 3 (a point: the loop's overhead costs more than its sums)."""
+    n = G.shape[1]
+    if n == 3:
+        return ((0.0 + G[i, 0] * v[0]) + G[i, 1] * v[1]) + G[i, 2] * v[2]
+    acc = 0.0
+    for k in range(n):
+        acc += G[i, k] * v[k]
+    return acc
+
+
+@nb.njit(cache=True, inline="always")
+def rows_dot(G, i, H, j):
+    """G[i] . H[j] as ``row_dot``."""
+    n = G.shape[1]
+    if n == 3:
+        return ((0.0 + G[i, 0] * H[j, 0]) + G[i, 1] * H[j, 1]) + G[i, 2] * H[j, 2]
+    acc = 0.0
+    for k in range(n):
+        acc += G[i, k] * H[j, k]
+    return acc
 
 
 @nb.njit(**CALLEE)
@@ -166,14 +188,8 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
             # (N N^T) lam = -N c, d = -c - N^T lam
             for p in range(na):
                 for q in range(na):
-                    acc = 0.0
-                    for k in range(n):
-                        acc += G[active[p], k] * G[active[q], k]
-                    W[p, q] = acc
-                acc = 0.0
-                for k in range(n):
-                    acc += G[active[p], k] * c[k]
-                r[p] = -acc
+                    W[p, q] = rows_dot(G, active[p], G, active[q])
+                r[p] = -row_dot(G, active[p], c)
             if na > 0 and not _solve_small(W, r, na):
                 return 4
             dn = 0.0
@@ -226,28 +242,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
             return 4
         for k in range(n):
             d[k] /= dn
-        best_t = np.inf
-        enter = -1
-        for i in range(m):
-            is_active = False
-            for p in range(na):
-                if active[p] == i:
-                    is_active = True
-                    break
-            if is_active:
-                continue
-            gd = 0.0
-            gx = 0.0
-            for k in range(n):
-                gd += G[i, k] * d[k]
-                gx += G[i, k] * x[k]
-            if gd > tol:
-                t = (h[i] - gx) / gd
-                if t < 0.0:
-                    t = 0.0
-                if t < best_t * (1.0 - 1e-12) - 1e-300:
-                    best_t = t
-                    enter = i
+        best_t, enter = _ratio_test(G, h, d, x, active, na, tol)
         if enter < 0:
             return 1
         for k in range(n):
@@ -255,6 +250,51 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
         active[na] = enter
         na += 1
     return 4
+
+
+#: 1 + 2^-50: a product two roundings above ``bound * gd`` is above it by more than this
+_PAST = 1.0 + 2.0 ** -50
+
+
+@nb.njit(cache=True, inline="always")
+def _ratio_test(G, h, d, x, active, na, tol):
+    """The step along the unit d from x and the row that blocks it (-1: none) among the
+    rows out of the active set ``active[:na]``: the smallest t = max((h_i - G_i x) / g_i, 0)
+    of the rows with g_i = G_i d > tol, a later row only where it is below
+    ``bound = best (1 - 1e-12) - 1e-300`` (Bland: the smallest index among ties).
+
+    Only what changes nothing is skipped: G_i x and the active set of rows that do not
+    block d; the division of a row whose numerator is at least ``fl(fl(bound g_i) _PAST)``
+    (>= bound g_i (1 + 5u) without underflow, so the quotient rounds to at least the float
+    after bound: not below it); the rows after a step of 0 (bound < 0 <= every t)."""
+    best_t = np.inf
+    bound = np.inf
+    enter = -1
+    for i in range(G.shape[0]):
+        gd = row_dot(G, i, d)
+        if not gd > tol:
+            continue
+        is_active = False
+        for p in range(na):
+            if active[p] == i:
+                is_active = True
+                break
+        if is_active:
+            continue
+        num = h[i] - row_dot(G, i, x)
+        floor = bound * gd
+        if floor >= 1e-290 and num >= floor * _PAST:
+            continue
+        t = num / gd
+        if t < 0.0:
+            t = 0.0
+        if t < bound:
+            best_t = t
+            enter = i
+            bound = best_t * (1.0 - 1e-12) - 1e-300
+            if not bound > 0.0:
+                break
+    return best_t, enter
 
 
 #: rows of the working set a constraint-generation LP starts from: ``_CUT_TERMS`` terms
@@ -385,9 +425,7 @@ def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
     # the start must be feasible; allow rounding at the scale of the constraint values
     worst = 0.0
     for i in range(G.shape[0]):
-        v = 0.0
-        for k in range(n):
-            v += G[i, k] * xs[k]
+        v = row_dot(G, i, xs)
         v -= h[i]
         if v > worst:
             worst = v
