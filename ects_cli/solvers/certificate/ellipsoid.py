@@ -76,60 +76,75 @@ def _ellipsoid_kernel(A, a, B, b, offsets, problems, x, delta, wl, wh, slack, ro
     for p in range(problems.shape[0]):
         longest = max(longest, offsets[problems[p] + 1] - offsets[problems[p]])
     z = np.empty(2 * longest)
+    scratch = (Q, V, lam, g, yc, Vg, z)
+    rules = (rounds, settled, max_condition, slack)
     for p in range(problems.shape[0]):
         q = problems[p]
         s, e = offsets[q], offsets[q + 1]
         for i in range(s, e):
             lo[i], hi[i] = wl[i], wh[i]
-        d2 = delta[q] * delta[q]
-        for _ in range(rounds):
-            # Q = sum A_i'A_i / w_max^2, g = sum A_i'(u, v)_i(x) / w_max^2, F0 = F(x)
-            Q[:, :] = 0.0
-            g[:] = 0.0
-            F0 = 0.0
-            for i in range(s, e):
-                om = 1.0 / (hi[i] * hi[i])
-                for j in range(2):
-                    u = a[i, j]
-                    for k in range(n):
-                        u += A[i, j, k] * x[q, k]
-                    F0 += om * u * u
-                    for k in range(n):
-                        g[k] += om * A[i, j, k] * u
-                        for m in range(n):
-                            Q[k, m] += om * A[i, j, k] * A[i, j, m]
-            _symmetric_eig(Q, lam, V)
-            if not (lam[0] > 0.0 and lam[0] * max_condition > lam[n - 1]):
-                break
-            # y_c = -Q^-1 g, r^2 = delta^2 - F0 + g' Q^-1 g (x + y_c the centre)
-            r2 = d2 - F0
-            for k in range(n):
-                acc = 0.0
-                for m in range(n):
-                    acc += V[m, k] * g[m]
-                Vg[k] = acc
-                r2 += acc * acc / lam[k]
-            for m in range(n):
-                acc = 0.0
-                for k in range(n):
-                    acc += V[m, k] * Vg[k] / lam[k]
-                yc[m] = -acc
-            r2 = max(r2, 0.0)
-            changed = _ellipsoid_ranges(B, b, x[q], s, e, V, lam, yc, r2, slack, lo, hi, z,
-                                        settled)
-            if not changed:
-                break
+        # n = 3 (a point) as a constant: its loops unrolled, the same operations in order
+        if n == 3:
+            _problem_rounds(A, a, B, b, x[q], s, e, delta[q], rules, lo, hi, scratch, 3)
+        else:
+            _problem_rounds(A, a, B, b, x[q], s, e, delta[q], rules, lo, hi, scratch, n)
     return lo, hi
 
 
+@nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
+def _problem_rounds(A, a, B, b, xq, s, e, delta_q, rules, lo, hi, scratch, n):
+    """The rounds of one problem (terms s..e-1, point xq, budget delta_q) on lo, hi."""
+    rounds, settled, max_condition, slack = rules
+    Q, V, lam, g, yc, Vg, z = scratch
+    d2 = delta_q * delta_q
+    for _ in range(rounds):
+        # Q = sum A_i'A_i / w_max^2, g = sum A_i'(u, v)_i(x) / w_max^2, F0 = F(x)
+        for k in range(n):
+            g[k] = 0.0
+            for m in range(n):
+                Q[k, m] = 0.0
+        F0 = 0.0
+        for i in range(s, e):
+            om = 1.0 / (hi[i] * hi[i])
+            for j in range(2):
+                u = a[i, j]
+                for k in range(n):
+                    u += A[i, j, k] * xq[k]
+                F0 += om * u * u
+                for k in range(n):
+                    g[k] += om * A[i, j, k] * u
+                    for m in range(n):
+                        Q[k, m] += om * A[i, j, k] * A[i, j, m]
+        _symmetric_eig(Q, lam, V)
+        if not (lam[0] > 0.0 and lam[0] * max_condition > lam[n - 1]):
+            break
+        # y_c = -Q^-1 g, r^2 = delta^2 - F0 + g' Q^-1 g (x + y_c the centre)
+        r2 = d2 - F0
+        for k in range(n):
+            acc = 0.0
+            for m in range(n):
+                acc += V[m, k] * g[m]
+            Vg[k] = acc
+            r2 += acc * acc / lam[k]
+        for m in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += V[m, k] * Vg[k] / lam[k]
+            yc[m] = -acc
+        r2 = max(r2, 0.0)
+        if not _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled,
+                                 n):
+            break
+
+
 @nb.njit(cache=True, inline="always")  # one caller
-def _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled):
+def _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled, n):
     """Intersect [lo, hi] of terms s..e-1 with their ranges over the ellipsoid (centre
     xq + yc, V diag(lam) V' its form, radius^2 r2), where every new range still holds the
     depth at xq (else none is taken); True where some range shrank below ``settled`` of its
     width (another round is worth it). ``z`` (2 (e - s),) receives the new ranges."""
     for i in range(s, e):
-        nl, nh, w0 = _term_range(B, b, xq, i, V, lam, yc, r2, slack, lo[i], hi[i])
+        nl, nh, w0 = _term_range(B, b, xq, i, V, lam, yc, r2, slack, lo[i], hi[i], n)
         if not (nl <= w0 and w0 <= nh):
             return False
         z[2 * (i - s)], z[2 * (i - s) + 1] = nl, nh
@@ -143,10 +158,9 @@ def _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled)
 
 
 @nb.njit(cache=True, inline="always")
-def _term_range(B, b, xq, i, V, lam, yc, r2, slack, lo_i, hi_i):
+def _term_range(B, b, xq, i, V, lam, yc, r2, slack, lo_i, hi_i, n):
     """Term i's depth range over the ellipsoid, widened, intersected with [lo_i, hi_i];
-    and its depth at xq."""
-    n = B.shape[1]
+    and its depth at xq (n = B.shape[1], a constant where the caller makes it one)."""
     w0, pad0, mid, quad = b[i], abs(b[i]), b[i], 0.0
     for k in range(n):
         w0 += B[i, k] * xq[k]
