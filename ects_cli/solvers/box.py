@@ -148,7 +148,16 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     are work buffers (no allocation in the loop: this runs 6 times per track).
     Returns the status: 0 optimal, 1 unbounded, 4 iteration limit.
     """
-    m, n = G.shape
+    if G.shape[1] == 3:  # a point's: n a constant, the loops unrolled (the same operations)
+        return _lp_steps(G, h, c, x0, tol, x, active, W, r, d, 3)
+    return _lp_steps(G, h, c, x0, tol, x, active, W, r, d, G.shape[1])
+
+
+@nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
+def _lp_steps(G, h, c, x0, tol, x, active, W, r, d, n):
+    """``lp_minimize`` over n unknowns."""
+    m = G.shape[0]
+    k_n = G.shape[1]  # n as a variable: _solve_small would compile a signature for a literal
     for k in range(n):
         x[k] = x0[k]
         active[k] = -1
@@ -191,7 +200,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
                 for k in range(n):
                     W[k, p] = G[active[p], k]
                 r[p] = -c[p]
-            if not _solve_small(W, r, n):
+            if not _solve_small(W, r, k_n):
                 return 4
             qsel = _bland_leaving(r, active, n, tol)
             if qsel < 0:
@@ -201,7 +210,7 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
                 for k in range(n):
                     W[p, k] = G[active[p], k]
                 d[p] = -1.0 if p == qsel else 0.0
-            if not _solve_small(W, d, n):
+            if not _solve_small(W, d, k_n):
                 return 4
             active[qsel] = active[n - 1]
             active[n - 1] = -1
