@@ -350,17 +350,21 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
             polytope_rows_into(A[s:e], a[s:e], B[s:e], b[s:e], delta[q], G, h)
             for k in range(n):
                 xs[k] = x0[q, k]
-            status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo, active,
-                                 W, r, d, c)
+            # n = 3 (a point) as a constant: its loops unrolled, the same operations
+            if n == 3:
+                status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo,
+                                     active, W, r, d, c, 3)
+            else:
+                status[q] = _box_one(G, h, xs, fallback_radius[q], tol, lo[q], hi[q], xo,
+                                     active, W, r, d, c, n)
     return lo, hi, status
 
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c):
-    """The box of one problem (rows G x <= h, feasible start xs) into lo, hi; its status
-    bits. xo, active, W, r, d, c are scratch."""
-    n = xs.shape[0]
+def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, n):
+    """The box of one problem (rows G x <= h, feasible start xs (n,)) into lo, hi; its
+    status bits. xo, active, W, r, d, c are scratch."""
     status = 0
     # the start must be feasible; allow rounding at the scale of the constraint values
     worst = 0.0
