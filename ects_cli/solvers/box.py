@@ -155,7 +155,8 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
 
 @nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
 def _lp_steps(G, h, c, x0, tol, x, active, W, r, d, n):
-    """``lp_minimize`` over n unknowns."""
+    """``lp_minimize`` over n = G.shape[1] unknowns (a constant where the caller makes it
+    one: the loops unrolled, every operation the same and in the same order)."""
     m = G.shape[0]
     k_n = G.shape[1]  # n as a variable: _solve_small would compile a signature for a literal
     for k in range(n):
@@ -361,7 +362,7 @@ def _boxes_kernel(A, a, B, b, offsets, x0, delta, fallback_radius, tol):
 
 
 
-@nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
+@nb.njit(cache=True, inline="always")  # one caller, twice (n = 3, any n): compile.py
 def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, n):
     """The box of one problem (rows G x <= h, feasible start xs (n,)) into lo, hi; its
     status bits. xo, active, W, r, d, c are scratch."""
