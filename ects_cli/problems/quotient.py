@@ -97,12 +97,15 @@ class QuotientProblems:
     def subset(self, problems: np.ndarray) -> "QuotientProblems":
         """The problems at the given indices (in that order), as a new structure."""
         rows, new_off = group_rows(self.offsets, problems)
-        return QuotientProblems(self.A[rows], self.a[rows], self.B[rows], self.b[rows], new_off)
+        # ``take`` gathers the same rows as ``A[rows]`` (a copy, no arithmetic) at a
+        # fraction of fancy indexing's cost on 2-D and 3-D arrays
+        return QuotientProblems(self.A.take(rows, axis=0), self.a.take(rows, axis=0),
+                                self.B.take(rows, axis=0), self.b.take(rows), new_off)
 
     # ------------------------------------------------------------ evaluation (numpy reference)
     def expand(self, x: np.ndarray) -> np.ndarray:
         """(M, n) the unknowns of each term's problem, from x (Q, n)."""
-        return x[self.term_problem]
+        return np.asarray(x).take(self.term_problem, axis=0)  # x[term_problem], faster
 
     def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r (M, 2) and depths (M,) at x (Q, n)."""

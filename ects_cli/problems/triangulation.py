@@ -107,10 +107,18 @@ class IdealTracks:
 def ideal_tracks(scene: Scene) -> IdealTracks:
     """Every observation of ``scene`` that undistorts, with its ideal pixel (one pass)."""
     uv = ideal_observations(scene)
-    obs = np.flatnonzero(np.isfinite(uv).all(axis=1))
+    # both columns finite (``isfinite(uv).all(axis=1)``'s rows; a reduction over a
+    # length-2 axis costs 25 times as much)
+    finite = np.isfinite(uv[:, 0]) & np.isfinite(uv[:, 1])
+    obs = np.flatnonzero(finite)
+    if obs.size == finite.size:
+        # every observation undistorts (pinholes, mild distortion): no gather to make
+        return IdealTracks(uv, obs, scene.obs_image, offsets_from_lengths(scene.track_lengths),
+                           scene.projection_matrices())
     counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
     offsets = offsets_from_lengths(counts)
-    return IdealTracks(uv[obs], obs, scene.obs_image[obs], offsets, scene.projection_matrices())
+    return IdealTracks(uv.take(obs, axis=0), obs, scene.obs_image[obs], offsets,
+                       scene.projection_matrices())
 
 
 class TrackProblems(NamedTuple):

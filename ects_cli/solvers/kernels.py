@@ -213,9 +213,19 @@ _POOL_LOCK = threading.Lock()
 first_call_hook: Callable[[Any], None] | None = None
 
 
+#: the kernels ``_before_call`` has seen with machine code (a kernel once loaded stays
+#: so): numba's ``signatures`` lists and hashes every overload's types on each read, a few
+#: dozen reads a solve
+_LOADED: set[Any] = set()
+
+
 def _before_call(kernel: Any) -> None:
     hook = first_call_hook
-    if hook is not None and not getattr(kernel, "signatures", True):
+    if hook is None or kernel in _LOADED:
+        return
+    if getattr(kernel, "signatures", True):
+        _LOADED.add(kernel)
+    else:
         hook(kernel)
 
 
