@@ -75,6 +75,8 @@ class _Search:
     """(T, n) the search's point, then the polished one."""
     cost: np.ndarray | None = None
     """(T,) L2 cost of x after the L2 polish."""
+    numpy_cost: np.ndarray | None = None
+    """(T,) ``part.l2_cost(x)`` where the polish stage has it (the certificate's cost)."""
 
 
 def _fast_path(st: Solve, result: Estimate, options: EstimationOptions) -> None:
@@ -156,8 +158,14 @@ def _polish_stage(st: Solve, se: _Search, options: EstimationOptions, hook: bool
             # on points near a camera centre the compiled sum and numpy's differ by up
             # to 1e-8 relative)
             todo = st.todo
-            stay = ~(se.part.l2_cost(se.x) < st.cert.cost[todo])
+            cert_cost = st.cert.cost[todo]
+            searched = se.part.l2_cost(se.x)
+            stay = ~(searched < cert_cost)
             se.x[stay], se.cost[stay] = st.xn[todo][stay], st.fast_cost[todo][stay]
+            # the certificate's cost of the point kept, either way: the fast path's
+            # certificate has it where that point stays (inf where it was behind, as the
+            # certificate finds it again at the same point), the search's point its own
+            se.numpy_cost = np.where(stay, cert_cost, searched)
     elif not hook:
         se.x, _, _ = polish_linf(se.part, se.x, se.lo, se.hi)
 
@@ -167,7 +175,8 @@ def _certify_stage(st: Solve, se: _Search, options: EstimationOptions) -> None:
     polytope at the start's delta, so the certificate tries it before computing its own."""
     ct = certify_minima(se.part, se.x, options.certificate,
                         outer=(se.lo, se.hi, se.delta0, se.box_status == 0),
-                        prior=None if st.cert is None else st.cert.taken(st.sub, st.todo))
+                        prior=None if st.cert is None else st.cert.taken(st.sub, st.todo),
+                        l2_cost=se.numpy_cost)
     st.cert = ct if st.cert is None else st.cert.merged(st.sub, st.todo, ct)
 
 

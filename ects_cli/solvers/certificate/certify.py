@@ -25,7 +25,8 @@ from .state import (_accept_bounds, _accept_box, _all_positive, _apply_prior, _C
 def certify_minima(prob: QuotientProblems, x: np.ndarray,
                    options: CertificateOptions | None = None,
                    outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
-                   prior: CertificateResult | None = None) -> CertificateResult:
+                   prior: CertificateResult | None = None,
+                   l2_cost: np.ndarray | None = None) -> CertificateResult:
     """Certify (or not) that each x_q is the global L2 minimum of problem q (batched).
 
     Args:
@@ -42,6 +43,9 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             within ``PRIOR_RTOL`` of it, S is inside the prior's polytope, so the prior's
             depth bounds are sound: the test is run on them and decides (where the prior
             had none, its reason stands); no box or LP is computed for such a problem.
+        l2_cost: (Q,) ``prob.l2_cost(x)`` where the caller has it (its value matters only
+            at the problems in front, where it must be that cost to the bit): not computed
+            again.
     Returns:
         The certificate of every problem (``CertificateResult``).
     """
@@ -60,7 +64,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     # LPs over S follow it, and the compiled simplex is sensitive to a change of an ulp in
     # rare ill-conditioned problems (n = 11); its error bound is the compiled sum's plus
     # the difference (the two sum in different orders)
-    cost = np.where(front, prob.l2_cost(np.where(front[:, None], x, 0.0)), np.inf)
+    cost = np.where(front, prob.l2_cost(np.where(front[:, None], x, 0.0)) if l2_cost is None
+                    else l2_cost, np.inf)
     err_cost = _cost_error(cost, own_cost, own_err)
     fields = _undecided(prob)
     idx = np.flatnonzero(front)
