@@ -40,7 +40,9 @@ def _row_residuals(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray,
 
 def _row_costs(r: np.ndarray, depth: np.ndarray) -> np.ndarray:
     """f_i of rows with residuals r and depths: inf where depth <= 0."""
-    f = np.einsum("mj,mj->m", r, r)
+    # einsum("mj,mj->m", r, r) without einsum's cost: a sum of two squares is the same in
+    # any order and from any zero start (IEEE addition commutes; a square is never -0)
+    f = r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
     return np.where(depth > 0, f, np.inf)
 
 
