@@ -143,10 +143,11 @@ class QuotientProblems:
 
     def min_depth(self, x: np.ndarray) -> np.ndarray:
         """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled
-        from ``COMPILED_FROM_TERMS`` terms: one pass, no (M, n) gather; below, the kernel's
-        arithmetic in numpy, the same bits; ``min_depth_numpy`` is its reference)."""
+        from ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded: one pass, no
+        (M, n) gather; below, the kernel's arithmetic in numpy, the same bits;
+        ``min_depth_numpy`` is its reference)."""
         x = np.ascontiguousarray(x, dtype=np.float64)
-        if self.num_terms >= COMPILED_FROM_TERMS:
+        if self.num_terms >= COMPILED_FROM_TERMS or min_depths.signatures:
             return min_depths(self.B, self.b, self.offsets, x)
         return min_depths_exact(self.B, self.b, self.offsets, x)
 

@@ -32,7 +32,8 @@ def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -
 
 def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray,
                                     rows: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
-    """``triangulation_problems(P_img[image[rows]], uv[rows], offsets)``, compiled and
+    """``triangulation_problems(P_img[image[rows]], uv[rows], offsets)``, compiled (from
+    ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded; below, its numpy form) and
     without the (M, 3, 4) gather (the same arithmetic, so the same bits).
 
     Args:
@@ -44,7 +45,11 @@ def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np
     args = (np.ascontiguousarray(P_img, dtype=np.float64),
             np.ascontiguousarray(image, dtype=np.int64),
             np.ascontiguousarray(uv, dtype=np.float64), np.ascontiguousarray(rows, dtype=np.int64))
-    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS else _gather_numpy
+    # the kernel wherever this process has it loaded too (the parts of a large chunk, on
+    # threads, are below COMPILED_FROM_TERMS: numpy's form took 4 ms a part, the kernel's
+    # 0.15, on the video model)
+    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS or _gather_kernel.signatures \
+        else _gather_numpy
     return QuotientProblems(*gather(*args), offsets)
 
 
