@@ -273,32 +273,25 @@ def _undistort_radial(xd: np.ndarray, k1: np.ndarray, k2: np.ndarray,
     return out
 
 
-def normalized_observations(scene) -> np.ndarray:
-    """(M, 2) undistorted normalized coordinates ``(x/z, y/z)`` of every observation.
+def normalized_observations(scene, Kc: np.ndarray | None = None) -> np.ndarray:
+    """(M, 2) undistorted normalized coordinates ``(x/z, y/z)`` of every observation
+    (``Kc``: ``intrinsic_matrices(scene)`` where the caller has it).
 
     NaN marks an observation that cannot be undistorted (beyond the model's range).
     """
-    return _normalized_all(scene, scene.obs_camera, intrinsic_matrices(scene))
-
-
-def _normalized_all(scene, cam: np.ndarray, Kc: np.ndarray) -> np.ndarray:
-    """``normalized_observations`` with the observations' cameras ``cam`` and every
-    camera's K ``Kc`` (``intrinsic_matrices``) given: the per-camera tables made once, then
-    the rows block by block."""
-    xy = scene.obs_xy
+    cam, xy = scene.obs_camera, scene.obs_xy
     out = np.empty(xy.shape)
     compiled = xy.shape[0] >= COMPILED_FROM
-    tables = _undistort_tables(scene, Kc)
+    tables = _undistort_tables(scene, intrinsic_matrices(scene) if Kc is None else Kc)
     for a in range(0, xy.shape[0], BLOCK):
         out[a:a + BLOCK] = _normalized(scene, cam[a:a + BLOCK], xy[a:a + BLOCK], compiled,
                                        tables)
     return out
 
 
-def _undistort_tables(scene, Kc: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """(C,) whether each camera is a numpy model, and (no cameras: None) K^-1 (C, 3, 3)
-    and the radial coefficients (C, 2), from every camera's K ``Kc``."""
+def _undistort_tables(scene, Kc: np.ndarray) -> tuple:
+    """(C,) whether each camera is a numpy model, K^-1 (C, 3, 3) and the radial
+    coefficients (C, 2) (None without cameras), from every camera's K ``Kc``: once a call."""
     is_np = np.array([m in NUMPY_MODELS for m in scene.cam_model], dtype=bool)
     if not scene.num_cameras:
         return is_np, None, None
@@ -307,13 +300,11 @@ def _undistort_tables(scene, Kc: np.ndarray
 
 
 def _normalized(scene, cam: np.ndarray, xy: np.ndarray, compiled: bool,
-                tables: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
-                ) -> np.ndarray:
+                tables: tuple | None = None) -> np.ndarray:
     """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``: the
     numpy models' rows by ``_normalized_kernel`` (``compiled``) or its numpy form (the same
     bits); ``tables``: ``_undistort_tables`` (None: made here)."""
-    is_np, Kinv, k = _undistort_tables(scene, intrinsic_matrices(scene)) if tables is None \
-        else tables
+    is_np, Kinv, k = tables or _undistort_tables(scene, intrinsic_matrices(scene))
     if scene.num_cameras:
         undistort = _normalized_kernel if compiled else _normalized_numpy
         out = undistort(np.ascontiguousarray(xy, dtype=np.float64),
@@ -453,8 +444,8 @@ def ideal_observations(scene) -> np.ndarray:
     These are what the solvers fit; NaN rows cannot be undistorted.
     """
     Kc = intrinsic_matrices(scene)
+    xn = normalized_observations(scene, Kc)
     cam = scene.obs_camera
-    xn = _normalized_all(scene, cam, Kc)
     # per-camera entries gathered one at a time: no (M, 3, 3) array
     u = Kc[:, 0, 0][cam] * xn[:, 0] + Kc[:, 0, 1][cam] * xn[:, 1] + Kc[:, 0, 2][cam]
     v = Kc[:, 1, 1][cam] * xn[:, 1] + Kc[:, 1, 2][cam]
