@@ -40,7 +40,9 @@ def _row_residuals(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray,
 
 def _row_costs(r: np.ndarray, depth: np.ndarray) -> np.ndarray:
     """f_i of rows with residuals r and depths: inf where depth <= 0."""
-    f = np.einsum("mj,mj->m", r, r)
+    # einsum("mj,mj->m", r, r) without einsum's cost: a sum of two squares is the same in
+    # any order and from any zero start (IEEE addition commutes; a square is never -0)
+    f = r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
     return np.where(depth > 0, f, np.inf)
 
 
@@ -97,12 +99,15 @@ class QuotientProblems:
     def subset(self, problems: np.ndarray) -> "QuotientProblems":
         """The problems at the given indices (in that order), as a new structure."""
         rows, new_off = group_rows(self.offsets, problems)
-        return QuotientProblems(self.A[rows], self.a[rows], self.B[rows], self.b[rows], new_off)
+        # ``take`` gathers the same rows as ``A[rows]`` (a copy, no arithmetic) at a
+        # fraction of fancy indexing's cost on 2-D and 3-D arrays
+        return QuotientProblems(self.A.take(rows, axis=0), self.a.take(rows, axis=0),
+                                self.B.take(rows, axis=0), self.b.take(rows), new_off)
 
     # ------------------------------------------------------------ evaluation (numpy reference)
     def expand(self, x: np.ndarray) -> np.ndarray:
         """(M, n) the unknowns of each term's problem, from x (Q, n)."""
-        return x[self.term_problem]
+        return np.asarray(x).take(self.term_problem, axis=0)  # x[term_problem], faster
 
     def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r (M, 2) and depths (M,) at x (Q, n)."""
@@ -138,10 +143,11 @@ class QuotientProblems:
 
     def min_depth(self, x: np.ndarray) -> np.ndarray:
         """(Q,) smallest depth B_i x + b_i of each problem's terms at x (Q, n) (compiled
-        from ``COMPILED_FROM_TERMS`` terms: one pass, no (M, n) gather; below, the kernel's
-        arithmetic in numpy, the same bits; ``min_depth_numpy`` is its reference)."""
+        from ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded: one pass, no
+        (M, n) gather; below, the kernel's arithmetic in numpy, the same bits;
+        ``min_depth_numpy`` is its reference)."""
         x = np.ascontiguousarray(x, dtype=np.float64)
-        if self.num_terms >= COMPILED_FROM_TERMS:
+        if self.num_terms >= COMPILED_FROM_TERMS or min_depths.signatures:
             return min_depths(self.B, self.b, self.offsets, x)
         return min_depths_exact(self.B, self.b, self.offsets, x)
 

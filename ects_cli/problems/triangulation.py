@@ -32,7 +32,8 @@ def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -
 
 def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np.ndarray,
                                     rows: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
-    """``triangulation_problems(P_img[image[rows]], uv[rows], offsets)``, compiled and
+    """``triangulation_problems(P_img[image[rows]], uv[rows], offsets)``, compiled (from
+    ``COMPILED_FROM_TERMS`` terms or where the kernel is loaded; below, its numpy form) and
     without the (M, 3, 4) gather (the same arithmetic, so the same bits).
 
     Args:
@@ -44,7 +45,11 @@ def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np
     args = (np.ascontiguousarray(P_img, dtype=np.float64),
             np.ascontiguousarray(image, dtype=np.int64),
             np.ascontiguousarray(uv, dtype=np.float64), np.ascontiguousarray(rows, dtype=np.int64))
-    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS else _gather_numpy
+    # the kernel wherever this process has it loaded too (the parts of a large chunk, on
+    # threads, are below COMPILED_FROM_TERMS: numpy's form took 4 ms a part, the kernel's
+    # 0.15, on the video model)
+    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS or _gather_kernel.signatures \
+        else _gather_numpy
     return QuotientProblems(*gather(*args), offsets)
 
 
@@ -107,10 +112,18 @@ class IdealTracks:
 def ideal_tracks(scene: Scene) -> IdealTracks:
     """Every observation of ``scene`` that undistorts, with its ideal pixel (one pass)."""
     uv = ideal_observations(scene)
-    obs = np.flatnonzero(np.isfinite(uv).all(axis=1))
+    # both columns finite (``isfinite(uv).all(axis=1)``'s rows; a reduction over a
+    # length-2 axis costs 25 times as much)
+    finite = np.isfinite(uv[:, 0]) & np.isfinite(uv[:, 1])
+    obs = np.flatnonzero(finite)
+    if obs.size == finite.size:
+        # every observation undistorts (pinholes, mild distortion): no gather to make
+        return IdealTracks(uv, obs, scene.obs_image, offsets_from_lengths(scene.track_lengths),
+                           scene.projection_matrices())
     counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
     offsets = offsets_from_lengths(counts)
-    return IdealTracks(uv[obs], obs, scene.obs_image[obs], offsets, scene.projection_matrices())
+    return IdealTracks(uv.take(obs, axis=0), obs, scene.obs_image[obs], offsets,
+                       scene.projection_matrices())
 
 
 class TrackProblems(NamedTuple):
