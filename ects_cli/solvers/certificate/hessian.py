@@ -48,9 +48,9 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
 
 
 @nb.njit(cache=True, inline="always")
-def _rotate_columns(X, p, q, c, sn, n):
-    """Columns p, q of X (n rows) times the Jacobi rotation [[c, sn], [-sn, c]]."""
-    for k in range(n):
+def _rotate_columns(X, p, q, c, sn):
+    """Columns p, q of X times the Jacobi rotation [[c, sn], [-sn, c]]."""
+    for k in range(X.shape[0]):
         xkp = X[k, p]
         xkq = X[k, q]
         X[k, p] = c * xkp - sn * xkq
@@ -62,15 +62,7 @@ def _symmetric_eig(M, lam, V):
     """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
     symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
     per problem (numba's eigh costs microseconds of overhead per 3x3), and as accurate."""
-    if M.shape[0] == 3:  # a point's: n a constant, the loops unrolled (the same operations)
-        _jacobi(M, lam, V, 3)
-    else:
-        _jacobi(M, lam, V, M.shape[0])
-
-
-@nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
-def _jacobi(M, lam, V, n):
-    """``_symmetric_eig`` of the n x n M."""
+    n = M.shape[0]
     for i in range(n):
         for j in range(n):
             V[i, j] = 1.0 if i == j else 0.0
@@ -97,7 +89,7 @@ def _jacobi(M, lam, V, n):
                         t = -t
                 c = 1.0 / np.sqrt(t * t + 1.0)
                 sn = t * c
-                _rotate_columns(M, p, q, c, sn, n)
+                _rotate_columns(M, p, q, c, sn)
                 for k in range(n):
                     mpk = M[p, k]
                     mqk = M[q, k]
@@ -105,7 +97,7 @@ def _jacobi(M, lam, V, n):
                     M[q, k] = sn * mpk + c * mqk
                 M[p, q] = 0.0
                 M[q, p] = 0.0
-                _rotate_columns(V, p, q, c, sn, n)
+                _rotate_columns(V, p, q, c, sn)
     for i in range(n):
         lam[i] = M[i, i]
     # ascending, with their vectors (insertion sort: n is small)
@@ -123,11 +115,11 @@ def _jacobi(M, lam, V, n):
 
 
 @nb.njit(cache=True, inline="always")  # the interval kernel, its other caller, is on demand
-def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V, n):
+def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
     eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
-    M, V (n, n) and lam (n,) are scratch; n = A.shape[2] (a constant where the caller
-    makes it one: its loops unrolled, the same operations in order)."""
+    M, V (n, n) and lam (n,) are scratch."""
+    n = A.shape[2]
     for k in range(n):
         for m in range(n):
             M[k, m] = 0.0
@@ -181,12 +173,8 @@ def _vertex_test_listed(A, B, offsets, problems, delta, w_lo, w_hi):
         lam = np.empty(n)
         for p in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
             q = problems[p]
-            if n == 3:
-                rel[p], lam_min[p] = _vertex_one(A, B, offsets[q], offsets[q + 1],
-                                                 delta[p] * delta[p], w_lo, w_hi, M, lam, V, 3)
-            else:
-                rel[p], lam_min[p] = _vertex_one(A, B, offsets[q], offsets[q + 1],
-                                                 delta[p] * delta[p], w_lo, w_hi, M, lam, V, n)
+            rel[p], lam_min[p] = _vertex_one(A, B, offsets[q], offsets[q + 1],
+                                             delta[p] * delta[p], w_lo, w_hi, M, lam, V)
     return rel, lam_min
 
 
@@ -309,7 +297,7 @@ def _interval_vertex_one(A, B, b, s, e, lo_p, hi_p, delta_p, slack, eps4, w_lo, 
     if not wmin > 0.0:
         return
     depth_ok[p] = True
-    rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta_p * delta_p, w_lo, w_hi, Ms, lam, V, n)
+    rel[p], lam_min[p] = _vertex_one(A, B, s, e, delta_p * delta_p, w_lo, w_hi, Ms, lam, V)
 
 
 def _hessian_test_numpy(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
