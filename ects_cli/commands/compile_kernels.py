@@ -18,7 +18,7 @@ def command(workers: int | None, as_json: bool, quiet: bool) -> None:
     of its own path when they are missing, so this is never required; what it adds is
     that on small models the linear start and the L2 polish then take their kernels,
     loaded where cached, instead of their numpy forms (the same bits, about twice as
-    fast). Minutes on two cores; nothing to do when the cache holds them all.
+    fast). About a minute on two cores; nothing to do when the cache holds them all.
 
     \b
     Example:
