@@ -147,7 +147,7 @@ class QuotientProblems:
         (M, n) gather; below, the kernel's arithmetic in numpy, the same bits;
         ``min_depth_numpy`` is its reference)."""
         x = np.ascontiguousarray(x, dtype=np.float64)
-        if self.num_terms >= COMPILED_FROM_TERMS or min_depths.signatures:
+        if runs_compiled(min_depths, self.num_terms):
             return min_depths(self.B, self.b, self.offsets, x)
         return min_depths_exact(self.B, self.b, self.offsets, x)
 
@@ -166,6 +166,13 @@ class QuotientProblems:
 #: arithmetic in the same order, so the same bits, and nothing to compile on a first run
 #: over a small model (scripts/bench_compile.py --linear: docs/bench_compile.md)
 COMPILED_FROM_TERMS = 1 << 15
+
+
+def runs_compiled(kernel, num_terms: int) -> bool:
+    """Whether a call over ``num_terms`` terms takes ``kernel`` rather than its numpy form
+    (the same bits): from ``COMPILED_FROM_TERMS`` terms, or wherever this process has the
+    kernel loaded (it then costs nothing to compile, and solves faster at any size)."""
+    return num_terms >= COMPILED_FROM_TERMS or bool(kernel.signatures)
 
 
 def min_depths_exact(B: np.ndarray, b: np.ndarray, offsets: np.ndarray,

@@ -11,7 +11,7 @@ import numpy as np
 from ..camera import ideal_observations
 from ..csr import group_rows, offsets_from_lengths
 from ..scene import Scene
-from .quotient import COMPILED_FROM_TERMS, QuotientProblems
+from .quotient import QuotientProblems, runs_compiled
 
 
 def triangulation_problems(P: np.ndarray, uv: np.ndarray, offsets: np.ndarray) -> QuotientProblems:
@@ -48,8 +48,7 @@ def gathered_triangulation_problems(P_img: np.ndarray, image: np.ndarray, uv: np
     # the kernel wherever this process has it loaded too (the parts of a large chunk, on
     # threads, are below COMPILED_FROM_TERMS: numpy's form took 4 ms a part, the kernel's
     # 0.15, on the video model)
-    gather = _gather_kernel if len(rows) >= COMPILED_FROM_TERMS or _gather_kernel.signatures \
-        else _gather_numpy
+    gather = _gather_kernel if runs_compiled(_gather_kernel, len(rows)) else _gather_numpy
     return QuotientProblems(*gather(*args), offsets)
 
 
@@ -118,11 +117,11 @@ def ideal_tracks(scene: Scene) -> IdealTracks:
     obs = np.flatnonzero(finite)
     if obs.size == finite.size:
         # every observation undistorts (pinholes, mild distortion): no gather to make
-        return IdealTracks(uv, obs, scene.obs_image, offsets_from_lengths(scene.track_lengths),
-                           scene.projection_matrices())
-    counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
-    offsets = offsets_from_lengths(counts)
-    return IdealTracks(uv.take(obs, axis=0), obs, scene.obs_image[obs], offsets,
+        uv_kept, image, counts = uv, scene.obs_image, scene.track_lengths
+    else:
+        uv_kept, image = uv.take(obs, axis=0), scene.obs_image[obs]
+        counts = np.bincount(scene.obs_track[obs], minlength=scene.num_points)
+    return IdealTracks(uv_kept, obs, image, offsets_from_lengths(counts),
                        scene.projection_matrices())
 
 

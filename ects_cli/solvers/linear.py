@@ -25,7 +25,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from ..problems.quotient import COMPILED_FROM_TERMS
+from ..problems.quotient import runs_compiled
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve, costs, over_problems
 from .position_major import PositionMajor, cholesky_exact, l2_costs, layout, sum_outer_exact
@@ -133,7 +133,7 @@ def linear_solve(prob: QuotientProblems, reweight: int = 2) -> tuple[np.ndarray,
     Returns:
         x (Q, n) and ok (Q,) bool: False where the linear system is degenerate.
     """
-    if prob.num_terms < COMPILED_FROM_TERMS and not _linear_kernel.signatures:
+    if not runs_compiled(_linear_kernel, prob.num_terms):
         return linear_solve_exact(prob, reweight)
     return over_problems(_linear_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets, (),
                          (int(reweight),))

@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from ..problems import QuotientProblems
-from ..problems.quotient import COMPILED_FROM_TERMS
+from ..problems.quotient import runs_compiled
 from .box import lp_minimize
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import (cholesky_pivot_solve_into, costs, marquardt_damped, over_problems,
@@ -214,7 +214,7 @@ def polish_l2(prob: QuotientProblems, x0: np.ndarray, lo: np.ndarray | None = No
         lo = np.full((Q, n), -np.inf)
     if hi is None:
         hi = np.full((Q, n), np.inf)
-    if prob.num_terms < COMPILED_FROM_TERMS and not _lm_kernel.signatures:
+    if not runs_compiled(_lm_kernel, prob.num_terms):
         return polish_l2_exact(prob, x0, lo, hi, int(max_iterations), float(ftol),
                                bool(predicted_stop))
     return over_problems(_lm_kernel, prob.A, prob.a, prob.B, prob.b, prob.offsets,
