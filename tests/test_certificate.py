@@ -82,10 +82,57 @@ def test_no_false_certificate_on_shared_scenes(shared, name):
     _assert_no_false_certificate(case, name)
     if name == "colmap_video_sfm":
         # its points at the camera centres of frames that did not move: where even the
-        # compensated evaluation cannot bound the computed cost's error to 1e-9 of it, they
-        # are refused, not certified
+        # compensated evaluation cannot bound the computed cost's error to 1e-9 of it, the
+        # problems as they are refuse them ...
+        plain = certify_minima(case.prob, case.x, CertificateOptions(recentre=False))
+        assert plain.counts().get("cost_rounding", 0) > 100
+        # ... and are decided on their problems rebuilt about the points, most certified
+        # (which the check above found at the multi-start best, in exact arithmetic);
+        # every other track decides as before
         r = certify_minima(case.prob, case.x)
-        assert r.counts().get("cost_rounding", 0) > 100
+        again = np.flatnonzero(r.recentred)
+        assert r.certified[again].sum() > 200
+        assert np.all(plain.reason[again] == CertificateReason.COST_ROUNDING)
+        np.testing.assert_array_equal(r.reason[~r.recentred], plain.reason[~r.recentred])
+        _assert_recentred_cost_bounds(case.prob, case.x, r, again[:20])
+
+
+def _assert_recentred_cost_bounds(prob, x, r, rows):
+    """At the recentred rows, the certificate's cost is its recentred problem's at y = 0,
+    within its error bound of the exact one (rationals)."""
+    from fractions import Fraction
+
+    rec = prob.subset(rows).recentred(x[rows])
+    for k, q in enumerate(rows):
+        exact, _ = _exact_cost_and_gradient(rec, k, np.zeros(prob.n))
+        assert abs(float(exact - Fraction(float(r.cost[q])))) <= r.cost_error[q], q
+
+
+def test_recentred_certificate_of_a_scene_far_from_the_origin():
+    """Synthetic tracks moved 1e6 units from the origin: u = A x + a cancels to the point
+    that no cost can be checked (COST_ROUNDING everywhere) on the problems as they are,
+    and about their points every track certifies, as at the origin, at the same costs up
+    to the rounding of moving the cameras (5e-7 relative), as the reference decides."""
+    case = solve_tracks(*synthetic_tracks(40, num_views=3, noise_px=1.0, seed=4))
+    T = np.array([3e6, -2e6, 1e6])
+    P = case.P.copy()
+    P[:, :, 3] -= np.einsum("mik,k->mi", case.P[:, :, :3], T)
+    from ects_cli.problems.triangulation import triangulation_problems
+
+    far = triangulation_problems(P, case.uv, case.offsets)
+    x = case.x + T
+    plain = certify_minima(far, x, CertificateOptions(recentre=False))
+    assert np.all(plain.reason == CertificateReason.COST_ROUNDING)
+    assert plain.recentred is None
+    at_origin = certify_minima(case.prob, case.x)
+    assert at_origin.certified.all() and at_origin.recentred is None
+    r = certify_minima(far, x)
+    assert r.certified.all() and r.recentred.all()
+    np.testing.assert_allclose(r.cost, at_origin.cost, rtol=2e-6)
+    ref = certify_minima_reference(far, x)    # recentred as well, HiGHS LPs
+    np.testing.assert_array_equal(ref.reason, r.reason)
+    assert ref.recentred.all()
+    _assert_recentred_cost_bounds(far, x, r, np.arange(10))
 
 
 def _exact_cost_and_gradient(prob, q, x):

@@ -104,6 +104,21 @@ class QuotientProblems:
         return QuotientProblems(self.A.take(rows, axis=0), self.a.take(rows, axis=0),
                                 self.B.take(rows, axis=0), self.b.take(rows), new_off)
 
+    def recentred(self, centre: np.ndarray) -> "QuotientProblems":
+        """The same problems in unknowns y = x - centre_q (centre (Q, n)): a + A c and
+        b + B c, each rounded once (summed coordinate by coordinate, in a fixed order).
+
+        Near a camera centre u = A x + a and w = B x + b cancel to a few digits, and every
+        evaluation at x loses them again; about a point there, u and w at y = 0 are the
+        constants themselves. The change to the data is one rounding of each constant,
+        of the size the problems' construction from the model already made."""
+        c = np.asarray(centre, dtype=np.float64).take(self.term_problem, axis=0)
+        a, b = self.a.copy(), self.b.copy()
+        for k in range(self.n):
+            a += self.A[:, :, k] * c[:, k, None]
+            b += self.B[:, k] * c[:, k]
+        return QuotientProblems(self.A, a, self.B, b, self.offsets)
+
     # ------------------------------------------------------------ evaluation (numpy reference)
     def expand(self, x: np.ndarray) -> np.ndarray:
         """(M, n) the unknowns of each term's problem, from x (Q, n)."""

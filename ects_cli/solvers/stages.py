@@ -134,6 +134,10 @@ def _box_stage(st: Solve, fallback_radius: RadiusFn) -> _Search:
         x_start[polished] = st.xn[todo][polished]
         delta0[polished] = delta_from_cost(cert.cost[todo][polished])
         have = polished & np.isfinite(cert.box_lo[todo]).all(axis=1)
+        if cert.recentred is not None:
+            # a box of the problem rebuilt about the point is not proved to hold the
+            # polytope of the problem as it is (the search's and the certificate's)
+            have &= ~cert.recentred[todo]
         lo_t[have], hi_t[have] = cert.box_lo[todo][have], cert.box_hi[todo][have]
     need = np.flatnonzero(~np.isfinite(lo_t).all(axis=1))
     bst = np.zeros(todo.size, dtype=np.int64)

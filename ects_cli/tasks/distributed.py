@@ -25,7 +25,7 @@ from .tracks import TrackSolution, TriangulateOptions, triangulate_tracks
 
 #: per-track arrays of a TrackSolution (the others are per observation or summaries)
 _PER_TRACK = ("xyz", "reason", "box_status", "iterations", "certified", "certificate_reason",
-              "cost_ideal", "fast_path")
+              "cost_ideal", "fast_path", "recentred")
 
 
 def cameras_only(scene: Scene) -> Scene:

@@ -67,6 +67,9 @@ class TrackSolution:
     """(P,) px^2, the ideal-image L2 cost at the point the certificate is about (NaN: none)."""
     fast_path: np.ndarray | None = None
     """(P,) bool, certify-first (the default): certified after the local polish, no search."""
+    recentred: np.ndarray | None = None
+    """(P,) bool: certified on the track's problem rebuilt about its point (a point at a
+    camera centre, ``CertificateOptions.recentre``); ``cost_ideal`` is that problem's."""
     outlier_counts: dict[str, int] | None = None
     """``robust``: observations removed (by reason), points touched and dropped."""
 
@@ -114,6 +117,7 @@ class _Tracks:
     cert_reason: np.ndarray | None = None
     cost_ideal: np.ndarray | None = None
     fast: np.ndarray | None = None
+    recentred: np.ndarray | None = None
     bisections: list[BisectionResult] = field(default_factory=list)
     bisected: list[np.ndarray] = field(default_factory=list)
     outliers: dict[str, int] = field(default_factory=dict)
@@ -130,6 +134,7 @@ class _Tracks:
             run.certified = np.zeros(P, dtype=bool)
             run.cert_reason = np.full(P, -1, dtype=np.int8)
             run.cost_ideal = np.full(P, np.nan)
+            run.recentred = np.zeros(P, dtype=bool)
         if est.certify_first:
             run.fast = np.zeros(P, dtype=bool)
         return run
@@ -148,6 +153,8 @@ class _Tracks:
             self.certified[tr] = est.certificate.certified
             self.cert_reason[tr] = est.certificate.reason
             self.cost_ideal[tr] = est.certificate.cost
+            if est.certificate.recentred is not None:
+                self.recentred[tr] = est.certificate.recentred
         if est.fast_path is not None:
             self.fast[ids] = est.fast_path
         reason = self.reason
@@ -185,7 +192,7 @@ class _Tracks:
             bisected=np.concatenate(self.bisected) if self.bisected else None,
             detached=self.detached, outlier_counts=self.outliers if robust else None,
             certified=self.certified, certificate_reason=self.cert_reason,
-            cost_ideal=self.cost_ideal, fast_path=self.fast)
+            cost_ideal=self.cost_ideal, fast_path=self.fast, recentred=self.recentred)
 
 
 def _start_reasons(scene: Scene, counts: np.ndarray) -> np.ndarray:
@@ -343,30 +350,39 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     return run.solution(o.robust)
 
 
-def certificate_block(certified: np.ndarray, reason: np.ndarray) -> dict[str, Any]:
-    """report.json's ``certificates`` of one method: checked, certified, fraction and the
-    count of every reason a checked track was not certified."""
+def certificate_block(certified: np.ndarray, reason: np.ndarray,
+                      recentred: np.ndarray | None = None) -> dict[str, Any]:
+    """report.json's ``certificates`` of one method: checked, certified, fraction, the
+    count of every reason a checked track was not certified, and (``recentred`` given) how
+    many were certified on their problem rebuilt about the point."""
     checked = reason >= 0
     n_chk, n_cert = int(checked.sum()), int((certified & checked).sum())
-    return {"checked": n_chk, "certified": n_cert,
-            "fraction": n_cert / n_chk if n_chk else None,
-            "not_certified": count_by_reason(reason[checked], CertificateReason),
-            "problem": "the ideal-image (undistorted) L2 problem of each track"}
+    block = {"checked": n_chk, "certified": n_cert,
+             "fraction": n_cert / n_chk if n_chk else None,
+             "not_certified": count_by_reason(reason[checked], CertificateReason),
+             "problem": "the ideal-image (undistorted) L2 problem of each track"}
+    if recentred is not None:
+        block["recentred"] = int((recentred & certified & checked).sum())
+    return block
 
 
 def certify_points(scene: Scene, xyz: np.ndarray, solved: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The certificate of any method's points: (P,) certified, reason (-1: not checked) and
-    ideal-image cost, for the solved tracks with two or more undistortable observations."""
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The certificate of any method's points: (P,) certified, reason (-1: not checked),
+    ideal-image cost and recentred (``TrackSolution.recentred``), for the solved tracks
+    with two or more undistortable observations."""
     tp = track_problems(scene, np.flatnonzero(solved))
     certified = np.zeros(scene.num_points, dtype=bool)
     reason = np.full(scene.num_points, -1, dtype=np.int8)
     cost = np.full(scene.num_points, np.nan)
+    recentred = np.zeros(scene.num_points, dtype=bool)
     if tp.tracks.size:
         cert = certify_minima(tp.problems, xyz[tp.tracks])
         certified[tp.tracks], reason[tp.tracks], cost[tp.tracks] = \
             cert.certified, cert.reason, cert.cost
-    return certified, reason, cost
+        if cert.recentred is not None:
+            recentred[tp.tracks] = cert.recentred
+    return certified, reason, cost, recentred
 
 
 def solution_run(name: str, sol: TrackSolution, elapsed: float) -> TrackRun:
@@ -377,7 +393,8 @@ def solution_run(name: str, sol: TrackSolution, elapsed: float) -> TrackRun:
              else 0.0}
     if sol.certified is not None:
         extra["certificates"] = certificate_block(sol.certified & sol.solved,
-                                                  np.where(sol.solved, sol.certificate_reason, -1))
+                                                  np.where(sol.solved, sol.certificate_reason, -1),
+                                                  sol.recentred)
     if name == "ects":
         # which path each solved point took: certified after the local polish (no search),
         # or the box and the tabu search (every point under --full-search)

@@ -176,8 +176,8 @@ def method_entries(scene: Scene, cmp: Comparison, primary: TrackRun,
             if o.certify:
                 # the other methods' points, checked by the same certificate: Bisect-I's
                 # and COLMAP's points are not, in general, the L2 optimum
-                c, r, _ = certify_points(cmp.scene, run.xyz, run.solved)
-                entry["certificates"] = certificate_block(c, r)
+                c, r, _, rec = certify_points(cmp.scene, run.xyz, run.solved)
+                entry["certificates"] = certificate_block(c, r, rec)
         entries[name] = entry
     if cmp.note is not None:
         # the primary method timed again on exactly the sampled tracks, for the speedup

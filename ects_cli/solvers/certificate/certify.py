@@ -4,6 +4,7 @@ rest to the next."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -47,13 +48,25 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             at the problems in front, where it must be that cost to the bit): not computed
             again.
     Returns:
-        The certificate of every problem (``CertificateResult``).
+        The certificate of every problem (``CertificateResult``). With
+        ``options.recentre``, a problem whose cost at x cannot be computed to the claim's
+        tolerance (COST_ROUNDING: a point at a camera centre) is certified again on its
+        problem rebuilt about x (``QuotientProblems.recentred``, at y = 0), in the same
+        passes as the rest: its row is that problem's (``recentred``; boxes in x).
     """
     o = options or CertificateOptions()
     o.__post_init__()
+    return _certify_at(prob, x, o, outer, prior, l2_cost)
+
+
+def _certify_at(prob: QuotientProblems, x: np.ndarray, o: CertificateOptions,
+                outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+                prior: CertificateResult | None, l2_cost: np.ndarray | None
+                ) -> CertificateResult:
+    """``certify_minima``'s work (``o`` checked)."""
     t_all = time.perf_counter()
     timings = {"box": 0.0, "pair": 0.0, "interval": 0.0, "oriented": 0.0, "lp": 0.0,
-               "ellipsoid": 0.0, "test": 0.0}
+               "ellipsoid": 0.0, "test": 0.0, "recentre": 0.0}
     Q = prob.num_problems
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.shape != (Q, prob.n):
@@ -71,8 +84,18 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
     idx = np.flatnonzero(front)
     if idx.size:
         st = _start_state(prob, x, idx, (depth, cost, grad, err_cost, err_grad), o, timings)
+        moved = _recentre_unchecked(st) if o.recentre and st.unchecked.any() else None
+        centres = np.full((Q, prob.n), np.nan)
+        if moved is not None:
+            rows, centre = moved
+            cost[idx[rows]] = st.cost[rows]
+            centres[idx[rows]] = centre
+            if outer is not None:  # the boxes are of the problems as they were
+                valid = np.array(outer[3], dtype=bool)
+                valid[idx[rows]] = False
+                outer = (outer[0], outer[1], outer[2], valid)
         if prior is not None:
-            _prior_pass(st, prior, prob)
+            _prior_pass(st, _same_problems(prior, centres), prob)
         if st.sub.n == 3 and outer is None:
             _view_pair_pass(st)     # the best-case pass after its first pair
         else:
@@ -89,9 +112,71 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             if o.ellipsoid:
                 _ellipsoid_pass(st)
         _scatter(fields, st, prob, *_decide(st))
+        if moved is not None:
+            q = idx[rows]
+            # the boxes in x, an ulp wider each side (the sum's rounding may not shrink them)
+            fields["box_lo"][q] = np.nextafter(fields["box_lo"][q] + centre, -np.inf)
+            fields["box_hi"][q] = np.nextafter(fields["box_hi"][q] + centre, np.inf)
+            fields["recentred"] = np.zeros(Q, dtype=bool)
+            fields["recentred"][q] = True
+            fields["centre"] = centres
     timings["total"] = time.perf_counter() - t_all
     return CertificateResult(certified=fields["reason"] == 0, cost=cost, timings=timings,
                              **fields)
+
+
+def _same_problems(prior: CertificateResult, centres: np.ndarray) -> CertificateResult:
+    """``prior`` where each row's bounds are of the problem this call decides (as it is, or
+    rebuilt about the same point, to the bit: the same constants); its cost is NaN, and
+    so not taken, at the other rows."""
+    was = np.zeros(centres.shape[0], dtype=bool) if prior.recentred is None \
+        else np.asarray(prior.recentred, dtype=bool)
+    now = np.isfinite(centres[:, 0])
+    if not (was.any() or now.any()):
+        return prior
+    same = ~was & ~now
+    if was.any() and prior.centre is not None:
+        same |= was & now & np.all(prior.centre == centres, axis=1)
+    if same.all():
+        return prior
+    return dataclasses.replace(prior, cost=np.where(same, prior.cost, np.nan))
+
+
+def _recentre_unchecked(st: _CertifyState) -> tuple[np.ndarray, np.ndarray] | None:
+    """The problems of ``st`` whose cost at x cannot be checked, rebuilt about x
+    (``QuotientProblems.recentred``) in place: their terms' constants in ``st.sub``, their
+    point y = 0, and its depth, cost, gradient bound, delta and check, as ``_start_state``
+    computes them. Returns (their rows in ``st``, their centres x), or None where none is
+    in front of its cameras once rebuilt (they stay COST_ROUNDING)."""
+    t = time.perf_counter()
+    rows = np.flatnonzero(st.unchecked)
+    centre = st.xs[rows].copy()
+    part = st.sub.subset(rows).recentred(centre)
+    zero = np.zeros_like(centre)
+    _, own, grad, own_err, err_grad = _point_state(part, zero)
+    front = np.isfinite(own)
+    if not front.any():
+        return None
+    if not front.all():
+        keep = np.flatnonzero(front)
+        rows, centre, zero = rows[keep], centre[keep], zero[keep]
+        own, grad, own_err, err_grad = own[keep], grad[keep], own_err[keep], err_grad[keep]
+        part = st.sub.subset(rows).recentred(centre)
+    terms = _problem_rows(st.sub.offsets, rows)
+    a, b = st.sub.a.copy(), st.sub.b.copy()
+    a[terms], b[terms] = part.a, part.b
+    st.sub = QuotientProblems(st.sub.A, a, st.sub.B, b, st.sub.offsets)
+    st.xs[rows] = 0.0
+    st.depth[terms] = part.b          # w at y = 0
+    cost = part.l2_cost(zero)         # as every other stage computes it (``certify_minima``)
+    err_c, g_abs = _error_bounds(part, zero, np.arange(rows.size), cost, grad,
+                                 _cost_error(cost, own, own_err), err_grad, st.o)
+    st.cost[rows], st.cost_error[rows], st.grad[rows] = cost, err_c, g_abs
+    st.delta[rows] = _covering_delta(cost, err_c)
+    st.unchecked[rows] = ~_cost_checkable(cost, err_c, st.o)
+    st.done[rows] = st.unchecked[rows]
+    st.lap("recentre", t)
+    return rows, centre
 
 
 def _undecided(prob: QuotientProblems) -> dict[str, np.ndarray]:

@@ -66,6 +66,10 @@ class CertificateOptions:
     their magnitude), against the simplex's pivoting tolerance: a bound may only be loose."""
     exact_lp: bool = True
     """Retry problems that fail the interval pass with exact depth LPs."""
+    recentre: bool = True
+    """Where the cost at a point cannot be computed to the claim's tolerance
+    (COST_ROUNDING), certify the problem rebuilt about the point
+    (``QuotientProblems.recentred``): its u, v, w at the point are its constants, exact."""
     ellipsoid: bool = True
     """Where a box's or the exact LPs' depth bounds do not certify, tighten them by the
     ellipsoid of the cost budget on the sum of the terms (``ellipsoid_bounds``) and test
@@ -117,6 +121,12 @@ class CertificateResult:
     camera)."""
     delta: np.ndarray | None = None
     """(Q,) the delta of S (delta^2 >= cost + cost_error); nan behind a camera."""
+    recentred: np.ndarray | None = None
+    """(Q,) bool: decided on the problem rebuilt about x (``QuotientProblems.recentred``;
+    ``CertificateOptions.recentre``): cost, cost_error, delta and the depth bounds are
+    that problem's at y = 0, the box that problem's moved by x (None: no row was)."""
+    centre: np.ndarray | None = None
+    """(Q, n) the point each recentred row was rebuilt about (nan at the others)."""
 
     def merged(self, prob: QuotientProblems, rows: np.ndarray,
                other: "CertificateResult") -> "CertificateResult":
@@ -132,19 +142,30 @@ class CertificateResult:
         terms, _ = group_rows(prob.offsets, rows)
         out.w_min[terms] = other.w_min
         out.w_max[terms] = other.w_max
-        for lo_f, hi_f in (("box_lo", "box_hi"), ("cost_error", "delta")):
-            if getattr(self, lo_f) is not None and getattr(other, lo_f) is not None:
-                for f in (lo_f, hi_f):
-                    setattr(out, f, getattr(self, f).copy())
-                    getattr(out, f)[rows] = getattr(other, f)
+        for f in ("box_lo", "box_hi", "cost_error", "delta"):
+            if getattr(self, f) is not None and getattr(other, f) is not None:
+                setattr(out, f, getattr(self, f).copy())
+                getattr(out, f)[rows] = getattr(other, f)
+        if self.recentred is not None or other.recentred is not None:
+            out.recentred = np.zeros(self.certified.size, dtype=bool) \
+                if self.recentred is None else self.recentred.copy()
+            out.recentred[rows] = False if other.recentred is None else other.recentred
+            out.centre = np.full(self.box_shape(prob), np.nan) if self.centre is None \
+                else self.centre.copy()
+            out.centre[rows] = np.nan if other.centre is None else other.centre
         return out
+
+    def box_shape(self, prob: QuotientProblems) -> tuple[int, int]:
+        """(Q, n): the shape of the per-problem points and boxes."""
+        return (self.certified.size, prob.n)
 
     def taken(self, prob: QuotientProblems, rows: np.ndarray) -> "CertificateResult":
         """The certificate of problems ``rows`` of ``prob`` alone (in that order)."""
         terms, _ = group_rows(prob.offsets, rows)
         pick = {f: np.asarray(getattr(self, f))[rows] for f in
                 ("certified", "reason", "cost", "min_eigenvalue", "gap_bound", "exact_lp")}
-        boxes = {f: getattr(self, f)[rows] for f in ("box_lo", "box_hi", "cost_error", "delta")
+        boxes = {f: getattr(self, f)[rows] for f in ("box_lo", "box_hi", "cost_error", "delta",
+                                                      "recentred", "centre")
                  if getattr(self, f) is not None}
         return CertificateResult(**pick, w_min=self.w_min[terms], w_max=self.w_max[terms],
                                  timings={}, **boxes)

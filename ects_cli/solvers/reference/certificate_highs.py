@@ -76,9 +76,21 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
     NOT_CONVEX without LPs, as in ``certify_minima``. False runs the LPs for every problem
     (the tests check that bound with it)."""
 
+    o = options or CertificateOptions()
     timings: dict[str, float] = {}
     with stage(timings, "total"):
-        result = _certify_each(prob, x, options or CertificateOptions(), best_case)
+        result = _certify_each(prob, x, o, best_case)
+        rows = np.flatnonzero(result.reason == CertificateReason.COST_ROUNDING)
+        if o.recentre and rows.size:
+            # as ``certify_minima``: the problems rebuilt about their points, at y = 0
+            part = prob.subset(rows)
+            again = _certify_each(part.recentred(x[rows]), np.zeros((rows.size, prob.n)), o,
+                                  best_case)
+            front = np.flatnonzero(again.reason != CertificateReason.BEHIND_CAMERA)
+            if front.size:
+                taken = again.taken(part, front)
+                taken.recentred = np.ones(front.size, dtype=bool)
+                result = result.merged(prob, rows[front], taken)
     result.timings = timings
     return result
 
