@@ -3,7 +3,7 @@
 On the COLMAP video model (../shared/data; the only scene where it matters) it solves every
 track by the pipeline (tests/certificate_cases.py) and measures:
 
-* the certificate with its defaults: certified, ``cost_rounding``;
+* the certificate with its defaults but step 7's recentring: certified, ``cost_rounding``;
 * the certificate with the rounding claim switched off (``rounding_atol = inf``: delta and
   the gap bound still take the rounding into account): how many tracks it would certify
   more, and how many of its certified tracks a multi-start search undercuts by more than
@@ -49,8 +49,9 @@ def main() -> None:
     prob, x = case.prob, case.x
     best, best_x = multistart_costs(case.P, case.uv, case.offsets, case.x_linear, x,
                                     return_points=True)
-    default = certify_minima(prob, x)
-    no_claim = certify_minima(prob, x, CertificateOptions(rounding_atol=np.inf))
+    # step 6 alone: without step 7's recentring (scripts/results_recentred.py has it)
+    default = certify_minima(prob, x, CertificateOptions(recentre=False))
+    no_claim = certify_minima(prob, x, CertificateOptions(rounding_atol=np.inf, recentre=False))
     c = no_claim.certified
     undercut = np.flatnonzero(c & (no_claim.cost > best * (1 + 1e-9) + 1e-12))
     centres = -np.linalg.solve(case.P[:, :, :3], case.P[:, :, 3:])[..., 0]
