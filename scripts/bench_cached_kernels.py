@@ -33,6 +33,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from tools.machine import write_scene_record  # noqa: E402
+
 SCENES = ("vgg_model_house", "vgg_dinosaur")
 
 #: every kernel into the cache first (a fresh process: the runs below each start bare)
@@ -101,13 +105,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7, help="processes per scene and mode")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_cached_kernels.json"))
     args = ap.parse_args()
-    rec = {"runs": args.runs, "load_before": [round(x, 2) for x in os.getloadavg()]}
-    rec["scenes"] = measure(args.runs)
-    rec["load_after"] = [round(x, 2) for x in os.getloadavg()]
-    out = Path(args.out)
-    out.write_text(json.dumps(rec, indent=1) + "\n")
-    write_markdown(rec, out.with_suffix(".md"))
-    print(out.with_suffix(".md").read_text())
+    write_scene_record({"runs": args.runs}, lambda: measure(args.runs), Path(args.out),
+                       write_markdown)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,6 @@ writes docs/results-recentred.{json,md}.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
 import sys
 import time
@@ -36,6 +34,7 @@ from ects_cli.solvers.certificate import CertificateReason  # noqa: E402
 from ects_cli.solvers.certificate import certify as certify_module  # noqa: E402
 from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks  # noqa: E402
 from tools.data import shared_data  # noqa: E402
+from tools.machine import write_scene_record  # noqa: E402
 
 _RECENTRE = certify_module._recentre_unchecked
 MODES = {"recentre": _RECENTRE, "as is": lambda st: None}
@@ -108,13 +107,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7, help="timed calls per scene and mode")
     ap.add_argument("--out", default=str(REPO / "docs" / "results-recentred.json"))
     args = ap.parse_args()
-    rec = {"runs": args.runs, "load_before": [round(x, 2) for x in os.getloadavg()]}
-    rec["scenes"] = {name: measure(path, args.runs) for name, path in _scenes()}
-    rec["load_after"] = [round(x, 2) for x in os.getloadavg()]
-    out = Path(args.out)
-    out.write_text(json.dumps(rec, indent=1) + "\n")
-    write_markdown(rec, out.with_suffix(".md"))
-    print(out.with_suffix(".md").read_text())
+    write_scene_record({"runs": args.runs}, lambda: {name: measure(path, args.runs) for name, path in _scenes()}, Path(args.out),
+                       write_markdown)
 
 
 if __name__ == "__main__":

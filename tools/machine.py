@@ -10,7 +10,8 @@ from __future__ import annotations
 import os
 import platform
 import statistics
-from collections.abc import Iterable, Sequence
+import json
+from collections.abc import Callable, Iterable, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -134,3 +135,17 @@ def load_text(before: Sequence[float], after: Sequence[float], cores: int | None
     on = f", on {cores} cores" if cores else ""
     return (f"1-minute load average {before[0]:.2f} at the start, {after[0]:.2f} at the end"
             f"{on}")
+
+
+def write_scene_record(head: dict[str, Any], measure: Callable[[], dict], out: Path,
+                       markdown: Callable[[dict, Path], None]) -> dict[str, Any]:
+    """``head`` with the load averages (1 min, 5, 15; rounded) before and after
+    ``scenes = measure()``, written to ``out`` (JSON) and by ``markdown`` to its ``.md``
+    sibling, which is printed. Returns the record."""
+    rec = dict(head, load_before=[round(x, 2) for x in load_average()])
+    rec["scenes"] = measure()
+    rec["load_after"] = [round(x, 2) for x in load_average()]
+    out.write_text(json.dumps(rec, indent=1) + "\n")
+    markdown(rec, out.with_suffix(".md"))
+    print(out.with_suffix(".md").read_text())
+    return rec
