@@ -98,14 +98,37 @@ def test_no_false_certificate_on_shared_scenes(shared, name):
 
 
 def _assert_recentred_cost_bounds(prob, x, r, rows):
-    """At the recentred rows, the certificate's cost is its recentred problem's at y = 0,
-    within its error bound of the exact one (rationals)."""
+    """At the recentred rows, the certificate's cost is its rebuilt problem's at
+    y = x - centre (the centre ``centre_near`` x, y exact), within its error bound of the
+    exact one (rationals)."""
     from fractions import Fraction
 
-    rec = prob.subset(rows).recentred(x[rows])
+    from ects_cli.problems import QuotientProblems
+
+    centre = r.centre[rows]
+    np.testing.assert_array_equal(centre, QuotientProblems.centre_near(x[rows]))
+    y = x[rows] - centre
+    np.testing.assert_array_equal(centre + y, x[rows])
+    rec = prob.subset(rows).recentred(centre)
     for k, q in enumerate(rows):
-        exact, _ = _exact_cost_and_gradient(rec, k, np.zeros(prob.n))
+        exact, _ = _exact_cost_and_gradient(rec, k, y[k])
         assert abs(float(exact - Fraction(float(r.cost[q])))) <= r.cost_error[q], q
+
+
+def test_centre_near_a_point_leaves_an_exact_small_offset():
+    """``QuotientProblems.centre_near``: x - centre is exact (centre + it gives x back),
+    under 2^-25 |x| and of x's sign, for any sign and magnitude; points a few ulps apart
+    share their centre (the same rebuilt problem), but at a carry in the 26th bit."""
+    from ects_cli.problems import QuotientProblems
+
+    rng = np.random.default_rng(8)
+    x = rng.standard_normal((2000, 3)) * 10.0 ** rng.integers(-8, 9, (2000, 3))
+    c = QuotientProblems.centre_near(x)
+    y = x - c
+    np.testing.assert_array_equal(c + y, x)
+    assert np.all(np.abs(y) < 2.0 ** -25 * np.abs(x)) and np.all(y * x >= 0)
+    near = np.nextafter(np.nextafter(x, np.inf), np.inf)
+    assert np.mean(QuotientProblems.centre_near(near) == c) > 0.999
 
 
 def test_recentred_certificate_of_a_scene_far_from_the_origin():

@@ -104,14 +104,24 @@ class QuotientProblems:
         return QuotientProblems(self.A.take(rows, axis=0), self.a.take(rows, axis=0),
                                 self.B.take(rows, axis=0), self.b.take(rows), new_off)
 
+    @staticmethod
+    def centre_near(x: np.ndarray) -> np.ndarray:
+        """A centre for ``recentred`` about the points x (Q, n): each coordinate with the
+        low 27 bits of its significand cleared (the same centre for every point that
+        agrees with x to 26 bits, so two runs that end a few ulps apart rebuild the same
+        problem), and x - centre exact in double precision (under 2^-25 |x|)."""
+        bits = np.ascontiguousarray(x, dtype=np.float64).view(np.int64)
+        return (bits & np.int64(~((1 << 27) - 1))).view(np.float64)
+
     def recentred(self, centre: np.ndarray) -> "QuotientProblems":
         """The same problems in unknowns y = x - centre_q (centre (Q, n)): a + A c and
         b + B c, each rounded once (summed coordinate by coordinate, in a fixed order).
 
         Near a camera centre u = A x + a and w = B x + b cancel to a few digits, and every
-        evaluation at x loses them again; about a point there, u and w at y = 0 are the
-        constants themselves. The change to the data is one rounding of each constant,
-        of the size the problems' construction from the model already made."""
+        evaluation at x loses them again; about a centre near the point there
+        (``centre_near``), u and w at y = x - centre are the constants plus terms 3e-8 of
+        the cancelled ones. The change to the data is one rounding of each constant, of
+        the size the problems' construction from the model already made."""
         c = np.asarray(centre, dtype=np.float64).take(self.term_problem, axis=0)
         a, b = self.a.copy(), self.b.copy()
         for k in range(self.n):

@@ -107,15 +107,43 @@ def _fast_path(st: Solve, result: Estimate, options: EstimationOptions) -> None:
     if again.size:
         # convex but stopped short of the minimum: the polish to its end, then the
         # test again on the depth bounds already found (the cost only went down)
-        with stage(timings, "polish"):
-            p_again = sub.subset(again)
-            st.xn[again], st.fast_cost[again], _ = polish_l2(p_again, st.xn[again])
-        with stage(timings, "certify"):
-            st.cert = st.cert.merged(sub, again, certify_minima(
-                p_again, st.xn[again], options.certificate, prior=st.cert.taken(sub, again)))
+        st.xn[again], st.fast_cost[again], st.cert = _polished_and_certified(
+            sub, again, st.xn[again], st.cert, options, timings)
     st.todo = np.flatnonzero(~st.cert.certified & ~skip)
     result.fast_path = np.zeros(result.x.shape[0], dtype=bool)
     result.fast_path[st.good[st.cert.certified]] = True
+
+
+def _polished_and_certified(sub: QuotientProblems, rows: np.ndarray, x: np.ndarray,
+                            cert: CertificateResult, options: EstimationOptions,
+                            timings: dict[str, float]
+                            ) -> tuple[np.ndarray, np.ndarray, CertificateResult]:
+    """The problems ``rows`` of ``sub`` (at x) polished to their end and certified again,
+    with ``cert`` as the prior: (x, their L2 cost as they are, ``cert`` with theirs). Where
+    ``cert`` decided a problem rebuilt about a centre near its point, the polish runs on
+    that problem (in y = x - centre): there the problem as it is cannot tell the cost's
+    last digits, and so not where the gradient vanishes."""
+    part = sub.subset(rows)
+    rebuilt = np.zeros(rows.size, dtype=bool) if cert.recentred is None \
+        else cert.recentred[rows]
+    cost = np.empty(rows.size)
+    x = x.copy()
+    with stage(timings, "polish"):
+        plain = np.flatnonzero(~rebuilt)
+        if plain.size:
+            p = part if plain.size == rows.size else part.subset(plain)
+            x[plain], cost[plain], _ = polish_l2(p, x[plain])
+        moved = np.flatnonzero(rebuilt)
+        if moved.size:
+            p = part if moved.size == rows.size else part.subset(moved)
+            centre = cert.centre[rows[moved]]
+            y, _, _ = polish_l2(p.recentred(centre), x[moved] - centre)
+            x[moved] = centre + y
+            cost[moved] = p.l2_cost(x[moved])
+    with stage(timings, "certify"):
+        cert = cert.merged(sub, rows, certify_minima(part, x, options.certificate,
+                                                     prior=cert.taken(sub, rows)))
+    return x, cost, cert
 
 
 def _box_stage(st: Solve, fallback_radius: RadiusFn) -> _Search:
@@ -181,6 +209,13 @@ def _certify_stage(st: Solve, se: _Search, options: EstimationOptions) -> None:
                         outer=(se.lo, se.hi, se.delta0, se.box_status == 0),
                         prior=None if st.cert is None else st.cert.taken(st.sub, st.todo),
                         l2_cost=se.numpy_cost)
+    if ct.recentred is not None:
+        # decided rebuilt about the point but not stationary there: as on the fast path
+        again = np.flatnonzero(ct.recentred & (ct.reason == CertificateReason.NOT_STATIONARY))
+        if again.size:
+            # (inside the certify stage's time: these few polishes are counted there)
+            se.x[again], se.cost[again], ct = _polished_and_certified(
+                se.part, again, se.x[again], ct, options, {"polish": 0.0, "certify": 0.0})
     st.cert = ct if st.cert is None else st.cert.merged(st.sub, st.todo, ct)
 
 

@@ -51,8 +51,8 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
         The certificate of every problem (``CertificateResult``). With
         ``options.recentre``, a problem whose cost at x cannot be computed to the claim's
         tolerance (COST_ROUNDING: a point at a camera centre) is certified again on its
-        problem rebuilt about x (``QuotientProblems.recentred``, at y = 0), in the same
-        passes as the rest: its row is that problem's (``recentred``; boxes in x).
+        problem rebuilt about a centre near x (``QuotientProblems.recentred``, at
+        y = x - centre), in the same passes as the rest: its row is that problem's (``recentred``; boxes in x).
     """
     o = options or CertificateOptions()
     o.__post_init__()
@@ -143,33 +143,34 @@ def _same_problems(prior: CertificateResult, centres: np.ndarray) -> Certificate
 
 
 def _recentre_unchecked(st: _CertifyState) -> tuple[np.ndarray, np.ndarray] | None:
-    """The problems of ``st`` whose cost at x cannot be checked, rebuilt about x
-    (``QuotientProblems.recentred``) in place: their terms' constants in ``st.sub``, their
-    point y = 0, and its depth, cost, gradient bound, delta and check, as ``_start_state``
-    computes them. Returns (their rows in ``st``, their centres x), or None where none is
-    in front of its cameras once rebuilt (they stay COST_ROUNDING)."""
+    """The problems of ``st`` whose cost at x cannot be checked, rebuilt about a centre
+    near x (``QuotientProblems.centre_near``, ``recentred``) in place: their terms'
+    constants in ``st.sub``, their point y = x - centre, and its depth, cost, gradient
+    bound, delta and check, as ``_start_state`` computes them. Returns (their rows in
+    ``st``, their centres), or None where none is in front of its cameras once rebuilt
+    (they stay COST_ROUNDING)."""
     t = time.perf_counter()
     rows = np.flatnonzero(st.unchecked)
-    centre = st.xs[rows].copy()
+    centre = QuotientProblems.centre_near(st.xs[rows])
     part = st.sub.subset(rows).recentred(centre)
-    zero = np.zeros_like(centre)
-    _, own, grad, own_err, err_grad = _point_state(part, zero)
+    y = st.xs[rows] - centre          # exact
+    depth, own, grad, own_err, err_grad = _point_state(part, y)
     front = np.isfinite(own)
     if not front.any():
         return None
-    if not front.all():
+    if not front.all():  # (rare) a depth <= 0 once rebuilt: that problem stays as it is
         keep = np.flatnonzero(front)
-        rows, centre, zero = rows[keep], centre[keep], zero[keep]
-        own, grad, own_err, err_grad = own[keep], grad[keep], own_err[keep], err_grad[keep]
+        rows, centre, y = rows[keep], centre[keep], y[keep]
         part = st.sub.subset(rows).recentred(centre)
+        depth, own, grad, own_err, err_grad = _point_state(part, y)
     terms = _problem_rows(st.sub.offsets, rows)
     a, b = st.sub.a.copy(), st.sub.b.copy()
     a[terms], b[terms] = part.a, part.b
     st.sub = QuotientProblems(st.sub.A, a, st.sub.B, b, st.sub.offsets)
-    st.xs[rows] = 0.0
-    st.depth[terms] = part.b          # w at y = 0
-    cost = part.l2_cost(zero)         # as every other stage computes it (``certify_minima``)
-    err_c, g_abs = _error_bounds(part, zero, np.arange(rows.size), cost, grad,
+    st.xs[rows] = y
+    st.depth[terms] = depth
+    cost = part.l2_cost(y)            # as every other stage computes it (``certify_minima``)
+    err_c, g_abs = _error_bounds(part, y, np.arange(rows.size), cost, grad,
                                  _cost_error(cost, own, own_err), err_grad, st.o)
     st.cost[rows], st.cost_error[rows], st.grad[rows] = cost, err_c, g_abs
     st.delta[rows] = _covering_delta(cost, err_c)

@@ -68,8 +68,9 @@ class CertificateOptions:
     """Retry problems that fail the interval pass with exact depth LPs."""
     recentre: bool = True
     """Where the cost at a point cannot be computed to the claim's tolerance
-    (COST_ROUNDING), certify the problem rebuilt about the point
-    (``QuotientProblems.recentred``): its u, v, w at the point are its constants, exact."""
+    (COST_ROUNDING), certify the problem rebuilt about a centre near the point
+    (``QuotientProblems.recentred``): its u, v, w there are its constants plus terms
+    3e-8 of the cancelled ones."""
     ellipsoid: bool = True
     """Where a box's or the exact LPs' depth bounds do not certify, tighten them by the
     ellipsoid of the cost budget on the sum of the terms (``ellipsoid_bounds``) and test
@@ -122,11 +123,13 @@ class CertificateResult:
     delta: np.ndarray | None = None
     """(Q,) the delta of S (delta^2 >= cost + cost_error); nan behind a camera."""
     recentred: np.ndarray | None = None
-    """(Q,) bool: decided on the problem rebuilt about x (``QuotientProblems.recentred``;
+    """(Q,) bool: decided on the problem rebuilt about a centre near x (``recentred``;
     ``CertificateOptions.recentre``): cost, cost_error, delta and the depth bounds are
-    that problem's at y = 0, the box that problem's moved by x (None: no row was)."""
+    that problem's at y = x - centre, the box that problem's moved back into x (None: no
+    row was)."""
     centre: np.ndarray | None = None
-    """(Q, n) the point each recentred row was rebuilt about (nan at the others)."""
+    """(Q, n) the centre each recentred row was rebuilt about
+    (``QuotientProblems.centre_near`` of its point; nan at the others)."""
 
     def merged(self, prob: QuotientProblems, rows: np.ndarray,
                other: "CertificateResult") -> "CertificateResult":

@@ -84,12 +84,13 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
         if o.recentre and rows.size:
             # as ``certify_minima``: the problems rebuilt about their points, at y = 0
             part = prob.subset(rows)
-            again = _certify_each(part.recentred(x[rows]), np.zeros((rows.size, prob.n)), o,
-                                  best_case)
+            centre = QuotientProblems.centre_near(x[rows])
+            again = _certify_each(part.recentred(centre), x[rows] - centre, o, best_case)
             front = np.flatnonzero(again.reason != CertificateReason.BEHIND_CAMERA)
             if front.size:
                 taken = again.taken(part, front)
                 taken.recentred = np.ones(front.size, dtype=bool)
+                taken.centre = centre[front]
                 result = result.merged(prob, rows[front], taken)
     result.timings = timings
     return result
