@@ -7,10 +7,10 @@ what a page says about timing noise instead of a guessed figure.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import statistics
-import json
 from collections.abc import Callable, Iterable, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path

@@ -68,8 +68,9 @@ class TrackSolution:
     fast_path: np.ndarray | None = None
     """(P,) bool, certify-first (the default): certified after the local polish, no search."""
     recentred: np.ndarray | None = None
-    """(P,) bool: certified on the track's problem rebuilt about its point (a point at a
-    camera centre, ``CertificateOptions.recentre``); ``cost_ideal`` is that problem's."""
+    """(P,) bool: decided on the track's problem rebuilt about a centre near its point (a
+    point at a camera centre, ``CertificateOptions.recentre``); ``cost_ideal`` is that
+    problem's."""
     outlier_counts: dict[str, int] | None = None
     """``robust``: observations removed (by reason), points touched and dropped."""
 

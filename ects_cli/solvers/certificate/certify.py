@@ -48,22 +48,12 @@ def certify_minima(prob: QuotientProblems, x: np.ndarray,
             at the problems in front, where it must be that cost to the bit): not computed
             again.
     Returns:
-        The certificate of every problem (``CertificateResult``). With
-        ``options.recentre``, a problem whose cost at x cannot be computed to the claim's
-        tolerance (COST_ROUNDING: a point at a camera centre) is certified again on its
-        problem rebuilt about a centre near x (``QuotientProblems.recentred``, at
-        y = x - centre), in the same passes as the rest: its row is that problem's (``recentred``; boxes in x).
+        The certificate of every problem (``CertificateResult``). With ``options.recentre``
+        a problem whose cost at x cannot be checked (a point at a camera centre) is decided,
+        in the same passes, rebuilt about a centre near x (``recentred``; boxes in x).
     """
     o = options or CertificateOptions()
     o.__post_init__()
-    return _certify_at(prob, x, o, outer, prior, l2_cost)
-
-
-def _certify_at(prob: QuotientProblems, x: np.ndarray, o: CertificateOptions,
-                outer: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
-                prior: CertificateResult | None, l2_cost: np.ndarray | None
-                ) -> CertificateResult:
-    """``certify_minima``'s work (``o`` checked)."""
     t_all = time.perf_counter()
     timings = {"box": 0.0, "pair": 0.0, "interval": 0.0, "oriented": 0.0, "lp": 0.0,
                "ellipsoid": 0.0, "test": 0.0, "recentre": 0.0}
@@ -85,15 +75,9 @@ def _certify_at(prob: QuotientProblems, x: np.ndarray, o: CertificateOptions,
     if idx.size:
         st = _start_state(prob, x, idx, (depth, cost, grad, err_cost, err_grad), o, timings)
         moved = _recentre_unchecked(st) if o.recentre and st.unchecked.any() else None
-        centres = np.full((Q, prob.n), np.nan)
+        centres = None
         if moved is not None:
-            rows, centre = moved
-            cost[idx[rows]] = st.cost[rows]
-            centres[idx[rows]] = centre
-            if outer is not None:  # the boxes are of the problems as they were
-                valid = np.array(outer[3], dtype=bool)
-                valid[idx[rows]] = False
-                outer = (outer[0], outer[1], outer[2], valid)
+            centres, outer = _rebuilt_rows(st, moved, cost, outer, Q)
         if prior is not None:
             _prior_pass(st, _same_problems(prior, centres), prob)
         if st.sub.n == 3 and outer is None:
@@ -113,27 +97,53 @@ def _certify_at(prob: QuotientProblems, x: np.ndarray, o: CertificateOptions,
                 _ellipsoid_pass(st)
         _scatter(fields, st, prob, *_decide(st))
         if moved is not None:
-            q = idx[rows]
-            # the boxes in x, an ulp wider each side (the sum's rounding may not shrink them)
-            fields["box_lo"][q] = np.nextafter(fields["box_lo"][q] + centre, -np.inf)
-            fields["box_hi"][q] = np.nextafter(fields["box_hi"][q] + centre, np.inf)
-            fields["recentred"] = np.zeros(Q, dtype=bool)
-            fields["recentred"][q] = True
-            fields["centre"] = centres
+            _scatter_rebuilt(fields, idx[moved[0]], moved[1], centres)
     timings["total"] = time.perf_counter() - t_all
     return CertificateResult(certified=fields["reason"] == 0, cost=cost, timings=timings,
                              **fields)
 
 
-def _same_problems(prior: CertificateResult, centres: np.ndarray) -> CertificateResult:
+def _rebuilt_rows(st: _CertifyState, moved: tuple[np.ndarray, np.ndarray], cost: np.ndarray,
+                  outer: tuple[np.ndarray, ...] | None, Q: int
+                  ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+    """After ``_recentre_unchecked`` (``moved``: rows of ``st``, centres): their cost into
+    the result's ``cost`` (Q,), their centres over all Q problems (nan elsewhere), and
+    ``outer`` with their boxes marked invalid (they are of the problems as they were)."""
+    rows, centre = moved
+    q = st.idx[rows]
+    cost[q] = st.cost[rows]
+    centres = np.full((Q, centre.shape[1]), np.nan)
+    centres[q] = centre
+    if outer is not None:
+        valid = np.array(outer[3], dtype=bool)
+        valid[q] = False
+        outer = (outer[0], outer[1], outer[2], valid)
+    return centres, outer
+
+
+def _scatter_rebuilt(fields: dict[str, np.ndarray], q: np.ndarray, centre: np.ndarray,
+                     centres: np.ndarray) -> None:
+    """The rebuilt problems ``q`` (of all Q, centres ``centre``) in the result's arrays:
+    their boxes moved back into x, an ulp wider each side (the sum's rounding may not
+    shrink them), and ``recentred`` / ``centre``."""
+    fields["box_lo"][q] = np.nextafter(fields["box_lo"][q] + centre, -np.inf)
+    fields["box_hi"][q] = np.nextafter(fields["box_hi"][q] + centre, np.inf)
+    fields["recentred"] = np.isfinite(centres[:, 0])
+    fields["centre"] = centres
+
+
+def _same_problems(prior: CertificateResult, centres: np.ndarray | None
+                   ) -> CertificateResult:
     """``prior`` where each row's bounds are of the problem this call decides (as it is, or
-    rebuilt about the same point, to the bit: the same constants); its cost is NaN, and
-    so not taken, at the other rows."""
-    was = np.zeros(centres.shape[0], dtype=bool) if prior.recentred is None \
-        else np.asarray(prior.recentred, dtype=bool)
-    now = np.isfinite(centres[:, 0])
-    if not (was.any() or now.any()):
+    rebuilt about the same centre, to the bit: the same constants; ``centres`` (Q, n),
+    nan at the rows as they are, None where no row is rebuilt); its cost is NaN, and so
+    not taken, at the other rows."""
+    if prior.recentred is None and centres is None:
         return prior
+    Q = prior.certified.size
+    was = np.zeros(Q, dtype=bool) if prior.recentred is None \
+        else np.asarray(prior.recentred, dtype=bool)
+    now = np.zeros(Q, dtype=bool) if centres is None else np.isfinite(centres[:, 0])
     same = ~was & ~now
     if was.any() and prior.centre is not None:
         same |= was & now & np.all(prior.centre == centres, axis=1)

@@ -153,14 +153,10 @@ class CertificateResult:
             out.recentred = np.zeros(self.certified.size, dtype=bool) \
                 if self.recentred is None else self.recentred.copy()
             out.recentred[rows] = False if other.recentred is None else other.recentred
-            out.centre = np.full(self.box_shape(prob), np.nan) if self.centre is None \
-                else self.centre.copy()
+            out.centre = np.full((self.certified.size, prob.n), np.nan) \
+                if self.centre is None else self.centre.copy()
             out.centre[rows] = np.nan if other.centre is None else other.centre
         return out
-
-    def box_shape(self, prob: QuotientProblems) -> tuple[int, int]:
-        """(Q, n): the shape of the per-problem points and boxes."""
-        return (self.certified.size, prob.n)
 
     def taken(self, prob: QuotientProblems, rows: np.ndarray) -> "CertificateResult":
         """The certificate of problems ``rows`` of ``prob`` alone (in that order)."""

@@ -82,7 +82,7 @@ def certify_minima_reference(prob: QuotientProblems, x: np.ndarray,
         result = _certify_each(prob, x, o, best_case)
         rows = np.flatnonzero(result.reason == CertificateReason.COST_ROUNDING)
         if o.recentre and rows.size:
-            # as ``certify_minima``: the problems rebuilt about their points, at y = 0
+            # as ``certify_minima``: rebuilt about a centre near the point, at y = x - centre
             part = prob.subset(rows)
             centre = QuotientProblems.centre_near(x[rows])
             again = _certify_each(part.recentred(centre), x[rows] - centre, o, best_case)
