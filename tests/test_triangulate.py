@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from pathlib import Path
@@ -248,7 +249,7 @@ def test_tracks_csv_one_row_per_written_point(tmp_path):
     with open(out / "tracks.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == ["point_id", "num_observations", "rms_px", "max_px",
-                             "cost_ideal_px2", "certified", "reason"]
+                             "cost_ideal_px2", "certified", "reason", "recentred", "path"]
     written = load_model(out)
     assert len(rows) == written.num_points == res.report["num_points"]
     assert [int(r["point_id"]) for r in rows] == written.point_ids.tolist()
@@ -264,6 +265,33 @@ def test_tracks_csv_one_row_per_written_point(tmp_path):
     assert all((r["reason"] == "") == (r["certified"] == "1") for r in rows)
     assert int((cert == "1").sum()) == res.report["methods"]["ects"]["certificates"]["certified"]
     assert all(float(r["cost_ideal_px2"]) >= 0 for r in rows)
+    # the report's counts, point by point (no Dinosaur point is at a camera centre)
+    cert_block = res.report["methods"]["ects"]["certificates"]
+    assert sum(r["recentred"] == "1" for r in rows) == cert_block["recentred"] == 0
+    paths = res.report["methods"]["ects"]["paths"]
+    assert sum(r["path"] == "certified_first" for r in rows) == paths["certified_first"]
+    assert sum(r["path"] == "searched" for r in rows) == paths["searched"]
+    assert all(r["certified"] == "1" for r in rows if r["path"] == "certified_first")
+
+
+def test_tracks_csv_marks_points_certified_rebuilt_about_themselves():
+    """A scene moved 3.7e6 units from the origin: many costs cannot be checked on the
+    tracks' problems as they are, so the certificate decides those rebuilt about their
+    points; tracks.csv's ``recentred`` says which, and its count among the certified is
+    the report's ``certificates.recentred``. At the origin none is rebuilt."""
+    scene, _ = paper_scene(num_points=60, num_views=6, noise=0.01, seed=11, views_per_point=3)
+    T = np.array([3e6, -2e6, 1e6])
+    far = dataclasses.replace(scene, points_xyz=scene.points_xyz + T,
+                              img_t=scene.img_t - np.einsum("ijk,k->ij", scene.img_R, T))
+    res = triangulate_model(far, compare=())
+    table = res.tables["tracks"]
+    block = res.report["methods"]["ects"]["certificates"]
+    assert int((table["recentred"] & table["certified"]).sum()) == block["recentred"] > 0
+    assert set(table["path"]) <= {"certified_first", "searched"}
+    assert table["certified"][table["path"] == "certified_first"].all()
+    near = triangulate_model(scene, compare=())
+    assert not near.tables["tracks"]["recentred"].any()
+    assert near.report["methods"]["ects"]["certificates"]["recentred"] == 0
 
 
 @pytest.mark.parametrize("name", ["vgg_model_house", "bundler_balbianello", "balbianello_colmap",

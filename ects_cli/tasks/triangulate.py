@@ -70,9 +70,11 @@ def track_table(refined: Scene, scene: Scene, sol: TrackSolution,
                 keep: np.ndarray, measured: list | None = None) -> dict[str, np.ndarray]:
     """tracks.csv: one row per written point (``refined``, tracks ``keep`` of ``scene``):
     its id (COLMAP point3D_id; Bundler, VGG, BAL: zero-based index in file order), its
-    observations, RMS and largest error through the full camera model, and the
-    certificate of its ideal-image problem. ``measured``: ``method_entry``'s
-    ``errors_out`` for the primary method (the same observations, all tracks)."""
+    observations, RMS and largest error through the full camera model, the certificate
+    of its ideal-image problem (and whether it was decided rebuilt about the point), and
+    the path it took (certify-first: certified after the polish, or searched).
+    ``measured``: ``method_entry``'s ``errors_out`` for the primary method (the same
+    observations, all tracks)."""
     if measured:
         m_scene, (m_err, m_depth) = measured
         rows, _ = group_rows(m_scene.track_offsets, np.flatnonzero(keep))
@@ -100,6 +102,13 @@ def track_table(refined: Scene, scene: Scene, sol: TrackSolution,
         names = np.array([""] + [r.name.lower() for r in list(CertificateReason)[1:]]
                          + ["not_checked"])
         table["reason"] = names[np.where(reason < 0, len(names) - 1, reason)]
+        if sol.recentred is not None:
+            table["recentred"] = sol.recentred[kept]
+    if sol.fast_path is not None:
+        # the report's ``paths`` per point: certified after the local polish, or searched
+        solved = sol.solved[kept]
+        table["path"] = np.where(~solved, "", np.where(sol.fast_path[kept], "certified_first",
+                                                       "searched"))
     return table
 
 
