@@ -41,6 +41,8 @@ KERNELS = {
     "inner_depth": ("solvers.certificate.certify", "_inner_depth_kernel"),
     "ellipsoid": ("solvers.certificate.ellipsoid", "_ellipsoid_kernel"),
     "vertex": ("solvers.certificate.hessian", "_vertex_test_listed"),
+    "depth_lp": ("solvers.certificate.certify", "_depth_lp_kernel"),
+    "oriented": ("solvers.certificate.state", "_oriented_depth_kernel"),
 }
 
 

@@ -148,12 +148,23 @@ def lp_minimize(G, h, c, x0, tol, x, active, W, r, d):
     are work buffers (no allocation in the loop: this runs 6 times per track).
     Returns the status: 0 optimal, 1 unbounded, 4 iteration limit.
     """
-    if G.shape[1] == 3:  # a point's: n a constant, the loops unrolled (the same operations)
+    return _lp_steps(G, h, c, x0, tol, x, active, W, r, d, G.shape[1])
+
+
+@nb.njit(**CALLEE)
+def lp_minimize_unrolled(G, h, c, x0, tol, x, active, W, r, d):
+    """``lp_minimize`` where a point's n = 3 takes the steps with n a constant: the loops
+    unrolled, the same operations in the same order (the same bits). Only the box's LPs
+    (6 a track, on every searched track) take it: every kernel that calls a function
+    optimises its body again, and the certificate's LP kernels, which few tracks reach and
+    which compile on their first call, would pay about half as much again to compile
+    (docs/bench_compile.md, "Each group alone")."""
+    if G.shape[1] == 3:
         return _lp_steps(G, h, c, x0, tol, x, active, W, r, d, 3)
     return _lp_steps(G, h, c, x0, tol, x, active, W, r, d, G.shape[1])
 
 
-@nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
+@nb.njit(cache=True, inline="always")  # inlined in both: n = 3 a constant, and any n
 def _lp_steps(G, h, c, x0, tol, x, active, W, r, d, n):
     """``lp_minimize`` over n = G.shape[1] unknowns (a constant where the caller makes it
     one: the loops unrolled, every operation the same and in the same order)."""
@@ -387,7 +398,7 @@ def _box_one(G, h, xs, radius, tol, lo, hi, xo, active, W, r, d, c, n):
             for m in range(n):
                 c[m] = 0.0
             c[k] = sgn
-            st = lp_minimize(G, h, c, xs, tol, xo, active, W, r, d)
+            st = lp_minimize_unrolled(G, h, c, xs, tol, xo, active, W, r, d)
             if st == 0:
                 v = xo[k]
             else:
