@@ -1,7 +1,11 @@
 """Every figure of report.json, on the sample scenes, equals the recorded figure
 (tests/baselines/reports, written by scripts/record_report_baselines.py: at commit 9dac392
-before the pipeline restructuring, then again at the box ratio-test change, on the machine
-``_machine.json`` names) to 1e-9 relative on that machine. On another CPU or other numeric
+before the pipeline restructuring, then again at the box ratio-test change, and on
+2026-12-21 on the machine CI then ran on (AVX-512; the earlier one had AVX2), when
+resection's multi-start began to keep the first of starts that end within
+``SAME_MINIMUM_RTOL`` of each other: on the new machine the Model House's starts 1e-15
+apart had swapped places; ``_machine.json`` names the machine) to 1e-9 relative on that
+machine. On another CPU or other numeric
 library versions the last digits move (``report_cases.CROSS_MACHINE_RTOL`` says how much), so
 there the figures are compared to that tolerance and the solvers' path counters
 (iterations, box status, bisection steps) are left out. Clocks and the options block are

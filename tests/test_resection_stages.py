@@ -8,7 +8,8 @@ import numpy as np
 from ects_cli.camera import intrinsic_matrices
 from ects_cli.problems.resection import image_observations
 from ects_cli.solvers.pose import polish_pose
-from ects_cli.solvers.resection_stages import _kept_rows, refine_poses
+from ects_cli.solvers.resection_stages import (SAME_MINIMUM_RTOL, _kept_rows, first_of_lowest,
+                                              refine_poses)
 from ects_cli.synthetic import paper_scene
 from ects_cli.tasks.resection_inliers import Inliers
 
@@ -50,3 +51,16 @@ def test_refine_poses_without_check_is_the_pose_polish():
     assert np.array_equal(got.R, R_ref) and np.array_equal(got.t, t_ref)
     assert not np.array_equal(t_ref, t0)
     assert set(timings) == {"pose_polish"}
+
+
+def test_first_of_lowest_takes_the_first_start_tied_to_rounding():
+    """Starts within SAME_MINIMUM_RTOL of the lowest cost count as one minimum: the first
+    in the starts' order is kept whatever the last digits (the Model House's swapped on
+    another CPU); one further off than that keeps the lowest; no finite cost: the first."""
+    lo = 52.13284870071795
+    cost = np.array([[lo * (1 + 2e-15), lo * (1 + 10 * SAME_MINIMUM_RTOL), np.inf, 3.0],
+                     [lo, lo, np.inf, 0.0],
+                     [lo * (1 - 1e-16), lo * (1 + 1e-16), np.inf, 0.0]])
+    np.testing.assert_array_equal(first_of_lowest(cost), [0, 1, 0, 1])
+    # the order of the rows, not the last bits, decides among tied ones
+    np.testing.assert_array_equal(first_of_lowest(cost[[2, 1, 0]])[:1], [0])

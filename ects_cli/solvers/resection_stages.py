@@ -26,6 +26,13 @@ from .pose import polish_pose, polish_pose_full, pose_costs, pose_costs_full
 #: (xyz (M, 3), uv (M, 2), offsets (Q + 1,)): the ideal observations of Q images, CSR
 ImageRows = tuple[np.ndarray, np.ndarray, np.ndarray]
 
+#: polished starts whose costs are this close (relative) end at one point as far as double
+#: precision can tell the costs apart: the first of them in the starts' order is kept, so
+#: that which start wins does not hang on the last digits of the arithmetic (another CPU,
+#: another BLAS: on the Model House, starts 2e-16 to 5e-15 apart swapped places). Starts
+#: further apart (1e-12 and more: where the polish stopped) keep the lowest.
+SAME_MINIMUM_RTOL = 1e-13
+
 
 def reject_mirror_image(prob: QuotientProblems, x0: np.ndarray, norm: Normalisation,
                         K: np.ndarray | None) -> np.ndarray:
@@ -178,9 +185,16 @@ def _polish_all_starts(R0: np.ndarray, t0: np.ndarray, K: np.ndarray, ideal: Ima
     return R, t, cost
 
 
+def first_of_lowest(cost: np.ndarray, rtol: float = SAME_MINIMUM_RTOL) -> np.ndarray:
+    """(Q,) the first row of each column of ``cost`` (S, Q; >= 0, inf: none) within
+    ``rtol`` of the column's lowest (row 0 where every one is inf)."""
+    return np.argmax(cost <= cost.min(axis=0) * (1.0 + rtol), axis=0)
+
+
 def best_of_starts(R_starts: np.ndarray, t_starts: np.ndarray, K: np.ndarray,
                    ideal: ImageRows, full: FullModelRows, max_iterations: int) -> PoseChoice:
-    """Polish every start of Q images and keep the lowest cost (ties: the first start).
+    """Polish every start of Q images and keep the lowest cost (ties, to
+    ``SAME_MINIMUM_RTOL``: the first start).
 
     Args:
         R_starts, t_starts: (S, Q, 3, 3), (S, Q, 3) the candidate poses (NaN: no such start).
@@ -197,7 +211,7 @@ def best_of_starts(R_starts: np.ndarray, t_starts: np.ndarray, K: np.ndarray,
     t0 = np.where(bad[:, None], 0.0, t0)
     R, t, cost = _polish_all_starts(R0, t0, K, ideal, full, max_iterations)
     cost = np.where(bad | ~np.isfinite(cost), np.inf, cost).reshape(S, Q)
-    pick = np.argmin(cost, axis=0)  # the first of equal costs
+    pick = first_of_lowest(cost)
     flat = pick * Q + np.arange(Q)
     Rb, tb = R[flat], t[flat]
     ideal_cost, _ = pose_costs(Rb, tb, K, *ideal)
