@@ -64,14 +64,15 @@ def _version(dist: str) -> str:
 
 
 def machine_info() -> dict[str, Any]:
-    """The machine and the package versions, as measured now: ``cpu``, ``cores``
-    (``os.cpu_count()``), ``usable_cores`` (affinity), ``numba_threads`` (the threads the
-    compiled kernels use), ``platform``, ``python`` and one key per package of
+    """The machine and the package versions, as measured now: ``cpu``, ``simd`` (its
+    vector extensions: ``cpu`` alone names one model for CPUs with and without AVX-512),
+    ``cores`` (``os.cpu_count()``), ``usable_cores`` (affinity), ``numba_threads`` (the
+    threads the compiled kernels use), ``platform``, ``python`` and one key per package of
     ``PACKAGES``; plus ``load_average`` (1, 5, 15 min) at the call."""
     import numba
 
     info: dict[str, Any] = {
-        "cpu": cpu_model(), "cores": os.cpu_count(), "usable_cores": usable_cores(),
+        "cpu": cpu_model(), "simd": cpu_simd(), "cores": os.cpu_count(), "usable_cores": usable_cores(),
         "numba_threads": int(numba.get_num_threads()), "platform": platform.platform(),
         "python": platform.python_version()}
     info.update({name: _version(dist) for name, dist in PACKAGES.items()})

@@ -23,7 +23,8 @@ REQUIRED_PARTS = ("table1", "table2", "table3", "table4", "table5", "figure3", "
 #: subtrees that are not our measurements
 _NOT_MEASURED = ("paper", "settings", "machine")
 #: what must match for every RMS figure of the reference to be checked
-_MACHINE_KEYS = ("cpu", "numpy", "scipy", "numba", "highspy", "clarabel", "pycolmap")
+#: (``simd``: an older record without it is of another machine, as far as it can tell)
+_MACHINE_KEYS = ("cpu", "simd", "numpy", "scipy", "numba", "highspy", "clarabel", "pycolmap")
 
 
 def same_machine(new: dict, ref: dict) -> bool:
