@@ -3,8 +3,8 @@
 Run once before a change that must not change results (it was run at commit 9dac392,
 before the pipeline restructuring, again when the box LP's ratio test became scale-free,
 and when resection's multi-start took the first of starts tied to ``SAME_MINIMUM_RTOL``,
-on the machine CI ran on); the test tests/test_report_baselines.py compares with these files, strictly on
-the machine recorded in ``_machine.json``. Usage:
+on the machine CI ran on); the test tests/test_report_baselines.py compares with these
+files, strictly on the machine recorded in ``_machine.json``. Usage:
 ``python scripts/record_report_baselines.py [CASE ...]``.
 """
 

@@ -107,8 +107,9 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7, help="timed calls per scene and mode")
     ap.add_argument("--out", default=str(REPO / "docs" / "results-recentred.json"))
     args = ap.parse_args()
-    write_scene_record({"runs": args.runs}, lambda: {name: measure(path, args.runs) for name, path in _scenes()}, Path(args.out),
-                       write_markdown)
+    write_scene_record({"runs": args.runs},
+                       lambda: {name: measure(path, args.runs) for name, path in _scenes()},
+                       Path(args.out), write_markdown)
 
 
 if __name__ == "__main__":

@@ -72,7 +72,8 @@ def machine_info() -> dict[str, Any]:
     import numba
 
     info: dict[str, Any] = {
-        "cpu": cpu_model(), "simd": cpu_simd(), "cores": os.cpu_count(), "usable_cores": usable_cores(),
+        "cpu": cpu_model(), "simd": cpu_simd(), "cores": os.cpu_count(),
+        "usable_cores": usable_cores(),
         "numba_threads": int(numba.get_num_threads()), "platform": platform.platform(),
         "python": platform.python_version()}
     info.update({name: _version(dist) for name, dist in PACKAGES.items()})
