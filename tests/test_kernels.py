@@ -289,6 +289,40 @@ def test_kernels_independent_of_thread_count(mixed_views):
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
+def test_chunks_shared_with_the_calling_thread_keep_their_order_and_errors():
+    """``over_chunks`` and ``over_parts``: the calling thread takes chunks too, the results
+    come in chunk order, and an error in any chunk reaches the caller after every chunk
+    has stopped."""
+    import threading
+    import time
+
+    from ects_cli.solvers import numba_threads
+
+    count = 8 * kernels._MIN_CHUNK
+    seen = set()
+
+    def call(i0, i1):
+        seen.add(threading.get_ident())
+        time.sleep(0.002)
+        return i0, i1
+
+    with numba_threads(2):
+        bounds = kernels.chunk_bounds(count).tolist()
+        out = kernels.over_chunks(count, call)
+        assert out == list(zip(bounds[:-1], bounds[1:]))
+        assert threading.get_ident() in seen  # the caller worked, not only waited
+        assert kernels.over_parts(lambda p: p * 2, [1, 2, 3]) == [2, 4, 6]
+
+        def failing(i0, i1):
+            if i0 == bounds[1]:
+                raise ValueError("chunk 1")
+            return i0
+
+        with pytest.raises(ValueError, match="chunk 1"):
+            kernels.over_chunks(count, failing)
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
 def test_chunked_kernels_equal_one_chunk_bit_for_bit(mixed_views):
     """The serial kernels run over chunks of problems on threads (``kernels.over_problems``,
     ``over_listed``, ``over_chunks``): on a set large enough to be cut into several chunks,
@@ -301,8 +335,10 @@ def test_chunked_kernels_equal_one_chunk_bit_for_bit(mixed_views):
     from ects_cli.solvers.outliers.lp import _scaling, _slack_lp_coefficients
     from ects_cli.solvers.outliers.slack_simplex import solve_slack_lps
 
+    from ects_cli.solvers.kernels import _MIN_CHUNK
+
     prob, x0, lo, hi = mixed_views
-    reps = -(-2000 // prob.num_problems)
+    reps = -(-2 * _MIN_CHUNK // prob.num_problems)  # two chunks at least
     idx = np.tile(np.arange(prob.num_problems), reps)
     big, x0, lo, hi = prob.subset(idx), x0[idx], lo[idx], hi[idx]
     results = []

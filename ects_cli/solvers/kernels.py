@@ -11,6 +11,7 @@ over workers or threads.
 
 from __future__ import annotations
 
+import itertools
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable, Sequence
@@ -198,8 +199,11 @@ def cholesky_solve(H, g, out):
     return cholesky_pivot_solve(H, g, out) >= 0.0
 
 
-#: problems (or rows) below which a batched kernel runs in the calling thread alone
-_MIN_CHUNK = 256
+#: problems (or rows) below which a batched kernel runs in the calling thread alone: on
+#: the 2-core machines measured, a call over the report's 1000-track comparison sample of
+#: the Dinosaur ran its default pipeline in 10.5-11.7 ms in one thread and 13.6-16.5 ms cut
+#: into chunks of 256 on two (the handoffs cost more than the chunks' work)
+_MIN_CHUNK = 1024
 #: terms per chunk at least, where a caller gives the terms (long tracks: few problems,
 #: each of much work, are cut as finely as many short ones)
 _MIN_CHUNK_TERMS = 16384
@@ -284,13 +288,36 @@ def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> 
     """``call(i0, i1)`` over the contiguous chunks ``chunk_bounds(count, terms)`` of
     ``range(count)``, on the threads that ``solvers.numba_threads`` allows
     (``numba.get_num_threads()``); the results in chunk order."""
-    bounds = chunk_bounds(count, terms)
-    if bounds.size <= 2:
+    bounds = chunk_bounds(count, terms).tolist()
+    if len(bounds) <= 2:
         return [call(0, count)]
-    pool = _thread_pool()
-    futures = [pool.submit(call, int(bounds[k]), int(bounds[k + 1]))
-               for k in range(bounds.size - 1)]
-    return [f.result() for f in futures]
+    return _shared_among_threads(len(bounds) - 1,
+                                 lambda k: call(bounds[k], bounds[k + 1]))
+
+
+def _shared_among_threads(count: int, work: Callable[[int], Any]) -> list[Any]:
+    """``work(k)`` for k in range(count), taken in turn by this thread and helpers on the
+    pool (one fewer than the threads allowed); the results in k order. The calling thread
+    works too rather than waiting: on two cores, handing every chunk to the pool and
+    blocking cost a thread's wake-up per call and left one core to the waiting thread
+    (a 1000-track certificate took longer on two threads than on one)."""
+    results: list[Any] = [None] * count
+    taken = itertools.count()  # next() on it is atomic under the GIL
+
+    def take_until_done() -> None:
+        while (k := next(taken)) < count:
+            results[k] = work(k)
+
+    helpers = min(nb.get_num_threads(), count) - 1
+    futures = [_thread_pool().submit(take_until_done) for _ in range(helpers)]
+    try:
+        take_until_done()
+    finally:
+        for f in futures:  # every helper done (or failed) before a result or an error
+            f.exception()
+    for f in futures:
+        f.result()
+    return results
 
 
 def _alone(call: Callable[[Any], Any], part: Any) -> Any:
@@ -310,9 +337,7 @@ def over_parts(call: Callable[[Any], Any], parts: Sequence[Any]) -> list[Any]:
     kernels of one part run beside the kernels of another, not in series with them."""
     if len(parts) <= 1:
         return [call(p) for p in parts]
-    pool = _thread_pool()
-    futures = [pool.submit(_alone, call, p) for p in parts]
-    return [f.result() for f in futures]
+    return _shared_among_threads(len(parts), lambda k: _alone(call, parts[k]))
 
 
 def concat_parts(parts: list[Any]) -> Any:
