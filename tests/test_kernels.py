@@ -623,13 +623,20 @@ def test_polish_l2_numpy_form_equals_the_kernel_to_the_bit(mixed_views):
     assert seen == {"behind", "capped", "stopped", "moved"}
 
 
-def test_polish_l2_numpy_form_equals_the_kernel_through_every_try(mixed_views):
+@pytest.mark.parametrize("few_trying", [0, 32, 10**9])
+def test_polish_l2_numpy_form_equals_the_kernel_through_every_try(mixed_views, monkeypatch,
+                                                                    few_trying):
     """The numpy form evaluates an iteration's later tries in batches (``_BATCH`` dampings
-    at once): where every step leaves a zero-width or tiny box (tries batch after batch
-    up to the damping cap; checked by hand: 196 problems reach it), still the kernel's bits."""
+    at once, or every try left where few problems are trying: ``_FEW_TRYING``, here also
+    never and always): where every step leaves a zero-width or tiny box (tries batch after
+    batch up to the damping cap; checked by hand: 196 problems reach it), still the
+    kernel's bits."""
+    from ects_cli.solvers import local_numpy
     from ects_cli.solvers.kernels import over_problems
     from ects_cli.solvers.local import _lm_kernel
     from ects_cli.solvers.local_numpy import polish_l2_exact
+
+    monkeypatch.setattr(local_numpy, "_FEW_TRYING", few_trying)
 
     for prob in _linear_cases(mixed_views)[:1] + _linear_cases(mixed_views)[-1:]:
         x0, _ok = linear_solve(prob)

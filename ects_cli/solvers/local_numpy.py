@@ -25,6 +25,11 @@ LM_TRIES = 30
 #: tries evaluated at once after the first (most problems take the first; the few left
 #: often need several more, each a tenfold damping)
 _BATCH = 6
+#: problems still trying from which they take ``_BATCH`` tries at a time; fewer take every
+#: try left at once: a batch's numpy calls cost the same whatever its size (0.45 ms for 1
+#: to 14 of the Dinosaur's problems, 0.64 ms for all 1000), and a second batch of the few
+#: was the usual case
+_FEW_TRYING = 32
 
 
 def _jacobian(run: PositionMajor, d: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -79,13 +84,15 @@ class _Iteration:
 
 def _tries(run: PositionMajor, it: _Iteration, bounds, ftol, predicted_stop):
     """The kernel's up to ``LM_TRIES`` damped tries of one iteration, in place on ``it``:
-    the first for all, then ``_BATCH`` at a time for the problems still trying."""
+    the first for all, then ``_BATCH`` at a time for the problems still trying (all that
+    are left at once where ``_FEW_TRYING`` or fewer are)."""
     t = 0
     while t < LM_TRIES:
         tr = np.flatnonzero(it.trying)
         if tr.size == 0:
             break
-        batch = 1 if t == 0 else min(_BATCH, LM_TRIES - t)
+        batch = 1 if t == 0 else \
+            LM_TRIES - t if tr.size <= _FEW_TRYING else min(_BATCH, LM_TRIES - t)
         _try_batch(run, it, tr, batch, bounds, ftol if predicted_stop and t == 0 else None)
         t += batch
 
@@ -111,7 +118,7 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
     if stop_ftol is not None:  # converged: stops with x and f as they are
         conv[0] = pd[0] & (_predicted_gain(H, mg, dx[:, 0]) <= stop_ftol * f)
     z = x[:, None, :] + dx
-    fz, residuals = l2_costs(run.take(tr), z)
+    fz, residuals = _trial_costs(run, tr, z, conv[0])
     acc = pd & ~conv & (fz <= f)
     if bounds is not None:  # outside the box: rejected (an infinite bound rejects none)
         lo, hi = bounds
@@ -125,23 +132,50 @@ def _try_batch(run: PositionMajor, it: _Iteration, tr: np.ndarray, K: int, bound
         it.first, it.took_first[took] = residuals, True
 
 
+def _trial_costs(run: PositionMajor, tr: np.ndarray, z: np.ndarray, stopped: np.ndarray):
+    """``l2_costs`` of the tries z (n, K, len(tr)) of the problems ``tr``, and the residuals
+    it took (over ``run.take(tr)``'s terms), but for the problems ``stopped`` (the
+    predicted-gain stop: the kernel makes no cost pass there, and neither their costs, set
+    to inf, nor their residuals are read). Where most have stopped, as in the last
+    iteration of most problems, only the others' terms are evaluated: the same bits per
+    problem, each summed over its own terms in the same order."""
+    sub = run.take(tr)
+    live = np.flatnonzero(~stopped)
+    if 2 * live.size > tr.size:
+        return l2_costs(sub, z)
+    fz = np.full(z.shape[1:], np.inf)
+    d = np.full(z.shape[1:2] + sub.b.shape, np.nan)
+    r = np.full((2,) + d.shape, np.nan)
+    if live.size:
+        part = sub.take(live)
+        fz[:, live], (d[:, part.cols], r[:, :, part.cols]) = l2_costs(part, z[:, :, live])
+    return fz, (d, r)
+
+
 def _take_tries(it: _Iteration, tr: np.ndarray, lams, stop, acc, maxed, z, fz) -> np.ndarray:
     """Each problem of ``tr`` takes its first try that stops (K tries (K, len(tr))): its
     damping, x and cost into ``it``; the next damping where none stopped or it maxed.
     Returns the problems that took an accepted try."""
     K = lams.shape[0]
-    cols = np.arange(tr.size)
-    first = np.argmax(stop, axis=0)
-    stopped = stop[first, cols]
-    at = np.where(stopped, first, K - 1)
-    lam = lams[at, cols]
-    it.lam[tr] = np.where(~stopped | maxed[at, cols], lam * 10.0, lam)
+    if K == 1:  # the first try of an iteration: each problem's one try, no gathers
+        stopped, lam, maxed_at, acc_at = stop[0], lams[0], maxed[0], acc[0]
+    else:
+        cols = np.arange(tr.size)
+        first = np.argmax(stop, axis=0)
+        stopped = stop[first, cols]
+        at = np.where(stopped, first, K - 1)
+        lam, maxed_at, acc_at = lams[at, cols], maxed[at, cols], acc[at, cols]
+    it.lam[tr] = np.where(~stopped | maxed_at, lam * 10.0, lam)
     it.trying[tr[stopped]] = False
-    took = stopped & acc[at, cols]
-    ta, ca = tr[took], at[took]
-    fa = fz[ca, cols[took]]
+    took = stopped & acc_at
+    ta = tr[took]
+    if K == 1:
+        fa, xa = fz[0, took], z[:, 0, took]
+    else:
+        ca, ct = at[took], cols[took]
+        fa, xa = fz[ca, ct], z[:, ca, ct]
     it.df[ta] = it.f[ta] - fa
-    it.x[:, ta] = z[:, ca, cols[took]]
+    it.x[:, ta] = xa
     it.f_old[ta] = it.f[ta]
     it.f[ta] = fa
     it.accepted[ta] = True
