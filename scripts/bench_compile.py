@@ -265,8 +265,9 @@ def linear_paths(repeats: str = "1,2,8,64") -> dict:
         return _python(_LINEAR, cache, repeats)
 
 
-def cli_runs(repeats: int = 2) -> dict:
-    """Wall seconds of ``ects triangulate`` on the Dinosaur: first run, then ``repeats``."""
+def cli_runs(repeats: int = 2, model: str = "sample_data/vgg_dinosaur") -> dict:
+    """Wall seconds of ``ects triangulate`` on ``model`` (the Dinosaur): first run, then
+    ``repeats``."""
     ects = str(Path(sys.executable).with_name("ects"))
     import resource
 
@@ -278,7 +279,7 @@ def cli_runs(repeats: int = 2) -> dict:
             out = os.path.join(outdir, f"run{k}")
             t = time.perf_counter()
             ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-            p = subprocess.run([ects, "triangulate", "sample_data/vgg_dinosaur", "-o", out],
+            p = subprocess.run([ects, "triangulate", model, "-o", out],
                                env=env, cwd=REPO, check=True, capture_output=True, text=True)
             walls.append(time.perf_counter() - t)
             rn = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -288,7 +289,7 @@ def cli_runs(repeats: int = 2) -> dict:
                                   if "compil" in ln][-1:])
     second = walls[1]  # the issue's figure: the run right after the first (not the slower
     # of the later runs, which flatters the ratio on a noisy machine)
-    return {"command": "ects triangulate sample_data/vgg_dinosaur -o OUT",
+    return {"command": f"ects triangulate {model} -o OUT",
             "first_s": walls[0], "later_s": walls[1:], "ratio_first_to_second":
             walls[0] / second, "first_cpu_s": cpus[0], "later_cpu_s": cpus[1:],
             "compile_lines": compile_lines, "load_average_after": load_average()}
@@ -334,6 +335,23 @@ def write_markdown(rec: dict, path: Path) -> None:
                       "(`--runs`), the one of the median ratio above; every ratio: "
                       f"{', '.join(f'{v:.2f}' for v in c['all_ratios'])}x; first-run CPU "
                       f"seconds: {', '.join(f'{v:.1f}' for v in c['all_first_cpu_s'])}.", ""]
+    if "large_model" in rec:
+        c = rec["large_model"]
+        lines += ["## First run of a large model (`--large-model`)", "",
+                  f"`{c['command']}` with an empty `NUMBA_CACHE_DIR`: **{c['first_s']:.1f} s**;"
+                  f" then on the cache it filled: {c['later_s'][0]:.1f} s (CPU seconds: "
+                  f"{c['first_cpu_s']:.1f} first, {c['later_cpu_s'][0]:.1f} second; load "
+                  f"average {[round(v, 1) for v in c.get('load_average_before') or []]} "
+                  "before). From `problems.quotient.COMPILED_FROM_TERMS` observations the "
+                  "path also compiles, up front in the pool, the groups that a model this "
+                  "large reaches on some of its tracks (`solvers.compile.LARGE_MODEL_GROUPS`:"
+                  " the search, the certificate's LPs and its fused interval test), which a "
+                  "small model leaves to their first call. Until commit 940fd2d a large "
+                  "model did so too: they compiled one after another in this process while "
+                  "the pool's other cores idled, and the same command on "
+                  "the shared video model (`--large-model ../shared/data/colmap_video_sfm`) "
+                  "took 91.5 s (CPU 122.8 s; second run 8.4 s) on 940fd2d, on 2026-12-21.",
+                  ""]
     if "groups" in rec:
         g = rec["groups"]
         lines += ["## Each group alone (`solvers.compile.warm_group`, empty cache)", "",
@@ -429,6 +447,9 @@ def main() -> None:
                     "recorded, every ratio beside it)")
     ap.add_argument("--box", action="store_true",
                     help="also the box's numpy form against its kernel")
+    ap.add_argument("--large-model", default="",
+                    help="also the first and second run of this model (one of at least "
+                    "COMPILED_FROM_TERMS observations: the groups it compiles up front)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench_compile.json"))
     ap.add_argument("--update", action="store_true",
                     help="keep the sections of --out that this run does not measure")
@@ -455,6 +476,9 @@ def main() -> None:
     if not args.no_kernels:
         rec["kernels"] = kernel_costs()
         rec["kernels"]["load_average_before"] = rec["machine"].get("load_average")
+    if args.large_model:
+        load = load_average()
+        rec["large_model"] = dict(cli_runs(1, args.large_model), load_average_before=load)
     if not args.no_cli:
         runs = []
         for _ in range(max(1, args.runs)):

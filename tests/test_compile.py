@@ -36,6 +36,14 @@ def test_triangulate_groups_follow_the_options():
     # the box's and the ellipsoid's kernels too (their calls outgrow the numpy forms)
     assert not set(CERTIFICATE_LARGE_GROUPS) & set(default)
     assert set(CERTIFICATE_LARGE_GROUPS) <= set(large)
+    # and, up front, what a model that large reaches on some tracks (the search, the
+    # certificate's LPs and interval test), which a small one leaves to its first call
+    from ects_cli.solvers.compile import (LARGE_MODEL_GROUPS, ON_DEMAND_GROUPS,
+                                          on_demand_groups)
+    assert set(LARGE_MODEL_GROUPS) <= set(large)
+    assert on_demand_groups(COMPILED_FROM_TERMS) == ()
+    assert on_demand_groups(16432) == ON_DEMAND_GROUPS
+    assert set(ON_DEMAND_GROUPS) <= set(default)
     # and where the baselines run on every track of a larger model (``ects compare``)
     assert set(CERTIFICATE_LARGE_GROUPS) <= set(
         triangulate_groups("ects", "l2", True, False, False, False, 16432, 4983))

@@ -17,11 +17,12 @@ needs (``triangulate_groups``); ``prepare_kernels``:
 * reports ``(done, total)`` of the groups compiled to a progress callback, which the CLI
   shows as "compiling kernels, first run after install: k of n";
 * leaves the groups of ``ON_DEMAND_GROUPS`` (reached only on some inputs: the Dinosaur's
-  default path never calls them), and every group not asked for (the box's and the
-  search's, certifying first: on a small model they run in numpy, ``box_numpy``,
-  ``ects.runs_in_numpy``), to their first
-  call: ``kernels.first_call_hook`` then compiles the group in this process, with the
-  progress line (one more of n + 1).
+  default path never calls them; a model of ``COMPILED_FROM_TERMS`` observations or more
+  compiles them up front, with the search's: ``LARGE_MODEL_GROUPS``), and every group not
+  asked for (the box's and the search's, certifying first: on a small model they run in
+  numpy, ``box_numpy``, ``ects.runs_in_numpy``), to their first call:
+  ``kernels.first_call_hook`` then compiles the group in this process, with the progress
+  line (one more of n + 1).
 
 Where no pool can start (or one group is missing), the groups compile in this process.
 
@@ -73,6 +74,12 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
 #: fused interval test only on more than ``hessian.INTERVAL_NUMPY_MAX`` problems (fewer
 #: run in numpy: the Dinosaur's 3)
 ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
+#: a large model's path (from ``COMPILED_FROM_TERMS`` observations) compiles these up front
+#: instead: a model of that size leaves some tracks to the search and some to the
+#: certificate's LPs and fused interval test, whose groups then compiled one after
+#: another in this process at their first calls, while the pool's other cores idled
+#: (the video model's first run: docs/bench_compile.md)
+LARGE_MODEL_GROUPS = ("ects", "certificate_lp", "certificate_interval")
 
 #: the certificate's groups; its own box pass and its ellipsoid run their kernels too,
 #: but on a small model in numpy (``box_numpy.runs_in_numpy``,
@@ -231,6 +238,8 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
             if num_observations >= COMPILED_FROM_TERMS or compared_tracks > COMPARED_MAX:
                 # their calls outgrow the numpy forms
                 groups += [g for g in CERTIFICATE_LARGE_GROUPS if g not in groups]
+            if num_observations >= COMPILED_FROM_TERMS:
+                groups += [g for g in LARGE_MODEL_GROUPS if g not in groups]
         if objective == "l2" and distorted:
             groups.append("polish_full")
     if robust:
@@ -267,8 +276,18 @@ def is_cached(group: str) -> bool:
 ProgressFn = Callable[[str, int, int], None]
 
 
+def on_demand_groups(num_observations: int) -> tuple[str, ...]:
+    """The groups of a path that ``prepare_kernels`` leaves to their first call, for a model
+    of ``num_observations``: ``ON_DEMAND_GROUPS``, but none from ``COMPILED_FROM_TERMS``
+    (``LARGE_MODEL_GROUPS``)."""
+    from ..problems.quotient import COMPILED_FROM_TERMS
+
+    return ON_DEMAND_GROUPS if num_observations < COMPILED_FROM_TERMS else ()
+
+
 def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
-                    workers: int | None = None, defer: bool = True) -> float:
+                    workers: int | None = None, defer: bool = True,
+                    on_demand: Iterable[str] = ON_DEMAND_GROUPS) -> float:
     """Make every kernel of ``groups`` ready in this process (see the module docstring).
 
     Args:
@@ -276,8 +295,9 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
         progress: ``progress(COMPILE_STAGE, done, total)`` over the groups compiled (not
             called when everything was in the cache).
         workers: processes compiling side by side (default: the usable cores).
-        defer: leave the groups of ``ON_DEMAND_GROUPS``, and those not in ``groups``, to
-            their first call.
+        defer: leave the groups of ``on_demand``, and those not in ``groups``, to their
+            first call.
+        on_demand: the groups of ``groups`` that few inputs reach (``on_demand_groups``).
     Returns:
         The seconds it took (what the reports give as compile/load time).
     """
@@ -288,9 +308,10 @@ def prepare_kernels(groups: Iterable[str], progress: ProgressFn | None = None,
     if defer:
         # the groups left to their first call: those few inputs reach, and every group
         # the path is not expected to need (it still compiles, with the progress line)
-        later = [g for g in groups if g in ON_DEMAND_GROUPS]
+        on_demand = tuple(on_demand)
+        later = [g for g in groups if g in on_demand]
         later += [g for g in ALL_GROUPS if g not in groups]
-        groups = [g for g in groups if g not in ON_DEMAND_GROUPS]
+        groups = [g for g in groups if g not in on_demand]
         _defer(later, progress)
     pool = adopt_early()  # started by the command line before its imports, if it was
     missing = [g for g in groups if not is_cached(g)]

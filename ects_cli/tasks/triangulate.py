@@ -255,8 +255,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         The TriangulationResult record.
     """
     from ..camera import projection_table
-    from ..solvers.compile import (loaded_if_cached, prepare_kernels, triangulate_groups,
-                                   with_cached)
+    from ..solvers.compile import (loaded_if_cached, on_demand_groups, prepare_kernels,
+                                   triangulate_groups, with_cached)
 
     o = options or TriangulateOptions()
     f = files or ModelFiles()
@@ -272,7 +272,8 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
                                 if compare else 0)
     # and the kernels a small model would leave to their numpy forms, where cached
     compile_s = prepare_kernels(with_cached(groups, loaded_if_cached(o.method, o.objective)),
-                                progress, o.workers)
+                                progress, o.workers,
+                                on_demand=on_demand_groups(scene.num_observations))
     primary, sol = run_ects(scene, o, progress)
     cmp = run_comparison(scene, o, primary, compare, compare_sample, progress)
     entries, keep_primary, measured = method_entries(scene, cmp, primary, o)
