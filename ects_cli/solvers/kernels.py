@@ -331,8 +331,9 @@ def _alone(call: Callable[[Any], Any], part: Any) -> Any:
 
 
 def over_parts(call: Callable[[Any], Any], parts: Sequence[Any]) -> list[Any]:
-    """``call(part)`` for each part on the pool's threads, each part's kernels on its own
-    thread alone (so no part waits on the pool a second time); the results in part order.
+    """``call(part)`` for each part, on this thread and the pool's, each part's kernels on
+    its own thread alone (so no part waits on the pool a second time); the results in part
+    order.
     For whole pipelines over disjoint sets of problems: the Python and numpy between the
     kernels of one part run beside the kernels of another, not in series with them."""
     if len(parts) <= 1:
