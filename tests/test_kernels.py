@@ -294,23 +294,27 @@ def test_chunks_shared_with_the_calling_thread_keep_their_order_and_errors():
     come in chunk order, and an error in any chunk reaches the caller after every chunk
     has stopped."""
     import threading
-    import time
 
     from ects_cli.solvers import numba_threads
 
     count = 8 * kernels._MIN_CHUNK
     seen = set()
+    caller = threading.get_ident()
+    caller_worked = threading.Event()
 
     def call(i0, i1):
         seen.add(threading.get_ident())
-        time.sleep(0.002)
+        if threading.get_ident() == caller:
+            caller_worked.set()
+        else:  # a helper holds its chunk until the caller has taken one (or 5 s passed)
+            caller_worked.wait(5.0)
         return i0, i1
 
     with numba_threads(2):
         bounds = kernels.chunk_bounds(count).tolist()
         out = kernels.over_chunks(count, call)
         assert out == list(zip(bounds[:-1], bounds[1:]))
-        assert threading.get_ident() in seen  # the caller worked, not only waited
+        assert caller in seen  # the caller worked, not only waited
         assert kernels.over_parts(lambda p: p * 2, [1, 2, 3]) == [2, 4, 6]
 
         def failing(i0, i1):
