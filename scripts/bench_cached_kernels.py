@@ -10,7 +10,8 @@ shipped, every kernel compiled first); in each, ``triangulate_model`` with the d
 comparison (Bisect-I on a seeded sample of up to 1000 tracks) gives, from its report:
 
   * ``compile_s``: the kernels' load (the two groups add to it);
-  * ``ects_ms``: the ECTS time the speedup uses (``on_sample`` where a sample was drawn);
+  * ``ects_ms``: the ECTS time the speedup uses (``compare_time_s``: ECTS timed again on
+    the compared tracks after Bisect-I, on the sample where one was drawn);
   * ``bisect_ms`` and ``speedup_vs_bisect``;
   * ``wall_s``: the whole call (load, both methods, the report; no files written).
 
@@ -53,7 +54,8 @@ t = time.perf_counter()
 r = triangulate_model(scene, compare=("bisect",), compare_sample=1000).report
 wall = time.perf_counter() - t
 e = r["methods"]["ects"].get("on_sample", r["methods"]["ects"])
-print(json.dumps({"compile_s": r["timings"]["compile_s"], "ects_ms": e["time_s"] * 1e3,
+print(json.dumps({"compile_s": r["timings"]["compile_s"],
+                  "ects_ms": r["methods"]["ects"]["compare_time_s"] * 1e3,
                   "bisect_ms": r["methods"]["bisect"]["time_s"] * 1e3,
                   "speedup": r["speedup_vs_bisect"], "rms_px": e["rms_px"],
                   "bisect_rms_px": r["methods"]["bisect"]["rms_px"], "wall_s": wall}))

@@ -171,11 +171,14 @@ def test_cli_triangulate_compare(tmp_path):
     keys = set(rep["methods"]["ects"]) & METRIC_KEYS
     for name in ("bisect", "colmap"):
         assert keys <= set(rep["methods"][name])
-    # the speedup is the ratio of the two methods' own clocks, each of which is its stages
+    # the speedup is the ratio of the two methods' own clocks, each of which is its stages;
+    # ECTS's is a second run on the same (all) tracks, timed after the baselines as they were
     bis, ects = rep["methods"]["bisect"], rep["methods"]["ects"]
     assert bis["time_s"] == pytest.approx(sum(bis["stage_time_s"].values()), rel=1e-9)
     assert sum(ects["stage_time_s"].values()) <= ects["time_s"] * (1 + 1e-9)
-    assert rep["speedup_vs_bisect"] == pytest.approx(bis["time_s"] / ects["time_s"], rel=1e-12)
+    assert "on_sample" not in ects and 0 < ects["compare_time_s"] != ects["time_s"]
+    assert rep["speedup_vs_bisect"] == pytest.approx(bis["time_s"] / ects["compare_time_s"],
+                                                     rel=1e-12)
     assert (out / "report.html").exists() and (out / "report.md").exists()
     assert any(out.glob("*.ply"))
 
@@ -195,7 +198,7 @@ def test_cli_compare_writes_only_the_report_and_sample_is_stated(tmp_path):
     assert ects["num_points"] == 4983 and ects["on_sample"]["num_points"] == 400
     t_b, t_full, t_sample = (rep["methods"]["bisect"]["time_s"], ects["time_s"],
                              ects["on_sample"]["time_s"])
-    assert t_sample != t_full
+    assert t_sample != t_full and ects["compare_time_s"] == t_sample
     assert rep["speedup_vs_bisect"] == pytest.approx(t_b / t_sample, rel=1e-12)
     assert rep["speedup_vs_bisect"] != pytest.approx(t_b / t_full, rel=1e-6)
     files = {f.name for f in out.iterdir()}

@@ -68,6 +68,12 @@ def test_html_is_self_contained_and_embeds_the_saved_pngs(house):
     assert embedded == {(out / f).read_bytes() for f in files}
 
 
+def _table_time(rep: dict, name: str) -> float:
+    """The time a table shows: the primary's on the same tracks again, after the baselines."""
+    e = rep["methods"][name]
+    return e["compare_time_s"] if name == rep["primary"] else e["time_s"]
+
+
 def test_tables_match_report_json(house):
     """Every method's row, in report.md and report.html, carries report.json's numbers."""
     _, out = house
@@ -79,13 +85,16 @@ def test_tables_match_report_json(house):
     for name in METHODS:
         e = rep["methods"][name]
         c = e["certificates"]
+        t = _table_time(rep, name)
         row = [name, f"{e['rms_px']:.4f}", f"{e['mean_px']:.4f}", f"{e['max_px']:.3f}",
                f"{e['mean_track_rms_px']:.4f}", f"{e['linf_px']['max']:.3f}",
-               f"{e['time_s']:.3f}", f"{t_b / e['time_s']:.1f}×",
+               f"{t:.3f}", f"{t_b / t:.1f}×",
                f"{100 * c['certified'] / c['checked']:.1f}%", str(e["num_points"])]
         assert "| " + " | ".join(row) + " |" in md, name
         assert "<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" in htm, name
     assert f"{rep['speedup_vs_bisect']:.1f}×" in md
+    own = rep["methods"][rep["primary"]]["time_s"]
+    assert f"its own run, the process's first solve: {own:.3f} s" in md
     # the model as read is the first row
     b = rep["before"]
     first = md.split("\n")[4]
@@ -170,9 +179,10 @@ def test_terminal_table_has_the_same_numbers(house):
     for name in METHODS:
         e = rep["methods"][name]
         c = e["certificates"]
+        t = _table_time(rep, name)
         want = [name, f"{e['rms_px']:.4f}", f"{e['mean_px']:.4f}", f"{e['max_px']:.3f}",
                 f"{e['mean_track_rms_px']:.4f}", f"{e['linf_px']['max']:.3f}",
-                f"{e['time_s']:.3f}", f"{t_b / e['time_s']:.1f}×",
+                f"{t:.3f}", f"{t_b / t:.1f}×",
                 f"{100 * c['certified'] / c['checked']:.1f}%", str(e["num_points"])]
         assert lines[name] == want, name
 

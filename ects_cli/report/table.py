@@ -59,10 +59,16 @@ def method_rows(report: dict) -> list[tuple[str, dict]]:
     return [(n, methods[n]) for n in names]
 
 
+def compared_time(e: dict) -> float:
+    """A method entry's time on the compared tracks: the primary's ``compare_time_s``
+    (timed again on them after the baselines, on the sample if one was drawn), else its
+    ``time_s``."""
+    return float(e.get("compare_time_s", e["time_s"]))
+
+
 def method_time(report: dict, name: str) -> float:
-    """The method's time on the compared tracks (the primary's time on the sample, if any)."""
-    e = report["methods"][name]
-    return float(e.get("on_sample", e)["time_s"])
+    """The method's time on the compared tracks (``compared_time``)."""
+    return compared_time(report["methods"][name])
 
 
 def columns(report: dict) -> tuple[str, ...]:
@@ -80,9 +86,9 @@ def _speedup(report: dict, name: str) -> str:
 def _time(e: dict) -> str:
     if "time_s" not in e:
         return "–"
-    # with --compare-sample the table compares the methods on the same tracks: the primary's
-    # time on the sample (its time on every track is in the notes)
-    return f"{e.get('on_sample', e)['time_s']:.3f}"
+    # the table compares the methods on the same tracks, each timed after the solves before
+    # it: the primary's time again on them (its own run's time is in the notes)
+    return f"{compared_time(e):.3f}"
 
 
 def _seconds(v: Any) -> str:
@@ -218,13 +224,17 @@ def sfm_start_note(report: dict) -> str:
 def _notes(report: dict) -> list[str]:
     """The notes under the table of report.md and report.html."""
     notes = []
+    primary = report["methods"].get(report.get("primary"), {})
     if "compare_sample" in report:
         cs = report["compare_sample"]
         notes.append(f"The baselines ran on a seeded subset of {cs['num_tracks']} of {cs['of']} "
                      f"tracks (seed {cs['seed']}); the primary method was timed again on exactly "
                      "those tracks: the table's time, the speedup and the plots use that run on sample "
-                     f"(its time on every track: "
-                     f"{report['methods'][report['primary']]['time_s']:.3f} s).")
+                     f"(its time on every track: {primary['time_s']:.3f} s).")
+    elif "compare_time_s" in primary:
+        notes.append("The primary method was timed again on the same tracks after the "
+                     "baselines, as they ran: the table's time and the speedup use that run "
+                     f"(its own run, the process's first solve: {primary['time_s']:.3f} s).")
     if (report.get("picture") or {}).get("note"):
         notes.append(report["picture"]["note"])
     for note in (outlier_note(report), images_note(report)):

@@ -28,6 +28,10 @@ def _notes(report: dict) -> list[str]:
         lines.append(f"baselines ran on a seeded sample of {cs['num_tracks']} of {cs['of']} tracks; "
                      f"{report['primary']} took {report['methods'][report['primary']]['time_s']:.3f} s "
                      "on every track (the table: on the sample)")
+    elif "compare_time_s" in report.get("methods", {}).get(report.get("primary"), {}):
+        lines.append(f"the table times {report['primary']} again on the same tracks after the "
+                     "baselines, as they ran; its own run, the process's first solve, took "
+                     f"{report['methods'][report['primary']]['time_s']:.3f} s")
     paths = report.get("methods", {}).get(report.get("primary"), {}).get("paths")
     if task == "triangulate" and paths:
         lines.append(f"paths of {report['primary']}: {paths['certified_first']} points "

@@ -193,6 +193,14 @@ def method_entries(scene: Scene, cmp: Comparison, primary: TrackRun,
         sub_run, _ = run_ects(cmp.scene, o, track_ids=cmp.sample)
         cmp.runs[primary.name + "_on_sample"] = sub_run
         entries[primary.name]["on_sample"], _ = method_entry(cmp.scene, sub_run, o)
+        entries[primary.name]["compare_time_s"] = sub_run.time_s
+    elif len(cmp.runs) > 1:
+        # timed again on the same tracks, after the baselines, as they ran: the primary's
+        # own run is the process's first solve at this size, which in the numpy forms of a
+        # fresh install costs a small model's tracks some 30 % more (the first touch of its
+        # memory) than a later one (the Model House: 17-20 ms against 12-15 ms)
+        again, _ = run_ects(cmp.scene, o)
+        entries[primary.name]["compare_time_s"] = again.time_s
     return entries, keep_primary, measured
 
 
@@ -228,7 +236,7 @@ def task_report(scene: Scene, refined: Scene, primary: TrackRun, entries: dict,
             scene, scene.with_points(primary.xyz, share=True), primary.detached,
             o.inlier_threshold, placed=primary.solved)
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
-        ects_time = entries[primary.name].get("on_sample", entries[primary.name])["time_s"]
+        ects_time = entries[primary.name].get("compare_time_s", entries[primary.name]["time_s"])
         report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
     return report
 
