@@ -546,8 +546,8 @@ def test_pair_bounds_hold_the_exact_depth_ranges(scene_cases, hard_cases):
         live = np.flatnonzero(np.isfinite(cost))[:120]
         delta = np.ones(prob.num_problems)
         delta[live] = delta_from_cost(cost[live])
-        wl, wh, ok = _pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x,
-                                        delta, live.astype(np.int64), 1e-6, 3)
+        wl, wh, ok, _, _ = _pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x,
+                                              delta, live.astype(np.int64), 1e-6, 3)
         for p, q in enumerate(live):
             s, e = prob.offsets[q], prob.offsets[q + 1]
             A, a, B, b = prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e]
@@ -572,6 +572,67 @@ def test_pair_bounds_hold_the_exact_depth_ranges(scene_cases, hard_cases):
     # measured: 643 usable problems checked, 212 of them two-view tracks; 45 two-view tracks
     # whose polytope is unbounded (the narrow-baseline set), none usable
     assert checked > 500 and two_view > 150 and unbounded > 20, (checked, two_view, unbounded)
+
+
+def _highs_box(A: np.ndarray, a: np.ndarray, B: np.ndarray, b: np.ndarray, delta: float
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The bounding box of S = {|u_i|, |v_i| <= delta w_i} by HiGHS (None: unbounded)."""
+    from scipy.optimize import linprog
+
+    G = np.concatenate([A[:, 0] - delta * B, -A[:, 0] - delta * B,
+                        A[:, 1] - delta * B, -A[:, 1] - delta * B])
+    h = np.concatenate([delta * b - a[:, 0], delta * b + a[:, 0],
+                        delta * b - a[:, 1], delta * b + a[:, 1]])
+    lo, hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        for sgn, out in ((1.0, lo), (-1.0, hi)):
+            res = linprog(sgn * np.eye(3)[k], A_ub=G, b_ub=h, bounds=[(None, None)] * 3,
+                          method="highs")
+            if res.status != 0:
+                return None
+            out[k] = res.x[k]
+    return lo, hi
+
+
+def test_pair_box_holds_the_exact_box(scene_cases, hard_cases):
+    """The box of ``_pair_depth_kernel`` (the coordinates' ranges over its pair polytopes'
+    vertices) holds S's own bounding box (HiGHS LPs over all 4N rows) and the point, equals
+    it on two-view tracks (the pair polytope is S there) to the widening, and is nan where
+    no pair's polytope is bounded."""
+    from ects_cli.solvers.box import delta_from_cost
+    from ects_cli.solvers.certificate import _pair_depth_kernel
+
+    checked = two_view = none = 0
+    for name, case in _pair_cases(scene_cases, hard_cases):
+        prob, x = case.prob, case.x
+        cost = prob.l2_cost(x)
+        live = np.flatnonzero(np.isfinite(cost))[:80]
+        delta = np.ones(prob.num_problems)
+        delta[live] = delta_from_cost(cost[live])
+        boxes = [_pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x, delta,
+                                    live.astype(np.int64), 1e-6, pairs)[3:] for pairs in (1, 3)]
+        for p, q in enumerate(live):
+            s, e = prob.offsets[q], prob.offsets[q + 1]
+            exact = _highs_box(prob.A[s:e], prob.a[s:e], prob.B[s:e], prob.b[s:e],
+                               float(delta[q]))
+            for lo_k, hi_k in boxes:
+                if not np.isfinite(lo_k[p]).all():
+                    assert np.isnan(lo_k[p]).all() and np.isnan(hi_k[p]).all(), (name, q)
+                    none += 1
+                    continue
+                assert np.all(lo_k[p] <= x[q]) and np.all(x[q] <= hi_k[p]), (name, q)
+                assert exact is not None, f"{name} track {q}: a pair box, S unbounded"
+                lo, hi = exact
+                tol = 1e-9 * np.maximum(np.abs(lo), np.abs(hi)) + 1e-12
+                assert np.all(lo_k[p] <= lo + tol) and np.all(hi_k[p] >= hi - tol), (name, q)
+                if e - s == 2:
+                    width = np.maximum(hi - lo, 1e-12 * np.abs(hi))
+                    assert np.all(lo - lo_k[p] <= 1e-4 * width + tol), (name, q)
+                    assert np.all(hi_k[p] - hi <= 1e-4 * width + tol), (name, q)
+                    two_view += 1
+                checked += 1
+    # measured: 842 boxes checked, 268 of two-view tracks, 118 nan (unbounded pairs)
+    assert checked > 500 and two_view > 100 and none > 10, (checked, two_view, none)
 
 
 def test_prior_decides_the_same_minimum_without_boxes(scene_cases, hard_cases):

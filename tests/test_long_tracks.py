@@ -215,9 +215,15 @@ def _certificates_with_best_case_first(sets) -> np.ndarray:
         finally:
             certify_module._view_pair_pass = original
         for f in dataclasses.fields(new):
-            if f.name != "timings":
+            if f.name not in ("timings", "box_lo", "box_hi"):
                 np.testing.assert_array_equal(getattr(new, f.name), getattr(old, f.name),
                                               err_msg=f.name)
+        # the boxes (each holds S) are by-products of the passes that ran: a problem that
+        # the pre-test first called hopeless had no pair pass, so no pair box; every box
+        # the old order found is the same
+        had = np.isfinite(old.box_lo).all(axis=1)
+        assert np.all(np.isfinite(new.box_lo[had])) and np.array_equal(
+            new.box_lo[had], old.box_lo[had]) and np.array_equal(new.box_hi[had], old.box_hi[had])
         reasons.append(new.reason)
     return np.concatenate(reasons)
 

@@ -155,9 +155,9 @@ def _box_stage(st: Solve, fallback_radius: RadiusFn) -> _Search:
     lo_t = np.full(x_start.shape, np.nan)
     hi_t = np.full(x_start.shape, np.nan)
     if cert is not None:
-        # after the fast path the search starts from the polished point, in the
-        # box Omega of the polytope at its cost (Eq. (6)): it holds every point no
-        # worse, and the certificate computed it where it is bounded
+        # after the fast path the search starts from the polished point, in a box
+        # Omega that holds the polytope at its cost (Eq. (6)), and so every point no
+        # worse: the certificate's, where it found one (S's own, or its view pairs')
         polished = np.isfinite(cert.cost[todo])
         x_start[polished] = st.xn[todo][polished]
         delta0[polished] = delta_from_cost(cert.cost[todo][polished])

@@ -85,12 +85,13 @@ _PAIR_CLIP_SLACK = 1e-8
 
 
 @nb.njit(**CALLEE)
-def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3):
+def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3, bx):
     """Clip the 4 edge rays of view p's cone {|u_p|, |v_p| <= delta w_p} by view o's
-    (slightly widened) cone, and widen [w_lo, w_hi] of terms k0..k1-1 over the clipped
-    segments' ends (the vertices of the two cones' intersection on p's edges). False where
-    an edge stays inside o's cone to infinity (the intersection is unbounded) or p's map
-    is singular. ``lo_t``, ``hi_t`` are indexed from k0; T, inv (3, 3), v3 (4, 3) scratch."""
+    (slightly widened) cone, and widen [w_lo, w_hi] of terms k0..k1-1, and the box
+    [bx[0], bx[1]] (2, 3), over the clipped segments' ends (the vertices of the two cones'
+    intersection on p's edges). False where an edge stays inside o's cone to infinity (the
+    intersection is unbounded) or p's map is singular. ``lo_t``, ``hi_t`` are indexed from
+    k0; T, inv (3, 3), v3 (4, 3) scratch."""
     # T = [A_p1; A_p2; B_p]: (u, v, w) = T x + c; the edge (s1 delta t, s2 delta t, t)
     c = v3[0]
     apex = v3[1]
@@ -146,6 +147,8 @@ def _clip_edges(A, a, B, b, p, o, delta, lo_t, hi_t, k0, k1, T, inv, v3):
             for t in (t0, t1):
                 for k in range(3):
                     xv[k] = apex[k] + t * d[k]
+                    bx[0, k] = min(bx[0, k], xv[k])
+                    bx[1, k] = max(bx[1, k], xv[k])
                 for i in range(k0, k1):
                     w = b[i]
                     for k in range(3):
@@ -199,8 +202,10 @@ def _pair_bounded(A, B, i, j, delta, G, H, d):
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, inv, v3):
-    """``_pair_depth_kernel`` for the problem of terms s..e-1 (the rest are scratch)."""
+def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, box, lo_t, hi_t, G, H, T, inv, v3,
+              bx):
+    """``_pair_depth_kernel`` for the problem of terms s..e-1, its box into ``box`` (2, 3)
+    (the rest are scratch)."""
     N = e - s
     for pp in range(1 if N < 3 else pairs):
         if pp == 0:
@@ -212,9 +217,12 @@ def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, i
         for k in range(N):
             lo_t[k] = np.inf
             hi_t[k] = -np.inf
+        for k in range(3):
+            bx[0, k] = np.inf
+            bx[1, k] = -np.inf
         if not (_pair_bounded(A, B, i, j, delta, G, H, v3[0])
-                and _clip_edges(A, a, B, b, i, j, delta, lo_t, hi_t, s, e, T, inv, v3)
-                and _clip_edges(A, a, B, b, j, i, delta, lo_t, hi_t, s, e, T, inv, v3)):
+                and _clip_edges(A, a, B, b, i, j, delta, lo_t, hi_t, s, e, T, inv, v3, bx)
+                and _clip_edges(A, a, B, b, j, i, delta, lo_t, hi_t, s, e, T, inv, v3, bx)):
             continue
         if not lo_t[0] <= hi_t[0]:
             continue
@@ -224,6 +232,12 @@ def _pair_one(A, a, B, b, s, e, delta, pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, i
             else:
                 w_lo[k] = max(w_lo[k], lo_t[k - s])
                 w_hi[k] = min(w_hi[k], hi_t[k - s])
+        for k in range(3):
+            if np.isnan(box[0, k]):
+                box[0, k], box[1, k] = bx[0, k], bx[1, k]
+            else:
+                box[0, k] = max(box[0, k], bx[0, k])
+                box[1, k] = min(box[1, k], bx[1, k])
 
 
 @nb.njit(**KERNEL)
@@ -235,9 +249,13 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     pairs (first, last), (first, middle) and (middle, last), widened as ``_widen``
     (``slack``) and by ``_depth_rounding`` at x_q (rounding of the vertices). A problem's
     bounds are usable (``ok``) where they are finite, positive and hold the depths at x_q
-    (they may not, by rounding, at a point on a camera centre).
+    (they may not, by rounding, at a point on a camera centre). The coordinates' ranges
+    over the same vertices are a box that holds S (the search's box Omega where the
+    certificate computes none of its own: no LP), widened as ``_widen``; nan where no pair
+    is bounded or the box does not hold x_q.
 
-    Returns w_lo, w_hi (M,) (nan outside the problems) and ok (P,)."""
+    Returns w_lo, w_hi (M,) (nan outside the problems), ok (P,) and the box's corners
+    box_lo, box_hi (P, 3)."""
     M = A.shape[0]
     P = problems.shape[0]
     # np.empty and a fill: the allocation forms the other kernels compile already
@@ -246,6 +264,8 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
     w_hi = np.empty(M)
     w_hi[:] = np.nan
     ok = np.empty(P, dtype=np.bool_)  # each set below
+    boxes = np.empty((P, 2, 3))
+    boxes[:] = np.nan
     longest = 0
     for pi in range(P):
         longest = max(longest, offsets[problems[pi] + 1] - offsets[problems[pi]])
@@ -258,11 +278,22 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
         T = np.empty((3, 3))
         inv = np.empty((3, 3))
         v3 = np.empty((4, 3))
+        bx = np.empty((2, 3))
         for pi in range(blk * _PAIR_BLOCK, min(P, (blk + 1) * _PAIR_BLOCK)):
             q = problems[pi]
             s, e = offsets[q], offsets[q + 1]
-            _pair_one(A, a, B, b, s, e, delta[q], pairs, w_lo, w_hi, lo_t, hi_t, G, H, T, inv,
-                      v3)
+            box = boxes[pi]
+            _pair_one(A, a, B, b, s, e, delta[q], pairs, w_lo, w_hi, box, lo_t, hi_t, G, H, T,
+                      inv, v3, bx)
+            inside = True
+            for k in range(3):
+                lo, hi = box[0, k], box[1, k]
+                pad = slack * (hi - lo) + 1e-12 * max(abs(lo), abs(hi)) + 1e-300
+                box[0, k], box[1, k] = lo - pad, hi + pad
+                if not (box[0, k] <= x[q, k] and x[q, k] <= box[1, k]):
+                    inside = False
+            if not inside:
+                box[:] = np.nan
             good = True
             for i in range(s, e):
                 lo, hi = w_lo[i], w_hi[i]
@@ -280,7 +311,7 @@ def _pair_depth_kernel(A, a, B, b, offsets, x, delta, problems, slack, pairs):
                 if not (lo > 0.0 and lo <= w and w <= hi):
                     good = False
             ok[pi] = good
-    return w_lo, w_hi, ok
+    return w_lo, w_hi, ok, boxes[:, 0], boxes[:, 1]
 
 
 @nb.njit(**KERNEL)

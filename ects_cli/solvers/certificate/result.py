@@ -112,9 +112,10 @@ class CertificateResult:
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds: box, interval, lp, test, total."""
     box_lo: np.ndarray | None = None
-    """(Q, n) the bounding box of S (at ``delta``) where the certificate
-    computed it and it is bounded: the search's box Omega from this point (nan elsewhere;
-    None: not kept, as by the reference)."""
+    """(Q, n) a box that holds S (at ``delta``), the search's box Omega from this point:
+    S's own bounding box where the certificate computed it (LPs) and it is bounded, else
+    that of its view pairs' polytopes (triangulation: the pair pass's vertices, no LP);
+    nan where it has none (None: not kept, as by the reference)."""
     box_hi: np.ndarray | None = None
     """(Q, n) its upper corner."""
     cost_error: np.ndarray | None = None

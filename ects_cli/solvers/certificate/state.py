@@ -96,14 +96,20 @@ def _accept_box(st: _CertifyState, use: np.ndarray, lo: np.ndarray, hi: np.ndarr
 def _pair_pass(st: _CertifyState, pend: np.ndarray, pairs: int, tighten: bool = True
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The test on ``_pair_depth_kernel``'s bounds (over ``pairs`` pairs of views) for the
-    problems ``pend`` of ``st.sub`` (n = 3); accepted (done) where it certifies. Returns
-    ``_accept_bounds``' problems left and the bounds (w_lo, w_hi over sub's terms)."""
+    problems ``pend`` of ``st.sub`` (n = 3); accepted (done) where it certifies. The pairs'
+    box, which holds S, is kept as the problem's box (``box_lo``, ``box_hi``) until the own
+    box pass computes S's own. Returns ``_accept_bounds``' problems left and the bounds
+    (w_lo, w_hi over sub's terms)."""
     sub = st.sub
-    found = over_listed(_pair_depth_kernel, sub.offsets, (
+    *found, box_lo, box_hi = over_listed(_pair_depth_kernel, sub.offsets, (
         sub.A, sub.a, sub.B, sub.b, sub.offsets, np.ascontiguousarray(st.xs, dtype=np.float64),
         np.ascontiguousarray(st.delta, dtype=np.float64), pend.astype(np.int64),
         float(st.o.lp_slack), int(pairs)), sliced=(7,), term_outputs=(0, 1))
-    return _accept_bounds(st, pend, found, tighten), found[0], found[1]
+    # every box found holds S: where one is kept already, the intersection does too (fmax
+    # and fmin keep the finite side of a nan)
+    st.box_lo[pend] = np.fmax(st.box_lo[pend], box_lo)
+    st.box_hi[pend] = np.fmin(st.box_hi[pend], box_hi)
+    return _accept_bounds(st, pend, tuple(found), tighten), found[0], found[1]
 
 
 def _oriented_pass(st: _CertifyState, pend: np.ndarray, anchors: int) -> None:
