@@ -176,7 +176,11 @@ def _warm_reduced_camera() -> None:
 def _warm_certificate(name: str, prob, x0, lo, hi, one) -> None:
     from . import certificate as c
     if name == "certificate_state":
-        c.certify_minima(prob, x0)
+        # the point-state kernel alone: a tiny certify_minima also compiled the pair's
+        # and the vertex test's kernels, side by side with their own groups' compilers
+        # (docs/bench_compile.md)
+        from .certificate.rounding import _point_state
+        _point_state(prob, x0)
     elif name == "certificate_pair":
         c._pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x0, np.ones(1), one,
                              1e-6, 3)

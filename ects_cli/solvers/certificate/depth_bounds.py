@@ -322,8 +322,11 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
     the exact bounds take 2N LPs). (M,) w_lo, w_hi; nan outside the given problems."""
     M = A.shape[0]
     n = A.shape[2]
-    w_lo = np.full(M, np.nan)
-    w_hi = np.full(M, np.nan)
+    # np.empty and a fill: the allocation forms the other kernels compile already
+    w_lo = np.empty(M)
+    w_lo[:] = np.nan
+    w_hi = np.empty(M)
+    w_hi[:] = np.nan
     longest = 1
     for p in range(problems.shape[0]):
         longest = max(longest, offsets[problems[p] + 1] - offsets[problems[p]])
@@ -338,7 +341,9 @@ def _inner_depth_kernel(A, a, B, b, offsets, x, delta, problems):
         s, e = offsets[q], offsets[q + 1]
         G, h, room = G_buf[:5 * (e - s)], h_buf[:5 * (e - s)], room_buf[:5 * (e - s)]
         polytope_rows_into(A[s:e], a[s:e], B[s:e], b[s:e], delta[q], G, h)
-        Mq[:, :] = 0.0
+        for k in range(n):
+            for m in range(n):
+                Mq[k, m] = 0.0
         for i in range(s, e):
             w = b[i]
             for k in range(n):
