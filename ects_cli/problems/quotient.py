@@ -213,7 +213,7 @@ def min_depths_exact(B: np.ndarray, b: np.ndarray, offsets: np.ndarray,
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # called by each part's thread (tasks.tracks)
 def min_depths(B, b, offsets, x):
     """(Q,) the smallest depth B_i . x_q + b_i over each problem's terms (NaN if any is)."""
     Q = offsets.shape[0] - 1

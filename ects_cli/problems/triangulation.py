@@ -65,7 +65,7 @@ def _gather_numpy(P_img, image, uv, rows):
     return A, a, np.ascontiguousarray(P[8:11].T), P[11].copy()
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # called by each part's thread (tasks.tracks)
 def _gather_kernel(P_img, image, uv, rows):
     M = rows.shape[0]
     A = np.empty((M, 2, 3))
