@@ -530,22 +530,30 @@ def _pair_cases(scene_cases, hard_cases):
         list(hard_cases.items())
 
 
+def _pair_inputs(scene_cases, hard_cases, limit: int):
+    """(name, problems, points, the first ``limit`` problems in front, delta at each point's
+    cost (1 elsewhere)) of every case of ``_pair_cases``."""
+    from ects_cli.solvers.box import delta_from_cost
+
+    for name, case in _pair_cases(scene_cases, hard_cases):
+        prob, x = case.prob, case.x
+        cost = prob.l2_cost(x)
+        live = np.flatnonzero(np.isfinite(cost))[:limit]
+        delta = np.ones(prob.num_problems)
+        delta[live] = delta_from_cost(cost[live])
+        yield name, prob, x, live, delta
+
+
 def test_pair_bounds_hold_the_exact_depth_ranges(scene_cases, hard_cases):
     """The LP-free depth bounds over two views' cones (``_pair_depth_kernel``) contain the
     exact ranges of every depth over S (HiGHS LPs over all 4N rows), equal them on two-view
     tracks (the pair polytope is S there) to the widening, and are never usable where a
     pair's polytope is unbounded (HiGHS over that pair's 8 rows)."""
-    from ects_cli.solvers.box import delta_from_cost
     from ects_cli.solvers.certificate import _pair_depth_kernel
     from ects_cli.solvers.reference.certificate_highs import _highs_depth_bounds
 
     checked = two_view = unbounded = 0
-    for name, case in _pair_cases(scene_cases, hard_cases):
-        prob, x = case.prob, case.x
-        cost = prob.l2_cost(x)
-        live = np.flatnonzero(np.isfinite(cost))[:120]
-        delta = np.ones(prob.num_problems)
-        delta[live] = delta_from_cost(cost[live])
+    for name, prob, x, live, delta in _pair_inputs(scene_cases, hard_cases, 120):
         wl, wh, ok, _, _ = _pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x,
                                               delta, live.astype(np.int64), 1e-6, 3)
         for p, q in enumerate(live):
@@ -599,16 +607,10 @@ def test_pair_box_holds_the_exact_box(scene_cases, hard_cases):
     vertices) holds S's own bounding box (HiGHS LPs over all 4N rows) and the point, equals
     it on two-view tracks (the pair polytope is S there) to the widening, and is nan where
     no pair's polytope is bounded."""
-    from ects_cli.solvers.box import delta_from_cost
     from ects_cli.solvers.certificate import _pair_depth_kernel
 
     checked = two_view = none = 0
-    for name, case in _pair_cases(scene_cases, hard_cases):
-        prob, x = case.prob, case.x
-        cost = prob.l2_cost(x)
-        live = np.flatnonzero(np.isfinite(cost))[:80]
-        delta = np.ones(prob.num_problems)
-        delta[live] = delta_from_cost(cost[live])
+    for name, prob, x, live, delta in _pair_inputs(scene_cases, hard_cases, 80):
         boxes = [_pair_depth_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, x, delta,
                                     live.astype(np.int64), 1e-6, pairs)[3:] for pairs in (1, 3)]
         for p, q in enumerate(live):
