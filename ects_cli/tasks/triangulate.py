@@ -19,6 +19,7 @@ from ..metrics import (apply_filters, error_summary, observation_errors, outlier
 from ..csr import group_rows
 from ..solvers.certificate import CertificateReason
 from ..records import TaskResult, TrackRun
+from ..report.table import compared_time
 from ..scene import Scene
 from ..timing import stage
 from .base import ModelFiles, ProgressFn, finish, open_model, report_header
@@ -236,8 +237,8 @@ def task_report(scene: Scene, refined: Scene, primary: TrackRun, entries: dict,
             scene, scene.with_points(primary.xyz, share=True), primary.detached,
             o.inlier_threshold, placed=primary.solved)
     if "bisect" in entries and entries[primary.name]["time_s"] > 0:
-        ects_time = entries[primary.name].get("compare_time_s", entries[primary.name]["time_s"])
-        report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(ects_time, 1e-12)
+        report["speedup_vs_bisect"] = entries["bisect"]["time_s"] / max(
+            compared_time(entries[primary.name]), 1e-12)
     return report
 
 
