@@ -298,7 +298,7 @@ def write_long_tracks(rows: list[dict], repeats: int, out: Path) -> None:
     """docs/bench_long_tracks.json and .md."""
     machine = machine_info()
     meta = {"machine": machine, "repeats": repeats, "date": time.strftime("%Y-%m-%d"),
-            "command": "python scripts/bench_triangulate.py --long-tracks"}
+            "command": f"python scripts/bench_triangulate.py --long-tracks --repeats {repeats}"}
     (out / "bench_long_tracks.json").write_text(json.dumps({"meta": meta, "rows": rows},
                                                            indent=2) + "\n")
     lines = [
@@ -465,7 +465,8 @@ def main() -> None:
     machine = machine_info()
     meta = {"machine": machine, "repeats": args.repeats,
             "kernel_compile_or_load_s": compile_s, "date": time.strftime("%Y-%m-%d"),
-            "command": "python scripts/bench_triangulate.py" + (" --quick" if args.quick else "")}
+            "command": "python scripts/bench_triangulate.py" + (" --quick" if args.quick else "")
+            + f" --repeats {args.repeats}"}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_triangulate.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
