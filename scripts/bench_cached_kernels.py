@@ -1,15 +1,23 @@
-"""Small models with the linear start's and the L2 polish's kernels loaded, against their
-numpy forms (the same bits): what ``solvers.compile.with_cached`` buys the default report.
+"""Small models: the default report's ECTS time and speedup over Bisect-I with the L2
+polish's and the linear start's kernels, or their numpy forms (the same bits).
 
-Below ``problems.quotient.COMPILED_FROM_TERMS`` terms a run's path does not compile those
-two groups (``triangulate_groups``: a first run after an install would pay seconds for
-milliseconds), but ``triangulate_model`` loads them where the cache holds them (a larger
-model's run, ``--robust``, ``ects compile-kernels``). Each row alternates fresh processes
-of the two modes (``numpy``: ``loaded_if_cached`` patched to add nothing; ``kernels``: as
-shipped, every kernel compiled first); in each, ``triangulate_model`` with the default
-comparison (Bisect-I on a seeded sample of up to 1000 tracks) gives, from its report:
+Below ``problems.quotient.COMPILED_FROM_TERMS`` terms a run's path compiles the L2
+polish's group (``triangulate_groups``) but not the linear start's: a first run after an
+install would pay seconds for a millisecond; ``triangulate_model`` loads that one where
+the cache holds it (a larger model's run, ``--robust``, ``ects compile-kernels``). Each
+row alternates fresh processes of three modes, every kernel in the cache first:
 
-  * ``compile_s``: the kernels' load (the two groups add to it);
+  * ``numpy``: both groups in their numpy forms (the path without the L2 polish's group,
+    ``loaded_if_cached`` adding nothing: a small model's path until the polish's group
+    joined it);
+  * ``install``: the L2 polish's kernel, the linear start's numpy form (what the cache of
+    a first run after an install holds: the README's second run);
+  * ``kernels``: both kernels (as shipped, on a cache that holds them).
+
+In each, ``triangulate_model`` with the default comparison (Bisect-I on a seeded sample of
+up to 1000 tracks) gives, from its report:
+
+  * ``compile_s``: the kernels' load;
   * ``ects_ms``: the ECTS time the speedup uses (``compare_time_s``: ECTS timed again on
     the compared tracks after Bisect-I, on the sample where one was drawn);
   * ``bisect_ms`` and ``speedup_vs_bisect``;
@@ -48,8 +56,12 @@ import json, sys, time
 from ects_cli import triangulate_model
 from ects_cli.solvers import compile as kernel_groups
 scene, mode = sys.argv[1], sys.argv[2]
-if mode == "numpy":
+if mode in ("numpy", "install"):
     kernel_groups.loaded_if_cached = lambda method, objective: ()
+if mode == "numpy":
+    path_groups = kernel_groups.triangulate_groups
+    kernel_groups.triangulate_groups = lambda *a, **k: tuple(
+        g for g in path_groups(*a, **k) if g != "polish_l2")
 t = time.perf_counter()
 r = triangulate_model(scene, compare=("bisect",), compare_sample=1000).report
 wall = time.perf_counter() - t
@@ -74,7 +86,7 @@ def measure(runs: int) -> dict:
     out = {}
     for scene in SCENES:
         path = str(REPO / "sample_data" / scene)
-        rows: dict[str, list[dict]] = {"numpy": [], "kernels": []}
+        rows: dict[str, list[dict]] = {"numpy": [], "install": [], "kernels": []}
         for _ in range(runs):
             for mode in rows:
                 rows[mode].append(json.loads(_python(_RUN, path, mode).splitlines()[-1]))
@@ -84,12 +96,15 @@ def measure(runs: int) -> dict:
 
 
 def write_markdown(rec: dict, path: Path) -> None:
-    lines = ["# Small models with the linear start's and the L2 polish's kernels loaded",
+    lines = ["# Small models: the L2 polish's and the linear start's kernels or numpy forms",
              "", f"`python scripts/bench_cached_kernels.py --runs {rec['runs']}` (load average "
              f"{rec['load_before']} before, {rec['load_after']} after; a shared 2-core "
-             "machine). Each row: the median of fresh processes, the two modes alternated; "
-             "`numpy` takes the two groups' numpy forms, `kernels` loads them from the cache "
-             "(`solvers.compile.with_cached`). The results are the same bits in both modes.",
+             "machine). Each row: the median of fresh processes, the three modes alternated; "
+             "`numpy` takes both groups' numpy forms (a small model's path before the L2 "
+             "polish's group joined it), `install` the L2 polish's kernel and the linear "
+             "start's numpy form (the cache of a first run after an install: the README's "
+             "second run), `kernels` loads both from the cache "
+             "(`solvers.compile.with_cached`). The results are the same bits in every mode.",
              "", "| scene | mode | compile/load s | ECTS ms | Bisect-I ms | speedup | every "
              "speedup | RMS px (Bisect-I) | call s |", "|---|---|---:|---:|---:|---:|---|---|---:|"]
     for scene, modes in rec["scenes"].items():

@@ -323,11 +323,13 @@ def write_markdown(rec: dict, path: Path) -> None:
                   "groups are not among them when certifying first (the few uncertified "
                   "tracks are searched in numpy, `ects.runs_in_numpy`, and their boxes and "
                   "the certificate's own on a model this small taken in numpy, "
-                  "`box_numpy.runs_in_numpy`), nor the certificate's ellipsoid's (in numpy "
-                  "too: `certificate/ellipsoid_numpy.py`), nor the camera's, the linear "
-                  "start's and the "
-                  "L2 polish's on a model this small (their numpy forms, the same bits). The second run "
-                  "loads everything from the cache. "
+                  "`box_numpy.runs_in_numpy`), nor the certificate's ellipsoid's and its "
+                  "inner test's (in numpy too: `certificate/ellipsoid_numpy.py`, "
+                  "`certificate/inner_numpy.py`), nor the camera's and the linear start's "
+                  "on a model this small (their numpy forms, the same bits); the L2 "
+                  "polish's is (in numpy it took the report's comparison sample 1.5x as "
+                  "long: docs/bench_cached_kernels.md). The second run loads everything "
+                  "from the cache. "
                   "On a machine shared with other jobs the wall times stretch with the load "
                   "(both runs wait for a core); the CPU seconds are the steadier figure.", ""]
         if len(c.get("all_ratios", [])) > 1:

@@ -25,11 +25,14 @@ def test_triangulate_groups_follow_the_options():
     # first call (few tracks reach it, searched in numpy: test_small_search_in_numpy_without_the_kernel)
     assert "box" not in default
     assert "ects" not in default
-    # the camera's, the linear start's and the L2 polish's kernels only on large models
-    # or --robust (numpy below, the same bits: tests/test_kernels.py)
+    # the camera's and the linear start's kernels only on large models or --robust (numpy
+    # below, the same bits: tests/test_kernels.py); the L2 polish's at every size (its
+    # numpy form made the report's comparison sample 1.5x as slow)
     from ects_cli.camera import COMPILED_FROM
     from ects_cli.problems.quotient import COMPILED_FROM_TERMS
-    assert not {"camera", "linear", "polish_l2"} & set(default)
+    assert not {"camera", "linear"} & set(default)
+    assert "polish_l2" in default
+    assert "polish_linf" in triangulate_groups("ects", "linf", False, False, False, False)
     large = triangulate_groups("ects", "l2", True, False, False, False,
                                max(COMPILED_FROM, COMPILED_FROM_TERMS))
     assert {"camera", "linear", "polish_l2"} <= set(large)
@@ -146,23 +149,26 @@ def test_start_compiling_only_for_the_ects_program(monkeypatch):
     compile_pool._Early.pool = None
 
 
-def test_small_model_loads_the_linear_and_l2_polish_kernels_where_cached(monkeypatch):
-    """The linear start's and the L2 polish's kernels (numpy forms on a small model, the
-    same bits) are loaded by ``triangulate_model`` with its own groups where they are in
-    the cache, and not compiled where they are not."""
+def test_small_model_loads_the_linear_kernels_where_cached(monkeypatch):
+    """The linear start's kernels (numpy forms on a small model, the same bits) are loaded
+    by ``triangulate_model`` with its own groups where they are in the cache, and not
+    compiled where they are not; the L2 polish's are on the path at every size."""
     from ects_cli import triangulate_model
     from ects_cli.solvers import compile as kernel_groups
 
-    assert kernel_groups.loaded_if_cached("ects", "l2") == ("linear", "polish_l2")
-    assert kernel_groups.loaded_if_cached("ects", "linf") == ("linear",)
+    assert kernel_groups.loaded_if_cached("ects", "l2") == ("linear",)
     assert kernel_groups.loaded_if_cached("dlt", "l2") == ("linear",)
+    own = triangulate_groups("ects", "l2", True, False, False, False, 2000)
+    assert "polish_l2" in own and "linear" not in own
+    assert "certificate_inner" not in own  # numpy on a small model (inner_numpy)
+    assert "certificate_inner" in triangulate_groups("ects", "l2", True, False, False, False,
+                                                     1 << 16)
     asked = []
     monkeypatch.setattr(kernel_groups, "prepare_kernels",
                         lambda groups, *a, **k: asked.append(tuple(groups)) or 0.0)
     path = f"{REPO}/sample_data/vgg_model_house"
-    own = triangulate_groups("ects", "l2", True, False, False, False, 2000)
-    for cached, extra in ((lambda g: g != "polish_l2", ("linear",)),
-                          (lambda g: True, ("linear", "polish_l2")),
+    for cached, extra in ((lambda g: g != "linear", ()),
+                          (lambda g: True, ("linear",)),
                           (lambda g: g not in kernel_groups.LOADED_IF_CACHED, ())):
         monkeypatch.setattr(kernel_groups, "is_cached", cached)
         triangulate_model(path, options=None)

@@ -81,14 +81,14 @@ ON_DEMAND_GROUPS = ("certificate_lp", "certificate_interval")
 #: (the video model's first run: docs/bench_compile.md)
 LARGE_MODEL_GROUPS = ("ects", "certificate_lp", "certificate_interval")
 
-#: the certificate's groups; its own box pass and its ellipsoid run their kernels too,
-#: but on a small model in numpy (``box_numpy.runs_in_numpy``,
-#: ``certificate.ellipsoid_numpy.runs_in_numpy``: the same bits); a larger model compiles
-#: them up front (``CERTIFICATE_LARGE_GROUPS``, from ``COMPILED_FROM_TERMS`` observations
-#: or ``COMPARED_MAX`` compared tracks)
+#: the certificate's groups; its own box pass, its ellipsoid and its inner test run their
+#: kernels too, but on a small model in numpy (``box_numpy.runs_in_numpy``,
+#: ``certificate.ellipsoid_numpy.runs_in_numpy``, ``certificate.inner_numpy``: the same
+#: bits); a larger model compiles them up front (``CERTIFICATE_LARGE_GROUPS``, from
+#: ``COMPILED_FROM_TERMS`` observations or ``COMPARED_MAX`` compared tracks)
 CERTIFICATE_GROUPS = ("certificate_state", "certificate_pair", "certificate_vertex",
-                      "certificate_interval", "certificate_inner", "certificate_lp")
-CERTIFICATE_LARGE_GROUPS = ("certificate_ellipsoid", "box")
+                      "certificate_interval", "certificate_lp")
+CERTIFICATE_LARGE_GROUPS = ("certificate_ellipsoid", "box", "certificate_inner")
 #: baselines on more tracks than this (``ects compare`` of the Dinosaur: 4983) have the
 #: certificate check calls the numpy forms leave to the kernels: those groups up front
 COMPARED_MAX = 2048
@@ -217,8 +217,8 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     certificate's own box pass too); more of them compile it at its first call (every group
     left out is registered for that by ``prepare_kernels``). The camera's kernels serve
     from ``camera.COMPILED_FROM`` observations, the linear start's from
-    ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust``, and so does the
-    L2 polish's (below, their numpy forms: the same bits)."""
+    ``problems.quotient.COMPILED_FROM_TERMS`` terms, or with ``robust`` (below, their
+    numpy forms: the same bits); the L2 polish's at every size."""
     from ..camera import COMPILED_FROM
     from ..problems.quotient import COMPILED_FROM_TERMS
 
@@ -228,12 +228,11 @@ def triangulate_groups(method: str, objective: str, certify: bool, full_search: 
     groups += ["camera"] if num_observations >= COMPILED_FROM else []
     if method == "ects":
         certify_first = objective == "l2" and certify and not full_search
-        # the L2 polish below COMPILED_FROM_TERMS terms: its numpy form, the same bits
-        # (``local.polish_l2``); --robust adds it below (the outlier rounds call it often)
-        if objective != "l2":
-            groups.append("polish_linf")
-        elif num_observations >= COMPILED_FROM_TERMS:
-            groups.append("polish_l2")
+        # the L2 polish at every size: on a small model its numpy form (the same bits,
+        # ``local.polish_l2``) took the Dinosaur's comparison sample 1.5x as long, and so
+        # the report's speedup over Bisect-I (docs/bench_cached_kernels.md); its compile
+        # takes the place of the inner test's (now in numpy on a small model)
+        groups.append("polish_linf" if objective != "l2" else "polish_l2")
         # certifying first, the box and the search run on the tracks the certificate does
         # not prove: on most scenes few enough for their numpy forms (the same bits)
         groups += [] if certify_first else ["box", "ects"]
@@ -377,16 +376,16 @@ def start_early(groups: Iterable[str], workers: int | None = None) -> None:
 
 
 #: groups that a small model's path leaves to their numpy forms (the same bits) and takes
-#: compiled once loaded (``linear.linear_solve``, ``local.polish_l2``): a run that finds
-#: them in the cache loads them (``with_cached``); a larger model's run, ``--robust`` or
-#: ``ects compile-kernels`` compiles them
-LOADED_IF_CACHED = ("linear", "polish_l2")
+#: compiled once loaded (``linear.linear_solve``): a run that finds them in the cache
+#: loads them (``with_cached``); a larger model's run, ``--robust`` or ``ects
+#: compile-kernels`` compiles them
+LOADED_IF_CACHED = ("linear",)
 
 
 def loaded_if_cached(method: str, objective: str) -> tuple[str, ...]:
     """The ``LOADED_IF_CACHED`` groups that ``ects triangulate``'s path with these options
-    calls (the linear start always; the L2 polish with ECTS's L2 objective)."""
-    return LOADED_IF_CACHED if method == "ects" and objective == "l2" else ("linear",)
+    calls (the linear start, whatever the method and objective)."""
+    return LOADED_IF_CACHED
 
 
 def with_cached(groups: Iterable[str], extra: Iterable[str]) -> tuple[str, ...]:

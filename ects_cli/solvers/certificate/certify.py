@@ -13,6 +13,7 @@ from ...csr import group_rows
 from ...problems import QuotientProblems
 from ..box import bounding_boxes
 from ..kernels import over_listed
+from . import inner_numpy
 from .depth_bounds import (_depth_lp_kernel, _few_term_box, _few_terms, _inner_depth_kernel,
                            _problem_rows, _widen)
 from .ellipsoid import ellipsoid_bounds
@@ -457,10 +458,13 @@ def _inner_test(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
     ``_BEST_CASE_SLACK``) at the inner depth ranges of ``_inner_depth_kernel``, and that
     test's relative eigenvalue. A problem whose inner range reaches depth 0 is not decided
     here (the exact LPs say DEPTH_NOT_BOUNDED)."""
-    wl, wh = over_listed(_inner_depth_kernel, sub.offsets, (
-        sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
-        np.ascontiguousarray(delta, dtype=np.float64), problems.astype(np.int64)),
-        sliced=(7,), term_outputs=(0, 1))
+    if inner_numpy.runs_in_numpy(sub, problems) and not _inner_depth_kernel.signatures:
+        wl, wh = inner_numpy.inner_depths_exact(sub, xs, delta, problems)  # the same bits
+    else:
+        wl, wh = over_listed(_inner_depth_kernel, sub.offsets, (
+            sub.A, sub.a, sub.B, sub.b, sub.offsets, xs,
+            np.ascontiguousarray(delta, dtype=np.float64), problems.astype(np.int64)),
+            sliced=(7,), term_outputs=(0, 1))
     rows, off = group_rows(sub.offsets, problems)
     positive = np.minimum.reduceat(np.where(np.isfinite(wl[rows]), wl[rows], -1.0),
                                    off[:-1]) > 0
