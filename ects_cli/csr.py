@@ -37,6 +37,23 @@ def group_rows(offsets: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.
     return rows, new_off
 
 
+def length_batches(lengths: np.ndarray) -> list[np.ndarray]:
+    """Indices of the groups of the given (G,) lengths, batched by the length's power of
+    two (1, 2, 3-4, 5-8, ...): the numpy forms pad each batch to its longest group, so a
+    short group's work stays near its own length."""
+    batch = np.ceil(np.log2(np.maximum(np.asarray(lengths), 1))).astype(np.int64)
+    return [np.flatnonzero(batch == b) for b in np.unique(batch)]
+
+
+def padded_layout(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Groups laid out padded to the longest, (G, T): ``valid`` flags each group's own
+    positions and ``at`` holds their rows (row 0 at the padding, which ``valid`` masks)."""
+    lengths = np.diff(offsets)
+    T = int(lengths.max(initial=0))
+    valid = np.arange(T)[None, :] < lengths[:, None]
+    return valid, np.where(valid, offsets[:-1, None] + np.arange(T)[None, :], 0)
+
+
 def group_any(flags: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """(G,) bool: the group has at least one row where ``flags`` (rows,) holds (False if empty)."""
     counts = np.add.reduceat(np.asarray(flags, dtype=np.int64), offsets[:-1]) if flags.size \

@@ -8,7 +8,7 @@ the cache holds it (a larger model's run, ``--robust``, ``ects compile-kernels``
 row alternates fresh processes of three modes, every kernel in the cache first:
 
   * ``numpy``: both groups in their numpy forms (the path without the L2 polish's group,
-    ``loaded_if_cached`` adding nothing: a small model's path until the polish's group
+    ``LOADED_IF_CACHED`` empty: a small model's path until the polish's group
     joined it);
   * ``install``: the L2 polish's kernel, the linear start's numpy form (what the cache of
     a first run after an install holds: the README's second run);
@@ -57,7 +57,7 @@ from ects_cli import triangulate_model
 from ects_cli.solvers import compile as kernel_groups
 scene, mode = sys.argv[1], sys.argv[2]
 if mode in ("numpy", "install"):
-    kernel_groups.loaded_if_cached = lambda method, objective: ()
+    kernel_groups.LOADED_IF_CACHED = ()
 if mode == "numpy":
     path_groups = kernel_groups.triangulate_groups
     kernel_groups.triangulate_groups = lambda *a, **k: tuple(

@@ -156,8 +156,7 @@ def test_small_model_loads_the_linear_kernels_where_cached(monkeypatch):
     from ects_cli import triangulate_model
     from ects_cli.solvers import compile as kernel_groups
 
-    assert kernel_groups.loaded_if_cached("ects", "l2") == ("linear",)
-    assert kernel_groups.loaded_if_cached("dlt", "l2") == ("linear",)
+    assert kernel_groups.LOADED_IF_CACHED == ("linear",)
     own = triangulate_groups("ects", "l2", True, False, False, False, 2000)
     assert "polish_l2" in own and "linear" not in own
     assert "certificate_inner" not in own  # numpy on a small model (inner_numpy)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..csr import length_batches
 from ..problems import QuotientProblems
 
 #: calls of ``box.bounding_boxes`` whose LP batch holds at most this many entries
@@ -60,10 +61,7 @@ def boxes_exact(prob: QuotientProblems, x0: np.ndarray, delta: np.ndarray,
     Q, n = x0.shape
     lo, hi = np.empty((Q, n)), np.empty((Q, n))
     status = np.zeros(Q, dtype=np.int64)
-    # batches by the length's power of two (a few: 2, 3-4, 5-8, ... terms)
-    batch = np.ceil(np.log2(np.maximum(np.diff(prob.offsets), 1))).astype(np.int64)
-    for b in np.unique(batch):
-        part = np.flatnonzero(batch == b)
+    for part in length_batches(np.diff(prob.offsets)):
         sub = prob if part.size == Q else prob.subset(part)
         lo[part], hi[part], status[part] = _boxes_batch(sub, x0[part], delta[part],
                                                         fallback_radius[part], tol)

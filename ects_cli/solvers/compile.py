@@ -382,12 +382,6 @@ def start_early(groups: Iterable[str], workers: int | None = None) -> None:
 LOADED_IF_CACHED = ("linear",)
 
 
-def loaded_if_cached(method: str, objective: str) -> tuple[str, ...]:
-    """The ``LOADED_IF_CACHED`` groups that ``ects triangulate``'s path with these options
-    calls (the linear start, whatever the method and objective)."""
-    return LOADED_IF_CACHED
-
-
 def with_cached(groups: Iterable[str], extra: Iterable[str]) -> tuple[str, ...]:
     """``groups``, and those of ``extra`` that are in the cache. Loading the linear start's
     and the L2 polish's kernels adds some 40 ms to the compile/load time; compiled, they

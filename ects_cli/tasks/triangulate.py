@@ -264,7 +264,7 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
         The TriangulationResult record.
     """
     from ..camera import projection_table
-    from ..solvers.compile import (loaded_if_cached, on_demand_groups, prepare_kernels,
+    from ..solvers.compile import (LOADED_IF_CACHED, on_demand_groups, prepare_kernels,
                                    triangulate_groups, with_cached)
 
     o = options or TriangulateOptions()
@@ -280,7 +280,7 @@ def triangulate_model(model: str | os.PathLike | Scene, out: str | os.PathLike |
                                 min(compare_sample or scene.num_points, scene.num_points)
                                 if compare else 0)
     # and the kernels a small model would leave to their numpy forms, where cached
-    compile_s = prepare_kernels(with_cached(groups, loaded_if_cached(o.method, o.objective)),
+    compile_s = prepare_kernels(with_cached(groups, LOADED_IF_CACHED),
                                 progress, o.workers,
                                 on_demand=on_demand_groups(scene.num_observations))
     primary, sol = run_ects(scene, o, progress)

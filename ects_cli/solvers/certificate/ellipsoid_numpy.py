@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...csr import group_rows
+from ...csr import group_rows, length_batches, padded_layout
 from ...problems import QuotientProblems
 
 #: calls of ``ellipsoid.ellipsoid_bounds`` over at most this many padded terms (listed
@@ -45,10 +45,7 @@ def ellipsoid_exact(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray,
     xs, delta = np.asarray(xs, dtype=np.float64), np.asarray(delta, dtype=np.float64)
     _, off = group_rows(sub.offsets, problems)
     lo, hi = np.empty(int(off[-1])), np.empty(int(off[-1]))
-    # batches by the length's power of two (a few: 2, 3-4, 5-8, ... terms)
-    batch = np.ceil(np.log2(np.maximum(np.diff(off), 1))).astype(np.int64)
-    for b in np.unique(batch):
-        part = np.flatnonzero(batch == b)
+    for part in length_batches(np.diff(off)):
         at = group_rows(off, part)[0]
         lo[at], hi[at] = _ellipsoid_batch(sub, problems[part], xs[part], delta[part], wl, wh,
                                           slack, rules)
@@ -62,11 +59,8 @@ def _ellipsoid_batch(sub: QuotientProblems, problems: np.ndarray, xs: np.ndarray
     rounds, settled, max_condition = rules
     rows, off = group_rows(sub.offsets, problems)
     P, n = problems.size, sub.n
-    lengths = np.diff(off)
-    T = int(lengths.max(initial=0))
-    valid = np.arange(T)[None, :] < lengths[:, None]
-    at = rows[np.where(valid, off[:-1, None] + np.arange(T)[None, :], 0)] if rows.size \
-        else np.zeros((P, T), dtype=np.int64)
+    valid, at = padded_layout(off)
+    at = rows[at] if rows.size else at
     terms = (sub.A[at], sub.a[at], sub.B[at], sub.b[at])
     lo, hi = np.asarray(wl, dtype=np.float64)[at], np.asarray(wh, dtype=np.float64)[at]
     x = np.asarray(xs, dtype=np.float64)

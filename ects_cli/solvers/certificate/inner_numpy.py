@@ -7,7 +7,7 @@ too (``box_numpy._padded_rows``: ``box.polytope_rows_into``'s bits); each sum ov
 problem's terms or a row's coordinates is taken in the kernel's order from the kernel's
 start. The eigenvectors come from LAPACK's ``syevd`` in both forms (numba's
 ``np.linalg.eigh`` of one matrix, numpy's of the stack: the same bits,
-tests/test_kernels.py). numba's ``max(a, b)`` / ``min(a, b)`` keep ``a`` unless ``b``
+tests/test_inner_numpy.py). numba's ``max(a, b)`` / ``min(a, b)`` keep ``a`` unless ``b``
 compares greater / smaller. This module imports nothing of ``depth_bounds`` (which
 dispatches to it).
 """
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...csr import group_rows
+from ...csr import group_rows, length_batches, padded_layout
 from ...problems import QuotientProblems
 from ..box_numpy import _padded_rows
 
@@ -46,11 +46,8 @@ def inner_depths_exact(sub: QuotientProblems, xs: np.ndarray, delta: np.ndarray,
     w_lo, w_hi = np.full(sub.num_terms, np.nan), np.full(sub.num_terms, np.nan)
     if not problems.size:
         return w_lo, w_hi
-    lengths = np.diff(sub.offsets)[problems]
-    # batches by the length's power of two (a few: 2, 3-4, 5-8, ... terms)
-    batch = np.ceil(np.log2(np.maximum(lengths, 1))).astype(np.int64)
-    for b in np.unique(batch):
-        part = problems[batch == b]
+    for batch in length_batches(np.diff(sub.offsets)[problems]):
+        part = problems[batch]
         rows = group_rows(sub.offsets, part)[0]
         w_lo[rows], w_hi[rows] = _inner_batch(sub.subset(part), np.asarray(xs)[part],
                                               np.asarray(delta)[part])
@@ -62,10 +59,8 @@ def _inner_batch(prob: QuotientProblems, x: np.ndarray, delta: np.ndarray
     """``inner_depths_exact`` of every problem of ``prob`` (one batch): w_lo, w_hi over its
     terms, in their order."""
     P, n = x.shape
-    lengths = np.diff(prob.offsets)
-    T = int(lengths.max())
-    valid = np.arange(T)[None, :] < lengths[:, None]
-    at = np.where(valid, prob.offsets[:-1, None] + np.arange(T)[None, :], 0)
+    valid, at = padded_layout(prob.offsets)
+    T = valid.shape[1]
     A, B, b = prob.A[at], prob.B[at], prob.b[at]
     with np.errstate(all="ignore"):
         G, h, rows_ok = _padded_rows(prob, delta)
