@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 
 from .camera_numpy import BLOCK, observation_errors_numpy, project_numpy
+from .undistortion import _normalized_compiled
 
 #: parameters of the models implemented here in numpy
 NUMPY_MODELS = {
@@ -302,11 +303,11 @@ def _undistort_tables(scene, Kc: np.ndarray) -> tuple:
 def _normalized(scene, cam: np.ndarray, xy: np.ndarray, compiled: bool,
                 tables: tuple | None = None) -> np.ndarray:
     """``normalized_observations`` of the rows with cameras ``cam`` and pixels ``xy``: the
-    numpy models' rows by ``_normalized_kernel`` (``compiled``) or its numpy form (the same
+    numpy models' rows by ``_normalized_compiled`` (``compiled``) or its numpy form (the same
     bits); ``tables``: ``_undistort_tables`` (None: made here)."""
     is_np, Kinv, k = tables or _undistort_tables(scene, intrinsic_matrices(scene))
     if scene.num_cameras:
-        undistort = _normalized_kernel if compiled else _normalized_numpy
+        undistort = _normalized_compiled if compiled else _normalized_numpy
         out = undistort(np.ascontiguousarray(xy, dtype=np.float64),
                         np.ascontiguousarray(cam, dtype=np.int64), Kinv,
                         np.ascontiguousarray(k, dtype=np.float64), is_np, 20)
@@ -342,7 +343,7 @@ def _normalized_reference(scene, cam: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def _normalized_numpy(xy, cam, Kinv, k, is_np, iterations):
-    """``_normalized_kernel`` in numpy: K^-1 (x, y, 1) in the kernel's order, then
+    """``_normalized_compiled`` in numpy: K^-1 (x, y, 1) in the kernel's order, then
     ``_undistort_radial`` on the rows with distortion (the kernel's arithmetic and stopping
     rule: the same bits)."""
     every = bool(is_np.all())
@@ -365,76 +366,6 @@ def _normalized_numpy(xy, cam, Kinv, k, is_np, iterations):
         return xd
     out = np.full(xy.shape, np.nan)
     out[rows] = xd
-    return out
-
-
-@nb.njit(cache=True, inline="always")
-def _newton_radius(rd, ru, k1, k2):
-    """One Newton step of ``_undistort_radial`` on one row: (new ru, step)."""
-    r2 = ru * ru
-    f = ru * (1.0 + k1 * r2 + k2 * r2 * r2) - rd
-    df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
-    step = f / df if df > 0 else 0.0
-    return ru - step, step
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _normalized_kernel(xy, cam, Kinv, k, is_np, iterations):
-    """The numpy-model rows of ``_normalized``: K^-1 (x, y, 1), then ``_undistort_radial``
-    on the rows with distortion, compiled, with its very arithmetic and its stopping rule:
-    every distorted row of the call takes the same number of Newton steps (the first at
-    which all of them are converged), so the result is the numpy form's to the bit."""
-    B = xy.shape[0]
-    out = np.full((B, 2), np.nan)
-    rd = np.zeros(B)
-    ru = np.zeros(B)
-    steps = np.zeros(B, dtype=np.int64)
-    needs = np.zeros(B, dtype=np.bool_)
-    for m in range(B):
-        c = cam[m]
-        if not is_np[c]:
-            continue
-        x, y = xy[m, 0], xy[m, 1]
-        # numpy's einsum sums the three products in this order (checked bitwise)
-        out[m, 0] = (Kinv[c, 0, 0] * x + Kinv[c, 0, 2]) + Kinv[c, 0, 1] * y
-        out[m, 1] = (Kinv[c, 1, 0] * x + Kinv[c, 1, 2]) + Kinv[c, 1, 1] * y
-        if k[c, 0] == 0.0 and k[c, 1] == 0.0:
-            continue
-        needs[m] = True
-        rd[m] = np.hypot(out[m, 0], out[m, 1])
-        r = rd[m]
-        n = iterations
-        for it in range(iterations):
-            r, step = _newton_radius(rd[m], r, k[c, 0], k[c, 1])
-            if abs(step) <= 1e-15 * max(r, 1.0):
-                n = it + 1
-                break
-        ru[m] = r
-        steps[m] = n
-    total = 0
-    for m in range(B):
-        if needs[m] and steps[m] > total:
-            total = steps[m]
-    for m in range(B):
-        if not needs[m]:
-            continue
-        c = cam[m]
-        k1, k2 = k[c, 0], k[c, 1]
-        r = ru[m]
-        for _ in range(total - steps[m]):
-            r, step = _newton_radius(rd[m], r, k1, k2)
-            if step == 0.0:
-                break  # r is a fixed point: every later step is 0 and leaves it as it is
-        r2 = r * r
-        resid = abs(r * (1.0 + k1 * r2 + k2 * r2 * r2) - rd[m])
-        df = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2
-        if df <= 0 or resid > 1e-10 * max(rd[m], 1.0) or r < 0:
-            out[m, 0] = np.nan
-            out[m, 1] = np.nan
-            continue
-        scale = r / rd[m] if rd[m] > 0 else 1.0
-        out[m, 0] *= scale
-        out[m, 1] *= scale
     return out
 
 

@@ -141,6 +141,7 @@ import json, sys, time
 import numpy as np
 from ects_cli import camera as c
 from ects_cli import camera_numpy as cn
+from ects_cli import undistortion as u
 rng = np.random.default_rng(0)
 I = 200
 R = np.stack([np.eye(3)] * I) + 0.01 * rng.normal(size=(I, 3, 3))
@@ -169,13 +170,13 @@ for M in [int(v) for v in sys.argv[1].split(",")]:
     a = (R, t, table, img_cam, image)
     if not rows:
         c._project_kernel(*a, xyz); c._observation_errors_kernel(*a, track, pts, xy)
-        undistort(c._normalized_kernel, xy, image)
+        undistort(u._normalized_compiled, xy, image)
     rows.append({"observations": M,
                  "project": [median(lambda: c._project_kernel(*a, xyz)),
                              median(lambda: cn.project_numpy(*a, xyz))],
                  "errors": [median(lambda: c._observation_errors_kernel(*a, track, pts, xy)),
                             median(lambda: cn.observation_errors_numpy(*a, track, pts, xy))],
-                 "undistort": [median(lambda: undistort(c._normalized_kernel, xy, image)),
+                 "undistort": [median(lambda: undistort(u._normalized_compiled, xy, image)),
                                median(lambda: undistort(c._normalized_numpy, xy, image))]})
 json.dump({"rows": rows, "compiled_from": c.COMPILED_FROM}, sys.stdout)
 """

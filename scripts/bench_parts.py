@@ -38,6 +38,7 @@ from ects_cli.solvers import compile as kernel_groups  # noqa: E402
 from ects_cli.solvers import kernels  # noqa: E402
 from ects_cli.tasks import tracks  # noqa: E402
 from ects_cli.tasks.triangulate import TriangulateOptions, triangulate_tracks  # noqa: E402
+from ects_cli.threads import thread_pool  # noqa: E402
 
 
 def _timed_parts(log: dict, serial: bool):
@@ -54,7 +55,7 @@ def _timed_parts(log: dict, serial: bool):
         if serial:
             out = [one(p) for p in parts]
         else:
-            pool = kernels._thread_pool()
+            pool = thread_pool()
             out = [f.result() for f in [pool.submit(one, p) for p in parts]]
         log["done"] = time.perf_counter()
         return out

@@ -364,10 +364,10 @@ def test_kernels_load_starts_numba_threading_layer():
             "from ects_cli.solvers.compile import prepare_kernels\n"
             "before = p._is_initialized\n"
             "import threading\n"
-            "from ects_cli.solvers.kernels import _pool_threads\n"
+            "from ects_cli.threads import pool_threads\n"
             "prepare_kernels([])\n"
             "up = sum(t.name.startswith('ects-kernel') for t in threading.enumerate())\n"
-            "print(before, p._is_initialized, up == (_pool_threads() if _pool_threads() > 1 "
+            "print(before, p._is_initialized, up == (pool_threads() if pool_threads() > 1 "
             "else 0))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, check=True)

@@ -446,6 +446,14 @@ def test_undistortion_kernel_equals_numpy_to_the_bit(name):
         assert np.array_equal(small, got, equal_nan=True)
     if name == "ring":
         assert np.isnan(got).any() and np.isfinite(got).any()
+        # above SPLIT_FROM rows the kernel's two passes share the threads: the same bits
+        # on one thread as on two
+        from ects_cli.solvers import numba_threads
+        from ects_cli.undistortion import SPLIT_FROM
+        assert xy.shape[0] >= SPLIT_FROM
+        for threads in (1, 2):
+            with numba_threads(threads):
+                assert np.array_equal(_normalized(scene, cam, xy, True), got, equal_nan=True)
 
 
 def test_projection_kernel_equals_the_numpy_form():

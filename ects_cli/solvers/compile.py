@@ -48,8 +48,8 @@ COMPILE_STAGE = "compiling kernels, first run after install"
 GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "linear": (("problems.triangulation", "_gather_kernel"), ("solvers.linear", "_linear_kernel"),
                ("problems.quotient", "min_depths")),
-    "camera": (("camera", "_normalized_kernel"), ("camera", "_project_kernel"),
-               ("camera", "_observation_errors_kernel")),
+    "camera": (("undistortion", "_normalized_kernel"), ("undistortion", "_normalized_finish"),
+               ("camera", "_project_kernel"), ("camera", "_observation_errors_kernel")),
     "polish_l2": (("solvers.local", "_lm_kernel"),),
     "certificate_state": (("solvers.certificate.rounding", "_point_state_kernel"),),
     "certificate_pair": (("solvers.certificate.depth_bounds", "_pair_depth_kernel"),),
@@ -120,10 +120,11 @@ def warm_group(name: str) -> None:
         _linear_kernel(prob.A, prob.a, prob.B, prob.b, prob.offsets, 2)
         min_depths(prob.B, prob.b, prob.offsets, x0)
     elif name == "camera":
-        from ..camera import _normalized_kernel, _observation_errors_kernel, _project_kernel
+        from ..camera import _observation_errors_kernel, _project_kernel
+        from ..undistortion import _normalized_compiled
         table = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.0]])
-        _normalized_kernel(uv[:1].copy(), one, np.eye(3)[None].copy(), np.array([[0.1, 0.0]]),
-                           np.ones(1, dtype=bool), 2)
+        _normalized_compiled(uv[:1].copy(), one, np.eye(3)[None].copy(),
+                             np.array([[0.1, 0.0]]), np.ones(1, dtype=bool), 2)
         _project_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one, x0.copy())
         _observation_errors_kernel(np.eye(3)[None].copy(), np.zeros((1, 3)), table, one, one,
                                    one, x0.copy(), uv[:1].copy())
@@ -355,7 +356,7 @@ def _start_threading_layer() -> None:
     method's reported time."""
     import numba
 
-    from .kernels import start_threads
+    from ..threads import start_threads
 
     numba.get_num_threads()
     start_threads()

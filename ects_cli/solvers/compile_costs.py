@@ -25,7 +25,7 @@ GROUP_COMPILE_CPU_S: dict[str, float] = {
 #: the kernels (file.function) each group compiles, its callees included
 GROUP_CALLEES: dict[str, tuple[str, ...]] = {
     'linear': ('kernels.cholesky_pivot_solve', 'kernels.cholesky_pivot_solve_into', 'kernels.costs', 'linear._linear_kernel', 'linear._weighted_solve', 'quotient.min_depths', 'triangulation._gather_kernel'),
-    'camera': ('camera._normalized_kernel', 'camera._observation_errors_kernel', 'camera._project_kernel'),
+    'camera': ('camera._observation_errors_kernel', 'camera._project_kernel', 'undistortion._normalized_finish', 'undistortion._normalized_kernel'),
     'polish_l2': ('kernels.cholesky_pivot_solve_into', 'kernels.costs', 'kernels.marquardt_damped', 'kernels.residual_jacobian', 'local._lm_kernel', 'local._normal_equations', 'local.clear_normal_equations', 'local.predicted_gain'),
     'certificate_state': ('rounding._point_state_kernel',),
     'certificate_pair': ('depth_bounds._clip_edges', 'depth_bounds._pair_bounded', 'depth_bounds._pair_depth_kernel'),

@@ -11,13 +11,12 @@ over workers or threads.
 
 from __future__ import annotations
 
-import itertools
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable, Sequence
 
 import numba as nb
 import numpy as np
+
+from ..threads import shared_among_threads
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -207,8 +206,6 @@ _MIN_CHUNK = 1024
 #: terms per chunk at least, where a caller gives the terms (long tracks: few problems,
 #: each of much work, are cut as finely as many short ones)
 _MIN_CHUNK_TERMS = 16384
-_POOL: ThreadPoolExecutor | None = None
-_POOL_LOCK = threading.Lock()
 
 
 #: ``hook(kernel)`` before a batched kernel's first call in this process, while it has no
@@ -231,41 +228,6 @@ def _before_call(kernel: Any) -> None:
         _LOADED.add(kernel)
     else:
         hook(kernel)
-
-
-def _pool_threads() -> int:
-    return max(1, nb.config.NUMBA_NUM_THREADS)
-
-
-def _thread_pool() -> ThreadPoolExecutor:
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = ThreadPoolExecutor(max_workers=_pool_threads(),
-                                       thread_name_prefix="ects-kernel")
-        return _POOL
-
-
-class _Threads:
-    """Whether ``start_threads`` has started the pool's threads (once a process)."""
-
-    started = False
-
-
-def start_threads() -> None:
-    """Start every thread of the pool now, once (``ThreadPoolExecutor`` starts them one
-    submit at a time): each waits at a barrier until all are up. ``compile.prepare_kernels``
-    calls this with the kernels' load, so that no solve pays the threads' start."""
-    n = _pool_threads()
-    if _Threads.started or n <= 1:
-        return
-    _Threads.started = True
-    barrier = threading.Barrier(n)
-    for f in [_thread_pool().submit(barrier.wait, 1.0) for _ in range(n)]:
-        try:
-            f.result()
-        except threading.BrokenBarrierError:
-            pass  # a thread busy elsewhere: the pool starts the rest at a solve
 
 
 def chunk_bounds(count: int, terms: int = 0) -> np.ndarray:
@@ -291,33 +253,8 @@ def over_chunks(count: int, call: Callable[[int, int], Any], terms: int = 0) -> 
     bounds = chunk_bounds(count, terms).tolist()
     if len(bounds) <= 2:
         return [call(0, count)]
-    return _shared_among_threads(len(bounds) - 1,
+    return shared_among_threads(len(bounds) - 1,
                                  lambda k: call(bounds[k], bounds[k + 1]))
-
-
-def _shared_among_threads(count: int, work: Callable[[int], Any]) -> list[Any]:
-    """``work(k)`` for k in range(count), taken in turn by this thread and helpers on the
-    pool (one fewer than the threads allowed); the results in k order. The calling thread
-    works too rather than waiting: on two cores, handing every chunk to the pool and
-    blocking cost a thread's wake-up per call and left one core to the waiting thread
-    (a 1000-track certificate took longer on two threads than on one)."""
-    results: list[Any] = [None] * count
-    taken = itertools.count()  # next() on it is atomic under the GIL
-
-    def take_until_done() -> None:
-        while (k := next(taken)) < count:
-            results[k] = work(k)
-
-    helpers = min(nb.get_num_threads(), count) - 1
-    futures = [_thread_pool().submit(take_until_done) for _ in range(helpers)]
-    try:
-        take_until_done()
-    finally:
-        for f in futures:  # every helper done (or failed) before a result or an error
-            f.exception()
-    for f in futures:
-        f.result()
-    return results
 
 
 def _alone(call: Callable[[Any], Any], part: Any) -> Any:
@@ -338,7 +275,7 @@ def over_parts(call: Callable[[Any], Any], parts: Sequence[Any]) -> list[Any]:
     kernels of one part run beside the kernels of another, not in series with them."""
     if len(parts) <= 1:
         return [call(p) for p in parts]
-    return _shared_among_threads(len(parts), lambda k: _alone(call, parts[k]))
+    return shared_among_threads(len(parts), lambda k: _alone(call, parts[k]))
 
 
 def concat_parts(parts: list[Any]) -> Any:

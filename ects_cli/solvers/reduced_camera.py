@@ -358,7 +358,7 @@ def assemble(JX: np.ndarray, Jt: np.ndarray, image: np.ndarray, track: np.ndarra
     """The reduced camera system of Jacobian rows ``JX``, ``Jt`` (M, k, 3) (observations
     CSR by track) with Marquardt damping ``lam`` (``lam * diag`` added to U and V); None
     where a damped point block is not positive definite."""
-    from .kernels import _thread_pool
+    from ..threads import thread_pool
 
     M = JX.shape[0]
     P = offsets.shape[0] - 1
@@ -385,7 +385,7 @@ def assemble(JX: np.ndarray, Jt: np.ndarray, image: np.ndarray, track: np.ndarra
     if nchunk == 1:
         parts = [part(0)]
     else:
-        parts = list(_thread_pool().map(part, range(nchunk)))
+        parts = list(thread_pool().map(part, range(nchunk)))
     if not all(ok for _, _, ok in parts):
         return None
     S, dU = parts[0][0], parts[0][1]

@@ -326,7 +326,7 @@ def triangulate_tracks(scene: Scene, options: TriangulateOptions | None = None,
     seed_ids = np.arange(scene.num_points, dtype=np.int64) if track_ids is None \
         else np.asarray(track_ids, dtype=np.int64)
     timings = {k: 0.0 for k in ("undistort", "linear", "box", "ects", "polish")}
-    with stage(timings, "undistort"):
+    with numba_threads(o.workers), stage(timings, "undistort"):  # on the threads too
         ideal = ideal_tracks(scene)
     est_options = o.estimation()
     run = _Tracks.start(scene, _start_reasons(scene, ideal.counts), est_options, o.robust,
