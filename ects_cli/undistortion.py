@@ -83,8 +83,8 @@ def _normalized_finish(cam, k, out, rd, ru, steps, needs, total, r0, r1):
         out[m, 1] *= scale
 
 
-#: rows from which ``_normalized_compiled`` shares its passes among the threads (below,
-#: a thread's hand-off costs more than half the rows' undistortion)
+#: rows from which ``_normalized_compiled`` shares its passes among the threads; fewer
+#: (the short last block of a large call, a kernel group's warm-up) take one pass here
 SPLIT_FROM = 1 << 14
 
 

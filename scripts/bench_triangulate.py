@@ -386,10 +386,12 @@ def main() -> None:
                     help="only the long-track scenes (docs/bench_long_tracks.md)")
     ap.add_argument("--out", default=str(REPO / "docs"))
     args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)  # before the minutes of measuring, not after
     if args.long_tracks:
         from ects_cli.solvers import warm_up
         warm_up()
-        write_long_tracks(long_track_rows(args.repeats), args.repeats, Path(args.out))
+        write_long_tracks(long_track_rows(args.repeats), args.repeats, out)
         return
 
     from ects_cli.metrics import reprojection_stats
@@ -467,8 +469,6 @@ def main() -> None:
             "kernel_compile_or_load_s": compile_s, "date": time.strftime("%Y-%m-%d"),
             "command": "python scripts/bench_triangulate.py" + (" --quick" if args.quick else "")
             + f" --repeats {args.repeats}"}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "bench_triangulate.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     lines = [
         "# Triangulation benchmark", "",
