@@ -42,8 +42,9 @@ from ..problems import QuotientProblems
 from .ects_numpy import LADDER as _LADDER
 from .ects_numpy import ects_search_numpy
 from .chunks import PROBLEM_BLOCK as _BLOCK
-from .kernels import (cholesky_pivot_solve_into, costs, over_problems, rng_normal, rng_seed,
-                      rng_uniform, term_depth, term_numerator)
+from .ects_gradients import _newton_solve, _view_gradients
+from .kernels import costs, over_problems, rng_normal, rng_seed, rng_uniform, term_depth, \
+    term_numerator
 
 
 @dataclass
@@ -207,66 +208,6 @@ def _consider(z, y, fy, lo, hi, half, tabu, ntabu, tabu_radius, A, a, B, b, use_
         y[:] = z
         return fz, 1
     return fy, 1
-
-
-@nb.njit(cache=True)
-def _view_gradients(A, a, B, b, x, fview, grads, gsum, g, newton, H, hg, jrow):
-    """One pass over the terms at x: f_i into ``fview``, its gradient into ``grads[i]``
-    and their sum into ``gsum`` (``kernels.term_cost_and_gradient``'s arithmetic), and,
-    where ``newton``, the Gauss-Newton sums H = J^T J and ``hg`` = J^T r, view by view
-    (the order ``ects_numpy`` reproduces): the search's gradients and its Newton step
-    share each term's depth and residuals. Returns whether the Newton sums are complete
-    (False: not asked for, or a term behind a camera, where there is no Newton step)."""
-    N = A.shape[0]
-    n = A.shape[2]
-    for k in range(n):
-        gsum[k] = 0.0
-        if newton:
-            hg[k] = 0.0
-            for m in range(n):
-                H[k, m] = 0.0
-    ok = newton
-    for i in range(N):
-        d = term_depth(B, b, x, i)
-        for k in range(n):
-            g[k] = 0.0
-        if not d > 0.0:
-            fview[i] = np.inf
-            ok = False
-        else:
-            f = 0.0
-            for j in range(2):
-                r = term_numerator(A, a, x, i, j) / d
-                f += r * r
-                for k in range(n):
-                    t = A[i, j, k] - r * B[i, k]
-                    g[k] += 2.0 * r * t / d
-                    jrow[k] = t / d
-                if ok:
-                    for k in range(n):
-                        hg[k] += jrow[k] * r
-                        for m in range(n):
-                            H[k, m] += jrow[k] * jrow[m]
-            fview[i] = f
-        for k in range(n):
-            grads[i, k] = g[k]
-            gsum[k] += g[k]
-    return ok
-
-
-@nb.njit(cache=True)
-def _newton_solve(H, hg, step, L, y):
-    """The Gauss-Newton step of the sums ``_view_gradients`` left in H and ``hg``, into
-    ``step``: (H + 1e-12 tr(H) / n I) step = -hg (H and ``hg`` changed in place), solved
-    with the scratch L (n, n) and y (n,): no allocation an iteration."""
-    n = H.shape[0]
-    tr = 0.0
-    for k in range(n):
-        tr += H[k, k]
-    for k in range(n):
-        H[k, k] += 1e-12 * tr / n
-        hg[k] = -hg[k]
-    return cholesky_pivot_solve_into(H, hg, step, L, y) >= 0.0
 
 
 @nb.njit(cache=True, nogil=True)

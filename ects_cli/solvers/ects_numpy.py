@@ -187,7 +187,7 @@ class _Terms:
 
     def gauss_newton_steps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The Gauss-Newton step of E at x (Q, n) per problem and whether it exists
-        (``ects._view_gradients`` and ``ects._newton_solve``: same sums, same Cholesky,
+        (``ects_gradients._view_gradients`` and ``_newton_solve``: same sums, same Cholesky,
         same ridge)."""
         Q, n = x.shape
         H = np.zeros((Q, n, n))

@@ -13,28 +13,42 @@ import numpy as np
 
 from .chunks import PROBLEM_BLOCK as _BLOCK
 from .kernels import cholesky_pivot_solve_into, concat_parts, marquardt_damped, over_chunks
-from .local import (CONVERGED_FTOL, LM_MAX_DAMPING, LmStop, clear_normal_equations,
-                    damping_after_accept, lm_scratch, predicted_gain)
-from .opencv_projection import project_full
+from .local import (CONVERGED_FTOL, LM_MAX_DAMPING, LmStop, damping_after_accept, lm_scratch,
+                    predicted_gain)
+from .opencv_projection import projected
 
 
 @nb.njit(cache=True)
-def _full_cost(R, t, cam, img, xy, X, s, e, uv, J, H, g):
+def _full_cost(R, t, cam, img, xy, X, s, e, H, g):
     """The reprojection cost of track s..e at X, and (written into H, g) the Gauss-Newton
     J^T J and -J^T r there: one projection pass serves the step's test and, when the step
-    is taken, the next iteration's normal equations."""
+    is taken, the next iteration's normal equations. The sums run on scalars (H's
+    entries a, b and b, a are the same products: one sum for both)."""
     f = 0.0
-    clear_normal_equations(H, g)
+    X0, X1, X2 = X[0], X[1], X[2]
+    g0 = g1 = g2 = 0.0
+    h00 = h01 = h02 = h11 = h12 = h22 = 0.0
     for m in range(s, e):
-        if not project_full(R[img[m]], t[img[m]], cam[img[m]], X, uv, J):
+        k = img[m]
+        front, u, v, J00, J01, J02, J10, J11, J12 = projected(R[k], t[k], cam[k], X0, X1, X2)
+        if not front:
             return np.inf
-        du = uv[0] - xy[m, 0]
-        dv = uv[1] - xy[m, 1]
+        du = u - xy[m, 0]
+        dv = v - xy[m, 1]
         f += du * du + dv * dv
-        for a in range(3):
-            g[a] -= J[0, a] * du + J[1, a] * dv
-            for b in range(3):
-                H[a, b] += J[0, a] * J[0, b] + J[1, a] * J[1, b]
+        g0 -= J00 * du + J10 * dv
+        g1 -= J01 * du + J11 * dv
+        g2 -= J02 * du + J12 * dv
+        h00 += J00 * J00 + J10 * J10
+        h01 += J00 * J01 + J10 * J11
+        h02 += J00 * J02 + J10 * J12
+        h11 += J01 * J01 + J11 * J11
+        h12 += J01 * J02 + J11 * J12
+        h22 += J02 * J02 + J12 * J12
+    g[0], g[1], g[2] = g0, g1, g2
+    H[0, 0], H[0, 1], H[0, 2] = h00, h01, h02
+    H[1, 0], H[1, 1], H[1, 2] = h01, h11, h12
+    H[2, 0], H[2, 1], H[2, 2] = h02, h12, h22
     return f
 
 
@@ -44,23 +58,20 @@ def _full_lm_kernel(R, t, cam, img, xy, offsets, X0, max_iter, ftol):
     X = X0.copy()
     fout = np.empty(Q)
     for blk in range((Q + _BLOCK - 1) // _BLOCK):
-        uv = np.empty(2)
-        J = np.empty((2, 3))
         H, g, Hz, gz, Hd, dx = lm_scratch(3)
         z = np.empty(3)
         chol = np.empty((4, 3))  # the Cholesky factor's rows 0-2 and its solve's row 3
         for q in range(blk * _BLOCK, min(Q, (blk + 1) * _BLOCK)):
             fout[q] = _full_lm_one(R, t, cam, img, xy, offsets[q], offsets[q + 1], X[q],
-                                   max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z, chol)
+                                   max_iter, ftol, H, g, Hz, gz, Hd, dx, z, chol)
     return X, fout
 
 
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
-def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, gz, Hd, dx, z,
-                 chol):
+def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, H, g, Hz, gz, Hd, dx, z, chol):
     """``_full_lm_kernel`` of the track of observations s..e-1 from x (updated in place);
     returns its cost. The arrays after ftol are scratch."""
-    f = _full_cost(R, t, cam, img, xy, x, s, e, uv, J, H, g)
+    f = _full_cost(R, t, cam, img, xy, x, s, e, H, g)
     lam = 1e-3
     df = 0.0
     f_old = f
@@ -78,7 +89,7 @@ def _full_lm_one(R, t, cam, img, xy, s, e, x, max_iter, ftol, uv, J, H, g, Hz, g
                     return f
                 for a in range(3):
                     z[a] = x[a] + dx[a]
-                fz = _full_cost(R, t, cam, img, xy, z, s, e, uv, J, Hz, gz)
+                fz = _full_cost(R, t, cam, img, xy, z, s, e, Hz, gz)
                 if fz <= f:
                     df = f - fz
                     f_old = f

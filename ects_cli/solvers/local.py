@@ -58,6 +58,9 @@ def _normal_equations(r, J, H, g):
     """H = J^T J and g = J^T r into the buffers, row by row (no allocation: this runs
     once per LM iteration of every track)."""
     m, n = J.shape
+    if n == 3:
+        _normal_equations3(r, J, H, g)
+        return
     clear_normal_equations(H, g)
     for row in range(m):
         rr = r[row]
@@ -69,6 +72,29 @@ def _normal_equations(r, J, H, g):
     for k in range(n):
         for l in range(k):
             H[l, k] = H[k, l]
+
+
+@nb.njit(cache=True, inline="always")
+def _normal_equations3(r, J, H, g):
+    """``_normal_equations`` of a point (n = 3): the same sums, on scalars."""
+    g0 = g1 = g2 = 0.0
+    h00 = h10 = h11 = h20 = h21 = h22 = 0.0
+    for row in range(J.shape[0]):
+        rr = r[row]
+        j0, j1, j2 = J[row, 0], J[row, 1], J[row, 2]
+        g0 += j0 * rr
+        h00 += j0 * j0
+        g1 += j1 * rr
+        h10 += j1 * j0
+        h11 += j1 * j1
+        g2 += j2 * rr
+        h20 += j2 * j0
+        h21 += j2 * j1
+        h22 += j2 * j2
+    g[0], g[1], g[2] = g0, g1, g2
+    H[0, 0], H[0, 1], H[0, 2] = h00, h10, h20
+    H[1, 0], H[1, 1], H[1, 2] = h10, h11, h21
+    H[2, 0], H[2, 1], H[2, 2] = h20, h21, h22
 
 
 @nb.njit(cache=True, inline="always")

@@ -53,8 +53,9 @@ from .depth_bounds import (_PAIR_BLOCK, _PAIR_CLIP_SLACK, _clip_edges,  # noqa: 
 from .outer_polytope import (_depth_metric, _depth_range, _oriented_depth_kernel,  # noqa: F401
                              _spread_terms, _support_rows)
 from .hessian import (_hessian_test, _hessian_test_numpy, _hessian_test_of,  # noqa: F401
-                      _interval_vertex_kernel, _interval_vertex_one, _rotate_columns,
-                      _stationary, _symmetric_eig, _vertex_one, _vertex_test_listed)
+                      _interval_vertex_kernel, _interval_vertex_one, _stationary,
+                      _vertex_one, _vertex_test_listed)
+from .jacobi import _rotate_columns, _symmetric_eig  # noqa: F401
 from .rounding import (_UNIT, _affine_row, _cost_checkable, _cost_error,  # noqa: F401
                        _covering_delta, _error_bounds, _gamma, _point_state,
                        _point_state_kernel, _rounding_bounds, _two_prod, _two_sum)

@@ -21,7 +21,7 @@ from ..box import KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _problem_rows
 from .ellipsoid_numpy import ellipsoid_exact, runs_in_numpy
-from .hessian import _symmetric_eig
+from .jacobi import _symmetric_eig
 
 #: rounds of (ellipsoid from w_max, bounds from the ellipsoid) at most
 ROUNDS = 6
@@ -98,23 +98,8 @@ def _problem_rounds(A, a, B, b, xq, s, e, delta_q, rules, lo, hi, scratch, n):
     Q, V, lam, g, yc, Vg, z = scratch
     d2 = delta_q * delta_q
     for _ in range(rounds):
-        # Q = sum A_i'A_i / w_max^2, g = sum A_i'(u, v)_i(x) / w_max^2, F0 = F(x)
-        for k in range(n):
-            g[k] = 0.0
-            for m in range(n):
-                Q[k, m] = 0.0
-        F0 = 0.0
-        for i in range(s, e):
-            om = 1.0 / (hi[i] * hi[i])
-            for j in range(2):
-                u = a[i, j]
-                for k in range(n):
-                    u += A[i, j, k] * xq[k]
-                F0 += om * u * u
-                for k in range(n):
-                    g[k] += om * A[i, j, k] * u
-                    for m in range(n):
-                        Q[k, m] += om * A[i, j, k] * A[i, j, m]
+        F0 = _quadratic3(A, a, xq, s, e, hi, Q, g) if n == 3 else \
+            _quadratic(A, a, xq, s, e, hi, Q, g, n)
         _symmetric_eig(Q, lam, V)
         if not (lam[0] > 0.0 and lam[0] * max_condition > lam[n - 1]):
             break
@@ -135,6 +120,66 @@ def _problem_rounds(A, a, B, b, xq, s, e, delta_q, rules, lo, hi, scratch, n):
         if not _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled,
                                  n):
             break
+
+
+@nb.njit(cache=True, inline="always")
+def _quadratic(A, a, xq, s, e, hi, Q, g, n):
+    """Q = sum A_i'A_i / w_max^2 and g = sum A_i'(u, v)_i(x) / w_max^2 of terms s..e-1 into
+    Q, g; returns F0 = F(x)."""
+    for k in range(n):
+        g[k] = 0.0
+        for m in range(n):
+            Q[k, m] = 0.0
+    F0 = 0.0
+    for i in range(s, e):
+        om = 1.0 / (hi[i] * hi[i])
+        for j in range(2):
+            u = a[i, j]
+            for k in range(n):
+                u += A[i, j, k] * xq[k]
+            F0 += om * u * u
+            for k in range(n):
+                g[k] += om * A[i, j, k] * u
+                for m in range(n):
+                    Q[k, m] += om * A[i, j, k] * A[i, j, m]
+    return F0
+
+
+@nb.njit(cache=True, inline="always")
+def _quadratic3(A, a, xq, s, e, hi, Q, g):
+    """``_quadratic`` of a point (n = 3), its sums on scalars in the same order (the same
+    bits, without a store to Q or g a term)."""
+    x0, x1, x2 = xq[0], xq[1], xq[2]
+    g0 = g1 = g2 = 0.0
+    q00 = q01 = q02 = q10 = q11 = q12 = q20 = q21 = q22 = 0.0
+    F0 = 0.0
+    for i in range(s, e):
+        om = 1.0 / (hi[i] * hi[i])
+        for j in range(2):
+            a0, a1, a2 = A[i, j, 0], A[i, j, 1], A[i, j, 2]
+            u = a[i, j]
+            u += a0 * x0
+            u += a1 * x1
+            u += a2 * x2
+            F0 += om * u * u
+            o0, o1, o2 = om * a0, om * a1, om * a2
+            g0 += o0 * u
+            q00 += o0 * a0
+            q01 += o0 * a1
+            q02 += o0 * a2
+            g1 += o1 * u
+            q10 += o1 * a0
+            q11 += o1 * a1
+            q12 += o1 * a2
+            g2 += o2 * u
+            q20 += o2 * a0
+            q21 += o2 * a1
+            q22 += o2 * a2
+    Q[0, 0], Q[0, 1], Q[0, 2] = q00, q01, q02
+    Q[1, 0], Q[1, 1], Q[1, 2] = q10, q11, q12
+    Q[2, 0], Q[2, 1], Q[2, 2] = q20, q21, q22
+    g[0], g[1], g[2] = g0, g1, g2
+    return F0
 
 
 @nb.njit(cache=True, inline="always")  # one caller

@@ -4,7 +4,7 @@ Dinosaur's default path about a thousand tracks).
 
 The listed problems' terms are laid out padded to the longest (P, T); each sum over a
 problem's terms is taken term position by term position (a problem's own terms only), in
-the kernel's order, and the Jacobi eigensolver (``hessian._symmetric_eig``) runs over
+the kernel's order, and the Jacobi eigensolver (``jacobi._symmetric_eig``) runs over
 every problem's matrix at once, each problem's sweeps and rotations where the kernel's
 would run (its own convergence test, its zero entries skipped). numba's ``max(a, b)`` /
 ``min(a, b)`` keep ``a`` unless ``b`` compares greater / smaller. This module imports
@@ -22,7 +22,7 @@ from ...problems import QuotientProblems
 #: problems x their longest) run here unless the kernel is loaded; the Dinosaur's
 #: default path asks for 993 tracks of at most 14 views (about 14 k)
 ELLIPSOID_NUMPY_MAX_TERMS = 1 << 16
-#: the Jacobi solver's sweeps at most and its convergence test (``hessian._symmetric_eig``)
+#: the Jacobi solver's sweeps at most and its convergence test (``jacobi._symmetric_eig``)
 _SWEEPS = 60
 _OFF_RTOL = 1e-34
 
@@ -151,7 +151,7 @@ def _term_ranges(terms, x: np.ndarray, eig: tuple[np.ndarray, np.ndarray], yc: n
 
 
 def _symmetric_eig(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``hessian._symmetric_eig`` of each (n, n) matrix of M (P of them): eigenvalues
+    """``jacobi._symmetric_eig`` of each (n, n) matrix of M (P of them): eigenvalues
     ascending (P, n) and eigenvectors (columns, P x n x n), by the kernel's cyclic Jacobi
     rotations, each problem's sweeps ending at its own convergence."""
     M = M.copy()

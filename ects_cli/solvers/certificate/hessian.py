@@ -1,5 +1,5 @@
 """The Hessian test of the certificate (steps 3 to 5): the plain and vertex forms, the
-fused interval-and-vertex kernel, a Jacobi eigensolver, and the gap bound."""
+fused interval-and-vertex kernel, and the gap bound (the eigensolver: ``jacobi``)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import numpy as np
 
 from ...csr import group_rows
 from ...problems import QuotientProblems
-from ..box import CALLEE, KERNEL
+from ..box import KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _PAIR_BLOCK, _problem_rows
+from .jacobi import _symmetric_eig
 from .result import CertificateOptions
 
 
@@ -47,89 +48,26 @@ def _hessian_test(prob: QuotientProblems, delta: np.ndarray, w_lo: np.ndarray,
     return _hessian_test_numpy(prob, delta, w_lo, w_hi, form)
 
 
-@nb.njit(cache=True, inline="always")
-def _rotate_columns(X, p, q, c, sn):
-    """Columns p, q of X times the Jacobi rotation [[c, sn], [-sn, c]]."""
-    for k in range(X.shape[0]):
-        xkp = X[k, p]
-        xkq = X[k, q]
-        X[k, p] = c * xkp - sn * xkq
-        X[k, q] = sn * xkp + c * xkq
-
-
-@nb.njit(**CALLEE)
-def _symmetric_eig(M, lam, V):
-    """Eigenvalues (ascending, into ``lam``) and eigenvectors (columns of ``V``) of the small
-    symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
-    per problem (numba's eigh costs microseconds of overhead per 3x3), and as accurate."""
-    n = M.shape[0]
-    for i in range(n):
-        for j in range(n):
-            V[i, j] = 1.0 if i == j else 0.0
-    for _sweep in range(60):
-        off = 0.0
-        diag = 0.0
-        for p in range(n):
-            diag += M[p, p] * M[p, p]
-            for q in range(p + 1, n):
-                off += M[p, q] * M[p, q]
-        if not off > 1e-34 * diag:
-            break
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                apq = M[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
-                if abs(theta) > 1e150:
-                    t = 0.5 / theta
-                else:
-                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                    if theta < 0.0:
-                        t = -t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * c
-                _rotate_columns(M, p, q, c, sn)
-                for k in range(n):
-                    mpk = M[p, k]
-                    mqk = M[q, k]
-                    M[p, k] = c * mpk - sn * mqk
-                    M[q, k] = sn * mpk + c * mqk
-                M[p, q] = 0.0
-                M[q, p] = 0.0
-                _rotate_columns(V, p, q, c, sn)
-    for i in range(n):
-        lam[i] = M[i, i]
-    # ascending, with their vectors (insertion sort: n is small)
-    for i in range(1, n):
-        j = i
-        while j > 0 and lam[j - 1] > lam[j]:
-            tmp = lam[j - 1]
-            lam[j - 1] = lam[j]
-            lam[j] = tmp
-            for k in range(n):
-                tmp = V[k, j - 1]
-                V[k, j - 1] = V[k, j]
-                V[k, j] = tmp
-            j -= 1
-
-
 @nb.njit(cache=True, inline="always")  # the interval kernel, its other caller, is on demand
 def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     """The vertex test of one problem (terms s..e): (relative smallest eigenvalue, smallest
     eigenvalue of M), (-inf, 0) where M is not positive definite or a value is not finite.
-    M, V (n, n) and lam (n,) are scratch."""
+    M, V (n, n) and lam (n,) are scratch. A point (n = 3) sums on scalars, each sum the
+    loop's in its order: the same bits, without a store to M or a load of V a term."""
     n = A.shape[2]
-    for k in range(n):
-        for m in range(n):
-            M[k, m] = 0.0
-    for i in range(s, e):
-        c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
-        for j in range(2):
-            for k in range(n):
-                ak = A[i, j, k] * c
-                for m in range(n):
-                    M[k, m] += ak * A[i, j, m]
+    if n == 3:
+        _vertex_matrix3(A, s, e, w_hi, M)
+    else:
+        for k in range(n):
+            for m in range(n):
+                M[k, m] = 0.0
+        for i in range(s, e):
+            c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
+            for j in range(2):
+                for k in range(n):
+                    ak = A[i, j, k] * c
+                    for m in range(n):
+                        M[k, m] += ak * A[i, j, m]
     for k in range(n):
         for m in range(n):
             if not np.isfinite(M[k, m]):
@@ -137,6 +75,20 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
     _symmetric_eig(M, lam, V)
     if not lam[0] > 1e-12 * max(lam[n - 1], 1e-300):
         return -np.inf, 0.0
+    tmax = _vertex_tmax3(B, s, e, d2, w_lo, w_hi, lam, V) if n == 3 else \
+        _vertex_tmax(B, s, e, d2, w_lo, w_hi, lam, V)
+    r = 1.0 - tmax
+    if r > 1.0:
+        r = 1.0
+    if not np.isfinite(r):
+        return -np.inf, 0.0
+    return r, lam[0]
+
+
+@nb.njit(cache=True, inline="always")
+def _vertex_tmax(B, s, e, d2, w_lo, w_hi, lam, V):
+    """max over the terms of t_i = c_i ||y_i||^2 (``_vertex_one``; any n)."""
+    n = B.shape[1]
     tmax = -np.inf
     for i in range(s, e):
         # ||y_i||^2 = b_i^T M^-1 b_i with y_i = Lambda^-1/2 V^T b_i
@@ -150,12 +102,66 @@ def _vertex_one(A, B, s, e, d2, w_lo, w_hi, M, lam, V):
         t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
         if t > tmax:
             tmax = t
-    r = 1.0 - tmax
-    if r > 1.0:
-        r = 1.0
-    if not np.isfinite(r):
-        return -np.inf, 0.0
-    return r, lam[0]
+    return tmax
+
+
+@nb.njit(cache=True, inline="always")
+def _vertex_matrix3(A, s, e, w_hi, M):
+    """M = sum_i 2 / (3 w_max,i^2) (A_i1'A_i1 + A_i2'A_i2) of a point (n = 3) into M, the
+    generic loop's sums on scalars."""
+    m00 = m01 = m02 = m10 = m11 = m12 = m20 = m21 = m22 = 0.0
+    for i in range(s, e):
+        c = 2.0 / (3.0 * w_hi[i] * w_hi[i])
+        for j in range(2):
+            a0, a1, a2 = A[i, j, 0], A[i, j, 1], A[i, j, 2]
+            ak = a0 * c
+            m00 += ak * a0
+            m01 += ak * a1
+            m02 += ak * a2
+            ak = a1 * c
+            m10 += ak * a0
+            m11 += ak * a1
+            m12 += ak * a2
+            ak = a2 * c
+            m20 += ak * a0
+            m21 += ak * a1
+            m22 += ak * a2
+    M[0, 0], M[0, 1], M[0, 2] = m00, m01, m02
+    M[1, 0], M[1, 1], M[1, 2] = m10, m11, m12
+    M[2, 0], M[2, 1], M[2, 2] = m20, m21, m22
+
+
+@nb.njit(cache=True, inline="always")
+def _vertex_tmax3(B, s, e, d2, w_lo, w_hi, lam, V):
+    """``_vertex_tmax`` of a point (n = 3), V and lam held in scalars."""
+    l0, l1, l2 = lam[0], lam[1], lam[2]
+    v00, v01, v02 = V[0, 0], V[0, 1], V[0, 2]
+    v10, v11, v12 = V[1, 0], V[1, 1], V[1, 2]
+    v20, v21, v22 = V[2, 0], V[2, 1], V[2, 2]
+    tmax = -np.inf
+    for i in range(s, e):
+        b0, b1, b2 = B[i, 0], B[i, 1], B[i, 2]
+        yy = 0.0
+        p = 0.0
+        p += v00 * b0
+        p += v10 * b1
+        p += v20 * b2
+        yy += p * p / l0
+        p = 0.0
+        p += v01 * b0
+        p += v11 * b1
+        p += v21 * b2
+        yy += p * p / l1
+        p = 0.0
+        p += v02 * b0
+        p += v12 * b1
+        p += v22 * b2
+        yy += p * p / l2
+        ratio = w_hi[i] / w_lo[i]
+        t = 6.0 * d2 * ratio * ratio / (w_lo[i] * w_lo[i]) * yy
+        if t > tmax:
+            tmax = t
+    return tmax
 
 
 @nb.njit(**KERNEL)

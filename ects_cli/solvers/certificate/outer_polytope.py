@@ -8,7 +8,7 @@ import numpy as np
 
 from ..box import CALLEE, KERNEL, lp_minimize, polytope_rows
 from ..kernels import term_depth
-from .hessian import _symmetric_eig
+from .jacobi import _symmetric_eig
 
 
 @nb.njit(**KERNEL)
