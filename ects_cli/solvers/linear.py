@@ -41,17 +41,20 @@ MIN_DEPTH_FRACTION = 1e-6
 def _weighted_solve(A, a, w, H, g, x):
     """x = argmin sum_i w_i^2 |A_i x + a_i|^2 for one problem; False if degenerate."""
     N, _, n = A.shape
-    for k in range(n):
-        g[k] = 0.0
-        for l in range(n):
-            H[k, l] = 0.0
-    for i in range(N):
-        w2 = w[i] * w[i]
-        for j in range(2):
-            for k in range(n):
-                g[k] -= w2 * A[i, j, k] * a[i, j]
-                for l in range(n):
-                    H[k, l] += w2 * A[i, j, k] * A[i, j, l]
+    if n == 3:
+        _weighted_sums3(A, a, w, H, g)
+    else:
+        for k in range(n):
+            g[k] = 0.0
+            for l in range(n):
+                H[k, l] = 0.0
+        for i in range(N):
+            w2 = w[i] * w[i]
+            for j in range(2):
+                for k in range(n):
+                    g[k] -= w2 * A[i, j, k] * a[i, j]
+                    for l in range(n):
+                        H[k, l] += w2 * A[i, j, k] * A[i, j, l]
     tr = 0.0
     hmax = 0.0
     for k in range(n):
@@ -66,6 +69,36 @@ def _weighted_solve(A, a, w, H, g, x):
         if not np.isfinite(x[k]):
             return False
     return pmin > DEGENERATE_RATIO * hmax
+
+
+@nb.njit(cache=True, inline="always")
+def _weighted_sums3(A, a, w, H, g):
+    """``_weighted_solve``'s H and g of a point (n = 3): the same sums, on scalars."""
+    g0 = g1 = g2 = 0.0
+    h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
+    for i in range(A.shape[0]):
+        w2 = w[i] * w[i]
+        for j in range(2):
+            A0, A1, A2, c = A[i, j, 0], A[i, j, 1], A[i, j, 2], a[i, j]
+            wa = w2 * A0
+            g0 -= wa * c
+            h00 += wa * A0
+            h01 += wa * A1
+            h02 += wa * A2
+            wa = w2 * A1
+            g1 -= wa * c
+            h10 += wa * A0
+            h11 += wa * A1
+            h12 += wa * A2
+            wa = w2 * A2
+            g2 -= wa * c
+            h20 += wa * A0
+            h21 += wa * A1
+            h22 += wa * A2
+    g[0], g[1], g[2] = g0, g1, g2
+    H[0, 0], H[0, 1], H[0, 2] = h00, h01, h02
+    H[1, 0], H[1, 1], H[1, 2] = h10, h11, h12
+    H[2, 0], H[2, 1], H[2, 2] = h20, h21, h22
 
 
 @nb.njit(cache=True, nogil=True)
