@@ -96,6 +96,13 @@ def _radial_coeffs(model: str, p: np.ndarray) -> tuple[float, float]:
     return 0.0, 0.0
 
 
+def _distortion_coeffs(model: str, p: np.ndarray) -> tuple[float, float, float, float]:
+    """(k1, k2, p1, p2) of a camera of POLISH_MODELS (OPENCV: radial and tangential)."""
+    if model == "OPENCV":
+        return float(p[4]), float(p[5]), float(p[6]), float(p[7])
+    return (*_radial_coeffs(model, p), 0.0, 0.0)
+
+
 def _group_by_camera(cam_of_row: np.ndarray):
     """Yield (camera index, row indices) for each camera present; rows stay in order."""
     order = np.argsort(cam_of_row, kind="stable")
@@ -407,18 +414,13 @@ def projection_table(scene) -> tuple[np.ndarray, np.ndarray]:
     """
     C = scene.num_cameras
     table = np.zeros((C, 9))
-    distorted = np.zeros(C, dtype=bool)
     polish = [c for c, m in enumerate(scene.cam_model) if m in POLISH_MODELS]
-    Ks = dict(zip(polish, _intrinsics_of([scene.cam_model[c] for c in polish],
-                                         [scene.cam_params[c] for c in polish])))
-    for c, (m, p) in enumerate(zip(scene.cam_model, scene.cam_params)):
-        if m not in POLISH_MODELS:
-            continue
-        K = Ks[c]
-        k1, k2 = _radial_coeffs(m, p)
-        p1 = p2 = 0.0
-        if m == "OPENCV":
-            k1, k2, p1, p2 = (float(v) for v in p[4:8])
-        table[c] = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], k1, k2, p1, p2)
-        distorted[c] = any(v != 0.0 for v in (k1, k2, p1, p2))
+    if polish:
+        K = _intrinsics_of([scene.cam_model[c] for c in polish],
+                           [scene.cam_params[c] for c in polish])
+        table[polish, :5] = np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2],
+                                      K[:, 0, 1]], axis=1)
+        table[polish, 5:] = [_distortion_coeffs(scene.cam_model[c], scene.cam_params[c])
+                             for c in polish]
+    distorted = (table[:, 5:] != 0.0).any(axis=1)
     return table, distorted

@@ -100,9 +100,12 @@ class QuotientProblems:
         """The problems at the given indices (in that order), as a new structure."""
         rows, new_off = group_rows(self.offsets, problems)
         # ``take`` gathers the same rows as ``A[rows]`` (a copy, no arithmetic) at a
-        # fraction of fancy indexing's cost on 2-D and 3-D arrays
-        return QuotientProblems(self.A.take(rows, axis=0), self.a.take(rows, axis=0),
-                                self.B.take(rows, axis=0), self.b.take(rows), new_off)
+        # fraction of fancy indexing's cost on 2-D and 3-D arrays; the rows of valid
+        # problems are a valid set: no check again (a subset is made often, of few)
+        sub = object.__new__(QuotientProblems)
+        sub.A, sub.a = self.A.take(rows, axis=0), self.a.take(rows, axis=0)
+        sub.B, sub.b, sub.offsets = self.B.take(rows, axis=0), self.b.take(rows), new_off
+        return sub
 
     @staticmethod
     def centre_near(x: np.ndarray) -> np.ndarray:
