@@ -1,6 +1,6 @@
 """The 3x3 (a point's) forms that keep their sums on scalars are the generic loops they
-stand in for, to the bit: the Jacobi eigensolver, the Cholesky solve, the vertex test and
-the full-model polish's normal equations. Each reference below is the generic loop as it
+stand in for, to the bit: the Jacobi eigensolver, the vertex test and the full-model
+polish's normal equations (the others have numpy forms that tests/test_kernels.py checks). Each reference below is the generic loop as it
 was, run in Python on float64 (the same IEEE operations in the same order)."""
 
 from __future__ import annotations
@@ -13,9 +13,8 @@ import pytest
 
 from ects_cli.solvers.certificate.ellipsoid_numpy import _symmetric_eig as eig_numpy
 from ects_cli.solvers.certificate.hessian import _vertex_test_listed
-from ects_cli.solvers.certificate.jacobi import _symmetric_eig
+from ects_cli.solvers.certificate.jacobi import _symmetric_eig3
 from ects_cli.solvers.full_model_polish import _full_cost
-from ects_cli.solvers.kernels import cholesky_pivot_solve_into
 from ects_cli.solvers.opencv_projection import project_full
 
 
@@ -45,9 +44,9 @@ def _point_forms(rng: np.random.Generator, count: int) -> np.ndarray:
 
 @nb.njit
 def _eig_each(M, lam, V):
-    """``_symmetric_eig`` of each M[q] (a callee: it has no Python wrapper of its own)."""
+    """``_symmetric_eig3`` of each M[q] (a callee: it has no Python wrapper of its own)."""
     for q in range(M.shape[0]):
-        _symmetric_eig(M[q], lam[q], V[q])
+        _symmetric_eig3(M[q], lam[q], V[q])
 
 
 def test_jacobi_3x3_equals_the_generic_rotations():
@@ -58,51 +57,6 @@ def test_jacobi_3x3_equals_the_generic_rotations():
     _eig_each(M.copy(), lam, V)
     assert np.array_equal(_bits(lam), _bits(lam_ref))
     assert np.array_equal(_bits(V), _bits(V_ref))
-
-
-def _cholesky_loop(H: np.ndarray, g: np.ndarray) -> tuple[float, np.ndarray]:
-    n = H.shape[0]
-    L, y, out = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-    pmin = math.inf
-    for i in range(n):
-        for j in range(i + 1):
-            s = H[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return -1.0, out
-                L[i, i] = np.sqrt(s)
-                pmin = min(pmin, s)
-            else:
-                L[i, j] = s / L[j, j]
-    for i in range(n):
-        s = g[i]
-        for k in range(i):
-            s -= L[i, k] * y[k]
-        y[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
-    return pmin, out
-
-
-def test_cholesky_3x3_equals_the_generic_loop():
-    rng = np.random.default_rng(5)
-    M = _point_forms(rng, 200)
-    M[:20, 2, 2] = -1.0  # not positive definite: refused, out untouched
-    for q in range(200):
-        g = rng.normal(size=3)
-        out = np.full(3, 7.0)
-        pmin = cholesky_pivot_solve_into(M[q], g, out, np.empty((3, 3)), np.empty(3))
-        want_pmin, want = _cholesky_loop(M[q], g)
-        assert _bits(pmin) == _bits(want_pmin)
-        if want_pmin < 0.0:
-            assert np.all(out == 7.0)
-        else:
-            assert np.array_equal(_bits(out), _bits(want))
 
 
 def _vertex_loop(A, B, s, e, d2, w_lo, w_hi) -> tuple[float, float]:

@@ -32,7 +32,7 @@ GROUP_CALLEES: dict[str, tuple[str, ...]] = {
     'certificate_vertex': ('jacobi._symmetric_eig', 'hessian._vertex_test_listed'),
     'certificate_interval': ('hessian._interval_vertex_kernel', 'jacobi._symmetric_eig'),
     'certificate_inner': ('depth_bounds._inner_depth_kernel',),
-    'certificate_ellipsoid': ('ellipsoid._ellipsoid_kernel', 'jacobi._symmetric_eig'),
+    'certificate_ellipsoid': ('ellipsoid._ellipsoid_kernel', 'jacobi._symmetric_eig', 'jacobi._symmetric_eig3'),
     'certificate_lp': ('box._solve_small', 'box.cut_start', 'box.lp_minimize', 'box.lp_minimize_cut', 'box.polytope_rows', 'depth_bounds._depth_lp_kernel', 'jacobi._symmetric_eig', 'outer_polytope._depth_metric', 'outer_polytope._depth_range', 'outer_polytope._oriented_depth_kernel', 'outer_polytope._spread_terms', 'outer_polytope._support_rows'),
     'box': ('box._boxes_kernel', 'box._solve_small', 'box.lp_minimize_unrolled'),
     'ects': ('ects._ects_kernel', 'ects._push_candidate', 'ects_gradients._newton_solve', 'ects_gradients._view_gradients', 'kernels.cholesky_pivot_solve_into', 'kernels.costs', 'kernels.rng_seed'),

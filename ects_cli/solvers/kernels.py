@@ -148,8 +148,6 @@ def cholesky_pivot_solve_into(H, g, out, L, y):
     positive definite (``out`` is then left as it was).
     """
     n = H.shape[0]
-    if n == 3:
-        return _cholesky_solve3(H, g, out)
     pmin = np.inf
     for i in range(n):
         for j in range(i + 1):
@@ -173,52 +171,6 @@ def cholesky_pivot_solve_into(H, g, out, L, y):
         for k in range(i + 1, n):
             s -= L[k, i] * out[k]
         out[i] = s / L[i, i]
-    return pmin
-
-
-@nb.njit(cache=True, inline="always")
-def _cholesky_solve3(H, g, out):
-    """``cholesky_pivot_solve_into`` of a 3x3 on scalars, each operation the loop's in its
-    order (the same bits; L and y are not written)."""
-    s = H[0, 0]
-    if not s > 0.0:
-        return -1.0
-    l00 = np.sqrt(s)
-    pmin = min(np.inf, s)
-    l10 = H[1, 0] / l00
-    s = H[1, 1]
-    s -= l10 * l10
-    if not s > 0.0:
-        return -1.0
-    l11 = np.sqrt(s)
-    pmin = min(pmin, s)
-    l20 = H[2, 0] / l00
-    s = H[2, 1]
-    s -= l20 * l10
-    l21 = s / l11
-    s = H[2, 2]
-    s -= l20 * l20
-    s -= l21 * l21
-    if not s > 0.0:
-        return -1.0
-    l22 = np.sqrt(s)
-    pmin = min(pmin, s)
-    y0 = g[0] / l00
-    s = g[1]
-    s -= l10 * y0
-    y1 = s / l11
-    s = g[2]
-    s -= l20 * y0
-    s -= l21 * y1
-    y2 = s / l22
-    o2 = y2 / l22
-    s = y1
-    s -= l21 * o2
-    o1 = s / l11
-    s = y0
-    s -= l10 * o1
-    s -= l20 * o2
-    out[0], out[1], out[2] = s / l00, o1, o2
     return pmin
 
 

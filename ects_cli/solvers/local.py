@@ -58,6 +58,9 @@ def _normal_equations(r, J, H, g):
     """H = J^T J and g = J^T r into the buffers, row by row (no allocation: this runs
     once per LM iteration of every track)."""
     m, n = J.shape
+    if n == 3:
+        _normal_equations3(r, J, H, g)
+        return
     clear_normal_equations(H, g)
     for row in range(m):
         rr = r[row]
@@ -69,6 +72,29 @@ def _normal_equations(r, J, H, g):
     for k in range(n):
         for l in range(k):
             H[l, k] = H[k, l]
+
+
+@nb.njit(cache=True, inline="always")
+def _normal_equations3(r, J, H, g):
+    """``_normal_equations`` of a point (n = 3): the same sums, on scalars."""
+    g0 = g1 = g2 = 0.0
+    h00 = h10 = h11 = h20 = h21 = h22 = 0.0
+    for row in range(J.shape[0]):
+        rr = r[row]
+        j0, j1, j2 = J[row, 0], J[row, 1], J[row, 2]
+        g0 += j0 * rr
+        h00 += j0 * j0
+        g1 += j1 * rr
+        h10 += j1 * j0
+        h11 += j1 * j1
+        g2 += j2 * rr
+        h20 += j2 * j0
+        h21 += j2 * j1
+        h22 += j2 * j2
+    g[0], g[1], g[2] = g0, g1, g2
+    H[0, 0], H[0, 1], H[0, 2] = h00, h10, h20
+    H[1, 0], H[1, 1], H[1, 2] = h10, h11, h21
+    H[2, 0], H[2, 1], H[2, 2] = h20, h21, h22
 
 
 @nb.njit(cache=True, inline="always")
@@ -100,62 +126,6 @@ def predicted_gain(H, g, dx):
     return gain
 
 
-@nb.njit(cache=True, inline="always")
-def _gauss_newton_at(A, a, B, b, x, r, J, H, g):
-    """H = J^T J and g = J^T r at x (``_normal_equations``); returns (every depth > 0,
-    sum r^2 in row order) (H and g unset where a depth is not). A point (n = 3) takes
-    them in one pass on scalars (``_gauss_newton3``: the same operations, no r or J)."""
-    if A.shape[2] == 3:
-        return _gauss_newton3(A, a, B, b, x, H, g)
-    if not residual_jacobian(A, a, B, b, x, r, J):
-        return False, np.inf
-    _normal_equations(r, J, H, g)
-    f = 0.0
-    for row in range(r.shape[0]):
-        f += r[row] * r[row]
-    return True, f
-
-
-@nb.njit(cache=True, inline="always")
-def _gauss_newton3(A, a, B, b, x, H, g):
-    """``_gauss_newton_at`` of a point: ``residual_row``'s residuals and Jacobian rows,
-    summed as ``_normal_equations`` sums them (H's lower triangle), row after row."""
-    x0, x1, x2 = x[0], x[1], x[2]
-    f = g0 = g1 = g2 = 0.0
-    h00 = h10 = h11 = h20 = h21 = h22 = 0.0
-    for i in range(A.shape[0]):
-        d = b[i]
-        d += B[i, 0] * x0
-        d += B[i, 1] * x1
-        d += B[i, 2] * x2
-        if not d > 0.0:
-            return False, np.inf
-        for j in range(2):
-            v = a[i, j]
-            v += A[i, j, 0] * x0
-            v += A[i, j, 1] * x1
-            v += A[i, j, 2] * x2
-            rr = v / d
-            j0 = (A[i, j, 0] - rr * B[i, 0]) / d
-            j1 = (A[i, j, 1] - rr * B[i, 1]) / d
-            j2 = (A[i, j, 2] - rr * B[i, 2]) / d
-            f += rr * rr
-            g0 += j0 * rr
-            h00 += j0 * j0
-            g1 += j1 * rr
-            h10 += j1 * j0
-            h11 += j1 * j1
-            g2 += j2 * rr
-            h20 += j2 * j0
-            h21 += j2 * j1
-            h22 += j2 * j2
-    g[0], g[1], g[2] = g0, g1, g2
-    H[0, 0], H[0, 1], H[0, 2] = h00, h10, h20
-    H[1, 0], H[1, 1], H[1, 2] = h10, h11, h21
-    H[2, 0], H[2, 1], H[2, 2] = h20, h21, h22
-    return True, f
-
-
 @nb.njit(cache=True, inline="always")  # one caller: see solvers/compile.py
 def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_buf, buf, H,
             Hd, L):
@@ -165,9 +135,11 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
     n = Aq.shape[2]
     r = r_buf[:2 * N]
     J = J_buf[:2 * N]
-    front, f = _gauss_newton_at(Aq, aq, Bq, bq, x, r, J, H, buf[2])
-    if not front:
+    if not residual_jacobian(Aq, aq, Bq, bq, x, r, J):
         return x, np.inf, 0
+    f = 0.0
+    for row in range(2 * N):
+        f += r[row] * r[row]
     lam = 1e-3
     it = 0
     z, dx, g, mg, y = buf[0], buf[1], buf[2], buf[3], buf[4]
@@ -177,8 +149,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
     df = 0.0
     f_old = f
     for it in range(1, max_iter + 1):
-        if it > 1:  # at the point the last iteration accepted
-            _gauss_newton_at(Aq, aq, Bq, bq, x, r, J, H, g)
+        _normal_equations(r, J, H, g)
         for k in range(n):
             mg[k] = -g[k]
         accepted = False
@@ -212,6 +183,7 @@ def _lm_one(Aq, aq, Bq, bq, x, lo, hi, max_iter, ftol, predicted_stop, r_buf, J_
         if not accepted:
             break
         lam = damping_after_accept(lam)
+        residual_jacobian(Aq, aq, Bq, bq, x, r, J)
         if df <= ftol * f_old:
             break
     return x, f, it

@@ -21,7 +21,7 @@ from ..box import KERNEL
 from ..kernels import over_listed
 from .depth_bounds import _problem_rows
 from .ellipsoid_numpy import ellipsoid_exact, runs_in_numpy
-from .jacobi import _symmetric_eig
+from .jacobi import _symmetric_eig, _symmetric_eig3
 
 #: rounds of (ellipsoid from w_max, bounds from the ellipsoid) at most
 ROUNDS = 6
@@ -85,41 +85,59 @@ def _ellipsoid_kernel(A, a, B, b, offsets, problems, x, delta, wl, wh, slack, ro
             lo[i], hi[i] = wl[i], wh[i]
         # n = 3 (a point) as a constant: its loops unrolled, the same operations in order
         if n == 3:
-            _problem_rounds(A, a, B, b, x[q], s, e, delta[q], rules, lo, hi, scratch, 3)
+            _point_rounds(A, a, B, b, x[q], s, e, delta[q], rules, lo, hi, scratch)
         else:
             _problem_rounds(A, a, B, b, x[q], s, e, delta[q], rules, lo, hi, scratch, n)
     return lo, hi
 
 
-@nb.njit(cache=True, inline="always")  # one caller (twice: n = 3 and any n)
+@nb.njit(cache=True, inline="always")  # one caller
 def _problem_rounds(A, a, B, b, xq, s, e, delta_q, rules, lo, hi, scratch, n):
     """The rounds of one problem (terms s..e-1, point xq, budget delta_q) on lo, hi."""
-    rounds, settled, max_condition, slack = rules
-    Q, V, lam, g, yc, Vg, z = scratch
-    d2 = delta_q * delta_q
-    for _ in range(rounds):
-        F0 = _quadratic3(A, a, xq, s, e, hi, Q, g) if n == 3 else \
-            _quadratic(A, a, xq, s, e, hi, Q, g, n)
+    Q, V, lam, g = scratch[0], scratch[1], scratch[2], scratch[3]
+    for _ in range(rules[0]):
+        F0 = _quadratic(A, a, xq, s, e, hi, Q, g, n)
         _symmetric_eig(Q, lam, V)
-        if not (lam[0] > 0.0 and lam[0] * max_condition > lam[n - 1]):
+        if not _round_ranges(B, b, xq, s, e, delta_q, F0, rules, lo, hi, scratch, n):
             break
-        # y_c = -Q^-1 g, r^2 = delta^2 - F0 + g' Q^-1 g (x + y_c the centre)
-        r2 = d2 - F0
-        for k in range(n):
-            acc = 0.0
-            for m in range(n):
-                acc += V[m, k] * g[m]
-            Vg[k] = acc
-            r2 += acc * acc / lam[k]
+
+
+@nb.njit(cache=True, inline="always")  # one caller
+def _point_rounds(A, a, B, b, xq, s, e, delta_q, rules, lo, hi, scratch):
+    """``_problem_rounds`` of a point (n = 3): the form and its eigen-decomposition on
+    scalars (the same bits), the ranges' loops unrolled."""
+    Q, V, lam, g = scratch[0], scratch[1], scratch[2], scratch[3]
+    for _ in range(rules[0]):
+        F0 = _quadratic3(A, a, xq, s, e, hi, Q, g)
+        _symmetric_eig3(Q, lam, V)
+        if not _round_ranges(B, b, xq, s, e, delta_q, F0, rules, lo, hi, scratch, 3):
+            break
+
+
+@nb.njit(cache=True, inline="always")
+def _round_ranges(B, b, xq, s, e, delta_q, F0, rules, lo, hi, scratch, n):
+    """A round's ellipsoid from the form in ``scratch`` (Q's eigen-decomposition, g) and
+    F0, its ranges intersected into lo, hi: whether another round is worth it (False: the
+    form is too ill-conditioned, or no range moved enough)."""
+    _, settled, max_condition, slack = rules
+    _, V, lam, g, yc, Vg, z = scratch
+    if not (lam[0] > 0.0 and lam[0] * max_condition > lam[n - 1]):
+        return False
+    # y_c = -Q^-1 g, r^2 = delta^2 - F0 + g' Q^-1 g (x + y_c the centre)
+    r2 = delta_q * delta_q - F0
+    for k in range(n):
+        acc = 0.0
         for m in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += V[m, k] * Vg[k] / lam[k]
-            yc[m] = -acc
-        r2 = max(r2, 0.0)
-        if not _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled,
-                                 n):
-            break
+            acc += V[m, k] * g[m]
+        Vg[k] = acc
+        r2 += acc * acc / lam[k]
+    for m in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += V[m, k] * Vg[k] / lam[k]
+        yc[m] = -acc
+    r2 = max(r2, 0.0)
+    return _ellipsoid_ranges(B, b, xq, s, e, V, lam, yc, r2, slack, lo, hi, z, settled, n)
 
 
 @nb.njit(cache=True, inline="always")

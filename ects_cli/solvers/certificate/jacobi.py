@@ -1,8 +1,8 @@
 """The eigen-decomposition of the certificate's small symmetric matrices (the Hessian
 tests' M, the ellipsoid's Q, the outer polytope's metric) by cyclic Jacobi rotations: no
 LAPACK call and no allocation per problem (numba's eigh costs microseconds of overhead per
-3x3), and as accurate. A 3x3 (a point) runs on scalars, each operation the generic loop's
-in its order: the same bits."""
+3x3), and as accurate. ``_symmetric_eig3`` runs a 3x3 (a point) on scalars, each operation
+the generic loop's in its order: the same bits."""
 
 from __future__ import annotations
 
@@ -28,9 +28,6 @@ def _symmetric_eig(M, lam, V):
     symmetric M (overwritten), by cyclic Jacobi rotations: no LAPACK call and no allocation
     per problem (numba's eigh costs microseconds of overhead per 3x3), and as accurate."""
     n = M.shape[0]
-    if n == 3:
-        _symmetric_eig3(M, lam, V)
-        return
     for i in range(n):
         for j in range(n):
             V[i, j] = 1.0 if i == j else 0.0
@@ -88,12 +85,6 @@ def _sort_ascending(lam, V, n):
 
 
 @nb.njit(cache=True, inline="always")
-def _rotated(c, sn, xp, xq):
-    """(x_p, x_q) times the Jacobi rotation [[c, sn], [-sn, c]] (``_rotate_columns``)."""
-    return c * xp - sn * xq, sn * xp + c * xq
-
-
-@nb.njit(cache=True, inline="always")
 def _jacobi_angle(app, apq, aqq):
     """The rotation (c, sn) that zeroes a_pq (``_symmetric_eig``'s arithmetic)."""
     theta = (aqq - app) / (2.0 * apq)
@@ -107,11 +98,14 @@ def _jacobi_angle(app, apq, aqq):
     return c, t * c
 
 
-@nb.njit(cache=True, inline="always")  # one caller, ``_symmetric_eig``
+@nb.njit(**CALLEE)
 def _symmetric_eig3(M, lam, V):
     """``_symmetric_eig`` of a 3x3 M on scalars (no array access a rotation: a third of
-    the time), each operation the generic loop's, in its order: the same bits. M's nine
-    entries are kept (its build need not be exactly symmetric), as the loop keeps them."""
+    the time), each operation the generic loop's, in its order (a rotation of x_p, x_q:
+    c x_p - sn x_q, sn x_p + c x_q, as ``_rotate_columns``): the same bits. M's nine
+    entries are kept (its build need not be exactly symmetric), as the loop keeps them.
+    Only the ellipsoid's rounds, the hottest caller, take it: it adds about a second to
+    the compile of each kernel that calls it (the vertex test's is on a first run's path)."""
     m00, m01, m02 = M[0, 0], M[0, 1], M[0, 2]
     m10, m11, m12 = M[1, 0], M[1, 1], M[1, 2]
     m20, m21, m22 = M[2, 0], M[2, 1], M[2, 2]
@@ -129,40 +123,40 @@ def _symmetric_eig3(M, lam, V):
             break
         if m01 != 0.0:  # (p, q) = (0, 1): columns, rows, then V's columns
             c, sn = _jacobi_angle(m00, m01, m11)
-            m00, m01 = _rotated(c, sn, m00, m01)
-            m10, m11 = _rotated(c, sn, m10, m11)
-            m20, m21 = _rotated(c, sn, m20, m21)
-            m00, m10 = _rotated(c, sn, m00, m10)
-            m01, m11 = _rotated(c, sn, m01, m11)
-            m02, m12 = _rotated(c, sn, m02, m12)
+            m00, m01 = c * m00 - sn * m01, sn * m00 + c * m01
+            m10, m11 = c * m10 - sn * m11, sn * m10 + c * m11
+            m20, m21 = c * m20 - sn * m21, sn * m20 + c * m21
+            m00, m10 = c * m00 - sn * m10, sn * m00 + c * m10
+            m01, m11 = c * m01 - sn * m11, sn * m01 + c * m11
+            m02, m12 = c * m02 - sn * m12, sn * m02 + c * m12
             m01, m10 = 0.0, 0.0
-            v00, v01 = _rotated(c, sn, v00, v01)
-            v10, v11 = _rotated(c, sn, v10, v11)
-            v20, v21 = _rotated(c, sn, v20, v21)
+            v00, v01 = c * v00 - sn * v01, sn * v00 + c * v01
+            v10, v11 = c * v10 - sn * v11, sn * v10 + c * v11
+            v20, v21 = c * v20 - sn * v21, sn * v20 + c * v21
         if m02 != 0.0:  # (0, 2)
             c, sn = _jacobi_angle(m00, m02, m22)
-            m00, m02 = _rotated(c, sn, m00, m02)
-            m10, m12 = _rotated(c, sn, m10, m12)
-            m20, m22 = _rotated(c, sn, m20, m22)
-            m00, m20 = _rotated(c, sn, m00, m20)
-            m01, m21 = _rotated(c, sn, m01, m21)
-            m02, m22 = _rotated(c, sn, m02, m22)
+            m00, m02 = c * m00 - sn * m02, sn * m00 + c * m02
+            m10, m12 = c * m10 - sn * m12, sn * m10 + c * m12
+            m20, m22 = c * m20 - sn * m22, sn * m20 + c * m22
+            m00, m20 = c * m00 - sn * m20, sn * m00 + c * m20
+            m01, m21 = c * m01 - sn * m21, sn * m01 + c * m21
+            m02, m22 = c * m02 - sn * m22, sn * m02 + c * m22
             m02, m20 = 0.0, 0.0
-            v00, v02 = _rotated(c, sn, v00, v02)
-            v10, v12 = _rotated(c, sn, v10, v12)
-            v20, v22 = _rotated(c, sn, v20, v22)
+            v00, v02 = c * v00 - sn * v02, sn * v00 + c * v02
+            v10, v12 = c * v10 - sn * v12, sn * v10 + c * v12
+            v20, v22 = c * v20 - sn * v22, sn * v20 + c * v22
         if m12 != 0.0:  # (1, 2)
             c, sn = _jacobi_angle(m11, m12, m22)
-            m01, m02 = _rotated(c, sn, m01, m02)
-            m11, m12 = _rotated(c, sn, m11, m12)
-            m21, m22 = _rotated(c, sn, m21, m22)
-            m10, m20 = _rotated(c, sn, m10, m20)
-            m11, m21 = _rotated(c, sn, m11, m21)
-            m12, m22 = _rotated(c, sn, m12, m22)
+            m01, m02 = c * m01 - sn * m02, sn * m01 + c * m02
+            m11, m12 = c * m11 - sn * m12, sn * m11 + c * m12
+            m21, m22 = c * m21 - sn * m22, sn * m21 + c * m22
+            m10, m20 = c * m10 - sn * m20, sn * m10 + c * m20
+            m11, m21 = c * m11 - sn * m21, sn * m11 + c * m21
+            m12, m22 = c * m12 - sn * m22, sn * m12 + c * m22
             m12, m21 = 0.0, 0.0
-            v01, v02 = _rotated(c, sn, v01, v02)
-            v11, v12 = _rotated(c, sn, v11, v12)
-            v21, v22 = _rotated(c, sn, v21, v22)
+            v01, v02 = c * v01 - sn * v02, sn * v01 + c * v02
+            v11, v12 = c * v11 - sn * v12, sn * v11 + c * v12
+            v21, v22 = c * v21 - sn * v22, sn * v21 + c * v22
     M[0, 0], M[0, 1], M[0, 2] = m00, m01, m02
     M[1, 0], M[1, 1], M[1, 2] = m10, m11, m12
     M[2, 0], M[2, 1], M[2, 2] = m20, m21, m22
