@@ -104,8 +104,8 @@ def _symmetric_eig3(M, lam, V):
     the time), each operation the generic loop's, in its order (a rotation of x_p, x_q:
     c x_p - sn x_q, sn x_p + c x_q, as ``_rotate_columns``): the same bits. M's nine
     entries are kept (its build need not be exactly symmetric), as the loop keeps them.
-    Only the ellipsoid's rounds, the hottest caller, take it: it adds about a second to
-    the compile of each kernel that calls it (the vertex test's is on a first run's path)."""
+    Only the ellipsoid's rounds, the hottest caller, take it: it adds to the compile of
+    each kernel that calls it, and the vertex test's is on a small model's first run."""
     m00, m01, m02 = M[0, 0], M[0, 1], M[0, 2]
     m10, m11, m12 = M[1, 0], M[1, 1], M[1, 2]
     m20, m21, m22 = M[2, 0], M[2, 1], M[2, 2]
