@@ -45,15 +45,7 @@ def _symmetric_eig(M, lam, V):
                 apq = M[p, q]
                 if apq == 0.0:
                     continue
-                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
-                if abs(theta) > 1e150:
-                    t = 0.5 / theta
-                else:
-                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                    if theta < 0.0:
-                        t = -t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * c
+                c, sn = _jacobi_angle(M[p, p], apq, M[q, q])
                 _rotate_columns(M, p, q, c, sn)
                 for k in range(n):
                     mpk = M[p, k]
@@ -86,7 +78,7 @@ def _sort_ascending(lam, V, n):
 
 @nb.njit(cache=True, inline="always")
 def _jacobi_angle(app, apq, aqq):
-    """The rotation (c, sn) that zeroes a_pq (``_symmetric_eig``'s arithmetic)."""
+    """The rotation (c, sn) that zeroes a_pq (both Jacobi solvers take theirs from here)."""
     theta = (aqq - app) / (2.0 * apq)
     if abs(theta) > 1e150:
         t = 0.5 / theta
@@ -98,12 +90,31 @@ def _jacobi_angle(app, apq, aqq):
     return c, t * c
 
 
+@nb.njit(cache=True, inline="always")
+def _pair_rotated(pp, pq, qp, qq, rp, rq, pr, qr, v0p, v0q, v1p, v1q, v2p, v2q):
+    """The rotation of the pair (p, q) on a 3x3's entries (r the third index; m_pq and m_qp
+    become 0, m_rr stays): M's columns p, q (rows p, q, r), then its rows p, q (columns p,
+    q, r), then V's columns, each as ``_rotate_columns`` (c x_p - sn x_q, sn x_p + c x_q).
+    Returns the new (pp, qq, rp, rq, pr, qr, v0p, v0q, v1p, v1q, v2p, v2q)."""
+    c, sn = _jacobi_angle(pp, pq, qq)
+    pp, pq = c * pp - sn * pq, sn * pp + c * pq
+    qp, qq = c * qp - sn * qq, sn * qp + c * qq
+    rp, rq = c * rp - sn * rq, sn * rp + c * rq
+    pp, qp = c * pp - sn * qp, sn * pp + c * qp
+    pq, qq = c * pq - sn * qq, sn * pq + c * qq
+    pr, qr = c * pr - sn * qr, sn * pr + c * qr
+    v0p, v0q = c * v0p - sn * v0q, sn * v0p + c * v0q
+    v1p, v1q = c * v1p - sn * v1q, sn * v1p + c * v1q
+    v2p, v2q = c * v2p - sn * v2q, sn * v2p + c * v2q
+    return pp, qq, rp, rq, pr, qr, v0p, v0q, v1p, v1q, v2p, v2q
+
+
 @nb.njit(**CALLEE)
 def _symmetric_eig3(M, lam, V):
     """``_symmetric_eig`` of a 3x3 M on scalars (no array access a rotation: a third of
-    the time), each operation the generic loop's, in its order (a rotation of x_p, x_q:
-    c x_p - sn x_q, sn x_p + c x_q, as ``_rotate_columns``): the same bits. M's nine
-    entries are kept (its build need not be exactly symmetric), as the loop keeps them.
+    the time), each operation the generic loop's, in its order (``_pair_rotated``): the
+    same bits. M's nine entries are kept (its build need not be exactly symmetric), as the
+    loop keeps them.
     Only the ellipsoid's rounds, the hottest caller, take it: it adds to the compile of
     each kernel that calls it, and the vertex test's is on a small model's first run."""
     m00, m01, m02 = M[0, 0], M[0, 1], M[0, 2]
@@ -121,42 +132,19 @@ def _symmetric_eig3(M, lam, V):
         diag += m22 * m22
         if not off > 1e-34 * diag:
             break
-        if m01 != 0.0:  # (p, q) = (0, 1): columns, rows, then V's columns
-            c, sn = _jacobi_angle(m00, m01, m11)
-            m00, m01 = c * m00 - sn * m01, sn * m00 + c * m01
-            m10, m11 = c * m10 - sn * m11, sn * m10 + c * m11
-            m20, m21 = c * m20 - sn * m21, sn * m20 + c * m21
-            m00, m10 = c * m00 - sn * m10, sn * m00 + c * m10
-            m01, m11 = c * m01 - sn * m11, sn * m01 + c * m11
-            m02, m12 = c * m02 - sn * m12, sn * m02 + c * m12
+        # each pair (p, q) as ``_pair_rotated`` names its entries (r the third index)
+        if m01 != 0.0:
+            m00, m11, m20, m21, m02, m12, v00, v01, v10, v11, v20, v21 = _pair_rotated(
+                m00, m01, m10, m11, m20, m21, m02, m12, v00, v01, v10, v11, v20, v21)
             m01, m10 = 0.0, 0.0
-            v00, v01 = c * v00 - sn * v01, sn * v00 + c * v01
-            v10, v11 = c * v10 - sn * v11, sn * v10 + c * v11
-            v20, v21 = c * v20 - sn * v21, sn * v20 + c * v21
-        if m02 != 0.0:  # (0, 2)
-            c, sn = _jacobi_angle(m00, m02, m22)
-            m00, m02 = c * m00 - sn * m02, sn * m00 + c * m02
-            m10, m12 = c * m10 - sn * m12, sn * m10 + c * m12
-            m20, m22 = c * m20 - sn * m22, sn * m20 + c * m22
-            m00, m20 = c * m00 - sn * m20, sn * m00 + c * m20
-            m01, m21 = c * m01 - sn * m21, sn * m01 + c * m21
-            m02, m22 = c * m02 - sn * m22, sn * m02 + c * m22
+        if m02 != 0.0:
+            m00, m22, m10, m12, m01, m21, v00, v02, v10, v12, v20, v22 = _pair_rotated(
+                m00, m02, m20, m22, m10, m12, m01, m21, v00, v02, v10, v12, v20, v22)
             m02, m20 = 0.0, 0.0
-            v00, v02 = c * v00 - sn * v02, sn * v00 + c * v02
-            v10, v12 = c * v10 - sn * v12, sn * v10 + c * v12
-            v20, v22 = c * v20 - sn * v22, sn * v20 + c * v22
-        if m12 != 0.0:  # (1, 2)
-            c, sn = _jacobi_angle(m11, m12, m22)
-            m01, m02 = c * m01 - sn * m02, sn * m01 + c * m02
-            m11, m12 = c * m11 - sn * m12, sn * m11 + c * m12
-            m21, m22 = c * m21 - sn * m22, sn * m21 + c * m22
-            m10, m20 = c * m10 - sn * m20, sn * m10 + c * m20
-            m11, m21 = c * m11 - sn * m21, sn * m11 + c * m21
-            m12, m22 = c * m12 - sn * m22, sn * m12 + c * m22
+        if m12 != 0.0:
+            m11, m22, m01, m02, m10, m20, v01, v02, v11, v12, v21, v22 = _pair_rotated(
+                m11, m12, m21, m22, m01, m02, m10, m20, v01, v02, v11, v12, v21, v22)
             m12, m21 = 0.0, 0.0
-            v01, v02 = c * v01 - sn * v02, sn * v01 + c * v02
-            v11, v12 = c * v11 - sn * v12, sn * v11 + c * v12
-            v21, v22 = c * v21 - sn * v22, sn * v21 + c * v22
     M[0, 0], M[0, 1], M[0, 2] = m00, m01, m02
     M[1, 0], M[1, 1], M[1, 2] = m10, m11, m12
     M[2, 0], M[2, 1], M[2, 2] = m20, m21, m22
