@@ -63,7 +63,10 @@ GROUP_KERNELS: dict[str, tuple[tuple[str, str], ...]] = {
     "ects": (("solvers.ects", "_ects_kernel"),),
     "polish_linf": (("solvers.local", "_slp_kernel"),),
     "polish_full": (("solvers.full_model_polish", "_full_lm_kernel"),),
-    "slack_lp": (("solvers.outliers.slack_simplex", "_slack_simplex_kernel"),),
+    "slack_lp": (("solvers.outliers.slack_simplex", "_slack_simplex_kernel"),
+                 ("solvers.outliers.term_kernels", "_numerators_depths_kernel"),
+                 ("solvers.outliers.term_kernels", "_box_excess_kernel"),
+                 ("solvers.outliers.term_kernels", "_norms_kernel")),
     "reduced_camera": (("solvers.covisibility", "_covisible"),
                        ("solvers.reduced_camera", "_assemble_kernel"),
                        ("solvers.reduced_camera", "normal_apply")),
@@ -153,8 +156,13 @@ def warm_group(name: str) -> None:
                           np.tile([1.0, 1, 0, 0, 0, 0.1, 0, 0, 0], (2, 1)), np.array([0, 1]),
                           uv, np.array([0, 2]), x0, LmStop(2, CONVERGED_FTOL))
     elif name == "slack_lp":
+        from .outliers import term_kernels as tk
         from .outliers.slack_simplex import solve_slack_lps
         solve_slack_lps(np.ones((1, 4, 3)), np.ones((1, 4)), np.array([0, 1]))
+        rows, tp = np.arange(2), np.zeros(2, dtype=np.int64)
+        tk._numerators_depths_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, rows)
+        tk._box_excess_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, np.ones(2), 1.0, rows)
+        tk._norms_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, rows)
     elif name == "reduced_camera":
         _warm_reduced_camera()
     else:

@@ -38,6 +38,6 @@ GROUP_CALLEES: dict[str, tuple[str, ...]] = {
     'ects': ('ects._ects_kernel', 'ects._push_candidate', 'ects_gradients._newton_solve', 'ects_gradients._view_gradients', 'kernels.cholesky_pivot_solve_into', 'kernels.costs', 'kernels.rng_seed'),
     'polish_linf': ('box._solve_small', 'box.lp_minimize', 'kernels.costs', 'kernels.term_cost_and_gradient', 'local._slp_kernel'),
     'polish_full': ('full_model_polish._full_cost', 'full_model_polish._full_lm_kernel', 'kernels.cholesky_pivot_solve_into', 'kernels.marquardt_damped', 'local.lm_scratch', 'local.predicted_gain'),
-    'slack_lp': ('slack_simplex._slack_simplex_kernel',),
+    'slack_lp': ('slack_simplex._slack_simplex_kernel', 'term_kernels._box_excess_kernel', 'term_kernels._norms_kernel', 'term_kernels._numerators_depths_kernel'),
     'reduced_camera': ('covisibility._covisible', 'covisibility._pair_slots', 'reduced_camera._assemble_kernel', 'reduced_camera._back_substitute_kernel', 'reduced_camera._dense_matrix', 'reduced_camera._inv3_spd', 'reduced_camera._mirror_damp', 'reduced_camera._point_blocks', 'reduced_camera._reduce_rhs', 'reduced_camera.normal_apply'),
 }

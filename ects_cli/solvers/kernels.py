@@ -214,13 +214,13 @@ _MIN_CHUNK_TERMS = 16384
 first_call_hook: Callable[[Any], None] | None = None
 
 
-#: the kernels ``_before_call`` has seen with machine code (a kernel once loaded stays
+#: the kernels ``before_call`` has seen with machine code (a kernel once loaded stays
 #: so): numba's ``signatures`` lists and hashes every overload's types on each read, a few
 #: dozen reads a solve
 _LOADED: set[Any] = set()
 
 
-def _before_call(kernel: Any) -> None:
+def before_call(kernel: Any) -> None:
     hook = first_call_hook
     if hook is None or kernel in _LOADED:
         return
@@ -295,7 +295,7 @@ def over_problems(kernel: Callable[..., Any], A: np.ndarray, a: np.ndarray, B: n
     problem of a CSR set, returning per-problem arrays) over chunks of problems on
     threads: each chunk gets its terms' rows, its offsets from 0 and its rows of the
     per-problem arrays; the outputs are joined in problem order."""
-    _before_call(kernel)
+    before_call(kernel)
 
     def call(q0: int, q1: int) -> Any:
         s, e = int(offsets[q0]), int(offsets[q1])
@@ -314,7 +314,7 @@ def over_listed(kernel: Callable[..., Any], offsets: np.ndarray, args: Sequence[
     from ..csr import group_rows
 
     problems = args[sliced[0]]
-    _before_call(kernel)
+    before_call(kernel)
 
     def call(p0: int, p1: int) -> tuple:
         cut = list(args)

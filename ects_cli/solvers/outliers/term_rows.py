@@ -10,6 +10,7 @@ import numpy as np
 from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..kernels import over_chunks
+from .term_kernels import norms_depths
 
 #: the passes over every term (norms, copies) run on threads from this many terms
 THREADED_FROM_TERMS = 1 << 16
@@ -76,12 +77,6 @@ def residual_norms(prob: QuotientProblems, x: np.ndarray) -> tuple[np.ndarray, n
 
 def _norms_of(prob: QuotientProblems, x: np.ndarray, tp: np.ndarray, span: slice,
               norm: np.ndarray, depth: np.ndarray) -> None:
-    """``residual_norms`` of the terms ``span``, written to their rows of norm and depth:
-    ``prob.residuals``' arithmetic row by row (the chunks change no bit)."""
-    xe = x[tp[span]]
-    num = np.einsum("mjk,mk->mj", prob.A[span], xe) + prob.a[span]
-    d = np.einsum("mk,mk->m", prob.B[span], xe) + prob.b[span]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = num / d[:, None]
-    norm[span] = np.where(d > 0, np.sqrt(np.einsum("mj,mj->m", r, r)), np.inf)
-    depth[span] = d
+    """``residual_norms`` of the terms ``span``, written to their rows of norm and depth
+    (``term_kernels.norms_depths``: each row's arithmetic alone, the chunks change no bit)."""
+    norm[span], depth[span] = norms_depths(prob, x, tp, span)

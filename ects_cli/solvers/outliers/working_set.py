@@ -35,6 +35,7 @@ from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..kernels import over_chunks
 from .slack_simplex import FEAS_TOL, SOLVED, solve_slack_lps
+from .term_kernels import box_excess, largest_abs, numerators_depths
 
 #: problems with more terms than this are solved over a working set of them
 WORKING_SET_MIN_TERMS = 50
@@ -57,38 +58,6 @@ ScaledLp = Callable[[QuotientProblems, np.ndarray, float],
 rows of the problems at x_ref (``lp._scaled_rows``), x = x_ref + S y."""
 
 
-def _numerators_depths(prob: QuotientProblems, x: np.ndarray,
-                       rows: np.ndarray | slice | None, tp: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """The numerators (R, 2) and depths (R,) of the terms ``rows`` (None: all; a slice:
-    views, no gathered copy) at x (Q, n); ``tp``: ``prob.term_problem`` where the caller
-    has it."""
-    tp = prob.term_problem if tp is None else tp
-    if rows is None:
-        A, a, B, b, xe = prob.A, prob.a, prob.B, prob.b, x[tp]
-    else:
-        A, a, B, b = prob.A[rows], prob.a[rows], prob.B[rows], prob.b[rows]
-        xe = x[tp[rows]]
-    return np.einsum("mjk,mk->mj", A, xe) + a, np.einsum("mk,mk->m", B, xe) + b
-
-
-def _largest_abs(num: np.ndarray) -> np.ndarray:
-    """(R,) max(|num[:, 0]|, |num[:, 1]|): ``np.abs(num).max(axis=1)``'s values (a max is
-    exact), without the slow reduction over an axis of two."""
-    return np.maximum(np.abs(num[:, 0]), np.abs(num[:, 1]))
-
-
-def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
-               rows: np.ndarray | slice | None = None, tp: np.ndarray | None = None
-               ) -> np.ndarray:
-    """For the terms ``rows`` (default all), the largest of their four rows ``e num_j(x) -
-    eps depth(x)`` (x: (Q, n), the problems' points) over ``w`` (their |depth| at the
-    reference point): the box residual minus eps, in pixels, where in front (positive
-    behind the camera)."""
-    num, depth = _numerators_depths(prob, x, rows, tp)
-    return (_largest_abs(num) - eps * depth) / w
-
-
 def _first_working_set(prob: QuotientProblems, x_ref: np.ndarray, eps: float,
                        tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(M,) the first working set (``INITIAL_SHARE``, ``ANCHOR_EVERY``; each problem's
@@ -109,11 +78,11 @@ def _first_set_of(prob: QuotientProblems, tp: np.ndarray, x_ref: np.ndarray, eps
     span = slice(int(off[0]), int(off[-1]))
     starts = off[:-1] - off[0]
     tq = tp[span] - q0
-    num, depth = _numerators_depths(prob, x_ref, span, tp)
+    num, depth = numerators_depths(prob, x_ref, span, tp)
     d0 = np.abs(depth)
     dmax = np.maximum.reduceat(d0, starts)[tq]
     wq = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = (_largest_abs(num) - eps * depth) / wq
+    excess = (largest_abs(num) - eps * depth) / wq
     wsq = excess > -(1.0 - INITIAL_SHARE) * eps
     wsq[(np.arange(tq.size) - starts[tq]) % ANCHOR_EVERY == 0] = True
     largest = np.maximum.reduceat(excess, starts)
