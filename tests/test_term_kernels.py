@@ -48,21 +48,13 @@ def _both(prob: QuotientProblems, x: np.ndarray, rows) -> tuple:
     r = tk._rows(rows, prob.num_terms)
     w = 1.0 + np.abs(np.sin(np.arange(r.size, dtype=np.float64)))
     with np.errstate(all="ignore"):
-        numpy_forms = (tk._affine_numpy(prob, x, rows, tp),
-                       (tk.largest_abs(tk._affine_numpy(prob, x, rows, tp)[0])
-                        - 4.0 * tk._affine_numpy(prob, x, rows, tp)[1]) / w,
-                       _norms_numpy(prob, x, rows, tp))
+        num, depth = tk._affine_numpy(prob, x, rows, tp)
+        numpy_forms = ((num, depth), (tk.largest_abs(num) - 4.0 * depth) / w,
+                       tk._norms_numpy(prob, x, rows, tp))
     compiled = (tk._numerators_depths_kernel(prob.A, prob.a, prob.B, prob.b, tp, x, r),
                 tk._box_excess_kernel(prob.A, prob.a, prob.B, prob.b, tp, x, w, 4.0, r),
                 tk._norms_kernel(prob.A, prob.a, prob.B, prob.b, tp, x, r))
     return compiled, numpy_forms
-
-
-def _norms_numpy(prob, x, rows, tp):
-    """``norms_depths``' numpy form (a slice or None only: it is called on spans)."""
-    num, d = tk._affine_numpy(prob, x, rows, tp)
-    res = num / d[:, None]
-    return np.where(d > 0, np.sqrt(res[:, 0] * res[:, 0] + res[:, 1] * res[:, 1]), np.inf), d
 
 
 def _flat(values) -> list[np.ndarray]:
@@ -113,7 +105,7 @@ def test_residual_norms_are_the_same_over_any_chunk_of_the_set(dino_terms):
     assert np.all(norm[~front] == np.inf)
 
 
-def test_other_unknown_counts_keep_einsum(dino_terms):
+def test_other_unknown_counts_keep_einsum():
     """n != 3 (a camera's 11 or 8 unknowns) takes einsum, as before: no kernel."""
     rng = np.random.default_rng(1)
     A, a = rng.normal(size=(6, 2, 11)), rng.normal(size=(6, 2))

@@ -151,7 +151,13 @@ def norms_depths(prob: QuotientProblems, x: np.ndarray, tp: np.ndarray, span: sl
     if _compiled(prob, _norms_kernel, r.size):
         return _norms_kernel(prob.A, prob.a, prob.B, prob.b, tp,
                              np.ascontiguousarray(x, dtype=np.float64), r)
-    num, d = _affine_numpy(prob, x, span, tp)
+    return _norms_numpy(prob, x, span, tp)
+
+
+def _norms_numpy(prob: QuotientProblems, x: np.ndarray, rows: np.ndarray | slice | None,
+                 tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``norms_depths`` in numpy (the kernel's arithmetic)."""
+    num, d = _affine_numpy(prob, x, rows, tp)
     with np.errstate(divide="ignore", invalid="ignore"):
         res = num / d[:, None]
     return np.where(d > 0, np.sqrt(res[:, 0] * res[:, 0] + res[:, 1] * res[:, 1]), np.inf), d
