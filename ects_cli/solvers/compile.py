@@ -159,7 +159,7 @@ def warm_group(name: str) -> None:
         from .outliers import term_kernels as tk
         from .outliers.slack_simplex import solve_slack_lps
         solve_slack_lps(np.ones((1, 4, 3)), np.ones((1, 4)), np.array([0, 1]))
-        rows, tp = np.arange(2), np.zeros(2, dtype=np.int64)
+        rows, tp = np.arange(2), prob.term_problem  # read-only, as every caller's
         tk._numerators_depths_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, rows)
         tk._box_excess_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, np.ones(2), 1.0, rows)
         tk._norms_kernel(prob.A, prob.a, prob.B, prob.b, tp, x0, rows)
