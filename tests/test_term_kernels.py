@@ -5,6 +5,9 @@ changes nothing."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -116,3 +119,32 @@ def test_other_unknown_counts_keep_einsum():
     xe = x[prob.term_problem]
     assert np.array_equal(num, np.einsum("mjk,mk->mj", A, xe) + a)
     assert np.array_equal(depth, np.einsum("mk,mk->m", B, xe) + b)
+
+
+def test_the_warm_compiles_the_signatures_the_stage_calls():
+    """``warm_group('slack_lp')`` (the first run's pool) compiles the very signatures the
+    stage calls (a read-only ``term_problem``): none is left to a silent compile later.
+    In a fresh process: this one's other tests have called the kernels already."""
+    child = (
+        "import numpy as np\n"
+        "from ects_cli.problems import triangulation_problems\n"
+        "from ects_cli.solvers.compile import warm_group\n"
+        "from ects_cli.solvers.outliers import term_kernels as tk\n"
+        "from ects_cli.solvers.outliers.term_rows import residual_norms\n"
+        "warm_group('slack_lp')\n"
+        "ks = (tk._numerators_depths_kernel, tk._box_excess_kernel, tk._norms_kernel)\n"
+        "before = [len(k.signatures) for k in ks]\n"
+        "rng = np.random.default_rng(0)\n"
+        "P = np.concatenate([np.eye(3, 4)[None], np.eye(3, 4)[None]])\n"
+        "P[1, 0, 3] = -1.0\n"
+        "prob = triangulation_problems(P[np.arange(40) % 2], rng.normal(size=(40, 2)) * 0.1,\n"
+        "                              np.arange(0, 41, 2))\n"
+        "x = np.tile([0.1, 0.1, 1.0], (20, 1))\n"
+        "residual_norms(prob, x)\n"
+        "tk.numerators_depths(prob, x, slice(0, 10))\n"
+        "tk.box_excess(prob, x, np.ones(5), 4.0, np.arange(5))\n"
+        "print([len(k.signatures) for k in ks] == before, before)\n")
+    out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "True", out.stdout
