@@ -80,6 +80,7 @@ def _norms_kernel(A, a, B, b, tp, x, rows):
 
 
 def _rows(rows: np.ndarray | slice | None, M: int) -> np.ndarray:
+    """The int64 indices of the rows ``rows`` names (None: all M; a slice: its range)."""
     if rows is None:
         return np.arange(M, dtype=np.int64)
     if isinstance(rows, slice):
