@@ -52,7 +52,7 @@ def _both(prob: QuotientProblems, x: np.ndarray, rows) -> tuple:
     w = 1.0 + np.abs(np.sin(np.arange(r.size, dtype=np.float64)))
     with np.errstate(all="ignore"):
         num, depth = tk._affine_numpy(prob, x, rows, tp)
-        numpy_forms = ((num, depth), (tk.largest_abs(num) - 4.0 * depth) / w,
+        numpy_forms = ((num, depth), tk.excess_of(num, depth, 4.0, w),
                        tk._norms_numpy(prob, x, rows, tp))
     compiled = (tk._numerators_depths_kernel(prob.A, prob.a, prob.B, prob.b, tp, x, r),
                 tk._box_excess_kernel(prob.A, prob.a, prob.B, prob.b, tp, x, w, 4.0, r),

@@ -140,14 +140,19 @@ def box_excess(prob: QuotientProblems, x: np.ndarray, w: np.ndarray, eps: float,
         return _box_excess_kernel(prob.A, prob.a, prob.B, prob.b, tp,
                                   np.ascontiguousarray(x, dtype=np.float64),
                                   np.ascontiguousarray(w, dtype=np.float64), float(eps), r)
-    num, depth = _affine_numpy(prob, x, rows, tp)
+    return excess_of(*_affine_numpy(prob, x, rows, tp), eps, w)
+
+
+def excess_of(num: np.ndarray, depth: np.ndarray, eps: float, w: np.ndarray) -> np.ndarray:
+    """(R,) the box excess (max(|u|, |v|) - eps depth) / w of rows' numerators (R, 2) and
+    depths (R,): ``_box_excess_kernel``'s arithmetic."""
     return (largest_abs(num) - eps * depth) / w
 
 
-def norms_depths(prob: QuotientProblems, x: np.ndarray, tp: np.ndarray, span: slice
+def norms_depths(prob: QuotientProblems, x: np.ndarray, span: slice, tp: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
     """The reprojection errors ||r_i|| (inf where the depth is <= 0) and depths of the
-    terms ``span`` at x (Q, n)."""
+    terms ``span`` at x (Q, n); ``tp``: ``prob.term_problem``."""
     r = _rows(span, prob.num_terms)
     if _compiled(prob, _norms_kernel, r.size):
         return _norms_kernel(prob.A, prob.a, prob.B, prob.b, tp,

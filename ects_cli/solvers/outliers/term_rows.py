@@ -63,20 +63,17 @@ def gathered_terms(prob: QuotientProblems, rows: np.ndarray, offsets: np.ndarray
 
 def residual_norms(prob: QuotientProblems, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(M,) reprojection error ||r_i|| (inf where the depth is <= 0) and (M,) depths at x,
-    over chunks of the problems on threads (``_norms_of``)."""
+    over chunks of the problems on threads (``term_kernels.norms_depths``: each row's
+    arithmetic alone, the chunks change no bit)."""
     M = prob.num_terms
     norm, depth = np.empty(M), np.empty(M)
     tp = prob.term_problem
+
+    def fill(s: int, e: int) -> None:
+        norm[s:e], depth[s:e] = norms_depths(prob, x, slice(s, e), tp)
     if M < THREADED_FROM_TERMS:
-        _norms_of(prob, x, tp, slice(0, M), norm, depth)
-        return norm, depth
-    over_chunks(prob.num_problems, lambda q0, q1: _norms_of(
-        prob, x, tp, slice(int(prob.offsets[q0]), int(prob.offsets[q1])), norm, depth), M)
+        fill(0, M)
+    else:
+        over_chunks(prob.num_problems, lambda q0, q1: fill(int(prob.offsets[q0]),
+                                                           int(prob.offsets[q1])), M)
     return norm, depth
-
-
-def _norms_of(prob: QuotientProblems, x: np.ndarray, tp: np.ndarray, span: slice,
-              norm: np.ndarray, depth: np.ndarray) -> None:
-    """``residual_norms`` of the terms ``span``, written to their rows of norm and depth
-    (``term_kernels.norms_depths``: each row's arithmetic alone, the chunks change no bit)."""
-    norm[span], depth[span] = norms_depths(prob, x, tp, span)

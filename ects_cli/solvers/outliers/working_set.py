@@ -35,7 +35,7 @@ from ...csr import group_rows, offsets_from_lengths
 from ...problems import QuotientProblems
 from ..kernels import over_chunks
 from .slack_simplex import FEAS_TOL, SOLVED, solve_slack_lps
-from .term_kernels import box_excess, largest_abs, numerators_depths
+from .term_kernels import box_excess, excess_of, numerators_depths
 
 #: problems with more terms than this are solved over a working set of them
 WORKING_SET_MIN_TERMS = 50
@@ -82,7 +82,7 @@ def _first_set_of(prob: QuotientProblems, tp: np.ndarray, x_ref: np.ndarray, eps
     d0 = np.abs(depth)
     dmax = np.maximum.reduceat(d0, starts)[tq]
     wq = np.maximum(d0, np.maximum(1e-6 * dmax, 1e-300))
-    excess = (largest_abs(num) - eps * depth) / wq
+    excess = excess_of(num, depth, eps, wq)
     wsq = excess > -(1.0 - INITIAL_SHARE) * eps
     wsq[(np.arange(tq.size) - starts[tq]) % ANCHOR_EVERY == 0] = True
     largest = np.maximum.reduceat(excess, starts)
