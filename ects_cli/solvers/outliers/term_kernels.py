@@ -4,8 +4,8 @@ depths, box excess, residual norms.
 The stage evaluates every term of the long tracks several times a round (the working set's
 first rows and each pass's check of the terms outside it, every re-solve's norms). In numpy
 each evaluation gathers copies of the rows and sums in einsum passes; one compiled pass over
-the rows in place took a fifteenth of that (250 k rows of a 300 k-term set: 2.2 ms against
-36 ms). The kernels and their numpy forms sum a term's three products in one order,
+the rows in place costs an order of magnitude less (the --robust column of
+docs/bench_long_tracks.md, ``scripts/bench_triangulate.py --long-tracks``). The kernels and their numpy forms sum a term's three products in one order,
 (p0 + p2) + p1: the same bits in either form, whatever the set or chunk. It is the order in
 which numpy's einsum summed three products in the numpy these were measured with (2.4), so
 the stage's results did not change.
